@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# Installs what armbond needs beyond Rust, only when it is missing:
+# MuJoCo 2.2.2 from Debian (libmujoco-dev). apt-get runs through sudo when
+# not root. Sourced by scripts/run.sh and scripts/test.sh; safe to re-run.
+set -euo pipefail
+
+need=()
+[ -f /usr/include/mujoco/mujoco.h ] || need+=(libmujoco-dev)
+ls /usr/lib/*/libmujoco.so >/dev/null 2>&1 || ls /usr/lib/libmujoco.so >/dev/null 2>&1 \
+  || need+=(libmujoco-dev)
+
+if [ ${#need[@]} -gt 0 ]; then
+  if [ "$(id -u)" -eq 0 ]; then sudo=(); else sudo=(sudo); fi
+  echo "setup: installing ${need[*]} from Debian" >&2
+  "${sudo[@]}" apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive "${sudo[@]}" apt-get install -y -qq --no-install-recommends \
+    $(printf '%s\n' "${need[@]}" | sort -u)
+fi
+
+if ! grep -q '#define mjVERSION_HEADER 222' /usr/include/mujoco/mujoco.h; then
+  echo "setup: /usr/include/mujoco/mujoco.h is not MuJoCo 2.2.2; armbond's bindings need 2.2.2 (Debian 12's libmujoco-dev)" >&2
+  exit 1
+fi
+command -v cargo >/dev/null || { echo "setup: cargo not found: install Rust (rustup) first" >&2; exit 1; }

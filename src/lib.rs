@@ -1,0 +1,7 @@
+#![doc = include_str!("../README.md")]
+#![warn(missing_docs)]
+
+pub mod arm;
+pub mod harness;
+pub mod mujoco;
+pub mod output;
