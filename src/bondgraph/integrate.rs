@@ -1,0 +1,369 @@
+//! Integrators behind one trait: fixed-step classic RK4 and semi-implicit
+//! (symplectic) Euler, the two schemes MuJoCo uses, and an adaptive
+//! Dormand-Prince 5(4) for reference solutions. Each advances a system to a
+//! requested time exactly, so results can be sampled wherever wanted.
+
+/// An error while integrating.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum IntegrateError {
+    /// The right-hand side failed.
+    #[error("{0}")]
+    Rhs(String),
+    /// The adaptive step fell below its floor.
+    #[error(
+        "step size underflow at t = {t} s (h = {h:e} s): the problem is too stiff or singular here"
+    )]
+    StepUnderflow {
+        /// Time, s.
+        t: f64,
+        /// The step that was rejected, s.
+        h: f64,
+    },
+    /// A bad argument.
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// A first-order system `x' = f(t, x)`.
+pub trait OdeSystem {
+    /// Dimension of `x`.
+    fn dim(&self) -> usize;
+    /// Whether state `k` is position-like (advanced with the new rates by
+    /// semi-implicit Euler, after the momentum-like ones).
+    fn is_position(&self, k: usize) -> bool;
+    /// Writes `f(t, x)` into `dx`.
+    fn rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), IntegrateError>;
+}
+
+/// Advances a system in time.
+pub trait Integrator {
+    /// Short name.
+    fn name(&self) -> &'static str;
+    /// Advances `x` from `*t` to `t_end` (exactly), updating `*t`.
+    fn advance(
+        &mut self,
+        sys: &mut dyn OdeSystem,
+        t: &mut f64,
+        x: &mut [f64],
+        t_end: f64,
+    ) -> Result<(), IntegrateError>;
+}
+
+fn check_h(h: f64) -> Result<(), IntegrateError> {
+    if h.is_finite() && h > 0.0 {
+        Ok(())
+    } else {
+        Err(IntegrateError::Invalid(format!(
+            "the time step must be positive, got {h}"
+        )))
+    }
+}
+
+/// Number of fixed steps from `t` to `t_end` and the step that lands on `t_end`.
+fn fixed_steps(t: f64, t_end: f64, h: f64) -> (usize, f64) {
+    let span = t_end - t;
+    if span <= 0.0 {
+        return (0, h);
+    }
+    let n = (span / h - 1e-9).ceil().max(1.0) as usize;
+    (n, span / n as f64)
+}
+
+/// Classic fourth-order Runge-Kutta with a fixed step.
+#[derive(Debug, Clone)]
+pub struct Rk4 {
+    h: f64,
+    k: [Vec<f64>; 4],
+    tmp: Vec<f64>,
+}
+
+impl Rk4 {
+    /// RK4 with step `h` (s); a span that is not a whole number of steps is
+    /// covered by equal steps no longer than `h`.
+    pub fn new(h: f64) -> Result<Rk4, IntegrateError> {
+        check_h(h)?;
+        Ok(Rk4 {
+            h,
+            k: Default::default(),
+            tmp: Vec::new(),
+        })
+    }
+
+    /// One RK4 step of size `h` from `t`.
+    pub fn step(
+        &mut self,
+        sys: &mut dyn OdeSystem,
+        t: f64,
+        x: &mut [f64],
+        h: f64,
+    ) -> Result<(), IntegrateError> {
+        let n = x.len();
+        for k in &mut self.k {
+            k.resize(n, 0.0);
+        }
+        self.tmp.resize(n, 0.0);
+        let [k1, k2, k3, k4] = &mut self.k;
+        sys.rhs(t, x, k1)?;
+        for i in 0..n {
+            self.tmp[i] = x[i] + 0.5 * h * k1[i];
+        }
+        sys.rhs(t + 0.5 * h, &self.tmp, k2)?;
+        for i in 0..n {
+            self.tmp[i] = x[i] + 0.5 * h * k2[i];
+        }
+        sys.rhs(t + 0.5 * h, &self.tmp, k3)?;
+        for i in 0..n {
+            self.tmp[i] = x[i] + h * k3[i];
+        }
+        sys.rhs(t + h, &self.tmp, k4)?;
+        for i in 0..n {
+            x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        }
+        Ok(())
+    }
+}
+
+impl Integrator for Rk4 {
+    fn name(&self) -> &'static str {
+        "RK4"
+    }
+    fn advance(
+        &mut self,
+        sys: &mut dyn OdeSystem,
+        t: &mut f64,
+        x: &mut [f64],
+        t_end: f64,
+    ) -> Result<(), IntegrateError> {
+        let (n, h) = fixed_steps(*t, t_end, self.h);
+        let t0 = *t;
+        for k in 0..n {
+            self.step(sys, t0 + k as f64 * h, x, h)?;
+        }
+        *t = if n > 0 { t_end } else { *t };
+        Ok(())
+    }
+}
+
+/// Semi-implicit (symplectic) Euler as MuJoCo's Euler integrator does it:
+/// momentum-like states advance with the rates at the old state, then
+/// position-like states with the rates at (old positions, new momenta).
+#[derive(Debug, Clone)]
+pub struct SemiImplicitEuler {
+    h: f64,
+    dx: Vec<f64>,
+    tmp: Vec<f64>,
+}
+
+impl SemiImplicitEuler {
+    /// Semi-implicit Euler with step `h` (s).
+    pub fn new(h: f64) -> Result<SemiImplicitEuler, IntegrateError> {
+        check_h(h)?;
+        Ok(SemiImplicitEuler {
+            h,
+            dx: Vec::new(),
+            tmp: Vec::new(),
+        })
+    }
+
+    /// One step of size `h` from `t`.
+    pub fn step(
+        &mut self,
+        sys: &mut dyn OdeSystem,
+        t: f64,
+        x: &mut [f64],
+        h: f64,
+    ) -> Result<(), IntegrateError> {
+        let n = x.len();
+        self.dx.resize(n, 0.0);
+        self.tmp.resize(n, 0.0);
+        sys.rhs(t, x, &mut self.dx)?;
+        for i in 0..n {
+            if !sys.is_position(i) {
+                x[i] += h * self.dx[i];
+            }
+        }
+        sys.rhs(t, x, &mut self.tmp)?;
+        for i in 0..n {
+            if sys.is_position(i) {
+                x[i] += h * self.tmp[i];
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Integrator for SemiImplicitEuler {
+    fn name(&self) -> &'static str {
+        "Euler"
+    }
+    fn advance(
+        &mut self,
+        sys: &mut dyn OdeSystem,
+        t: &mut f64,
+        x: &mut [f64],
+        t_end: f64,
+    ) -> Result<(), IntegrateError> {
+        let (n, h) = fixed_steps(*t, t_end, self.h);
+        let t0 = *t;
+        for k in 0..n {
+            self.step(sys, t0 + k as f64 * h, x, h)?;
+        }
+        *t = if n > 0 { t_end } else { *t };
+        Ok(())
+    }
+}
+
+/// Adaptive Dormand-Prince 5(4) with a mixed error test
+/// `|err_i| <= atol + rtol |x_i|` and standard step-size control.
+#[derive(Debug, Clone)]
+pub struct Dopri5 {
+    /// Relative tolerance.
+    pub rtol: f64,
+    /// Absolute tolerance.
+    pub atol: f64,
+    /// Largest step, s.
+    pub h_max: f64,
+    h: f64,
+    k: [Vec<f64>; 7],
+    y: Vec<f64>,
+    /// Accepted steps so far.
+    pub accepted: usize,
+    /// Rejected steps so far.
+    pub rejected: usize,
+}
+
+const C: [f64; 7] = [0.0, 1.0 / 5.0, 3.0 / 10.0, 4.0 / 5.0, 8.0 / 9.0, 1.0, 1.0];
+const A: [[f64; 6]; 7] = [
+    [0.0; 6],
+    [1.0 / 5.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    [3.0 / 40.0, 9.0 / 40.0, 0.0, 0.0, 0.0, 0.0],
+    [44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0, 0.0, 0.0, 0.0],
+    [
+        19372.0 / 6561.0,
+        -25360.0 / 2187.0,
+        64448.0 / 6561.0,
+        -212.0 / 729.0,
+        0.0,
+        0.0,
+    ],
+    [
+        9017.0 / 3168.0,
+        -355.0 / 33.0,
+        46732.0 / 5247.0,
+        49.0 / 176.0,
+        -5103.0 / 18656.0,
+        0.0,
+    ],
+    [
+        35.0 / 384.0,
+        0.0,
+        500.0 / 1113.0,
+        125.0 / 192.0,
+        -2187.0 / 6784.0,
+        11.0 / 84.0,
+    ],
+];
+/// Fifth-order weights minus the embedded fourth-order ones.
+const E: [f64; 7] = [
+    71.0 / 57600.0,
+    0.0,
+    -71.0 / 16695.0,
+    71.0 / 1920.0,
+    -17253.0 / 339200.0,
+    22.0 / 525.0,
+    -1.0 / 40.0,
+];
+
+impl Dopri5 {
+    /// A solver with the given tolerances.
+    pub fn new(rtol: f64, atol: f64) -> Result<Dopri5, IntegrateError> {
+        if !(rtol > 0.0 && atol > 0.0) {
+            return Err(IntegrateError::Invalid(
+                "tolerances must be positive".into(),
+            ));
+        }
+        Ok(Dopri5 {
+            rtol,
+            atol,
+            h_max: f64::INFINITY,
+            h: 0.0,
+            k: Default::default(),
+            y: Vec::new(),
+            accepted: 0,
+            rejected: 0,
+        })
+    }
+}
+
+impl Integrator for Dopri5 {
+    fn name(&self) -> &'static str {
+        "DOPRI5"
+    }
+    fn advance(
+        &mut self,
+        sys: &mut dyn OdeSystem,
+        t: &mut f64,
+        x: &mut [f64],
+        t_end: f64,
+    ) -> Result<(), IntegrateError> {
+        let n = x.len();
+        for k in &mut self.k {
+            k.resize(n, 0.0);
+        }
+        self.y.resize(n, 0.0);
+        if self.h <= 0.0 {
+            self.h = ((t_end - *t).abs() * 1e-3).clamp(1e-9, 1e-3);
+        }
+        while *t < t_end {
+            let mut h = self.h.min(self.h_max).min(t_end - *t);
+            let last = h >= t_end - *t;
+            sys.rhs(*t, x, &mut self.k[0])?;
+            for s in 1..7 {
+                for i in 0..n {
+                    let mut acc = 0.0;
+                    for (j, a) in A[s][..s].iter().enumerate() {
+                        acc += a * self.k[j][i];
+                    }
+                    self.y[i] = x[i] + h * acc;
+                }
+                sys.rhs(*t + C[s] * h, &self.y, &mut self.k[s])?;
+            }
+            // y (stage 7 input) is the fifth-order solution (FSAL).
+            let mut err = 0.0f64;
+            for i in 0..n {
+                let mut e = 0.0;
+                for (j, ej) in E.iter().enumerate() {
+                    e += ej * self.k[j][i];
+                }
+                let sc = self.atol + self.rtol * x[i].abs().max(self.y[i].abs());
+                err = err.max((h * e / sc).abs());
+            }
+            if !err.is_finite() {
+                err = 1e10;
+            }
+            if err <= 1.0 {
+                x.copy_from_slice(&self.y);
+                *t = if last { t_end } else { *t + h };
+                self.accepted += 1;
+                let fac = if err == 0.0 {
+                    5.0
+                } else {
+                    (0.9 * err.powf(-0.2)).clamp(0.2, 5.0)
+                };
+                if !last {
+                    self.h = h * fac;
+                } else {
+                    self.h = self.h.max(h * fac.min(1.0));
+                }
+            } else {
+                self.rejected += 1;
+                h *= (0.9 * err.powf(-0.2)).clamp(0.1, 0.9);
+                if h < 1e-14 * t.abs().max(1.0) {
+                    return Err(IntegrateError::StepUnderflow { t: *t, h });
+                }
+                self.h = h;
+            }
+        }
+        Ok(())
+    }
+}

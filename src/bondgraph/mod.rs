@@ -1,0 +1,28 @@
+//! A general bond-graph engine. It knows nothing of arms: users model their
+//! own electromechanical systems with it.
+//!
+//! The stages, named after what they do:
+//! [`graph`] (elements and bonds) -> [`causality::assign`] (SCAP) ->
+//! [`compile::Model::compile`] (a flat evaluation order, derivative causality
+//! and algebraic loops solved as one small linear system per evaluation) ->
+//! [`integrate`] (RK4, semi-implicit Euler, adaptive DOPRI5) ->
+//! [`ledger`] (energy supplied, dissipated, stored, and the residual).
+//! [`file`] reads a model file; [`dot`] draws the graph.
+
+pub mod causality;
+pub mod compile;
+pub mod dot;
+pub mod dual;
+pub mod file;
+pub mod graph;
+pub mod integrate;
+pub mod ledger;
+pub mod linear;
+pub mod reference;
+pub mod simulate;
+
+pub use compile::{Model, Workspace};
+pub use dual::Dual;
+pub use graph::{
+    BondGraph, BondId, DisplacementId, ElementId, InputId, Kind, Law, Modulus, Source,
+};
