@@ -7,7 +7,7 @@
 //! and algebraic loops solved as one small linear system per evaluation) ->
 //! [`integrate`] (RK4, semi-implicit Euler, adaptive DOPRI5) ->
 //! [`ledger`] (energy supplied, dissipated, stored, and the residual).
-//! [`file`] reads a model file; [`dot`] draws the graph.
+//! [`mod@file`] reads a model file; [`dot`] draws the graph.
 
 pub mod causality;
 pub mod compile;
