@@ -75,6 +75,51 @@ enum Command {
         #[arg(long, default_value_t = 10)]
         log_every: usize,
     },
+    /// Show a bond-graph model file: elements, bonds, causality, states; write
+    /// Graphviz DOT; optionally simulate it and print its energy ledger.
+    Graph {
+        /// The model file (TOML).
+        file: PathBuf,
+        /// Where to write the DOT (default: `results/<file stem>.dot`).
+        #[arg(long)]
+        dot: Option<PathBuf>,
+        /// Simulate from the file's initial state for this many seconds.
+        #[arg(long)]
+        simulate: Option<f64>,
+        /// Integrator for `--simulate`.
+        #[arg(long, value_enum, default_value_t = IntegratorArg::Dopri5)]
+        integrator: IntegratorArg,
+        /// Fixed step for RK4 and Euler, s.
+        #[arg(long, default_value_t = 1e-4)]
+        dt: f64,
+        /// Relative tolerance for DOPRI5.
+        #[arg(long, default_value_t = 1e-10)]
+        rtol: f64,
+        /// Input values, `name=value`, repeatable.
+        #[arg(long = "input", value_parser = parse_input)]
+        inputs: Vec<(String, f64)>,
+    },
+}
+
+fn parse_input(s: &str) -> Result<(String, f64), String> {
+    let (name, value) = s
+        .split_once('=')
+        .ok_or_else(|| format!("expected name=value, got {s:?}"))?;
+    let v: f64 = value
+        .trim()
+        .parse()
+        .map_err(|e| format!("input {name}: {e}"))?;
+    Ok((name.trim().to_owned(), v))
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum IntegratorArg {
+    /// Classic RK4, fixed step `--dt`.
+    Rk4,
+    /// Semi-implicit Euler, fixed step `--dt`.
+    Euler,
+    /// Adaptive Dormand-Prince 5(4) at `--rtol`.
+    Dopri5,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -245,6 +290,118 @@ fn cmd_simulate(
     Ok(())
 }
 
+#[allow(clippy::too_many_arguments)]
+fn cmd_graph(
+    file: &Path,
+    dot: Option<&Path>,
+    simulate: Option<f64>,
+    integrator: IntegratorArg,
+    dt: f64,
+    rtol: f64,
+    inputs: &[(String, f64)],
+) -> anyhow::Result<()> {
+    use armbond::bondgraph::integrate::{Dopri5, Integrator, Rk4, SemiImplicitEuler};
+    use armbond::bondgraph::{causality::End, dot, file as model_file, simulate as bgsim};
+    let mf = model_file::load(file)?;
+    let model = &mf.model;
+    let g = model.graph();
+    println!("model {}", file.display());
+    println!("elements ({}):", g.elements().len());
+    for el in g.elements() {
+        println!("  {:<4} {}", el.kind.short(), el.name);
+    }
+    println!(
+        "bonds ({}), half-arrow from -> to, [effort set by]:",
+        g.bonds().len()
+    );
+    for (b, c) in g.bonds().iter().zip(&model.causality().effort_by) {
+        let name =
+            |p: armbond::bondgraph::graph::Port| g.elements()[p.element.index()].name.clone();
+        let setter = match c {
+            End::From => name(b.from),
+            End::To => name(b.to),
+        };
+        println!(
+            "  {:<8} {} -> {}   [effort by {setter}]",
+            b.name,
+            name(b.from),
+            name(b.to)
+        );
+    }
+    let names = |ids: &[armbond::bondgraph::ElementId]| -> String {
+        if ids.is_empty() {
+            "none".into()
+        } else {
+            ids.iter()
+                .map(|e| g.elements()[e.index()].name.clone())
+                .collect::<Vec<_>>()
+                .join(", ")
+        }
+    };
+    println!(
+        "derivative causality: {}",
+        names(&model.causality().derivative)
+    );
+    if model.algebraic_loops().is_empty() {
+        println!("algebraic loops: none");
+    }
+    for l in model.algebraic_loops() {
+        println!("{l}");
+    }
+    println!(
+        "state vector ({}), {} implicit unknown(s) per evaluation:",
+        model.n_states(),
+        model.n_unknowns()
+    );
+    for (k, st) in model.states().iter().enumerate() {
+        println!(
+            "  x[{k}] {:<16} {:?}  initial {}",
+            st.name, st.kind, mf.initial[k]
+        );
+    }
+    let dot_path = match dot {
+        Some(p) => p.to_owned(),
+        None => Path::new("results").join(format!(
+            "{}.dot",
+            file.file_stem()
+                .map_or("model".into(), |s| s.to_string_lossy())
+        )),
+    };
+    write_atomic(&dot_path, dot::to_dot(model).as_bytes())?;
+    println!("wrote {}", dot_path.display());
+
+    let Some(t_end) = simulate else {
+        return Ok(());
+    };
+    if !(t_end.is_finite() && t_end > 0.0) {
+        bail!("--simulate needs a positive duration, got {t_end}");
+    }
+    let mut u = vec![0.0; model.n_inputs()];
+    for (name, v) in inputs {
+        let id = g.input_id(name).with_context(|| {
+            format!(
+                "the model has no input `{name}` (inputs: {})",
+                g.inputs().join(", ")
+            )
+        })?;
+        u[id.index()] = *v;
+    }
+    let mut integ: Box<dyn Integrator> = match integrator {
+        IntegratorArg::Rk4 => Box::new(Rk4::new(dt)?),
+        IntegratorArg::Euler => Box::new(SemiImplicitEuler::new(dt)?),
+        IntegratorArg::Dopri5 => Box::new(Dopri5::new(rtol, rtol * 1e-3)?),
+    };
+    let mut sys = bgsim::System::new(model);
+    sys.set_inputs(&u);
+    let out = bgsim::sample(&mut sys, integ.as_mut(), 0.0, &mf.initial, &[0.0, t_end])?;
+    println!("simulated {t_end} s with {}:", integ.name());
+    for (k, st) in model.states().iter().enumerate() {
+        println!("  {:<16} {:>16.9e}", st.name, out[1][k]);
+    }
+    print!("{}", sys.ledger(0.0, &out[0], t_end, &out[1])?);
+    Ok(())
+}
+
 /// Prints a line above a progress bar, or plainly when the bar is hidden
 /// (output not a terminal), so logs and pipes see it too.
 fn say(bar: &ProgressBar, line: String) {
@@ -280,6 +437,23 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             mjcf.as_deref(),
             &out_dir,
             log_every,
+        ),
+        Command::Graph {
+            file,
+            dot,
+            simulate,
+            integrator,
+            dt,
+            rtol,
+            inputs,
+        } => cmd_graph(
+            &file,
+            dot.as_deref(),
+            simulate,
+            integrator,
+            dt,
+            rtol,
+            &inputs,
         ),
     }
 }

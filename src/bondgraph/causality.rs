@@ -79,6 +79,15 @@ impl Scap<'_> {
         }
     }
 
+    fn other_end(&self, b: BondId, e: ElementId) -> ElementId {
+        let bond = &self.g.bonds[b.index()];
+        if bond.from.element == e {
+            bond.to.element
+        } else {
+            bond.from.element
+        }
+    }
+
     /// `Some(true)` if `e` sets the effort on `b`, `None` if unassigned.
     fn sets(&self, e: ElementId, b: BondId) -> Option<bool> {
         self.effort_by[b.index()].map(|end| end == self.end_of(b, e))
@@ -195,11 +204,25 @@ impl Scap<'_> {
                     }
                 }
             }
+            // A source overruled: the element at the bond's other end forced
+            // it, so name that one (typically the junction with two sources).
             Kind::Se(_) if states[0] == Some(false) => {
-                return Err(self.conflict(e, "an effort source must set the effort on its bond"));
+                return Err(self.conflict(
+                    self.other_end(bonds[0], e),
+                    format!(
+                        "effort source `{}` cannot set its effort: another bond already imposes it",
+                        self.g.elements[e.index()].name
+                    ),
+                ));
             }
             Kind::Sf(_) if states[0] == Some(true) => {
-                return Err(self.conflict(e, "a flow source must set the flow on its bond"));
+                return Err(self.conflict(
+                    self.other_end(bonds[0], e),
+                    format!(
+                        "flow source `{}` cannot set its flow: another bond already imposes it",
+                        self.g.elements[e.index()].name
+                    ),
+                ));
             }
             _ => {}
         }

@@ -1,0 +1,158 @@
+//! The model file: a DC motor with a gearbox loads, simulates from the CLI
+//! with its ledger, and bad references are errors with line and column.
+
+use std::path::Path;
+use std::process::Command;
+
+use armbond::bondgraph::file;
+use armbond::bondgraph::graph::{Signal, Variable};
+use armbond::bondgraph::linear::state_space;
+
+const MODEL: &str = "tests/models/dc_motor_gearbox.toml";
+
+fn text() -> String {
+    std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join(MODEL)).unwrap()
+}
+
+fn error_of(text: &str) -> String {
+    match file::parse(text, Path::new("m.toml")) {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("expected an error"),
+    }
+}
+
+#[test]
+fn model_file_compiles_with_the_rotor_in_derivative_causality() {
+    let mf = file::parse(&text(), Path::new(MODEL)).unwrap();
+    let m = &mf.model;
+    let names: Vec<&str> = m.states().iter().map(|s| s.name.as_str()).collect();
+    assert_eq!(names, ["winding", "load", "theta_load"]);
+    let g = m.graph();
+    assert_eq!(
+        g.elements()[m.causality().derivative[0].index()].name,
+        "rotor"
+    );
+    // Its state matrix is the reduced motor model with J_eq = JL + N^2 Jm.
+    let ss = state_space(
+        m,
+        &[Signal {
+            bond: g.bond_id("b9").unwrap(),
+            var: Variable::Flow,
+        }],
+    )
+    .unwrap();
+    let (r, l, k, jm, n, jl, bl) = (2.3, 5.4e-3, 0.39, 7.2e-7, 20.0, 0.01, 0.02);
+    let jeq = jl + n * n * jm;
+    let expected = [
+        [-r / l, -k * n / jl, 0.0],
+        [n * k * jl / (l * jeq), -bl / jeq, 0.0],
+        [0.0, 1.0 / jl, 0.0],
+    ];
+    for i in 0..3 {
+        for j in 0..3 {
+            let (a, e) = (ss.a[(i, j)], expected[i][j]);
+            assert!(
+                (a - e).abs() <= 1e-12 * e.abs().max(1.0),
+                "A[{i}][{j}] = {a}, expected {e}"
+            );
+        }
+    }
+    // The output (load speed) reads the load state: C = [0, 1/JL, 0], D empty.
+    assert!((ss.c[(0, 1)] - 1.0 / jl).abs() < 1e-12);
+    assert_eq!(ss.g[0], 12.0);
+}
+
+#[test]
+fn unknown_references_name_the_thing_and_the_position() {
+    let t = text().replace("to = \"winding\"", "to = \"windin\"");
+    let e = error_of(&t);
+    assert!(
+        e.contains("unknown element `windin`") && e.starts_with("m.toml:"),
+        "{e}"
+    );
+    let line = t.lines().position(|l| l.contains("\"windin\"")).unwrap() + 1;
+    assert!(
+        e.starts_with(&format!("m.toml:{line}:")),
+        "{e} (expected line {line})"
+    );
+
+    let e = error_of(&text().replace("value = \"bL\"", "value = \"bl\""));
+    assert!(e.contains("unknown parameter `bl`"), "{e}");
+    let e = error_of(&text().replace("kind = \"TF\"", "kind = \"XF\""));
+    assert!(e.contains("unknown element kind `XF`"), "{e}");
+    let e = error_of(&format!("{}\n[initial]\nomega = 1.0\n", text()));
+    assert!(
+        e.contains("`omega` is not a state") && e.contains("theta_load"),
+        "{e}"
+    );
+    let e = error_of(&text().replace("bond = \"b9\"", "bond = \"b99\""));
+    assert!(e.contains("unknown bond `b99`"), "{e}");
+}
+
+#[test]
+fn causal_conflict_names_the_junction_and_bonds() {
+    // Two effort sources on one 0-junction conflict.
+    let t = r#"
+[[element]]
+name = "A"
+kind = "Se"
+value = 1.0
+[[element]]
+name = "B"
+kind = "Se"
+value = 2.0
+[[element]]
+name = "n"
+kind = "0"
+[[bond]]
+name = "a"
+from = "A"
+to = "n"
+[[bond]]
+name = "b"
+from = "B"
+to = "n"
+"#;
+    let e = error_of(t);
+    assert!(
+        e.contains("causal conflict at 0-junction `n`") && e.contains("`a`") && e.contains("`b`"),
+        "{e}"
+    );
+}
+
+#[test]
+fn cli_simulates_the_model_file_and_prints_a_balanced_ledger() {
+    let dir = std::env::temp_dir().join(format!("armbond-graph-{}", std::process::id()));
+    let dot = dir.join("m.dot");
+    let out = Command::new(env!("CARGO_BIN_EXE_armbond"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["graph", MODEL, "--simulate", "0.5", "--dot"])
+        .arg(&dot)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("derivative causality: rotor"), "{stdout}");
+    assert!(
+        stdout.contains("supplied    supply") && stdout.contains("dissipated  copper"),
+        "{stdout}"
+    );
+    let residual_line = stdout.lines().find(|l| l.contains("residual")).unwrap();
+    let rel: f64 = residual_line
+        .split('(')
+        .nth(2)
+        .unwrap()
+        .split_whitespace()
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(rel.abs() < 1e-9, "{residual_line}");
+    let dot_text = std::fs::read_to_string(&dot).unwrap();
+    assert!(dot_text.starts_with("digraph bondgraph {") && dot_text.contains("tee"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
