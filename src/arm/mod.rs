@@ -1,6 +1,8 @@
 //! The arm of the paper: its parameter file, URDF generation and the URDF to
 //! MJCF conversion with DC-motor actuators.
 
+pub mod bondgraph;
+pub mod kinematics;
 pub mod mjcf;
 pub mod params;
 pub mod urdf;

@@ -24,8 +24,8 @@ use std::sync::Arc;
 use super::causality::{self, Causality, CausalityError};
 use super::dual::Dual;
 use super::graph::{
-    BondGraph, BondId, ElementId, Kind, Law, Modulus, ModulusFn, ModulusInput, NonlinearLaw,
-    Source, TimeFn, Variable,
+    BondGraph, BondId, ElementId, GroupFn, Kind, Law, Modulus, ModulusFn, ModulusInput,
+    NonlinearLaw, Source, TimeFn, Variable,
 };
 
 /// An error compiling a graph.
@@ -143,12 +143,27 @@ impl Op {
 }
 
 #[derive(Clone)]
+enum ModSource {
+    Own { f: ModulusFn },
+    Group { group: usize, index: usize },
+}
+
+#[derive(Clone)]
 struct ModulusSpec {
-    f: ModulusFn,
+    src: ModSource,
     displacements: Vec<usize>,
     signals: Vec<usize>,
     need_rate: bool,
     element: ElementId,
+}
+
+#[derive(Clone)]
+struct GroupSpec {
+    f: GroupFn,
+    displacements: Vec<usize>,
+    offset: usize,
+    outputs: usize,
+    need_rate: bool,
 }
 
 /// One step of the evaluation order.
@@ -156,6 +171,7 @@ struct ModulusSpec {
 enum Step {
     Op(usize),
     Modulus(usize),
+    Group(usize),
 }
 
 /// An unknown of the implicit part: a state's rate or a torn signal.
@@ -178,6 +194,7 @@ pub struct Model {
     causality: Causality,
     ops: Vec<Op>,
     moduli: Vec<ModulusSpec>,
+    groups: Vec<GroupSpec>,
     order: Vec<Step>,
     unknowns: Vec<Unknown>,
     need_der: Vec<bool>,
@@ -198,6 +215,7 @@ pub struct Workspace {
     mod_rate: Vec<f64>,
     disp_duals: Vec<Dual>,
     sig_args: Vec<f64>,
+    group_out: Vec<Dual>,
     matrix: Vec<f64>,
     z: Vec<f64>,
     /// Final effort and flow of every bond: `[e0, f0, e1, f1, ...]`.
@@ -272,8 +290,10 @@ impl Model {
             .moduli
             .iter()
             .map(|m| m.displacements.len())
+            .chain(self.groups.iter().map(|g| g.displacements.len()))
             .max()
             .unwrap_or(0);
+        let n_group_out = self.groups.iter().map(|g| g.outputs).sum();
         let max_s = self
             .moduli
             .iter()
@@ -288,6 +308,7 @@ impl Model {
             mod_rate: vec![0.0; self.moduli.len()],
             disp_duals: vec![Dual::default(); max_d],
             sig_args: vec![0.0; max_s],
+            group_out: vec![Dual::default(); n_group_out],
             matrix: vec![0.0; nz * (nz + 1)],
             z: vec![0.0; nz],
             values: vec![0.0; 2 * self.graph.bonds.len()],
@@ -314,6 +335,7 @@ impl Model {
         for step in &self.order {
             match *step {
                 Step::Modulus(m) => self.eval_modulus(ws, m, t, x),
+                Step::Group(gi) => self.eval_group(ws, gi, t, x),
                 Step::Op(i) => self.eval_op(ws, i, t, x, u),
             }
         }
@@ -344,8 +366,37 @@ impl Model {
         Ok(())
     }
 
+    fn eval_group(&self, ws: &mut Workspace, gi: usize, t: f64, x: &[f64]) {
+        let spec = &self.groups[gi];
+        let w = ws.width;
+        for (k, &state) in spec.displacements.iter().enumerate() {
+            let rate = if spec.need_rate {
+                let (s, sign) = self.rate_of[state];
+                sign * ws.val[s * w]
+            } else {
+                0.0
+            };
+            ws.disp_duals[k] = Dual::new(x[state], rate);
+        }
+        let time = Dual::new(t, if spec.need_rate { 1.0 } else { 0.0 });
+        (spec.f)(
+            &ws.disp_duals[..spec.displacements.len()],
+            time,
+            &mut ws.group_out[spec.offset..spec.offset + spec.outputs],
+        );
+    }
+
     fn eval_modulus(&self, ws: &mut Workspace, m: usize, t: f64, x: &[f64]) {
         let spec = &self.moduli[m];
+        let f = match &spec.src {
+            ModSource::Group { group, index } => {
+                let r = ws.group_out[self.groups[*group].offset + index];
+                ws.mod_value[m] = r.v;
+                ws.mod_rate[m] = r.d;
+                return;
+            }
+            ModSource::Own { f } => f,
+        };
         let w = ws.width;
         for (k, &state) in spec.displacements.iter().enumerate() {
             let rate = if spec.need_rate {
@@ -364,7 +415,7 @@ impl Model {
             signals: &ws.sig_args[..spec.signals.len()],
             time: Dual::new(t, if spec.need_rate { 1.0 } else { 0.0 }),
         };
-        let r = (spec.f)(&input);
+        let r = f(&input);
         ws.mod_value[m] = r.v;
         ws.mod_rate[m] = r.d;
     }
@@ -540,6 +591,7 @@ struct Builder {
     c: Causality,
     ops: Vec<Op>,
     moduli: Vec<ModulusSpec>,
+    groups: Vec<GroupSpec>,
     producer: Vec<Option<usize>>,
     states: Vec<StateInfo>,
     rate_of: Vec<(usize, f64)>,
@@ -553,6 +605,7 @@ impl Builder {
             c,
             ops: Vec::new(),
             moduli: Vec::new(),
+            groups: Vec::new(),
             producer: vec![None; n],
             states: Vec::new(),
             rate_of: Vec::new(),
@@ -593,13 +646,26 @@ impl Builder {
     fn modulus(&mut self, e: ElementId, m: &Modulus) -> Option<usize> {
         match m {
             Modulus::Constant(_) => None,
+            Modulus::Group { group, index } => {
+                self.moduli.push(ModulusSpec {
+                    src: ModSource::Group {
+                        group: group.0 as usize,
+                        index: *index,
+                    },
+                    displacements: vec![],
+                    signals: vec![],
+                    need_rate: false,
+                    element: e,
+                });
+                Some(self.moduli.len() - 1)
+            }
             Modulus::Modulated {
                 f,
                 displacements,
                 signals,
             } => {
                 self.moduli.push(ModulusSpec {
-                    f: f.clone(),
+                    src: ModSource::Own { f: f.clone() },
                     // Filled with state indices once states are numbered.
                     displacements: displacements.iter().map(|d| d.index()).collect(),
                     signals: signals.iter().map(|s| sig(s.bond, s.var)).collect(),
@@ -833,6 +899,21 @@ impl Builder {
                 *d += first_disp;
             }
         }
+        let mut offset = 0;
+        for grp in &self.g.groups {
+            self.groups.push(GroupSpec {
+                f: grp.f.clone(),
+                displacements: grp
+                    .displacements
+                    .iter()
+                    .map(|d| d.index() + first_disp)
+                    .collect(),
+                offset,
+                outputs: grp.outputs,
+                need_rate: false,
+            });
+            offset += grp.outputs;
+        }
         self.finish()
     }
 
@@ -841,6 +922,7 @@ impl Builder {
         // Which signals need their time derivative, and which moduli their rate.
         let mut need_der = vec![false; n_sig];
         let mut moduli = self.moduli;
+        let mut groups = self.groups;
         let mut stack: Vec<usize> = self
             .ops
             .iter()
@@ -883,6 +965,9 @@ impl Builder {
                         });
                     }
                     m.need_rate = true;
+                    if let ModSource::Group { group, .. } = m.src {
+                        groups[group].need_rate = true;
+                    }
                 }
                 _ => {}
             }
@@ -915,13 +1000,33 @@ impl Builder {
         let mut available = vec![false; n_sig];
         let mut done_op = vec![false; ops.len()];
         let mut done_mod = vec![false; moduli.len()];
+        let mut done_group = vec![false; groups.len()];
         let mut order = Vec::new();
         let mut loops = Vec::new();
         let mut extra_slots = 0usize;
         loop {
             let mut progressed = false;
+            for (gi, spec) in groups.iter().enumerate() {
+                let ready = !spec.need_rate
+                    || spec
+                        .displacements
+                        .iter()
+                        .all(|&d| available[self.rate_of[d].0]);
+                if !done_group[gi] && ready {
+                    done_group[gi] = true;
+                    order.push(Step::Group(gi));
+                    progressed = true;
+                }
+            }
             for (m, spec) in moduli.iter().enumerate() {
-                if !done_mod[m] && mod_deps(spec, &self.rate_of).iter().all(|s| available[*s]) {
+                let group_ready = match spec.src {
+                    ModSource::Group { group, .. } => done_group[group],
+                    ModSource::Own { .. } => true,
+                };
+                if !done_mod[m]
+                    && group_ready
+                    && mod_deps(spec, &self.rate_of).iter().all(|s| available[*s])
+                {
                     done_mod[m] = true;
                     order.push(Step::Modulus(m));
                     progressed = true;
@@ -1048,6 +1153,7 @@ impl Builder {
             causality: self.c,
             ops,
             moduli,
+            groups,
             order: final_order,
             unknowns,
             need_der: need_der_all,

@@ -176,6 +176,35 @@ pub struct Signal {
     pub var: Variable,
 }
 
+/// Handle of a modulus group.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct GroupId(pub(crate) u32);
+
+/// A vector-valued modulus function: reads the displacements (as duals:
+/// value and rate) and time, writes all its outputs. Many MTFs can share one
+/// group, so shared work (e.g. the forward kinematics behind every entry of a
+/// Jacobian) is done once per evaluation.
+pub type GroupFn = Arc<dyn Fn(&[Dual], Dual, &mut [Dual]) + Send + Sync>;
+
+/// A modulus group: a function and the displacements it reads.
+#[derive(Clone)]
+pub struct ModulusGroup {
+    /// Name, for messages.
+    pub name: String,
+    /// The displacements it reads, in this order.
+    pub displacements: Vec<DisplacementId>,
+    /// Number of outputs.
+    pub outputs: usize,
+    /// The function.
+    pub f: GroupFn,
+}
+
+impl fmt::Debug for ModulusGroup {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "ModulusGroup({}, {} outputs)", self.name, self.outputs)
+    }
+}
+
 /// The modulus of a TF or GY.
 #[derive(Clone)]
 pub enum Modulus {
@@ -190,6 +219,13 @@ pub enum Modulus {
         /// The bond signals it reads (values only; its rate may then not be needed).
         signals: Vec<Signal>,
     },
+    /// Output `index` of a modulus group (an MTF or MGY).
+    Group {
+        /// The group.
+        group: GroupId,
+        /// Which output.
+        index: usize,
+    },
 }
 
 impl fmt::Debug for Modulus {
@@ -197,6 +233,7 @@ impl fmt::Debug for Modulus {
         match self {
             Modulus::Constant(v) => write!(f, "Constant({v})"),
             Modulus::Modulated { .. } => write!(f, "Modulated"),
+            Modulus::Group { group, index } => write!(f, "Group({}, {index})", group.0),
         }
     }
 }
@@ -326,6 +363,7 @@ pub struct BondGraph {
     pub(crate) bonds: Vec<Bond>,
     pub(crate) displacements: Vec<Displacement>,
     pub(crate) inputs: Vec<String>,
+    pub(crate) groups: Vec<ModulusGroup>,
 }
 
 impl BondGraph {
@@ -364,6 +402,18 @@ impl BondGraph {
                 if !(v.is_finite() && *v != 0.0) =>
             {
                 return Err(bad(format!("modulus must be finite and non-zero, got {v}")));
+            }
+            Kind::Tf(Modulus::Group { group, index })
+            | Kind::Gy(Modulus::Group { group, index }) => {
+                match self.groups.get(group.0 as usize) {
+                    Some(g) if *index < g.outputs => {}
+                    _ => {
+                        return Err(bad(format!(
+                            "no output {index} in modulus group {}",
+                            group.0
+                        )));
+                    }
+                }
             }
             _ => {}
         }
@@ -456,6 +506,38 @@ impl BondGraph {
             bond,
         });
         Ok(DisplacementId(self.displacements.len() as u32 - 1))
+    }
+
+    /// Adds a modulus group with `outputs` outputs; MTFs and MGYs use its
+    /// outputs through [`Modulus::Group`].
+    pub fn add_modulus_group(
+        &mut self,
+        name: &str,
+        displacements: Vec<DisplacementId>,
+        outputs: usize,
+        f: GroupFn,
+    ) -> Result<GroupId, GraphError> {
+        if displacements
+            .iter()
+            .any(|d| d.index() >= self.displacements.len())
+        {
+            return Err(GraphError::BadParameter {
+                element: name.to_owned(),
+                message: "reads a displacement that does not exist".into(),
+            });
+        }
+        self.groups.push(ModulusGroup {
+            name: name.to_owned(),
+            displacements,
+            outputs,
+            f,
+        });
+        Ok(GroupId(self.groups.len() as u32 - 1))
+    }
+
+    /// The modulus groups.
+    pub fn groups(&self) -> &[ModulusGroup] {
+        &self.groups
     }
 
     /// The elements.
