@@ -144,7 +144,7 @@ impl Chain {
                     })?;
                 let el = format!("link \"{}\"", l.name);
                 let inertial = &l.inertial;
-                if !(inertial.mass.value > 0.0) {
+                if inertial.mass.value.is_nan() || inertial.mass.value <= 0.0 {
                     return Err(err(el, "needs an <inertial> with a positive mass".into()));
                 }
                 let i = &inertial.inertia;
@@ -170,7 +170,7 @@ impl Chain {
                         [eig.eigenvalues[0], eig.eigenvalues[1], eig.eigenvalues[2]],
                     )
                 };
-                if principal.iter().any(|x| !(*x > 0.0)) {
+                if principal.iter().any(|x| x.is_nan() || *x <= 0.0) {
                     return Err(err(
                         el,
                         format!("principal inertia must be positive, got {principal:?}"),
@@ -181,7 +181,7 @@ impl Chain {
                     urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
                         let a = Vector3::from(j.axis.xyz.0);
                         let n = a.norm();
-                        if !(n > 1e-12) {
+                        if n.is_nan() || n <= 1e-12 {
                             return Err(err(format!("joint \"{}\"", j.name), "zero axis".into()));
                         }
                         chain.joints.push(ChainJoint {
