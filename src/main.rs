@@ -7,10 +7,12 @@ use anyhow::{Context as _, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use armbond::arm::bondgraph::ArmGraph;
 use armbond::arm::params::{ArmParams, LoadMode};
 use armbond::arm::{self, mjcf, urdf};
+use armbond::harness::bondgraph_engine::{BondGraphEngine, Scheme};
 use armbond::harness::controller::VoltageController;
-use armbond::harness::engine::{self, Engine as _};
+use armbond::harness::engine;
 use armbond::harness::mujoco_engine::MujocoEngine;
 use armbond::harness::trajectory::{Motion, Trajectory};
 use armbond::mujoco::Model;
@@ -126,6 +128,8 @@ enum IntegratorArg {
 enum EngineArg {
     /// MuJoCo 2.2.2 with DC-motor user dynamics.
     Mujoco,
+    /// The bond graph of the arm, with MuJoCo's integrator and step.
+    Bondgraph,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -226,7 +230,7 @@ fn cmd_mjcf(
 
 #[allow(clippy::too_many_arguments)]
 fn cmd_simulate(
-    _engine: EngineArg,
+    engine_arg: EngineArg,
     mode: ModeArg,
     motion: MotionArg,
     params: Option<&Path>,
@@ -252,26 +256,51 @@ fn cmd_simulate(
         ProgressStyle::with_template("{msg:24} [{bar:40}] {percent:>3}% {eta}")
             .expect("valid template"),
     );
-    for (mode, motion) in cases {
-        let model = match mjcf_file {
-            Some(f) => Model::from_file(f)?,
-            None => {
-                let xml = arm::mjcf_for_mode(&params, mode)?;
-                Model::from_xml_str(&xml, &arm::mjcf_file_name(&params, mode))?
+    for (case, (mode, motion)) in cases.into_iter().enumerate() {
+        let base = case as u64 * steps;
+        let traj = Trajectory::paper(&params, motion);
+        let progress = |base: u64| {
+            let bar = bar.clone();
+            move |k: u64| {
+                if k % 256 == 0 {
+                    bar.set_position(base + k);
+                }
             }
         };
-        let mut eng = MujocoEngine::new(&model)?;
-        let traj = Trajectory::paper(&params, motion);
-        bar.set_message(format!("{} {mode} {motion}", eng.name()));
-        let base = bar.position();
-        let samples = engine::run(&mut eng, &traj, &controller, log_every, |k| {
-            if k % 256 == 0 {
-                bar.set_position(base + k);
+        let (name, samples, ledger) = match engine_arg {
+            EngineArg::Mujoco => {
+                let model = match mjcf_file {
+                    Some(f) => Model::from_file(f)?,
+                    None => {
+                        let xml = arm::mjcf_for_mode(&params, mode)?;
+                        Model::from_xml_str(&xml, &arm::mjcf_file_name(&params, mode))?
+                    }
+                };
+                let mut eng = MujocoEngine::new(&model)?;
+                bar.set_message(format!("mujoco {mode} {motion}"));
+                let samples = engine::run(&mut eng, &traj, &controller, log_every, progress(base))
+                    .with_context(|| format!("simulating mode {mode}, motion {motion}"))?;
+                ("mujoco", samples, None)
             }
-        })
-        .with_context(|| format!("simulating mode {mode}, motion {motion}"))?;
+            EngineArg::Bondgraph => {
+                if mjcf_file.is_some() {
+                    bail!("--mjcf applies to --engine mujoco only");
+                }
+                let arm_graph = ArmGraph::for_mode(&params, mode)?;
+                let mut eng = BondGraphEngine::new(
+                    &arm_graph,
+                    Scheme::Fixed(params.simulation.integrator),
+                    params.simulation.timestep,
+                )?;
+                bar.set_message(format!("bondgraph {mode} {motion}"));
+                let samples = engine::run(&mut eng, &traj, &controller, log_every, progress(base))
+                    .with_context(|| format!("simulating mode {mode}, motion {motion}"))?;
+                let ledger = eng.ledger()?;
+                ("bondgraph", samples, Some(ledger))
+            }
+        };
         bar.set_position(base + steps);
-        let path = out_dir.join(format!("sim_{}_{mode}_{motion}.csv", eng.name()));
+        let path = out_dir.join(format!("sim_{name}_{mode}_{motion}.csv"));
         write_atomic(&path, engine::to_csv(&samples).as_bytes())?;
         let last = samples.last().expect("a run logs at least one sample");
         say(
@@ -285,6 +314,12 @@ fn cmd_simulate(
                 last.e
             ),
         );
+        if let Some(ledger) = ledger {
+            say(
+                &bar,
+                armbond::arm::bondgraph::summarize(&ledger).to_string(),
+            );
+        }
     }
     bar.finish_and_clear();
     Ok(())

@@ -458,3 +458,89 @@ pub fn build(chain: Chain, options: &MjcfOptions, gravity: f64) -> Result<ArmGra
         chain,
     })
 }
+
+/// The arm's energy ledger grouped as the paper's energy model reads it:
+/// per joint, electrical energy in, copper loss, magnetic and rotor energy;
+/// per body, kinetic energy; and the work done against gravity.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ArmEnergy {
+    /// Per joint: (name, supplied by the voltage source, copper loss,
+    /// change in magnetic energy, change in rotor kinetic energy), J.
+    pub joints: Vec<(String, f64, f64, f64, f64)>,
+    /// Per body: (name, change in kinetic energy), J.
+    pub bodies: Vec<(String, f64)>,
+    /// Work done against gravity (the rise in potential energy), J.
+    pub gravity_work: f64,
+    /// Work done by the external joint torques, J (zero in normal runs).
+    pub external_work: f64,
+    /// The ledger's residual, J.
+    pub residual: f64,
+    /// The residual relative to the largest flow of energy.
+    pub relative_residual: f64,
+}
+
+/// Groups a ledger of the arm's graph by joint and body.
+pub fn summarize(ledger: &crate::bondgraph::ledger::Ledger) -> ArmEnergy {
+    let sum = |v: &[(String, f64)], f: &dyn Fn(&str) -> bool| {
+        v.iter().filter(|(n, _)| f(n)).map(|x| x.1).sum::<f64>()
+    };
+    let change =
+        |f: &dyn Fn(&str) -> bool| sum(&ledger.stored_end, f) - sum(&ledger.stored_start, f);
+    let mut joints: Vec<String> = ledger
+        .supplied
+        .iter()
+        .filter_map(|(n, _)| n.strip_suffix(".supply").map(str::to_owned))
+        .collect();
+    joints.sort();
+    let mut bodies: Vec<String> = ledger
+        .stored_end
+        .iter()
+        .filter_map(|(n, _)| n.split_once('.').map(|x| x.0.to_owned()))
+        .filter(|b| !joints.contains(b))
+        .collect();
+    bodies.sort();
+    bodies.dedup();
+    ArmEnergy {
+        joints: joints
+            .iter()
+            .map(|j| {
+                (
+                    j.clone(),
+                    sum(&ledger.supplied, &|n| n == format!("{j}.supply")),
+                    sum(&ledger.dissipated, &|n| n == format!("{j}.copper")),
+                    change(&|n| n == format!("{j}.winding")),
+                    change(&|n| n == format!("{j}.rotor")),
+                )
+            })
+            .collect(),
+        bodies: bodies
+            .iter()
+            .map(|b| (b.clone(), change(&|n| n.starts_with(&format!("{b}.")))))
+            .collect(),
+        gravity_work: -sum(&ledger.supplied, &|n| n.ends_with(".gravity")),
+        external_work: sum(&ledger.supplied, &|n| n.ends_with(".external_torque")),
+        residual: ledger.residual(),
+        relative_residual: ledger.residual() / ledger.scale().max(f64::MIN_POSITIVE),
+    }
+}
+
+impl std::fmt::Display for ArmEnergy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(f, "  energy ledger of the bond graph (J):")?;
+        for (j, supplied, copper, magnetic, rotor) in &self.joints {
+            writeln!(
+                f,
+                "    {j}: supplied {supplied:.6}, copper loss {copper:.6}, magnetic {magnetic:+.3e}, rotor kinetic {rotor:+.3e}"
+            )?;
+        }
+        for (b, ke) in &self.bodies {
+            writeln!(f, "    {b}: kinetic {ke:+.6e}")?;
+        }
+        writeln!(f, "    work against gravity {:.6}", self.gravity_work)?;
+        write!(
+            f,
+            "    residual (supplied - dissipated - stored) {:.3e} ({:.2e} of the largest flow)",
+            self.residual, self.relative_residual
+        )
+    }
+}
