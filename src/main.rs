@@ -262,7 +262,7 @@ fn cmd_simulate(
         let progress = |base: u64| {
             let bar = bar.clone();
             move |k: u64| {
-                if k % 256 == 0 {
+                if k.is_multiple_of(256) {
                     bar.set_position(base + k);
                 }
             }
