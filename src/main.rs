@@ -77,6 +77,50 @@ enum Command {
         #[arg(long, default_value_t = 10)]
         log_every: usize,
     },
+    /// Run the case matrix through MuJoCo and the bond graph and compare every
+    /// signal at every step. Exit 0 when every case passes, 1 when any fails, 2 on error.
+    Verify {
+        /// Parameter file (default: built-in); MuJoCo, the motion and the controller use it.
+        #[arg(long)]
+        params: Option<PathBuf>,
+        /// A different parameter file for the bond-graph side (to check a modified model
+        /// against the trusted one; default: the same as --params).
+        #[arg(long)]
+        bondgraph_params: Option<PathBuf>,
+        /// Tolerance file (default: the checked-in tolerances.toml).
+        #[arg(long)]
+        tolerances: Option<PathBuf>,
+        /// Load mode(s).
+        #[arg(long, value_enum, default_value_t = ModeArg::All)]
+        mode: ModeArg,
+        /// Motion(s).
+        #[arg(long, value_enum, default_value_t = MotionArg::All)]
+        motion: MotionArg,
+        /// Drive(s): closed loop, open loop (MuJoCo's voltages replayed), or both.
+        #[arg(long, value_enum, default_value_t = DriveArg::All)]
+        drive: DriveArg,
+        /// Also run the reference comparison (bond graph with the adaptive solver).
+        #[arg(long)]
+        reference: bool,
+        /// Write the report as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Directory for one rerun recording per case.
+        #[arg(long, default_value = "viz")]
+        rrd_dir: PathBuf,
+        /// Do not write rerun recordings.
+        #[arg(long)]
+        no_rrd: bool,
+        /// Logging rate of the recordings, Hz of simulated time.
+        #[arg(long, default_value_t = 50.0)]
+        log_hz: f64,
+        /// Directory for the per-case PNG plots.
+        #[arg(long, default_value = "results/plots")]
+        plots_dir: PathBuf,
+        /// Do not write plots.
+        #[arg(long)]
+        no_plots: bool,
+    },
     /// Show a bond-graph model file: elements, bonds, causality, states; write
     /// Graphviz DOT; optionally simulate it and print its energy ledger.
     Graph {
@@ -149,6 +193,13 @@ impl ModeArg {
             ModeArg::All => LoadMode::ALL.to_vec(),
         }
     }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum DriveArg {
+    Closed,
+    Open,
+    All,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -437,6 +488,150 @@ fn cmd_graph(
     Ok(())
 }
 
+#[allow(clippy::too_many_arguments)]
+fn cmd_verify(
+    params: Option<&Path>,
+    bondgraph_params: Option<&Path>,
+    tolerances: Option<&Path>,
+    mode: ModeArg,
+    motion: MotionArg,
+    drive: DriveArg,
+    reference: bool,
+    json: Option<&Path>,
+    rrd_dir: Option<&Path>,
+    log_hz: f64,
+    plots_dir: Option<&Path>,
+) -> anyhow::Result<bool> {
+    use armbond::harness::compare::Tolerances;
+    use armbond::harness::verify::{self, Comparison, DriveKind};
+    use rayon::prelude::*;
+    let trusted = load_params(params)?;
+    let candidate = match bondgraph_params {
+        Some(p) => load_params(Some(p))?,
+        None => trusted.clone(),
+    };
+    let tol = match tolerances {
+        Some(p) => Tolerances::load(p)?,
+        None => Tolerances::builtin(),
+    };
+    if !(log_hz.is_finite() && log_hz > 0.0) {
+        bail!("--log-hz must be positive, got {log_hz}");
+    }
+    // Fail early on an unwritable report path, before minutes of simulation.
+    if let Some(j) = json {
+        check_output_path(j).context("--json")?;
+    }
+    let comparisons: Vec<Comparison> = if reference {
+        vec![Comparison::Matched, Comparison::Reference]
+    } else {
+        vec![Comparison::Matched]
+    };
+    let (modes, motions) = (mode.modes(), motion.motions());
+    let cases: Vec<_> = verify::matrix(&comparisons)
+        .into_iter()
+        .filter(|c| modes.contains(&c.mode) && motions.contains(&c.motion))
+        .filter(|c| match drive {
+            DriveArg::Closed => c.drive == DriveKind::Closed,
+            DriveArg::Open => c.drive == DriveKind::Open,
+            DriveArg::All => true,
+        })
+        .collect();
+    let bar = ProgressBar::new(cases.len() as u64).with_style(
+        ProgressStyle::with_template("verify [{bar:40}] {pos}/{len} cases {msg}")
+            .expect("valid template"),
+    );
+    let results: Vec<verify::CaseResult> = cases
+        .par_iter()
+        .map(|case| {
+            let r = verify::run_case(&trusted, &candidate, *case, &tol)
+                .with_context(|| format!("case {case}"));
+            bar.inc(1);
+            r
+        })
+        .collect::<anyhow::Result<_>>()?;
+    bar.finish_and_clear();
+    let every = ((1.0 / log_hz) / trusted.simulation.timestep)
+        .round()
+        .max(1.0) as usize;
+    for r in &results {
+        if let Some(dir) = rrd_dir {
+            let arm = ArmGraph::for_mode(&trusted, r.case.mode)?;
+            let shape = armbond::harness::record::ArmShape {
+                chain: &arm.chain,
+                tip_length: trusted.rod6.length,
+            };
+            let path = dir.join(format!("{}.rrd", r.name));
+            armbond::harness::record::write_case(
+                &path,
+                &r.name,
+                &shape,
+                &r.mujoco,
+                &r.bondgraph,
+                every,
+            )?;
+        }
+        if let Some(dir) = plots_dir {
+            armbond::harness::plot::case_plot(
+                &dir.join(format!("{}.png", r.name)),
+                &r.name,
+                &r.mujoco,
+                &r.bondgraph,
+            )?;
+        }
+    }
+    print!("{}", verify::table(&results));
+    let failed: Vec<&verify::CaseResult> = results.iter().filter(|r| !r.pass).collect();
+    for r in &failed {
+        for (sig, t) in r.failures() {
+            let s = r.signals.iter().find(|x| x.signal == sig).expect("listed");
+            println!(
+                "FAIL {}: {sig} first exceeds its tolerance {:e} at t = {t:.4} s (max |diff| {:.3e} at t = {:.4} s)",
+                r.name, s.tolerance, s.max_abs, s.t_max
+            );
+        }
+    }
+    println!(
+        "{} of {} cases pass",
+        results.len() - failed.len(),
+        results.len()
+    );
+    if let Some(j) = json {
+        let report = serde_json::json!({
+            "pass": failed.is_empty(),
+            "timestep": trusted.simulation.timestep,
+            "integrator": trusted.simulation.integrator.mjcf_name(),
+            "tolerances": tol,
+            "cases": results,
+        });
+        write_atomic(j, serde_json::to_string_pretty(&report)?.as_bytes())?;
+        println!("wrote {}", j.display());
+    }
+    Ok(failed.is_empty())
+}
+
+/// Fails early when an output file cannot be written where asked: the path
+/// is a directory, or an ancestor that exists is not a directory.
+fn check_output_path(path: &Path) -> anyhow::Result<()> {
+    if path.is_dir() {
+        bail!("{} is a directory, not a file", path.display());
+    }
+    let mut ancestor = path.parent();
+    while let Some(a) = ancestor.filter(|a| !a.as_os_str().is_empty()) {
+        if a.exists() {
+            if !a.is_dir() {
+                bail!(
+                    "cannot write {}: {} is not a directory",
+                    path.display(),
+                    a.display()
+                );
+            }
+            break;
+        }
+        ancestor = a.parent();
+    }
+    Ok(())
+}
+
 /// Prints a line above a progress bar, or plainly when the bar is hidden
 /// (output not a terminal), so logs and pipes see it too.
 fn say(bar: &ProgressBar, line: String) {
@@ -447,15 +642,16 @@ fn say(bar: &ProgressBar, line: String) {
     }
 }
 
-fn run(cli: Cli) -> anyhow::Result<()> {
-    match cli.command {
-        Command::Urdf { params, out_dir } => cmd_urdf(params.as_deref(), &out_dir),
+fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    let ok = ExitCode::SUCCESS;
+    Ok(match cli.command {
+        Command::Urdf { params, out_dir } => cmd_urdf(params.as_deref(), &out_dir).map(|()| ok)?,
         Command::Mjcf {
             params,
             urdf,
             urdf_dir,
             out_dir,
-        } => cmd_mjcf(params.as_deref(), urdf.as_deref(), &urdf_dir, &out_dir),
+        } => cmd_mjcf(params.as_deref(), urdf.as_deref(), &urdf_dir, &out_dir).map(|()| ok)?,
         Command::Simulate {
             engine,
             mode,
@@ -472,7 +668,38 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             mjcf.as_deref(),
             &out_dir,
             log_every,
-        ),
+        )
+        .map(|()| ok)?,
+        Command::Verify {
+            params,
+            bondgraph_params,
+            tolerances,
+            mode,
+            motion,
+            drive,
+            reference,
+            json,
+            rrd_dir,
+            no_rrd,
+            log_hz,
+            plots_dir,
+            no_plots,
+        } => {
+            let pass = cmd_verify(
+                params.as_deref(),
+                bondgraph_params.as_deref(),
+                tolerances.as_deref(),
+                mode,
+                motion,
+                drive,
+                reference,
+                json.as_deref(),
+                (!no_rrd).then_some(rrd_dir.as_path()),
+                log_hz,
+                (!no_plots).then_some(plots_dir.as_path()),
+            )?;
+            if pass { ok } else { ExitCode::from(1) }
+        }
         Command::Graph {
             file,
             dot,
@@ -489,14 +716,15 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             dt,
             rtol,
             &inputs,
-        ),
-    }
+        )
+        .map(|()| ok)?,
+    })
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match run(cli) {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::from(2)

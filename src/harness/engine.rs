@@ -73,12 +73,53 @@ pub trait Engine {
     fn timestep(&self) -> f64;
 }
 
+/// Where each step's voltages come from.
+pub enum Drive<'a> {
+    /// The shared controller on the engine's own state, tracking a trajectory.
+    Closed {
+        /// The reference motion.
+        trajectory: &'a Trajectory,
+        /// The controller.
+        controller: &'a VoltageController,
+    },
+    /// Voltages given for every step (e.g. replayed from another engine's
+    /// closed-loop run), starting at rest at `start`.
+    Open {
+        /// Start angles, rad.
+        start: [f64; 2],
+        /// One voltage pair per step, V.
+        voltages: &'a [[f64; 2]],
+    },
+}
+
 /// Runs `engine` through `trajectory` under `controller`, logging every
 /// `every`-th step (and the last). `progress` is called with the step count.
 pub fn run(
     engine: &mut dyn Engine,
     trajectory: &Trajectory,
     controller: &VoltageController,
+    every: usize,
+    progress: impl FnMut(u64),
+) -> Result<Vec<Sample>, EngineError> {
+    let steps = (trajectory.duration() / engine.timestep()).round() as usize;
+    run_drive(
+        engine,
+        &Drive::Closed {
+            trajectory,
+            controller,
+        },
+        steps,
+        every,
+        progress,
+    )
+}
+
+/// Runs `engine` for `steps` steps under `drive`, logging every `every`-th
+/// step (and the last).
+pub fn run_drive(
+    engine: &mut dyn Engine,
+    drive: &Drive<'_>,
+    steps: usize,
     every: usize,
     mut progress: impl FnMut(u64),
 ) -> Result<Vec<Sample>, EngineError> {
@@ -88,8 +129,20 @@ pub fn run(
         ));
     }
     let dt = engine.timestep();
-    let steps = (trajectory.duration() / dt).round() as usize;
-    engine.reset(trajectory.start())?;
+    let start = match drive {
+        Drive::Closed { trajectory, .. } => trajectory.start(),
+        Drive::Open { start, voltages } => {
+            if voltages.len() < steps + 1 {
+                return Err(EngineError::Invalid(format!(
+                    "open-loop drive has {} voltage samples for {} steps",
+                    voltages.len(),
+                    steps + 1
+                )));
+            }
+            *start
+        }
+    };
+    engine.reset(start)?;
     let mut out = Vec::with_capacity(steps / every + 2);
     let mut e = 0.0;
     let mut last_power: Option<f64> = None;
@@ -97,7 +150,13 @@ pub fn run(
         let s = engine.state();
         // Time from the step count, not accumulated, so both engines agree exactly.
         let t = k as f64 * dt;
-        let u = controller.voltages(&trajectory.at(t), s.q, s.qd);
+        let u = match drive {
+            Drive::Closed {
+                trajectory,
+                controller,
+            } => controller.voltages(&trajectory.at(t), s.q, s.qd),
+            Drive::Open { voltages, .. } => voltages[k],
+        };
         let mut sample = engine.evaluate(u)?;
         sample.t = t;
         let power = sample.p[0] + sample.p[1];

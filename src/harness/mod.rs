@@ -2,7 +2,11 @@
 //! the run loop that drives them.
 
 pub mod bondgraph_engine;
+pub mod compare;
 pub mod controller;
 pub mod engine;
 pub mod mujoco_engine;
+pub mod plot;
+pub mod record;
 pub mod trajectory;
+pub mod verify;

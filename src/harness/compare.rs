@@ -1,0 +1,177 @@
+//! Step-by-step comparison of two runs: per signal, the largest absolute and
+//! RMS difference, the largest difference relative to the signal's range, and
+//! the first time the tolerance is exceeded.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use super::engine::Sample;
+
+/// The compared signals, in CSV order (both joints of each kind).
+pub const SIGNALS: [&str; 15] = [
+    "q5", "q6", "qd5", "qd6", "qdd5", "qdd6", "i5", "i6", "u5", "u6", "tau5", "tau6", "p5", "p6",
+    "e",
+];
+
+/// The kind of each signal (the tolerance file's key).
+pub fn kind(signal: &str) -> &str {
+    signal.trim_end_matches(['5', '6'])
+}
+
+/// A sample's signals in [`SIGNALS`] order.
+pub fn values(s: &Sample) -> [f64; 15] {
+    [
+        s.q[0], s.q[1], s.qd[0], s.qd[1], s.qdd[0], s.qdd[1], s.i[0], s.i[1], s.u[0], s.u[1],
+        s.tau[0], s.tau[1], s.p[0], s.p[1], s.e,
+    ]
+}
+
+/// One tolerance with its reason.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Tolerance {
+    /// Largest allowed absolute difference, in the signal's unit.
+    pub abs: f64,
+    /// Why it is that size.
+    pub why: String,
+}
+
+/// Tolerances per comparison mode and signal kind.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Tolerances {
+    /// Same scheme and step on both sides.
+    pub matched: BTreeMap<String, Tolerance>,
+    /// Bond graph with the adaptive solver.
+    pub reference: BTreeMap<String, Tolerance>,
+}
+
+/// A tolerance file that cannot be used.
+#[derive(Debug, thiserror::Error)]
+#[error("tolerance file {path}: {message}")]
+pub struct ToleranceError {
+    /// The file.
+    pub path: std::path::PathBuf,
+    /// What is wrong.
+    pub message: String,
+}
+
+/// The checked-in tolerance file, compiled in.
+pub const BUILTIN_TOLERANCES: &str = include_str!("../../tolerances.toml");
+
+impl Tolerances {
+    /// Parses tolerance text; `path` names it in errors.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<Tolerances, ToleranceError> {
+        let err = |message: String| ToleranceError {
+            path: path.to_owned(),
+            message,
+        };
+        let t: Tolerances = toml::from_str(text).map_err(|e| err(e.to_string()))?;
+        for (mode, table) in [("matched", &t.matched), ("reference", &t.reference)] {
+            for kind in ["q", "qd", "qdd", "i", "u", "tau", "p", "e"] {
+                let tol = table
+                    .get(kind)
+                    .ok_or_else(|| err(format!("[{mode}] has no tolerance for `{kind}`")))?;
+                if !(tol.abs.is_finite() && tol.abs > 0.0) {
+                    return Err(err(format!(
+                        "[{mode}].{kind}: abs must be positive, got {}",
+                        tol.abs
+                    )));
+                }
+                if tol.why.trim().is_empty() {
+                    return Err(err(format!("[{mode}].{kind}: say why (`why`)")));
+                }
+            }
+            if let Some(extra) = table
+                .keys()
+                .find(|k| !["q", "qd", "qdd", "i", "u", "tau", "p", "e"].contains(&k.as_str()))
+            {
+                return Err(err(format!(
+                    "[{mode}] has an unknown signal kind `{extra}`"
+                )));
+            }
+        }
+        Ok(t)
+    }
+
+    /// Loads a tolerance file.
+    pub fn load(path: &Path) -> Result<Tolerances, ToleranceError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ToleranceError {
+            path: path.to_owned(),
+            message: e.to_string(),
+        })?;
+        Self::from_toml_str(&text, path)
+    }
+
+    /// The checked-in tolerances.
+    pub fn builtin() -> Tolerances {
+        Self::from_toml_str(BUILTIN_TOLERANCES, Path::new("tolerances.toml"))
+            .expect("the checked-in tolerances are tested")
+    }
+}
+
+/// The comparison of one signal.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SignalReport {
+    /// Signal name, e.g. `q5`.
+    pub signal: String,
+    /// Largest absolute difference.
+    pub max_abs: f64,
+    /// Root-mean-square difference.
+    pub rms: f64,
+    /// Largest difference relative to the signal's range (its largest magnitude in the first run).
+    pub max_rel: f64,
+    /// Time of the largest difference, s.
+    pub t_max: f64,
+    /// First time the tolerance is exceeded, s.
+    pub first_exceeded: Option<f64>,
+    /// The tolerance.
+    pub tolerance: f64,
+    /// Whether the signal stays within its tolerance.
+    pub pass: bool,
+}
+
+/// Compares two runs sample by sample (they must share their time grid).
+pub fn compare(
+    a: &[Sample],
+    b: &[Sample],
+    tolerances: &BTreeMap<String, Tolerance>,
+) -> Vec<SignalReport> {
+    let n = a.len().min(b.len());
+    SIGNALS
+        .iter()
+        .enumerate()
+        .map(|(k, name)| {
+            let tol = tolerances.get(kind(name)).map_or(f64::INFINITY, |t| t.abs);
+            let (mut max_abs, mut sq, mut range, mut t_max) = (0.0f64, 0.0f64, 0.0f64, 0.0);
+            let mut first = None;
+            for (x, y) in a[..n].iter().zip(&b[..n]) {
+                let (va, vb) = (values(x)[k], values(y)[k]);
+                let d = (va - vb).abs();
+                range = range.max(va.abs());
+                if d > max_abs || d.is_nan() {
+                    max_abs = if d.is_nan() { f64::INFINITY } else { d };
+                    t_max = x.t;
+                }
+                sq += d * d;
+                // NaN differences count as exceeding.
+                if first.is_none() && (d.is_nan() || d > tol) {
+                    first = Some(x.t);
+                }
+            }
+            let length_ok = a.len() == b.len();
+            SignalReport {
+                signal: (*name).to_owned(),
+                max_abs,
+                rms: (sq / n.max(1) as f64).sqrt(),
+                max_rel: if range > 0.0 { max_abs / range } else { 0.0 },
+                t_max,
+                first_exceeded: first,
+                tolerance: tol,
+                pass: first.is_none() && length_ok,
+            }
+        })
+        .collect()
+}

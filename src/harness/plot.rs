@@ -1,0 +1,226 @@
+//! PNG plots: output torque and power of both joints against time for both
+//! engines (as in the paper's Figure 6), and their differences.
+//!
+//! Text needs a TrueType font: DejaVu Sans from Debian's `fonts-dejavu-core`
+//! (`scripts/setup.sh` installs it), read once per process.
+
+use std::path::Path;
+use std::sync::OnceLock;
+
+use plotters::prelude::*;
+
+use super::engine::Sample;
+
+/// Where the font is read from.
+pub const FONT_PATH: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
+
+/// An error drawing or writing a plot.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot write plot {path}: {message}")]
+pub struct PlotError {
+    /// The file.
+    pub path: std::path::PathBuf,
+    /// Why.
+    pub message: String,
+}
+
+fn font_ready() -> Result<(), String> {
+    static READY: OnceLock<Result<(), String>> = OnceLock::new();
+    READY
+        .get_or_init(|| {
+            let bytes = std::fs::read(FONT_PATH).map_err(|e| {
+                format!("font {FONT_PATH}: {e} (install fonts-dejavu-core; scripts/setup.sh does)")
+            })?;
+            let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+            plotters::style::register_font("sans-serif", FontStyle::Normal, bytes)
+                .map_err(|_| format!("font {FONT_PATH} is not a usable TrueType font"))
+        })
+        .clone()
+}
+
+/// A named, coloured line of (t, value) points.
+pub type Series = (String, RGBColor, Vec<(f64, f64)>);
+
+/// One panel: named series of (t, value).
+pub struct Panel<'a> {
+    /// Title.
+    pub title: String,
+    /// Y-axis label.
+    pub y_label: &'a str,
+    /// (label, colour, points).
+    pub series: Vec<Series>,
+}
+
+/// Draws panels stacked vertically into a PNG (written atomically).
+pub fn draw(path: &Path, caption: &str, panels: &[Panel<'_>]) -> Result<(), PlotError> {
+    let fail = |message: String| PlotError {
+        path: path.to_owned(),
+        message,
+    };
+    font_ready().map_err(fail)?;
+    if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| fail(e.to_string()))?;
+    }
+    let tmp = path.with_extension("png.partial.png");
+    let result = (|| -> Result<(), Box<dyn std::error::Error>> {
+        let height = 60 + 300 * panels.len() as u32;
+        let root = BitMapBackend::new(&tmp, (1100, height)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let root = root.titled(caption, ("sans-serif", 22))?;
+        for (area, panel) in root.split_evenly((panels.len(), 1)).iter().zip(panels) {
+            let (mut t0, mut t1, mut y0, mut y1) = (
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+            );
+            for (_, _, pts) in &panel.series {
+                for &(t, y) in pts {
+                    if y.is_finite() {
+                        t0 = t0.min(t);
+                        t1 = t1.max(t);
+                        y0 = y0.min(y);
+                        y1 = y1.max(y);
+                    }
+                }
+            }
+            if t1.partial_cmp(&t0) != Some(std::cmp::Ordering::Greater) {
+                (t0, t1) = (0.0, 1.0);
+            }
+            let pad = ((y1 - y0).abs() * 0.05).max(1e-15);
+            if y1.partial_cmp(&y0) != Some(std::cmp::Ordering::Greater) {
+                (y0, y1) = (y0 - 1.0, y0 + 1.0);
+            }
+            let mut chart = ChartBuilder::on(area)
+                .caption(&panel.title, ("sans-serif", 16))
+                .margin(10)
+                .x_label_area_size(35)
+                .y_label_area_size(80)
+                .build_cartesian_2d(t0..t1, (y0 - pad)..(y1 + pad))?;
+            chart
+                .configure_mesh()
+                .x_desc("t (s)")
+                .y_desc(panel.y_label)
+                .y_label_formatter(&|v| format!("{v:.3e}"))
+                .draw()?;
+            for (label, color, pts) in &panel.series {
+                let c = *color;
+                chart
+                    .draw_series(LineSeries::new(pts.iter().copied(), c.stroke_width(2)))?
+                    .label(label.as_str())
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                    });
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()?;
+        }
+        root.present()?;
+        Ok(())
+    })();
+    match result {
+        Ok(()) => std::fs::rename(&tmp, path).map_err(|e| fail(e.to_string())),
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(fail(e.to_string()))
+        }
+    }
+}
+
+const MJ5: RGBColor = RGBColor(230, 120, 30);
+const MJ6: RGBColor = RGBColor(160, 60, 0);
+const BG5: RGBColor = RGBColor(40, 120, 230);
+const BG6: RGBColor = RGBColor(0, 50, 140);
+
+fn series(s: &[Sample], every: usize, f: impl Fn(&Sample) -> f64) -> Vec<(f64, f64)> {
+    s.iter()
+        .step_by(every.max(1))
+        .map(|x| (x.t, f(x)))
+        .collect()
+}
+
+/// The torque / power / difference plot of one verification case.
+pub fn case_plot(
+    path: &Path,
+    case_name: &str,
+    mujoco: &[Sample],
+    bondgraph: &[Sample],
+) -> Result<(), PlotError> {
+    let every = (mujoco.len() / 2000).max(1);
+    let diff = |k: usize, f: fn(&Sample, usize) -> f64| -> Vec<(f64, f64)> {
+        mujoco
+            .iter()
+            .zip(bondgraph)
+            .step_by(every)
+            .map(|(a, b)| (a.t, f(b, k) - f(a, k)))
+            .collect()
+    };
+    let panels = [
+        Panel {
+            title: "gearbox output torque".into(),
+            y_label: "tau (N m)",
+            series: vec![
+                (
+                    "MuJoCo joint V".into(),
+                    MJ5,
+                    series(mujoco, every, |x| x.tau[0]),
+                ),
+                (
+                    "bond graph joint V".into(),
+                    BG5,
+                    series(bondgraph, every, |x| x.tau[0]),
+                ),
+                (
+                    "MuJoCo joint VI".into(),
+                    MJ6,
+                    series(mujoco, every, |x| x.tau[1]),
+                ),
+                (
+                    "bond graph joint VI".into(),
+                    BG6,
+                    series(bondgraph, every, |x| x.tau[1]),
+                ),
+            ],
+        },
+        Panel {
+            title: "motor output power (tau * qd)".into(),
+            y_label: "P (W)",
+            series: vec![
+                (
+                    "MuJoCo joint V".into(),
+                    MJ5,
+                    series(mujoco, every, |x| x.p[0]),
+                ),
+                (
+                    "bond graph joint V".into(),
+                    BG5,
+                    series(bondgraph, every, |x| x.p[0]),
+                ),
+                (
+                    "MuJoCo joint VI".into(),
+                    MJ6,
+                    series(mujoco, every, |x| x.p[1]),
+                ),
+                (
+                    "bond graph joint VI".into(),
+                    BG6,
+                    series(bondgraph, every, |x| x.p[1]),
+                ),
+            ],
+        },
+        Panel {
+            title: "difference, bond graph - MuJoCo".into(),
+            y_label: "d tau (N m), d P (W)",
+            series: vec![
+                ("tau joint V".into(), BG5, diff(0, |s, k| s.tau[k])),
+                ("tau joint VI".into(), BG6, diff(1, |s, k| s.tau[k])),
+                ("P joint V".into(), MJ5, diff(0, |s, k| s.p[k])),
+                ("P joint VI".into(), MJ6, diff(1, |s, k| s.p[k])),
+            ],
+        },
+    ];
+    draw(path, case_name, &panels)
+}
