@@ -121,6 +121,52 @@ enum Command {
         #[arg(long)]
         no_plots: bool,
     },
+    /// MuJoCo's error against the bond graph's adaptive reference for dt, dt/2,
+    /// dt/4, dt/8, with the observed order of convergence.
+    Converge {
+        /// Parameter file (default: built-in).
+        #[arg(long)]
+        params: Option<PathBuf>,
+        /// Load mode.
+        #[arg(long, value_enum, default_value_t = OneMode::Harvest)]
+        mode: OneMode,
+        /// Which joints move.
+        #[arg(long, value_enum, default_value_t = OneMotion::Both)]
+        motion: OneMotion,
+        /// MuJoCo's integrator (default: the parameter file's).
+        #[arg(long, value_enum)]
+        integrator: Option<FixedArg>,
+        /// The largest step, s (default: 1.6e-3 for RK4, where dt*w_n = 1.9 is
+        /// inside RK4's stability region and the finest level's error stays
+        /// above round-off; 1e-4 for Euler, inside its stability limit of 3.2e-4 s).
+        #[arg(long)]
+        dt: Option<f64>,
+        /// Number of halvings.
+        #[arg(long, default_value_t = 3)]
+        levels: usize,
+        /// Relative tolerance of the reference solution.
+        #[arg(long, default_value_t = 1e-12)]
+        rtol: f64,
+    },
+    /// Joint torques along a trajectory from the bond graph and from
+    /// `mj_inverse`, written as CSV; exits 1 if they differ by more than 1e-9 relative.
+    Inverse {
+        /// Parameter file (default: built-in).
+        #[arg(long)]
+        params: Option<PathBuf>,
+        /// Load mode.
+        #[arg(long, value_enum, default_value_t = OneMode::Harvest)]
+        mode: OneMode,
+        /// Which joints move.
+        #[arg(long, value_enum, default_value_t = OneMotion::Both)]
+        motion: OneMotion,
+        /// Output CSV (default: results/inverse_<mode>_<motion>.csv).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Write every N-th step.
+        #[arg(long, default_value_t = 10)]
+        every: usize,
+    },
     /// Show a bond-graph model file: elements, bonds, causality, states; write
     /// Graphviz DOT; optionally simulate it and print its energy ledger.
     Graph {
@@ -193,6 +239,46 @@ impl ModeArg {
             ModeArg::All => LoadMode::ALL.to_vec(),
         }
     }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum OneMode {
+    Idle,
+    Unload,
+    Harvest,
+}
+
+impl OneMode {
+    fn mode(self) -> LoadMode {
+        match self {
+            OneMode::Idle => LoadMode::Idle,
+            OneMode::Unload => LoadMode::Unload,
+            OneMode::Harvest => LoadMode::Harvest,
+        }
+    }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum OneMotion {
+    V,
+    Vi,
+    Both,
+}
+
+impl OneMotion {
+    fn motion(self) -> Motion {
+        match self {
+            OneMotion::V => Motion::V,
+            OneMotion::Vi => Motion::Vi,
+            OneMotion::Both => Motion::Both,
+        }
+    }
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum FixedArg {
+    Rk4,
+    Euler,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -609,6 +695,105 @@ fn cmd_verify(
     Ok(failed.is_empty())
 }
 
+fn cmd_converge(
+    params: Option<&Path>,
+    mode: OneMode,
+    motion: OneMotion,
+    integrator: Option<FixedArg>,
+    dt: Option<f64>,
+    levels: usize,
+    rtol: f64,
+) -> anyhow::Result<bool> {
+    use armbond::arm::params::Integrator;
+    let mut p = load_params(params)?;
+    if let Some(i) = integrator {
+        p.simulation.integrator = match i {
+            FixedArg::Rk4 => Integrator::Rk4,
+            FixedArg::Euler => Integrator::Euler,
+        };
+    }
+    let expected = match p.simulation.integrator {
+        Integrator::Rk4 => 4.0,
+        Integrator::Euler => 1.0,
+    };
+    let dt = dt.unwrap_or(if expected == 4.0 { 1.6e-3 } else { 1e-4 });
+    if !(dt.is_finite() && dt > 0.0) || levels == 0 {
+        bail!("--dt must be positive and --levels at least 1");
+    }
+    let rows = armbond::harness::analysis::convergence(
+        &p,
+        mode.mode(),
+        motion.motion(),
+        dt,
+        levels,
+        rtol,
+    )?;
+    println!(
+        "MuJoCo {} against the bond graph's DOPRI5 reference (rtol {rtol:e}), {} {}, same piecewise-constant voltages:",
+        p.simulation.integrator,
+        mode.mode(),
+        motion.motion()
+    );
+    println!(
+        "{:>10}  {:>12} {:>8}  {:>12} {:>8}",
+        "dt (s)", "max|dq| rad", "order", "max|di| A", "order"
+    );
+    for r in &rows {
+        let o = |x: Option<f64>| x.map_or("-".to_owned(), |v| format!("{v:.2}"));
+        println!(
+            "{:>10.3e}  {:>12.3e} {:>8}  {:>12.3e} {:>8}",
+            r.dt,
+            r.error_q,
+            o(r.order_q),
+            r.error_i,
+            o(r.order_i)
+        );
+    }
+    // The median over every halving, of q and i, so one level touched by
+    // round-off (errors near 1e-12 rad after 60 000 steps) does not decide.
+    let mut orders: Vec<f64> = rows
+        .iter()
+        .flat_map(|r| [r.order_q, r.order_i])
+        .flatten()
+        .collect();
+    orders.sort_by(f64::total_cmp);
+    let median = orders.get(orders.len() / 2).copied().unwrap_or(f64::NAN);
+    let ok = (median - expected).abs() <= 0.5;
+    println!(
+        "median observed order {median:.2}; {} expects {expected}: {}",
+        p.simulation.integrator,
+        if ok { "agrees" } else { "DISAGREES" }
+    );
+    Ok(ok)
+}
+
+fn cmd_inverse(
+    params: Option<&Path>,
+    mode: OneMode,
+    motion: OneMotion,
+    out: Option<&Path>,
+    every: usize,
+) -> anyhow::Result<bool> {
+    use armbond::harness::analysis;
+    let p = load_params(params)?;
+    if every == 0 {
+        bail!("--every must be at least 1");
+    }
+    let path = out.map(Path::to_owned).unwrap_or_else(|| {
+        Path::new("results").join(format!("inverse_{}_{}.csv", mode.mode(), motion.motion()))
+    });
+    check_output_path(&path)?;
+    let rows = analysis::inverse_dynamics(&p, mode.mode(), motion.motion(), every)?;
+    write_atomic(&path, analysis::inverse_csv(&rows).as_bytes())?;
+    let rel = analysis::inverse_max_relative(&rows);
+    println!(
+        "wrote {} ({} rows); max |tau_bondgraph - tau_mujoco| = {rel:.3e} of the largest torque",
+        path.display(),
+        rows.len()
+    );
+    Ok(rel <= 1e-9)
+}
+
 /// Fails early when an output file cannot be written where asked: the path
 /// is a directory, or an ancestor that exists is not a directory.
 fn check_output_path(path: &Path) -> anyhow::Result<()> {
@@ -699,6 +884,42 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 (!no_plots).then_some(plots_dir.as_path()),
             )?;
             if pass { ok } else { ExitCode::from(1) }
+        }
+        Command::Converge {
+            params,
+            mode,
+            motion,
+            integrator,
+            dt,
+            levels,
+            rtol,
+        } => {
+            if cmd_converge(
+                params.as_deref(),
+                mode,
+                motion,
+                integrator,
+                dt,
+                levels,
+                rtol,
+            )? {
+                ok
+            } else {
+                ExitCode::from(1)
+            }
+        }
+        Command::Inverse {
+            params,
+            mode,
+            motion,
+            out,
+            every,
+        } => {
+            if cmd_inverse(params.as_deref(), mode, motion, out.as_deref(), every)? {
+                ok
+            } else {
+                ExitCode::from(1)
+            }
         }
         Command::Graph {
             file,

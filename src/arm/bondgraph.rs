@@ -85,6 +85,8 @@ pub struct ArmGraph {
     pub paper_states: Vec<(&'static str, usize)>,
     /// The chain the graph was built from.
     pub chain: Chain,
+    /// Per joint, the rotor inertia reflected to the joint, `Je N^2`, kg m^2.
+    pub rotor_reflected: Vec<f64>,
 }
 
 impl ArmGraph {
@@ -451,11 +453,16 @@ pub fn build(chain: Chain, options: &MjcfOptions, gravity: f64) -> Result<ArmGra
             ("p74", joints[1].current_state),
         ];
     }
+    let rotor_reflected = motors
+        .iter()
+        .map(|m| m.rotor_inertia * m.gear_ratio * m.gear_ratio)
+        .collect();
     Ok(ArmGraph {
         model,
         joints,
         paper_states,
         chain,
+        rotor_reflected,
     })
 }
 
@@ -542,5 +549,60 @@ impl std::fmt::Display for ArmEnergy {
             "    residual (supplied - dissipated - stored) {:.3e} ({:.2e} of the largest flow)",
             self.residual, self.relative_residual
         )
+    }
+}
+
+impl ArmGraph {
+    /// Inverse dynamics from the bond graph: the gearbox output torque on each
+    /// link (rotor inertia excluded) that gives accelerations `qdd` at angles
+    /// `q` and speeds `qd`. With the windings unpowered, the graph's joint
+    /// accelerations are `M^-1 (tau_ext - b)` (M with the rotors); one
+    /// evaluation per joint plus one gives M and b exactly, and then
+    /// `tau = M qdd + b - Je N^2 qdd`.
+    pub fn inverse_dynamics(
+        &self,
+        ws: &mut crate::bondgraph::Workspace,
+        q: &[f64],
+        qd: &[f64],
+        qdd: &[f64],
+    ) -> Result<Vec<f64>, crate::bondgraph::compile::SingularSystem> {
+        let nj = self.joints.len();
+        let mut x = self.rest_state(q);
+        for (k, j) in self.joints.iter().enumerate() {
+            x[j.momentum_state] = qd[k] / j.momentum_factor;
+        }
+        let mut dx = vec![0.0; x.len()];
+        let zero = vec![0.0; nj];
+        let mut accel = |tau: &[f64]| -> Result<
+            nalgebra::DVector<f64>,
+            crate::bondgraph::compile::SingularSystem,
+        > {
+            let u = self.input_vector(&zero, tau);
+            self.model.evaluate(ws, 0.0, &x, &u, &mut dx)?;
+            Ok(nalgebra::DVector::from_fn(nj, |k, _| {
+                dx[self.joints[k].momentum_state] * self.joints[k].momentum_factor
+            }))
+        };
+        let free = accel(&zero)?;
+        let mut minv = nalgebra::DMatrix::zeros(nj, nj);
+        for c in 0..nj {
+            let mut tau = zero.clone();
+            tau[c] = 1.0;
+            let col = accel(&tau)? - &free;
+            minv.set_column(c, &col);
+        }
+        let m = minv
+            .try_inverse()
+            .ok_or(crate::bondgraph::compile::SingularSystem { t: 0.0 })?;
+        let a = nalgebra::DVector::from_column_slice(qdd);
+        let tau = &m * (&a - &free);
+        Ok((0..nj)
+            .map(|k| tau[k] - self.rotor_inertia_at_joint(k) * qdd[k])
+            .collect())
+    }
+
+    /// The rotor inertia reflected to joint `k`, `Je N^2`, kg m^2.
+    pub fn rotor_inertia_at_joint(&self, k: usize) -> f64 {
+        self.rotor_reflected[k]
     }
 }

@@ -1,6 +1,7 @@
 //! Trajectories, the shared controller, the engines behind one trait, and
 //! the run loop that drives them.
 
+pub mod analysis;
 pub mod bondgraph_engine;
 pub mod compare;
 pub mod controller;

@@ -131,13 +131,17 @@ pub struct CaseResult {
 }
 
 impl CaseResult {
-    /// The signals that failed, with the time each first exceeded its tolerance.
+    /// The signals that failed, with the time each first exceeded its
+    /// tolerance, earliest first.
     pub fn failures(&self) -> Vec<(&str, f64)> {
-        self.signals
+        let mut v: Vec<(&str, f64)> = self
+            .signals
             .iter()
             .filter(|s| !s.pass)
             .map(|s| (s.signal.as_str(), s.first_exceeded.unwrap_or(f64::NAN)))
-            .collect()
+            .collect();
+        v.sort_by(|a, b| a.1.total_cmp(&b.1));
+        v
     }
 }
 

@@ -1,0 +1,42 @@
+//! Inverse dynamics from the bond graph equal `mj_inverse` along a trajectory,
+//! and `converge` shows MuJoCo's integrators at their orders against the bond
+//! graph's reference solution.
+
+use armbond::arm::params::{ArmParams, Integrator, LoadMode};
+use armbond::harness::analysis::{convergence, inverse_dynamics, inverse_max_relative};
+use armbond::harness::trajectory::Motion;
+
+#[test]
+fn inverse_dynamics_agree_with_mj_inverse_in_every_mode() {
+    let p = ArmParams::builtin();
+    for mode in LoadMode::ALL {
+        let rows = inverse_dynamics(&p, mode, Motion::Both, 50).unwrap();
+        let rel = inverse_max_relative(&rows);
+        assert!(rel < 1e-9, "{mode}: {rel:e}");
+        assert!(
+            rows.iter().any(|r| r.tau_mujoco[0].abs() > 0.1),
+            "the torques are not trivial"
+        );
+    }
+}
+
+#[test]
+fn mujoco_rk4_and_euler_converge_at_their_orders() {
+    let p = ArmParams::builtin();
+    for (integrator, dt, expected) in [
+        (Integrator::Rk4, 1.6e-3, 4.0),
+        (Integrator::Euler, 1e-4, 1.0),
+    ] {
+        let mut q = p.clone();
+        q.simulation.integrator = integrator;
+        let rows = convergence(&q, LoadMode::Harvest, Motion::V, dt, 2, 1e-12).unwrap();
+        for r in &rows[1..] {
+            let (oq, oi) = (r.order_q.unwrap(), r.order_i.unwrap());
+            assert!(
+                (oq - expected).abs() < 0.5 && (oi - expected).abs() < 0.5,
+                "{integrator} dt {}: orders {oq}, {oi}",
+                r.dt
+            );
+        }
+    }
+}

@@ -1,0 +1,173 @@
+//! `armbond verify`: the matched comparison passes on the real model, a
+//! deliberately wrong bond graph (one inertia off by 1 %) fails and names the
+//! signal and the time of divergence, and bad output paths or tolerance
+//! files give clear errors without half-written reports.
+
+use std::path::Path;
+use std::process::Command;
+
+use armbond::arm::params::{ArmParams, BUILTIN_TOML, LoadMode};
+use armbond::harness::compare::{BUILTIN_TOLERANCES, Tolerances};
+use armbond::harness::trajectory::Motion;
+use armbond::harness::verify::{Case, Comparison, DriveKind, run_case};
+
+fn case(drive: DriveKind) -> Case {
+    Case {
+        mode: LoadMode::Harvest,
+        motion: Motion::Both,
+        drive,
+        comparison: Comparison::Matched,
+    }
+}
+
+fn temp_dir(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("armbond-verify-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn matched_cases_pass_on_the_model() {
+    let p = ArmParams::builtin();
+    let tol = Tolerances::builtin();
+    for drive in [DriveKind::Closed, DriveKind::Open] {
+        let r = run_case(&p, &p, case(drive), &tol).unwrap();
+        assert!(r.pass, "{}", armbond::harness::verify::table(&[r.clone()]));
+        let q = r.signals.iter().find(|s| s.signal == "q6").unwrap();
+        assert!(q.max_abs < 1e-11, "{q:?}");
+    }
+}
+
+#[test]
+fn an_inertia_off_by_one_percent_fails_and_names_signal_and_time() {
+    let trusted = ArmParams::builtin();
+    let mut wrong = trusted.clone();
+    wrong.rod6.inertia.iyy *= 1.01;
+    let r = run_case(
+        &trusted,
+        &wrong,
+        case(DriveKind::Closed),
+        &Tolerances::builtin(),
+    )
+    .unwrap();
+    assert!(!r.pass);
+    let failures = r.failures();
+    let (signal, t) = failures
+        .iter()
+        .find(|(s, _)| s.starts_with('q'))
+        .copied()
+        .expect("an angle diverges");
+    assert!(t > 0.0 && t < 12.0, "{signal} at {t}");
+    // Nothing diverges before the motion starts moving the changed inertia.
+    assert!(
+        r.signals
+            .iter()
+            .all(|s| s.first_exceeded.is_none_or(|t| t > 0.0))
+    );
+}
+
+fn armbond(args: &[&str], dir: &Path) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_armbond"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn cli_exits_one_on_a_wrong_model_and_reports_the_divergence() {
+    let dir = temp_dir("wrong");
+    let wrong = BUILTIN_TOML.replacen(
+        r#"iyy = { value = 0.1194, unit = "kg m^2""#,
+        r#"iyy = { value = 0.120594, unit = "kg m^2""#,
+        1,
+    );
+    std::fs::write(dir.join("wrong.toml"), wrong).unwrap();
+    let out = armbond(
+        &[
+            "verify",
+            "--bondgraph-params",
+            "wrong.toml",
+            "--mode",
+            "harvest",
+            "--motion",
+            "both",
+            "--drive",
+            "closed",
+            "--no-rrd",
+            "--no-plots",
+            "--json",
+            "report.json",
+        ],
+        &dir,
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("FAIL harvest-both-closed-matched: q"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains("first exceeds its tolerance") && stdout.contains("at t = "),
+        "{stdout}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["pass"], false);
+    assert_eq!(report["cases"][0]["name"], "harvest-both-closed-matched");
+}
+
+#[test]
+fn cli_rejects_an_unwritable_report_path_before_running() {
+    let dir = temp_dir("unwritable");
+    std::fs::write(dir.join("file"), "x").unwrap();
+    let out = armbond(
+        &[
+            "verify",
+            "--mode",
+            "idle",
+            "--motion",
+            "v",
+            "--no-rrd",
+            "--no-plots",
+            "--json",
+            "file/report.json",
+        ],
+        &dir,
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("--json") && stderr.contains("is not a directory"),
+        "{stderr}"
+    );
+    assert!(!dir.join("file/report.json").exists());
+    let leftovers: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(leftovers, ["file"], "nothing else written");
+}
+
+#[test]
+fn tolerance_file_needs_every_signal_with_a_reason() {
+    let bad = BUILTIN_TOLERANCES.replacen("q = { abs = 1e-9", "q = { abs = -1e-9", 1);
+    let e = Tolerances::from_toml_str(&bad, Path::new("t.toml")).unwrap_err();
+    assert!(
+        e.to_string().contains("[matched].q") && e.to_string().contains("positive"),
+        "{e}"
+    );
+    let missing: String = BUILTIN_TOLERANCES
+        .lines()
+        .filter(|l| !l.starts_with("tau ="))
+        .collect::<Vec<_>>()
+        .join("\n");
+    let e = Tolerances::from_toml_str(&missing, Path::new("t.toml")).unwrap_err();
+    assert!(e.to_string().contains("`tau`"), "{e}");
+}
