@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # The main job on the built-in arm. Installs what is missing, builds once in
 # release mode (the same profile the tests use) and runs armbond.
-# Extra arguments replace the default subcommand, e.g. `scripts/run.sh urdf`.
+# With no arguments: `armbond verify` on the full case matrix. Arguments
+# replace it, e.g. `scripts/run.sh simulate --engine bondgraph`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/setup.sh
-if [ $# -eq 0 ]; then set -- simulate; fi
+# No arguments, or only options: `armbond verify [options]`.
+if [ $# -eq 0 ] || [ "${1#-}" != "$1" ]; then set -- verify "$@"; fi
 exec cargo run --release --locked --quiet -- "$@"

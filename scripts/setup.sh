@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Installs what armbond needs beyond Rust, only when it is missing:
-# MuJoCo 2.2.2 from Debian (libmujoco-dev). apt-get runs through sudo when
+# MuJoCo 2.2.2 from Debian (libmujoco-dev) and the DejaVu font the PNG plots
+# use (fonts-dejavu-core). apt-get runs through sudo when
 # not root. Sourced by scripts/run.sh and scripts/test.sh; safe to re-run.
 set -euo pipefail
 
@@ -8,6 +9,7 @@ need=()
 [ -f /usr/include/mujoco/mujoco.h ] || need+=(libmujoco-dev)
 ls /usr/lib/*/libmujoco.so >/dev/null 2>&1 || ls /usr/lib/libmujoco.so >/dev/null 2>&1 \
   || need+=(libmujoco-dev)
+[ -f /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf ] || need+=(fonts-dejavu-core)
 
 if [ ${#need[@]} -gt 0 ]; then
   if [ "$(id -u)" -eq 0 ]; then sudo=(); else sudo=(sudo); fi

@@ -33,7 +33,11 @@ fn matched_cases_pass_on_the_model() {
     let tol = Tolerances::builtin();
     for drive in [DriveKind::Closed, DriveKind::Open] {
         let r = run_case(&p, &p, case(drive), &tol).unwrap();
-        assert!(r.pass, "{}", armbond::harness::verify::table(std::slice::from_ref(&r)));
+        assert!(
+            r.pass,
+            "{}",
+            armbond::harness::verify::table(std::slice::from_ref(&r))
+        );
         let q = r.signals.iter().find(|s| s.signal == "q6").unwrap();
         assert!(q.max_abs < 1e-11, "{q:?}");
     }
