@@ -170,8 +170,14 @@ enum Command {
     /// Show a bond-graph model file: elements, bonds, causality, states; write
     /// Graphviz DOT; optionally simulate it and print its energy ledger.
     Graph {
-        /// The model file (TOML).
-        file: PathBuf,
+        /// The model file (TOML); or give `--arm MODE` for the arm's own graph.
+        file: Option<PathBuf>,
+        /// Show the bond graph of the built-in arm (parameter file: --params) in this load mode.
+        #[arg(long, value_enum, conflicts_with = "file")]
+        arm: Option<OneMode>,
+        /// Parameter file for `--arm` (default: built-in).
+        #[arg(long, requires = "arm")]
+        params: Option<PathBuf>,
         /// Where to write the DOT (default: `results/<file stem>.dot`).
         #[arg(long)]
         dot: Option<PathBuf>,
@@ -464,7 +470,8 @@ fn cmd_simulate(
 
 #[allow(clippy::too_many_arguments)]
 fn cmd_graph(
-    file: &Path,
+    file: Option<&Path>,
+    arm: Option<(OneMode, Option<&Path>)>,
     dot: Option<&Path>,
     simulate: Option<f64>,
     integrator: IntegratorArg,
@@ -474,10 +481,27 @@ fn cmd_graph(
 ) -> anyhow::Result<()> {
     use armbond::bondgraph::integrate::{Dopri5, Integrator, Rk4, SemiImplicitEuler};
     use armbond::bondgraph::{causality::End, dot, file as model_file, simulate as bgsim};
-    let mf = model_file::load(file)?;
-    let model = &mf.model;
+    let (arm_graph, mf);
+    let (model, initial, label): (&armbond::bondgraph::Model, Vec<f64>, String) = match (file, arm)
+    {
+        (Some(f), None) => {
+            mf = model_file::load(f)?;
+            (&mf.model, mf.initial.clone(), f.display().to_string())
+        }
+        (None, Some((mode, params))) => {
+            let p = load_params(params)?;
+            arm_graph = ArmGraph::for_mode(&p, mode.mode())?;
+            let x0 = arm_graph.rest_state(&[p.joint5.start, p.joint6.start]);
+            (
+                &arm_graph.model,
+                x0,
+                format!("arm {} ({})", p.name, mode.mode()),
+            )
+        }
+        _ => bail!("give a model file or --arm MODE"),
+    };
     let g = model.graph();
-    println!("model {}", file.display());
+    println!("model {label}");
     println!("elements ({}):", g.elements().len());
     for el in g.elements() {
         println!("  {:<4} {}", el.kind.short(), el.name);
@@ -528,16 +552,20 @@ fn cmd_graph(
     for (k, st) in model.states().iter().enumerate() {
         println!(
             "  x[{k}] {:<16} {:?}  initial {}",
-            st.name, st.kind, mf.initial[k]
+            st.name, st.kind, initial[k]
         );
     }
     let dot_path = match dot {
         Some(p) => p.to_owned(),
-        None => Path::new("results").join(format!(
-            "{}.dot",
-            file.file_stem()
-                .map_or("model".into(), |s| s.to_string_lossy())
-        )),
+        None => Path::new("results").join(match (file, arm) {
+            (Some(f), _) => format!(
+                "{}.dot",
+                f.file_stem()
+                    .map_or("model".into(), |s| s.to_string_lossy())
+            ),
+            (None, Some((mode, _))) => format!("arm_{}.dot", mode.mode()),
+            _ => "model.dot".into(),
+        }),
     };
     write_atomic(&dot_path, dot::to_dot(model).as_bytes())?;
     println!("wrote {}", dot_path.display());
@@ -565,7 +593,7 @@ fn cmd_graph(
     };
     let mut sys = bgsim::System::new(model);
     sys.set_inputs(&u);
-    let out = bgsim::sample(&mut sys, integ.as_mut(), 0.0, &mf.initial, &[0.0, t_end])?;
+    let out = bgsim::sample(&mut sys, integ.as_mut(), 0.0, &initial, &[0.0, t_end])?;
     println!("simulated {t_end} s with {}:", integ.name());
     for (k, st) in model.states().iter().enumerate() {
         println!("  {:<16} {:>16.9e}", st.name, out[1][k]);
@@ -923,6 +951,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         }
         Command::Graph {
             file,
+            arm,
+            params,
             dot,
             simulate,
             integrator,
@@ -930,7 +960,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             rtol,
             inputs,
         } => cmd_graph(
-            &file,
+            file.as_deref(),
+            arm.map(|m| (m, params.as_deref())),
             dot.as_deref(),
             simulate,
             integrator,

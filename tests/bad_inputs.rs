@@ -179,3 +179,24 @@ fn cli_rejects_a_missing_urdf_and_writes_nothing() {
     assert!(stderr.contains("missing.urdf"), "{stderr}");
     assert!(!dir.join("out").exists());
 }
+
+#[test]
+fn mujoco_warnings_become_errors_with_the_time() {
+    let xml =
+        armbond::arm::mjcf_for_mode(&ArmParams::builtin(), armbond::arm::params::LoadMode::Idle)
+            .unwrap();
+    let m = Model::from_xml_str(&xml, "arm.xml").unwrap();
+    let mut d = armbond::mujoco::Data::new(&m);
+    d.step().unwrap();
+    d.qvel_mut()[0] = f64::NAN;
+    match d.step() {
+        Err(MujocoError::Simulation { time, message }) => {
+            assert!(time > 0.0, "{time}");
+            assert!(
+                message.to_lowercase().contains("qvel") || message.contains("Nan"),
+                "{message}"
+            );
+        }
+        other => panic!("expected a simulation warning, got {:?}", other.err()),
+    }
+}
