@@ -4,6 +4,7 @@
 pub mod bondgraph;
 pub mod kinematics;
 pub mod mjcf;
+pub mod paper;
 pub mod params;
 pub mod urdf;
 

@@ -7,6 +7,7 @@ pub mod compare;
 pub mod controller;
 pub mod engine;
 pub mod mujoco_engine;
+pub mod paper_report;
 pub mod plot;
 pub mod record;
 pub mod trajectory;

@@ -1,0 +1,71 @@
+//! The paper's Table 5, recomputed from the measured averages of its
+//! Section 3.5.
+
+use armbond::arm::paper::{TABLE5_PEA, TABLE5_TEA, table5, tea};
+
+#[test]
+fn table5_reproduces_where_the_papers_arithmetic_does() {
+    let t = table5();
+    assert_eq!(t.len(), 12);
+    let failing: Vec<String> = t
+        .iter()
+        .filter(|e| !e.reproduces)
+        .map(|e| format!("{} {} {}", e.mode, e.joint, e.quantity))
+        .collect();
+    // Nine of twelve reproduce exactly at the printed precision from the
+    // printed averages. In harvest mode the paper's text subtracts unrounded
+    // means (rotational powers 10.5344 and 5.4326 W, where the printed
+    // averages give 10.535 and 5.433 W): joint V's Pea comes out 9.4815 W
+    // (printed 9.481) and joint VI's 4.8897 W (printed 4.8893); joint VI's Tea,
+    // 9.33788 N m by Eq. 32 even on the printed Pea, is printed truncated
+    // (9.337) where every other entry is rounded.
+    assert_eq!(
+        failing,
+        ["harvest V Pea", "harvest VI Pea", "harvest VI Tea"],
+        "{t:#?}"
+    );
+    for e in t.iter().filter(|e| !e.reproduces) {
+        assert!(!e.note.is_empty());
+    }
+    // Eq. 32 on the printed Pea reproduces every printed Tea but harvest VI.
+    for m in 0..3 {
+        for k in 0..2 {
+            let d = [[3, 3], [3, 2], [2, 3]][m][k];
+            let f = 10f64.powi(d);
+            let r = (tea(TABLE5_PEA[m][k], [12.5, 5.0][k]) * f).round() / f;
+            assert_eq!(
+                r == TABLE5_TEA[m][k],
+                !(m == 2 && k == 1),
+                "mode {m} joint {k}: {r}"
+            );
+        }
+    }
+}
+
+#[test]
+fn table6_columns_come_from_both_engines_and_eq33() {
+    use armbond::arm::params::{ArmParams, LoadMode};
+    use armbond::harness::paper_report::{run, table6};
+    use armbond::harness::trajectory::Motion;
+    let p = ArmParams::builtin();
+    let runs = vec![run(&p, LoadMode::Harvest, Motion::V, true).unwrap()];
+    let rows = table6(&p, &runs);
+    assert_eq!(rows.len(), 1);
+    let r = &rows[0];
+    assert_eq!((r.mode.as_str(), r.joint.as_str()), ("harvest", "V"));
+    assert!(
+        (r.torque_bondgraph - r.torque_mujoco).abs() < 1e-9
+            && (r.power_bondgraph - r.power_mujoco).abs() < 1e-9
+    );
+    assert!(
+        ((r.error_power - (r.power_bondgraph - 9.481) / 9.481 * 100.0) / r.error_power).abs()
+            < 1e-12
+    );
+    // Joint V lifts the arm: mean torque and power are positive, and the
+    // electrical power covers the mechanical power plus copper loss.
+    assert!(
+        r.torque_bondgraph > 0.0
+            && r.power_bondgraph > 0.0
+            && r.electrical_power > r.power_bondgraph
+    );
+}
