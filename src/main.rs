@@ -186,6 +186,19 @@ enum Command {
         #[arg(long, default_value_t = 0.2)]
         sensitivity: f64,
     },
+    /// Fit joint friction and joint V's stroke start to the measured effective
+    /// power of two load modes, test on the third, and write the fitted parameters.
+    Identify {
+        /// Parameter file (default: built-in).
+        #[arg(long)]
+        params: Option<PathBuf>,
+        /// The mode held out for the test (the other two are fitted).
+        #[arg(long, value_enum, default_value_t = OneMode::Harvest)]
+        test: OneMode,
+        /// Where to write the parameter file with the fitted values.
+        #[arg(long, default_value = "results/identified.toml")]
+        out: PathBuf,
+    },
     /// Show a bond-graph model file: elements, bonds, causality, states; write
     /// Graphviz DOT; optionally simulate it and print its energy ledger.
     Graph {
@@ -1021,6 +1034,78 @@ fn cmd_paper(
     Ok(())
 }
 
+fn cmd_identify(params: Option<&Path>, test: OneMode, out: &Path) -> anyhow::Result<()> {
+    use armbond::harness::compare::Tolerances;
+    use armbond::harness::identify;
+    use armbond::harness::verify::{self, Case, Comparison, DriveKind};
+    check_output_path(out)?;
+    let text = match params {
+        Some(p) => {
+            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?
+        }
+        None => armbond::arm::params::BUILTIN_TOML.to_owned(),
+    };
+    let p = load_params(params)?;
+    let t = LoadMode::ALL
+        .iter()
+        .position(|m| *m == test.mode())
+        .expect("a mode");
+    let fit_modes: Vec<usize> = (0..3).filter(|m| *m != t).collect();
+    let id = identify::identify(&p, [fit_modes[0], fit_modes[1]])?;
+    println!(
+        "fitted on {} modes, tested on {}:",
+        id.fitted_on.join(" and "),
+        id.tested_on
+    );
+    let (lo, hi) = id.range;
+    println!(
+        "  joint V  viscous friction b5 = {:.5} N m s/rad (range over the measurement groups {:.5} .. {:.5})",
+        id.fit.b5, lo.b5, hi.b5
+    );
+    println!(
+        "  joint V  stroke start        = {:.2} deg (range {:.2} .. {:.2}; the default assumes -90)",
+        id.fit.start5.to_degrees(),
+        lo.start5.to_degrees(),
+        hi.start5.to_degrees()
+    );
+    println!(
+        "  joint VI viscous friction b6 = {:.5} N m s/rad (range {:.5} .. {:.5})",
+        id.fit.b6, lo.b6, hi.b6
+    );
+    for (mode, joint, meas, model) in &id.residuals {
+        println!("  fit  {mode:<8} joint {joint:<2}: measured Pea {meas:.4} W, model {model:.4} W");
+    }
+    for (joint, meas, pred, err, paper_err) in &id.held_out {
+        println!(
+            "  test {:<8} joint {joint:<2}: measured Pea {meas:.4} W, predicted {pred:.4} W, error {err:+.3} % (the paper's model: {paper_err} %)",
+            id.tested_on
+        );
+    }
+    let new_text = identify::write_into(&text, &id.fit, &id.fitted_on)
+        .context("the parameter file lacks [joint5]/[joint6] damping or start lines")?;
+    let fitted = ArmParams::from_toml_str(&new_text, out)?;
+    write_atomic(out, new_text.as_bytes())?;
+    println!("wrote {}", out.display());
+    let case = Case {
+        mode: test.mode(),
+        motion: Motion::Both,
+        drive: DriveKind::Closed,
+        comparison: Comparison::Matched,
+    };
+    let r = verify::run_case(&fitted, &fitted, case, &Tolerances::builtin())?;
+    println!(
+        "verify with the fitted friction in both engines ({case}): {}",
+        if r.pass { "pass" } else { "FAIL" }
+    );
+    if !r.pass {
+        bail!(
+            "verification with the fitted parameters failed: {:?}",
+            r.failures()
+        );
+    }
+    Ok(())
+}
+
 /// Fails early when an output file cannot be written where asked: the path
 /// is a directory, or an ancestor that exists is not a directory.
 fn check_output_path(path: &Path) -> anyhow::Result<()> {
@@ -1111,6 +1196,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 (!no_plots).then_some(plots_dir.as_path()),
             )?;
             if pass { ok } else { ExitCode::from(1) }
+        }
+        Command::Identify { params, test, out } => {
+            cmd_identify(params.as_deref(), test, &out).map(|()| ok)?
         }
         Command::Paper {
             params,

@@ -69,3 +69,29 @@ fn table6_columns_come_from_both_engines_and_eq33() {
             && r.electrical_power > r.power_bondgraph
     );
 }
+
+#[test]
+fn identification_fits_two_modes_and_reports_the_third() {
+    use armbond::arm::params::{ArmParams, BUILTIN_TOML};
+    use armbond::harness::identify::{identify, write_into};
+    let p = ArmParams::builtin();
+    let id = identify(&p, [0, 1]).unwrap();
+    assert_eq!(id.tested_on, "harvest");
+    // The fitted modes are reproduced to about a per cent (the friction's
+    // effect on tracking is not in the linear estimate).
+    for (mode, joint, meas, model) in &id.residuals {
+        assert!(
+            ((model - meas) / meas).abs() < 0.02,
+            "{mode} {joint}: {model} vs {meas}"
+        );
+    }
+    let (lo, hi) = id.range;
+    assert!(lo.b5 <= id.fit.b5 && id.fit.b5 <= hi.b5 && lo.b6 <= id.fit.b6 && id.fit.b6 <= hi.b6);
+    assert!(id.held_out.iter().all(|h| h.3.is_finite()));
+    // The fitted values go into a parameter file that loads, with sources.
+    let text = write_into(BUILTIN_TOML, &id.fit, &id.fitted_on).unwrap();
+    let q = ArmParams::from_toml_str(&text, std::path::Path::new("identified.toml")).unwrap();
+    assert_eq!(q.joint5.damping, id.fit.b5);
+    assert!((q.joint5.start - id.fit.start5).abs() < 1e-12);
+    assert!(text.contains("fitted by armbond identify"));
+}

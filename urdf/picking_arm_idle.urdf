@@ -32,11 +32,13 @@
     <child link="rod5"/>
     <origin xyz="0 0 0" rpy="1.5707963267948966 0 0"/>
     <axis xyz="0 0 1"/>
+    <dynamics damping="0" friction="0"/>
   </joint>
   <joint name="joint6" type="continuous">
     <parent link="rod5"/>
     <child link="rod6"/>
     <origin xyz="0.06 0 0" rpy="1.5707963267948966 0 0"/>
     <axis xyz="0 0 1"/>
+    <dynamics damping="0" friction="0"/>
   </joint>
 </robot>

@@ -309,6 +309,10 @@ pub fn build(chain: Chain, options: &MjcfOptions, gravity: f64) -> Result<ArmGra
         g.bond(&format!("{n}.b_gear_in"), motor.port(), gearbox.p1())?;
         let gb = g.bond(&format!("{n}.b_gear_out"), gearbox.p2(), joint.port())?;
         g.bond(&format!("{n}.b_external"), torque.port(), joint.port())?;
+        if j.damping > 0.0 {
+            let friction = g.add(&format!("{n}.friction"), Kind::R(Law::Linear(j.damping)))?;
+            g.bond(&format!("{n}.b_friction"), joint.port(), friction.port())?;
+        }
         angles.push(g.add_displacement(&format!("q_{n}"), gb)?);
         speed.push(joint);
         gearbox_bonds.push(gb);
@@ -474,6 +478,8 @@ pub struct ArmEnergy {
     /// Per joint: (name, supplied by the voltage source, copper loss,
     /// change in magnetic energy, change in rotor kinetic energy), J.
     pub joints: Vec<(String, f64, f64, f64, f64)>,
+    /// Per joint: (name, energy dissipated by joint friction), J.
+    pub friction: Vec<(String, f64)>,
     /// Per body: (name, change in kinetic energy), J.
     pub bodies: Vec<(String, f64)>,
     /// Work done against gravity (the rise in potential energy), J.
@@ -520,6 +526,15 @@ pub fn summarize(ledger: &crate::bondgraph::ledger::Ledger) -> ArmEnergy {
                 )
             })
             .collect(),
+        friction: joints
+            .iter()
+            .map(|j| {
+                (
+                    j.clone(),
+                    sum(&ledger.dissipated, &|n| n == format!("{j}.friction")),
+                )
+            })
+            .collect(),
         bodies: bodies
             .iter()
             .map(|b| (b.clone(), change(&|n| n.starts_with(&format!("{b}.")))))
@@ -539,6 +554,11 @@ impl std::fmt::Display for ArmEnergy {
                 f,
                 "    {j}: supplied {supplied:.6}, copper loss {copper:.6}, magnetic {magnetic:+.3e}, rotor kinetic {rotor:+.3e}"
             )?;
+        }
+        for (j, loss) in &self.friction {
+            if *loss != 0.0 {
+                writeln!(f, "    {j}: joint friction loss {loss:.6}")?;
+            }
         }
         for (b, ke) in &self.bodies {
             writeln!(f, "    {b}: kinetic {ke:+.6e}")?;

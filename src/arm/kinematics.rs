@@ -43,6 +43,8 @@ pub struct ChainJoint {
     pub axis: Vector3<f64>,
     /// The body it moves.
     pub body: usize,
+    /// Viscous friction (URDF `<dynamics damping>`), N m s/rad.
+    pub damping: f64,
 }
 
 /// A tree of rigid bodies with revolute joints.
@@ -184,10 +186,24 @@ impl Chain {
                         if n.is_nan() || n <= 1e-12 {
                             return Err(err(format!("joint \"{}\"", j.name), "zero axis".into()));
                         }
+                        let damping = j.dynamics.as_ref().map_or(0.0, |d| d.damping);
+                        if damping.is_nan() || damping < 0.0 {
+                            return Err(err(
+                                format!("joint \"{}\"", j.name),
+                                format!("damping must be >= 0, got {damping}"),
+                            ));
+                        }
+                        if j.dynamics.as_ref().is_some_and(|d| d.friction != 0.0) {
+                            return Err(err(
+                                format!("joint \"{}\"", j.name),
+                                "Coulomb friction (<dynamics friction>) is not modelled in the bond graph; only damping".into(),
+                            ));
+                        }
                         chain.joints.push(ChainJoint {
                             name: j.name.clone(),
                             axis: a / n,
                             body: chain.bodies.len(),
+                            damping,
                         });
                         Some(chain.joints.len() - 1)
                     }

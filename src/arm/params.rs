@@ -104,6 +104,7 @@ struct RawJoint {
     origin_rpy: Vector,
     axis: Vector,
     gear_ratio: Scalar,
+    damping: Scalar,
     start: Scalar,
     stroke: Scalar,
 }
@@ -193,6 +194,8 @@ pub struct JointParams {
     pub axis: [f64; 3],
     /// Gearbox reduction N: motor speed = N * joint speed.
     pub gear_ratio: f64,
+    /// Viscous friction at the joint (link side), N m s/rad.
+    pub damping: f64,
     /// Joint angle at the start of the motion, rad.
     pub start: f64,
     /// Signed angle the joint turns during the motion, rad.
@@ -603,6 +606,7 @@ impl Validator<'_> {
         }
         let axis = axis.map(|x| x / norm);
         let gear_ratio = self.positive(&format!("{section}.gear_ratio"), &j.gear_ratio, "1")?;
+        let damping = self.non_negative(&format!("{section}.damping"), &j.damping, "N m s/rad")?;
         let start = self.angle(&format!("{section}.start"), &j.start)?;
         let stroke = self.angle(&format!("{section}.stroke"), &j.stroke)?;
         Ok(JointParams {
@@ -610,6 +614,7 @@ impl Validator<'_> {
             origin_rpy,
             axis,
             gear_ratio,
+            damping,
             start,
             stroke,
         })
@@ -696,6 +701,13 @@ impl Validator<'_> {
                 ));
             }
         };
+        if integrator == Integrator::Euler && (joint5.damping > 0.0 || joint6.damping > 0.0) {
+            self.warn(
+                "simulation.integrator",
+                "Euler with joint damping: MuJoCo 2.2's Euler integrates damping implicitly, the bond graph's \
+                 semi-implicit Euler explicitly, so matched verification will differ at O(dt); use RK4",
+            );
+        }
         let tau_e = motor.inductance / motor.resistance;
         if integrator == Integrator::Euler && timestep >= 2.0 * tau_e {
             self.warn(

@@ -87,10 +87,12 @@ pub fn generate(params: &ArmParams, mode: LoadMode) -> String {
     <child link="{child}"/>
     <origin xyz="{}" rpy="{}"/>
     <axis xyz="{}"/>
+    <dynamics damping="{}" friction="0"/>
   </joint>"#,
             v3(j.origin_xyz),
             v3(j.origin_rpy),
             v3(j.axis),
+            j.damping,
         );
     }
 

@@ -6,6 +6,7 @@ pub mod bondgraph_engine;
 pub mod compare;
 pub mod controller;
 pub mod engine;
+pub mod identify;
 pub mod mujoco_engine;
 pub mod paper_report;
 pub mod plot;
