@@ -199,6 +199,22 @@ enum Command {
         #[arg(long, default_value = "results/identified.toml")]
         out: PathBuf,
     },
+    /// Sweep the end-effector mass, citrus mass, citrus offset and gear ratio
+    /// (one at a time), printing energy per cycle and peak torque and current.
+    Sweep {
+        /// Parameter file (default: built-in).
+        #[arg(long)]
+        params: Option<PathBuf>,
+        /// Points per axis.
+        #[arg(long, default_value_t = 7)]
+        points: usize,
+        /// CSV output.
+        #[arg(long, default_value = "results/sweep.csv")]
+        csv: PathBuf,
+        /// PNG output.
+        #[arg(long, default_value = "results/sweep.png")]
+        png: PathBuf,
+    },
     /// Show a bond-graph model file: elements, bonds, causality, states; write
     /// Graphviz DOT; optionally simulate it and print its energy ledger.
     Graph {
@@ -1106,6 +1122,60 @@ fn cmd_identify(params: Option<&Path>, test: OneMode, out: &Path) -> anyhow::Res
     Ok(())
 }
 
+fn cmd_sweep(params: Option<&Path>, points: usize, csv: &Path, png: &Path) -> anyhow::Result<()> {
+    use armbond::harness::sweep;
+    use rayon::prelude::*;
+    if points < 2 {
+        bail!("--points must be at least 2");
+    }
+    check_output_path(csv)?;
+    check_output_path(png)?;
+    let p = load_params(params)?;
+    let axes = sweep::axes();
+    let jobs: Vec<(usize, f64)> = axes
+        .iter()
+        .enumerate()
+        .flat_map(|(k, a)| {
+            (0..points).map(move |i| (k, a.from + (a.to - a.from) * i as f64 / (points - 1) as f64))
+        })
+        .collect();
+    let bar = ProgressBar::new(jobs.len() as u64).with_style(
+        ProgressStyle::with_template("sweep [{bar:40}] {pos}/{len} {eta}").expect("valid template"),
+    );
+    let out: Vec<sweep::Point> = jobs
+        .par_iter()
+        .map(|&(k, v)| {
+            let r =
+                sweep::point(&p, &axes[k], v).with_context(|| format!("{} = {v}", axes[k].name));
+            bar.inc(1);
+            r
+        })
+        .collect::<anyhow::Result<_>>()?;
+    bar.finish_and_clear();
+    println!(
+        "{:<38} {:>9} {:>10} {:>10} {:>10} {:>9} {:>9} {:>8} {:>8}",
+        "parameter", "value", "E5 (J)", "E6 (J)", "E (J)", "T5max", "T6max", "i5max", "i6max"
+    );
+    for q in &out {
+        println!(
+            "{:<38} {:>9.4} {:>10.4} {:>10.4} {:>10.4} {:>9.4} {:>9.4} {:>8.4} {:>8.4}",
+            q.parameter,
+            q.value,
+            q.energy[0],
+            q.energy[1],
+            q.energy[0] + q.energy[1],
+            q.peak_torque[0],
+            q.peak_torque[1],
+            q.peak_current[0],
+            q.peak_current[1]
+        );
+    }
+    write_atomic(csv, sweep::to_csv(&out).as_bytes())?;
+    sweep::plot(png, &out)?;
+    println!("wrote {} and {}", csv.display(), png.display());
+    Ok(())
+}
+
 /// Fails early when an output file cannot be written where asked: the path
 /// is a directory, or an ancestor that exists is not a directory.
 fn check_output_path(path: &Path) -> anyhow::Result<()> {
@@ -1197,6 +1267,12 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             )?;
             if pass { ok } else { ExitCode::from(1) }
         }
+        Command::Sweep {
+            params,
+            points,
+            csv,
+            png,
+        } => cmd_sweep(params.as_deref(), points, &csv, &png).map(|()| ok)?,
         Command::Identify { params, test, out } => {
             cmd_identify(params.as_deref(), test, &out).map(|()| ok)?
         }

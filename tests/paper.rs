@@ -95,3 +95,21 @@ fn identification_fits_two_modes_and_reports_the_third() {
     assert!((q.joint5.start - id.fit.start5).abs() < 1e-12);
     assert!(text.contains("fitted by armbond identify"));
 }
+
+#[test]
+fn sweep_energy_and_peak_torque_grow_with_the_end_effector_mass() {
+    use armbond::arm::params::ArmParams;
+    use armbond::harness::sweep::{CSV_HEADER, axes, point, to_csv};
+    let p = ArmParams::builtin();
+    let ax = &axes()[0];
+    assert_eq!(ax.name, "end_effector.mass");
+    let light = point(&p, ax, 0.5).unwrap();
+    let heavy = point(&p, ax, 2.0).unwrap();
+    assert!(heavy.energy[0] + heavy.energy[1] > light.energy[0] + light.energy[1]);
+    assert!(
+        heavy.peak_torque[0] > light.peak_torque[0]
+            && heavy.peak_current[1] > light.peak_current[1]
+    );
+    let csv = to_csv(&[light, heavy]);
+    assert!(csv.starts_with(CSV_HEADER) && csv.lines().count() == 3);
+}

@@ -11,5 +11,6 @@ pub mod mujoco_engine;
 pub mod paper_report;
 pub mod plot;
 pub mod record;
+pub mod sweep;
 pub mod trajectory;
 pub mod verify;

@@ -310,11 +310,13 @@ pub fn figure6(path: &std::path::Path, runs: &[Run]) -> Result<(), super::plot::
         &[
             Panel {
                 title: "gearbox output torque on the link".into(),
+                x_label: "t (s)",
                 y_label: "T (N m)",
                 series: torque,
             },
             Panel {
                 title: "motor output power T * qdot".into(),
+                x_label: "t (s)",
                 y_label: "P (W)",
                 series: power,
             },

@@ -45,6 +45,8 @@ pub type Series = (String, RGBColor, Vec<(f64, f64)>);
 pub struct Panel<'a> {
     /// Title.
     pub title: String,
+    /// X-axis label.
+    pub x_label: &'a str,
     /// Y-axis label.
     pub y_label: &'a str,
     /// (label, colour, points).
@@ -99,7 +101,7 @@ pub fn draw(path: &Path, caption: &str, panels: &[Panel<'_>]) -> Result<(), Plot
                 .build_cartesian_2d(t0..t1, (y0 - pad)..(y1 + pad))?;
             chart
                 .configure_mesh()
-                .x_desc("t (s)")
+                .x_desc(panel.x_label)
                 .y_desc(panel.y_label)
                 .y_label_formatter(&|v| format!("{v:.3e}"))
                 .draw()?;
@@ -161,6 +163,7 @@ pub fn case_plot(
     let panels = [
         Panel {
             title: "gearbox output torque".into(),
+            x_label: "t (s)",
             y_label: "tau (N m)",
             series: vec![
                 (
@@ -187,6 +190,7 @@ pub fn case_plot(
         },
         Panel {
             title: "motor output power (tau * qd)".into(),
+            x_label: "t (s)",
             y_label: "P (W)",
             series: vec![
                 (
@@ -213,6 +217,7 @@ pub fn case_plot(
         },
         Panel {
             title: "difference, bond graph - MuJoCo".into(),
+            x_label: "t (s)",
             y_label: "d tau (N m), d P (W)",
             series: vec![
                 ("tau joint V".into(), BG5, diff(0, |s, k| s.tau[k])),

@@ -1,0 +1,183 @@
+//! The load-parameter sweep (the paper's stated purpose): energy per cycle
+//! and peak torque and current per joint as the end-effector mass, the
+//! citrus mass, the citrus's centre-of-mass offset and the gear ratio vary,
+//! one at a time around the parameter file's values.
+
+use serde::Serialize;
+
+use super::bondgraph_engine::{BondGraphEngine, Scheme};
+use super::controller::VoltageController;
+use super::engine;
+use super::trajectory::{Motion, Trajectory};
+use super::verify::VerifyError;
+use crate::arm::bondgraph::{ArmGraph, summarize};
+use crate::arm::params::{ArmParams, LoadMode};
+
+/// A swept parameter: name, unit, range and how to set it.
+pub struct Axis {
+    /// Name, e.g. "end_effector.mass".
+    pub name: &'static str,
+    /// Unit.
+    pub unit: &'static str,
+    /// Smallest value.
+    pub from: f64,
+    /// Largest value.
+    pub to: f64,
+    /// Sets the value in a parameter set.
+    pub set: fn(&mut ArmParams, f64),
+}
+
+/// The four axes of the sweep.
+pub fn axes() -> Vec<Axis> {
+    vec![
+        Axis {
+            name: "end_effector.mass",
+            unit: "kg",
+            from: 0.5,
+            to: 2.0,
+            set: |p, v| p.end_effector.mass = v,
+        },
+        Axis {
+            name: "citrus.mass",
+            unit: "kg",
+            from: 0.1,
+            to: 0.5,
+            set: |p, v| p.citrus.mass = v,
+        },
+        Axis {
+            name: "citrus.com offset from rod 6's axis",
+            unit: "m",
+            from: 0.0,
+            to: 0.05,
+            set: |p, v| p.citrus.com_xyz[1] = v,
+        },
+        Axis {
+            name: "gear ratio (both joints)",
+            unit: "1",
+            from: 10.0,
+            to: 40.0,
+            set: |p, v| {
+                p.joint5.gear_ratio = v;
+                p.joint6.gear_ratio = v;
+            },
+        },
+    ]
+}
+
+/// One point of the sweep.
+#[derive(Debug, Clone, Serialize)]
+pub struct Point {
+    /// The axis.
+    pub parameter: String,
+    /// Its value.
+    pub value: f64,
+    /// Electrical energy drawn per joint over the cycle, J.
+    pub energy: [f64; 2],
+    /// Copper loss per joint, J.
+    pub copper: [f64; 2],
+    /// Largest |gearbox output torque| per joint, N m.
+    pub peak_torque: [f64; 2],
+    /// Largest |current| per joint, A.
+    pub peak_current: [f64; 2],
+}
+
+/// Runs one point: harvest mode, both joints moving, the bond graph.
+pub fn point(base: &ArmParams, axis: &Axis, value: f64) -> Result<Point, VerifyError> {
+    let mut p = base.clone();
+    (axis.set)(&mut p, value);
+    let arm = ArmGraph::for_mode(&p, LoadMode::Harvest)?;
+    let mut bg = BondGraphEngine::new(
+        &arm,
+        Scheme::Fixed(p.simulation.integrator),
+        p.simulation.timestep,
+    )?;
+    let traj = Trajectory::paper(&p, Motion::Both);
+    let run = engine::run(
+        &mut bg,
+        &traj,
+        &VoltageController::from_params(&p),
+        1,
+        |_| {},
+    )?;
+    let e = summarize(&bg.ledger()?);
+    let peak =
+        |f: &dyn Fn(&engine::Sample) -> f64| run.iter().map(|s| f(s).abs()).fold(0.0, f64::max);
+    Ok(Point {
+        parameter: axis.name.into(),
+        value,
+        energy: [e.joints[0].1, e.joints[1].1],
+        copper: [e.joints[0].2, e.joints[1].2],
+        peak_torque: [peak(&|s| s.tau[0]), peak(&|s| s.tau[1])],
+        peak_current: [peak(&|s| s.i[0]), peak(&|s| s.i[1])],
+    })
+}
+
+/// The CSV header of the sweep.
+pub const CSV_HEADER: &str = "parameter,value,energy5,energy6,energy_total,copper5,copper6,peak_tau5,peak_tau6,peak_i5,peak_i6";
+
+/// The points as CSV.
+pub fn to_csv(points: &[Point]) -> String {
+    let mut s = String::from(CSV_HEADER);
+    s.push('\n');
+    for p in points {
+        s.push_str(&format!("\"{}\"", p.parameter));
+        for v in [
+            p.value,
+            p.energy[0],
+            p.energy[1],
+            p.energy[0] + p.energy[1],
+            p.copper[0],
+            p.copper[1],
+            p.peak_torque[0],
+            p.peak_torque[1],
+            p.peak_current[0],
+            p.peak_current[1],
+        ] {
+            s.push(',');
+            engine::push_number(&mut s, v);
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// One panel per axis: energy per joint and in total against the value.
+pub fn plot(path: &std::path::Path, points: &[Point]) -> Result<(), super::plot::PlotError> {
+    use super::plot::{Panel, draw};
+    use plotters::style::RGBColor;
+    let panels: Vec<Panel<'_>> = axes()
+        .iter()
+        .map(|a| {
+            let pts: Vec<&Point> = points.iter().filter(|p| p.parameter == a.name).collect();
+            let line =
+                |f: &dyn Fn(&Point) -> f64| pts.iter().map(|p| (p.value, f(p))).collect::<Vec<_>>();
+            Panel {
+                title: format!("{} ({})", a.name, a.unit),
+                x_label: a.unit,
+                y_label: "energy per cycle (J)",
+                series: vec![
+                    (
+                        "joint V".into(),
+                        RGBColor(40, 120, 230),
+                        line(&|p| p.energy[0]),
+                    ),
+                    (
+                        "joint VI".into(),
+                        RGBColor(230, 120, 30),
+                        line(&|p| p.energy[1]),
+                    ),
+                    (
+                        "total".into(),
+                        RGBColor(30, 30, 30),
+                        line(&|p| p.energy[0] + p.energy[1]),
+                    ),
+                ],
+            }
+        })
+        .collect();
+    draw(
+        path,
+        "Load-parameter sweep: electrical energy per 12 s cycle (harvest mode, both joints, bond graph)",
+        &panels,
+    )
+}
