@@ -1,0 +1,37 @@
+//! Time per step of the arm (harvest mode, both DC motors) in MuJoCo and in
+//! the bond graph, with each integrator, in one run so the ratio is
+//! meaningful on a shared machine. Run: `cargo bench --bench step`.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+
+use armbond::arm::bondgraph::ArmGraph;
+use armbond::arm::params::{ArmParams, Integrator, LoadMode};
+use armbond::harness::bondgraph_engine::{BondGraphEngine, Scheme};
+use armbond::harness::engine::Engine;
+use armbond::mujoco::{Data, Model};
+
+fn bench(c: &mut Criterion) {
+    for integrator in [Integrator::Euler, Integrator::Rk4] {
+        let mut p = ArmParams::builtin();
+        p.simulation.integrator = integrator;
+        let xml =
+            armbond::arm::mjcf_for_mode(&p, LoadMode::Harvest).expect("built-in arm converts");
+        let model = Model::from_xml_str(&xml, "bench.xml").expect("MuJoCo loads the arm");
+        let mut data = Data::new(&model);
+        data.ctrl_mut().copy_from_slice(&[6.0, 12.0]);
+        c.bench_function(&format!("mujoco step {integrator}"), |b| {
+            b.iter(|| data.step().expect("no MuJoCo warning"))
+        });
+
+        let arm = ArmGraph::for_mode(&p, LoadMode::Harvest).expect("built-in arm builds");
+        let mut bg = BondGraphEngine::new(&arm, Scheme::Fixed(integrator), p.simulation.timestep)
+            .expect("valid step");
+        bg.reset([p.joint5.start, p.joint6.start]).expect("reset");
+        c.bench_function(&format!("bondgraph step {integrator}"), |b| {
+            b.iter(|| bg.step([6.0, 12.0]).expect("step"))
+        });
+    }
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
