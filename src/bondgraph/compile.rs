@@ -366,11 +366,12 @@ impl Model {
         Ok(())
     }
 
-    fn eval_group(&self, ws: &mut Workspace, gi: usize, t: f64, x: &[f64]) {
-        let spec = &self.groups[gi];
+    /// Writes the displacement states `states` into the workspace as duals:
+    /// value, and rate (the flow of the displacement's bond) when `need_rate`.
+    fn displacement_duals(&self, ws: &mut Workspace, states: &[usize], need_rate: bool, x: &[f64]) {
         let w = ws.width;
-        for (k, &state) in spec.displacements.iter().enumerate() {
-            let rate = if spec.need_rate {
+        for (k, &state) in states.iter().enumerate() {
+            let rate = if need_rate {
                 let (s, sign) = self.rate_of[state];
                 sign * ws.val[s * w]
             } else {
@@ -378,6 +379,11 @@ impl Model {
             };
             ws.disp_duals[k] = Dual::new(x[state], rate);
         }
+    }
+
+    fn eval_group(&self, ws: &mut Workspace, gi: usize, t: f64, x: &[f64]) {
+        let spec = &self.groups[gi];
+        self.displacement_duals(ws, &spec.displacements, spec.need_rate, x);
         let time = Dual::new(t, if spec.need_rate { 1.0 } else { 0.0 });
         (spec.f)(
             &ws.disp_duals[..spec.displacements.len()],
@@ -397,16 +403,8 @@ impl Model {
             }
             ModSource::Own { f } => f,
         };
+        self.displacement_duals(ws, &spec.displacements, spec.need_rate, x);
         let w = ws.width;
-        for (k, &state) in spec.displacements.iter().enumerate() {
-            let rate = if spec.need_rate {
-                let (s, sign) = self.rate_of[state];
-                sign * ws.val[s * w]
-            } else {
-                0.0
-            };
-            ws.disp_duals[k] = Dual::new(x[state], rate);
-        }
         for (k, &s) in spec.signals.iter().enumerate() {
             ws.sig_args[k] = ws.val[s * w];
         }

@@ -69,6 +69,25 @@ fn fixed_steps(t: f64, t_end: f64, h: f64) -> (usize, f64) {
     (n, span / n as f64)
 }
 
+/// Covers `*t .. t_end` with equal steps no longer than `h`, calling `step(t, x, h)`.
+fn advance_fixed(
+    h: f64,
+    t: &mut f64,
+    x: &mut [f64],
+    t_end: f64,
+    mut step: impl FnMut(f64, &mut [f64], f64) -> Result<(), IntegrateError>,
+) -> Result<(), IntegrateError> {
+    let (n, h) = fixed_steps(*t, t_end, h);
+    let t0 = *t;
+    for k in 0..n {
+        step(t0 + k as f64 * h, x, h)?;
+    }
+    if n > 0 {
+        *t = t_end;
+    }
+    Ok(())
+}
+
 /// Classic fourth-order Runge-Kutta with a fixed step.
 #[derive(Debug, Clone)]
 pub struct Rk4 {
@@ -134,13 +153,7 @@ impl Integrator for Rk4 {
         x: &mut [f64],
         t_end: f64,
     ) -> Result<(), IntegrateError> {
-        let (n, h) = fixed_steps(*t, t_end, self.h);
-        let t0 = *t;
-        for k in 0..n {
-            self.step(sys, t0 + k as f64 * h, x, h)?;
-        }
-        *t = if n > 0 { t_end } else { *t };
-        Ok(())
+        advance_fixed(self.h, t, x, t_end, |t0, x, h| self.step(sys, t0, x, h))
     }
 }
 
@@ -203,13 +216,7 @@ impl Integrator for SemiImplicitEuler {
         x: &mut [f64],
         t_end: f64,
     ) -> Result<(), IntegrateError> {
-        let (n, h) = fixed_steps(*t, t_end, self.h);
-        let t0 = *t;
-        for k in 0..n {
-            self.step(sys, t0 + k as f64 * h, x, h)?;
-        }
-        *t = if n > 0 { t_end } else { *t };
-        Ok(())
+        advance_fixed(self.h, t, x, t_end, |t0, x, h| self.step(sys, t0, x, h))
     }
 }
 

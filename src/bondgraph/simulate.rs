@@ -62,6 +62,23 @@ impl<'m> System<'m> {
         x.resize(self.dim(), 0.0);
         x
     }
+    /// Energy stored in each storage element at `(t, x)`, by name.
+    fn stored_at(&mut self, t: f64, x: &[f64]) -> Result<Vec<(String, f64)>, IntegrateError> {
+        let mut dx = vec![0.0; self.dim()];
+        self.evaluate(t, x, &mut dx)?;
+        let mut stored = vec![0.0; self.accounts.storages.len()];
+        self.accounts
+            .stored(self.model, &self.ws, &x[..self.n], &mut stored);
+        let g = self.model.graph();
+        Ok(self
+            .accounts
+            .storages
+            .iter()
+            .zip(stored)
+            .map(|(e, v)| (g.elements()[e.element.index()].name.clone(), v))
+            .collect())
+    }
+
     /// The ledger between an augmented start state and an end state.
     pub fn ledger(
         &mut self,
@@ -70,32 +87,12 @@ impl<'m> System<'m> {
         t1: f64,
         x_end: &[f64],
     ) -> Result<Ledger, IntegrateError> {
+        let stored_start = self.stored_at(t0, x_start)?;
+        let stored_end = self.stored_at(t1, x_end)?;
         let g = self.model.graph();
         let name = |e: super::graph::ElementId| g.elements()[e.index()].name.clone();
         let n = self.n;
         let ns = self.accounts.sources.len();
-        let mut dx = vec![0.0; self.dim()];
-        let mut stored = vec![0.0; self.accounts.storages.len()];
-        self.evaluate(t0, x_start, &mut dx)?;
-        self.accounts
-            .stored(self.model, &self.ws, &x_start[..n], &mut stored);
-        let stored_start = self
-            .accounts
-            .storages
-            .iter()
-            .zip(&stored)
-            .map(|(e, v)| (name(e.element), *v))
-            .collect();
-        self.evaluate(t1, x_end, &mut dx)?;
-        self.accounts
-            .stored(self.model, &self.ws, &x_end[..n], &mut stored);
-        let stored_end = self
-            .accounts
-            .storages
-            .iter()
-            .zip(&stored)
-            .map(|(e, v)| (name(e.element), *v))
-            .collect();
         let diff = |k: usize| x_end[k] - x_start[k];
         Ok(Ledger {
             supplied: self

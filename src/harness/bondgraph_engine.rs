@@ -109,17 +109,8 @@ impl Engine for BondGraphEngine<'_> {
         let j = &self.arm.joints;
         let ws = self.system.workspace();
         let tau: [f64; 2] = std::array::from_fn(|k| ws.effort(j[k].gearbox_bond));
-        Ok(Sample {
-            t: s.t,
-            q: s.q,
-            qd: s.qd,
-            qdd: std::array::from_fn(|k| self.dx[j[k].momentum_state] * j[k].momentum_factor),
-            i: s.i,
-            u,
-            tau,
-            p: std::array::from_fn(|k| tau[k] * s.qd[k]),
-            e: 0.0,
-        })
+        let qdd = std::array::from_fn(|k| self.dx[j[k].momentum_state] * j[k].momentum_factor);
+        Ok(Sample::new(s, qdd, u, tau))
     }
 
     fn step(&mut self, u: [f64; 2]) -> Result<(), EngineError> {

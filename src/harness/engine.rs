@@ -44,6 +44,24 @@ pub enum EngineError {
     Invalid(String),
 }
 
+impl Sample {
+    /// A sample from an engine's state and what it evaluated there; the power
+    /// `tau * qd` is derived, the energy is filled in by the run loop.
+    pub fn new(s: JointState, qdd: [f64; 2], u: [f64; 2], tau: [f64; 2]) -> Sample {
+        Sample {
+            t: s.t,
+            q: s.q,
+            qd: s.qd,
+            qdd,
+            i: s.i,
+            u,
+            tau,
+            p: std::array::from_fn(|k| tau[k] * s.qd[k]),
+            e: 0.0,
+        }
+    }
+}
+
 /// The state an engine is in between steps.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct JointState {

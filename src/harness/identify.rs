@@ -16,12 +16,9 @@
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::bondgraph_engine::{BondGraphEngine, Scheme};
-use super::controller::VoltageController;
-use super::engine;
-use super::trajectory::{Motion, Trajectory};
+use super::paper_report::mean_in;
+use super::trajectory::Motion;
 use super::verify::VerifyError;
-use crate::arm::bondgraph::ArmGraph;
 use crate::arm::paper::{EFFICIENCY, MEASURED, relative_error, steady_window};
 use crate::arm::params::{ArmParams, Integrator, LoadMode};
 
@@ -51,30 +48,11 @@ pub fn measured_pea(mode: usize, joint: usize) -> (f64, f64, f64) {
 /// Mean output power of `joint` moving alone, and mean `qdot^2`, over the steady window.
 fn steady_power(p: &ArmParams, mode: LoadMode, joint: usize) -> Result<(f64, f64), VerifyError> {
     let motion = if joint == 0 { Motion::V } else { Motion::Vi };
-    let traj = Trajectory::paper(p, motion);
-    let arm = ArmGraph::for_mode(p, mode)?;
-    let mut bg = BondGraphEngine::new(
-        &arm,
-        Scheme::Fixed(p.simulation.integrator),
-        p.simulation.timestep,
-    )?;
-    let run = engine::run(
-        &mut bg,
-        &traj,
-        &VoltageController::from_params(p),
-        1,
-        |_| {},
-    )?;
+    let r = super::paper_report::run(p, mode, motion, false)?;
     let w = steady_window(p);
-    let inside: Vec<_> = run.iter().filter(|s| s.t >= w.0 && s.t <= w.1).collect();
-    let n = inside.len().max(1) as f64;
     Ok((
-        inside.iter().map(|s| s.p[joint]).sum::<f64>() / n,
-        inside
-            .iter()
-            .map(|s| s.qd[joint] * s.qd[joint])
-            .sum::<f64>()
-            / n,
+        mean_in(&r.bondgraph, w, |s| s.p[joint]),
+        mean_in(&r.bondgraph, w, |s| s.qd[joint] * s.qd[joint]),
     ))
 }
 

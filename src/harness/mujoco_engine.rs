@@ -103,17 +103,7 @@ impl Engine for MujocoEngine<'_> {
         // The gearbox output torque on the link: the actuator's joint torque
         // N Kt i less what accelerates the rotor (the armature Je N^2).
         let tau: [f64; 2] = std::array::from_fn(|k| frc[ix.dof[k]] - armature[ix.dof[k]] * qdd[k]);
-        Ok(Sample {
-            t: s.t,
-            q: s.q,
-            qd: s.qd,
-            qdd,
-            i: s.i,
-            u,
-            tau,
-            p: std::array::from_fn(|k| tau[k] * s.qd[k]),
-            e: 0.0,
-        })
+        Ok(Sample::new(s, qdd, u, tau))
     }
 
     fn step(&mut self, u: [f64; 2]) -> Result<(), EngineError> {

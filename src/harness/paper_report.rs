@@ -63,7 +63,8 @@ pub fn run(
     })
 }
 
-fn mean_in(s: &[Sample], window: (f64, f64), f: impl Fn(&Sample) -> f64) -> f64 {
+/// Mean of `f` over the samples inside `window` (inclusive), s.
+pub fn mean_in(s: &[Sample], window: (f64, f64), f: impl Fn(&Sample) -> f64) -> f64 {
     let v: Vec<f64> = s
         .iter()
         .filter(|x| x.t >= window.0 && x.t <= window.1)

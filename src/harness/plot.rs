@@ -137,11 +137,25 @@ const MJ6: RGBColor = RGBColor(160, 60, 0);
 const BG5: RGBColor = RGBColor(40, 120, 230);
 const BG6: RGBColor = RGBColor(0, 50, 140);
 
-fn series(s: &[Sample], every: usize, f: impl Fn(&Sample) -> f64) -> Vec<(f64, f64)> {
-    s.iter()
-        .step_by(every.max(1))
-        .map(|x| (x.t, f(x)))
-        .collect()
+/// Both joints of one quantity from both engines.
+fn both_engines(
+    mujoco: &[Sample],
+    bondgraph: &[Sample],
+    every: usize,
+    f: fn(&Sample, usize) -> f64,
+) -> Vec<Series> {
+    let line = |s: &[Sample], k: usize| {
+        s.iter()
+            .step_by(every.max(1))
+            .map(|x| (x.t, f(x, k)))
+            .collect()
+    };
+    vec![
+        ("MuJoCo joint V".into(), MJ5, line(mujoco, 0)),
+        ("bond graph joint V".into(), BG5, line(bondgraph, 0)),
+        ("MuJoCo joint VI".into(), MJ6, line(mujoco, 1)),
+        ("bond graph joint VI".into(), BG6, line(bondgraph, 1)),
+    ]
 }
 
 /// The torque / power / difference plot of one verification case.
@@ -165,55 +179,13 @@ pub fn case_plot(
             title: "gearbox output torque".into(),
             x_label: "t (s)",
             y_label: "tau (N m)",
-            series: vec![
-                (
-                    "MuJoCo joint V".into(),
-                    MJ5,
-                    series(mujoco, every, |x| x.tau[0]),
-                ),
-                (
-                    "bond graph joint V".into(),
-                    BG5,
-                    series(bondgraph, every, |x| x.tau[0]),
-                ),
-                (
-                    "MuJoCo joint VI".into(),
-                    MJ6,
-                    series(mujoco, every, |x| x.tau[1]),
-                ),
-                (
-                    "bond graph joint VI".into(),
-                    BG6,
-                    series(bondgraph, every, |x| x.tau[1]),
-                ),
-            ],
+            series: both_engines(mujoco, bondgraph, every, |s, k| s.tau[k]),
         },
         Panel {
             title: "motor output power (tau * qd)".into(),
             x_label: "t (s)",
             y_label: "P (W)",
-            series: vec![
-                (
-                    "MuJoCo joint V".into(),
-                    MJ5,
-                    series(mujoco, every, |x| x.p[0]),
-                ),
-                (
-                    "bond graph joint V".into(),
-                    BG5,
-                    series(bondgraph, every, |x| x.p[0]),
-                ),
-                (
-                    "MuJoCo joint VI".into(),
-                    MJ6,
-                    series(mujoco, every, |x| x.p[1]),
-                ),
-                (
-                    "bond graph joint VI".into(),
-                    BG6,
-                    series(bondgraph, every, |x| x.p[1]),
-                ),
-            ],
+            series: both_engines(mujoco, bondgraph, every, |s, k| s.p[k]),
         },
         Panel {
             title: "difference, bond graph - MuJoCo".into(),
