@@ -1050,23 +1050,17 @@ impl Builder {
             }
             if !progressed {
                 // An algebraic loop: tear the first missing input of a blocked op.
-                let (i, s) = ops
+                let s = ops
                     .iter()
                     .enumerate()
                     .filter(|(i, _)| !done_op[*i])
-                    .find_map(|(i, op)| {
-                        op.inputs()
-                            .into_iter()
-                            .find(|s| !available[*s])
-                            .map(|s| (i, s))
-                    })
+                    .find_map(|(_, op)| op.inputs().into_iter().find(|s| !available[*s]))
                     .ok_or_else(|| CompileError::Unsupported {
                         element: "(graph)".into(),
                         message:
                             "the evaluation order is blocked on a modulus that depends on itself"
                                 .into(),
                     })?;
-                let _ = i; // the blocked op; its missing input is torn
                 let bond = &self.g.bonds[s / 2];
                 let var = if s % 2 == 0 { "effort" } else { "flow" };
                 let producer = ops[self.producer[s].expect("producer")].element;
