@@ -683,6 +683,11 @@ fn cmd_verify(
     if let Some(j) = json {
         check_output_path(j).context("--json")?;
     }
+    for (flag, dir) in [("--rrd-dir", rrd_dir), ("--plots-dir", plots_dir)] {
+        if let Some(d) = dir {
+            check_output_path(&d.join("case")).context(flag)?;
+        }
+    }
     let comparisons: Vec<Comparison> = if reference {
         vec![Comparison::Matched, Comparison::Reference]
     } else {
