@@ -1,6 +1,7 @@
 //! Time per step of the arm (harvest mode, both DC motors) in MuJoCo and in
 //! the bond graph, with each integrator, in one run so the ratio is
-//! meaningful on a shared machine. Run: `cargo bench --bench step`.
+//! meaningful on a shared machine: a bare step, and what the harness pays
+//! per step (evaluate to log the sample, then step). Run: `cargo bench --bench step`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 
@@ -8,6 +9,7 @@ use armbond::arm::bondgraph::ArmGraph;
 use armbond::arm::params::{ArmParams, Integrator, LoadMode};
 use armbond::harness::bondgraph_engine::{BondGraphEngine, Scheme};
 use armbond::harness::engine::Engine;
+use armbond::harness::mujoco_engine::MujocoEngine;
 use armbond::mujoco::{Data, Model};
 
 fn bench(c: &mut Criterion) {
@@ -29,6 +31,22 @@ fn bench(c: &mut Criterion) {
         bg.reset([p.joint5.start, p.joint6.start]).expect("reset");
         c.bench_function(&format!("bondgraph step {integrator}"), |b| {
             b.iter(|| bg.step([6.0, 12.0]).expect("step"))
+        });
+
+        // What the harness does each step: evaluate (log the sample), then step.
+        let mut mj = MujocoEngine::new(&model).expect("the arm's MJCF has the motors");
+        mj.reset([p.joint5.start, p.joint6.start]).expect("reset");
+        c.bench_function(&format!("mujoco evaluate+step {integrator}"), |b| {
+            b.iter(|| {
+                mj.evaluate([6.0, 12.0]).expect("evaluate");
+                mj.step([6.0, 12.0]).expect("step")
+            })
+        });
+        c.bench_function(&format!("bondgraph evaluate+step {integrator}"), |b| {
+            b.iter(|| {
+                bg.evaluate([6.0, 12.0]).expect("evaluate");
+                bg.step([6.0, 12.0]).expect("step")
+            })
         });
     }
 }

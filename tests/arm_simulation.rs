@@ -137,3 +137,26 @@ fn matched_mode_agrees_with_mujoco_to_near_round_off() {
         assert!(di < 1e-9, "{integrator}: max |di| = {di:e} A");
     }
 }
+
+/// Regression: `step` may start from the rates `evaluate` just computed; the
+/// result must be the same, bit for bit, as a step that evaluates afresh.
+#[test]
+fn stepping_from_evaluated_rates_changes_nothing() {
+    let p = ArmParams::builtin();
+    let arm = ArmGraph::for_mode(&p, LoadMode::Harvest).unwrap();
+    for integrator in [Integrator::Rk4, Integrator::Euler] {
+        let mut a =
+            BondGraphEngine::new(&arm, Scheme::Fixed(integrator), p.simulation.timestep).unwrap();
+        let mut b =
+            BondGraphEngine::new(&arm, Scheme::Fixed(integrator), p.simulation.timestep).unwrap();
+        a.reset([p.joint5.start, p.joint6.start]).unwrap();
+        b.reset([p.joint5.start, p.joint6.start]).unwrap();
+        for k in 0..500 {
+            let u = [3.0 + (k as f64 * 0.01).sin(), -2.0];
+            a.evaluate(u).unwrap();
+            a.step(u).unwrap();
+            b.step(u).unwrap();
+        }
+        assert_eq!(a.state(), b.state(), "{integrator}");
+    }
+}

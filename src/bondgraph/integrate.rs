@@ -47,6 +47,21 @@ pub trait Integrator {
         x: &mut [f64],
         t_end: f64,
     ) -> Result<(), IntegrateError>;
+
+    /// As [`Integrator::advance`], given `first = f(*t, x)` already evaluated
+    /// by the caller, so a scheme whose first stage is that evaluation need
+    /// not pay for it again. The result is the same, bit for bit.
+    fn advance_from(
+        &mut self,
+        sys: &mut dyn OdeSystem,
+        t: &mut f64,
+        x: &mut [f64],
+        t_end: f64,
+        first: &[f64],
+    ) -> Result<(), IntegrateError> {
+        let _ = first;
+        self.advance(sys, t, x, t_end)
+    }
 }
 
 fn check_h(h: f64) -> Result<(), IntegrateError> {
@@ -116,13 +131,28 @@ impl Rk4 {
         x: &mut [f64],
         h: f64,
     ) -> Result<(), IntegrateError> {
+        self.step_from(sys, t, x, h, None)
+    }
+
+    /// One RK4 step, with the first stage `f(t, x)` given when known.
+    fn step_from(
+        &mut self,
+        sys: &mut dyn OdeSystem,
+        t: f64,
+        x: &mut [f64],
+        h: f64,
+        first: Option<&[f64]>,
+    ) -> Result<(), IntegrateError> {
         let n = x.len();
         for k in &mut self.k {
             k.resize(n, 0.0);
         }
         self.tmp.resize(n, 0.0);
         let [k1, k2, k3, k4] = &mut self.k;
-        sys.rhs(t, x, k1)?;
+        match first {
+            Some(f) => k1.copy_from_slice(f),
+            None => sys.rhs(t, x, k1)?,
+        }
         for i in 0..n {
             self.tmp[i] = x[i] + 0.5 * h * k1[i];
         }
@@ -155,6 +185,22 @@ impl Integrator for Rk4 {
     ) -> Result<(), IntegrateError> {
         advance_fixed(self.h, t, x, t_end, |t0, x, h| self.step(sys, t0, x, h))
     }
+    fn advance_from(
+        &mut self,
+        sys: &mut dyn OdeSystem,
+        t: &mut f64,
+        x: &mut [f64],
+        t_end: f64,
+        first: &[f64],
+    ) -> Result<(), IntegrateError> {
+        let (n, h) = fixed_steps(*t, t_end, self.h);
+        if n != 1 {
+            return self.advance(sys, t, x, t_end);
+        }
+        self.step_from(sys, *t, x, h, Some(first))?;
+        *t = t_end;
+        Ok(())
+    }
 }
 
 /// Semi-implicit (symplectic) Euler as MuJoCo's Euler integrator does it:
@@ -186,10 +232,25 @@ impl SemiImplicitEuler {
         x: &mut [f64],
         h: f64,
     ) -> Result<(), IntegrateError> {
+        self.step_from(sys, t, x, h, None)
+    }
+
+    /// One step, with the rates at the old state given when known.
+    fn step_from(
+        &mut self,
+        sys: &mut dyn OdeSystem,
+        t: f64,
+        x: &mut [f64],
+        h: f64,
+        first: Option<&[f64]>,
+    ) -> Result<(), IntegrateError> {
         let n = x.len();
         self.dx.resize(n, 0.0);
         self.tmp.resize(n, 0.0);
-        sys.rhs(t, x, &mut self.dx)?;
+        match first {
+            Some(f) => self.dx.copy_from_slice(f),
+            None => sys.rhs(t, x, &mut self.dx)?,
+        }
         for i in 0..n {
             if !sys.is_position(i) {
                 x[i] += h * self.dx[i];
@@ -217,6 +278,22 @@ impl Integrator for SemiImplicitEuler {
         t_end: f64,
     ) -> Result<(), IntegrateError> {
         advance_fixed(self.h, t, x, t_end, |t0, x, h| self.step(sys, t0, x, h))
+    }
+    fn advance_from(
+        &mut self,
+        sys: &mut dyn OdeSystem,
+        t: &mut f64,
+        x: &mut [f64],
+        t_end: f64,
+        first: &[f64],
+    ) -> Result<(), IntegrateError> {
+        let (n, h) = fixed_steps(*t, t_end, self.h);
+        if n != 1 {
+            return self.advance(sys, t, x, t_end);
+        }
+        self.step_from(sys, *t, x, h, Some(first))?;
+        *t = t_end;
+        Ok(())
     }
 }
 

@@ -30,6 +30,9 @@ pub struct BondGraphEngine<'a> {
     t: f64,
     steps: u64,
     dt: f64,
+    /// Whether `dx` holds the rates at the current state and inputs (set by
+    /// `evaluate`), so `step` can start from them.
+    dx_current: bool,
 }
 
 impl<'a> BondGraphEngine<'a> {
@@ -56,6 +59,7 @@ impl<'a> BondGraphEngine<'a> {
             t: 0.0,
             steps: 0,
             dt,
+            dx_current: false,
         })
     }
 
@@ -73,6 +77,9 @@ impl<'a> BondGraphEngine<'a> {
 
     fn set_u(&mut self, u: [f64; 2]) {
         let inputs = self.arm.input_vector(&u, &[0.0, 0.0]);
+        if inputs != self.system.inputs() {
+            self.dx_current = false;
+        }
         self.system.set_inputs(&inputs);
     }
 }
@@ -87,6 +94,7 @@ impl Engine for BondGraphEngine<'_> {
         self.x_start = self.x.clone();
         self.t = 0.0;
         self.steps = 0;
+        self.dx_current = false;
         Ok(())
     }
 
@@ -105,6 +113,7 @@ impl Engine for BondGraphEngine<'_> {
         self.system
             .rhs(self.t, &self.x, &mut self.dx)
             .map_err(|e| EngineError::Invalid(e.to_string()))?;
+        self.dx_current = true;
         let s = self.state();
         let j = &self.arm.joints;
         let ws = self.system.workspace();
@@ -117,9 +126,16 @@ impl Engine for BondGraphEngine<'_> {
         self.set_u(u);
         let t_end = self.t + self.dt;
         let mut t = self.t;
-        self.integrator
-            .advance(&mut self.system, &mut t, &mut self.x, t_end)
-            .map_err(|e| EngineError::Invalid(format!("bond graph at t = {} s: {e}", self.t)))?;
+        let result = if self.dx_current {
+            // The rates `evaluate` just computed are the first stage.
+            self.integrator
+                .advance_from(&mut self.system, &mut t, &mut self.x, t_end, &self.dx)
+        } else {
+            self.integrator
+                .advance(&mut self.system, &mut t, &mut self.x, t_end)
+        };
+        self.dx_current = false;
+        result.map_err(|e| EngineError::Invalid(format!("bond graph at t = {} s: {e}", self.t)))?;
         // Time from the step count, as the run loop and MuJoCo keep it.
         self.steps += 1;
         self.t = self.steps as f64 * self.dt;
