@@ -84,18 +84,21 @@ fn fixed_steps(t: f64, t_end: f64, h: f64) -> (usize, f64) {
     (n, span / n as f64)
 }
 
-/// Covers `*t .. t_end` with equal steps no longer than `h`, calling `step(t, x, h)`.
+/// Covers `*t .. t_end` with equal steps no longer than `h`, calling
+/// `step(t, x, h, first)`; `first`, the rates at the starting state when the
+/// caller has them, is passed to the first step only.
 fn advance_fixed(
     h: f64,
     t: &mut f64,
     x: &mut [f64],
     t_end: f64,
-    mut step: impl FnMut(f64, &mut [f64], f64) -> Result<(), IntegrateError>,
+    first: Option<&[f64]>,
+    mut step: impl FnMut(f64, &mut [f64], f64, Option<&[f64]>) -> Result<(), IntegrateError>,
 ) -> Result<(), IntegrateError> {
     let (n, h) = fixed_steps(*t, t_end, h);
     let t0 = *t;
     for k in 0..n {
-        step(t0 + k as f64 * h, x, h)?;
+        step(t0 + k as f64 * h, x, h, if k == 0 { first } else { None })?;
     }
     if n > 0 {
         *t = t_end;
@@ -183,7 +186,9 @@ impl Integrator for Rk4 {
         x: &mut [f64],
         t_end: f64,
     ) -> Result<(), IntegrateError> {
-        advance_fixed(self.h, t, x, t_end, |t0, x, h| self.step(sys, t0, x, h))
+        advance_fixed(self.h, t, x, t_end, None, |t0, x, h, f| {
+            self.step_from(sys, t0, x, h, f)
+        })
     }
     fn advance_from(
         &mut self,
@@ -193,13 +198,9 @@ impl Integrator for Rk4 {
         t_end: f64,
         first: &[f64],
     ) -> Result<(), IntegrateError> {
-        let (n, h) = fixed_steps(*t, t_end, self.h);
-        if n != 1 {
-            return self.advance(sys, t, x, t_end);
-        }
-        self.step_from(sys, *t, x, h, Some(first))?;
-        *t = t_end;
-        Ok(())
+        advance_fixed(self.h, t, x, t_end, Some(first), |t0, x, h, f| {
+            self.step_from(sys, t0, x, h, f)
+        })
     }
 }
 
@@ -277,7 +278,9 @@ impl Integrator for SemiImplicitEuler {
         x: &mut [f64],
         t_end: f64,
     ) -> Result<(), IntegrateError> {
-        advance_fixed(self.h, t, x, t_end, |t0, x, h| self.step(sys, t0, x, h))
+        advance_fixed(self.h, t, x, t_end, None, |t0, x, h, f| {
+            self.step_from(sys, t0, x, h, f)
+        })
     }
     fn advance_from(
         &mut self,
@@ -287,13 +290,9 @@ impl Integrator for SemiImplicitEuler {
         t_end: f64,
         first: &[f64],
     ) -> Result<(), IntegrateError> {
-        let (n, h) = fixed_steps(*t, t_end, self.h);
-        if n != 1 {
-            return self.advance(sys, t, x, t_end);
-        }
-        self.step_from(sys, *t, x, h, Some(first))?;
-        *t = t_end;
-        Ok(())
+        advance_fixed(self.h, t, x, t_end, Some(first), |t0, x, h, f| {
+            self.step_from(sys, t0, x, h, f)
+        })
     }
 }
 
