@@ -5,7 +5,6 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 
-use armbond::arm::bondgraph::ArmGraph;
 use armbond::arm::params::{ArmParams, Integrator, LoadMode};
 use armbond::harness::bondgraph_engine::{BondGraphEngine, Scheme};
 use armbond::harness::engine::Engine;
@@ -25,27 +24,29 @@ fn bench(c: &mut Criterion) {
             b.iter(|| data.step().expect("no MuJoCo warning"))
         });
 
-        let arm = ArmGraph::for_mode(&p, LoadMode::Harvest).expect("built-in arm builds");
+        let arm =
+            armbond::arm::bondgraph::for_mode(&p, LoadMode::Harvest).expect("built-in arm builds");
         let mut bg = BondGraphEngine::new(&arm, Scheme::Fixed(integrator), p.simulation.timestep)
             .expect("valid step");
-        bg.reset([p.joint5.start, p.joint6.start]).expect("reset");
+        bg.reset(&[p.joint5.start, p.joint6.start]).expect("reset");
         c.bench_function(&format!("bondgraph step {integrator}"), |b| {
-            b.iter(|| bg.step([6.0, 12.0]).expect("step"))
+            b.iter(|| bg.step(&[6.0, 12.0]).expect("step"))
         });
 
         // What the harness does each step: evaluate (log the sample), then step.
-        let mut mj = MujocoEngine::new(&model).expect("the arm's MJCF has the motors");
-        mj.reset([p.joint5.start, p.joint6.start]).expect("reset");
+        let robot = armbond::arm::robot(&p, LoadMode::Harvest).expect("built-in arm reads");
+        let mut mj = MujocoEngine::new(&model, &robot).expect("the arm's MJCF has the motors");
+        mj.reset(&[p.joint5.start, p.joint6.start]).expect("reset");
         c.bench_function(&format!("mujoco evaluate+step {integrator}"), |b| {
             b.iter(|| {
-                mj.evaluate([6.0, 12.0]).expect("evaluate");
-                mj.step([6.0, 12.0]).expect("step")
+                mj.evaluate(&[6.0, 12.0]).expect("evaluate");
+                mj.step(&[6.0, 12.0]).expect("step")
             })
         });
         c.bench_function(&format!("bondgraph evaluate+step {integrator}"), |b| {
             b.iter(|| {
-                bg.evaluate([6.0, 12.0]).expect("evaluate");
-                bg.step([6.0, 12.0]).expect("step")
+                bg.evaluate(&[6.0, 12.0]).expect("evaluate");
+                bg.step(&[6.0, 12.0]).expect("step")
             })
         });
     }

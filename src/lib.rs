@@ -6,3 +6,4 @@ pub mod bondgraph;
 pub mod harness;
 pub mod mujoco;
 pub mod output;
+pub mod robot;

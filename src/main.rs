@@ -7,16 +7,16 @@ use anyhow::{Context as _, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use armbond::arm::bondgraph::ArmGraph;
 use armbond::arm::params::{ArmParams, LoadMode};
-use armbond::arm::{self, mjcf, urdf};
+use armbond::arm::{self, urdf};
 use armbond::harness::bondgraph_engine::{BondGraphEngine, Scheme};
-use armbond::harness::controller::VoltageController;
 use armbond::harness::engine;
 use armbond::harness::mujoco_engine::MujocoEngine;
-use armbond::harness::trajectory::{Motion, Trajectory};
+use armbond::harness::scenario::Scenario;
+use armbond::harness::trajectory::Motion;
 use armbond::mujoco::Model;
 use armbond::output::write_atomic;
+use armbond::robot::{DriveFile, Integrator, Robot};
 
 /// Verification harness for bond-graph models of manipulator joints against MuJoCo 2.2.
 #[derive(Parser)]
@@ -37,15 +37,23 @@ enum Command {
         #[arg(long, default_value = "urdf")]
         out_dir: PathBuf,
     },
-    /// Convert URDF to MJCF, adding DC-motor actuators, armature and options.
+    /// Convert URDF to MJCF: DC-motor actuators where the drive file gives a
+    /// drive, torque motors elsewhere, armature and options.
     Mjcf {
-        /// Parameter file for the motors and simulation options (default: built-in).
-        #[arg(long)]
+        /// Parameter file of the built-in arm, for its options (default: built-in).
+        #[arg(long, conflicts_with = "urdf")]
         params: Option<PathBuf>,
-        /// One URDF to convert (default: `<urdf-dir>/<name>_<mode>.urdf` for every mode).
+        /// Any fixed-base URDF to convert (default: the arm's
+        /// `<urdf-dir>/<name>_<mode>.urdf` for every mode, with its drive file).
         #[arg(long)]
         urdf: Option<PathBuf>,
-        /// Where the per-mode URDFs are read from when `--urdf` is not given.
+        /// Drive file for `--urdf` (default: no drives: torque motors on every joint).
+        #[arg(long, requires = "urdf")]
+        drives: Option<PathBuf>,
+        /// Time step for `--urdf`, s (default: 1 ms, or finer for fast drive modes).
+        #[arg(long, requires = "urdf")]
+        dt: Option<f64>,
+        /// Where the arm's per-mode URDFs and drive file are read from when `--urdf` is not given.
         #[arg(long, default_value = "urdf")]
         urdf_dir: PathBuf,
         /// Directory to write the MJCF into (`<urdf stem>.xml`).
@@ -80,6 +88,19 @@ enum Command {
     /// Run the case matrix through MuJoCo and the bond graph and compare every
     /// signal at every step. Exit 0 when every case passes, 1 when any fails, 2 on error.
     Verify {
+        /// Verify any fixed-base URDF instead of the built-in arm: its default
+        /// sweeps (each joint alone, then `all_joints`) under the default controller.
+        #[arg(long, conflicts_with_all = ["params", "bondgraph_params"])]
+        urdf: Option<PathBuf>,
+        /// Drive file for `--urdf` (default: torque sources on every joint).
+        #[arg(long, requires = "urdf")]
+        drives: Option<PathBuf>,
+        /// Time step for `--urdf`, s (default: 1 ms, or finer for fast drive modes).
+        #[arg(long, requires = "urdf")]
+        dt: Option<f64>,
+        /// Integrator for `--urdf`.
+        #[arg(long, value_enum, default_value_t = FixedArg::Rk4, requires = "urdf")]
+        integrator: FixedArg,
         /// Parameter file (default: built-in); MuJoCo, the motion and the controller use it.
         #[arg(long)]
         params: Option<PathBuf>,
@@ -90,12 +111,13 @@ enum Command {
         /// Tolerance file (default: the checked-in tolerances.toml).
         #[arg(long)]
         tolerances: Option<PathBuf>,
-        /// Load mode(s).
+        /// Load mode(s) of the built-in arm.
         #[arg(long, value_enum, default_value_t = ModeArg::All)]
         mode: ModeArg,
-        /// Motion(s).
-        #[arg(long, value_enum, default_value_t = MotionArg::All)]
-        motion: MotionArg,
+        /// Motion: `all`, or one by name (the arm: v, vi, both; a URDF: a
+        /// joint's name or all_joints).
+        #[arg(long, default_value = "all")]
+        motion: String,
         /// Drive(s): closed loop, open loop (MuJoCo's voltages replayed), or both.
         #[arg(long, value_enum, default_value_t = DriveArg::All)]
         drive: DriveArg,
@@ -151,16 +173,22 @@ enum Command {
     /// Joint torques along a trajectory from the bond graph and from
     /// `mj_inverse`, written as CSV; exits 1 if they differ by more than 1e-9 relative.
     Inverse {
+        /// Any fixed-base URDF instead of the built-in arm.
+        #[arg(long, conflicts_with = "params")]
+        urdf: Option<PathBuf>,
+        /// Drive file for `--urdf`.
+        #[arg(long, requires = "urdf")]
+        drives: Option<PathBuf>,
         /// Parameter file (default: built-in).
         #[arg(long)]
         params: Option<PathBuf>,
-        /// Load mode.
+        /// Load mode of the built-in arm.
         #[arg(long, value_enum, default_value_t = OneMode::Harvest)]
         mode: OneMode,
-        /// Which joints move.
-        #[arg(long, value_enum, default_value_t = OneMotion::Both)]
-        motion: OneMotion,
-        /// Output CSV (default: results/inverse_<mode>_<motion>.csv).
+        /// The motion by name (default: `both` for the arm, `all_joints` for a URDF).
+        #[arg(long)]
+        motion: Option<String>,
+        /// Output CSV (default: results/inverse_<model>_<motion>.csv).
         #[arg(long)]
         out: Option<PathBuf>,
         /// Write every N-th step.
@@ -221,8 +249,14 @@ enum Command {
         /// The model file (TOML); or give `--arm MODE` for the arm's own graph.
         file: Option<PathBuf>,
         /// Show the bond graph of the built-in arm (parameter file: --params) in this load mode.
-        #[arg(long, value_enum, conflicts_with = "file")]
+        #[arg(long, value_enum, conflicts_with_all = ["file", "urdf"])]
         arm: Option<OneMode>,
+        /// Show the bond graph generated for any fixed-base URDF.
+        #[arg(long, conflicts_with = "file")]
+        urdf: Option<PathBuf>,
+        /// Drive file for `--urdf`.
+        #[arg(long, requires = "urdf")]
+        drives: Option<PathBuf>,
         /// Parameter file for `--arm` (default: built-in).
         #[arg(long, requires = "arm")]
         params: Option<PathBuf>,
@@ -329,6 +363,15 @@ impl OneMotion {
     }
 }
 
+impl FixedArg {
+    fn integrator(self) -> Integrator {
+        match self {
+            FixedArg::Rk4 => Integrator::Rk4,
+            FixedArg::Euler => Integrator::Euler,
+        }
+    }
+}
+
 #[derive(Clone, Copy, ValueEnum)]
 enum FixedArg {
     Rk4,
@@ -377,40 +420,60 @@ fn cmd_urdf(params: Option<&Path>, out_dir: &Path) -> anyhow::Result<()> {
     for mode in LoadMode::ALL {
         let path = out_dir.join(urdf::file_name(&params, mode));
         let text = urdf::generate(&params, mode);
-        // Parse back with urdf-rs before writing: never write a URDF we cannot read.
-        urdf_rs::read_from_string(&text)
-            .with_context(|| format!("generated URDF for mode {mode} does not parse"))?;
+        // Read back as a robot before writing: never write a URDF we cannot read.
+        Robot::from_urdf_str(&text, &path, None)
+            .with_context(|| format!("generated URDF for mode {mode} does not read back"))?;
         write_atomic(&path, text.as_bytes())?;
         println!("wrote {}", path.display());
     }
+    let path = out_dir.join(arm::drives_file_name(&params));
+    let text = arm::drives_toml(&params);
+    DriveFile::from_toml_str(&text, &path)
+        .context("the generated drive file does not read back")?;
+    write_atomic(&path, text.as_bytes())?;
+    println!("wrote {}", path.display());
     Ok(())
 }
 
 fn cmd_mjcf(
     params: Option<&Path>,
     urdf_file: Option<&Path>,
+    drives: Option<&Path>,
+    dt: Option<f64>,
     urdf_dir: &Path,
     out_dir: &Path,
 ) -> anyhow::Result<()> {
-    let params = load_params(params)?;
-    let inputs: Vec<PathBuf> = match urdf_file {
-        Some(f) => vec![f.to_owned()],
-        None => LoadMode::ALL
-            .iter()
-            .map(|m| urdf_dir.join(urdf::file_name(&params, *m)))
-            .collect(),
-    };
-    for input in inputs {
-        let stem = input
+    // (robot, options) for each MJCF to write.
+    let mut jobs = Vec::new();
+    match urdf_file {
+        Some(f) => {
+            let s = Scenario::from_urdf(f, drives, dt, Integrator::Rk4)?;
+            jobs.push((s.trusted, s.options));
+        }
+        None => {
+            let p = load_params(params)?;
+            let drives = DriveFile::load(&urdf_dir.join(arm::drives_file_name(&p)))?;
+            for mode in LoadMode::ALL {
+                let input = urdf_dir.join(urdf::file_name(&p, mode));
+                let robot = Robot::from_urdf_file(&input, Some(&drives))?;
+                jobs.push((robot, arm::sim_options(&p, mode)));
+            }
+        }
+    }
+    for (robot, options) in jobs {
+        let stem = robot
+            .source
             .file_stem()
-            .with_context(|| format!("{} names no file", input.display()))?
+            .with_context(|| format!("{} names no file", robot.source.display()))?
             .to_string_lossy()
             .into_owned();
-        let options = mjcf::MjcfOptions::for_arm(&params, &stem);
-        let xml = mjcf::convert_file(&input, &options)?;
+        let xml = armbond::robot::mjcf::write(&robot, &options);
         // Load it in MuJoCo before writing: never write an MJCF MuJoCo rejects.
         Model::from_xml_str(&xml, &format!("{stem}.xml")).with_context(|| {
-            format!("MuJoCo rejects the MJCF converted from {}", input.display())
+            format!(
+                "MuJoCo rejects the MJCF converted from {}",
+                robot.source.display()
+            )
         })?;
         let path = out_dir.join(format!("{stem}.xml"));
         write_atomic(&path, xml.as_bytes())?;
@@ -436,7 +499,6 @@ fn cmd_simulate(
     if mjcf_file.is_some() && matches!(mode, ModeArg::All) {
         bail!("--mjcf simulates one model: give --mode idle, unload or harvest too");
     }
-    let controller = VoltageController::from_params(&params);
     let cases: Vec<(LoadMode, Motion)> = mode
         .modes()
         .into_iter()
@@ -449,7 +511,10 @@ fn cmd_simulate(
     );
     for (case, (mode, motion)) in cases.into_iter().enumerate() {
         let base = case as u64 * steps;
-        let traj = Trajectory::paper(&params, motion);
+        let scenario = arm::scenario(&params, &params, mode)?;
+        let traj = scenario.motion(motion.name()).expect("the arm's motions");
+        let controller = &scenario.controller;
+        let joints = scenario.trusted.joint_names();
         let progress = |base: u64| {
             let bar = bar.clone();
             move |k: u64| {
@@ -462,14 +527,13 @@ fn cmd_simulate(
             EngineArg::Mujoco => {
                 let model = match mjcf_file {
                     Some(f) => Model::from_file(f)?,
-                    None => {
-                        let xml = arm::mjcf_for_mode(&params, mode)?;
-                        Model::from_xml_str(&xml, &arm::mjcf_file_name(&params, mode))?
-                    }
+                    None => scenario.mujoco_model()?,
                 };
-                let mut eng = MujocoEngine::new(&model)?;
+                let mut eng = MujocoEngine::new(&model, &scenario.trusted).with_context(|| {
+                    format!("the MJCF does not carry the arm's joints and motors (mode {mode})")
+                })?;
                 bar.set_message(format!("mujoco {mode} {motion}"));
-                let samples = engine::run(&mut eng, &traj, &controller, log_every, progress(base))
+                let samples = engine::run(&mut eng, traj, controller, log_every, progress(base))
                     .with_context(|| format!("simulating mode {mode}, motion {motion}"))?;
                 ("mujoco", samples, None)
             }
@@ -477,22 +541,22 @@ fn cmd_simulate(
                 if mjcf_file.is_some() {
                     bail!("--mjcf applies to --engine mujoco only");
                 }
-                let arm_graph = ArmGraph::for_mode(&params, mode)?;
+                let arm_graph = scenario.bond_graph()?;
                 let mut eng = BondGraphEngine::new(
                     &arm_graph,
                     Scheme::Fixed(params.simulation.integrator),
                     params.simulation.timestep,
                 )?;
                 bar.set_message(format!("bondgraph {mode} {motion}"));
-                let samples = engine::run(&mut eng, &traj, &controller, log_every, progress(base))
+                let samples = engine::run(&mut eng, traj, controller, log_every, progress(base))
                     .with_context(|| format!("simulating mode {mode}, motion {motion}"))?;
-                let ledger = eng.ledger()?;
+                let ledger = arm_graph.summarize(&eng.ledger()?);
                 ("bondgraph", samples, Some(ledger))
             }
         };
         bar.set_position(base + steps);
         let path = out_dir.join(format!("sim_{name}_{mode}_{motion}.csv"));
-        write_atomic(&path, engine::to_csv(&samples).as_bytes())?;
+        write_atomic(&path, engine::to_csv(&samples, &joints).as_bytes())?;
         let last = samples.last().expect("a run logs at least one sample");
         say(
             &bar,
@@ -506,10 +570,7 @@ fn cmd_simulate(
             ),
         );
         if let Some(ledger) = ledger {
-            say(
-                &bar,
-                armbond::arm::bondgraph::summarize(&ledger).to_string(),
-            );
+            say(&bar, ledger.to_string());
         }
     }
     bar.finish_and_clear();
@@ -520,6 +581,7 @@ fn cmd_simulate(
 fn cmd_graph(
     file: Option<&Path>,
     arm: Option<(OneMode, Option<&Path>)>,
+    robot_urdf: Option<(&Path, Option<&Path>)>,
     dot: Option<&Path>,
     simulate: Option<f64>,
     integrator: IntegratorArg,
@@ -527,27 +589,40 @@ fn cmd_graph(
     rtol: f64,
     inputs: &[(String, f64)],
 ) -> anyhow::Result<()> {
-    use armbond::bondgraph::integrate::{Dopri5, Integrator, Rk4, SemiImplicitEuler};
+    use armbond::bondgraph::integrate::{Dopri5, Rk4, SemiImplicitEuler};
+    type Integ = dyn armbond::bondgraph::integrate::Integrator;
     use armbond::bondgraph::{causality::End, dot, file as model_file, simulate as bgsim};
     let (arm_graph, mf);
-    let (model, initial, label): (&armbond::bondgraph::Model, Vec<f64>, String) = match (file, arm)
-    {
-        (Some(f), None) => {
-            mf = model_file::load(f)?;
-            (&mf.model, mf.initial.clone(), f.display().to_string())
-        }
-        (None, Some((mode, params))) => {
-            let p = load_params(params)?;
-            arm_graph = ArmGraph::for_mode(&p, mode.mode())?;
-            let x0 = arm_graph.rest_state(&[p.joint5.start, p.joint6.start]);
-            (
-                &arm_graph.model,
-                x0,
-                format!("arm {} ({})", p.name, mode.mode()),
-            )
-        }
-        _ => bail!("give a model file or --arm MODE"),
-    };
+    let (model, initial, label): (&armbond::bondgraph::Model, Vec<f64>, String) =
+        match (file, arm, robot_urdf) {
+            (Some(f), None, None) => {
+                mf = model_file::load(f)?;
+                (&mf.model, mf.initial.clone(), f.display().to_string())
+            }
+            (None, Some((mode, params)), None) => {
+                let p = load_params(params)?;
+                arm_graph = arm::bondgraph::for_mode(&p, mode.mode())?;
+                let x0 = arm_graph.rest_state(&[p.joint5.start, p.joint6.start]);
+                print!("{}", arm_graph.describe());
+                (
+                    &arm_graph.model,
+                    x0,
+                    format!("arm {} ({})", p.name, mode.mode()),
+                )
+            }
+            (None, None, Some((u, drives))) => {
+                let sc = Scenario::from_urdf(u, drives, None, Integrator::Rk4)?;
+                let x0 = sc.motions[0].1.start();
+                arm_graph = sc.bond_graph()?;
+                print!("{}", arm_graph.describe());
+                (
+                    &arm_graph.model,
+                    arm_graph.rest_state(&x0),
+                    format!("robot {}", u.display()),
+                )
+            }
+            _ => bail!("give a model file, --arm MODE or --urdf FILE"),
+        };
     let g = model.graph();
     println!("model {label}");
     println!("elements ({}):", g.elements().len());
@@ -605,13 +680,13 @@ fn cmd_graph(
     }
     let dot_path = match dot {
         Some(p) => p.to_owned(),
-        None => Path::new("results").join(match (file, arm) {
-            (Some(f), _) => format!(
+        None => Path::new("results").join(match (file, arm, robot_urdf) {
+            (Some(f), _, _) | (None, None, Some((f, _))) => format!(
                 "{}.dot",
                 f.file_stem()
                     .map_or("model".into(), |s| s.to_string_lossy())
             ),
-            (None, Some((mode, _))) => format!("arm_{}.dot", mode.mode()),
+            (None, Some((mode, _)), _) => format!("arm_{}.dot", mode.mode()),
             _ => "model.dot".into(),
         }),
     };
@@ -634,7 +709,7 @@ fn cmd_graph(
         })?;
         u[id.index()] = *v;
     }
-    let mut integ: Box<dyn Integrator> = match integrator {
+    let mut integ: Box<Integ> = match integrator {
         IntegratorArg::Rk4 => Box::new(Rk4::new(dt)?),
         IntegratorArg::Euler => Box::new(SemiImplicitEuler::new(dt)?),
         IntegratorArg::Dopri5 => Box::new(Dopri5::new(rtol, rtol * 1e-3)?),
@@ -650,13 +725,55 @@ fn cmd_graph(
     Ok(())
 }
 
+/// The robot a command works on: any URDF (with an optional drive file),
+/// or the built-in arm from its parameter file.
+enum Target<'a> {
+    Urdf {
+        urdf: &'a Path,
+        drives: Option<&'a Path>,
+        dt: Option<f64>,
+        integrator: Integrator,
+    },
+    Arm {
+        params: Option<&'a Path>,
+        bondgraph_params: Option<&'a Path>,
+        modes: Vec<LoadMode>,
+    },
+}
+
+impl Target<'_> {
+    fn scenarios(&self) -> anyhow::Result<Vec<Scenario>> {
+        Ok(match self {
+            Target::Urdf {
+                urdf,
+                drives,
+                dt,
+                integrator,
+            } => vec![Scenario::from_urdf(urdf, *drives, *dt, *integrator)?],
+            Target::Arm {
+                params,
+                bondgraph_params,
+                modes,
+            } => {
+                let trusted = load_params(*params)?;
+                let candidate = match bondgraph_params {
+                    Some(p) => load_params(Some(p))?,
+                    None => trusted.clone(),
+                };
+                modes
+                    .iter()
+                    .map(|&m| arm::scenario(&trusted, &candidate, m))
+                    .collect::<Result<_, _>>()?
+            }
+        })
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 fn cmd_verify(
-    params: Option<&Path>,
-    bondgraph_params: Option<&Path>,
+    target: Target<'_>,
     tolerances: Option<&Path>,
-    mode: ModeArg,
-    motion: MotionArg,
+    motion: &str,
     drive: DriveArg,
     reference: bool,
     json: Option<&Path>,
@@ -664,14 +781,9 @@ fn cmd_verify(
     log_hz: f64,
     plots_dir: Option<&Path>,
 ) -> anyhow::Result<bool> {
-    use armbond::harness::compare::Tolerances;
+    use armbond::harness::compare::{Tolerances, signals};
     use armbond::harness::verify::{self, Comparison, DriveKind};
     use rayon::prelude::*;
-    let trusted = load_params(params)?;
-    let candidate = match bondgraph_params {
-        Some(p) => load_params(Some(p))?,
-        None => trusted.clone(),
-    };
     let tol = match tolerances {
         Some(p) => Tolerances::load(p)?,
         None => Tolerances::builtin(),
@@ -688,50 +800,58 @@ fn cmd_verify(
             check_output_path(&d.join("case")).context(flag)?;
         }
     }
+    let scenarios = target.scenarios()?;
     let comparisons: Vec<Comparison> = if reference {
         vec![Comparison::Matched, Comparison::Reference]
     } else {
         vec![Comparison::Matched]
     };
-    let (modes, motions) = (mode.modes(), motion.motions());
-    let cases: Vec<_> = verify::matrix(&comparisons)
-        .into_iter()
-        .filter(|c| modes.contains(&c.mode) && motions.contains(&c.motion))
-        .filter(|c| match drive {
-            DriveArg::Closed => c.drive == DriveKind::Closed,
-            DriveArg::Open => c.drive == DriveKind::Open,
-            DriveArg::All => true,
-        })
-        .collect();
+    let mut cases: Vec<(usize, verify::Case)> = Vec::new();
+    for (k, sc) in scenarios.iter().enumerate() {
+        if motion != "all" && sc.motion(motion).is_none() {
+            let names: Vec<&str> = sc.motions.iter().map(|m| m.0.as_str()).collect();
+            bail!(
+                "--motion {motion}: scenario `{}` has the motions {}",
+                sc.name,
+                names.join(", ")
+            );
+        }
+        for c in verify::matrix(sc, &comparisons) {
+            let drive_ok = match drive {
+                DriveArg::Closed => c.drive == DriveKind::Closed,
+                DriveArg::Open => c.drive == DriveKind::Open,
+                DriveArg::All => true,
+            };
+            if drive_ok && (motion == "all" || c.motion == motion) {
+                cases.push((k, c));
+            }
+        }
+    }
     let bar = ProgressBar::new(cases.len() as u64).with_style(
         ProgressStyle::with_template("verify [{bar:40}] {pos}/{len} cases {msg}")
             .expect("valid template"),
     );
-    let results: Vec<verify::CaseResult> = cases
+    let results: Vec<(usize, verify::CaseResult)> = cases
         .par_iter()
-        .map(|case| {
-            let r = verify::run_case(&trusted, &candidate, *case, &tol)
+        .map(|(k, case)| {
+            let r = verify::run_case(&scenarios[*k], case, &tol)
                 .with_context(|| format!("case {case}"));
             bar.inc(1);
-            r
+            r.map(|r| (*k, r))
         })
         .collect::<anyhow::Result<_>>()?;
     bar.finish_and_clear();
-    let every = ((1.0 / log_hz) / trusted.simulation.timestep)
-        .round()
-        .max(1.0) as usize;
-    for r in &results {
+    for (k, r) in &results {
+        let sc = &scenarios[*k];
+        let every = ((1.0 / log_hz) / sc.options.timestep).round().max(1.0) as usize;
         if let Some(dir) = rrd_dir {
-            let arm = ArmGraph::for_mode(&trusted, r.case.mode)?;
-            let shape = armbond::harness::record::ArmShape {
-                chain: &arm.chain,
-                tip_length: trusted.rod6.length,
-            };
+            let shape = armbond::harness::record::RobotShape { robot: &sc.trusted };
             let path = dir.join(format!("{}.rrd", r.name));
             armbond::harness::record::write_case(
                 &path,
                 &r.name,
                 &shape,
+                &signals(&sc.trusted),
                 &r.mujoco,
                 &r.bondgraph,
                 every,
@@ -741,20 +861,27 @@ fn cmd_verify(
             armbond::harness::plot::case_plot(
                 &dir.join(format!("{}.png", r.name)),
                 &r.name,
+                &sc.trusted.joint_names(),
                 &r.mujoco,
                 &r.bondgraph,
             )?;
         }
     }
+    let results: Vec<verify::CaseResult> = results.into_iter().map(|x| x.1).collect();
     print!("{}", verify::table(&results));
     let failed: Vec<&verify::CaseResult> = results.iter().filter(|r| !r.pass).collect();
     for r in &failed {
         for (sig, t) in r.failures() {
             let s = r.signals.iter().find(|x| x.signal == sig).expect("listed");
             println!(
-                "FAIL {}: {sig} first exceeds its tolerance {:e} at t = {t:.4} s (max |diff| {:.3e} at t = {:.4} s)",
-                r.name, s.tolerance, s.max_abs, s.t_max
+                "FAIL {}: {sig} first exceeds its tolerance {:e} {} at t = {t:.4} s (max |diff| {:.3e} at t = {:.4} s)",
+                r.name, s.tolerance, s.unit, s.max_abs, s.t_max
             );
+        }
+    }
+    for r in &results {
+        if let Some(v) = &r.limit_violation {
+            println!("note {}: {v}", r.name);
         }
     }
     println!(
@@ -763,10 +890,23 @@ fn cmd_verify(
         results.len()
     );
     if let Some(j) = json {
+        let models: Vec<serde_json::Value> = scenarios
+            .iter()
+            .map(|sc| {
+                serde_json::json!({
+                    "name": sc.name,
+                    "source": sc.trusted.source.display().to_string(),
+                    "joints": sc.trusted.joint_names(),
+                    "timestep": sc.options.timestep,
+                    "integrator": sc.options.integrator.mjcf_name(),
+                })
+            })
+            .collect();
         let report = serde_json::json!({
             "pass": failed.is_empty(),
-            "timestep": trusted.simulation.timestep,
-            "integrator": trusted.simulation.integrator.mjcf_name(),
+            "timestep": scenarios.first().map(|s| s.options.timestep),
+            "integrator": scenarios.first().map(|s| s.options.integrator.mjcf_name()),
+            "models": models,
             "tolerances": tol,
             "cases": results,
         });
@@ -785,7 +925,6 @@ fn cmd_converge(
     levels: usize,
     rtol: f64,
 ) -> anyhow::Result<bool> {
-    use armbond::arm::params::Integrator;
     let mut p = load_params(params)?;
     if let Some(i) = integrator {
         p.simulation.integrator = match i {
@@ -801,10 +940,10 @@ fn cmd_converge(
     if !(dt.is_finite() && dt > 0.0) || levels == 0 {
         bail!("--dt must be positive and --levels at least 1");
     }
+    let scenario = arm::scenario(&p, &p, mode.mode())?;
     let rows = armbond::harness::analysis::convergence(
-        &p,
-        mode.mode(),
-        motion.motion(),
+        &scenario,
+        motion.motion().name(),
         dt,
         levels,
         rtol,
@@ -849,23 +988,32 @@ fn cmd_converge(
 }
 
 fn cmd_inverse(
-    params: Option<&Path>,
-    mode: OneMode,
-    motion: OneMotion,
+    target: Target<'_>,
+    motion: Option<&str>,
     out: Option<&Path>,
     every: usize,
 ) -> anyhow::Result<bool> {
     use armbond::harness::analysis;
-    let p = load_params(params)?;
     if every == 0 {
         bail!("--every must be at least 1");
     }
+    let default_motion = match target {
+        Target::Urdf { .. } => "all_joints",
+        Target::Arm { .. } => "both",
+    };
+    let scenario = target
+        .scenarios()?
+        .into_iter()
+        .next()
+        .context("no scenario")?;
+    let motion = motion.unwrap_or(default_motion);
     let path = out.map(Path::to_owned).unwrap_or_else(|| {
-        Path::new("results").join(format!("inverse_{}_{}.csv", mode.mode(), motion.motion()))
+        Path::new("results").join(format!("inverse_{}_{motion}.csv", scenario.name))
     });
     check_output_path(&path)?;
-    let rows = analysis::inverse_dynamics(&p, mode.mode(), motion.motion(), every)?;
-    write_atomic(&path, analysis::inverse_csv(&rows).as_bytes())?;
+    let rows = analysis::inverse_dynamics(&scenario, motion, every)?;
+    let joints = scenario.trusted.joint_names();
+    write_atomic(&path, analysis::inverse_csv(&rows, &joints).as_bytes())?;
     let rel = analysis::inverse_max_relative(&rows);
     println!(
         "wrote {} ({} rows); max |tau_bondgraph - tau_mujoco| = {rel:.3e} of the largest torque",
@@ -1108,12 +1256,13 @@ fn cmd_identify(params: Option<&Path>, test: OneMode, out: &Path) -> anyhow::Res
     write_atomic(out, new_text.as_bytes())?;
     println!("wrote {}", out.display());
     let case = Case {
-        mode: test.mode(),
-        motion: Motion::Both,
+        model: test.mode().name().to_owned(),
+        motion: Motion::Both.name().to_owned(),
         drive: DriveKind::Closed,
         comparison: Comparison::Matched,
     };
-    let r = verify::run_case(&fitted, &fitted, case, &Tolerances::builtin())?;
+    let scenario = arm::scenario(&fitted, &fitted, test.mode())?;
+    let r = verify::run_case(&scenario, &case, &Tolerances::builtin())?;
     println!(
         "verify with the fitted friction in both engines ({case}): {}",
         if r.pass { "pass" } else { "FAIL" }
@@ -1221,9 +1370,19 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Mjcf {
             params,
             urdf,
+            drives,
+            dt,
             urdf_dir,
             out_dir,
-        } => cmd_mjcf(params.as_deref(), urdf.as_deref(), &urdf_dir, &out_dir).map(|()| ok)?,
+        } => cmd_mjcf(
+            params.as_deref(),
+            urdf.as_deref(),
+            drives.as_deref(),
+            dt,
+            &urdf_dir,
+            &out_dir,
+        )
+        .map(|()| ok)?,
         Command::Simulate {
             engine,
             mode,
@@ -1243,6 +1402,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         )
         .map(|()| ok)?,
         Command::Verify {
+            urdf,
+            drives,
+            dt,
+            integrator,
             params,
             bondgraph_params,
             tolerances,
@@ -1257,12 +1420,23 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             plots_dir,
             no_plots,
         } => {
+            let target = match urdf.as_deref() {
+                Some(u) => Target::Urdf {
+                    urdf: u,
+                    drives: drives.as_deref(),
+                    dt,
+                    integrator: integrator.integrator(),
+                },
+                None => Target::Arm {
+                    params: params.as_deref(),
+                    bondgraph_params: bondgraph_params.as_deref(),
+                    modes: mode.modes(),
+                },
+            };
             let pass = cmd_verify(
-                params.as_deref(),
-                bondgraph_params.as_deref(),
+                target,
                 tolerances.as_deref(),
-                mode,
-                motion,
+                &motion,
                 drive,
                 reference,
                 json.as_deref(),
@@ -1312,13 +1486,28 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
         }
         Command::Inverse {
+            urdf,
+            drives,
             params,
             mode,
             motion,
             out,
             every,
         } => {
-            if cmd_inverse(params.as_deref(), mode, motion, out.as_deref(), every)? {
+            let target = match urdf.as_deref() {
+                Some(u) => Target::Urdf {
+                    urdf: u,
+                    drives: drives.as_deref(),
+                    dt: None,
+                    integrator: Integrator::Rk4,
+                },
+                None => Target::Arm {
+                    params: params.as_deref(),
+                    bondgraph_params: None,
+                    modes: vec![mode.mode()],
+                },
+            };
+            if cmd_inverse(target, motion.as_deref(), out.as_deref(), every)? {
                 ok
             } else {
                 ExitCode::from(1)
@@ -1327,6 +1516,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Graph {
             file,
             arm,
+            urdf,
+            drives,
             params,
             dot,
             simulate,
@@ -1337,6 +1528,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         } => cmd_graph(
             file.as_deref(),
             arm.map(|m| (m, params.as_deref())),
+            urdf.as_deref().map(|u| (u, drives.as_deref())),
             dot.as_deref(),
             simulate,
             integrator,

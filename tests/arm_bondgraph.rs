@@ -3,10 +3,10 @@
 //! torques equal `qfrc_bias` at rest, and with velocity its Coriolis and
 //! centrifugal torques agree too, at 100 random poses in every load mode.
 
-use armbond::arm::bondgraph::ArmGraph;
 use armbond::arm::params::{ArmParams, LoadMode};
 use armbond::arm::{self};
 use armbond::mujoco::{Data, Model};
+use armbond::robot::bondgraph::RobotGraph as ArmGraph;
 use nalgebra::{Matrix2, Vector2};
 
 struct Rng(u64);
@@ -29,7 +29,8 @@ fn qdd(arm: &ArmGraph, q: [f64; 2], qd: [f64; 2], tau: [f64; 2]) -> Vector2<f64>
     for (k, j) in arm.joints.iter().enumerate() {
         x[j.momentum_state] = qd[k] / j.momentum_factor;
     }
-    let u = arm.input_vector(&[0.0, 0.0], &tau);
+    let mut u = vec![0.0; arm.model.n_inputs()];
+    arm.inputs_into(&[0.0, 0.0], &tau, &mut u);
     let mut ws = arm.model.workspace();
     let mut dx = vec![0.0; x.len()];
     arm.model.evaluate(&mut ws, 0.0, &x, &u, &mut dx).unwrap();
@@ -71,16 +72,13 @@ fn mujoco_dynamics(model: &Model, q: [f64; 2], qd: [f64; 2]) -> (Matrix2<f64>, V
 #[test]
 fn paper_states_are_named() {
     let p = ArmParams::builtin();
-    let arm = ArmGraph::for_mode(&p, LoadMode::Harvest).unwrap();
+    let arm = arm::bondgraph::for_mode(&p, LoadMode::Harvest).unwrap();
+    let state = |n: &str| arm::bondgraph::state(&arm, n);
     let names: Vec<&str> = arm.model.states().iter().map(|s| s.name.as_str()).collect();
-    assert_eq!(
-        arm.state("p1").map(|i| names[i]),
-        Some("rod5.I3"),
-        "{names:?}"
-    );
-    assert_eq!(arm.state("p5").map(|i| names[i]), Some("rod6.I3"));
-    assert_eq!(arm.state("p65").map(|i| names[i]), Some("joint5.winding"));
-    assert_eq!(arm.state("p74").map(|i| names[i]), Some("joint6.winding"));
+    assert_eq!(state("p1").map(|i| names[i]), Some("rod5.I3"), "{names:?}");
+    assert_eq!(state("p5").map(|i| names[i]), Some("rod6.I3"));
+    assert_eq!(state("p65").map(|i| names[i]), Some("joint5.winding"));
+    assert_eq!(state("p74").map(|i| names[i]), Some("joint6.winding"));
     // The four paper states plus the two angles, nothing else.
     assert_eq!(arm.model.n_states(), 6, "{names:?}");
     // Only the two joint accelerations are solved for at each evaluation.
@@ -93,7 +91,7 @@ fn inertia_gravity_and_bias_equal_mujoco_at_random_poses() {
     let p = ArmParams::builtin();
     let mut rng = Rng(0x9E3779B97F4A7C15);
     for mode in LoadMode::ALL {
-        let arm = ArmGraph::for_mode(&p, mode).unwrap();
+        let arm = arm::bondgraph::for_mode(&p, mode).unwrap();
         let mj = Model::from_xml_str(&arm::mjcf_for_mode(&p, mode).unwrap(), "arm.xml").unwrap();
         let (mut worst_m, mut worst_g, mut worst_c) = (0.0f64, 0.0f64, 0.0f64);
         for _ in 0..100 {

@@ -3,12 +3,10 @@
 //! energy ledger balances over the 12 s motion, and in matched mode (same
 //! scheme, same step) it agrees with MuJoCo to near round-off.
 
-use armbond::arm::bondgraph::{ArmGraph, summarize};
 use armbond::arm::params::{ArmParams, Integrator, LoadMode};
 use armbond::arm::{self};
 use armbond::bondgraph::reference::linear_exact;
 use armbond::harness::bondgraph_engine::{BondGraphEngine, Scheme};
-use armbond::harness::controller::VoltageController;
 use armbond::harness::engine::{self, Engine};
 use armbond::harness::mujoco_engine::MujocoEngine;
 use armbond::harness::trajectory::{Motion, Trajectory};
@@ -19,7 +17,7 @@ use nalgebra::{DMatrix, DVector};
 fn joint_v_without_gravity_is_the_analytic_motor_gearbox_load() {
     let mut p = ArmParams::builtin();
     p.gravity = 0.0;
-    let arm = ArmGraph::for_mode(&p, LoadMode::Idle).unwrap();
+    let arm = arm::bondgraph::for_mode(&p, LoadMode::Idle).unwrap();
     // Joint VI at 0 is an equilibrium of the gravity-free arm turning about
     // joint V (rod 6's centre of mass lies on the line through joint VI's
     // axis, and its principal axes are aligned with joint V's): it stays
@@ -41,10 +39,10 @@ fn joint_v_without_gravity_is_the_analytic_motor_gearbox_load() {
     let a = DMatrix::from_row_slice(2, 2, &[-r / l, -k * n / l, n * k / j_eq, 0.0]);
     let exact = linear_exact(a, DVector::from_vec(vec![v / l, 0.0]), vec![0.0, 0.0]);
     let mut eng = BondGraphEngine::new(&arm, Scheme::Adaptive(1e-12), 1e-3).unwrap();
-    eng.reset([0.0, 0.0]).unwrap();
+    eng.reset(&[0.0, 0.0]).unwrap();
     let mut worst = [0.0f64; 2];
     for step in 1..=300 {
-        eng.step([v, 0.0]).unwrap();
+        eng.step(&[v, 0.0]).unwrap();
         let s = eng.state();
         let x = exact(step as f64 * 1e-3);
         worst[0] = worst[0].max((s.i[0] - x[0]).abs() / (v / r));
@@ -64,9 +62,9 @@ fn joint_v_without_gravity_is_the_analytic_motor_gearbox_load() {
 #[test]
 fn energy_ledger_balances_over_the_twelve_second_motion() {
     let p = ArmParams::builtin();
-    let c = VoltageController::from_params(&p);
+    let c = arm::controller(&p);
     for mode in LoadMode::ALL {
-        let arm = ArmGraph::for_mode(&p, mode).unwrap();
+        let arm = arm::bondgraph::for_mode(&p, mode).unwrap();
         let mut eng = BondGraphEngine::new(
             &arm,
             Scheme::Fixed(p.simulation.integrator),
@@ -82,10 +80,10 @@ fn energy_ledger_balances_over_the_twelve_second_motion() {
         )
         .unwrap();
         let ledger = eng.ledger().unwrap();
-        let energy = summarize(&ledger);
+        let energy = arm.summarize(&ledger);
         // The energy supplied: what the two voltage sources deliver (the
         // gravity sources' share is work against gravity, counted apart).
-        let supplied: f64 = energy.joints.iter().map(|j| j.1).sum();
+        let supplied: f64 = energy.joints.iter().map(|j| j.electrical_in).sum();
         assert!(
             ledger.residual().abs() <= 1e-9 * supplied.abs(),
             "{mode}: {energy}"
@@ -94,7 +92,7 @@ fn energy_ledger_balances_over_the_twelve_second_motion() {
         // equals the mechanical energy delivered: the kinetic energy of the
         // links plus the work against gravity, to the quadrature's accuracy:
         // trapezoidal at dt = 1e-4 s is O(dt^2); measured 1.3e-8 relative.
-        let links: f64 = energy.bodies.iter().map(|b| b.1).sum();
+        let links: f64 = energy.bodies.iter().map(|b| b.kinetic).sum();
         let e = run.last().unwrap().e;
         assert!(
             (e - links - energy.gravity_work).abs() < 1e-6 * energy.gravity_work.abs(),
@@ -106,12 +104,12 @@ fn energy_ledger_balances_over_the_twelve_second_motion() {
 fn matched(mode: LoadMode, motion: Motion, integrator: Integrator) -> (f64, f64) {
     let mut p = ArmParams::builtin();
     p.simulation.integrator = integrator;
-    let c = VoltageController::from_params(&p);
+    let c = arm::controller(&p);
     let traj = Trajectory::paper(&p, motion);
     let model = Model::from_xml_str(&arm::mjcf_for_mode(&p, mode).unwrap(), "arm.xml").unwrap();
-    let mut mj = MujocoEngine::new(&model).unwrap();
+    let mut mj = MujocoEngine::new(&model, &arm::robot(&p, mode).unwrap()).unwrap();
     let a = engine::run(&mut mj, &traj, &c, 1, |_| {}).unwrap();
-    let arm_graph = ArmGraph::for_mode(&p, mode).unwrap();
+    let arm_graph = arm::bondgraph::for_mode(&p, mode).unwrap();
     let mut bg =
         BondGraphEngine::new(&arm_graph, Scheme::Fixed(integrator), p.simulation.timestep).unwrap();
     let b = engine::run(&mut bg, &traj, &c, 1, |_| {}).unwrap();
@@ -143,19 +141,19 @@ fn matched_mode_agrees_with_mujoco_to_near_round_off() {
 #[test]
 fn stepping_from_evaluated_rates_changes_nothing() {
     let p = ArmParams::builtin();
-    let arm = ArmGraph::for_mode(&p, LoadMode::Harvest).unwrap();
+    let arm = arm::bondgraph::for_mode(&p, LoadMode::Harvest).unwrap();
     for integrator in [Integrator::Rk4, Integrator::Euler] {
         let mut a =
             BondGraphEngine::new(&arm, Scheme::Fixed(integrator), p.simulation.timestep).unwrap();
         let mut b =
             BondGraphEngine::new(&arm, Scheme::Fixed(integrator), p.simulation.timestep).unwrap();
-        a.reset([p.joint5.start, p.joint6.start]).unwrap();
-        b.reset([p.joint5.start, p.joint6.start]).unwrap();
+        a.reset(&[p.joint5.start, p.joint6.start]).unwrap();
+        b.reset(&[p.joint5.start, p.joint6.start]).unwrap();
         for k in 0..500 {
             let u = [3.0 + (k as f64 * 0.01).sin(), -2.0];
-            a.evaluate(u).unwrap();
-            a.step(u).unwrap();
-            b.step(u).unwrap();
+            a.evaluate(&u).unwrap();
+            a.step(&u).unwrap();
+            b.step(&u).unwrap();
         }
         assert_eq!(a.state(), b.state(), "{integrator}");
     }

@@ -4,13 +4,9 @@
 use std::path::Path;
 use std::process::Command;
 
-use armbond::arm::mjcf::{MjcfError, MjcfOptions, convert_file, convert_str};
 use armbond::arm::params::{ArmParams, BUILTIN_TOML};
 use armbond::mujoco::{Model, MujocoError};
-
-fn options() -> MjcfOptions {
-    MjcfOptions::for_arm(&ArmParams::builtin(), "test")
-}
+use armbond::robot::{DriveFile, Robot, RobotError};
 
 fn one_link_urdf(inertial: &str, joint: &str) -> String {
     format!(
@@ -21,9 +17,13 @@ fn one_link_urdf(inertial: &str, joint: &str) -> String {
 
 const GOOD_INERTIAL: &str = r#"<inertial><mass value="1"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial>"#;
 
-fn element_error(urdf: &str, opts: &MjcfOptions) -> (String, String) {
-    match convert_str(urdf, Path::new("bad.urdf"), opts) {
-        Err(MjcfError::Element {
+fn read(urdf: &str) -> Result<Robot, RobotError> {
+    Robot::from_urdf_str(urdf, Path::new("bad.urdf"), None)
+}
+
+fn element_error(urdf: &str) -> (String, String) {
+    match read(urdf) {
+        Err(RobotError::Element {
             path,
             element,
             message,
@@ -35,23 +35,131 @@ fn element_error(urdf: &str, opts: &MjcfOptions) -> (String, String) {
     }
 }
 
-fn single_motor_options() -> MjcfOptions {
-    let mut o = options();
-    o.motors.truncate(1);
-    o.motors[0].joint = "joint5".into();
-    o
+/// A URDF with one joint of the given type and extra joint XML.
+fn joint_urdf(ty: &str, extra: &str) -> String {
+    format!(
+        r#"<robot name="r"><link name="base"/><link name="arm">{GOOD_INERTIAL}</link>
+<joint name="j" type="{ty}"><parent link="base"/><child link="arm"/><axis xyz="0 0 1"/>{extra}</joint></robot>"#
+    )
 }
 
 #[test]
 fn malformed_urdf_names_the_file() {
-    let err = convert_str(
-        "<robot name='x'><link name=",
-        Path::new("broken.urdf"),
-        &options(),
+    let err = read("<robot name='x'><link name=").unwrap_err();
+    assert!(matches!(err, RobotError::Parse { .. }));
+    assert!(err.to_string().contains("bad.urdf"), "{err}");
+}
+
+#[test]
+fn floating_and_planar_joints_are_refused_naming_the_joint() {
+    for ty in ["floating", "planar"] {
+        let (element, message) = element_error(&joint_urdf(ty, ""));
+        assert_eq!(element, "joint \"j\"");
+        assert!(message.contains("fixed-base"), "{ty}: {message}");
+    }
+}
+
+#[test]
+fn mimic_joints_are_refused_naming_the_joint() {
+    let (element, message) = element_error(&joint_urdf(
+        "revolute",
+        r#"<limit lower="-1" upper="1" effort="1" velocity="1"/><mimic joint="k" multiplier="2"/>"#,
+    ));
+    assert_eq!(element, "joint \"j\"");
+    assert!(message.contains("mimic"), "{message}");
+}
+
+#[test]
+fn coulomb_friction_is_refused_rather_than_ignored() {
+    let (element, message) = element_error(&joint_urdf(
+        "continuous",
+        r#"<dynamics damping="0.1" friction="0.5"/>"#,
+    ));
+    assert_eq!(element, "joint \"j\"");
+    assert!(message.contains("Coulomb"), "{message}");
+}
+
+#[test]
+fn inconsistent_limits_are_refused() {
+    let (element, message) = element_error(&joint_urdf(
+        "revolute",
+        r#"<limit lower="1" upper="-1" effort="1" velocity="1"/>"#,
+    ));
+    assert_eq!(element, "joint \"j\"");
+    assert!(message.contains("lower"), "{message}");
+    let (_, message) = element_error(&joint_urdf(
+        "prismatic",
+        r#"<limit lower="0" upper="0.1" effort="-1" velocity="1"/>"#,
+    ));
+    assert!(message.contains("effort"), "{message}");
+}
+
+#[test]
+fn non_finite_origin_is_refused_when_read() {
+    let urdf = joint_urdf("continuous", "")
+        .replace("<axis", r#"<origin xyz="inf 0 0" rpy="0 0 0"/><axis"#);
+    let (element, message) = element_error(&urdf);
+    assert_eq!(element, "joint \"j\"");
+    assert!(message.contains("finite"), "{message}");
+}
+
+#[test]
+fn zero_axis_is_refused() {
+    let urdf =
+        joint_urdf("continuous", "").replace(r#"<axis xyz="0 0 1"/>"#, r#"<axis xyz="0 0 0"/>"#);
+    let (_, message) = element_error(&urdf);
+    assert!(message.contains("axis"), "{message}");
+}
+
+#[test]
+fn link_without_inertial_names_the_link() {
+    let (element, message) = element_error(&one_link_urdf("", "joint5"));
+    assert_eq!(element, "link \"arm\"");
+    assert!(message.contains("inertial"), "{message}");
+}
+
+#[test]
+fn impossible_inertia_names_the_link() {
+    let bad = r#"<inertial><mass value="1"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="3"/></inertial>"#;
+    let (element, message) = element_error(&one_link_urdf(bad, "joint5"));
+    assert_eq!(element, "link \"arm\"");
+    assert!(message.contains("triangle"), "{message}");
+    let indefinite = r#"<inertial><mass value="1"/><inertia ixx="1" ixy="2" ixz="0" iyy="1" iyz="0" izz="1"/></inertial>"#;
+    let (_, message) = element_error(&one_link_urdf(indefinite, "joint5"));
+    assert!(message.contains("positive definite"), "{message}");
+}
+
+#[test]
+fn drive_on_an_unknown_joint_names_both_files() {
+    let drives = armbond::arm::drives_toml(&ArmParams::builtin())
+        .replace("[joint.joint6]", "[joint.joint7]");
+    let d = DriveFile::from_toml_str(&drives, Path::new("drives.toml")).unwrap();
+    let err = Robot::from_urdf_str(
+        &one_link_urdf(GOOD_INERTIAL, "joint5"),
+        Path::new("one.urdf"),
+        Some(&d),
     )
     .unwrap_err();
-    assert!(matches!(err, MjcfError::Urdf { .. }));
-    assert!(err.to_string().contains("broken.urdf"), "{err}");
+    let text = err.to_string();
+    assert!(
+        text.contains("drives.toml") && text.contains("joint7") && text.contains("one.urdf"),
+        "{text}"
+    );
+}
+
+#[test]
+fn drive_file_with_a_wrong_unit_names_the_field() {
+    let drives = armbond::arm::drives_toml(&ArmParams::builtin()).replacen(
+        "unit = \"ohm\"",
+        "unit = \"mohm\"",
+        1,
+    );
+    let err = DriveFile::from_toml_str(&drives, Path::new("drives.toml")).unwrap_err();
+    let text = err.to_string();
+    assert!(
+        text.contains("drives.toml") && text.contains("resistance"),
+        "{text}"
+    );
 }
 
 #[test]
@@ -68,36 +176,6 @@ fn malformed_mjcf_gives_mujocos_message_and_the_name() {
 }
 
 #[test]
-fn link_without_inertial_names_the_link() {
-    let (element, message) = element_error(&one_link_urdf("", "joint5"), &single_motor_options());
-    assert_eq!(element, "link \"arm\"");
-    assert!(message.contains("inertial"), "{message}");
-}
-
-#[test]
-fn impossible_inertia_names_the_link() {
-    let bad = r#"<inertial><mass value="1"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="3"/></inertial>"#;
-    let (element, message) = element_error(&one_link_urdf(bad, "joint5"), &single_motor_options());
-    assert_eq!(element, "link \"arm\"");
-    assert!(message.contains("triangle"), "{message}");
-    let indefinite = r#"<inertial><mass value="1"/><inertia ixx="1" ixy="2" ixz="0" iyy="1" iyz="0" izz="1"/></inertial>"#;
-    let (_, message) = element_error(
-        &one_link_urdf(indefinite, "joint5"),
-        &single_motor_options(),
-    );
-    assert!(message.contains("positive definite"), "{message}");
-}
-
-#[test]
-fn motor_on_an_unknown_joint_names_both() {
-    let mut o = single_motor_options();
-    o.motors[0].joint = "joint7".into();
-    let (element, message) = element_error(&one_link_urdf(GOOD_INERTIAL, "joint5"), &o);
-    assert_eq!(element, "actuator \"motor5\"");
-    assert!(message.contains("joint7"), "{message}");
-}
-
-#[test]
 fn unknown_names_in_a_loaded_model_are_errors() {
     let xml =
         armbond::arm::mjcf_for_mode(&ArmParams::builtin(), armbond::arm::params::LoadMode::Idle)
@@ -109,19 +187,8 @@ fn unknown_names_in_a_loaded_model_are_errors() {
 }
 
 #[test]
-fn zero_or_negative_timestep_is_rejected_by_the_converter() {
-    for dt in [0.0, -1e-3, f64::NAN] {
-        let mut o = single_motor_options();
-        o.timestep = dt;
-        let (element, message) = element_error(&one_link_urdf(GOOD_INERTIAL, "joint5"), &o);
-        assert_eq!(element, "option");
-        assert!(message.contains("time step"), "{message}");
-    }
-}
-
-#[test]
 fn missing_files_name_the_path() {
-    let err = convert_file(Path::new("/nonexistent/arm.urdf"), &options()).unwrap_err();
+    let err = Robot::from_urdf_file(Path::new("/nonexistent/arm.urdf"), None).unwrap_err();
     assert!(err.to_string().contains("/nonexistent/arm.urdf"), "{err}");
     let err = Model::from_file(Path::new("/nonexistent/arm.xml"))
         .err()

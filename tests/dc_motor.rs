@@ -9,10 +9,9 @@
 
 use std::path::Path;
 
-use armbond::arm::mjcf::{MjcfOptions, MotorSpec, convert_str};
-use armbond::arm::params::Integrator;
 use armbond::mujoco::dc_motor::DcMotor;
 use armbond::mujoco::{Data, Model};
+use armbond::robot::{Drive, DriveFile, Integrator, Robot, SimOptions};
 use nalgebra::{Matrix2, Vector2};
 
 const MOTOR: DcMotor = DcMotor {
@@ -39,21 +38,28 @@ fn motor_model(link_inertia: f64, damping: f64) -> Model {
   </joint>
 </robot>"#
     );
-    let options = MjcfOptions {
+    let options = SimOptions {
         model_name: "motor_test".into(),
         timestep: H,
         integrator: Integrator::Rk4,
         gravity: 0.0,
-        motors: vec![MotorSpec {
-            name: "motor".into(),
-            joint: "shaft_joint".into(),
-            motor: MOTOR,
-            rotor_inertia: ROTOR_INERTIA,
-            gear_ratio: 1.0,
-            voltage_limit: 24.0,
-        }],
     };
-    let xml = convert_str(&urdf, Path::new("motor_test.urdf"), &options).unwrap();
+    let drives = DriveFile {
+        path: "drives.toml".into(),
+        joints: [(
+            "shaft_joint".to_owned(),
+            Drive {
+                motor: MOTOR,
+                rotor_inertia: ROTOR_INERTIA,
+                gear_ratio: 1.0,
+                voltage_limit: 24.0,
+            },
+        )]
+        .into_iter()
+        .collect(),
+    };
+    let robot = Robot::from_urdf_str(&urdf, Path::new("motor_test.urdf"), Some(&drives)).unwrap();
+    let xml = armbond::robot::mjcf::write(&robot, &options);
     Model::from_xml_str(&xml, "motor_test.xml").unwrap()
 }
 

@@ -32,6 +32,27 @@ fn checked_in_urdf_matches_the_generator() {
 }
 
 #[test]
+fn checked_in_drive_file_matches_the_generator_and_reads_back() {
+    let p = ArmParams::builtin();
+    let path = repo(&format!("urdf/{}", arm::drives_file_name(&p)));
+    let on_disk =
+        std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert!(
+        on_disk == arm::drives_toml(&p),
+        "{} is stale: run `armbond urdf`",
+        path.display()
+    );
+    let d = armbond::robot::DriveFile::from_toml_str(&on_disk, &path).unwrap();
+    assert_eq!(
+        d,
+        armbond::robot::DriveFile {
+            path: path.clone(),
+            ..arm::drives(&p)
+        }
+    );
+}
+
+#[test]
 fn checked_in_mjcf_matches_the_converter_and_loads_in_mujoco() {
     let p = ArmParams::builtin();
     for mode in LoadMode::ALL {
@@ -50,7 +71,9 @@ fn checked_in_mjcf_matches_the_converter_and_loads_in_mujoco() {
             "mode {mode}"
         );
         for (k, (joint, j)) in p.joints().iter().enumerate() {
-            let a = m.actuator_id(&arm::mjcf::motor_name(joint)).unwrap();
+            let a = m
+                .actuator_id(&armbond::robot::actuator_name(joint))
+                .unwrap();
             assert_eq!(m.actuator_dyntype()[a], ffi::mjtDyn__mjDYN_USER as i32);
             assert_eq!(m.actuator_act_adr(a), Some(k));
             assert_eq!(m.actuator_gear()[6 * a], j.gear_ratio);

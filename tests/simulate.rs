@@ -5,8 +5,7 @@ use std::process::Command;
 
 use armbond::arm::params::{ArmParams, LoadMode};
 use armbond::arm::{self};
-use armbond::harness::controller::VoltageController;
-use armbond::harness::engine::{self, CSV_HEADER};
+use armbond::harness::engine::{self, csv_header};
 use armbond::harness::mujoco_engine::MujocoEngine;
 use armbond::harness::trajectory::{Motion, Trajectory};
 use armbond::mujoco::Model;
@@ -14,7 +13,7 @@ use armbond::mujoco::Model;
 #[test]
 fn every_motion_reaches_its_stroke_in_every_mode() {
     let p = ArmParams::builtin();
-    let c = VoltageController::from_params(&p);
+    let c = arm::controller(&p);
     // Static tracking error of the PD loop: gravity torque / (kp N Kt / Re).
     // The largest gravity torque here, harvest mode with the arm stretched
     // out, is below (0.73*0.03 + 0.11*0.16 + 1.05*0.31 + 0.285*0.4) * 9.81 = 4.7 N m,
@@ -25,7 +24,7 @@ fn every_motion_reaches_its_stroke_in_every_mode() {
     for mode in LoadMode::ALL {
         let model = Model::from_xml_str(&arm::mjcf_for_mode(&p, mode).unwrap(), "arm.xml").unwrap();
         for motion in Motion::ALL {
-            let mut eng = MujocoEngine::new(&model).unwrap();
+            let mut eng = MujocoEngine::new(&model, &arm::robot(&p, mode).unwrap()).unwrap();
             let traj = Trajectory::paper(&p, motion);
             let run = engine::run(&mut eng, &traj, &c, 100, |_| {}).unwrap();
             let last = run.last().unwrap();
@@ -86,7 +85,8 @@ fn simulate_writes_nine_csvs_with_the_documented_columns() {
             let path = dir.join(format!("sim_mujoco_{mode}_{motion}.csv"));
             let text = std::fs::read_to_string(&path).unwrap();
             let mut lines = text.lines();
-            assert_eq!(lines.next(), Some(CSV_HEADER));
+            let joints = ["joint5".to_owned(), "joint6".to_owned()];
+            assert_eq!(lines.next(), Some(csv_header(&joints).as_str()));
             let body: Vec<&str> = lines.collect();
             assert_eq!(body.len(), rows, "{}", path.display());
             for line in &body {

@@ -13,11 +13,15 @@ use armbond::harness::verify::{Case, Comparison, DriveKind, run_case};
 
 fn case(drive: DriveKind) -> Case {
     Case {
-        mode: LoadMode::Harvest,
-        motion: Motion::Both,
+        model: LoadMode::Harvest.name().to_owned(),
+        motion: Motion::Both.name().to_owned(),
         drive,
         comparison: Comparison::Matched,
     }
+}
+
+fn scenario(trusted: &ArmParams, candidate: &ArmParams) -> armbond::harness::scenario::Scenario {
+    armbond::arm::scenario(trusted, candidate, LoadMode::Harvest).unwrap()
 }
 
 fn temp_dir(name: &str) -> std::path::PathBuf {
@@ -32,13 +36,13 @@ fn matched_cases_pass_on_the_model() {
     let p = ArmParams::builtin();
     let tol = Tolerances::builtin();
     for drive in [DriveKind::Closed, DriveKind::Open] {
-        let r = run_case(&p, &p, case(drive), &tol).unwrap();
+        let r = run_case(&scenario(&p, &p), &case(drive), &tol).unwrap();
         assert!(
             r.pass,
             "{}",
             armbond::harness::verify::table(std::slice::from_ref(&r))
         );
-        let q = r.signals.iter().find(|s| s.signal == "q6").unwrap();
+        let q = r.signals.iter().find(|s| s.signal == "q.joint6").unwrap();
         assert!(q.max_abs < 1e-11, "{q:?}");
     }
 }
@@ -49,9 +53,8 @@ fn an_inertia_off_by_one_percent_fails_and_names_signal_and_time() {
     let mut wrong = trusted.clone();
     wrong.rod6.inertia.iyy *= 1.01;
     let r = run_case(
-        &trusted,
-        &wrong,
-        case(DriveKind::Closed),
+        &scenario(&trusted, &wrong),
+        &case(DriveKind::Closed),
         &Tolerances::builtin(),
     )
     .unwrap();

@@ -42,17 +42,8 @@ pub enum ParamError {
     },
 }
 
-/// A value as written in the file, with its unit and source.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Quantity<T> {
-    /// The number (or vector of numbers).
-    pub value: T,
-    /// The unit string, checked against the field's unit.
-    pub unit: String,
-    /// Where the value comes from: a place in the paper, or an assumption.
-    pub source: String,
-}
+pub use crate::robot::Integrator;
+pub use crate::robot::drives::Quantity;
 
 type Scalar = Quantity<f64>;
 type Vector = Quantity<[f64; 3]>;
@@ -248,31 +239,6 @@ pub struct ControllerParams {
     pub kp: f64,
     /// Derivative gain on the joint speed error, V s/rad.
     pub kd: f64,
-}
-
-/// Fixed-step integrator, named as MuJoCo names them.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Integrator {
-    /// MuJoCo's semi-implicit Euler.
-    Euler,
-    /// Classic fourth-order Runge-Kutta.
-    Rk4,
-}
-
-impl Integrator {
-    /// The name MuJoCo's MJCF uses.
-    pub fn mjcf_name(self) -> &'static str {
-        match self {
-            Integrator::Euler => "Euler",
-            Integrator::Rk4 => "RK4",
-        }
-    }
-}
-
-impl fmt::Display for Integrator {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.mjcf_name())
-    }
 }
 
 /// Simulation settings.

@@ -754,6 +754,12 @@ impl Builder {
                         (Variable::Effort, Variable::Flow)
                     };
                     if integral {
+                        if matches!(law, Law::Linear(k) if k < 0.0) {
+                            return Err(self.unsupported(
+                                id,
+                                "a negative storage parameter is allowed only in derivative causality (where it cancels a positive twin), but SCAP gave it integral causality",
+                            ));
+                        }
                         let state = state_of[e].expect("numbered above");
                         self.push(
                             id,

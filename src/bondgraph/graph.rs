@@ -395,8 +395,12 @@ impl BondGraph {
             Kind::R(Law::Linear(v)) if !(v.is_finite() && *v >= 0.0) => {
                 return Err(bad(format!("resistance must be finite and >= 0, got {v}")));
             }
-            Kind::C(Law::Linear(v)) | Kind::I(Law::Linear(v)) if !(v.is_finite() && *v > 0.0) => {
-                return Err(bad(format!("parameter must be finite and > 0, got {v}")));
+            // A negative parameter is only usable in derivative causality,
+            // where it cancels a positive twin exactly (checked at compile).
+            Kind::C(Law::Linear(v)) | Kind::I(Law::Linear(v)) if !(v.is_finite() && *v != 0.0) => {
+                return Err(bad(format!(
+                    "parameter must be finite and non-zero, got {v}"
+                )));
             }
             Kind::Tf(Modulus::Constant(v)) | Kind::Gy(Modulus::Constant(v))
                 if !(v.is_finite() && *v != 0.0) =>

@@ -1,26 +1,25 @@
 //! Convergence of MuJoCo's integrator against the bond graph's reference
-//! solution, and inverse dynamics along a trajectory from both engines.
+//! solution, and inverse dynamics along a trajectory from both engines, for
+//! any scenario.
 
 use serde::Serialize;
 
 use super::bondgraph_engine::{BondGraphEngine, Scheme};
-use super::controller::VoltageController;
 use super::engine::{self, Drive, EngineError, Sample};
 use super::mujoco_engine::MujocoEngine;
-use super::trajectory::{Motion, Trajectory};
+use super::scenario::Scenario;
+use super::trajectory::Trajectory;
 use super::verify::VerifyError;
-use crate::arm::bondgraph::ArmGraph;
-use crate::arm::params::{ArmParams, LoadMode};
-use crate::mujoco::{Data, Model};
+use crate::mujoco::Data;
 
 /// One row of a convergence study.
 #[derive(Debug, Clone, Serialize)]
 pub struct ConvergenceRow {
     /// MuJoCo's time step, s.
     pub dt: f64,
-    /// Largest |q_mujoco - q_reference| over the run, rad.
+    /// Largest |q_mujoco - q_reference| over the run and the joints, rad or m.
     pub error_q: f64,
-    /// Largest |i_mujoco - i_reference| over the run, A.
+    /// Largest |i_mujoco - i_reference|, A (0 without drives).
     pub error_i: f64,
     /// log2 of the error ratio to the previous (twice larger) step, for q.
     pub order_q: Option<f64>,
@@ -28,56 +27,62 @@ pub struct ConvergenceRow {
     pub order_i: Option<f64>,
 }
 
-fn max_diff(a: &[Sample], b: &[Sample], f: impl Fn(&Sample) -> [f64; 2]) -> f64 {
+fn max_diff(a: &[Sample], b: &[Sample], f: impl Fn(&Sample) -> &[f64]) -> f64 {
     a.iter()
         .zip(b)
         .flat_map(|(x, y)| {
-            let (fx, fy) = (f(x), f(y));
-            [(fx[0] - fy[0]).abs(), (fx[1] - fy[1]).abs()]
+            f(x).iter()
+                .zip(f(y))
+                .map(|(p, q)| (p - q).abs())
+                .collect::<Vec<_>>()
         })
         .fold(0.0, f64::max)
 }
 
+fn trajectory<'s>(scenario: &'s Scenario, motion: &str) -> Result<&'s Trajectory, VerifyError> {
+    scenario
+        .motion(motion)
+        .ok_or_else(|| VerifyError::NoMotion {
+            scenario: scenario.name.clone(),
+            motion: motion.to_owned(),
+        })
+}
+
 /// MuJoCo at `base_dt / 2^k` (k = 0..levels) against the bond graph with its
-/// adaptive solver at `rtol`, all driven open-loop by the same voltages: the
-/// closed-loop voltages of a MuJoCo run at `base_dt`, held over each `base_dt`
+/// adaptive solver at `rtol`, all driven open-loop by the same commands: the
+/// closed-loop commands of a MuJoCo run at `base_dt`, held over each `base_dt`
 /// interval, so every run solves the same continuous problem.
 pub fn convergence(
-    params: &ArmParams,
-    mode: LoadMode,
-    motion: Motion,
+    scenario: &Scenario,
+    motion: &str,
     base_dt: f64,
     levels: usize,
     rtol: f64,
 ) -> Result<Vec<ConvergenceRow>, VerifyError> {
-    let trajectory = Trajectory::paper(params, motion);
-    let controller = VoltageController::from_params(params);
-    let steps = (trajectory.duration() / base_dt).round() as usize;
-    let mut p = params.clone();
-    p.simulation.timestep = base_dt;
-    let model_for = |p: &ArmParams| -> Result<Model, VerifyError> {
-        let xml = crate::arm::mjcf_for_mode(p, mode)?;
-        Ok(Model::from_xml_str(&xml, "converge.xml").map_err(EngineError::from)?)
-    };
-    let model = model_for(&p)?;
+    let trajectory = trajectory(scenario, motion)?;
+    let mut s = scenario.clone();
+    s.options.timestep = base_dt;
+    let steps = s.steps(trajectory);
+    let model = s.mujoco_model().map_err(EngineError::from)?;
     let closed = engine::run_drive(
-        &mut MujocoEngine::new(&model)?,
+        &mut MujocoEngine::new(&model, &s.trusted)?,
         &Drive::Closed {
-            trajectory: &trajectory,
-            controller: &controller,
+            trajectory,
+            controller: &s.controller,
         },
         steps,
         1,
         |_| {},
     )?;
-    let voltages: Vec<[f64; 2]> = closed.iter().map(|s| s.u).collect();
-    let arm = ArmGraph::for_mode(params, mode)?;
-    let mut reference_engine = BondGraphEngine::new(&arm, Scheme::Adaptive(rtol), base_dt)?;
+    let commands: Vec<Vec<f64>> = closed.iter().map(|x| x.u.clone()).collect();
+    let start = trajectory.start();
+    let graph = s.bond_graph()?;
+    let mut reference_engine = BondGraphEngine::new(&graph, Scheme::Adaptive(rtol), base_dt)?;
     let reference = engine::run_drive(
         &mut reference_engine,
         &Drive::Open {
-            start: trajectory.start(),
-            voltages: &voltages,
+            start: &start,
+            commands: &commands,
         },
         steps,
         1,
@@ -86,23 +91,23 @@ pub fn convergence(
     let mut rows: Vec<ConvergenceRow> = Vec::new();
     for level in 0..=levels {
         let factor = 1usize << level;
-        p.simulation.timestep = base_dt / factor as f64;
-        let model = model_for(&p)?;
-        let fine: Vec<[f64; 2]> = (0..=steps * factor)
-            .map(|m| voltages[(m / factor).min(steps)])
+        s.options.timestep = base_dt / factor as f64;
+        let model = s.mujoco_model().map_err(EngineError::from)?;
+        let fine: Vec<Vec<f64>> = (0..=steps * factor)
+            .map(|m| commands[(m / factor).min(steps)].clone())
             .collect();
         let run = engine::run_drive(
-            &mut MujocoEngine::new(&model)?,
+            &mut MujocoEngine::new(&model, &s.trusted)?,
             &Drive::Open {
-                start: trajectory.start(),
-                voltages: &fine,
+                start: &start,
+                commands: &fine,
             },
             steps * factor,
             factor,
             |_| {},
         )?;
-        let error_q = max_diff(&run, &reference, |s| s.q);
-        let error_i = max_diff(&run, &reference, |s| s.i);
+        let error_q = max_diff(&run, &reference, |x| &x.q);
+        let error_i = max_diff(&run, &reference, |x| &x.i);
         let (order_q, order_i) = match rows.last() {
             Some(prev) => (
                 Some((prev.error_q / error_q).log2()),
@@ -111,7 +116,7 @@ pub fn convergence(
             None => (None, None),
         };
         rows.push(ConvergenceRow {
-            dt: p.simulation.timestep,
+            dt: s.options.timestep,
             error_q,
             error_i,
             order_q,
@@ -121,58 +126,66 @@ pub fn convergence(
     Ok(rows)
 }
 
-/// One row of the inverse-dynamics comparison.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// One row of the inverse-dynamics comparison, one entry per joint.
+#[derive(Debug, Clone, PartialEq)]
 pub struct InverseRow {
     /// Time, s.
     pub t: f64,
-    /// Angles, rad.
-    pub q: [f64; 2],
-    /// Speeds, rad/s.
-    pub qd: [f64; 2],
-    /// Accelerations, rad/s^2.
-    pub qdd: [f64; 2],
-    /// Link torques from the bond graph (rotor inertia excluded), N m.
-    pub tau_bondgraph: [f64; 2],
-    /// Link torques from `mj_inverse` (armature term removed), N m.
-    pub tau_mujoco: [f64; 2],
+    /// Coordinates, rad or m.
+    pub q: Vec<f64>,
+    /// Speeds.
+    pub qd: Vec<f64>,
+    /// Accelerations.
+    pub qdd: Vec<f64>,
+    /// Link torques (forces) from the bond graph (rotor inertia excluded).
+    pub tau_bondgraph: Vec<f64>,
+    /// Link torques from `mj_inverse` (armature term removed).
+    pub tau_mujoco: Vec<f64>,
 }
 
-/// The CSV header of [`inverse_dynamics`] rows.
-pub const INVERSE_CSV_HEADER: &str =
-    "t,q5,q6,qd5,qd6,qdd5,qdd6,tau5_bondgraph,tau6_bondgraph,tau5_mujoco,tau6_mujoco";
+/// The CSV header of inverse-dynamics rows: `t`, then for each joint
+/// `q.<joint>`, `qd.<joint>`, `qdd.<joint>`, `tau_bondgraph.<joint>`,
+/// `tau_mujoco.<joint>`.
+pub fn inverse_csv_header(joints: &[String]) -> String {
+    let mut s = String::from("t");
+    for j in joints {
+        for kind in ["q", "qd", "qdd", "tau_bondgraph", "tau_mujoco"] {
+            s.push_str(&format!(",{kind}.{j}"));
+        }
+    }
+    s
+}
 
 /// Along MuJoCo's closed-loop run of `motion`, the link torques that give the
 /// recorded accelerations, from the bond graph and from `mj_inverse`, every
 /// `every` steps.
 pub fn inverse_dynamics(
-    params: &ArmParams,
-    mode: LoadMode,
-    motion: Motion,
+    scenario: &Scenario,
+    motion: &str,
     every: usize,
 ) -> Result<Vec<InverseRow>, VerifyError> {
-    let trajectory = Trajectory::paper(params, motion);
-    let controller = VoltageController::from_params(params);
-    let xml = crate::arm::mjcf_for_mode(params, mode)?;
-    let model = Model::from_xml_str(&xml, "inverse.xml").map_err(EngineError::from)?;
+    let trajectory = trajectory(scenario, motion)?;
+    let model = scenario.mujoco_model().map_err(EngineError::from)?;
     let run = engine::run(
-        &mut MujocoEngine::new(&model)?,
-        &trajectory,
-        &controller,
+        &mut MujocoEngine::new(&model, &scenario.trusted)?,
+        trajectory,
+        &scenario.controller,
         every,
         |_| {},
     )?;
-    let arm = ArmGraph::for_mode(params, mode)?;
-    let mut ws = arm.model.workspace();
+    let graph = scenario.bond_graph()?;
+    let mut ws = graph.model.workspace();
     let mut data = Data::new(&model);
-    let joints: Vec<usize> = ["joint5", "joint6"]
+    let joints: Vec<usize> = scenario
+        .trusted
+        .joints
         .iter()
-        .map(|n| model.joint_id(n))
+        .map(|j| model.joint_id(&j.name))
         .collect::<Result<_, _>>()
         .map_err(EngineError::from)?;
     let mut rows = Vec::with_capacity(run.len());
     for s in &run {
-        let tau_bg = arm
+        let tau_bg = graph
             .inverse_dynamics(&mut ws, &s.q, &s.qd, &s.qdd)
             .map_err(|e| EngineError::Invalid(e.to_string()))?;
         for (k, &j) in joints.iter().enumerate() {
@@ -182,45 +195,43 @@ pub fn inverse_dynamics(
             data.qacc_mut()[v] = s.qdd[k];
         }
         data.inverse().map_err(EngineError::from)?;
-        let tau_mj: [f64; 2] = std::array::from_fn(|k| {
-            let v = model.joint_dof_adr(joints[k]);
-            data.qfrc_inverse()[v] - model.dof_armature()[v] * s.qdd[k]
-        });
+        let tau_mj = joints
+            .iter()
+            .zip(&s.qdd)
+            .map(|(&j, a)| {
+                let v = model.joint_dof_adr(j);
+                data.qfrc_inverse()[v] - model.dof_armature()[v] * a
+            })
+            .collect();
         rows.push(InverseRow {
             t: s.t,
-            q: s.q,
-            qd: s.qd,
-            qdd: s.qdd,
-            tau_bondgraph: [tau_bg[0], tau_bg[1]],
+            q: s.q.clone(),
+            qd: s.qd.clone(),
+            qdd: s.qdd.clone(),
+            tau_bondgraph: tau_bg,
             tau_mujoco: tau_mj,
         });
     }
     Ok(rows)
 }
 
-/// The rows as CSV text.
-pub fn inverse_csv(rows: &[InverseRow]) -> String {
-    let mut s = String::from(INVERSE_CSV_HEADER);
+/// The rows as CSV text, with the header of [`inverse_csv_header`].
+pub fn inverse_csv(rows: &[InverseRow], joints: &[String]) -> String {
+    let mut s = inverse_csv_header(joints);
     s.push('\n');
     for r in rows {
-        let v = [
-            r.t,
-            r.q[0],
-            r.q[1],
-            r.qd[0],
-            r.qd[1],
-            r.qdd[0],
-            r.qdd[1],
-            r.tau_bondgraph[0],
-            r.tau_bondgraph[1],
-            r.tau_mujoco[0],
-            r.tau_mujoco[1],
-        ];
-        for (k, x) in v.iter().enumerate() {
-            if k > 0 {
+        engine::push_number(&mut s, r.t);
+        for k in 0..joints.len() {
+            for x in [
+                r.q[k],
+                r.qd[k],
+                r.qdd[k],
+                r.tau_bondgraph[k],
+                r.tau_mujoco[k],
+            ] {
                 s.push(',');
+                engine::push_number(&mut s, x);
             }
-            engine::push_number(&mut s, *x);
         }
         s.push('\n');
     }
@@ -231,15 +242,16 @@ pub fn inverse_csv(rows: &[InverseRow]) -> String {
 pub fn inverse_max_relative(rows: &[InverseRow]) -> f64 {
     let scale = rows
         .iter()
-        .flat_map(|r| r.tau_mujoco)
+        .flat_map(|r| r.tau_mujoco.iter().copied())
         .fold(0.0f64, |m, x| m.max(x.abs()))
         .max(f64::MIN_POSITIVE);
     rows.iter()
         .flat_map(|r| {
-            [
-                (r.tau_bondgraph[0] - r.tau_mujoco[0]).abs(),
-                (r.tau_bondgraph[1] - r.tau_mujoco[1]).abs(),
-            ]
+            r.tau_bondgraph
+                .iter()
+                .zip(&r.tau_mujoco)
+                .map(|(a, b)| (a - b).abs())
+                .collect::<Vec<_>>()
         })
         .fold(0.0, f64::max)
         / scale

@@ -1,14 +1,14 @@
-//! The bond-graph side of the harness: the arm's bond graph on the engine,
-//! stepped with the integrator the parameter file names (RK4 or MuJoCo's
+//! The bond-graph side of the harness: a robot's generated bond graph on
+//! the engine, stepped with the integrator the options name (RK4 or MuJoCo's
 //! semi-implicit Euler) or with the adaptive reference solver, behind the
 //! [`Engine`] trait.
 
 use super::engine::{Engine, EngineError, JointState, Sample};
-use crate::arm::bondgraph::ArmGraph;
-use crate::arm::params::Integrator as IntegratorKind;
 use crate::bondgraph::integrate::{Dopri5, Integrator, OdeSystem, Rk4, SemiImplicitEuler};
 use crate::bondgraph::ledger::Ledger;
 use crate::bondgraph::simulate::System;
+use crate::robot::Integrator as IntegratorKind;
+use crate::robot::bondgraph::RobotGraph;
 
 /// How the bond graph is integrated.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -19,9 +19,10 @@ pub enum Scheme {
     Adaptive(f64),
 }
 
-/// The arm's bond graph and its state.
+/// A robot's bond graph and its state.
 pub struct BondGraphEngine<'a> {
-    arm: &'a ArmGraph,
+    arm: &'a RobotGraph,
+    inputs: Vec<f64>,
     system: System<'a>,
     integrator: Box<dyn Integrator>,
     x: Vec<f64>,
@@ -37,7 +38,7 @@ pub struct BondGraphEngine<'a> {
 
 impl<'a> BondGraphEngine<'a> {
     /// An engine stepping `arm` by `dt` with `scheme`.
-    pub fn new(arm: &'a ArmGraph, scheme: Scheme, dt: f64) -> Result<Self, EngineError> {
+    pub fn new(arm: &'a RobotGraph, scheme: Scheme, dt: f64) -> Result<Self, EngineError> {
         let bad =
             |e: crate::bondgraph::integrate::IntegrateError| EngineError::Invalid(e.to_string());
         let integrator: Box<dyn Integrator> = match scheme {
@@ -51,6 +52,7 @@ impl<'a> BondGraphEngine<'a> {
         let n = system.dim();
         Ok(BondGraphEngine {
             arm,
+            inputs: vec![0.0; arm.model.n_inputs()],
             system,
             integrator,
             x: vec![0.0; n],
@@ -70,17 +72,17 @@ impl<'a> BondGraphEngine<'a> {
             .map_err(|e| EngineError::Invalid(e.to_string()))
     }
 
-    /// The arm's graph.
-    pub fn arm(&self) -> &'a ArmGraph {
+    /// The robot's graph.
+    pub fn graph(&self) -> &'a RobotGraph {
         self.arm
     }
 
-    fn set_u(&mut self, u: [f64; 2]) {
-        let inputs = self.arm.input_vector(&u, &[0.0, 0.0]);
-        if inputs != self.system.inputs() {
+    fn set_u(&mut self, u: &[f64]) {
+        self.arm.inputs_into(u, &[], &mut self.inputs);
+        if self.inputs != self.system.inputs() {
             self.dx_current = false;
         }
-        self.system.set_inputs(&inputs);
+        self.system.set_inputs(&self.inputs);
     }
 }
 
@@ -89,8 +91,12 @@ impl Engine for BondGraphEngine<'_> {
         "bondgraph"
     }
 
-    fn reset(&mut self, q: [f64; 2]) -> Result<(), EngineError> {
-        self.x = self.system.initial_state(&self.arm.rest_state(&q));
+    fn n_joints(&self) -> usize {
+        self.arm.joints.len()
+    }
+
+    fn reset(&mut self, q: &[f64]) -> Result<(), EngineError> {
+        self.x = self.system.initial_state(&self.arm.rest_state(q));
         self.x_start = self.x.clone();
         self.t = 0.0;
         self.steps = 0;
@@ -102,13 +108,18 @@ impl Engine for BondGraphEngine<'_> {
         let j = &self.arm.joints;
         JointState {
             t: self.t,
-            q: std::array::from_fn(|k| self.x[j[k].angle_state]),
-            qd: std::array::from_fn(|k| self.x[j[k].momentum_state] * j[k].momentum_factor),
-            i: std::array::from_fn(|k| self.x[j[k].current_state] / j[k].inductance),
+            q: j.iter().map(|h| self.x[h.angle_state]).collect(),
+            qd: j
+                .iter()
+                .map(|h| self.x[h.momentum_state] * h.momentum_factor)
+                .collect(),
+            i: j.iter()
+                .map(|h| h.current_state.map_or(0.0, |s| self.x[s] / h.inductance))
+                .collect(),
         }
     }
 
-    fn evaluate(&mut self, u: [f64; 2]) -> Result<Sample, EngineError> {
+    fn evaluate(&mut self, u: &[f64]) -> Result<Sample, EngineError> {
         self.set_u(u);
         self.system
             .rhs(self.t, &self.x, &mut self.dx)
@@ -117,12 +128,15 @@ impl Engine for BondGraphEngine<'_> {
         let s = self.state();
         let j = &self.arm.joints;
         let ws = self.system.workspace();
-        let tau: [f64; 2] = std::array::from_fn(|k| ws.effort(j[k].gearbox_bond));
-        let qdd = std::array::from_fn(|k| self.dx[j[k].momentum_state] * j[k].momentum_factor);
+        let tau = j.iter().map(|h| ws.effort(h.effort_bond)).collect();
+        let qdd = j
+            .iter()
+            .map(|h| self.dx[h.momentum_state] * h.momentum_factor)
+            .collect();
         Ok(Sample::new(s, qdd, u, tau))
     }
 
-    fn step(&mut self, u: [f64; 2]) -> Result<(), EngineError> {
+    fn step(&mut self, u: &[f64]) -> Result<(), EngineError> {
         self.set_u(u);
         let t_end = self.t + self.dt;
         let mut t = self.t;

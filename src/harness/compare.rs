@@ -8,24 +8,100 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::engine::Sample;
+use crate::robot::Robot;
 
-/// The compared signals, in CSV order (both joints of each kind).
-pub const SIGNALS: [&str; 15] = [
-    "q5", "q6", "qd5", "qd6", "qdd5", "qdd6", "i5", "i6", "u5", "u6", "tau5", "tau6", "p5", "p6",
-    "e",
-];
+/// The kinds of compared signal, as the tolerance file names them.
+pub const KINDS: [&str; 8] = ["q", "qd", "qdd", "i", "u", "tau", "p", "e"];
 
-/// The kind of each signal (the tolerance file's key).
-pub fn kind(signal: &str) -> &str {
-    signal.trim_end_matches(['5', '6'])
+/// One compared signal: a kind (`q`, `qd`, ...) of one joint, or the energy.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SignalSpec {
+    /// Its name: `<kind>.<joint>`, or `e`.
+    pub name: String,
+    /// The kind (the tolerance file's key).
+    pub kind: &'static str,
+    /// The joint, `None` for the energy.
+    pub joint: Option<usize>,
+    /// Its SI unit.
+    pub unit: &'static str,
 }
 
-/// A sample's signals in [`SIGNALS`] order.
-pub fn values(s: &Sample) -> [f64; 15] {
-    [
-        s.q[0], s.q[1], s.qd[0], s.qd[1], s.qdd[0], s.qdd[1], s.i[0], s.i[1], s.u[0], s.u[1],
-        s.tau[0], s.tau[1], s.p[0], s.p[1], s.e,
-    ]
+impl SignalSpec {
+    /// Its value in a sample.
+    pub fn value(&self, s: &Sample) -> f64 {
+        let Some(k) = self.joint else { return s.e };
+        match self.kind {
+            "q" => s.q[k],
+            "qd" => s.qd[k],
+            "qdd" => s.qdd[k],
+            "i" => s.i[k],
+            "u" => s.u[k],
+            "tau" => s.tau[k],
+            _ => s.p[k],
+        }
+    }
+}
+
+/// The compared signals of a robot, kind by kind and joint by joint, then
+/// the energy: `q`, `qd`, `qdd`, `tau`, `p` for every joint, `i` and `u`
+/// (the voltage) for joints with a drive (for a joint without, the command
+/// is the torque itself).
+pub fn signals(robot: &Robot) -> Vec<SignalSpec> {
+    let mut v = Vec::new();
+    for kind in ["q", "qd", "qdd", "i", "u", "tau", "p"] {
+        for (k, j) in robot.joints.iter().enumerate() {
+            let rot = j.kind.is_rotational();
+            let unit = match kind {
+                "q" => {
+                    if rot {
+                        "rad"
+                    } else {
+                        "m"
+                    }
+                }
+                "qd" => {
+                    if rot {
+                        "rad/s"
+                    } else {
+                        "m/s"
+                    }
+                }
+                "qdd" => {
+                    if rot {
+                        "rad/s^2"
+                    } else {
+                        "m/s^2"
+                    }
+                }
+                "i" => "A",
+                "u" => "V",
+                "tau" => {
+                    if rot {
+                        "N m"
+                    } else {
+                        "N"
+                    }
+                }
+                _ => "W",
+            };
+            if matches!(kind, "i" | "u") && j.drive.is_none() {
+                continue;
+            }
+            v.push(SignalSpec {
+                name: format!("{kind}.{}", j.name),
+                kind: KINDS.iter().find(|x| **x == kind).expect("listed"),
+                joint: Some(k),
+                unit,
+            });
+        }
+    }
+    v.push(SignalSpec {
+        name: "e".into(),
+        kind: "e",
+        joint: None,
+        unit: "J",
+    });
+    v
 }
 
 /// One tolerance with its reason.
@@ -70,7 +146,7 @@ impl Tolerances {
         };
         let t: Tolerances = toml::from_str(text).map_err(|e| err(e.to_string()))?;
         for (mode, table) in [("matched", &t.matched), ("reference", &t.reference)] {
-            for kind in ["q", "qd", "qdd", "i", "u", "tau", "p", "e"] {
+            for kind in KINDS {
                 let tol = table
                     .get(kind)
                     .ok_or_else(|| err(format!("[{mode}] has no tolerance for `{kind}`")))?;
@@ -84,10 +160,7 @@ impl Tolerances {
                     return Err(err(format!("[{mode}].{kind}: say why (`why`)")));
                 }
             }
-            if let Some(extra) = table
-                .keys()
-                .find(|k| !["q", "qd", "qdd", "i", "u", "tau", "p", "e"].contains(&k.as_str()))
-            {
+            if let Some(extra) = table.keys().find(|k| !KINDS.contains(&k.as_str())) {
                 return Err(err(format!(
                     "[{mode}] has an unknown signal kind `{extra}`"
                 )));
@@ -115,8 +188,10 @@ impl Tolerances {
 /// The comparison of one signal.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SignalReport {
-    /// Signal name, e.g. `q5`.
+    /// Signal name, e.g. `q.joint5`.
     pub signal: String,
+    /// Its SI unit.
+    pub unit: String,
     /// Largest absolute difference.
     pub max_abs: f64,
     /// Root-mean-square difference.
@@ -137,18 +212,18 @@ pub struct SignalReport {
 pub fn compare(
     a: &[Sample],
     b: &[Sample],
+    signals: &[SignalSpec],
     tolerances: &BTreeMap<String, Tolerance>,
 ) -> Vec<SignalReport> {
     let n = a.len().min(b.len());
-    SIGNALS
+    signals
         .iter()
-        .enumerate()
-        .map(|(k, name)| {
-            let tol = tolerances.get(kind(name)).map_or(f64::INFINITY, |t| t.abs);
+        .map(|spec| {
+            let tol = tolerances.get(spec.kind).map_or(f64::INFINITY, |t| t.abs);
             let (mut max_abs, mut sq, mut range, mut t_max) = (0.0f64, 0.0f64, 0.0f64, 0.0);
             let mut first = None;
             for (x, y) in a[..n].iter().zip(&b[..n]) {
-                let (va, vb) = (values(x)[k], values(y)[k]);
+                let (va, vb) = (spec.value(x), spec.value(y));
                 let d = (va - vb).abs();
                 range = range.max(va.abs());
                 if d > max_abs || d.is_nan() {
@@ -163,7 +238,8 @@ pub fn compare(
             }
             let length_ok = a.len() == b.len();
             SignalReport {
-                signal: (*name).to_owned(),
+                signal: spec.name.clone(),
+                unit: spec.unit.to_owned(),
                 max_abs,
                 rms: (sq / n.max(1) as f64).sqrt(),
                 max_rel: if range > 0.0 { max_abs / range } else { 0.0 },

@@ -1,43 +1,91 @@
-//! The voltage controller both engines share: back-EMF feed-forward on the
-//! reference speed plus PD feedback on the joint angle, clamped to the supply.
-//! It is evaluated once per time step on the state at the start of the step
-//! and held for the step (zero-order hold), on either engine alike.
+//! The controller both engines share, per joint: for a joint with a DC-motor
+//! drive, a voltage of back-EMF feed-forward on the reference speed plus PD
+//! feedback, clamped to the supply; for a joint without, a PD torque (or
+//! force), clamped to the URDF's effort limit. It is evaluated once per time
+//! step on the state at the start of the step and held for the step
+//! (zero-order hold), on either engine alike.
 
 use super::trajectory::Reference;
-use crate::arm::params::ArmParams;
+use crate::robot::Robot;
 
-/// Gains and limits of the controller, per joint.
+/// Gains and limit of one joint's loop.
 #[derive(Debug, Clone, PartialEq)]
-pub struct VoltageController {
-    /// Proportional gain, V/rad.
+pub struct JointGains {
+    /// Proportional gain, V/rad (drive) or N m/rad, N/m (torque).
     pub kp: f64,
-    /// Derivative gain, V s/rad.
+    /// Derivative gain, V s/rad (drive) or N m s/rad, N s/m (torque).
     pub kd: f64,
-    /// Back-EMF feed-forward per joint: `Ke * N`, V s/rad.
-    pub feedforward: [f64; 2],
-    /// Supply voltage: the output is clamped to +- this, V.
+    /// Feed-forward on the reference speed: `Ke N` for a drive (V s/rad), 0 otherwise.
+    pub feedforward: f64,
+    /// The command is clamped to +- this (supply voltage, or effort limit).
     pub limit: f64,
 }
 
-impl VoltageController {
-    /// The controller of the parameter file.
-    pub fn from_params(p: &ArmParams) -> VoltageController {
-        let ke = p.motor.back_emf_constant;
-        VoltageController {
-            kp: p.controller.kp,
-            kd: p.controller.kd,
-            feedforward: [ke * p.joint5.gear_ratio, ke * p.joint6.gear_ratio],
-            limit: p.motor.supply_voltage,
+/// One loop per joint, in the robot's order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Controller {
+    /// Per joint.
+    pub joints: Vec<JointGains>,
+}
+
+/// The bandwidth of the default loops, rad/s: 2 Hz, slow against every
+/// electromechanical mode a drive here has (above 100 rad/s) and fast
+/// enough to follow a sweep of a few seconds.
+pub const DEFAULT_BANDWIDTH: f64 = 2.0 * std::f64::consts::PI * 2.0;
+
+impl Controller {
+    /// Commands for the references `r` at coordinates `q` and speeds `qd`.
+    pub fn command_into(&self, r: &[Reference], q: &[f64], qd: &[f64], out: &mut [f64]) {
+        for (k, g) in self.joints.iter().enumerate() {
+            let u = g.feedforward * r[k].qd + g.kp * (r[k].q - q[k]) + g.kd * (r[k].qd - qd[k]);
+            out[k] = u.clamp(-g.limit, g.limit);
         }
     }
 
-    /// Motor voltages for the measured angles and speeds.
-    pub fn voltages(&self, r: &[Reference; 2], q: [f64; 2], qd: [f64; 2]) -> [f64; 2] {
-        std::array::from_fn(|k| {
-            let u = self.feedforward[k] * r[k].qd
-                + self.kp * (r[k].q - q[k])
-                + self.kd * (r[k].qd - qd[k]);
-            u.clamp(-self.limit, self.limit)
-        })
+    /// Commands as a new vector.
+    pub fn command(&self, r: &[Reference], q: &[f64], qd: &[f64]) -> Vec<f64> {
+        let mut out = vec![0.0; self.joints.len()];
+        self.command_into(r, q, qd, &mut out);
+        out
+    }
+
+    /// Default loops for a robot at coordinates `q0`: critically damped PD
+    /// at [`DEFAULT_BANDWIDTH`] on each joint's own inertia there (the
+    /// diagonal of the mass matrix, rotor included, with a floor of 1e-6
+    /// of the largest so a near-massless joint stays stable). A drive's
+    /// torque gains become voltage gains through its steady torque per volt,
+    /// `N Kt / R`.
+    pub fn default_for(robot: &Robot, q0: &[f64]) -> Controller {
+        let m = robot.mass_matrix(q0);
+        let n = robot.joints.len();
+        let largest = (0..n).map(|k| m[(k, k)]).fold(0.0f64, f64::max);
+        let w = DEFAULT_BANDWIDTH;
+        let joints = robot
+            .joints
+            .iter()
+            .enumerate()
+            .map(|(k, j)| {
+                let inertia = m[(k, k)].max(1e-6 * largest);
+                let (kp, kd) = (inertia * w * w, 2.0 * inertia * w);
+                match &j.drive {
+                    Some(d) => {
+                        let per_volt = d.gear_ratio * d.motor.torque_constant / d.motor.resistance;
+                        JointGains {
+                            kp: kp / per_volt,
+                            kd: kd / per_volt,
+                            feedforward: d.motor.back_emf_constant * d.gear_ratio,
+                            limit: d.voltage_limit,
+                        }
+                    }
+                    None => JointGains {
+                        kp,
+                        kd,
+                        feedforward: 0.0,
+                        limit: j.effort.unwrap_or(f64::INFINITY),
+                    },
+                }
+            })
+            .collect();
+        Controller { joints }
     }
 }

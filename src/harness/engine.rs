@@ -1,32 +1,34 @@
 //! The interface every simulation engine offers the harness, and the loop
 //! that drives one through a trajectory with the shared controller.
 
-use super::controller::VoltageController;
+use super::controller::Controller;
 use super::trajectory::Trajectory;
 
-/// Everything logged at one instant, in SI units (angles in rad). The state
-/// (`q`, `qd`, `i`) is at time `t`; the rates and efforts are evaluated at
-/// that state with the voltage `u` applied over the step that starts at `t`.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+/// Everything logged at one instant, in SI units (angles in rad, lengths in
+/// m), one entry per joint in the robot's order. The state (`q`, `qd`, `i`)
+/// is at time `t`; the rates and efforts are evaluated at that state with
+/// the command `u` applied over the step that starts at `t`.
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct Sample {
     /// Time, s.
     pub t: f64,
-    /// Joint angles (V, VI), rad.
-    pub q: [f64; 2],
-    /// Joint speeds, rad/s.
-    pub qd: [f64; 2],
-    /// Joint accelerations, rad/s^2.
-    pub qdd: [f64; 2],
-    /// Winding currents, A.
-    pub i: [f64; 2],
-    /// Motor voltages (after the supply clamp), V.
-    pub u: [f64; 2],
-    /// Gearbox output torque on the link, `N Kt i - Je N^2 qdd` (rotor
-    /// inertia excluded), N m.
-    pub tau: [f64; 2],
-    /// Motor output power `tau * qd` (paper Eq. 29), W.
-    pub p: [f64; 2],
-    /// Energy `integral of (p5 + p6) dt` since the start (trapezoidal), J.
+    /// Joint coordinates, rad or m.
+    pub q: Vec<f64>,
+    /// Joint speeds, rad/s or m/s.
+    pub qd: Vec<f64>,
+    /// Joint accelerations, rad/s^2 or m/s^2.
+    pub qdd: Vec<f64>,
+    /// Winding currents, A (0 for a joint without a drive).
+    pub i: Vec<f64>,
+    /// Commands: motor voltage (after the supply clamp), V, for a joint with
+    /// a drive; torque or force, N m or N, for one without.
+    pub u: Vec<f64>,
+    /// Torque (force) on the link: the gearbox output `N Kt i - Je N^2 qdd`
+    /// (rotor inertia excluded) with a drive, the source's without.
+    pub tau: Vec<f64>,
+    /// Joint output power `tau * qd` (paper Eq. 29), W.
+    pub p: Vec<f64>,
+    /// Energy `integral of sum(p) dt` since the start (trapezoidal), J.
     pub e: f64,
 }
 
@@ -47,66 +49,69 @@ pub enum EngineError {
 impl Sample {
     /// A sample from an engine's state and what it evaluated there; the power
     /// `tau * qd` is derived, the energy is filled in by the run loop.
-    pub fn new(s: JointState, qdd: [f64; 2], u: [f64; 2], tau: [f64; 2]) -> Sample {
+    pub fn new(s: JointState, qdd: Vec<f64>, u: &[f64], tau: Vec<f64>) -> Sample {
+        let p = tau.iter().zip(&s.qd).map(|(t, w)| t * w).collect();
         Sample {
             t: s.t,
             q: s.q,
             qd: s.qd,
             qdd,
             i: s.i,
-            u,
+            u: u.to_vec(),
             tau,
-            p: std::array::from_fn(|k| tau[k] * s.qd[k]),
+            p,
             e: 0.0,
         }
     }
 }
 
 /// The state an engine is in between steps.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct JointState {
     /// Time, s.
     pub t: f64,
-    /// Joint angles, rad.
-    pub q: [f64; 2],
-    /// Joint speeds, rad/s.
-    pub qd: [f64; 2],
-    /// Winding currents, A.
-    pub i: [f64; 2],
+    /// Joint coordinates, rad or m.
+    pub q: Vec<f64>,
+    /// Joint speeds, rad/s or m/s.
+    pub qd: Vec<f64>,
+    /// Winding currents, A (0 without a drive).
+    pub i: Vec<f64>,
 }
 
-/// A simulation engine for the two-joint arm.
+/// A simulation engine for a robot with any number of joints.
 pub trait Engine {
     /// Short name, e.g. "mujoco", for files and reports.
     fn name(&self) -> &'static str;
-    /// Puts the arm at rest at angles `q` with zero current, at time 0.
-    fn reset(&mut self, q: [f64; 2]) -> Result<(), EngineError>;
+    /// Number of joints.
+    fn n_joints(&self) -> usize;
+    /// Puts the robot at rest at coordinates `q` with zero current, at time 0.
+    fn reset(&mut self, q: &[f64]) -> Result<(), EngineError>;
     /// The current state.
     fn state(&self) -> JointState;
-    /// Rates and efforts at the current state with voltages `u` (does not step).
-    fn evaluate(&mut self, u: [f64; 2]) -> Result<Sample, EngineError>;
-    /// Advances one time step with voltages `u` held.
-    fn step(&mut self, u: [f64; 2]) -> Result<(), EngineError>;
+    /// Rates and efforts at the current state with commands `u` (does not step).
+    fn evaluate(&mut self, u: &[f64]) -> Result<Sample, EngineError>;
+    /// Advances one time step with commands `u` held.
+    fn step(&mut self, u: &[f64]) -> Result<(), EngineError>;
     /// The fixed time step, s.
     fn timestep(&self) -> f64;
 }
 
-/// Where each step's voltages come from.
+/// Where each step's commands come from.
 pub enum Drive<'a> {
     /// The shared controller on the engine's own state, tracking a trajectory.
     Closed {
         /// The reference motion.
         trajectory: &'a Trajectory,
         /// The controller.
-        controller: &'a VoltageController,
+        controller: &'a Controller,
     },
-    /// Voltages given for every step (e.g. replayed from another engine's
+    /// Commands given for every step (e.g. replayed from another engine's
     /// closed-loop run), starting at rest at `start`.
     Open {
-        /// Start angles, rad.
-        start: [f64; 2],
-        /// One voltage pair per step, V.
-        voltages: &'a [[f64; 2]],
+        /// Start coordinates.
+        start: &'a [f64],
+        /// One command vector per step.
+        commands: &'a [Vec<f64>],
     },
 }
 
@@ -115,7 +120,7 @@ pub enum Drive<'a> {
 pub fn run(
     engine: &mut dyn Engine,
     trajectory: &Trajectory,
-    controller: &VoltageController,
+    controller: &Controller,
     every: usize,
     progress: impl FnMut(u64),
 ) -> Result<Vec<Sample>, EngineError> {
@@ -146,38 +151,59 @@ pub fn run_drive(
             "the logging interval must be at least one step".into(),
         ));
     }
+    let n = engine.n_joints();
     let dt = engine.timestep();
-    let start = match drive {
-        Drive::Closed { trajectory, .. } => trajectory.start(),
-        Drive::Open { start, voltages } => {
-            if voltages.len() < steps + 1 {
+    let start: Vec<f64> = match drive {
+        Drive::Closed {
+            trajectory,
+            controller,
+        } => {
+            if trajectory.joints.len() != n || controller.joints.len() != n {
                 return Err(EngineError::Invalid(format!(
-                    "open-loop drive has {} voltage samples for {} steps",
-                    voltages.len(),
+                    "the trajectory has {} joints and the controller {}, the engine {n}",
+                    trajectory.joints.len(),
+                    controller.joints.len()
+                )));
+            }
+            trajectory.start()
+        }
+        Drive::Open { start, commands } => {
+            if commands.len() < steps + 1 {
+                return Err(EngineError::Invalid(format!(
+                    "open-loop drive has {} command samples for {} steps",
+                    commands.len(),
                     steps + 1
                 )));
             }
-            *start
+            if start.len() != n || commands.iter().any(|c| c.len() != n) {
+                return Err(EngineError::Invalid(format!(
+                    "open-loop drive: every command needs {n} values"
+                )));
+            }
+            start.to_vec()
         }
     };
-    engine.reset(start)?;
+    engine.reset(&start)?;
     let mut out = Vec::with_capacity(steps / every + 2);
     let mut e = 0.0;
     let mut last_power: Option<f64> = None;
+    let mut u = vec![0.0; n];
     for k in 0..=steps {
-        let s = engine.state();
         // Time from the step count, not accumulated, so both engines agree exactly.
         let t = k as f64 * dt;
-        let u = match drive {
+        match drive {
             Drive::Closed {
                 trajectory,
                 controller,
-            } => controller.voltages(&trajectory.at(t), s.q, s.qd),
-            Drive::Open { voltages, .. } => voltages[k],
-        };
-        let mut sample = engine.evaluate(u)?;
+            } => {
+                let s = engine.state();
+                controller.command_into(&trajectory.at(t), &s.q, &s.qd, &mut u);
+            }
+            Drive::Open { commands, .. } => u.copy_from_slice(&commands[k]),
+        }
+        let mut sample = engine.evaluate(&u)?;
         sample.t = t;
-        let power = sample.p[0] + sample.p[1];
+        let power: f64 = sample.p.iter().sum();
         if let Some(prev) = last_power {
             e += 0.5 * (prev + power) * dt;
         }
@@ -187,15 +213,28 @@ pub fn run_drive(
             out.push(sample);
         }
         if k < steps {
-            engine.step(u)?;
+            engine.step(&u)?;
         }
         progress(k as u64);
     }
     Ok(out)
 }
 
-/// The CSV header of a run.
-pub const CSV_HEADER: &str = "t,q5,q6,qd5,qd6,qdd5,qdd6,i5,i6,u5,u6,tau5,tau6,p5,p6,e";
+/// The CSV header of a run for joints with these names: `t`, then for each
+/// kind of signal one column per joint (`q.<joint>`, ...), then `e`.
+pub fn csv_header(joints: &[String]) -> String {
+    let mut s = String::from("t");
+    for kind in ["q", "qd", "qdd", "i", "u", "tau", "p"] {
+        for j in joints {
+            s.push(',');
+            s.push_str(kind);
+            s.push('.');
+            s.push_str(j);
+        }
+    }
+    s.push_str(",e");
+    s
+}
 
 /// Appends a number with full round-trip precision, in exponent form when
 /// plain decimals would be long (below 1e-4 or from 1e15 in magnitude).
@@ -209,22 +248,22 @@ pub fn push_number(s: &mut String, v: f64) {
     }
 }
 
-/// Writes samples as CSV text (full round-trip precision).
-pub fn to_csv(samples: &[Sample]) -> String {
-    let mut s = String::with_capacity(samples.len() * 200);
-    s.push_str(CSV_HEADER);
+/// Writes samples as CSV text (full round-trip precision), with the header
+/// of [`csv_header`].
+pub fn to_csv(samples: &[Sample], joints: &[String]) -> String {
+    let mut s = String::with_capacity(samples.len() * (20 + 140 * joints.len()));
+    s.push_str(&csv_header(joints));
     s.push('\n');
     for x in samples {
-        let row = [
-            x.t, x.q[0], x.q[1], x.qd[0], x.qd[1], x.qdd[0], x.qdd[1], x.i[0], x.i[1], x.u[0],
-            x.u[1], x.tau[0], x.tau[1], x.p[0], x.p[1], x.e,
-        ];
-        for (k, v) in row.iter().enumerate() {
-            if k > 0 {
+        push_number(&mut s, x.t);
+        for v in [&x.q, &x.qd, &x.qdd, &x.i, &x.u, &x.tau, &x.p] {
+            for v in v.iter() {
                 s.push(',');
+                push_number(&mut s, *v);
             }
-            push_number(&mut s, *v);
         }
+        s.push(',');
+        push_number(&mut s, x.e);
         s.push('\n');
     }
     s

@@ -11,6 +11,7 @@ pub mod mujoco_engine;
 pub mod paper_report;
 pub mod plot;
 pub mod record;
+pub mod scenario;
 pub mod sweep;
 pub mod trajectory;
 pub mod verify;

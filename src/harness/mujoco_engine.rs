@@ -1,50 +1,76 @@
-//! The MuJoCo side of the harness: the arm's MJCF in MuJoCo 2.2 with its
-//! DC-motor actuators, behind the [`Engine`] trait.
+//! The MuJoCo side of the harness: a robot's MJCF in MuJoCo 2.2 with its
+//! DC-motor and torque actuators, behind the [`Engine`] trait.
 
 use super::engine::{Engine, EngineError, JointState, Sample};
 use crate::mujoco::{Data, Model};
+use crate::robot::{Robot, actuator_name};
 
-/// Names of the joints and their motors, in the harness's order (V, VI).
-pub const JOINTS: [&str; 2] = ["joint5", "joint6"];
-/// Actuator names, in the harness's order.
-pub const MOTORS: [&str; 2] = ["motor5", "motor6"];
-
-struct Index {
-    qpos: [usize; 2],
-    dof: [usize; 2],
-    act: [usize; 2],
-    ctrl: [usize; 2],
+struct JointIndex {
+    qpos: usize,
+    dof: usize,
+    ctrl: usize,
+    /// The activation (winding current) of a DC motor.
+    act: Option<usize>,
 }
 
-/// A MuJoCo model of the arm and its state.
+/// A MuJoCo model of a robot and its state.
 pub struct MujocoEngine<'m> {
     data: Data<'m>,
-    index: Index,
+    index: Vec<JointIndex>,
 }
 
 impl<'m> MujocoEngine<'m> {
-    /// Wraps a model with joints `joint5`, `joint6` and DC motors `motor5`, `motor6`.
-    pub fn new(model: &'m Model) -> Result<Self, EngineError> {
-        let mut index = Index {
-            qpos: [0; 2],
-            dof: [0; 2],
-            act: [0; 2],
-            ctrl: [0; 2],
-        };
-        for k in 0..2 {
-            let j = model.joint_id(JOINTS[k])?;
-            let a = model.actuator_id(MOTORS[k])?;
-            index.qpos[k] = model.joint_qpos_adr(j);
-            index.dof[k] = model.joint_dof_adr(j);
-            index.ctrl[k] = a;
-            let not_motor = || {
-                EngineError::Model(format!(
-                    "actuator `{}` is not a user-dynamics DC motor (dyntype=\"user\")",
-                    MOTORS[k]
-                ))
-            };
-            crate::mujoco::dc_motor::motor_of(model, a).ok_or_else(not_motor)?;
-            index.act[k] = model.actuator_act_adr(a).ok_or_else(not_motor)?;
+    /// Wraps a model made from `robot`: each joint must exist with the
+    /// robot's type and axis, and its actuator (named by
+    /// [`actuator_name`]) must act on it and be a DC motor exactly where the
+    /// robot has a drive. Anything else is an error naming the joint.
+    pub fn new(model: &'m Model, robot: &Robot) -> Result<Self, EngineError> {
+        let mut index = Vec::with_capacity(robot.joints.len());
+        for j in &robot.joints {
+            let id = model.joint_id(&j.name)?;
+            if model.joint_is_slide(id) == j.kind.is_rotational() {
+                return Err(EngineError::Model(format!(
+                    "joint `{}` is a {} in the MJCF but {:?} in the robot",
+                    j.name,
+                    if model.joint_is_slide(id) {
+                        "slide"
+                    } else {
+                        "hinge"
+                    },
+                    j.kind
+                )));
+            }
+            let motor = actuator_name(&j.name);
+            let a = model.actuator_id(&motor)?;
+            if model.actuator_joint(a) != Some(id) {
+                return Err(EngineError::Model(format!(
+                    "actuator `{motor}` does not act on joint `{}`",
+                    j.name
+                )));
+            }
+            let is_motor = crate::mujoco::dc_motor::motor_of(model, a).is_some();
+            let act = model.actuator_act_adr(a);
+            match (&j.drive, is_motor, act) {
+                (Some(_), true, Some(_)) | (None, false, None) => {}
+                (Some(_), _, _) => {
+                    return Err(EngineError::Model(format!(
+                        "actuator `{motor}` on joint `{}` is not a user-dynamics DC motor (dyntype=\"user\"), but the robot has a drive there",
+                        j.name
+                    )));
+                }
+                (None, _, _) => {
+                    return Err(EngineError::Model(format!(
+                        "actuator `{motor}` on joint `{}` has dynamics, but the robot has no drive there",
+                        j.name
+                    )));
+                }
+            }
+            index.push(JointIndex {
+                qpos: model.joint_qpos_adr(id),
+                dof: model.joint_dof_adr(id),
+                ctrl: a,
+                act,
+            });
         }
         Ok(MujocoEngine {
             data: Data::new(model),
@@ -57,10 +83,10 @@ impl<'m> MujocoEngine<'m> {
         &mut self.data
     }
 
-    fn set_ctrl(&mut self, u: [f64; 2]) {
+    fn set_ctrl(&mut self, u: &[f64]) {
         let ctrl = self.data.ctrl_mut();
-        for k in 0..2 {
-            ctrl[self.index.ctrl[k]] = u[k];
+        for (ix, &v) in self.index.iter().zip(u) {
+            ctrl[ix.ctrl] = v;
         }
     }
 }
@@ -70,43 +96,53 @@ impl Engine for MujocoEngine<'_> {
         "mujoco"
     }
 
-    fn reset(&mut self, q: [f64; 2]) -> Result<(), EngineError> {
+    fn n_joints(&self) -> usize {
+        self.index.len()
+    }
+
+    fn reset(&mut self, q: &[f64]) -> Result<(), EngineError> {
         self.data.reset();
-        let adr = self.index.qpos;
         let qpos = self.data.qpos_mut();
-        for (k, qk) in q.into_iter().enumerate() {
-            qpos[adr[k]] = qk;
+        for (ix, &qk) in self.index.iter().zip(q) {
+            qpos[ix.qpos] = qk;
         }
         Ok(())
     }
 
     fn state(&self) -> JointState {
         let (qpos, qvel, act) = (self.data.qpos(), self.data.qvel(), self.data.act());
-        let ix = &self.index;
         JointState {
             t: self.data.time(),
-            q: std::array::from_fn(|k| qpos[ix.qpos[k]]),
-            qd: std::array::from_fn(|k| qvel[ix.dof[k]]),
-            i: std::array::from_fn(|k| act[ix.act[k]]),
+            q: self.index.iter().map(|ix| qpos[ix.qpos]).collect(),
+            qd: self.index.iter().map(|ix| qvel[ix.dof]).collect(),
+            i: self
+                .index
+                .iter()
+                .map(|ix| ix.act.map_or(0.0, |a| act[a]))
+                .collect(),
         }
     }
 
-    fn evaluate(&mut self, u: [f64; 2]) -> Result<Sample, EngineError> {
+    fn evaluate(&mut self, u: &[f64]) -> Result<Sample, EngineError> {
         self.set_ctrl(u);
         self.data.forward()?;
         let s = self.state();
-        let ix = &self.index;
         let qacc = self.data.qacc();
         let frc = self.data.qfrc_actuator();
         let armature = self.data.model().dof_armature();
-        let qdd: [f64; 2] = std::array::from_fn(|k| qacc[ix.dof[k]]);
-        // The gearbox output torque on the link: the actuator's joint torque
-        // N Kt i less what accelerates the rotor (the armature Je N^2).
-        let tau: [f64; 2] = std::array::from_fn(|k| frc[ix.dof[k]] - armature[ix.dof[k]] * qdd[k]);
+        let qdd: Vec<f64> = self.index.iter().map(|ix| qacc[ix.dof]).collect();
+        // The torque on the link: the actuator's joint torque less what
+        // accelerates the rotor (the armature Je N^2; 0 without a drive).
+        let tau = self
+            .index
+            .iter()
+            .zip(&qdd)
+            .map(|(ix, a)| frc[ix.dof] - armature[ix.dof] * a)
+            .collect();
         Ok(Sample::new(s, qdd, u, tau))
     }
 
-    fn step(&mut self, u: [f64; 2]) -> Result<(), EngineError> {
+    fn step(&mut self, u: &[f64]) -> Result<(), EngineError> {
         self.set_ctrl(u);
         self.data.step()?;
         Ok(())

@@ -6,15 +6,13 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::bondgraph_engine::{BondGraphEngine, Scheme};
-use super::controller::VoltageController;
 use super::engine::{self, EngineError, Sample};
 use super::mujoco_engine::MujocoEngine;
 use super::trajectory::{Motion, Trajectory};
 use super::verify::VerifyError;
-use crate::arm::bondgraph::{ArmEnergy, ArmGraph, summarize};
 use crate::arm::paper::{self, NE_RPM, TABLE6, relative_error, steady_window};
 use crate::arm::params::{ArmParams, LoadMode};
-use crate::mujoco::Model;
+use crate::robot::bondgraph::RobotEnergy;
 
 /// A run of one motion in one mode on both engines.
 pub struct Run {
@@ -27,7 +25,7 @@ pub struct Run {
     /// MuJoCo samples (every step).
     pub mujoco: Vec<Sample>,
     /// The bond graph's ledger.
-    pub energy: ArmEnergy,
+    pub energy: RobotEnergy,
 }
 
 /// Runs `motion` in `mode` on both engines (matched integration).
@@ -38,19 +36,26 @@ pub fn run(
     with_mujoco: bool,
 ) -> Result<Run, VerifyError> {
     let traj = Trajectory::paper(params, motion);
-    let c = VoltageController::from_params(params);
-    let arm = ArmGraph::for_mode(params, mode)?;
+    let scenario = crate::arm::scenario(params, params, mode)
+        .map_err(|e| EngineError::Invalid(e.to_string()))?;
+    let c = &scenario.controller;
+    let arm = scenario.bond_graph()?;
     let mut bg = BondGraphEngine::new(
         &arm,
         Scheme::Fixed(params.simulation.integrator),
         params.simulation.timestep,
     )?;
-    let bondgraph = engine::run(&mut bg, &traj, &c, 1, |_| {})?;
-    let energy = summarize(&bg.ledger()?);
+    let bondgraph = engine::run(&mut bg, &traj, c, 1, |_| {})?;
+    let energy = arm.summarize(&bg.ledger()?);
     let mujoco = if with_mujoco {
-        let xml = crate::arm::mjcf_for_mode(params, mode)?;
-        let model = Model::from_xml_str(&xml, "paper.xml").map_err(EngineError::from)?;
-        engine::run(&mut MujocoEngine::new(&model)?, &traj, &c, 1, |_| {})?
+        let model = scenario.mujoco_model().map_err(EngineError::from)?;
+        engine::run(
+            &mut MujocoEngine::new(&model, &scenario.trusted)?,
+            &traj,
+            c,
+            1,
+            |_| {},
+        )?
     } else {
         Vec::new()
     };
@@ -180,11 +185,11 @@ pub fn energy_per_cycle(params: &ArmParams, runs: &[Run]) -> Vec<CycleEnergy> {
             CycleEnergy {
                 mode: r.mode.name().into(),
                 motion: r.motion.name().into(),
-                electrical: [e.joints[0].1, e.joints[1].1],
-                copper: [e.joints[0].2, e.joints[1].2],
+                electrical: [e.joints[0].electrical_in, e.joints[1].electrical_in],
+                copper: [e.joints[0].copper_loss, e.joints[1].copper_loss],
                 gravity_work: e.gravity_work,
-                kinetic: e.bodies.iter().map(|b| b.1).sum::<f64>()
-                    + e.joints.iter().map(|j| j.4).sum::<f64>(),
+                kinetic: e.bodies.iter().map(|b| b.kinetic).sum::<f64>()
+                    + e.joints.iter().map(|j| j.rotor_kinetic).sum::<f64>(),
                 standby: paper::MEASURED.standby[m] * params.motion.duration,
                 residual: e.residual,
             }

@@ -132,13 +132,23 @@ pub fn draw(path: &Path, caption: &str, panels: &[Panel<'_>]) -> Result<(), Plot
     }
 }
 
-const MJ5: RGBColor = RGBColor(230, 120, 30);
-const MJ6: RGBColor = RGBColor(160, 60, 0);
-const BG5: RGBColor = RGBColor(40, 120, 230);
-const BG6: RGBColor = RGBColor(0, 50, 140);
+/// Per joint: (MuJoCo, bond graph) colours, cycling.
+const PALETTE: [(RGBColor, RGBColor); 6] = [
+    (RGBColor(230, 120, 30), RGBColor(40, 120, 230)),
+    (RGBColor(160, 60, 0), RGBColor(0, 50, 140)),
+    (RGBColor(200, 40, 120), RGBColor(20, 150, 90)),
+    (RGBColor(120, 20, 80), RGBColor(0, 90, 50)),
+    (RGBColor(200, 170, 0), RGBColor(110, 60, 190)),
+    (RGBColor(130, 110, 0), RGBColor(60, 20, 120)),
+];
 
-/// Both joints of one quantity from both engines.
+fn colours(k: usize) -> (RGBColor, RGBColor) {
+    PALETTE[k % PALETTE.len()]
+}
+
+/// Every joint of one quantity from both engines.
 fn both_engines(
+    joints: &[String],
     mujoco: &[Sample],
     bondgraph: &[Sample],
     every: usize,
@@ -150,18 +160,21 @@ fn both_engines(
             .map(|x| (x.t, f(x, k)))
             .collect()
     };
-    vec![
-        ("MuJoCo joint V".into(), MJ5, line(mujoco, 0)),
-        ("bond graph joint V".into(), BG5, line(bondgraph, 0)),
-        ("MuJoCo joint VI".into(), MJ6, line(mujoco, 1)),
-        ("bond graph joint VI".into(), BG6, line(bondgraph, 1)),
-    ]
+    let mut v = Vec::with_capacity(2 * joints.len());
+    for (k, j) in joints.iter().enumerate() {
+        let (mj, bg) = colours(k);
+        v.push((format!("MuJoCo {j}"), mj, line(mujoco, k)));
+        v.push((format!("bond graph {j}"), bg, line(bondgraph, k)));
+    }
+    v
 }
 
-/// The torque / power / difference plot of one verification case.
+/// The torque / power / difference plot of one verification case, for
+/// joints with these names.
 pub fn case_plot(
     path: &Path,
     case_name: &str,
+    joints: &[String],
     mujoco: &[Sample],
     bondgraph: &[Sample],
 ) -> Result<(), PlotError> {
@@ -174,29 +187,30 @@ pub fn case_plot(
             .map(|(a, b)| (a.t, f(b, k) - f(a, k)))
             .collect()
     };
+    let mut differences = Vec::with_capacity(2 * joints.len());
+    for (k, j) in joints.iter().enumerate() {
+        let (mj, bg) = colours(k);
+        differences.push((format!("tau {j}"), bg, diff(k, |s, k| s.tau[k])));
+        differences.push((format!("P {j}"), mj, diff(k, |s, k| s.p[k])));
+    }
     let panels = [
         Panel {
-            title: "gearbox output torque".into(),
+            title: "torque on the link".into(),
             x_label: "t (s)",
             y_label: "tau (N m)",
-            series: both_engines(mujoco, bondgraph, every, |s, k| s.tau[k]),
+            series: both_engines(joints, mujoco, bondgraph, every, |s, k| s.tau[k]),
         },
         Panel {
-            title: "motor output power (tau * qd)".into(),
+            title: "joint output power (tau * qd)".into(),
             x_label: "t (s)",
             y_label: "P (W)",
-            series: both_engines(mujoco, bondgraph, every, |s, k| s.p[k]),
+            series: both_engines(joints, mujoco, bondgraph, every, |s, k| s.p[k]),
         },
         Panel {
             title: "difference, bond graph - MuJoCo".into(),
             x_label: "t (s)",
             y_label: "d tau (N m), d P (W)",
-            series: vec![
-                ("tau joint V".into(), BG5, diff(0, |s, k| s.tau[k])),
-                ("tau joint VI".into(), BG6, diff(1, |s, k| s.tau[k])),
-                ("P joint V".into(), MJ5, diff(0, |s, k| s.p[k])),
-                ("P joint VI".into(), MJ6, diff(1, |s, k| s.p[k])),
-            ],
+            series: differences,
         },
     ];
     draw(path, case_name, &panels)

@@ -1,15 +1,15 @@
 //! Rerun recordings (.rrd) of a verification case: both engines' signals as
-//! time series under `/mujoco/...` and `/bondgraph/...`, their differences
-//! under `/error/...`, and both arms in 3D under `/world/...`, all on the
-//! `sim_time` timeline, decimated to a rate the user sets.
+//! time series under `/mujoco/<kind>.<joint>` and `/bondgraph/...`, their
+//! differences under `/error/...`, and both robots in 3D under `/world/...`,
+//! all on the `sim_time` timeline, decimated to a rate the user sets.
 
 use std::path::Path;
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Vector3;
 
-use super::compare::{SIGNALS, values};
+use super::compare::SignalSpec;
 use super::engine::Sample;
-use crate::arm::kinematics::Chain;
+use crate::robot::Robot;
 
 /// An error writing a recording.
 #[derive(Debug, thiserror::Error)]
@@ -19,28 +19,6 @@ pub struct RecordError {
     pub path: std::path::PathBuf,
     /// Why.
     pub message: String,
-}
-
-/// World poses of every body frame at joint angles `q`.
-pub fn body_frames(chain: &Chain, q: &[f64]) -> Vec<(Vector3<f64>, Matrix3<f64>)> {
-    let mut out: Vec<(Vector3<f64>, Matrix3<f64>)> = Vec::with_capacity(chain.bodies.len());
-    for b in &chain.bodies {
-        let (po, pr) = match b.parent {
-            Some(p) => out[p],
-            None => (Vector3::zeros(), Matrix3::identity()),
-        };
-        let o = po + pr * b.origin;
-        let mut r = pr * b.rotation;
-        if let Some(j) = b.joint {
-            let rot = nalgebra::Rotation3::from_axis_angle(
-                &nalgebra::Unit::new_normalize(chain.joints[j].axis),
-                q[j],
-            );
-            r *= rot.matrix();
-        }
-        out.push((o, r));
-    }
-    out
 }
 
 /// Rotation (x, y, z, w) that takes +z onto the unit vector `d`.
@@ -94,33 +72,33 @@ fn capsules(
 /// A capsule from one point to another, with its radius.
 type Segment = (Vector3<f64>, Vector3<f64>, f32);
 
-/// What to draw of the arm: link segments (from a body's origin to its
-/// child's, the last rod to its tip) and load centres.
-pub struct ArmShape<'a> {
-    /// The chain.
-    pub chain: &'a Chain,
-    /// Length of the last rod to its flange, m.
-    pub tip_length: f64,
+/// What to draw of a robot: for each moving body a capsule from its joint
+/// to its first moving child's joint (a leaf body: to twice its centre of
+/// mass, the far end of a uniform link), and a sphere at the centre of mass
+/// of every welded body (the loads).
+pub struct RobotShape<'a> {
+    /// The robot.
+    pub robot: &'a Robot,
 }
 
-impl ArmShape<'_> {
+impl RobotShape<'_> {
     fn segments(&self, q: &[f64]) -> (Vec<Segment>, Vec<[f32; 3]>) {
-        let frames = body_frames(self.chain, q);
+        let frames = self.robot.body_frames(q);
         let mut segs = Vec::new();
         let mut loads = Vec::new();
-        for (i, b) in self.chain.bodies.iter().enumerate() {
+        for (i, b) in self.robot.bodies.iter().enumerate() {
             if b.joint.is_some() {
                 let child = self
-                    .chain
+                    .robot
                     .bodies
                     .iter()
                     .position(|c| c.parent == Some(i) && c.joint.is_some());
                 let end = match child {
                     Some(c) => frames[c].0,
-                    None => frames[i].0 + frames[i].1 * Vector3::new(self.tip_length, 0.0, 0.0),
+                    None => frames[i].0 + frames[i].1 * (2.0 * b.com),
                 };
                 segs.push((frames[i].0, end, 0.015));
-            } else {
+            } else if b.mass > 0.0 {
                 let c = frames[i].0 + frames[i].1 * b.com;
                 loads.push([c.x as f32, c.y as f32, c.z as f32]);
             }
@@ -133,7 +111,8 @@ impl ArmShape<'_> {
 pub fn write_case(
     path: &Path,
     case_name: &str,
-    shape: &ArmShape<'_>,
+    shape: &RobotShape<'_>,
+    signals: &[SignalSpec],
     mujoco: &[Sample],
     bondgraph: &[Sample],
     every: usize,
@@ -162,12 +141,12 @@ pub fn write_case(
             &rerun::Transform3D::from_translation([0.0, 0.35, 0.0]),
         )?;
         for (engine, color) in [("mujoco", [230, 120, 30]), ("bondgraph", [40, 120, 230])] {
-            for sig in SIGNALS {
+            for sig in signals {
                 rec.log_static(
-                    format!("{engine}/{sig}"),
+                    format!("{engine}/{}", sig.name),
                     &rerun::SeriesLines::new()
                         .with_colors([color])
-                        .with_names([format!("{engine} {sig}")]),
+                        .with_names([format!("{engine} {} ({})", sig.name, sig.unit)]),
                 )?;
             }
         }
@@ -176,13 +155,16 @@ pub fn write_case(
                 continue;
             }
             rec.set_duration_secs("sim_time", a.t);
-            let (va, vb) = (values(a), values(b));
-            for (i, sig) in SIGNALS.iter().enumerate() {
-                rec.log(format!("mujoco/{sig}"), &rerun::Scalars::new([va[i]]))?;
-                rec.log(format!("bondgraph/{sig}"), &rerun::Scalars::new([vb[i]]))?;
+            for sig in signals {
+                let (va, vb) = (sig.value(a), sig.value(b));
+                rec.log(format!("mujoco/{}", sig.name), &rerun::Scalars::new([va]))?;
                 rec.log(
-                    format!("error/{sig}"),
-                    &rerun::Scalars::new([vb[i] - va[i]]),
+                    format!("bondgraph/{}", sig.name),
+                    &rerun::Scalars::new([vb]),
+                )?;
+                rec.log(
+                    format!("error/{}", sig.name),
+                    &rerun::Scalars::new([vb - va]),
                 )?;
             }
             for (engine, s, color) in [

@@ -6,11 +6,9 @@
 use serde::Serialize;
 
 use super::bondgraph_engine::{BondGraphEngine, Scheme};
-use super::controller::VoltageController;
 use super::engine;
 use super::trajectory::{Motion, Trajectory};
 use super::verify::VerifyError;
-use crate::arm::bondgraph::{ArmGraph, summarize};
 use crate::arm::params::{ArmParams, LoadMode};
 
 /// A swept parameter: name, unit, range and how to set it.
@@ -85,28 +83,22 @@ pub struct Point {
 pub fn point(base: &ArmParams, axis: &Axis, value: f64) -> Result<Point, VerifyError> {
     let mut p = base.clone();
     (axis.set)(&mut p, value);
-    let arm = ArmGraph::for_mode(&p, LoadMode::Harvest)?;
+    let arm = crate::arm::bondgraph::for_mode(&p, LoadMode::Harvest)?;
     let mut bg = BondGraphEngine::new(
         &arm,
         Scheme::Fixed(p.simulation.integrator),
         p.simulation.timestep,
     )?;
     let traj = Trajectory::paper(&p, Motion::Both);
-    let run = engine::run(
-        &mut bg,
-        &traj,
-        &VoltageController::from_params(&p),
-        1,
-        |_| {},
-    )?;
-    let e = summarize(&bg.ledger()?);
+    let run = engine::run(&mut bg, &traj, &crate::arm::controller(&p), 1, |_| {})?;
+    let e = arm.summarize(&bg.ledger()?);
     let peak =
         |f: &dyn Fn(&engine::Sample) -> f64| run.iter().map(|s| f(s).abs()).fold(0.0, f64::max);
     Ok(Point {
         parameter: axis.name.into(),
         value,
-        energy: [e.joints[0].1, e.joints[1].1],
-        copper: [e.joints[0].2, e.joints[1].2],
+        energy: [e.joints[0].electrical_in, e.joints[1].electrical_in],
+        copper: [e.joints[0].copper_loss, e.joints[1].copper_loss],
         peak_torque: [peak(&|s| s.tau[0]), peak(&|s| s.tau[1])],
         peak_current: [peak(&|s| s.i[0]), peak(&|s| s.i[1])],
     })

@@ -6,6 +6,7 @@ use std::f64::consts::PI;
 use std::fmt;
 
 use crate::arm::params::ArmParams;
+use crate::robot::Robot;
 
 /// Which joints move (the others hold their start angle).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -126,11 +127,11 @@ impl RampedMove {
     }
 }
 
-/// The reference for both joints.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// The reference for every joint, in the robot's order.
+#[derive(Debug, Clone, PartialEq)]
 pub struct Trajectory {
-    /// Joint V and joint VI moves.
-    pub joints: [RampedMove; 2],
+    /// One move per joint (stroke 0 holds it).
+    pub joints: Vec<RampedMove>,
 }
 
 impl Trajectory {
@@ -143,25 +144,132 @@ impl Trajectory {
             ramp: params.motion.ramp,
         };
         Trajectory {
-            joints: [
+            joints: vec![
                 mk(0, params.joint5.start, params.joint5.stroke),
                 mk(1, params.joint6.start, params.joint6.stroke),
             ],
         }
     }
 
-    /// The start angles.
-    pub fn start(&self) -> [f64; 2] {
-        [self.joints[0].start, self.joints[1].start]
+    /// The start coordinates.
+    pub fn start(&self) -> Vec<f64> {
+        self.joints.iter().map(|j| j.start).collect()
     }
 
-    /// Duration, s.
+    /// The end coordinates.
+    pub fn end(&self) -> Vec<f64> {
+        self.joints.iter().map(|j| j.start + j.stroke).collect()
+    }
+
+    /// Duration, s (the longest move).
     pub fn duration(&self) -> f64 {
-        self.joints[0].duration
+        self.joints.iter().map(|j| j.duration).fold(0.0, f64::max)
     }
 
-    /// References for both joints at time `t`.
-    pub fn at(&self, t: f64) -> [Reference; 2] {
-        [self.joints[0].at(t), self.joints[1].at(t)]
+    /// References for every joint at time `t`.
+    pub fn at(&self, t: f64) -> Vec<Reference> {
+        self.joints.iter().map(|j| j.at(t)).collect()
     }
+
+    /// Checks the reference against the robot's joint limits. Each move is
+    /// monotone, so its two ends bound it.
+    pub fn check_limits(&self, robot: &Robot) -> Result<(), String> {
+        if self.joints.len() != robot.joints.len() {
+            return Err(format!(
+                "the trajectory has {} joints, the robot {}",
+                self.joints.len(),
+                robot.joints.len()
+            ));
+        }
+        robot.check_limits(&self.start(), "the trajectory's start")?;
+        robot.check_limits(&self.end(), "the trajectory's end")
+    }
+}
+
+/// Timing of the default sweeps: 3 s with 0.75 s raised-cosine ramps.
+pub const SWEEP_DURATION: f64 = 3.0;
+/// Ramp of the default sweeps, s.
+pub const SWEEP_RAMP: f64 = 0.75;
+/// Largest stroke of a default sweep: 1 rad for a hinge, 0.1 m for a slider.
+pub const SWEEP_STROKE: (f64, f64) = (1.0, 0.1);
+
+/// The default motions for a robot: a smooth sweep of each joint alone
+/// (named after the joint), then all together (`all_joints`). Each sweep starts at
+/// 0 (or the middle of the limits when 0 is outside them), turns at most
+/// [`SWEEP_STROKE`] and at most a quarter of the limit range towards the
+/// farther limit, and is slowed until its cruise speed is at most half the
+/// URDF's velocity limit.
+pub fn default_sweeps(robot: &Robot) -> Vec<(String, Trajectory)> {
+    let moves: Vec<RampedMove> = robot
+        .joints
+        .iter()
+        .map(|j| {
+            let max = if j.kind.is_rotational() {
+                SWEEP_STROKE.0
+            } else {
+                SWEEP_STROKE.1
+            };
+            let (start, stroke) = match j.limits {
+                None => (0.0, max),
+                Some((lo, hi)) => {
+                    let start = if (lo..=hi).contains(&0.0) {
+                        0.0
+                    } else {
+                        0.5 * (lo + hi)
+                    };
+                    let (up, down) = (hi - start, start - lo);
+                    let room = 0.25 * (hi - lo);
+                    if up >= down {
+                        (start, max.min(room).min(up))
+                    } else {
+                        (start, -max.min(room).min(down))
+                    }
+                }
+            };
+            let mut duration = SWEEP_DURATION;
+            if let Some(v) = j.velocity {
+                let cruise = stroke.abs() / (duration - SWEEP_RAMP);
+                if cruise > 0.5 * v {
+                    duration = SWEEP_RAMP + stroke.abs() / (0.5 * v);
+                }
+            }
+            RampedMove {
+                start,
+                stroke,
+                duration,
+                ramp: SWEEP_RAMP,
+            }
+        })
+        .collect();
+    let duration = moves.iter().map(|m| m.duration).fold(0.0, f64::max);
+    let hold = |m: &RampedMove| RampedMove {
+        stroke: 0.0,
+        duration,
+        ..*m
+    };
+    let mut out = Vec::with_capacity(robot.joints.len() + 1);
+    for (k, j) in robot.joints.iter().enumerate() {
+        let joints = moves
+            .iter()
+            .enumerate()
+            .map(|(i, m)| {
+                if i == k {
+                    RampedMove { duration, ..*m }
+                } else {
+                    hold(m)
+                }
+            })
+            .collect();
+        out.push((j.name.clone(), Trajectory { joints }));
+    }
+    out.push((
+        "all_joints".to_owned(),
+        Trajectory {
+            joints: moves
+                .iter()
+                .map(|m| RampedMove { duration, ..*m })
+                .collect(),
+        },
+    ));
+    out
 }

@@ -6,15 +6,11 @@ use std::fmt;
 use serde::Serialize;
 
 use super::bondgraph_engine::{BondGraphEngine, Scheme};
-use super::compare::{SignalReport, Tolerances, compare};
-use super::controller::VoltageController;
+use super::compare::{SignalReport, Tolerances, compare, signals};
 use super::engine::{self, Drive, EngineError, Sample};
 use super::mujoco_engine::MujocoEngine;
-use super::trajectory::{Motion, Trajectory};
-use crate::arm::bondgraph::{ArmEnergy, ArmGraph, ArmGraphError, summarize};
-use crate::arm::mjcf::MjcfError;
-use crate::arm::params::{ArmParams, LoadMode};
-use crate::mujoco::Model;
+use super::scenario::Scenario;
+use crate::robot::bondgraph::{RobotEnergy, RobotGraphError};
 
 /// How the voltages are made.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
@@ -37,12 +33,12 @@ pub enum Comparison {
 }
 
 /// One case of the matrix.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize)]
 pub struct Case {
-    /// Load mode.
-    pub mode: LoadMode,
-    /// Which joints move.
-    pub motion: Motion,
+    /// The scenario (for the built-in arm, its load mode).
+    pub model: String,
+    /// The motion's name.
+    pub motion: String,
     /// Closed or open loop.
     pub drive: DriveKind,
     /// Matched or reference integration.
@@ -59,24 +55,22 @@ impl fmt::Display for Case {
             Comparison::Matched => "matched",
             Comparison::Reference => "reference",
         };
-        write!(f, "{}-{}-{d}-{c}", self.mode, self.motion)
+        write!(f, "{}-{}-{d}-{c}", self.model, self.motion)
     }
 }
 
-/// The full matrix: modes x motions x drives, for the given comparisons.
-pub fn matrix(comparisons: &[Comparison]) -> Vec<Case> {
+/// The full matrix of one scenario: motions x drives, for the given comparisons.
+pub fn matrix(scenario: &Scenario, comparisons: &[Comparison]) -> Vec<Case> {
     let mut v = Vec::new();
     for &comparison in comparisons {
-        for mode in LoadMode::ALL {
-            for motion in Motion::ALL {
-                for drive in [DriveKind::Closed, DriveKind::Open] {
-                    v.push(Case {
-                        mode,
-                        motion,
-                        drive,
-                        comparison,
-                    });
-                }
+        for (motion, _) in &scenario.motions {
+            for drive in [DriveKind::Closed, DriveKind::Open] {
+                v.push(Case {
+                    model: scenario.name.clone(),
+                    motion: motion.clone(),
+                    drive,
+                    comparison,
+                });
             }
         }
     }
@@ -91,10 +85,15 @@ pub enum VerifyError {
     Engine(#[from] EngineError),
     /// The bond graph could not be built.
     #[error(transparent)]
-    Graph(#[from] ArmGraphError),
-    /// The MJCF could not be made.
-    #[error(transparent)]
-    Mjcf(#[from] MjcfError),
+    Graph(#[from] RobotGraphError),
+    /// The case names a motion the scenario does not have.
+    #[error("scenario `{scenario}` has no motion `{motion}`")]
+    NoMotion {
+        /// The scenario.
+        scenario: String,
+        /// The motion asked for.
+        motion: String,
+    },
 }
 
 /// The result of one case.
@@ -109,7 +108,10 @@ pub struct CaseResult {
     /// Per signal.
     pub signals: Vec<SignalReport>,
     /// The bond graph's energy ledger for the run.
-    pub energy: ArmEnergy,
+    pub energy: RobotEnergy,
+    /// Samples of either engine outside a joint's limits (limits are
+    /// checked, not enforced): the first such, as a message.
+    pub limit_violation: Option<String>,
     /// MuJoCo's samples (every step).
     #[serde(skip)]
     pub mujoco: Vec<Sample>,
@@ -133,55 +135,69 @@ impl CaseResult {
     }
 }
 
-/// Runs one case: MuJoCo from `trusted` (which also gives the motion, the
-/// controller and the step), the bond graph from `candidate` (normally the
-/// same parameters).
+/// Runs one case: MuJoCo on the scenario's trusted robot, the bond graph on
+/// its candidate, both under the scenario's controller (closed loop) or the
+/// bond graph under MuJoCo's commands (open loop).
 pub fn run_case(
-    trusted: &ArmParams,
-    candidate: &ArmParams,
-    case: Case,
+    scenario: &Scenario,
+    case: &Case,
     tolerances: &Tolerances,
 ) -> Result<CaseResult, VerifyError> {
-    let dt = trusted.simulation.timestep;
-    let controller = VoltageController::from_params(trusted);
-    let trajectory = Trajectory::paper(trusted, case.motion);
-    let steps = (trajectory.duration() / dt).round() as usize;
-    let xml = crate::arm::mjcf_for_mode(trusted, case.mode)?;
-    let model = Model::from_xml_str(&xml, &crate::arm::mjcf_file_name(trusted, case.mode))
-        .map_err(EngineError::from)?;
-    let mut mj = MujocoEngine::new(&model)?;
+    let trajectory = scenario
+        .motion(&case.motion)
+        .ok_or_else(|| VerifyError::NoMotion {
+            scenario: scenario.name.clone(),
+            motion: case.motion.clone(),
+        })?;
+    let dt = scenario.options.timestep;
+    let steps = scenario.steps(trajectory);
+    let model = scenario.mujoco_model().map_err(EngineError::from)?;
+    let mut mj = MujocoEngine::new(&model, &scenario.trusted)?;
     let closed = Drive::Closed {
-        trajectory: &trajectory,
-        controller: &controller,
+        trajectory,
+        controller: &scenario.controller,
     };
     let mujoco = engine::run_drive(&mut mj, &closed, steps, 1, |_| {})?;
-    let arm = ArmGraph::for_mode(candidate, case.mode)?;
+    let graph = scenario.bond_graph()?;
     let scheme = match case.comparison {
-        Comparison::Matched => Scheme::Fixed(trusted.simulation.integrator),
+        Comparison::Matched => Scheme::Fixed(scenario.options.integrator),
         Comparison::Reference => Scheme::Adaptive(1e-10),
     };
-    let mut bg = BondGraphEngine::new(&arm, scheme, dt)?;
-    let voltages: Vec<[f64; 2]> = mujoco.iter().map(|s| s.u).collect();
+    let mut bg = BondGraphEngine::new(&graph, scheme, dt)?;
+    let commands: Vec<Vec<f64>> = mujoco.iter().map(|s| s.u.clone()).collect();
+    let start = trajectory.start();
     let drive = match case.drive {
         DriveKind::Closed => closed,
         DriveKind::Open => Drive::Open {
-            start: trajectory.start(),
-            voltages: &voltages,
+            start: &start,
+            commands: &commands,
         },
     };
     let bondgraph = engine::run_drive(&mut bg, &drive, steps, 1, |_| {})?;
-    let energy = summarize(&bg.ledger()?);
+    let energy = graph.summarize(&bg.ledger()?);
     let table = match case.comparison {
         Comparison::Matched => &tolerances.matched,
         Comparison::Reference => &tolerances.reference,
     };
-    let signals = compare(&mujoco, &bondgraph, table);
+    let specs = signals(&scenario.trusted);
+    let signals = compare(&mujoco, &bondgraph, &specs, table);
+    let limit_violation = [("mujoco", &mujoco), ("bondgraph", &bondgraph)]
+        .iter()
+        .find_map(|(engine, run)| {
+            run.iter().find_map(|s| {
+                scenario
+                    .trusted
+                    .check_limits(&s.q, &format!("{engine} at t = {} s", s.t))
+                    .err()
+            })
+        });
     Ok(CaseResult {
-        case,
         name: case.to_string(),
+        case: case.clone(),
         pass: signals.iter().all(|s| s.pass),
         signals,
         energy,
+        limit_violation,
         mujoco,
         bondgraph,
     })
@@ -197,10 +213,10 @@ pub fn table(results: &[CaseResult]) -> String {
         "case", "result", "max|dq|", "max|di|", "max|dtau|", "max|de|"
     );
     for r in results {
-        let get = |names: [&str; 2]| {
+        let get = |kind: &str| {
             r.signals
                 .iter()
-                .filter(|x| names.contains(&x.signal.as_str()))
+                .filter(|x| x.signal.split('.').next() == Some(kind))
                 .map(|x| x.max_abs)
                 .fold(0.0, f64::max)
         };
@@ -214,10 +230,10 @@ pub fn table(results: &[CaseResult]) -> String {
             "{:<34} {:>6}  {:>10.2e} {:>10.2e} {:>10.2e} {:>10.2e}  {breach}",
             r.name,
             if r.pass { "pass" } else { "FAIL" },
-            get(["q5", "q6"]),
-            get(["i5", "i6"]),
-            get(["tau5", "tau6"]),
-            get(["e", "e"]),
+            get("q"),
+            get("i"),
+            get("tau"),
+            get("e"),
         );
     }
     s

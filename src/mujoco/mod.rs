@@ -281,6 +281,23 @@ impl Model {
         actuator.checked_sub(first_stateful)
     }
 
+    /// The joint an actuator drives, when its transmission is a joint.
+    pub fn actuator_joint(&self, actuator: usize) -> Option<usize> {
+        let m = self.raw();
+        let ty = self
+            .slice_i32(m.actuator_trntype, self.nu())
+            .get(actuator)?;
+        if *ty != ffi::mjtTrn__mjTRN_JOINT as i32 {
+            return None;
+        }
+        usize::try_from(self.slice_i32(m.actuator_trnid, 2 * self.nu())[2 * actuator]).ok()
+    }
+
+    /// Whether a joint is a slide (prismatic) joint; `false` for a hinge.
+    pub fn joint_is_slide(&self, joint: usize) -> bool {
+        self.slice_i32(self.raw().jnt_type, self.njnt())[joint] == ffi::mjtJoint__mjJNT_SLIDE as i32
+    }
+
     /// A per-body array of `width` numbers, e.g. `body_ipos` (width 3).
     pub fn body_array(&self, field: BodyField) -> &[f64] {
         let m = self.raw();

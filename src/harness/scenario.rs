@@ -1,0 +1,173 @@
+//! One scenario: the robot both engines simulate (a trusted copy for MuJoCo
+//! and a candidate for the bond graph, normally the same), the simulation
+//! options, the shared controller and the motions. It hands out the MJCF,
+//! the MuJoCo model and the bond graph, so the set-up is written once.
+
+use std::path::Path;
+
+use super::controller::Controller;
+use super::trajectory::{Trajectory, default_sweeps};
+use crate::mujoco::{Model, MujocoError};
+use crate::robot::bondgraph::{RobotGraph, RobotGraphError};
+use crate::robot::{DriveFile, Integrator, Robot, RobotError, SimOptions};
+
+/// Standard gravity, m/s^2 (ISO 80000-3), for robots read from a URDF.
+pub const STANDARD_GRAVITY: f64 = 9.80665;
+
+/// The largest default time step for a robot from a URDF, s: 1 ms, a
+/// common control period, refined where a drive's modes need it.
+pub const MAX_DEFAULT_TIMESTEP: f64 = 1e-3;
+
+/// An error setting a scenario up.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The robot or its drive file is unusable.
+    #[error(transparent)]
+    Robot(#[from] RobotError),
+    /// A setting is out of range or inconsistent.
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// Robots, options, controller and motions of one verification.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    /// A label for case names and files, e.g. `harvest` or `ur5`.
+    pub name: String,
+    /// The robot MuJoCo simulates.
+    pub trusted: Robot,
+    /// The robot the bond graph is generated from.
+    pub candidate: Robot,
+    /// Time step, integrator, gravity.
+    pub options: SimOptions,
+    /// The shared controller.
+    pub controller: Controller,
+    /// Named motions.
+    pub motions: Vec<(String, Trajectory)>,
+}
+
+impl Scenario {
+    /// A scenario, checked: a positive finite time step, every motion with
+    /// one move per joint and inside the joint limits, a controller loop
+    /// per joint, the two robots with the same joints.
+    pub fn new(
+        name: String,
+        trusted: Robot,
+        candidate: Robot,
+        options: SimOptions,
+        controller: Controller,
+        motions: Vec<(String, Trajectory)>,
+    ) -> Result<Scenario, ScenarioError> {
+        let bad = |m: String| Err(ScenarioError::Invalid(m));
+        if !(options.timestep.is_finite() && options.timestep > 0.0) {
+            return bad(format!(
+                "the time step must be positive and finite, got {} s",
+                options.timestep
+            ));
+        }
+        if !options.gravity.is_finite() {
+            return bad(format!("gravity must be finite, got {}", options.gravity));
+        }
+        if trusted.joint_names() != candidate.joint_names() {
+            return bad(format!(
+                "the two robots have different joints: {:?} and {:?}",
+                trusted.joint_names(),
+                candidate.joint_names()
+            ));
+        }
+        if controller.joints.len() != trusted.joints.len() {
+            return bad(format!(
+                "the controller has {} loops for {} joints",
+                controller.joints.len(),
+                trusted.joints.len()
+            ));
+        }
+        for (m, t) in &motions {
+            t.check_limits(&trusted)
+                .map_err(|e| ScenarioError::Invalid(format!("motion `{m}`: {e}")))?;
+        }
+        Ok(Scenario {
+            name,
+            trusted,
+            candidate,
+            options,
+            controller,
+            motions,
+        })
+    }
+
+    /// A robot from a URDF (and an optional drive file) with the default
+    /// sweeps and controller, RK4, standard gravity, and the time step
+    /// `dt` or the default of [`default_timestep`].
+    pub fn from_urdf(
+        urdf: &Path,
+        drives: Option<&Path>,
+        dt: Option<f64>,
+        integrator: Integrator,
+    ) -> Result<Scenario, ScenarioError> {
+        let drives = drives.map(DriveFile::load).transpose()?;
+        let robot = Robot::from_urdf_file(urdf, drives.as_ref())?;
+        let name = urdf
+            .file_stem()
+            .map_or_else(|| robot.name.clone(), |s| s.to_string_lossy().into_owned());
+        let motions = default_sweeps(&robot);
+        let q0 = motions[0].1.start();
+        let controller = Controller::default_for(&robot, &q0);
+        let options = SimOptions {
+            model_name: name.clone(),
+            timestep: dt.unwrap_or_else(|| default_timestep(&robot, &q0)),
+            integrator,
+            gravity: STANDARD_GRAVITY,
+        };
+        Scenario::new(name, robot.clone(), robot, options, controller, motions)
+    }
+
+    /// The MJCF of the trusted robot.
+    pub fn mjcf(&self) -> String {
+        crate::robot::mjcf::write(&self.trusted, &self.options)
+    }
+
+    /// The trusted robot in MuJoCo.
+    pub fn mujoco_model(&self) -> Result<Model, MujocoError> {
+        Model::from_xml_str(&self.mjcf(), &format!("{}.xml", self.options.model_name))
+    }
+
+    /// The candidate robot's bond graph.
+    pub fn bond_graph(&self) -> Result<RobotGraph, RobotGraphError> {
+        RobotGraph::build(self.candidate.clone(), self.options.gravity)
+    }
+
+    /// A motion by name.
+    pub fn motion(&self, name: &str) -> Option<&Trajectory> {
+        self.motions.iter().find(|(n, _)| n == name).map(|x| &x.1)
+    }
+
+    /// Number of steps of a motion.
+    pub fn steps(&self, trajectory: &Trajectory) -> usize {
+        (trajectory.duration() / self.options.timestep).round() as usize
+    }
+}
+
+/// The default step for a robot at `q0`: [`MAX_DEFAULT_TIMESTEP`], or a
+/// quarter of `1 / w` for the fastest drive mode `w` (the electromechanical
+/// frequency on the joint's inertia there, and the winding's `R / L`), well
+/// inside explicit Euler's and RK4's stability limits of 2 and 2.8.
+pub fn default_timestep(robot: &Robot, q0: &[f64]) -> f64 {
+    let m = robot.mass_matrix(q0);
+    let fastest = robot
+        .joints
+        .iter()
+        .enumerate()
+        .filter_map(|(k, j)| {
+            j.drive.as_ref().map(|d| {
+                d.electromechanical_frequency(m[(k, k)])
+                    .max(d.electrical_rate())
+            })
+        })
+        .fold(0.0f64, f64::max);
+    if fastest > 0.0 {
+        MAX_DEFAULT_TIMESTEP.min(0.25 / fastest)
+    } else {
+        MAX_DEFAULT_TIMESTEP
+    }
+}

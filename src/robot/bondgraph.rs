@@ -1,0 +1,821 @@
+//! The bond graph of any [`Robot`], generated on the general engine.
+//!
+//! Per joint j with a drive: `Se(u_j) -> 1(i_j) [I: winding, R: copper] ->
+//! GY(Kt) -> 1(w_motor) [I: rotor Je] -> TF(1/N) -> 1(qdot_j)`; without a
+//! drive the joint junction gets the commanded torque (or force) as an Se.
+//! Every joint junction also has an external-torque Se (zero in normal runs:
+//! inverse dynamics drives it) and, with damping, an R.
+//!
+//! Per rigid body: 1-junctions for the three world components of its
+//! centre-of-mass velocity (each with I = m, gravity Se on z) and the three
+//! components of its angular velocity in its principal axes (each with
+//! I = principal moment), the Euler junction structure as a ring of MGYs
+//! with moduli `h_k = I_k w_k`, and MTFs from every joint whose Jacobian
+//! column reaches that component (moduli from [`Robot::jacobians`] over dual
+//! numbers, one shared modulus group), summed at 0-junctions where several
+//! joints reach it. A component that is structurally zero gets no element.
+//!
+//! **Which storage is a state (the rule).** Matched verification needs
+//! states that are constant maps of MuJoCo's `(qpos, qvel, act)`. Per joint,
+//! the first that applies of:
+//!
+//! 1. a body component whose Jacobian row is exactly that joint's speed
+//!    (found by sampling the Jacobian at seven fixed poses): its inertia sits
+//!    on the joint junction, state `I q_dot` (the paper's `p1 = I5zz q5_dot`);
+//! 2. the drive's rotor: state `Je N q_dot`;
+//! 3. a unit pair on the joint junction, `+1` (integral) and `-1`
+//!    (derivative), which cancel exactly in the dynamics and the energy:
+//!    state `q_dot` itself.
+//!
+//! Windings are always integral (state `L i`), angles are declared
+//! displacements. The designated elements are added to the graph first, so
+//! SCAP gives them integral causality, and the generator checks after
+//! compiling that it did; every other inertia is in derivative causality,
+//! resolved by the engine.
+//!
+//! The rotor's gyroscopic coupling is left out, as MuJoCo's armature has none.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use serde::Serialize;
+
+use super::{Robot, RobotError};
+use crate::bondgraph::compile::{CompileError, SingularSystem};
+use crate::bondgraph::graph::{
+    BondGraph, BondId, DisplacementId, ElementId, GraphError, InputId, Kind, Law, Modulus, Signal,
+    Source, Variable,
+};
+use crate::bondgraph::ledger::Ledger;
+use crate::bondgraph::{Dual, Model, Workspace};
+
+/// An error building a robot's bond graph.
+#[derive(Debug, thiserror::Error)]
+pub enum RobotGraphError {
+    /// The robot is not usable.
+    #[error(transparent)]
+    Robot(#[from] RobotError),
+    /// The graph could not be built.
+    #[error("building the bond graph: {0}")]
+    Graph(#[from] GraphError),
+    /// The graph could not be compiled.
+    #[error("compiling the bond graph: {0}")]
+    Compile(#[from] CompileError),
+    /// Something the generator does not support, naming the joint.
+    #[error("{0}")]
+    Unsupported(String),
+}
+
+/// Which storage element carries a joint's speed as a state (see the rule
+/// in the module documentation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum JointStorage {
+    /// A body inertia whose flow is exactly the joint speed.
+    Body,
+    /// The drive's rotor inertia.
+    Rotor,
+    /// The unit `+1`/`-1` pair on the joint junction.
+    UnitPair,
+}
+
+/// Handles into the graph for one joint.
+#[derive(Debug, Clone)]
+pub struct JointHandles {
+    /// Joint name.
+    pub name: String,
+    /// Voltage input, for a joint with a drive.
+    pub voltage: Option<InputId>,
+    /// Torque input on the joint junction: the command of a joint without a
+    /// drive, an external torque (zero in normal runs) on one with a drive.
+    pub torque: InputId,
+    /// The joint coordinate.
+    pub angle: DisplacementId,
+    /// State index of the joint coordinate.
+    pub angle_state: usize,
+    /// State index of the winding's flux linkage `L i`, with a drive.
+    pub current_state: Option<usize>,
+    /// Winding inductance, H (current = state / inductance); 1 without a drive.
+    pub inductance: f64,
+    /// State index of the momentum that carries the joint speed.
+    pub momentum_state: usize,
+    /// `qdot = that momentum * factor`, `qdd = its rate * factor`.
+    pub momentum_factor: f64,
+    /// Which rule chose that momentum.
+    pub storage: JointStorage,
+    /// The bond whose effort is the torque on the link (the gearbox output
+    /// with a drive, the torque source without) and whose flow is the speed.
+    pub effort_bond: BondId,
+}
+
+/// What an element is for, in the energy ledger.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Role {
+    Supply(usize),
+    Copper(usize),
+    Winding(usize),
+    Rotor(usize),
+    Friction(usize),
+    Torque(usize),
+    External(usize),
+    Pair(usize),
+    Body(usize),
+    Gravity,
+}
+
+/// The compiled bond graph of a robot and where to find things in it.
+pub struct RobotGraph {
+    /// The compiled model.
+    pub model: Model,
+    /// Per joint, in the robot's order.
+    pub joints: Vec<JointHandles>,
+    /// The robot it was generated from.
+    pub robot: Robot,
+    roles: HashMap<String, Role>,
+}
+
+/// A body component: which element gets an I and how the joints reach it.
+#[derive(Clone, PartialEq)]
+enum Reach {
+    /// Never moves: no element.
+    None,
+    /// Exactly joint j's speed: the inertia sits on the joint junction.
+    Joint(usize),
+    /// Through MTFs from these joints.
+    Mtf(Vec<usize>),
+}
+
+fn classify(robot: &Robot) -> Vec<Reach> {
+    // Sample the Jacobian at fixed pseudo-random poses: an entry that is
+    // below 1e-12 (relative) at all of them is structurally zero, one that
+    // is 1 at all of them is the joint's own speed.
+    let nj = robot.joints.len();
+    let n = robot.n_jacobian_entries();
+    let vals: Vec<Vec<f64>> = (0..7)
+        .map(|s| {
+            let q: Vec<f64> = (0..nj)
+                .map(|j| ((s * 7 + j * 3) as f64 * 0.731).sin() * 3.0)
+                .collect();
+            let mut out = vec![0.0; n];
+            robot.jacobians(&q, &mut out);
+            out
+        })
+        .collect();
+    let scale = vals
+        .iter()
+        .flatten()
+        .fold(0.0f64, |m, x| m.max(x.abs()))
+        .max(1.0);
+    let mut reach = Vec::with_capacity(robot.bodies.len() * 6);
+    for (b, body) in robot.bodies.iter().enumerate() {
+        for c in 0..6 {
+            if body.mass == 0.0 {
+                reach.push(Reach::None);
+                continue;
+            }
+            let nonzero: Vec<usize> = (0..nj)
+                .filter(|&j| {
+                    vals.iter()
+                        .any(|v| v[robot.jacobian_entry(b, c, j)].abs() > 1e-12 * scale)
+                })
+                .collect();
+            let unit = nonzero.len() == 1
+                && vals
+                    .iter()
+                    .all(|v| (v[robot.jacobian_entry(b, c, nonzero[0])] - 1.0).abs() < 1e-12);
+            reach.push(match (nonzero.is_empty(), unit) {
+                (true, _) => Reach::None,
+                (false, true) => Reach::Joint(nonzero[0]),
+                _ => Reach::Mtf(nonzero),
+            });
+        }
+    }
+    reach
+}
+
+const COMPONENTS: [&str; 6] = ["m_vx", "m_vy", "m_vz", "I1", "I2", "I3"];
+
+fn comp_value(robot: &Robot, idx: usize) -> f64 {
+    let body = &robot.bodies[idx / 6];
+    let c = idx % 6;
+    if c < 3 {
+        body.mass
+    } else {
+        body.principal[c - 3]
+    }
+}
+
+impl RobotGraph {
+    /// Generates and compiles the bond graph of a robot under gravity
+    /// `gravity` (m/s^2 along world -z).
+    pub fn build(robot: Robot, gravity: f64) -> Result<RobotGraph, RobotGraphError> {
+        for j in &robot.joints {
+            if let Some(d) = &j.drive {
+                let m = &d.motor;
+                if (m.torque_constant - m.back_emf_constant).abs() > 1e-12 * m.torque_constant {
+                    return Err(RobotGraphError::Unsupported(format!(
+                        "joint `{}`: the bond graph's motor is a power-conserving gyrator, so the back-EMF \
+                         constant ({} V s/rad) must equal the torque constant ({} N m/A)",
+                        j.name, m.back_emf_constant, m.torque_constant
+                    )));
+                }
+            }
+        }
+        Generator::new(&robot).build(robot, gravity)
+    }
+
+    /// Fills the input vector: `commands` are voltages for joints with a
+    /// drive and torques (forces) for joints without; `external` adds a
+    /// torque on every joint junction (empty: none).
+    pub fn inputs_into(&self, commands: &[f64], external: &[f64], u: &mut [f64]) {
+        for (k, j) in self.joints.iter().enumerate() {
+            let ext = external.get(k).copied().unwrap_or(0.0);
+            match j.voltage {
+                Some(v) => {
+                    u[v.index()] = commands[k];
+                    u[j.torque.index()] = ext;
+                }
+                None => u[j.torque.index()] = commands[k] + ext,
+            }
+        }
+    }
+
+    /// The state at rest at coordinates `q` with zero currents.
+    pub fn rest_state(&self, q: &[f64]) -> Vec<f64> {
+        let mut x = vec![0.0; self.model.n_states()];
+        for (k, j) in self.joints.iter().enumerate() {
+            x[j.angle_state] = q[k];
+        }
+        x
+    }
+
+    /// Number of bonds of the graph.
+    pub fn n_bonds(&self) -> usize {
+        self.model.graph().bonds().len()
+    }
+
+    /// Number of elements of the graph.
+    pub fn n_elements(&self) -> usize {
+        self.model.graph().elements().len()
+    }
+
+    /// Groups a ledger of this graph by joint and body, by each element's
+    /// role (recorded when the graph was generated, not read from names).
+    pub fn summarize(&self, ledger: &Ledger) -> RobotEnergy {
+        let mut joints: Vec<JointEnergy> = self
+            .robot
+            .joints
+            .iter()
+            .map(|j| JointEnergy {
+                joint: j.name.clone(),
+                ..JointEnergy::default()
+            })
+            .collect();
+        let mut bodies: Vec<BodyEnergy> = self
+            .robot
+            .bodies
+            .iter()
+            .map(|b| BodyEnergy {
+                body: b.name.clone(),
+                kinetic: 0.0,
+            })
+            .collect();
+        let mut gravity_work = 0.0;
+        for (name, e) in &ledger.supplied {
+            match self.roles.get(name) {
+                Some(Role::Supply(k)) => joints[*k].electrical_in += e,
+                Some(Role::Torque(k)) => joints[*k].torque_work += e,
+                Some(Role::External(k)) => joints[*k].external_work += e,
+                Some(Role::Gravity) => gravity_work -= e,
+                _ => {}
+            }
+        }
+        for (name, e) in &ledger.dissipated {
+            match self.roles.get(name) {
+                Some(Role::Copper(k)) => joints[*k].copper_loss += e,
+                Some(Role::Friction(k)) => joints[*k].friction_loss += e,
+                _ => {}
+            }
+        }
+        for ((name, a), (_, b)) in ledger.stored_start.iter().zip(&ledger.stored_end) {
+            let d = b - a;
+            match self.roles.get(name) {
+                Some(Role::Winding(k)) => joints[*k].magnetic += d,
+                Some(Role::Rotor(k)) => joints[*k].rotor_kinetic += d,
+                Some(Role::Pair(k)) => joints[*k].unit_pair += d,
+                Some(Role::Body(bi)) => bodies[*bi].kinetic += d,
+                _ => {}
+            }
+        }
+        RobotEnergy {
+            joints,
+            bodies,
+            gravity_work,
+            residual: ledger.residual(),
+            relative_residual: ledger.residual() / ledger.scale().max(f64::MIN_POSITIVE),
+        }
+    }
+
+    /// Inverse dynamics from the bond graph: the torque on each link (rotor
+    /// inertia excluded) that gives accelerations `qdd` at coordinates `q`
+    /// and speeds `qd`. With the windings unpowered, the graph's joint
+    /// accelerations are `M^-1 (tau_ext - b)` (M with the rotors); one
+    /// evaluation per joint plus one gives M and b exactly, and then
+    /// `tau = M qdd + b - Je N^2 qdd`.
+    pub fn inverse_dynamics(
+        &self,
+        ws: &mut Workspace,
+        q: &[f64],
+        qd: &[f64],
+        qdd: &[f64],
+    ) -> Result<Vec<f64>, SingularSystem> {
+        let nj = self.joints.len();
+        let mut x = self.rest_state(q);
+        for (k, j) in self.joints.iter().enumerate() {
+            x[j.momentum_state] = qd[k] / j.momentum_factor;
+        }
+        let mut dx = vec![0.0; x.len()];
+        let mut u = vec![0.0; self.model.n_inputs()];
+        let zero = vec![0.0; nj];
+        let mut accel = |tau: &[f64]| -> Result<nalgebra::DVector<f64>, SingularSystem> {
+            self.inputs_into(&zero, tau, &mut u);
+            self.model.evaluate(ws, 0.0, &x, &u, &mut dx)?;
+            Ok(nalgebra::DVector::from_fn(nj, |k, _| {
+                dx[self.joints[k].momentum_state] * self.joints[k].momentum_factor
+            }))
+        };
+        let free = accel(&zero)?;
+        let mut minv = nalgebra::DMatrix::zeros(nj, nj);
+        for c in 0..nj {
+            let mut tau = zero.clone();
+            tau[c] = 1.0;
+            let col = accel(&tau)? - &free;
+            minv.set_column(c, &col);
+        }
+        let m = minv.try_inverse().ok_or(SingularSystem { t: 0.0 })?;
+        let a = nalgebra::DVector::from_column_slice(qdd);
+        let tau = &m * (&a - &free);
+        Ok((0..nj)
+            .map(|k| tau[k] - self.robot.reflected_rotor_inertia(k) * qdd[k])
+            .collect())
+    }
+
+    /// A short description: sizes and the storage rule's choice per joint.
+    pub fn describe(&self) -> String {
+        use std::fmt::Write as _;
+        let mut s = format!(
+            "{}: {} joints, {} bodies, {} elements, {} bonds, {} states\n",
+            self.robot.name,
+            self.joints.len(),
+            self.robot.bodies.len(),
+            self.n_elements(),
+            self.n_bonds(),
+            self.model.n_states()
+        );
+        for j in &self.joints {
+            let st = &self.model.states()[j.momentum_state].name;
+            let _ = writeln!(
+                s,
+                "  {}: speed state `{st}` ({:?}), {}",
+                j.name,
+                j.storage,
+                if j.voltage.is_some() {
+                    "DC-motor drive"
+                } else {
+                    "torque source"
+                }
+            );
+        }
+        s
+    }
+}
+
+/// Energy of one joint over a run, J.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct JointEnergy {
+    /// Joint name.
+    pub joint: String,
+    /// Supplied by the voltage source (0 without a drive).
+    pub electrical_in: f64,
+    /// Dissipated in the winding's resistance.
+    pub copper_loss: f64,
+    /// Change in the winding's magnetic energy.
+    pub magnetic: f64,
+    /// Change in the rotor's kinetic energy.
+    pub rotor_kinetic: f64,
+    /// Dissipated by joint damping.
+    pub friction_loss: f64,
+    /// Work of the commanded torque (joints without a drive).
+    pub torque_work: f64,
+    /// Work of the external torque (zero in normal runs).
+    pub external_work: f64,
+    /// Net change in the unit pair's energy (exactly cancelling: ~0).
+    pub unit_pair: f64,
+}
+
+/// Change in one body's kinetic energy over a run, J.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BodyEnergy {
+    /// Link name.
+    pub body: String,
+    /// Change in kinetic energy.
+    pub kinetic: f64,
+}
+
+/// A robot's energy ledger grouped by joint and body.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RobotEnergy {
+    /// Per joint.
+    pub joints: Vec<JointEnergy>,
+    /// Per body.
+    pub bodies: Vec<BodyEnergy>,
+    /// Work done against gravity (the rise in potential energy), J.
+    pub gravity_work: f64,
+    /// The ledger's residual (supplied - dissipated - change in stored), J.
+    pub residual: f64,
+    /// The residual relative to the largest flow of energy.
+    pub relative_residual: f64,
+}
+
+impl std::fmt::Display for RobotEnergy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(f, "  energy ledger of the bond graph (J):")?;
+        for j in &self.joints {
+            write!(f, "    {}:", j.joint)?;
+            if j.electrical_in != 0.0 || j.copper_loss != 0.0 {
+                write!(
+                    f,
+                    " supplied {:.6}, copper loss {:.6}, magnetic {:+.3e}, rotor kinetic {:+.3e}",
+                    j.electrical_in, j.copper_loss, j.magnetic, j.rotor_kinetic
+                )?;
+            }
+            if j.torque_work != 0.0 {
+                write!(f, " torque work {:.6}", j.torque_work)?;
+            }
+            if j.friction_loss != 0.0 {
+                write!(f, ", joint friction loss {:.6}", j.friction_loss)?;
+            }
+            writeln!(f)?;
+        }
+        for b in &self.bodies {
+            writeln!(f, "    {}: kinetic {:+.6e}", b.body, b.kinetic)?;
+        }
+        writeln!(f, "    work against gravity {:.6}", self.gravity_work)?;
+        write!(
+            f,
+            "    residual (supplied - dissipated - stored) {:.3e} ({:.2e} of the largest flow)",
+            self.residual, self.relative_residual
+        )
+    }
+}
+
+struct Generator {
+    reach: Vec<Reach>,
+    /// Per joint, the designated body component (rule 1).
+    designated: Vec<Option<usize>>,
+}
+
+impl Generator {
+    fn new(robot: &Robot) -> Generator {
+        let reach = classify(robot);
+        let designated = (0..robot.joints.len())
+            .map(|k| reach.iter().position(|r| *r == Reach::Joint(k)))
+            .collect();
+        Generator { reach, designated }
+    }
+
+    fn build(self, robot: Robot, gravity: f64) -> Result<RobotGraph, RobotGraphError> {
+        let Generator { reach, designated } = self;
+        let nj = robot.joints.len();
+        let mut g = BondGraph::new();
+        let mut roles: HashMap<String, Role> = HashMap::new();
+        let mut add = |g: &mut BondGraph, name: String, kind: Kind, role: Option<Role>| {
+            if let Some(r) = role {
+                roles.insert(name.clone(), r);
+            }
+            g.add(&name, kind)
+        };
+        let comp_name =
+            |idx: usize| format!("{}.{}", robot.bodies[idx / 6].name, COMPONENTS[idx % 6]);
+        let storage: Vec<JointStorage> = (0..nj)
+            .map(|k| match (designated[k], &robot.joints[k].drive) {
+                (Some(_), _) => JointStorage::Body,
+                (None, Some(_)) => JointStorage::Rotor,
+                (None, None) => JointStorage::UnitPair,
+            })
+            .collect();
+
+        let mut voltage_in = vec![None; nj];
+        let mut torque_in = Vec::with_capacity(nj);
+        for (k, j) in robot.joints.iter().enumerate() {
+            if j.drive.is_some() {
+                voltage_in[k] = Some(g.add_input(&format!("u_{}", j.name))?);
+            }
+            torque_in.push(g.add_input(&format!("tau_{}", j.name))?);
+        }
+
+        // Storage elements first, in SCAP's order of preference: windings,
+        // then each joint's designated storage, then everything else.
+        let mut windings = vec![None; nj];
+        for (k, j) in robot.joints.iter().enumerate() {
+            if let Some(d) = &j.drive {
+                windings[k] = Some(add(
+                    &mut g,
+                    format!("{}.winding", j.name),
+                    Kind::I(Law::Linear(d.motor.inductance)),
+                    Some(Role::Winding(k)),
+                )?);
+            }
+        }
+        let mut comp_i: Vec<Option<ElementId>> = vec![None; reach.len()];
+        let mut rotors = vec![None; nj];
+        let mut pairs = vec![None; nj];
+        let mut designated_el = Vec::with_capacity(nj);
+        for (k, j) in robot.joints.iter().enumerate() {
+            let el = match storage[k] {
+                JointStorage::Body => {
+                    let idx = designated[k].expect("rule 1");
+                    let e = add(
+                        &mut g,
+                        comp_name(idx),
+                        Kind::I(Law::Linear(comp_value(&robot, idx))),
+                        Some(Role::Body(idx / 6)),
+                    )?;
+                    comp_i[idx] = Some(e);
+                    e
+                }
+                JointStorage::Rotor => {
+                    let d = j.drive.as_ref().expect("rule 2");
+                    let e = add(
+                        &mut g,
+                        format!("{}.rotor", j.name),
+                        Kind::I(Law::Linear(d.rotor_inertia)),
+                        Some(Role::Rotor(k)),
+                    )?;
+                    rotors[k] = Some(e);
+                    e
+                }
+                JointStorage::UnitPair => {
+                    let e = add(
+                        &mut g,
+                        format!("{}.unit_pair", j.name),
+                        Kind::I(Law::Linear(1.0)),
+                        Some(Role::Pair(k)),
+                    )?;
+                    pairs[k] = Some(e);
+                    e
+                }
+            };
+            designated_el.push(el);
+        }
+        for (k, j) in robot.joints.iter().enumerate() {
+            if let (Some(d), None) = (&j.drive, rotors[k]) {
+                rotors[k] = Some(add(
+                    &mut g,
+                    format!("{}.rotor", j.name),
+                    Kind::I(Law::Linear(d.rotor_inertia)),
+                    Some(Role::Rotor(k)),
+                )?);
+            }
+        }
+        for (idx, r) in reach.iter().enumerate() {
+            if *r != Reach::None && comp_i[idx].is_none() {
+                comp_i[idx] = Some(add(
+                    &mut g,
+                    comp_name(idx),
+                    Kind::I(Law::Linear(comp_value(&robot, idx))),
+                    Some(Role::Body(idx / 6)),
+                )?);
+            }
+        }
+        let mut cancels = vec![None; nj];
+        for (k, j) in robot.joints.iter().enumerate() {
+            if pairs[k].is_some() {
+                cancels[k] = Some(add(
+                    &mut g,
+                    format!("{}.unit_pair_cancel", j.name),
+                    Kind::I(Law::Linear(-1.0)),
+                    Some(Role::Pair(k)),
+                )?);
+            }
+        }
+
+        // The joint junctions and drive trains.
+        let mut speed = Vec::with_capacity(nj);
+        let mut effort_bonds = Vec::with_capacity(nj);
+        let mut angles = Vec::with_capacity(nj);
+        for (k, j) in robot.joints.iter().enumerate() {
+            let n = &j.name;
+            let joint = g.add(&format!("{n}.speed"), Kind::One)?;
+            let effort_bond = match &j.drive {
+                Some(d) => {
+                    let supply = add(
+                        &mut g,
+                        format!("{n}.supply"),
+                        Kind::Se(Source::Input(voltage_in[k].expect("driven"))),
+                        Some(Role::Supply(k)),
+                    )?;
+                    let current = g.add(&format!("{n}.current"), Kind::One)?;
+                    let copper = add(
+                        &mut g,
+                        format!("{n}.copper"),
+                        Kind::R(Law::Linear(d.motor.resistance)),
+                        Some(Role::Copper(k)),
+                    )?;
+                    let emf = g.add(
+                        &format!("{n}.emf"),
+                        Kind::Gy(Modulus::Constant(d.motor.torque_constant)),
+                    )?;
+                    let motor = g.add(&format!("{n}.motor_speed"), Kind::One)?;
+                    let gearbox = g.add(
+                        &format!("{n}.gearbox"),
+                        Kind::Tf(Modulus::Constant(1.0 / d.gear_ratio)),
+                    )?;
+                    let winding = windings[k].expect("driven");
+                    let rotor = rotors[k].expect("driven");
+                    g.bond(&format!("{n}.b_supply"), supply.port(), current.port())?;
+                    g.bond(&format!("{n}.b_winding"), current.port(), winding.port())?;
+                    g.bond(&format!("{n}.b_copper"), current.port(), copper.port())?;
+                    g.bond(&format!("{n}.b_emf_in"), current.port(), emf.p1())?;
+                    g.bond(&format!("{n}.b_emf_out"), emf.p2(), motor.port())?;
+                    g.bond(&format!("{n}.b_rotor"), motor.port(), rotor.port())?;
+                    g.bond(&format!("{n}.b_gear_in"), motor.port(), gearbox.p1())?;
+                    g.bond(&format!("{n}.b_gear_out"), gearbox.p2(), joint.port())?
+                }
+                None => {
+                    let src = add(
+                        &mut g,
+                        format!("{n}.torque"),
+                        Kind::Se(Source::Input(torque_in[k])),
+                        Some(Role::Torque(k)),
+                    )?;
+                    g.bond(&format!("{n}.b_torque"), src.port(), joint.port())?
+                }
+            };
+            if j.drive.is_some() {
+                let torque = add(
+                    &mut g,
+                    format!("{n}.external_torque"),
+                    Kind::Se(Source::Input(torque_in[k])),
+                    Some(Role::External(k)),
+                )?;
+                g.bond(&format!("{n}.b_external"), torque.port(), joint.port())?;
+            }
+            if let (Some(p), Some(c)) = (pairs[k], cancels[k]) {
+                g.bond(&format!("{n}.b_unit_pair"), joint.port(), p.port())?;
+                g.bond(&format!("{n}.b_unit_pair_cancel"), joint.port(), c.port())?;
+            }
+            if j.damping > 0.0 {
+                let friction = add(
+                    &mut g,
+                    format!("{n}.friction"),
+                    Kind::R(Law::Linear(j.damping)),
+                    Some(Role::Friction(k)),
+                )?;
+                g.bond(&format!("{n}.b_friction"), joint.port(), friction.port())?;
+            }
+            angles.push(g.add_displacement(&format!("q_{n}"), effort_bond)?);
+            speed.push(joint);
+            effort_bonds.push(effort_bond);
+        }
+
+        // One modulus group: every Jacobian entry, from one forward-kinematics pass.
+        let kin = robot.clone();
+        let group = g.add_modulus_group(
+            "jacobians",
+            angles.clone(),
+            robot.n_jacobian_entries(),
+            Arc::new(move |q: &[Dual], _t: Dual, out: &mut [Dual]| kin.jacobians(q, out)),
+        )?;
+
+        // Bodies: component junctions, MTFs, gravity, the MGY ring.
+        let mut comp_junction: Vec<Option<ElementId>> = vec![None; reach.len()];
+        let mut comp_bond: Vec<Option<BondId>> = vec![None; reach.len()];
+        for (idx, r) in reach.iter().enumerate() {
+            let (b, c) = (idx / 6, idx % 6);
+            let base = comp_name(idx);
+            let Some(i_el) = comp_i[idx] else { continue };
+            let junction = match r {
+                Reach::None => continue,
+                Reach::Joint(j) => speed[*j],
+                Reach::Mtf(js) => {
+                    let jn = g.add(&format!("{base}.flow"), Kind::One)?;
+                    let target = if js.len() == 1 {
+                        jn
+                    } else {
+                        let sum = g.add(&format!("{base}.sum"), Kind::Zero)?;
+                        g.bond(&format!("{base}.b_sum"), sum.port(), jn.port())?;
+                        sum
+                    };
+                    for &j in js {
+                        let jname = &robot.joints[j].name;
+                        let mtf = g.add(
+                            &format!("{base}.mtf_{jname}"),
+                            Kind::Tf(Modulus::Group {
+                                group,
+                                index: robot.jacobian_entry(b, c, j),
+                            }),
+                        )?;
+                        g.bond(&format!("{base}.b_{jname}_in"), speed[j].port(), mtf.p1())?;
+                        g.bond(&format!("{base}.b_{jname}_out"), mtf.p2(), target.port())?;
+                    }
+                    jn
+                }
+            };
+            comp_junction[idx] = Some(junction);
+            comp_bond[idx] =
+                Some(g.bond(&format!("{base}.b_inertia"), junction.port(), i_el.port())?);
+            if c == 2 && gravity != 0.0 {
+                let body = &robot.bodies[b];
+                let se = add(
+                    &mut g,
+                    format!("{}.gravity", body.name),
+                    Kind::Se(Source::Constant(-body.mass * gravity)),
+                    Some(Role::Gravity),
+                )?;
+                g.bond(
+                    &format!("{}.b_gravity", body.name),
+                    se.port(),
+                    junction.port(),
+                )?;
+            }
+        }
+        for (b, body) in robot.bodies.iter().enumerate() {
+            // MGY(h_k) from w_a to w_b, (a, b) = (k+1, k+2) mod 3, h_k = I_k w_k.
+            for k in 0..3 {
+                let (a, bb) = ((k + 1) % 3, (k + 2) % 3);
+                let at = |c: usize| b * 6 + 3 + c;
+                let (Some(ja), Some(jb), Some(hk_bond)) = (
+                    comp_junction[at(a)],
+                    comp_junction[at(bb)],
+                    comp_bond[at(k)],
+                ) else {
+                    continue;
+                };
+                let ik = body.principal[k];
+                let m = Modulus::Modulated {
+                    f: Arc::new(move |inp| Dual::constant(ik * inp.signals[0])),
+                    displacements: vec![],
+                    signals: vec![Signal {
+                        bond: hk_bond,
+                        var: Variable::Flow,
+                    }],
+                };
+                let name = format!("{}.euler{}", body.name, k + 1);
+                let mgy = g.add(&name, Kind::Gy(m))?;
+                g.bond(&format!("{name}.b_in"), ja.port(), mgy.p1())?;
+                g.bond(&format!("{name}.b_out"), mgy.p2(), jb.port())?;
+            }
+        }
+
+        let model = Model::compile(g)?;
+        let state_of = |e: ElementId| model.states().iter().position(|s| s.element == Some(e));
+        let mut joints = Vec::with_capacity(nj);
+        for (k, j) in robot.joints.iter().enumerate() {
+            let momentum_state = state_of(designated_el[k]).ok_or_else(|| {
+                RobotGraphError::Unsupported(format!(
+                    "joint `{}`: the storage chosen to carry its speed ({:?}) did not get integral causality",
+                    j.name, storage[k]
+                ))
+            })?;
+            let momentum_factor = match storage[k] {
+                JointStorage::Body => 1.0 / comp_value(&robot, designated[k].expect("rule 1")),
+                JointStorage::Rotor => {
+                    let d = j.drive.as_ref().expect("rule 2");
+                    1.0 / (d.rotor_inertia * d.gear_ratio)
+                }
+                JointStorage::UnitPair => 1.0,
+            };
+            let current_state = match windings[k] {
+                Some(w) => Some(state_of(w).ok_or_else(|| {
+                    RobotGraphError::Unsupported(format!(
+                        "joint `{}`: its winding did not get integral causality",
+                        j.name
+                    ))
+                })?),
+                None => None,
+            };
+            joints.push(JointHandles {
+                name: j.name.clone(),
+                voltage: voltage_in[k],
+                torque: torque_in[k],
+                angle: angles[k],
+                angle_state: model
+                    .state_index(&format!("q_{}", j.name))
+                    .expect("declared"),
+                current_state,
+                inductance: j.drive.as_ref().map_or(1.0, |d| d.motor.inductance),
+                momentum_state,
+                momentum_factor,
+                storage: storage[k],
+                effort_bond: effort_bonds[k],
+            });
+        }
+        Ok(RobotGraph {
+            model,
+            joints,
+            robot,
+            roles,
+        })
+    }
+}

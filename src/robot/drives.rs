@@ -1,0 +1,196 @@
+//! The drive file: per joint, an optional drive train (a DC motor with its
+//! winding, rotor and gearbox, and the supply limit) that URDF cannot carry.
+//! A joint without a drive is driven by a torque (or force) source.
+//!
+//! ```toml
+//! [joint.elbow]
+//! inductance = { value = 5.4e-3, unit = "H", source = "datasheet" }
+//! resistance = { value = 2.3, unit = "ohm", source = "datasheet" }
+//! torque_constant = { value = 0.39, unit = "N m/A", source = "datasheet" }
+//! back_emf_constant = { value = 0.39, unit = "V s/rad", source = "equal to Kt in SI" }
+//! rotor_inertia = { value = 7.2e-7, unit = "kg m^2", source = "datasheet" }
+//! gear_ratio = { value = 20, unit = "1", source = "gearbox" }
+//! supply_voltage = { value = 24, unit = "V", source = "supply" }
+//! ```
+//!
+//! Every value is `{ value, unit, source }`; the unit must be exactly the
+//! one shown, every value finite and positive.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use super::{Robot, RobotError};
+use crate::mujoco::dc_motor::DcMotor;
+
+/// A value as written in a file, with its unit and source.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Quantity<T> {
+    /// The number (or vector of numbers).
+    pub value: T,
+    /// The unit string, checked against the field's unit.
+    pub unit: String,
+    /// Where the value comes from: a datasheet, a paper's table, or an assumption.
+    pub source: String,
+}
+
+/// One joint's drive train.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Drive {
+    /// The motor's electrical and electromechanical constants.
+    pub motor: DcMotor,
+    /// Rotor inertia, kg m^2 (reflected to the joint as `Je N^2`).
+    pub rotor_inertia: f64,
+    /// Gear ratio N (motor speed / joint speed).
+    pub gear_ratio: f64,
+    /// Supply voltage: the command is clamped to +- this, V.
+    pub voltage_limit: f64,
+}
+
+impl Drive {
+    /// The electromechanical natural frequency of the drive on a joint of
+    /// inertia `j` (kg m^2, rotor included): `N sqrt(Kt Ke / (L j))`, rad/s.
+    pub fn electromechanical_frequency(&self, j: f64) -> f64 {
+        let m = &self.motor;
+        self.gear_ratio * (m.torque_constant * m.back_emf_constant / (m.inductance * j)).sqrt()
+    }
+
+    /// The winding's electrical rate `R / L`, 1/s.
+    pub fn electrical_rate(&self) -> f64 {
+        self.motor.resistance / self.motor.inductance
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFile {
+    #[serde(default)]
+    joint: BTreeMap<String, RawDrive>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawDrive {
+    inductance: Quantity<f64>,
+    resistance: Quantity<f64>,
+    torque_constant: Quantity<f64>,
+    back_emf_constant: Quantity<f64>,
+    rotor_inertia: Quantity<f64>,
+    gear_ratio: Quantity<f64>,
+    supply_voltage: Quantity<f64>,
+}
+
+/// Drive trains by joint name, validated.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DriveFile {
+    /// The file (for messages).
+    pub path: PathBuf,
+    /// Per joint name.
+    pub joints: BTreeMap<String, Drive>,
+}
+
+/// Largest drive file read, bytes.
+pub const MAX_DRIVE_BYTES: u64 = 1 << 20;
+
+impl DriveFile {
+    /// Reads and validates a drive file.
+    pub fn load(path: &Path) -> Result<DriveFile, RobotError> {
+        let text = super::read_limited(path, MAX_DRIVE_BYTES)?;
+        Self::from_toml_str(&text, path)
+    }
+
+    /// Parses drive-file text; `path` names it in errors.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<DriveFile, RobotError> {
+        let raw: RawFile = toml::from_str(text).map_err(|e| RobotError::Parse {
+            path: path.to_owned(),
+            message: e.to_string(),
+        })?;
+        let mut joints = BTreeMap::new();
+        for (name, d) in raw.joint {
+            let get = |field: &str, q: &Quantity<f64>, unit: &str| -> Result<f64, RobotError> {
+                let err = |message: String| RobotError::Element {
+                    path: path.to_owned(),
+                    element: format!("joint.{name}.{field}"),
+                    message,
+                };
+                if q.unit != unit {
+                    return Err(err(format!("unit must be \"{unit}\", got \"{}\"", q.unit)));
+                }
+                if !(q.value.is_finite() && q.value > 0.0) {
+                    return Err(err(format!("must be finite and > 0, got {}", q.value)));
+                }
+                if q.source.trim().is_empty() {
+                    return Err(err("say where the value comes from (`source`)".into()));
+                }
+                Ok(q.value)
+            };
+            let drive = Drive {
+                motor: DcMotor {
+                    inductance: get("inductance", &d.inductance, "H")?,
+                    resistance: get("resistance", &d.resistance, "ohm")?,
+                    back_emf_constant: get("back_emf_constant", &d.back_emf_constant, "V s/rad")?,
+                    torque_constant: get("torque_constant", &d.torque_constant, "N m/A")?,
+                },
+                rotor_inertia: get("rotor_inertia", &d.rotor_inertia, "kg m^2")?,
+                gear_ratio: get("gear_ratio", &d.gear_ratio, "1")?,
+                voltage_limit: get("supply_voltage", &d.supply_voltage, "V")?,
+            };
+            joints.insert(name, drive);
+        }
+        Ok(DriveFile {
+            path: path.to_owned(),
+            joints,
+        })
+    }
+
+    /// Puts the drives on the robot's joints; a drive for a joint the robot
+    /// does not have (or that is fixed) is an error naming it.
+    pub fn attach(&self, robot: &mut Robot) -> Result<(), RobotError> {
+        for (name, drive) in &self.joints {
+            let k = robot.joint_index(name).ok_or_else(|| RobotError::Element {
+                path: self.path.clone(),
+                element: format!("joint.{name}"),
+                message: format!(
+                    "{} has no moving joint of this name (its moving joints: {})",
+                    robot.source.display(),
+                    robot.joint_names().join(", ")
+                ),
+            })?;
+            robot.joints[k].drive = Some(*drive);
+        }
+        Ok(())
+    }
+
+    /// The file's text, with `source` for every value (for generated files).
+    pub fn to_toml(&self, header: &str, source: &dyn Fn(&str, &str) -> String) -> String {
+        let mut s = String::new();
+        for line in header.lines() {
+            let _ = writeln!(s, "# {line}");
+        }
+        for (name, d) in &self.joints {
+            let _ = writeln!(s, "\n[joint.{name}]");
+            let m = &d.motor;
+            for (field, v, unit) in [
+                ("inductance", m.inductance, "H"),
+                ("resistance", m.resistance, "ohm"),
+                ("torque_constant", m.torque_constant, "N m/A"),
+                ("back_emf_constant", m.back_emf_constant, "V s/rad"),
+                ("rotor_inertia", d.rotor_inertia, "kg m^2"),
+                ("gear_ratio", d.gear_ratio, "1"),
+                ("supply_voltage", d.voltage_limit, "V"),
+            ] {
+                let src = source(name, field)
+                    .replace('\\', "\\\\")
+                    .replace('"', "\\\"");
+                let _ = writeln!(
+                    s,
+                    "{field} = {{ value = {v:?}, unit = \"{unit}\", source = \"{src}\" }}"
+                );
+            }
+        }
+        s
+    }
+}

@@ -1,0 +1,764 @@
+//! One robot model, read once from any fixed-base URDF (with urdf-rs) plus an
+//! optional drive file, validated once, and read by everything downstream:
+//! the MJCF writer ([`mjcf`]), the bond-graph generator ([`bondgraph`]), the
+//! harness and the recorder. It knows nothing of any particular arm.
+//!
+//! What it represents: a kinematic tree (serial chains and branches) of
+//! rigid bodies with revolute, continuous and prismatic joints. A link
+//! attached by a `fixed` joint is kept as a rigid body welded to its parent
+//! (its own mass, centre of mass and inertia, moving with the parent), as
+//! MuJoCo's MJCF does with a body that has no joint; this is the same
+//! dynamics as merging it into the parent's inertia, without re-rounding the
+//! parent's tensor. Links welded to the world (the root and anything fixed to
+//! it) do not move and carry no dynamics. A massless welded link (a URDF
+//! frame such as `tool0`) is dropped.
+//!
+//! Ignored for dynamics, without failing: meshes (and `package://` paths),
+//! collisions, transmissions, gazebo tags, materials, joint `effort` beyond
+//! the command clamp. Refused with an error naming the joint or link:
+//! floating and planar joints, `<mimic>`, Coulomb friction (`<dynamics
+//! friction>` other than 0: MuJoCo's `frictionloss` is a soft constraint the
+//! bond graph cannot match step for step), a moving link with no mass,
+//! inertias that are not positive definite or break the triangle inequality,
+//! non-finite numbers, inconsistent limits, zero axes, loops, several roots.
+//!
+//! Joint limits are *checked, not enforced*, in both engines alike: the MJCF
+//! declares every joint unlimited, the bond graph has no limit element, and
+//! the harness refuses a trajectory whose reference leaves a joint's limits
+//! (and reports any sample of either engine that does).
+
+pub mod bondgraph;
+pub mod drives;
+pub mod kinematics;
+pub mod mjcf;
+
+use std::collections::{HashMap, HashSet};
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Matrix3, Rotation3, Vector3};
+
+pub use drives::{Drive, DriveFile};
+
+/// Largest URDF file read, bytes: a robot description is kilobytes; this
+/// bound keeps a wrong path (a device, a huge log) from exhausting memory.
+pub const MAX_URDF_BYTES: u64 = 16 << 20;
+
+/// An error reading a robot, naming the file and the element.
+#[derive(Debug, thiserror::Error)]
+pub enum RobotError {
+    /// The file could not be read.
+    #[error("cannot read {path}: {message}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The operating-system error or the size limit.
+        message: String,
+    },
+    /// urdf-rs could not parse the file.
+    #[error("URDF {path}: {message}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// urdf-rs's message.
+        message: String,
+    },
+    /// An element of the URDF (or of the drive file) is unusable.
+    #[error("{path}: {element}: {message}")]
+    Element {
+        /// The file.
+        path: PathBuf,
+        /// The element, e.g. `joint "elbow"` or `link "rod6"`.
+        element: String,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// The kind of a moving joint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JointKind {
+    /// A hinge with limits.
+    Revolute,
+    /// A hinge without limits.
+    Continuous,
+    /// A slider along its axis.
+    Prismatic,
+}
+
+impl JointKind {
+    /// Whether the joint turns (its coordinate is an angle, its effort a torque).
+    pub fn is_rotational(self) -> bool {
+        !matches!(self, JointKind::Prismatic)
+    }
+
+    /// The unit of the joint coordinate.
+    pub fn unit(self) -> &'static str {
+        if self.is_rotational() { "rad" } else { "m" }
+    }
+
+    /// The unit of the joint effort.
+    pub fn effort_unit(self) -> &'static str {
+        if self.is_rotational() { "N m" } else { "N" }
+    }
+}
+
+/// A moving joint.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Joint {
+    /// URDF joint name.
+    pub name: String,
+    /// Revolute, continuous or prismatic.
+    pub kind: JointKind,
+    /// Unit axis in the child body's frame.
+    pub axis: Vector3<f64>,
+    /// The body it moves.
+    pub body: usize,
+    /// Viscous friction (URDF `<dynamics damping>`), N m s/rad or N s/m.
+    pub damping: f64,
+    /// Position limits `(lower, upper)`, rad or m (revolute and prismatic).
+    pub limits: Option<(f64, f64)>,
+    /// Effort limit from the URDF, N m or N (clamps the torque command).
+    pub effort: Option<f64>,
+    /// Speed limit from the URDF, rad/s or m/s (bounds default trajectories).
+    pub velocity: Option<f64>,
+    /// The drive train, when the drive file gives one.
+    pub drive: Option<Drive>,
+}
+
+/// A rigid body.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Body {
+    /// URDF link name.
+    pub name: String,
+    /// Parent body, `None` when attached to the world.
+    pub parent: Option<usize>,
+    /// The joint that moves it relative to its parent; `None` when welded.
+    pub joint: Option<usize>,
+    /// Joint frame origin in the parent frame, m.
+    pub origin: Vector3<f64>,
+    /// Joint frame orientation in the parent frame.
+    pub rotation: Matrix3<f64>,
+    /// Mass, kg.
+    pub mass: f64,
+    /// Centre of mass in the body frame, m.
+    pub com: Vector3<f64>,
+    /// Inertia tensor about the centre of mass in the body frame, kg m^2.
+    pub inertia: Matrix3<f64>,
+    /// Principal axes in the body frame (columns; a proper rotation).
+    pub principal_axes: Matrix3<f64>,
+    /// Principal moments, kg m^2.
+    pub principal: [f64; 3],
+    /// Visual shapes in the body frame, for drawing only.
+    pub visuals: Vec<Visual>,
+}
+
+/// A visual shape (meshes are skipped).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Visual {
+    /// Position in the body frame, m.
+    pub origin: Vector3<f64>,
+    /// Orientation `(roll, pitch, yaw)` in the body frame, rad.
+    pub rpy: [f64; 3],
+    /// The shape.
+    pub shape: Shape,
+}
+
+/// A visual geometry.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Shape {
+    /// Full side lengths, m.
+    Box([f64; 3]),
+    /// Radius and length along z, m.
+    Cylinder(f64, f64),
+    /// Radius and length of the cylindrical part along z, m.
+    Capsule(f64, f64),
+    /// Radius, m.
+    Sphere(f64),
+}
+
+/// A fixed-base robot: bodies (parents before children) and moving joints.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Robot {
+    /// The URDF's robot name.
+    pub name: String,
+    /// The file it came from (for messages).
+    pub source: PathBuf,
+    /// Bodies, parents before children.
+    pub bodies: Vec<Body>,
+    /// Moving joints, in the order their bodies appear (depth first).
+    pub joints: Vec<Joint>,
+}
+
+/// Largest depth of the kinematic tree: deeper trees are refused rather
+/// than walked (a URDF nested tens of thousands deep is not a robot).
+pub const MAX_TREE_DEPTH: usize = 1000;
+
+impl Robot {
+    /// Reads a URDF file and an optional drive file.
+    pub fn from_urdf_file(path: &Path, drives: Option<&DriveFile>) -> Result<Robot, RobotError> {
+        let text = read_limited(path, MAX_URDF_BYTES)?;
+        Self::from_urdf_str(&text, path, drives)
+    }
+
+    /// Reads URDF text; `path` names it in errors.
+    pub fn from_urdf_str(
+        text: &str,
+        path: &Path,
+        drives: Option<&DriveFile>,
+    ) -> Result<Robot, RobotError> {
+        let urdf = urdf_rs::read_from_string(text).map_err(|e| RobotError::Parse {
+            path: path.to_owned(),
+            message: e.to_string(),
+        })?;
+        let mut robot = Reader { path }.read(&urdf)?;
+        if let Some(d) = drives {
+            d.attach(&mut robot)?;
+        }
+        Ok(robot)
+    }
+
+    /// Joint names, in order.
+    pub fn joint_names(&self) -> Vec<String> {
+        self.joints.iter().map(|j| j.name.clone()).collect()
+    }
+
+    /// Index of a joint by name.
+    pub fn joint_index(&self, name: &str) -> Option<usize> {
+        self.joints.iter().position(|j| j.name == name)
+    }
+
+    /// Whether any joint has a drive train.
+    pub fn has_drives(&self) -> bool {
+        self.joints.iter().any(|j| j.drive.is_some())
+    }
+
+    /// The rotor inertia reflected to joint `k`, `Je N^2` (0 without a drive), kg m^2.
+    pub fn reflected_rotor_inertia(&self, k: usize) -> f64 {
+        self.joints[k]
+            .drive
+            .as_ref()
+            .map_or(0.0, |d| d.rotor_inertia * d.gear_ratio * d.gear_ratio)
+    }
+
+    /// Total moving mass, kg.
+    pub fn moving_mass(&self) -> f64 {
+        self.bodies.iter().map(|b| b.mass).sum()
+    }
+
+    /// Checks that angles `q` lie within every joint's limits; the error names
+    /// the joint, the value and the limits. `what` says what `q` is.
+    pub fn check_limits(&self, q: &[f64], what: &str) -> Result<(), String> {
+        for (j, &x) in self.joints.iter().zip(q) {
+            if let Some((lo, hi)) = j.limits {
+                let slack = 1e-9 * (hi - lo).abs().max(1.0);
+                if !(x >= lo - slack && x <= hi + slack) {
+                    return Err(format!(
+                        "{what}: joint `{}` at {x} {} is outside its limits [{lo}, {hi}] (limits are checked, not enforced, in both engines)",
+                        j.name,
+                        j.kind.unit()
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Reads a file of at most `limit` bytes.
+pub fn read_limited(path: &Path, limit: u64) -> Result<String, RobotError> {
+    use std::io::Read as _;
+    let io = |message: String| RobotError::Io {
+        path: path.to_owned(),
+        message,
+    };
+    let file = std::fs::File::open(path).map_err(|e| io(e.to_string()))?;
+    let mut text = String::new();
+    file.take(limit + 1)
+        .read_to_string(&mut text)
+        .map_err(|e| io(e.to_string()))?;
+    if text.len() as u64 > limit {
+        return Err(io(format!("larger than the {limit}-byte limit")));
+    }
+    Ok(text)
+}
+
+fn rpy_matrix(rpy: [f64; 3]) -> Matrix3<f64> {
+    Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2]).into_inner()
+}
+
+/// Principal moments and axes of a symmetric tensor; a diagonal one keeps
+/// its values exactly (no eigen-solver round-off).
+pub fn principal_of(tensor: &Matrix3<f64>) -> ([f64; 3], Matrix3<f64>) {
+    let off = [tensor[(0, 1)], tensor[(0, 2)], tensor[(1, 2)]];
+    if off.iter().all(|x| *x == 0.0) {
+        return (
+            [tensor[(0, 0)], tensor[(1, 1)], tensor[(2, 2)]],
+            Matrix3::identity(),
+        );
+    }
+    let eig = tensor.symmetric_eigen();
+    let mut v = eig.eigenvectors;
+    if v.determinant() < 0.0 {
+        v.column_mut(2).neg_mut();
+    }
+    (
+        [eig.eigenvalues[0], eig.eigenvalues[1], eig.eigenvalues[2]],
+        v,
+    )
+}
+
+struct Inertial {
+    mass: f64,
+    com: Vector3<f64>,
+    inertia: Matrix3<f64>,
+    principal: [f64; 3],
+    axes: Matrix3<f64>,
+}
+
+struct Reader<'a> {
+    path: &'a Path,
+}
+
+impl Reader<'_> {
+    fn err(&self, element: String, message: impl Into<String>) -> RobotError {
+        RobotError::Element {
+            path: self.path.to_owned(),
+            element,
+            message: message.into(),
+        }
+    }
+
+    fn finite(&self, element: &str, what: &str, v: &[f64]) -> Result<(), RobotError> {
+        if v.iter().all(|x| x.is_finite()) {
+            Ok(())
+        } else {
+            Err(self.err(
+                element.to_owned(),
+                format!("{what} must be finite, got {v:?}"),
+            ))
+        }
+    }
+
+    fn read(&self, urdf: &urdf_rs::Robot) -> Result<Robot, RobotError> {
+        let links: HashMap<&str, &urdf_rs::Link> =
+            urdf.links.iter().map(|l| (l.name.as_str(), l)).collect();
+        if links.len() != urdf.links.len() {
+            let mut seen = HashSet::new();
+            let dup = urdf
+                .links
+                .iter()
+                .find(|l| !seen.insert(l.name.as_str()))
+                .map_or("", |l| l.name.as_str());
+            return Err(self.err(format!("link \"{dup}\""), "a second link has this name"));
+        }
+        let mut children: HashMap<&str, Vec<&urdf_rs::Joint>> = HashMap::new();
+        let mut has_parent = HashSet::new();
+        let mut names = HashSet::new();
+        for j in &urdf.joints {
+            let el = format!("joint \"{}\"", j.name);
+            if !names.insert(j.name.as_str()) {
+                return Err(self.err(el, "a second joint has this name"));
+            }
+            for (role, link) in [("parent", &j.parent.link), ("child", &j.child.link)] {
+                if !links.contains_key(link.as_str()) {
+                    return Err(self.err(el, format!("{role} link \"{link}\" does not exist")));
+                }
+            }
+            if !has_parent.insert(j.child.link.as_str()) {
+                return Err(self.err(
+                    el,
+                    format!("link \"{}\" has two parent joints", j.child.link),
+                ));
+            }
+            match j.joint_type {
+                urdf_rs::JointType::Floating | urdf_rs::JointType::Planar => {
+                    return Err(self.err(
+                        el,
+                        format!(
+                            "type {:?} is not supported: armbond models fixed-base robots with revolute, continuous, prismatic and fixed joints",
+                            j.joint_type
+                        ),
+                    ));
+                }
+                urdf_rs::JointType::Spherical => {
+                    return Err(self.err(el, "type spherical is not supported"));
+                }
+                _ => {}
+            }
+            if j.mimic.is_some() {
+                return Err(self.err(
+                    el,
+                    "<mimic> is not supported: a mimic joint is a constraint neither engine here models; make it a joint of its own or fixed",
+                ));
+            }
+            children.entry(j.parent.link.as_str()).or_default().push(j);
+        }
+        let roots: Vec<&str> = urdf
+            .links
+            .iter()
+            .map(|l| l.name.as_str())
+            .filter(|n| !has_parent.contains(n))
+            .collect();
+        let root = match roots.as_slice() {
+            [root] => *root,
+            [] => return Err(self.err("robot".into(), "the joints form a loop: no root link")),
+            many => {
+                let shown: Vec<&str> = many.iter().take(5).copied().collect();
+                return Err(self.err(
+                    "robot".into(),
+                    format!(
+                        "{} root links ({}{}): a robot has one base link",
+                        many.len(),
+                        shown.join(", "),
+                        if many.len() > 5 { ", ..." } else { "" }
+                    ),
+                ));
+            }
+        };
+        let mut robot = Robot {
+            name: urdf.name.clone(),
+            source: self.path.to_owned(),
+            bodies: vec![],
+            joints: vec![],
+        };
+        // Depth first from the root, iteratively (no recursion on user input).
+        // Each entry: the joint, the body index it hangs from (None: the
+        // world), the offset from that body's frame to the joint's parent
+        // link frame (links welded to the world or dropped fold into it),
+        // and the depth.
+        type Entry<'j> = (
+            &'j urdf_rs::Joint,
+            Option<usize>,
+            Matrix3<f64>,
+            Vector3<f64>,
+            usize,
+        );
+        let mut stack: Vec<Entry<'_>> = children
+            .get(root)
+            .into_iter()
+            .flatten()
+            .rev()
+            .map(|j| (*j, None, Matrix3::identity(), Vector3::zeros(), 1))
+            .collect();
+        let mut visited = 0usize;
+        while let Some((j, parent, off_r, off_p, depth)) = stack.pop() {
+            visited += 1;
+            if depth > MAX_TREE_DEPTH {
+                return Err(self.err(
+                    format!("joint \"{}\"", j.name),
+                    format!("the tree is deeper than {MAX_TREE_DEPTH} joints"),
+                ));
+            }
+            let el = format!("joint \"{}\"", j.name);
+            self.finite(&el, "origin xyz", &j.origin.xyz.0)?;
+            self.finite(&el, "origin rpy", &j.origin.rpy.0)?;
+            let link = links[j.child.link.as_str()];
+            let lel = format!("link \"{}\"", link.name);
+            let r_j = off_r * rpy_matrix(j.origin.rpy.0);
+            let p_j = off_p + off_r * Vector3::from(j.origin.xyz.0);
+            let Inertial {
+                mass,
+                com,
+                inertia,
+                principal,
+                axes,
+            } = self.inertial(&lel, link)?;
+            let fixed = j.joint_type == urdf_rs::JointType::Fixed;
+            // A welded link without mass, or anything welded to the world,
+            // is a frame: fold it into the offset of its children.
+            if fixed && (parent.is_none() || mass == 0.0) {
+                for c in children.get(link.name.as_str()).into_iter().flatten().rev() {
+                    stack.push((*c, parent, r_j, p_j, depth + 1));
+                }
+                continue;
+            }
+            let joint = if fixed {
+                None
+            } else {
+                Some(self.joint(j, robot.bodies.len())?)
+            };
+            let joint_index = joint.as_ref().map(|_| robot.joints.len());
+            if let Some(jt) = joint {
+                if mass == 0.0 && !self.subtree_has_mass(link, &children, &links) {
+                    return Err(self.err(
+                        lel,
+                        format!(
+                            "is moved by joint \"{}\" but has no inertial data (mass 0), nor has anything welded to it: the joint would move nothing",
+                            j.name
+                        ),
+                    ));
+                }
+                robot.joints.push(jt);
+            }
+            let visuals = link
+                .visual
+                .iter()
+                .filter_map(|v| {
+                    let shape = match &v.geometry {
+                        urdf_rs::Geometry::Box { size } => Shape::Box(size.0),
+                        urdf_rs::Geometry::Cylinder { radius, length } => {
+                            Shape::Cylinder(*radius, *length)
+                        }
+                        urdf_rs::Geometry::Capsule { radius, length } => {
+                            Shape::Capsule(*radius, *length)
+                        }
+                        urdf_rs::Geometry::Sphere { radius } => Shape::Sphere(*radius),
+                        urdf_rs::Geometry::Mesh { .. } => return None,
+                    };
+                    Some(Visual {
+                        origin: Vector3::from(v.origin.xyz.0),
+                        rpy: v.origin.rpy.0,
+                        shape,
+                    })
+                })
+                .collect();
+            robot.bodies.push(Body {
+                name: link.name.clone(),
+                parent,
+                joint: joint_index,
+                origin: p_j,
+                rotation: r_j,
+                mass,
+                com,
+                inertia,
+                principal_axes: axes,
+                principal,
+                visuals,
+            });
+            let me = robot.bodies.len() - 1;
+            for c in children.get(link.name.as_str()).into_iter().flatten().rev() {
+                stack.push((
+                    *c,
+                    Some(me),
+                    Matrix3::identity(),
+                    Vector3::zeros(),
+                    depth + 1,
+                ));
+            }
+        }
+        let _ = visited;
+        if robot.joints.is_empty() {
+            return Err(self.err(
+                "robot".into(),
+                "has no moving joint (revolute, continuous or prismatic) that moves a mass",
+            ));
+        }
+        Ok(robot)
+    }
+
+    fn subtree_has_mass(
+        &self,
+        link: &urdf_rs::Link,
+        children: &HashMap<&str, Vec<&urdf_rs::Joint>>,
+        links: &HashMap<&str, &urdf_rs::Link>,
+    ) -> bool {
+        let mut stack = vec![link.name.as_str()];
+        let mut guard = 0usize;
+        while let Some(l) = stack.pop() {
+            guard += 1;
+            if guard > links.len() {
+                return false;
+            }
+            if links[l].inertial.mass.value > 0.0 {
+                return true;
+            }
+            for c in children.get(l).into_iter().flatten() {
+                stack.push(c.child.link.as_str());
+            }
+        }
+        false
+    }
+
+    /// Mass, centre of mass and inertia (body frame) of a link, validated.
+    fn inertial(&self, el: &str, link: &urdf_rs::Link) -> Result<Inertial, RobotError> {
+        let inertial = &link.inertial;
+        let mass = inertial.mass.value;
+        let i = &inertial.inertia;
+        self.finite(el, "mass", &[mass])?;
+        self.finite(el, "inertia", &[i.ixx, i.ixy, i.ixz, i.iyy, i.iyz, i.izz])?;
+        self.finite(el, "inertial origin xyz", &inertial.origin.xyz.0)?;
+        self.finite(el, "inertial origin rpy", &inertial.origin.rpy.0)?;
+        if mass < 0.0 {
+            return Err(self.err(el.to_owned(), format!("mass must be >= 0, got {mass}")));
+        }
+        let tensor = Matrix3::new(
+            i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz,
+        );
+        let r = rpy_matrix(inertial.origin.rpy.0);
+        let body = if inertial.origin.rpy.0 == [0.0; 3] {
+            tensor
+        } else {
+            r * tensor * r.transpose()
+        };
+        if mass == 0.0 {
+            if tensor.iter().any(|x| *x != 0.0) {
+                return Err(self.err(
+                    el.to_owned(),
+                    "has rotational inertia but no mass: give it a mass",
+                ));
+            }
+            return Ok(Inertial {
+                mass: 0.0,
+                com: Vector3::zeros(),
+                inertia: Matrix3::zeros(),
+                principal: [0.0; 3],
+                axes: Matrix3::identity(),
+            });
+        }
+        // A tensor diagonal in its inertial frame keeps its values and that
+        // frame as principal axes exactly; otherwise diagonalise.
+        let (principal, axes) = if i.ixy == 0.0 && i.ixz == 0.0 && i.iyz == 0.0 {
+            ([i.ixx, i.iyy, i.izz], r)
+        } else {
+            let (p, v) = principal_of(&body);
+            (p, v)
+        };
+        let mut ev = principal;
+        ev.sort_by(f64::total_cmp);
+        if ev[0] <= 0.0 {
+            return Err(self.err(
+                el.to_owned(),
+                format!("inertia is not positive definite (principal moments {ev:?})"),
+            ));
+        }
+        if ev[0] + ev[1] < ev[2] * (1.0 - 1e-12) {
+            return Err(self.err(
+                el.to_owned(),
+                format!(
+                    "inertia violates the triangle inequality: principal moments {ev:?} (A + B >= C fails)"
+                ),
+            ));
+        }
+        Ok(Inertial {
+            mass,
+            com: Vector3::from(inertial.origin.xyz.0),
+            inertia: body,
+            principal,
+            axes,
+        })
+    }
+
+    fn joint(&self, j: &urdf_rs::Joint, body: usize) -> Result<Joint, RobotError> {
+        let el = format!("joint \"{}\"", j.name);
+        let kind = match j.joint_type {
+            urdf_rs::JointType::Revolute => JointKind::Revolute,
+            urdf_rs::JointType::Continuous => JointKind::Continuous,
+            urdf_rs::JointType::Prismatic => JointKind::Prismatic,
+            ref t => return Err(self.err(el, format!("type {t:?} is not supported"))),
+        };
+        let a = Vector3::from(j.axis.xyz.0);
+        self.finite(&el, "axis", &j.axis.xyz.0)?;
+        let n = a.norm();
+        if n <= 1e-12 {
+            return Err(self.err(el, "axis must be a non-zero vector"));
+        }
+        let (damping, friction) = j
+            .dynamics
+            .as_ref()
+            .map_or((0.0, 0.0), |d| (d.damping, d.friction));
+        if !(damping.is_finite() && damping >= 0.0) {
+            return Err(self.err(
+                el,
+                format!("damping must be finite and >= 0, got {damping}"),
+            ));
+        }
+        if friction != 0.0 {
+            return Err(self.err(
+                el,
+                format!(
+                    "Coulomb friction (<dynamics friction=\"{friction}\">) is not modelled: MuJoCo's frictionloss is a soft constraint the bond graph cannot match step for step; use damping"
+                ),
+            ));
+        }
+        let l = &j.limit;
+        let limits = match kind {
+            JointKind::Continuous => None,
+            _ => {
+                let (lo, hi) = (l.lower, l.upper);
+                if !(lo.is_finite() && hi.is_finite()) || lo > hi {
+                    return Err(self.err(
+                        el,
+                        format!(
+                            "limit lower {lo} and upper {hi} must be finite with lower <= upper"
+                        ),
+                    ));
+                }
+                // urdf-rs fills a missing <limit> with zeros: a joint that
+                // cannot move at all is treated as unlimited rather than stuck.
+                if lo == 0.0 && hi == 0.0 {
+                    None
+                } else {
+                    Some((lo, hi))
+                }
+            }
+        };
+        let positive = |v: f64, what: &str| -> Result<Option<f64>, RobotError> {
+            if v == 0.0 {
+                Ok(None)
+            } else if v.is_finite() && v > 0.0 {
+                Ok(Some(v))
+            } else {
+                Err(self.err(el.clone(), format!("limit {what} must be > 0, got {v}")))
+            }
+        };
+        Ok(Joint {
+            name: j.name.clone(),
+            kind,
+            axis: a / n,
+            body,
+            damping,
+            limits,
+            effort: positive(l.effort, "effort")?,
+            velocity: positive(l.velocity, "velocity")?,
+            drive: None,
+        })
+    }
+}
+
+/// Fixed-step integrator, named as MuJoCo names them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Integrator {
+    /// MuJoCo's semi-implicit Euler.
+    Euler,
+    /// Classic fourth-order Runge-Kutta.
+    Rk4,
+}
+
+impl Integrator {
+    /// The name MuJoCo's MJCF uses.
+    pub fn mjcf_name(self) -> &'static str {
+        match self {
+            Integrator::Euler => "Euler",
+            Integrator::Rk4 => "RK4",
+        }
+    }
+}
+
+impl std::fmt::Display for Integrator {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.mjcf_name())
+    }
+}
+
+/// What a simulation of a robot needs beyond the robot: the same for both
+/// engines.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimOptions {
+    /// Model name in the MJCF.
+    pub model_name: String,
+    /// Fixed time step, s.
+    pub timestep: f64,
+    /// Integrator.
+    pub integrator: Integrator,
+    /// Gravity magnitude along world -z, m/s^2.
+    pub gravity: f64,
+}
+
+/// The actuator name of a joint's drive or torque source in the MJCF:
+/// `joint5` -> `motor5`, otherwise `<joint>_motor`.
+pub fn actuator_name(joint: &str) -> String {
+    match joint.strip_prefix("joint") {
+        Some(rest) if !rest.is_empty() => format!("motor{rest}"),
+        _ => format!("{joint}_motor"),
+    }
+}
