@@ -114,6 +114,7 @@ pub fn controller(p: &ArmParams) -> Controller {
                 limit: p.motor.supply_voltage,
             })
             .collect(),
+        gravity: None,
     }
 }
 

@@ -206,6 +206,10 @@ pub struct SignalReport {
     pub tolerance: f64,
     /// Whether the signal stays within its tolerance.
     pub pass: bool,
+    /// For a signal over tolerance in an open-loop case: whether every
+    /// breach lies within the growth of a round-off-sized perturbation of
+    /// the trusted engine's own run (see [`classify_growth`]).
+    pub within_roundoff_growth: Option<bool>,
 }
 
 /// Compares two runs sample by sample (they must share their time grid).
@@ -247,7 +251,72 @@ pub fn compare(
                 first_exceeded: first,
                 tolerance: tol,
                 pass: first.is_none() && length_ok,
+                within_roundoff_growth: None,
             }
         })
         .collect()
+}
+
+/// How far beyond a perturbed run's growth a difference may be and still
+/// count as round-off growth: the bond graph's own seed is its per-step
+/// round-off, below the perturbation [`GROWTH_SEED`], so a factor of 10 is
+/// slack, not a loophole: a model error of 1e-6 relative or more breaches
+/// where the perturbation is still near its seed, far below a tenth.
+pub const GROWTH_FACTOR: f64 = 10.0;
+
+/// Size of the perturbation of the start coordinates (relative, with a
+/// floor of 1 in the coordinate's unit) for the round-off growth estimate:
+/// about the difference the two engines accumulate by round-off in a
+/// matched closed-loop run of 1e5 steps.
+pub const GROWTH_SEED: f64 = 1e-14;
+
+/// For each failed signal of `reports` (trusted run `a`, candidate `b`):
+/// whether every sample where `|b - a|` exceeds the tolerance is explained
+/// by round-off growth, judged against `c`, the trusted engine's own run
+/// from a start perturbed by [`GROWTH_SEED`]: the sample lies past the
+/// predictability horizon (the first time any signal of `c` departs from
+/// `a` by more than its tolerance: after it, a replay says nothing about the
+/// model), or `|b - a|` is at most [`GROWTH_FACTOR`] times the running
+/// maximum of `|c - a|` for that signal. Returns the horizon, if `c` reaches
+/// one. True means the difference is what round-off grows to in this motion
+/// (an unstable or chaotic one, typically an open-loop replay without
+/// damping), not evidence of a model mismatch.
+pub fn classify_growth(
+    reports: &mut [SignalReport],
+    a: &[Sample],
+    b: &[Sample],
+    c: &[Sample],
+    signals: &[SignalSpec],
+) -> Option<f64> {
+    let horizon = a
+        .iter()
+        .zip(c)
+        .find(|(x, z)| {
+            reports
+                .iter()
+                .zip(signals)
+                .any(|(r, spec)| (spec.value(z) - spec.value(x)).abs() > r.tolerance)
+        })
+        .map(|(x, _)| x.t);
+    for (r, spec) in reports.iter_mut().zip(signals) {
+        if r.pass {
+            continue;
+        }
+        let mut envelope = 0.0f64;
+        let mut explained = a.len() == b.len() && a.len() == c.len();
+        for ((x, y), z) in a.iter().zip(b).zip(c) {
+            if horizon.is_some_and(|h| x.t >= h) {
+                break;
+            }
+            let va = spec.value(x);
+            envelope = envelope.max((spec.value(z) - va).abs());
+            let d = (spec.value(y) - va).abs();
+            if !(d <= r.tolerance || d <= GROWTH_FACTOR * envelope) {
+                explained = false;
+                break;
+            }
+        }
+        r.within_roundoff_growth = Some(explained);
+    }
+    horizon
 }

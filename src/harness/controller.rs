@@ -5,6 +5,8 @@
 //! step on the state at the start of the step and held for the step
 //! (zero-order hold), on either engine alike.
 
+use std::sync::Arc;
+
 use super::trajectory::Reference;
 use crate::robot::Robot;
 
@@ -26,6 +28,40 @@ pub struct JointGains {
 pub struct Controller {
     /// Per joint.
     pub joints: Vec<JointGains>,
+    /// Gravity compensation, when set: the torque that holds the robot
+    /// against gravity at the measured coordinates, from the robot's own
+    /// description (the same for both engines), added to every loop.
+    pub gravity: Option<GravityCompensation>,
+}
+
+/// What gravity compensation needs: the robot and gravity, m/s^2.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GravityCompensation {
+    /// The robot description (shared, read-only).
+    pub robot: Arc<Robot>,
+    /// Gravity along world -z, m/s^2.
+    pub gravity: f64,
+    /// Per joint: command per unit torque (1 for a torque source, the
+    /// drive's `R / (N Kt)` V per N m for a DC motor).
+    pub per_torque: Vec<f64>,
+}
+
+impl GravityCompensation {
+    /// The torque (force) on each joint that balances gravity at `q`:
+    /// `sum over bodies of m g dz_c/dq`, from the centre-of-mass Jacobians.
+    pub fn torques(&self, q: &[f64], out: &mut [f64]) {
+        let r = &self.robot;
+        let mut jac = vec![0.0; r.n_jacobian_entries()];
+        r.jacobians(q, &mut jac);
+        for (k, o) in out.iter_mut().enumerate() {
+            *o = r
+                .bodies
+                .iter()
+                .enumerate()
+                .map(|(b, body)| body.mass * self.gravity * jac[r.jacobian_entry(b, 2, k)])
+                .sum();
+        }
+    }
 }
 
 /// The bandwidth of the default loops, rad/s: 2 Hz, slow against every
@@ -36,8 +72,17 @@ pub const DEFAULT_BANDWIDTH: f64 = 2.0 * std::f64::consts::PI * 2.0;
 impl Controller {
     /// Commands for the references `r` at coordinates `q` and speeds `qd`.
     pub fn command_into(&self, r: &[Reference], q: &[f64], qd: &[f64], out: &mut [f64]) {
+        match &self.gravity {
+            Some(gc) => gc.torques(q, out),
+            None => out.fill(0.0),
+        }
         for (k, g) in self.joints.iter().enumerate() {
-            let u = g.feedforward * r[k].qd + g.kp * (r[k].q - q[k]) + g.kd * (r[k].qd - qd[k]);
+            let hold = self
+                .gravity
+                .as_ref()
+                .map_or(0.0, |gc| gc.per_torque[k] * out[k]);
+            let u =
+                hold + g.feedforward * r[k].qd + g.kp * (r[k].q - q[k]) + g.kd * (r[k].qd - qd[k]);
             out[k] = u.clamp(-g.limit, g.limit);
         }
     }
@@ -49,13 +94,15 @@ impl Controller {
         out
     }
 
-    /// Default loops for a robot at coordinates `q0`: critically damped PD
-    /// at [`DEFAULT_BANDWIDTH`] on each joint's own inertia there (the
-    /// diagonal of the mass matrix, rotor included, with a floor of 1e-6
-    /// of the largest so a near-massless joint stays stable). A drive's
-    /// torque gains become voltage gains through its steady torque per volt,
-    /// `N Kt / R`.
-    pub fn default_for(robot: &Robot, q0: &[f64]) -> Controller {
+    /// Default loops for a robot at coordinates `q0` under gravity `gravity`:
+    /// gravity compensation from the robot's description plus critically
+    /// damped PD at [`DEFAULT_BANDWIDTH`] on each joint's own inertia there
+    /// (the diagonal of the mass matrix, rotor included, with a floor of
+    /// 1e-6 of the largest so a near-massless joint stays stable). Without
+    /// the compensation a light distal joint would sag by radians at this
+    /// bandwidth. A drive's torque gains become voltage gains through its
+    /// steady torque per volt, `N Kt / R`.
+    pub fn default_for(robot: &Robot, q0: &[f64], gravity: f64) -> Controller {
         let m = robot.mass_matrix(q0);
         let n = robot.joints.len();
         let largest = (0..n).map(|k| m[(k, k)]).fold(0.0f64, f64::max);
@@ -86,6 +133,22 @@ impl Controller {
                 }
             })
             .collect();
-        Controller { joints }
+        let per_torque = robot
+            .joints
+            .iter()
+            .map(|j| {
+                j.drive.as_ref().map_or(1.0, |d| {
+                    d.motor.resistance / (d.gear_ratio * d.motor.torque_constant)
+                })
+            })
+            .collect();
+        Controller {
+            joints,
+            gravity: Some(GravityCompensation {
+                robot: Arc::new(robot.clone()),
+                gravity,
+                per_torque,
+            }),
+        }
     }
 }

@@ -112,7 +112,7 @@ impl Scenario {
             .map_or_else(|| robot.name.clone(), |s| s.to_string_lossy().into_owned());
         let motions = default_sweeps(&robot);
         let q0 = motions[0].1.start();
-        let controller = Controller::default_for(&robot, &q0);
+        let controller = Controller::default_for(&robot, &q0, STANDARD_GRAVITY);
         let options = SimOptions {
             model_name: name.clone(),
             timestep: dt.unwrap_or_else(|| default_timestep(&robot, &q0)),

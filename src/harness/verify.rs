@@ -6,7 +6,9 @@ use std::fmt;
 use serde::Serialize;
 
 use super::bondgraph_engine::{BondGraphEngine, Scheme};
-use super::compare::{SignalReport, Tolerances, compare, signals};
+use super::compare::{
+    GROWTH_FACTOR, GROWTH_SEED, SignalReport, Tolerances, classify_growth, compare, signals,
+};
 use super::engine::{self, Drive, EngineError, Sample};
 use super::mujoco_engine::MujocoEngine;
 use super::scenario::Scenario;
@@ -103,7 +105,8 @@ pub struct CaseResult {
     pub case: Case,
     /// Its name, e.g. `harvest-both-closed-matched`.
     pub name: String,
-    /// Whether every signal stayed within tolerance.
+    /// Whether every signal stayed within tolerance, or (open loop) beyond
+    /// it only within the growth of round-off.
     pub pass: bool,
     /// Per signal.
     pub signals: Vec<SignalReport>,
@@ -112,6 +115,10 @@ pub struct CaseResult {
     /// Samples of either engine outside a joint's limits (limits are
     /// checked, not enforced): the first such, as a message.
     pub limit_violation: Option<String>,
+    /// Open loop with a breach: the predictability horizon, s: when MuJoCo's
+    /// own run from a start perturbed at round-off size departs from it by a
+    /// tolerance (see [`classify_growth`]); breaches after it are not judged.
+    pub horizon: Option<f64>,
     /// MuJoCo's samples (every step).
     #[serde(skip)]
     pub mujoco: Vec<Sample>,
@@ -121,13 +128,13 @@ pub struct CaseResult {
 }
 
 impl CaseResult {
-    /// The signals that failed, with the time each first exceeded its
-    /// tolerance, earliest first.
+    /// The signals that failed beyond what round-off growth explains, with
+    /// the time each first exceeded its tolerance, earliest first.
     pub fn failures(&self) -> Vec<(&str, f64)> {
         let mut v: Vec<(&str, f64)> = self
             .signals
             .iter()
-            .filter(|s| !s.pass)
+            .filter(|s| !s.pass && s.within_roundoff_growth != Some(true))
             .map(|s| (s.signal.as_str(), s.first_exceeded.unwrap_or(f64::NAN)))
             .collect();
         v.sort_by(|a, b| a.1.total_cmp(&b.1));
@@ -180,7 +187,27 @@ pub fn run_case(
         Comparison::Reference => &tolerances.reference,
     };
     let specs = signals(&scenario.trusted);
-    let signals = compare(&mujoco, &bondgraph, &specs, table);
+    let mut signals = compare(&mujoco, &bondgraph, &specs, table);
+    let mut horizon = None;
+    if case.drive == DriveKind::Open && signals.iter().any(|s| !s.pass) {
+        // How far does round-off grow in this replay? MuJoCo's own run from
+        // a start perturbed at round-off size, under the same commands.
+        let perturbed: Vec<f64> = start
+            .iter()
+            .map(|q| q + GROWTH_SEED * q.abs().max(1.0))
+            .collect();
+        let c = engine::run_drive(
+            &mut mj,
+            &Drive::Open {
+                start: &perturbed,
+                commands: &commands,
+            },
+            steps,
+            1,
+            |_| {},
+        )?;
+        horizon = classify_growth(&mut signals, &mujoco, &bondgraph, &c, &specs);
+    }
     let limit_violation = [("mujoco", &mujoco), ("bondgraph", &bondgraph)]
         .iter()
         .find_map(|(engine, run)| {
@@ -194,24 +221,36 @@ pub fn run_case(
     Ok(CaseResult {
         name: case.to_string(),
         case: case.clone(),
-        pass: signals.iter().all(|s| s.pass),
+        pass: signals
+            .iter()
+            .all(|s| s.pass || s.within_roundoff_growth == Some(true)),
         signals,
         energy,
         limit_violation,
+        horizon,
         mujoco,
         bondgraph,
     })
 }
 
-/// A human table of results: one line per case with its worst signal.
+/// A human table of results: one line per case with its worst signals.
+/// `pass~` marks a case whose signals exceed their tolerance only within
+/// the round-off growth of the motion (see [`classify_growth`]).
 pub fn table(results: &[CaseResult]) -> String {
     use std::fmt::Write as _;
+    let w = results
+        .iter()
+        .map(|r| r.name.len())
+        .max()
+        .unwrap_or(0)
+        .max(34);
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "{:<34} {:>6}  {:>10} {:>10} {:>10} {:>10}  first breach",
+        "{:<w$} {:>6}  {:>10} {:>10} {:>10} {:>10}  first breach",
         "case", "result", "max|dq|", "max|di|", "max|dtau|", "max|de|"
     );
+    let mut any_growth = false;
     for r in results {
         let get = |kind: &str| {
             r.signals
@@ -220,20 +259,44 @@ pub fn table(results: &[CaseResult]) -> String {
                 .map(|x| x.max_abs)
                 .fold(0.0, f64::max)
         };
-        let breach = r
-            .failures()
-            .first()
-            .map(|(sig, t)| format!("{sig} at t = {t:.4} s"))
-            .unwrap_or_else(|| "-".into());
+        let growth = r.pass && r.signals.iter().any(|s| !s.pass);
+        any_growth |= growth;
+        let breach = match (r.failures().first(), growth) {
+            (Some((sig, t)), _) => format!("{sig} at t = {t:.4} s"),
+            (None, true) => {
+                let first = r
+                    .signals
+                    .iter()
+                    .filter_map(|x| x.first_exceeded.map(|t| (x.signal.as_str(), t)))
+                    .min_by(|a, b| a.1.total_cmp(&b.1))
+                    .expect("a signal over tolerance");
+                format!(
+                    "{} at t = {:.4} s, within round-off growth",
+                    first.0, first.1
+                )
+            }
+            (None, false) => "-".into(),
+        };
         let _ = writeln!(
             s,
-            "{:<34} {:>6}  {:>10.2e} {:>10.2e} {:>10.2e} {:>10.2e}  {breach}",
+            "{:<w$} {:>6}  {:>10.2e} {:>10.2e} {:>10.2e} {:>10.2e}  {breach}",
             r.name,
-            if r.pass { "pass" } else { "FAIL" },
+            match (r.pass, growth) {
+                (true, false) => "pass",
+                (true, true) => "pass~",
+                _ => "FAIL",
+            },
             get("q"),
             get("i"),
             get("tau"),
             get("e"),
+        );
+    }
+    if any_growth {
+        let _ = writeln!(
+            s,
+            "pass~: over tolerance only where MuJoCo itself, started {GROWTH_SEED:e} away, departs as far (within a factor {GROWTH_FACTOR}), \
+             or past the horizon where that perturbation reaches the tolerance: round-off grown by an unstable open-loop motion, not a model mismatch"
         );
     }
     s

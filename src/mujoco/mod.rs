@@ -488,6 +488,8 @@ impl<'m> Data<'m> {
         qfrc_actuator, qfrc_actuator_mut, qfrc_actuator, |m: &Model| m.nv();
         /// Bias forces c(q, qdot) + g(q), from the last forward pass.
         qfrc_bias, qfrc_bias_mut, qfrc_bias, |m: &Model| m.nv();
+        /// Passive forces (joint damping), from the last forward pass.
+        qfrc_passive, qfrc_passive_mut, qfrc_passive, |m: &Model| m.nv();
         /// Applied generalized forces (user input).
         qfrc_applied, qfrc_applied_mut, qfrc_applied, |m: &Model| m.nv();
         /// Inverse-dynamics result: the generalized force that gives `qacc`.

@@ -1,0 +1,346 @@
+//! Any fixed-base URDF: the hand-written robots of `tests/robots/` (an origin
+//! with rpy, a skew axis, a prismatic joint, full inertia tensors, welded
+//! links, a branching tree, damping, limits) read by [`Robot`], against
+//! MuJoCo's own URDF importer: the mass matrix and the bias forces of the
+//! generated bond graph and of armbond's MJCF equal MuJoCo's at random
+//! poses, and the matched verification passes on each.
+
+use std::path::{Path, PathBuf};
+
+use armbond::harness::compare::Tolerances;
+use armbond::harness::scenario::Scenario;
+use armbond::harness::trajectory::{RampedMove, Trajectory};
+use armbond::harness::verify::{self, Comparison};
+use armbond::mujoco::{Data, Model};
+use armbond::robot::bondgraph::{JointStorage, RobotGraph};
+use armbond::robot::{Integrator, Robot, SimOptions};
+use nalgebra::{DMatrix, DVector};
+
+const ROBOTS: [&str; 8] = [
+    "rpy_origin",
+    "skew_axis",
+    "prismatic",
+    "full_inertia",
+    "fixed_links",
+    "tree",
+    "damping",
+    "limits",
+];
+
+/// MuJoCo's URDF importer uses this gravity.
+const G: f64 = 9.81;
+
+fn path(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/robots")
+        .join(name)
+}
+
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        (self.0.wrapping_mul(0x2545F4914F6CDD1D) >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// Joint accelerations of the bond graph at `q`, `qd`, zero currents, with
+/// external joint torques `tau`.
+fn qdd(g: &RobotGraph, q: &[f64], qd: &[f64], tau: &[f64]) -> DVector<f64> {
+    let mut x = g.rest_state(q);
+    for (k, j) in g.joints.iter().enumerate() {
+        x[j.momentum_state] = qd[k] / j.momentum_factor;
+    }
+    let mut u = vec![0.0; g.model.n_inputs()];
+    g.inputs_into(&vec![0.0; q.len()], tau, &mut u);
+    let mut ws = g.model.workspace();
+    let mut dx = vec![0.0; x.len()];
+    g.model.evaluate(&mut ws, 0.0, &x, &u, &mut dx).unwrap();
+    DVector::from_fn(q.len(), |k, _| {
+        dx[g.joints[k].momentum_state] * g.joints[k].momentum_factor
+    })
+}
+
+/// M and the bias `c + g + damping` of the bond graph.
+fn bond_graph_dynamics(g: &RobotGraph, q: &[f64], qd: &[f64]) -> (DMatrix<f64>, DVector<f64>) {
+    let n = q.len();
+    let zero = vec![0.0; n];
+    let free = qdd(g, q, qd, &zero);
+    let mut minv = DMatrix::zeros(n, n);
+    for c in 0..n {
+        let mut tau = zero.clone();
+        tau[c] = 1.0;
+        minv.set_column(c, &(qdd(g, q, qd, &tau) - &free));
+    }
+    let m = minv.try_inverse().unwrap();
+    let bias = -(&m * free);
+    (m, bias)
+}
+
+/// M and `qfrc_bias - qfrc_passive` of a MuJoCo model, in the robot's joint order.
+fn mujoco_dynamics(
+    model: &Model,
+    joints: &[String],
+    q: &[f64],
+    qd: &[f64],
+) -> (DMatrix<f64>, DVector<f64>) {
+    let mut d = Data::new(model);
+    let dofs: Vec<usize> = joints
+        .iter()
+        .map(|j| {
+            let id = model.joint_id(j).unwrap();
+            d.qpos_mut()[model.joint_qpos_adr(id)] = 0.0;
+            model.joint_dof_adr(id)
+        })
+        .collect();
+    for (k, j) in joints.iter().enumerate() {
+        let id = model.joint_id(j).unwrap();
+        d.qpos_mut()[model.joint_qpos_adr(id)] = q[k];
+        d.qvel_mut()[dofs[k]] = qd[k];
+    }
+    d.forward().unwrap();
+    let full = d.full_mass_matrix();
+    let nv = model.nv();
+    let n = joints.len();
+    let m = DMatrix::from_fn(n, n, |r, c| full[dofs[r] * nv + dofs[c]]);
+    let bias = DVector::from_fn(n, |r, _| d.qfrc_bias()[dofs[r]] - d.qfrc_passive()[dofs[r]]);
+    (m, bias)
+}
+
+fn rel(a: &DMatrix<f64>, b: &DMatrix<f64>) -> f64 {
+    (a - b).abs().max() / b.abs().max().max(1e-3)
+}
+
+#[test]
+fn each_robot_matches_mujocos_own_urdf_import() {
+    let mut rng = Rng(0x9E3779B97F4A7C15);
+    for name in ROBOTS {
+        let file = path(&format!("{name}.urdf"));
+        let robot = Robot::from_urdf_file(&file, None).unwrap();
+        let joints = robot.joint_names();
+        let theirs = Model::from_file(&file).expect("MuJoCo imports the URDF");
+        let options = SimOptions {
+            model_name: name.into(),
+            timestep: 1e-3,
+            integrator: Integrator::Rk4,
+            gravity: G,
+        };
+        let ours = Model::from_xml_str(
+            &armbond::robot::mjcf::write(&robot, &options),
+            &format!("{name}.xml"),
+        )
+        .unwrap();
+        let graph = RobotGraph::build(robot.clone(), G).unwrap();
+        // (bond graph vs our MJCF, our MJCF vs MuJoCo's import), over M and bias.
+        let (mut ours_bg, mut ours_theirs) = (0.0f64, 0.0f64);
+        for _ in 0..20 {
+            let q: Vec<f64> = robot
+                .joints
+                .iter()
+                .map(|j| match j.limits {
+                    Some((lo, hi)) => lo + (hi - lo) * rng.next(),
+                    None => (rng.next() - 0.5) * 6.0,
+                })
+                .collect();
+            let qd: Vec<f64> = joints.iter().map(|_| (rng.next() - 0.5) * 4.0).collect();
+            let (mt, bt) = mujoco_dynamics(&theirs, &joints, &q, &qd);
+            let (mb, bb) = bond_graph_dynamics(&graph, &q, &qd);
+            let (mo, bo) = mujoco_dynamics(&ours, &joints, &q, &qd);
+            ours_bg = ours_bg.max(rel(&mb, &mo)).max(relv(&bb, &bo));
+            ours_theirs = ours_theirs.max(rel(&mo, &mt)).max(relv(&bo, &bt));
+        }
+        eprintln!(
+            "{name}: {} joints, {} bodies; bond graph vs our MJCF {ours_bg:.1e}; our MJCF vs MuJoCo's URDF import {ours_theirs:.1e}",
+            joints.len(),
+            robot.bodies.len()
+        );
+        assert!(ours_bg < 1e-12, "{name}: bond graph vs MJCF {ours_bg:e}");
+        // MuJoCo diagonalises a full inertia tensor with its own iterative
+        // solver (mju_eig3, stopping at 1e-12 on the off-diagonal terms), so
+        // its principal axes carry an error of about 1e-12 / (eigenvalue gap);
+        // full_inertia.urdf has gaps near 2e-3 kg m^2, hence 1e-10 to 1e-9.
+        // The importer also fuses fixed_links' welded tool (its inertial
+        // frame turned 0.4 rad) into l2 and diagonalises the sum the same
+        // way. armbond diagonalises with nalgebra's symmetric eigensolver
+        // (to round-off) and writes diaginertia, which MuJoCo takes as given.
+        let bound = if matches!(name, "full_inertia" | "fixed_links") {
+            2e-9
+        } else {
+            1e-12
+        };
+        assert!(
+            ours_theirs < bound,
+            "{name}: our MJCF vs MuJoCo's import {ours_theirs:e}"
+        );
+    }
+}
+
+fn relv(a: &DVector<f64>, b: &DVector<f64>) -> f64 {
+    (a - b).abs().max() / b.abs().max().max(1e-3)
+}
+
+fn verify_all(s: &Scenario) {
+    let tol = Tolerances::builtin();
+    for case in verify::matrix(s, &[Comparison::Matched]) {
+        let r = verify::run_case(s, &case, &tol).unwrap();
+        assert!(r.pass, "{}", verify::table(std::slice::from_ref(&r)));
+        // Under the shared controller both engines stay inside the limits;
+        // an open-loop replay whose round-off grows may wander out of them.
+        if case.drive == verify::DriveKind::Closed {
+            assert!(
+                r.limit_violation.is_none(),
+                "{}: {:?}",
+                r.name,
+                r.limit_violation
+            );
+        }
+    }
+}
+
+#[test]
+fn matched_verification_passes_on_each_robot_with_rk4() {
+    for name in ROBOTS {
+        let s = Scenario::from_urdf(&path(&format!("{name}.urdf")), None, None, Integrator::Rk4)
+            .unwrap();
+        verify_all(&s);
+    }
+}
+
+#[test]
+fn matched_verification_passes_with_euler_where_there_is_no_damping() {
+    // MuJoCo's Euler integrates joint damping implicitly, the bond graph's
+    // semi-implicit Euler explicitly: with damping only RK4 matches.
+    for name in ROBOTS.iter().filter(|n| **n != "damping") {
+        let s = Scenario::from_urdf(
+            &path(&format!("{name}.urdf")),
+            None,
+            None,
+            Integrator::Euler,
+        )
+        .unwrap();
+        verify_all(&s);
+    }
+}
+
+#[test]
+fn a_drive_file_puts_a_dc_motor_on_one_joint_and_a_torque_source_on_the_other() {
+    let s = Scenario::from_urdf(
+        &path("rpy_origin.urdf"),
+        Some(&path("drives.toml")),
+        None,
+        Integrator::Rk4,
+    )
+    .unwrap();
+    assert!(s.trusted.joints[0].drive.is_some() && s.trusted.joints[1].drive.is_none());
+    // The fastest drive mode sets the default step below 1 ms.
+    assert!(s.options.timestep < 1e-3, "{}", s.options.timestep);
+    let g = s.bond_graph().unwrap();
+    assert!(g.joints[0].current_state.is_some() && g.joints[1].current_state.is_none());
+    let model = s.mujoco_model().unwrap();
+    assert_eq!((model.nu(), model.na()), (2, 1));
+    verify_all(&s);
+}
+
+#[test]
+fn the_storage_rule_is_reported_per_joint() {
+    // rpy_origin's first link turns about its own z axis: its I3 carries the
+    // joint speed; its second joint's axis is not a principal axis of l2
+    // in general position of j1, so it needs the unit pair... unless l2's z
+    // is the joint axis, which it is: every link here turns about its z.
+    let g = RobotGraph::build(
+        Robot::from_urdf_file(&path("rpy_origin.urdf"), None).unwrap(),
+        G,
+    )
+    .unwrap();
+    assert_eq!(g.joints[0].storage, JointStorage::Body);
+    // The prismatic carriage moves along world z: its m_vz is the joint speed.
+    let g = RobotGraph::build(
+        Robot::from_urdf_file(&path("prismatic.urdf"), None).unwrap(),
+        G,
+    )
+    .unwrap();
+    assert_eq!(g.joints[0].storage, JointStorage::Body);
+    let names: Vec<&str> = g.model.states().iter().map(|s| s.name.as_str()).collect();
+    assert!(names.contains(&"carriage.m_vz"), "{names:?}");
+    // The tree's fingers turn about y of a wrist that rolls about z: a
+    // finger's principal y component is its own speed only.
+    let g = RobotGraph::build(Robot::from_urdf_file(&path("tree.urdf"), None).unwrap(), G).unwrap();
+    assert!(g.describe().contains("finger_a_joint"), "{}", g.describe());
+}
+
+#[test]
+fn welded_links_are_kept_and_massless_frames_dropped() {
+    let r = Robot::from_urdf_file(&path("fixed_links.urdf"), None).unwrap();
+    let names: Vec<&str> = r.bodies.iter().map(|b| b.name.as_str()).collect();
+    // base_link is welded to the world (static), flange is a massless frame.
+    assert_eq!(names, ["l1", "l2", "tool"]);
+    assert_eq!(r.bodies[2].parent, Some(1));
+    assert!(r.bodies[2].joint.is_none());
+}
+
+#[test]
+fn default_sweeps_stay_inside_the_limits_and_a_trajectory_outside_is_refused() {
+    let s = Scenario::from_urdf(&path("limits.urdf"), None, None, Integrator::Rk4).unwrap();
+    for (name, t) in &s.motions {
+        t.check_limits(&s.trusted)
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+    }
+    let outside = Trajectory {
+        joints: vec![
+            RampedMove {
+                start: 0.5,
+                stroke: 1.0,
+                duration: 2.0,
+                ramp: 0.5,
+            },
+            RampedMove {
+                start: 0.0,
+                stroke: 0.0,
+                duration: 2.0,
+                ramp: 0.5,
+            },
+        ],
+    };
+    let err = Scenario::new(
+        "limits".into(),
+        s.trusted.clone(),
+        s.candidate.clone(),
+        s.options.clone(),
+        s.controller.clone(),
+        vec![("out".into(), outside)],
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("`j1`") && err.contains("outside its limits"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_one_percent_mass_error_fails_open_loop_beyond_round_off_growth() {
+    // fixed_links is a double pendulum: its open-loop replay amplifies
+    // round-off (the unperturbed cases pass only as `pass~`), yet a model
+    // error of 1 % must still fail, and not be explained away as growth.
+    let s = Scenario::from_urdf(&path("fixed_links.urdf"), None, None, Integrator::Rk4).unwrap();
+    let mut wrong = s.clone();
+    wrong.candidate.bodies[1].mass *= 1.01;
+    let tol = Tolerances::builtin();
+    for case in verify::matrix(&wrong, &[Comparison::Matched]) {
+        let r = verify::run_case(&wrong, &case, &tol).unwrap();
+        assert!(!r.pass, "{}", verify::table(std::slice::from_ref(&r)));
+        let (signal, t) = r.failures()[0];
+        assert!(t < 0.5, "{}: {signal} first at {t}", r.name);
+        if case.drive == verify::DriveKind::Open {
+            assert!(
+                r.signals
+                    .iter()
+                    .any(|x| x.within_roundoff_growth == Some(false)),
+                "{}",
+                r.name
+            );
+        }
+    }
+}
