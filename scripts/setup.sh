@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Installs what armbond needs beyond Rust, only when it is missing:
-# MuJoCo 2.2.2 from Debian (libmujoco-dev) and the DejaVu font the PNG plots
-# use (fonts-dejavu-core). apt-get runs through sudo when
+# MuJoCo 2.2.2 from Debian (libmujoco-dev), the DejaVu font the PNG plots
+# use (fonts-dejavu-core), and the published robots of example-robot-data
+# (PyPI) for the tests. apt-get runs through sudo when
 # not root. Sourced by scripts/run.sh and scripts/test.sh; safe to re-run.
 set -euo pipefail
 
@@ -24,3 +25,13 @@ if ! grep -q '#define mjVERSION_HEADER 222' /usr/include/mujoco/mujoco.h; then
   exit 1
 fi
 command -v cargo >/dev/null || { echo "setup: cargo not found: install Rust (rustup) first" >&2; exit 1; }
+
+# Published robots for the any-robot tests and the CI gate: the URDFs of
+# example-robot-data (PyPI, BSD; UR5, Kinova, ...), used where pip puts them,
+# never copied into the repository. --no-deps: only the data is needed.
+ARMBOND_ROBOTS_DIR="$(python3 -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/cmeel.prefix/share/example-robot-data/robots"
+if [ ! -f "$ARMBOND_ROBOTS_DIR/ur_description/urdf/ur5_robot.urdf" ]; then
+  echo "setup: installing example-robot-data 6.0.0 from PyPI" >&2
+  python3 -m pip install --quiet --disable-pip-version-check --no-deps "example-robot-data==6.0.0"
+fi
+export ARMBOND_ROBOTS_DIR

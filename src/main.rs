@@ -8,7 +8,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use armbond::arm::params::{ArmParams, LoadMode};
-use armbond::arm::{self, urdf};
+use armbond::arm::{self, six_dof, urdf};
 use armbond::harness::bondgraph_engine::{BondGraphEngine, Scheme};
 use armbond::harness::engine;
 use armbond::harness::mujoco_engine::MujocoEngine;
@@ -28,11 +28,15 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Generate the arm's URDF for each load mode from the parameter file.
+    /// Generate the arm's URDF for each load mode and its drive file from the
+    /// parameter file, and the same for the whole 6-DOF arm.
     Urdf {
         /// Parameter file (default: the built-in arm, urdf/picking_arm.toml).
         #[arg(long)]
         params: Option<PathBuf>,
+        /// Joints I to IV of the whole arm (default: urdf/picking_arm_6dof.toml, built in).
+        #[arg(long)]
+        six_dof: Option<PathBuf>,
         /// Directory to write `<name>_<mode>.urdf` into.
         #[arg(long, default_value = "urdf")]
         out_dir: PathBuf,
@@ -90,7 +94,7 @@ enum Command {
     Verify {
         /// Verify any fixed-base URDF instead of the built-in arm: its default
         /// sweeps (each joint alone, then `all_joints`) under the default controller.
-        #[arg(long, conflicts_with_all = ["params", "bondgraph_params"])]
+        #[arg(long, conflicts_with_all = ["params", "bondgraph_params", "six_dof"])]
         urdf: Option<PathBuf>,
         /// Drive file for `--urdf` (default: torque sources on every joint).
         #[arg(long, requires = "urdf")]
@@ -111,6 +115,11 @@ enum Command {
         /// Tolerance file (default: the checked-in tolerances.toml).
         #[arg(long)]
         tolerances: Option<PathBuf>,
+        /// Verify the whole 6-DOF arm (joints I to IV from this file, or the
+        /// built-in urdf/picking_arm_6dof.toml with `--six-dof default`) in front of
+        /// the parameter file's V and VI; motions v, vi, both and all.
+        #[arg(long, conflicts_with = "bondgraph_params")]
+        six_dof: Option<String>,
         /// Load mode(s) of the built-in arm.
         #[arg(long, value_enum, default_value_t = ModeArg::All)]
         mode: ModeArg,
@@ -415,7 +424,14 @@ fn load_params(path: Option<&Path>) -> anyhow::Result<ArmParams> {
     Ok(params)
 }
 
-fn cmd_urdf(params: Option<&Path>, out_dir: &Path) -> anyhow::Result<()> {
+fn load_six_dof(path: Option<&Path>) -> anyhow::Result<six_dof::SixDofParams> {
+    Ok(match path {
+        Some(p) => six_dof::SixDofParams::load(p)?,
+        None => six_dof::SixDofParams::builtin(),
+    })
+}
+
+fn cmd_urdf(params: Option<&Path>, six_dof: Option<&Path>, out_dir: &Path) -> anyhow::Result<()> {
     let params = load_params(params)?;
     for mode in LoadMode::ALL {
         let path = out_dir.join(urdf::file_name(&params, mode));
@@ -432,6 +448,22 @@ fn cmd_urdf(params: Option<&Path>, out_dir: &Path) -> anyhow::Result<()> {
         .context("the generated drive file does not read back")?;
     write_atomic(&path, text.as_bytes())?;
     println!("wrote {}", path.display());
+    // The whole 6-DOF arm: joints I to IV in front of the same V and VI.
+    let six = load_six_dof(six_dof)?;
+    let drives_path = out_dir.join(six_dof::drives_file_name(&six));
+    let drives_text = six_dof::drives_toml(&params, &six);
+    let drives = DriveFile::from_toml_str(&drives_text, &drives_path)
+        .context("the generated 6-DOF drive file does not read back")?;
+    for mode in LoadMode::ALL {
+        let path = out_dir.join(six_dof::file_name(&six, mode));
+        let text = six_dof::generate(&params, &six, mode, false);
+        Robot::from_urdf_str(&text, &path, Some(&drives))
+            .with_context(|| format!("generated 6-DOF URDF for mode {mode} does not read back"))?;
+        write_atomic(&path, text.as_bytes())?;
+        println!("wrote {}", path.display());
+    }
+    write_atomic(&drives_path, drives_text.as_bytes())?;
+    println!("wrote {}", drives_path.display());
     Ok(())
 }
 
@@ -739,6 +771,11 @@ enum Target<'a> {
         bondgraph_params: Option<&'a Path>,
         modes: Vec<LoadMode>,
     },
+    SixDof {
+        params: Option<&'a Path>,
+        six_dof: Option<&'a Path>,
+        modes: Vec<LoadMode>,
+    },
 }
 
 impl Target<'_> {
@@ -763,6 +800,18 @@ impl Target<'_> {
                 modes
                     .iter()
                     .map(|&m| arm::scenario(&trusted, &candidate, m))
+                    .collect::<Result<_, _>>()?
+            }
+            Target::SixDof {
+                params,
+                six_dof,
+                modes,
+            } => {
+                let p = load_params(*params)?;
+                let six = load_six_dof(*six_dof)?;
+                modes
+                    .iter()
+                    .map(|&m| six_dof::scenario(&p, &six, m))
                     .collect::<Result<_, _>>()?
             }
         })
@@ -1000,6 +1049,7 @@ fn cmd_inverse(
     let default_motion = match target {
         Target::Urdf { .. } => "all_joints",
         Target::Arm { .. } => "both",
+        Target::SixDof { .. } => "all",
     };
     let scenario = target
         .scenarios()?
@@ -1366,7 +1416,11 @@ fn say(bar: &ProgressBar, line: String) {
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     let ok = ExitCode::SUCCESS;
     Ok(match cli.command {
-        Command::Urdf { params, out_dir } => cmd_urdf(params.as_deref(), &out_dir).map(|()| ok)?,
+        Command::Urdf {
+            params,
+            six_dof,
+            out_dir,
+        } => cmd_urdf(params.as_deref(), six_dof.as_deref(), &out_dir).map(|()| ok)?,
         Command::Mjcf {
             params,
             urdf,
@@ -1406,6 +1460,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             drives,
             dt,
             integrator,
+            six_dof,
             params,
             bondgraph_params,
             tolerances,
@@ -1420,14 +1475,19 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             plots_dir,
             no_plots,
         } => {
-            let target = match urdf.as_deref() {
-                Some(u) => Target::Urdf {
+            let target = match (urdf.as_deref(), six_dof.as_deref()) {
+                (Some(u), _) => Target::Urdf {
                     urdf: u,
                     drives: drives.as_deref(),
                     dt,
                     integrator: integrator.integrator(),
                 },
-                None => Target::Arm {
+                (None, Some(f)) => Target::SixDof {
+                    params: params.as_deref(),
+                    six_dof: (f != "default").then(|| Path::new(f)),
+                    modes: mode.modes(),
+                },
+                (None, None) => Target::Arm {
                     params: params.as_deref(),
                     bondgraph_params: bondgraph_params.as_deref(),
                     modes: mode.modes(),

@@ -6,6 +6,7 @@
 pub mod bondgraph;
 pub mod paper;
 pub mod params;
+pub mod six_dof;
 pub mod urdf;
 
 use std::path::Path;

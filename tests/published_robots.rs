@@ -1,0 +1,95 @@
+//! Arms nobody here wrote: the UR5 and the Kinova Jaco (j2s6s200) of
+//! example-robot-data (PyPI, BSD, measured inertial parameters), installed
+//! by `scripts/setup.sh` (which exports `ARMBOND_ROBOTS_DIR`). Matched
+//! verification passes on every default motion, closed and open loop, and
+//! the bond graph's inverse dynamics equal `mj_inverse` to 1e-9 relative.
+
+use std::path::PathBuf;
+
+use armbond::harness::analysis::{inverse_dynamics, inverse_max_relative};
+use armbond::harness::compare::Tolerances;
+use armbond::harness::scenario::Scenario;
+use armbond::harness::verify::{self, Comparison};
+use armbond::robot::Integrator;
+
+fn robots_dir() -> PathBuf {
+    if let Some(d) = std::env::var_os("ARMBOND_ROBOTS_DIR") {
+        return d.into();
+    }
+    let out = std::process::Command::new("python3")
+        .args([
+            "-c",
+            "import sysconfig; print(sysconfig.get_paths()['purelib'])",
+        ])
+        .output()
+        .expect("python3 runs");
+    let purelib = String::from_utf8(out.stdout).unwrap();
+    PathBuf::from(purelib.trim()).join("cmeel.prefix/share/example-robot-data/robots")
+}
+
+fn published(rel: &str) -> PathBuf {
+    let p = robots_dir().join(rel);
+    assert!(
+        p.is_file(),
+        "{} is missing: run scripts/setup.sh (pip install --no-deps example-robot-data==6.0.0)",
+        p.display()
+    );
+    p
+}
+
+fn check(rel: &str, joints: usize) {
+    let s = Scenario::from_urdf(&published(rel), None, None, Integrator::Rk4).unwrap();
+    assert_eq!(s.trusted.joints.len(), joints);
+    let g = s.bond_graph().unwrap();
+    eprintln!("{}", g.describe());
+    let tol = Tolerances::builtin();
+    let mut worst_closed = 0.0f64;
+    for case in verify::matrix(&s, &[Comparison::Matched]) {
+        let r = verify::run_case(&s, &case, &tol).unwrap();
+        assert!(r.pass, "{}", verify::table(std::slice::from_ref(&r)));
+        if case.drive == verify::DriveKind::Closed {
+            let dq = r
+                .signals
+                .iter()
+                .filter(|x| x.signal.starts_with("q."))
+                .map(|x| x.max_abs)
+                .fold(0.0, f64::max);
+            worst_closed = worst_closed.max(dq);
+        }
+    }
+    eprintln!("{rel}: worst closed-loop matched |dq| {worst_closed:.2e} rad");
+    assert!(worst_closed < 1e-11, "{worst_closed:e}");
+    let rows = inverse_dynamics(&s, "all_joints", 10).unwrap();
+    let rel_err = inverse_max_relative(&rows);
+    eprintln!("{rel}: inverse dynamics {rel_err:.2e} relative");
+    assert!(
+        rel_err < 1e-9,
+        "{rel}: inverse dynamics differ by {rel_err:e}"
+    );
+}
+
+#[test]
+fn ur5_passes_verify_and_inverse_dynamics() {
+    check("ur_description/urdf/ur5_robot.urdf", 6);
+}
+
+#[test]
+fn kinova_passes_verify_and_inverse_dynamics() {
+    check("kinova_description/robots/kinova.urdf", 6);
+}
+
+#[test]
+fn panda_is_refused_for_its_mimic_finger_joint() {
+    let err = Scenario::from_urdf(
+        &published("panda_description/urdf/panda.urdf"),
+        None,
+        None,
+        Integrator::Rk4,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("panda_finger_joint2") && err.contains("mimic"),
+        "{err}"
+    );
+}
