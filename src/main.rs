@@ -1413,6 +1413,22 @@ fn say(bar: &ProgressBar, line: String) {
     }
 }
 
+/// Rust ignores SIGPIPE, so writing to a closed pipe (`armbond graph ... |
+/// head`) fails and `println!` panics. Restore the default action, as
+/// command-line tools have it: the process ends quietly when its reader
+/// goes away.
+fn restore_sigpipe() {
+    const SIGPIPE: i32 = 13;
+    const SIG_DFL: usize = 0;
+    unsafe extern "C" {
+        fn signal(signum: i32, handler: usize) -> usize;
+    }
+    // SAFETY: setting a signal to its default action before any thread starts.
+    unsafe {
+        signal(SIGPIPE, SIG_DFL);
+    }
+}
+
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     let ok = ExitCode::SUCCESS;
     Ok(match cli.command {
@@ -1601,6 +1617,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
 }
 
 fn main() -> ExitCode {
+    restore_sigpipe();
     let cli = Cli::parse();
     match run(cli) {
         Ok(code) => code,

@@ -344,3 +344,95 @@ fn a_one_percent_mass_error_fails_open_loop_beyond_round_off_growth() {
         }
     }
 }
+
+/// A serial chain of `n` identical links with alternating hinge axes (z,
+/// y, z, ...), each link 0.1 m along x with a full-ish inertia.
+fn chain_urdf(n: usize) -> String {
+    let mut s = String::from(r#"<robot name="chain"><link name="l0"/>"#);
+    for k in 1..=n {
+        let axis = if k % 2 == 0 { "0 1 0" } else { "0 0 1" };
+        let origin = if k == 1 { "0 0 0" } else { "0.1 0 0" };
+        s.push_str(&format!(
+            r#"<link name="l{k}"><inertial><origin xyz="0.05 0 0" rpy="0 0 0"/><mass value="0.5"/>
+<inertia ixx="0.0002" ixy="0" ixz="0" iyy="0.0005" iyz="0" izz="0.0005"/></inertial></link>
+<joint name="j{k}" type="continuous"><parent link="l{}"/><child link="l{k}"/>
+<origin xyz="{origin}" rpy="0 0 0"/><axis xyz="{axis}"/></joint>"#,
+            k - 1
+        ));
+    }
+    s.push_str("</robot>");
+    s
+}
+
+#[test]
+fn the_recursive_graph_grows_linearly_and_the_jacobian_one_quadratically() {
+    use armbond::robot::bondgraph::GraphForm;
+    let bonds = |n: usize, form: GraphForm| {
+        let r = Robot::from_urdf_str(&chain_urdf(n), Path::new("chain.urdf"), None).unwrap();
+        RobotGraph::build_form(r, G, form).unwrap().n_bonds()
+    };
+    let (r8, r16, r32) = (
+        bonds(8, GraphForm::Recursive),
+        bonds(16, GraphForm::Recursive),
+        bonds(32, GraphForm::Recursive),
+    );
+    let (j8, j16) = (
+        bonds(8, GraphForm::Jacobian),
+        bonds(16, GraphForm::Jacobian),
+    );
+    eprintln!("bonds: recursive 8/16/32: {r8} {r16} {r32}; jacobian 8/16: {j8} {j16}");
+    // Linear: every body past the first few (whose moduli are sparser,
+    // being near the base's axes) adds the same number of bonds.
+    let (per8, per16) = ((r16 - r8) as f64 / 8.0, (r32 - r16) as f64 / 16.0);
+    assert!(
+        (per16 - per8).abs() <= 0.05 * per8,
+        "bonds per body {per8} then {per16}"
+    );
+    // Quadratic: the Jacobian form more than triples.
+    assert!(j16 as f64 >= 3.0 * j8 as f64);
+}
+
+#[test]
+fn the_recursive_and_jacobian_forms_give_the_same_dynamics() {
+    use armbond::robot::bondgraph::GraphForm;
+    let mut rng = Rng(0x1234_5678_9ABC_DEF1);
+    let mut files: Vec<(String, String)> = ROBOTS
+        .iter()
+        .map(|n| {
+            let f = path(&format!("{n}.urdf"));
+            (n.to_string(), std::fs::read_to_string(f).unwrap())
+        })
+        .collect();
+    files.push(("chain8".into(), chain_urdf(8)));
+    for (name, text) in files {
+        let robot = Robot::from_urdf_str(&text, Path::new("r.urdf"), None).unwrap();
+        let rec = RobotGraph::build_form(robot.clone(), G, GraphForm::Recursive).unwrap();
+        let jac = RobotGraph::build_form(robot.clone(), G, GraphForm::Jacobian).unwrap();
+        let (mut worst, mut cond) = (0.0f64, 1.0f64);
+        for _ in 0..10 {
+            let q: Vec<f64> = robot
+                .joints
+                .iter()
+                .map(|j| match j.limits {
+                    Some((lo, hi)) => lo + (hi - lo) * rng.next(),
+                    None => (rng.next() - 0.5) * 6.0,
+                })
+                .collect();
+            let qd: Vec<f64> = q.iter().map(|_| (rng.next() - 0.5) * 4.0).collect();
+            let (ma, ba) = bond_graph_dynamics(&rec, &q, &qd);
+            let (mb, bb) = bond_graph_dynamics(&jac, &q, &qd);
+            worst = worst.max(rel(&ma, &mb)).max(relv(&ba, &bb));
+            let sv = mb.clone().singular_values();
+            cond = cond.max(sv.max() / sv.min());
+        }
+        // Each engine solves M qdd = tau - b and the test inverts M^-1 back:
+        // both lose about cond(M) epsilons, so that is the bound.
+        let bound = 64.0 * f64::EPSILON * cond;
+        eprintln!(
+            "{name}: recursive {} bonds, jacobian {} bonds, dynamics agree to {worst:.1e} (cond(M) {cond:.1e}, bound {bound:.1e})",
+            rec.n_bonds(),
+            jac.n_bonds()
+        );
+        assert!(worst < bound, "{name}: {worst:e} >= {bound:e}");
+    }
+}

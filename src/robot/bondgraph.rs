@@ -66,6 +66,24 @@ pub enum RobotGraphError {
     Unsupported(String),
 }
 
+/// How the body velocities are built from the joint speeds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GraphForm {
+    /// Recursive, parent to child, in each body's principal frame: each
+    /// body's six velocity components are MTF sums of its parent's six and
+    /// its own joint speed, every modulus depending on that joint's
+    /// coordinate alone (gravity on the ancestors'), with the Euler ring and
+    /// the `w x (m v)` ring. The graph grows linearly with the bodies.
+    #[default]
+    Recursive,
+    /// World-frame body Jacobians: every body component gets an MTF from
+    /// every ancestor joint whose Jacobian entry is not structurally zero;
+    /// about `6 n^2` bonds for a chain of n joints. Kept as an independent
+    /// construction to check the recursive one against.
+    Jacobian,
+}
+
 /// Which storage element carries a joint's speed as a state (see the rule
 /// in the module documentation).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -145,7 +163,7 @@ enum Reach {
     Mtf(Vec<usize>),
 }
 
-fn classify(robot: &Robot) -> Vec<Reach> {
+fn classify(robot: &Robot, form: GraphForm) -> Vec<Reach> {
     // Sample the Jacobian at fixed pseudo-random poses: an entry that is
     // below 1e-12 (relative) at all of them is structurally zero, one that
     // is 1 at all of them is the joint's own speed.
@@ -157,7 +175,10 @@ fn classify(robot: &Robot) -> Vec<Reach> {
                 .map(|j| ((s * 7 + j * 3) as f64 * 0.731).sin() * 3.0)
                 .collect();
             let mut out = vec![0.0; n];
-            robot.jacobians(&q, &mut out);
+            match form {
+                GraphForm::Jacobian => robot.jacobians(&q, &mut out),
+                GraphForm::Recursive => robot.principal_jacobians(&q, &mut out),
+            }
             out
         })
         .collect();
@@ -169,7 +190,9 @@ fn classify(robot: &Robot) -> Vec<Reach> {
     let mut reach = Vec::with_capacity(robot.bodies.len() * 6);
     for (b, body) in robot.bodies.iter().enumerate() {
         for c in 0..6 {
-            if body.mass == 0.0 {
+            // A massless body needs no element in the Jacobian form; in the
+            // recursive form its velocities still carry its children's.
+            if body.mass == 0.0 && form == GraphForm::Jacobian {
                 reach.push(Reach::None);
                 continue;
             }
@@ -209,6 +232,15 @@ impl RobotGraph {
     /// Generates and compiles the bond graph of a robot under gravity
     /// `gravity` (m/s^2 along world -z).
     pub fn build(robot: Robot, gravity: f64) -> Result<RobotGraph, RobotGraphError> {
+        Self::build_form(robot, gravity, GraphForm::default())
+    }
+
+    /// As [`RobotGraph::build`], in the given form.
+    pub fn build_form(
+        robot: Robot,
+        gravity: f64,
+        form: GraphForm,
+    ) -> Result<RobotGraph, RobotGraphError> {
         for j in &robot.joints {
             if let Some(d) = &j.drive {
                 let m = &d.motor;
@@ -221,7 +253,7 @@ impl RobotGraph {
                 }
             }
         }
-        Generator::new(&robot).build(robot, gravity)
+        Generator::new(&robot, form).build(robot, gravity)
     }
 
     /// Fills the input vector: `commands` are voltages for joints with a
@@ -470,22 +502,31 @@ impl std::fmt::Display for RobotEnergy {
 }
 
 struct Generator {
+    form: GraphForm,
     reach: Vec<Reach>,
     /// Per joint, the designated body component (rule 1).
     designated: Vec<Option<usize>>,
 }
 
 impl Generator {
-    fn new(robot: &Robot) -> Generator {
-        let reach = classify(robot);
+    fn new(robot: &Robot, form: GraphForm) -> Generator {
+        let reach = classify(robot, form);
         let designated = (0..robot.joints.len())
             .map(|k| reach.iter().position(|r| *r == Reach::Joint(k)))
             .collect();
-        Generator { reach, designated }
+        Generator {
+            form,
+            reach,
+            designated,
+        }
     }
 
     fn build(self, robot: Robot, gravity: f64) -> Result<RobotGraph, RobotGraphError> {
-        let Generator { reach, designated } = self;
+        let Generator {
+            form,
+            reach,
+            designated,
+        } = self;
         let nj = robot.joints.len();
         let mut g = BondGraph::new();
         let mut roles: HashMap<String, Role> = HashMap::new();
@@ -579,7 +620,7 @@ impl Generator {
             }
         }
         for (idx, r) in reach.iter().enumerate() {
-            if *r != Reach::None && comp_i[idx].is_none() {
+            if *r != Reach::None && comp_i[idx].is_none() && comp_value(&robot, idx) > 0.0 {
                 comp_i[idx] = Some(add(
                     &mut g,
                     comp_name(idx),
@@ -679,65 +720,81 @@ impl Generator {
             effort_bonds.push(effort_bond);
         }
 
-        // One modulus group: every Jacobian entry, from one forward-kinematics pass.
-        let kin = robot.clone();
-        let group = g.add_modulus_group(
-            "jacobians",
-            angles.clone(),
-            robot.n_jacobian_entries(),
-            Arc::new(move |q: &[Dual], _t: Dual, out: &mut [Dual]| kin.jacobians(q, out)),
-        )?;
-
-        // Bodies: component junctions, MTFs, gravity, the MGY ring.
         let mut comp_junction: Vec<Option<ElementId>> = vec![None; reach.len()];
         let mut comp_bond: Vec<Option<BondId>> = vec![None; reach.len()];
-        for (idx, r) in reach.iter().enumerate() {
-            let (b, c) = (idx / 6, idx % 6);
-            let base = comp_name(idx);
-            let Some(i_el) = comp_i[idx] else { continue };
-            let junction = match r {
-                Reach::None => continue,
-                Reach::Joint(j) => speed[*j],
-                Reach::Mtf(js) => {
-                    let jn = g.add(&format!("{base}.flow"), Kind::One)?;
-                    let target = if js.len() == 1 {
-                        jn
-                    } else {
-                        let sum = g.add(&format!("{base}.sum"), Kind::Zero)?;
-                        g.bond(&format!("{base}.b_sum"), sum.port(), jn.port())?;
-                        sum
+        match form {
+            GraphForm::Jacobian => {
+                // One modulus group: every Jacobian entry, from one forward-kinematics pass.
+                let kin = robot.clone();
+                let group = g.add_modulus_group(
+                    "jacobians",
+                    angles.clone(),
+                    robot.n_jacobian_entries(),
+                    Arc::new(move |q: &[Dual], _t: Dual, out: &mut [Dual]| kin.jacobians(q, out)),
+                )?;
+
+                for (idx, r) in reach.iter().enumerate() {
+                    let (b, c) = (idx / 6, idx % 6);
+                    let base = comp_name(idx);
+                    let Some(i_el) = comp_i[idx] else { continue };
+                    let junction = match r {
+                        Reach::None => continue,
+                        Reach::Joint(j) => speed[*j],
+                        Reach::Mtf(js) => {
+                            let jn = g.add(&format!("{base}.flow"), Kind::One)?;
+                            let target = if js.len() == 1 {
+                                jn
+                            } else {
+                                let sum = g.add(&format!("{base}.sum"), Kind::Zero)?;
+                                g.bond(&format!("{base}.b_sum"), sum.port(), jn.port())?;
+                                sum
+                            };
+                            for &j in js {
+                                let jname = &robot.joints[j].name;
+                                let mtf = g.add(
+                                    &format!("{base}.mtf_{jname}"),
+                                    Kind::Tf(Modulus::Group {
+                                        group,
+                                        index: robot.jacobian_entry(b, c, j),
+                                    }),
+                                )?;
+                                g.bond(&format!("{base}.b_{jname}_in"), speed[j].port(), mtf.p1())?;
+                                g.bond(&format!("{base}.b_{jname}_out"), mtf.p2(), target.port())?;
+                            }
+                            jn
+                        }
                     };
-                    for &j in js {
-                        let jname = &robot.joints[j].name;
-                        let mtf = g.add(
-                            &format!("{base}.mtf_{jname}"),
-                            Kind::Tf(Modulus::Group {
-                                group,
-                                index: robot.jacobian_entry(b, c, j),
-                            }),
+                    comp_junction[idx] = Some(junction);
+                    comp_bond[idx] =
+                        Some(g.bond(&format!("{base}.b_inertia"), junction.port(), i_el.port())?);
+                    if c == 2 && gravity != 0.0 {
+                        let body = &robot.bodies[b];
+                        let se = add(
+                            &mut g,
+                            format!("{}.gravity", body.name),
+                            Kind::Se(Source::Constant(-body.mass * gravity)),
+                            Some(Role::Gravity),
                         )?;
-                        g.bond(&format!("{base}.b_{jname}_in"), speed[j].port(), mtf.p1())?;
-                        g.bond(&format!("{base}.b_{jname}_out"), mtf.p2(), target.port())?;
+                        g.bond(
+                            &format!("{}.b_gravity", body.name),
+                            se.port(),
+                            junction.port(),
+                        )?;
                     }
-                    jn
                 }
-            };
-            comp_junction[idx] = Some(junction);
-            comp_bond[idx] =
-                Some(g.bond(&format!("{base}.b_inertia"), junction.port(), i_el.port())?);
-            if c == 2 && gravity != 0.0 {
-                let body = &robot.bodies[b];
-                let se = add(
-                    &mut g,
-                    format!("{}.gravity", body.name),
-                    Kind::Se(Source::Constant(-body.mass * gravity)),
-                    Some(Role::Gravity),
-                )?;
-                g.bond(
-                    &format!("{}.b_gravity", body.name),
-                    se.port(),
-                    junction.port(),
-                )?;
+            }
+            GraphForm::Recursive => {
+                let mut ctx = BodyCtx {
+                    g: &mut g,
+                    roles: &mut roles,
+                    robot: &robot,
+                    reach: &reach,
+                    comp_i: &comp_i,
+                    speed: &speed,
+                    comp_junction: &mut comp_junction,
+                    comp_bond: &mut comp_bond,
+                };
+                ctx.recursive(&angles, gravity)?;
             }
         }
         for (b, body) in robot.bodies.iter().enumerate() {
@@ -765,6 +822,39 @@ impl Generator {
                 let mgy = g.add(&name, Kind::Gy(m))?;
                 g.bond(&format!("{name}.b_in"), ja.port(), mgy.p1())?;
                 g.bond(&format!("{name}.b_out"), mgy.p2(), jb.port())?;
+            }
+        }
+
+        if form == GraphForm::Recursive {
+            for (b, body) in robot.bodies.iter().enumerate() {
+                // The w x (m v) ring: MGY(-m w_k) from v_a to v_b,
+                // (a, b) = (k+1, k+2) mod 3, in the principal frame.
+                if body.mass == 0.0 {
+                    continue;
+                }
+                for k in 0..3 {
+                    let (a, bb) = ((k + 1) % 3, (k + 2) % 3);
+                    let (Some(ja), Some(jb), Some(wk_bond)) = (
+                        comp_junction[b * 6 + a],
+                        comp_junction[b * 6 + bb],
+                        comp_bond[b * 6 + 3 + k],
+                    ) else {
+                        continue;
+                    };
+                    let m = body.mass;
+                    let modulus = Modulus::Modulated {
+                        f: Arc::new(move |inp| Dual::constant(-m * inp.signals[0])),
+                        displacements: vec![],
+                        signals: vec![Signal {
+                            bond: wk_bond,
+                            var: Variable::Flow,
+                        }],
+                    };
+                    let name = format!("{}.transport{}", body.name, k + 1);
+                    let mgy = g.add(&name, Kind::Gy(modulus))?;
+                    g.bond(&format!("{name}.b_in"), ja.port(), mgy.p1())?;
+                    g.bond(&format!("{name}.b_out"), mgy.p2(), jb.port())?;
+                }
             }
         }
 
@@ -817,5 +907,158 @@ impl Generator {
             robot,
             roles,
         })
+    }
+}
+
+/// What the recursive body section writes into.
+struct BodyCtx<'a> {
+    g: &'a mut BondGraph,
+    roles: &'a mut HashMap<String, Role>,
+    robot: &'a Robot,
+    reach: &'a [Reach],
+    comp_i: &'a [Option<ElementId>],
+    speed: &'a [ElementId],
+    comp_junction: &'a mut [Option<ElementId>],
+    comp_bond: &'a mut [Option<BondId>],
+}
+
+impl BodyCtx<'_> {
+    /// The recursive form's bodies: per component a 1-junction fed through a
+    /// 0-junction sum by MTFs from the parent's components and the joint
+    /// junction (moduli from [`Robot::recursive_moduli`]), its inertia, and
+    /// gravity through the world-z row of the principal frame.
+    fn recursive(&mut self, angles: &[DisplacementId], gravity: f64) -> Result<(), GraphError> {
+        use crate::robot::kinematics::RECURSIVE_PER_BODY;
+        let robot = self.robot;
+        let n_mod = robot.bodies.len() * RECURSIVE_PER_BODY;
+        // Structural zeros of the moduli, from seven fixed poses, as classify.
+        let nj = robot.joints.len();
+        let mut nonzero = vec![false; n_mod];
+        let mut out = vec![0.0; n_mod];
+        let mut scale = 1.0f64;
+        let mut samples = Vec::with_capacity(7);
+        for sample in 0..7 {
+            let q: Vec<f64> = (0..nj)
+                .map(|j| ((sample * 7 + j * 3) as f64 * 0.731).sin() * 3.0)
+                .collect();
+            robot.recursive_moduli(&q, &mut out);
+            scale = out.iter().fold(scale, |m, x| m.max(x.abs()));
+            samples.push(out.clone());
+        }
+        for v in &samples {
+            for (k, x) in v.iter().enumerate() {
+                nonzero[k] |= x.abs() > 1e-12 * scale;
+            }
+        }
+        let kin = robot.clone();
+        let group = self.g.add_modulus_group(
+            "kinematics",
+            angles.to_vec(),
+            n_mod,
+            Arc::new(move |q: &[Dual], _t: Dual, out: &mut [Dual]| kin.recursive_moduli(q, out)),
+        )?;
+        let comp = |idx: usize| format!("{}.{}", robot.bodies[idx / 6].name, COMPONENTS[idx % 6]);
+        for (b, body) in robot.bodies.iter().enumerate() {
+            for c in 0..6 {
+                let idx = b * 6 + c;
+                let base = comp(idx);
+                let junction = match &self.reach[idx] {
+                    Reach::None => None,
+                    Reach::Joint(j) => Some(self.speed[*j]),
+                    Reach::Mtf(_) => {
+                        // (source junction, modulus index, source name)
+                        let mut inputs: Vec<(ElementId, usize, String)> = Vec::new();
+                        if let Some(p) = body.parent {
+                            for col in 0..6 {
+                                let src = if col < 3 {
+                                    p * 6 + 3 + col
+                                } else {
+                                    p * 6 + col - 3
+                                };
+                                let entry = robot.recursive_entry(b, c, col);
+                                if let (true, Some(jn)) = (nonzero[entry], self.comp_junction[src])
+                                {
+                                    inputs.push((jn, entry, comp(src)));
+                                }
+                            }
+                        }
+                        if let Some(j) = body.joint {
+                            let entry = robot.recursive_entry(b, c, 6);
+                            if nonzero[entry] {
+                                inputs.push((self.speed[j], entry, robot.joints[j].name.clone()));
+                            }
+                        }
+                        self.sum_of(&base, &inputs, group)?
+                    }
+                };
+                self.comp_junction[idx] = junction;
+                if let (Some(jn), Some(i_el)) = (junction, self.comp_i[idx]) {
+                    self.comp_bond[idx] = Some(self.g.bond(
+                        &format!("{base}.b_inertia"),
+                        jn.port(),
+                        i_el.port(),
+                    )?);
+                }
+            }
+            if body.mass > 0.0 && gravity != 0.0 {
+                let inputs: Vec<(ElementId, usize, String)> = (0..3)
+                    .filter_map(|k| {
+                        let entry = robot.gravity_entry(b, k);
+                        let jn = self.comp_junction[b * 6 + k]?;
+                        nonzero[entry].then(|| (jn, entry, comp(b * 6 + k)))
+                    })
+                    .collect();
+                if let Some(height) =
+                    self.sum_of(&format!("{}.height", body.name), &inputs, group)?
+                {
+                    let name = format!("{}.gravity", body.name);
+                    self.roles.insert(name.clone(), Role::Gravity);
+                    let se = self
+                        .g
+                        .add(&name, Kind::Se(Source::Constant(-body.mass * gravity)))?;
+                    self.g.bond(
+                        &format!("{}.b_gravity", body.name),
+                        se.port(),
+                        height.port(),
+                    )?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// A 1-junction whose flow is the sum of `modulus * source flow` over
+    /// `inputs` (through a 0-junction when there are several); `None` when
+    /// there are none (the flow is structurally zero).
+    fn sum_of(
+        &mut self,
+        base: &str,
+        inputs: &[(ElementId, usize, String)],
+        group: crate::bondgraph::graph::GroupId,
+    ) -> Result<Option<ElementId>, GraphError> {
+        if inputs.is_empty() {
+            return Ok(None);
+        }
+        let g = &mut *self.g;
+        let jn = g.add(&format!("{base}.flow"), Kind::One)?;
+        let target = if inputs.len() == 1 {
+            jn
+        } else {
+            let sum = g.add(&format!("{base}.sum"), Kind::Zero)?;
+            g.bond(&format!("{base}.b_sum"), sum.port(), jn.port())?;
+            sum
+        };
+        for (src, index, from) in inputs {
+            let mtf = g.add(
+                &format!("{base}.mtf_{from}"),
+                Kind::Tf(Modulus::Group {
+                    group,
+                    index: *index,
+                }),
+            )?;
+            g.bond(&format!("{base}.b_{from}_in"), src.port(), mtf.p1())?;
+            g.bond(&format!("{base}.b_{from}_out"), mtf.p2(), target.port())?;
+        }
+        Ok(Some(jn))
     }
 }

@@ -238,3 +238,142 @@ impl Robot {
         m
     }
 }
+
+/// Moduli per body in the recursive form: 6 rows (the centre-of-mass
+/// velocity `C` and the angular velocity `W`, both in the body's principal
+/// frame) by 7 columns (the parent's `W` and `C`, and the body's own joint
+/// speed), then 3 for the world-z row of the principal frame (gravity).
+pub const RECURSIVE_PER_BODY: usize = 6 * 7 + 3;
+
+fn skew<S: Scalar>(v: &V3<S>) -> M3<S> {
+    let z = S::from(0.0);
+    [[z, -v[2], v[1]], [v[2], z, -v[0]], [-v[1], v[0], z]]
+}
+fn mtm<S: Scalar>(a: &M3<S>, b: &M3<S>) -> M3<S> {
+    std::array::from_fn(|i| {
+        std::array::from_fn(|j| a[0][i] * b[0][j] + a[1][i] * b[1][j] + a[2][i] * b[2][j])
+    })
+}
+fn msub<S: Scalar>(a: &M3<S>, b: &M3<S>) -> M3<S> {
+    std::array::from_fn(|i| std::array::from_fn(|j| a[i][j] - b[i][j]))
+}
+fn mneg<S: Scalar>(a: &M3<S>) -> M3<S> {
+    std::array::from_fn(|i| std::array::from_fn(|j| -a[i][j]))
+}
+
+impl Robot {
+    /// Index of a recursive modulus: body, row (0..3: `C`, 3..6: `W`),
+    /// column (0..3: parent `W`, 3..6: parent `C`, 6: own joint speed).
+    pub fn recursive_entry(&self, body: usize, row: usize, col: usize) -> usize {
+        body * RECURSIVE_PER_BODY + row * 7 + col
+    }
+
+    /// Index of body `body`'s gravity modulus `k` (world z of its principal axis `k`).
+    pub fn gravity_entry(&self, body: usize, k: usize) -> usize {
+        body * RECURSIVE_PER_BODY + 42 + k
+    }
+
+    /// The moduli of the recursive (linear-size) form at `q`: for each body
+    /// `i` with parent `p`, joint rotation `R` (child in parent), principal
+    /// axes `A_i`, `A_p`, lever `d = r_i - c_p` from the parent's centre of
+    /// mass to the joint, and `B = R^T A_p`:
+    ///
+    /// ```text
+    /// W_i = A_i^T B W_p                                    + A_i^T s qdot   (hinge)
+    /// C_i = A_i^T B C_p + A_i^T (-R^T [d]x A_p - [c_i]x B) W_p + A_i^T (s x c_i) qdot (hinge)
+    ///                                                      + A_i^T s qdot   (slider)
+    /// ```
+    ///
+    /// Each entry depends on the body's own joint coordinate only (a slider's
+    /// lever arm on its own travel); the gravity row `z^T R_world A_i` on the
+    /// ancestors', computed in the same pass.
+    pub fn recursive_moduli<S: Scalar>(&self, q: &[S], out: &mut [S]) {
+        let zero = S::from(0.0);
+        out.fill(zero);
+        let mut world: Vec<M3<S>> = Vec::with_capacity(self.bodies.len());
+        for (i, b) in self.bodies.iter().enumerate() {
+            let (r0, mut r_i) = (cm::<S>(&b.rotation), cv::<S>(&b.origin));
+            let (rot, axis) = match b.joint {
+                Some(j) => {
+                    let joint = &self.joints[j];
+                    match joint.kind {
+                        JointKind::Prismatic => {
+                            let s = mv(&r0, &cv(&joint.axis));
+                            r_i = add(&r_i, &scale(&s, q[j]));
+                            (r0, Some((cv::<S>(&joint.axis), true)))
+                        }
+                        _ => (
+                            mm(&r0, &axis_angle(&joint.axis, q[j])),
+                            Some((cv::<S>(&joint.axis), false)),
+                        ),
+                    }
+                }
+                None => (r0, None),
+            };
+            let a_i = cm::<S>(&b.principal_axes);
+            let c_i = cv::<S>(&b.com);
+            let w = match b.parent {
+                Some(p) => mm(&world[p], &rot),
+                None => rot,
+            };
+            // Gravity row: z^T R_world A_i.
+            let wa = mm(&w, &a_i);
+            for k in 0..3 {
+                out[self.gravity_entry(i, k)] = wa[2][k];
+            }
+            world.push(w);
+            if let Some(p) = b.parent {
+                let parent = &self.bodies[p];
+                let a_p = cm::<S>(&parent.principal_axes);
+                let d = sub(&r_i, &cv(&parent.com));
+                let bm = mtm(&rot, &a_p); // R^T A_p
+                let ww = mtm(&a_i, &bm); // A_i^T B
+                let lever = msub(
+                    &mneg(&mtm(&rot, &mm(&skew(&d), &a_p))),
+                    &mm(&skew(&c_i), &bm),
+                );
+                let cw = mtm(&a_i, &lever);
+                for r in 0..3 {
+                    for c in 0..3 {
+                        out[self.recursive_entry(i, r, c)] = cw[r][c];
+                        out[self.recursive_entry(i, r, 3 + c)] = ww[r][c];
+                        out[self.recursive_entry(i, 3 + r, c)] = ww[r][c];
+                    }
+                }
+            }
+            if let Some((s, slider)) = axis {
+                let own_w = mtv(&a_i, &s);
+                let own_c = if slider {
+                    own_w
+                } else {
+                    mtv(&a_i, &cross(&s, &c_i))
+                };
+                for r in 0..3 {
+                    out[self.recursive_entry(i, r, 6)] = own_c[r];
+                    if !slider {
+                        out[self.recursive_entry(i, 3 + r, 6)] = own_w[r];
+                    }
+                }
+            }
+        }
+    }
+
+    /// The body Jacobians in the recursive form's components: per body the
+    /// centre-of-mass velocity in its principal frame (components 0..3) and
+    /// its angular velocity there (3..6), indexed as [`Robot::jacobian_entry`].
+    pub fn principal_jacobians(&self, q: &[f64], out: &mut [f64]) {
+        self.jacobians(q, out);
+        let frames = self.body_frames(q);
+        let nj = self.joints.len();
+        for (b, body) in self.bodies.iter().enumerate() {
+            let ra = frames[b].1 * body.principal_axes;
+            for j in 0..nj {
+                let v = Vector3::from_fn(|c, _| out[self.jacobian_entry(b, c, j)]);
+                let local = ra.transpose() * v;
+                for c in 0..3 {
+                    out[self.jacobian_entry(b, c, j)] = local[c];
+                }
+            }
+        }
+    }
+}
