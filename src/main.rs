@@ -99,6 +99,10 @@ enum Command {
         /// Drive file for `--urdf` (default: torque sources on every joint).
         #[arg(long, requires = "urdf")]
         drives: Option<PathBuf>,
+        /// Motions for `--urdf` from a TOML file (default: the sweeps; format in
+        /// the docs of `harness::trajectory::load_motions`).
+        #[arg(long, requires = "urdf")]
+        trajectory: Option<PathBuf>,
         /// Time step for `--urdf`, s (default: 1 ms, or finer for fast drive modes).
         #[arg(long, requires = "urdf")]
         dt: Option<f64>,
@@ -763,6 +767,7 @@ enum Target<'a> {
     Urdf {
         urdf: &'a Path,
         drives: Option<&'a Path>,
+        trajectory: Option<&'a Path>,
         dt: Option<f64>,
         integrator: Integrator,
     },
@@ -784,9 +789,16 @@ impl Target<'_> {
             Target::Urdf {
                 urdf,
                 drives,
+                trajectory,
                 dt,
                 integrator,
-            } => vec![Scenario::from_urdf(urdf, *drives, *dt, *integrator)?],
+            } => vec![Scenario::from_urdf_with(
+                urdf,
+                *drives,
+                *trajectory,
+                *dt,
+                *integrator,
+            )?],
             Target::Arm {
                 params,
                 bondgraph_params,
@@ -1474,6 +1486,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Verify {
             urdf,
             drives,
+            trajectory,
             dt,
             integrator,
             six_dof,
@@ -1495,6 +1508,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 (Some(u), _) => Target::Urdf {
                     urdf: u,
                     drives: drives.as_deref(),
+                    trajectory: trajectory.as_deref(),
                     dt,
                     integrator: integrator.integrator(),
                 },
@@ -1574,6 +1588,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 Some(u) => Target::Urdf {
                     urdf: u,
                     drives: drives.as_deref(),
+                    trajectory: None,
                     dt: None,
                     integrator: Integrator::Rk4,
                 },

@@ -436,3 +436,66 @@ fn the_recursive_and_jacobian_forms_give_the_same_dynamics() {
         assert!(worst < bound, "{name}: {worst:e} >= {bound:e}");
     }
 }
+
+#[test]
+fn a_trajectory_file_gives_the_motions_and_bad_ones_name_the_joint() {
+    let s = Scenario::from_urdf_with(
+        &path("tree.urdf"),
+        None,
+        Some(&path("tree_motions.toml")),
+        None,
+        Integrator::Rk4,
+    )
+    .unwrap();
+    let names: Vec<&str> = s.motions.iter().map(|m| m.0.as_str()).collect();
+    assert_eq!(names, ["grasp", "release"]);
+    let grasp = s.motion("grasp").unwrap();
+    assert!((grasp.end()[0] - std::f64::consts::FRAC_PI_2).abs() < 1e-15);
+    // Joints a motion does not list hold still.
+    let release = s.motion("release").unwrap();
+    assert!((release.joints[1].stroke - (-0.8)).abs() < 1e-15);
+    assert_eq!(
+        (release.joints[0].stroke, release.joints[2].stroke),
+        (0.0, 0.0)
+    );
+    verify_all(&s);
+
+    let dir = std::env::temp_dir().join(format!("armbond-traj-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let text = std::fs::read_to_string(path("tree_motions.toml")).unwrap();
+    for (bad, expect) in [
+        (
+            text.replace("finger_b_joint", "finger_c_joint"),
+            "finger_c_joint",
+        ),
+        (
+            text.replacen("unit = \"rad\"", "unit = \"m\"", 1),
+            "finger_a_joint",
+        ),
+        (
+            text.replacen("value = 0.6", "value = 2.5", 1),
+            "outside its limits",
+        ),
+        (
+            text.replacen("value = 0.5, unit = \"s\"", "value = 1.5, unit = \"s\"", 1),
+            "ramp",
+        ),
+    ] {
+        let f = dir.join("bad.toml");
+        std::fs::write(&f, bad).unwrap();
+        let err =
+            Scenario::from_urdf_with(&path("tree.urdf"), None, Some(&f), None, Integrator::Rk4)
+                .unwrap_err()
+                .to_string();
+        assert!(err.contains(expect), "{expect}: {err}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn euler_with_damping_is_refused_with_the_reason() {
+    let err = Scenario::from_urdf(&path("damping.urdf"), None, None, Integrator::Euler)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("`j1`") && err.contains("RK4"), "{err}");
+}

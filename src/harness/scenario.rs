@@ -6,7 +6,7 @@
 use std::path::Path;
 
 use super::controller::Controller;
-use super::trajectory::{Trajectory, default_sweeps};
+use super::trajectory::{Trajectory, TrajectoryError, default_sweeps, load_motions};
 use crate::mujoco::{Model, MujocoError};
 use crate::robot::bondgraph::{RobotGraph, RobotGraphError};
 use crate::robot::{DriveFile, Integrator, Robot, RobotError, SimOptions};
@@ -24,6 +24,9 @@ pub enum ScenarioError {
     /// The robot or its drive file is unusable.
     #[error(transparent)]
     Robot(#[from] RobotError),
+    /// The trajectory file is unusable.
+    #[error(transparent)]
+    Trajectory(#[from] TrajectoryError),
     /// A setting is out of range or inconsistent.
     #[error("{0}")]
     Invalid(String),
@@ -105,12 +108,35 @@ impl Scenario {
         dt: Option<f64>,
         integrator: Integrator,
     ) -> Result<Scenario, ScenarioError> {
+        Self::from_urdf_with(urdf, drives, None, dt, integrator)
+    }
+
+    /// As [`Scenario::from_urdf`], with the motions of a trajectory file
+    /// (see [`load_motions`]) instead of the default sweeps when given.
+    pub fn from_urdf_with(
+        urdf: &Path,
+        drives: Option<&Path>,
+        trajectory: Option<&Path>,
+        dt: Option<f64>,
+        integrator: Integrator,
+    ) -> Result<Scenario, ScenarioError> {
         let drives = drives.map(DriveFile::load).transpose()?;
         let robot = Robot::from_urdf_file(urdf, drives.as_ref())?;
+        if let (Integrator::Euler, Some(j)) =
+            (integrator, robot.joints.iter().find(|j| j.damping > 0.0))
+        {
+            return Err(ScenarioError::Invalid(format!(
+                "joint `{}` has damping and the integrator is Euler: MuJoCo 2.2's Euler integrates damping implicitly, the bond graph's semi-implicit Euler explicitly, so the matched comparison would differ by design; use RK4",
+                j.name
+            )));
+        }
         let name = urdf
             .file_stem()
             .map_or_else(|| robot.name.clone(), |s| s.to_string_lossy().into_owned());
-        let motions = default_sweeps(&robot);
+        let motions = match trajectory {
+            Some(t) => load_motions(t, &robot)?,
+            None => default_sweeps(&robot),
+        };
         let q0 = motions[0].1.start();
         let controller = Controller::default_for(&robot, &q0, STANDARD_GRAVITY);
         let options = SimOptions {

@@ -273,3 +273,170 @@ pub fn default_sweeps(robot: &Robot) -> Vec<(String, Trajectory)> {
     ));
     out
 }
+
+/// A trajectory file that cannot be used, naming the file and the field.
+#[derive(Debug, thiserror::Error)]
+#[error("trajectory file {path}: {message}")]
+pub struct TrajectoryError {
+    /// The file.
+    pub path: std::path::PathBuf,
+    /// What is wrong, naming the motion and joint.
+    pub message: String,
+}
+
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMotions {
+    motion: Vec<RawMotion>,
+}
+
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMotion {
+    name: String,
+    duration: RawValue,
+    ramp: RawValue,
+    joints: std::collections::BTreeMap<String, RawMove>,
+}
+
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMove {
+    from: RawValue,
+    to: RawValue,
+}
+
+#[derive(Debug, Clone, Copy, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawValue {
+    value: f64,
+    unit: Unit,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize)]
+enum Unit {
+    #[serde(rename = "s")]
+    S,
+    #[serde(rename = "rad")]
+    Rad,
+    #[serde(rename = "deg")]
+    Deg,
+    #[serde(rename = "m")]
+    M,
+}
+
+/// Largest trajectory file read, bytes.
+pub const MAX_TRAJECTORY_BYTES: u64 = 1 << 20;
+
+/// Reads motions for `robot` from a TOML file:
+///
+/// ```toml
+/// [[motion]]
+/// name = "reach"
+/// duration = { value = 4.0, unit = "s" }
+/// ramp = { value = 1.0, unit = "s" }        # raised-cosine ramp at each end
+/// [motion.joints.shoulder_pan_joint]
+/// from = { value = 0.0, unit = "deg" }      # rad or deg; m for a slider
+/// to = { value = 30.0, unit = "deg" }
+/// ```
+///
+/// A joint a motion does not list holds 0 (the middle of its limits when 0
+/// is outside them). Errors name the motion and the joint: an unknown joint,
+/// a unit that does not fit it, a non-finite value, a ramp longer than half
+/// the duration, a cruise speed above the URDF's velocity limit. The
+/// scenario then checks every move against the joint limits.
+pub fn load_motions(
+    path: &std::path::Path,
+    robot: &Robot,
+) -> Result<Vec<(String, Trajectory)>, TrajectoryError> {
+    let err = |message: String| TrajectoryError {
+        path: path.to_owned(),
+        message,
+    };
+    let text =
+        crate::robot::read_limited(path, MAX_TRAJECTORY_BYTES).map_err(|e| err(e.to_string()))?;
+    let raw: RawMotions = toml::from_str(&text).map_err(|e| err(e.to_string()))?;
+    if raw.motion.is_empty() {
+        return Err(err("has no [[motion]]".into()));
+    }
+    let mut out = Vec::with_capacity(raw.motion.len());
+    for m in raw.motion {
+        let at = |what: &str| format!("motion `{}`: {what}", m.name);
+        let seconds = |v: RawValue, what: &str| -> Result<f64, TrajectoryError> {
+            if v.unit != Unit::S || !v.value.is_finite() || v.value < 0.0 {
+                return Err(err(at(&format!(
+                    "{what} must be a finite time >= 0 in \"s\", got {} {:?}",
+                    v.value, v.unit
+                ))));
+            }
+            Ok(v.value)
+        };
+        let duration = seconds(m.duration, "duration")?;
+        let ramp = seconds(m.ramp, "ramp")?;
+        if duration <= 0.0 || ramp > 0.5 * duration {
+            return Err(err(at(&format!(
+                "needs duration > 0 and ramp <= duration / 2, got {duration} s and {ramp} s"
+            ))));
+        }
+        if let Some(unknown) = m.joints.keys().find(|n| robot.joint_index(n).is_none()) {
+            return Err(err(at(&format!(
+                "the robot has no moving joint `{unknown}` (its joints: {})",
+                robot.joint_names().join(", ")
+            ))));
+        }
+        let mut joints = Vec::with_capacity(robot.joints.len());
+        for j in &robot.joints {
+            let rest = match j.limits {
+                Some((lo, hi)) if !(lo..=hi).contains(&0.0) => 0.5 * (lo + hi),
+                _ => 0.0,
+            };
+            let (start, end) = match m.joints.get(&j.name) {
+                None => (rest, rest),
+                Some(mv) => {
+                    let coord = |v: RawValue, what: &str| -> Result<f64, TrajectoryError> {
+                        let x = match (v.unit, j.kind.is_rotational()) {
+                            (Unit::Rad, true) | (Unit::M, false) => v.value,
+                            (Unit::Deg, true) => v.value.to_radians(),
+                            _ => {
+                                return Err(err(at(&format!(
+                                    "joint `{}`: {what} in {:?} does not fit a {:?} joint ({})",
+                                    j.name,
+                                    v.unit,
+                                    j.kind,
+                                    j.kind.unit()
+                                ))));
+                            }
+                        };
+                        if !x.is_finite() {
+                            return Err(err(at(&format!(
+                                "joint `{}`: {what} is not finite",
+                                j.name
+                            ))));
+                        }
+                        Ok(x)
+                    };
+                    (coord(mv.from, "from")?, coord(mv.to, "to")?)
+                }
+            };
+            let mv = RampedMove {
+                start,
+                stroke: end - start,
+                duration,
+                ramp,
+            };
+            if let Some(vmax) = j.velocity {
+                let cruise = mv.cruise_speed().abs();
+                if cruise > vmax {
+                    return Err(err(at(&format!(
+                        "joint `{}` would cruise at {cruise} {}/s, above its velocity limit {vmax}",
+                        j.name,
+                        j.kind.unit()
+                    ))));
+                }
+            }
+            joints.push(mv);
+        }
+        out.push((m.name, Trajectory { joints }));
+    }
+    Ok(out)
+}
