@@ -951,26 +951,7 @@ fn cmd_verify(
         results.len()
     );
     if let Some(j) = json {
-        let models: Vec<serde_json::Value> = scenarios
-            .iter()
-            .map(|sc| {
-                serde_json::json!({
-                    "name": sc.name,
-                    "source": sc.trusted.source.display().to_string(),
-                    "joints": sc.trusted.joint_names(),
-                    "timestep": sc.options.timestep,
-                    "integrator": sc.options.integrator.mjcf_name(),
-                })
-            })
-            .collect();
-        let report = serde_json::json!({
-            "pass": failed.is_empty(),
-            "timestep": scenarios.first().map(|s| s.options.timestep),
-            "integrator": scenarios.first().map(|s| s.options.integrator.mjcf_name()),
-            "models": models,
-            "tolerances": tol,
-            "cases": results,
-        });
+        let report = verify::report_json(&scenarios, &tol, &results);
         write_atomic(j, serde_json::to_string_pretty(&report)?.as_bytes())?;
         println!("wrote {}", j.display());
     }
@@ -1092,170 +1073,20 @@ fn cmd_paper(
     figure: &Path,
     delta: f64,
 ) -> anyhow::Result<()> {
-    use armbond::arm::paper;
     use armbond::harness::paper_report as pr;
-    use rayon::prelude::*;
-    use std::fmt::Write as _;
     let p = load_params(params)?;
     for path in [markdown, json, figure] {
         check_output_path(path)?;
     }
-    let jobs: Vec<(LoadMode, Motion)> = LoadMode::ALL
-        .iter()
-        .flat_map(|m| [Motion::V, Motion::Vi, Motion::Both].map(|mo| (*m, mo)))
-        .collect();
-    let runs: Vec<pr::Run> = jobs
-        .par_iter()
-        .map(|&(m, mo)| pr::run(&p, m, mo, mo != Motion::Both).with_context(|| format!("{m} {mo}")))
-        .collect::<anyhow::Result<_>>()?;
-    let t5 = paper::table5();
-    let t6 = pr::table6(&p, &runs);
-    let cycle = pr::energy_per_cycle(&p, &runs);
-    let sens = if delta > 0.0 {
-        pr::sensitivity(&p, delta)?
-    } else {
-        vec![]
-    };
-    pr::figure6(figure, &runs)?;
-
-    let mut md = String::new();
-    let _ = writeln!(md, "# The paper's results beside armbond's\n");
-    let _ = writeln!(
-        md,
-        "Xie et al., Agriculture 2026, 16(1), 14. Parameters: `{}` (time step {} s, {}).\n",
-        p.name, p.simulation.timestep, p.simulation.integrator
-    );
-    let _ = writeln!(
-        md,
-        "## Table 5 recomputed from the measured averages of Section 3.5\n"
-    );
-    let _ = writeln!(
-        md,
-        "Rotational power = working - standby; Pea = 0.9 x rotational; Tea = 60 Pea / (2 pi ne), ne = 12.5 r/min (V), 5 r/min (VI).\n"
-    );
-    let _ = writeln!(
-        md,
-        "| mode | joint | quantity | printed | recomputed | reproduces | note |\n|---|---|---|---|---|---|---|"
-    );
-    for e in &t5 {
-        let _ = writeln!(
-            md,
-            "| {} | {} | {} | {} | {:.5} | {} | {} |",
-            e.mode,
-            e.joint,
-            e.quantity,
-            e.printed,
-            e.recomputed,
-            if e.reproduces { "yes" } else { "**no**" },
-            e.note
-        );
-    }
-    let n_ok = t5.iter().filter(|e| e.reproduces).count();
-    let _ = writeln!(
-        md,
-        "\n{n_ok} of {} entries reproduce at the printed precision.\n",
-        t5.len()
-    );
-    let _ = writeln!(md, "## Table 6 with our model\n");
-    let (w0, w1) = paper::steady_window(&p);
-    let _ = writeln!(
-        md,
-        "Each joint moves alone through its stroke (V: {:.0} deg, VI: {:.0} deg in {} s); our values are means over the steady window t = {w0}..{w1} s \
-        (constant speed, start-up transients settled). T is the gearbox output torque on the link (rotor inertia excluded), P = T qdot. \
-        `T at ne` refers our P to the paper's speed ne by its Eq. 32, as Table 5 does for the measurements (ne = 12.5 r/min for joint V is five times \
-        the joint's own 2.6 r/min). Errors by Eq. 33 against the measured values.\n",
-        p.joint5.stroke.to_degrees(),
-        p.joint6.stroke.to_degrees(),
-        p.motion.duration
-    );
-    let _ = writeln!(
-        md,
-        "| mode | joint | T bond graph | T MuJoCo | peak T | P bond graph | P MuJoCo | P electrical | T at ne | Tmodel (paper) | T measured | Pmodel (paper) | P measured | error P | error T at ne |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
-    );
-    for r in &t6 {
-        let _ = writeln!(
-            md,
-            "| {} | {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {} | {} | {} | {} | {:.1} % | {:.1} % |",
-            r.mode,
-            r.joint,
-            r.torque_bondgraph,
-            r.torque_mujoco,
-            r.torque_peak,
-            r.power_bondgraph,
-            r.power_mujoco,
-            r.electrical_power,
-            r.torque_at_ne,
-            r.paper_tmodel,
-            r.measured_torque,
-            r.paper_pmodel,
-            r.measured_power,
-            r.error_power,
-            r.error_torque
-        );
-    }
-    let _ = writeln!(
-        md,
-        "\nWhat these numbers depend on: the link-side torque and power depend on the masses (Table 2, Section 3.3), the centre-of-mass distances \
-        Ls5 and Ls6 and the load offsets (assumed), the joint frames (assumed, consistent with the paper's remarks) and the motion; not on the gear ratio, \
-        which moves only the motor-side torque, the current and the copper loss. Table 2's rod inertias matter only during the ramps. The paper's model \
-        torques (6.9 to 9.1 N m) are far above what gravity on these loads can give at these joints (our peak harvest-mode torque is in the `peak T` column), \
-        and the paper's Tmodel tracks Tmeasured within 3 % although Tmeasured is derived from electrical power with an assumed 90 % efficiency: \
-        the paper's model must carry losses or torque components that its text and tables do not state.\n"
-    );
-    if !sens.is_empty() {
-        let _ = writeln!(
-            md,
-            "### Sensitivity (harvest mode, each joint alone), +-{:.0} %\n",
-            delta * 100.0
-        );
-        let _ = writeln!(
-            md,
-            "| assumed value | change | joint | mean T | mean P | mean electrical P |\n|---|---|---|---|---|---|"
-        );
-        for s in &sens {
-            let _ = writeln!(
-                md,
-                "| {} | {:+.0} % | {} | {:+.2} % | {:+.2} % | {:+.2} % |",
-                s.parameter,
-                s.change * 100.0,
-                s.joint,
-                s.torque_change * 100.0,
-                s.power_change * 100.0,
-                s.electrical_change * 100.0
-            );
-        }
-        md.push('\n');
-    }
-    let _ = writeln!(md, "## Energy of one 12 s cycle (bond-graph ledger)\n");
-    let _ = writeln!(
-        md,
-        "| mode | motion | electrical V (J) | electrical VI (J) | copper V (J) | copper VI (J) | work against gravity (J) | kinetic change (J) | standby at measured power (J) | ledger residual (J) |\n|---|---|---|---|---|---|---|---|---|---|"
-    );
-    for c in &cycle {
-        let _ = writeln!(
-            md,
-            "| {} | {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.2e} | {:.2} | {:.1e} |",
-            c.mode,
-            c.motion,
-            c.electrical[0],
-            c.electrical[1],
-            c.copper[0],
-            c.copper[1],
-            c.gravity_work,
-            c.kinetic,
-            c.standby,
-            c.residual
-        );
-    }
-    let _ = writeln!(
-        md,
-        "\nThe standby share dominates: 5.3 W over 12 s is about 64 J, against a few J drawn by the motors for the motion itself in our model.\n"
-    );
-    let _ = writeln!(md, "Figure 6 from our model: `{}`.", figure.display());
+    let report = pr::Report::compute(&p, delta, figure)?;
+    report.figure6()?;
+    let md = report.markdown();
     print!("{md}");
     write_atomic(markdown, md.as_bytes())?;
-    let report = serde_json::json!({ "table5": t5, "table6": t6, "energy_per_cycle": cycle, "sensitivity": sens, "figure6": figure });
-    write_atomic(json, serde_json::to_string_pretty(&report)?.as_bytes())?;
+    write_atomic(
+        json,
+        serde_json::to_string_pretty(&report.json())?.as_bytes(),
+    )?;
     println!(
         "\nwrote {}, {}, {}",
         markdown.display(),

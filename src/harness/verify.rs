@@ -301,3 +301,33 @@ pub fn table(results: &[CaseResult]) -> String {
     }
     s
 }
+
+/// The JSON report of a verification: the verdict, each scenario's robot
+/// (source, joints, step, integrator), the tolerances and every case with
+/// named fields.
+pub fn report_json(
+    scenarios: &[Scenario],
+    tolerances: &Tolerances,
+    results: &[CaseResult],
+) -> serde_json::Value {
+    let models: Vec<serde_json::Value> = scenarios
+        .iter()
+        .map(|sc| {
+            serde_json::json!({
+                "name": sc.name,
+                "source": sc.trusted.source.display().to_string(),
+                "joints": sc.trusted.joint_names(),
+                "timestep": sc.options.timestep,
+                "integrator": sc.options.integrator.mjcf_name(),
+            })
+        })
+        .collect();
+    serde_json::json!({
+        "pass": results.iter().all(|r| r.pass),
+        "timestep": scenarios.first().map(|s| s.options.timestep),
+        "integrator": scenarios.first().map(|s| s.options.integrator.mjcf_name()),
+        "models": models,
+        "tolerances": tolerances,
+        "cases": results,
+    })
+}
