@@ -134,7 +134,7 @@ fn each_robot_matches_mujocos_own_urdf_import() {
         .unwrap();
         let graph = RobotGraph::build(robot.clone(), G).unwrap();
         // (bond graph vs our MJCF, our MJCF vs MuJoCo's import), over M and bias.
-        let (mut ours_bg, mut ours_theirs) = (0.0f64, 0.0f64);
+        let (mut ours_bg, mut ours_theirs, mut frames) = (0.0f64, 0.0f64, 0.0f64);
         for _ in 0..20 {
             let q: Vec<f64> = robot
                 .joints
@@ -150,7 +150,11 @@ fn each_robot_matches_mujocos_own_urdf_import() {
             let (mo, bo) = mujoco_dynamics(&ours, &joints, &q, &qd);
             ours_bg = ours_bg.max(rel(&mb, &mo)).max(relv(&bb, &bo));
             ours_theirs = ours_theirs.max(rel(&mo, &mt)).max(relv(&bo, &bt));
+            frames = frames.max(frame_error(&robot, &theirs, &joints, &q));
         }
+        // The body frames of robot::kinematics equal MuJoCo's own import's
+        // (every moving body keeps its name there; welded ones it fuses).
+        assert!(frames < 1e-12, "{name}: body frames differ by {frames:e}");
         eprintln!(
             "{name}: {} joints, {} bodies; bond graph vs our MJCF {ours_bg:.1e}; our MJCF vs MuJoCo's URDF import {ours_theirs:.1e}",
             joints.len(),
@@ -175,6 +179,33 @@ fn each_robot_matches_mujocos_own_urdf_import() {
             "{name}: our MJCF vs MuJoCo's import {ours_theirs:e}"
         );
     }
+}
+
+/// Largest difference between the world position and orientation of every
+/// moving body from [`Robot::body_frames`] and from MuJoCo at `q`.
+fn frame_error(robot: &Robot, model: &Model, joints: &[String], q: &[f64]) -> f64 {
+    let mut d = Data::new(model);
+    for (k, j) in joints.iter().enumerate() {
+        let id = model.joint_id(j).unwrap();
+        d.qpos_mut()[model.joint_qpos_adr(id)] = q[k];
+    }
+    d.forward().unwrap();
+    let ours = robot.body_frames(q);
+    let mut worst = 0.0f64;
+    for (b, body) in robot.bodies.iter().enumerate() {
+        if body.joint.is_none() {
+            continue;
+        }
+        let id = model.body_id(&body.name).unwrap();
+        let (o, r) = &ours[b];
+        for k in 0..3 {
+            worst = worst.max((d.xpos()[3 * id + k] - o[k]).abs());
+            for c in 0..3 {
+                worst = worst.max((d.xmat()[9 * id + 3 * k + c] - r[(k, c)]).abs());
+            }
+        }
+    }
+    worst
 }
 
 fn relv(a: &DVector<f64>, b: &DVector<f64>) -> f64 {
