@@ -1462,13 +1462,31 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     })
 }
 
+/// The error and its causes on one line, `a: b: c`, leaving out a cause
+/// whose text the message before it already ends with (library errors name
+/// their operating-system cause in their own text and also return it as
+/// their source, so `{:#}` would print it twice).
+fn error_text(e: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in e.chain() {
+        let c = cause.to_string();
+        if text.is_empty() {
+            text = c;
+        } else if !text.ends_with(&c) {
+            text.push_str(": ");
+            text.push_str(&c);
+        }
+    }
+    text
+}
+
 fn main() -> ExitCode {
     restore_sigpipe();
     let cli = Cli::parse();
     match run(cli) {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_text(&e));
             ExitCode::from(2)
         }
     }

@@ -267,3 +267,196 @@ fn mujoco_warnings_become_errors_with_the_time() {
         other => panic!("expected a simulation warning, got {:?}", other.err()),
     }
 }
+
+// Regressions from the hardening issue's table, each named after what broke.
+
+#[test]
+fn missing_file_error_names_the_os_error_once() {
+    // It printed "No such file or directory (os error 2): No such file or
+    // directory (os error 2)": the cause was in the message and the chain.
+    let dir = temp_dir("missing-once");
+    for args in [
+        &["simulate", "--params", "missing.toml"][..],
+        &["graph", "missing.toml"][..],
+        &["verify", "--urdf", "missing.urdf"][..],
+    ] {
+        let out = armbond(args, &dir);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{stderr}");
+        assert_eq!(stderr.matches("os error 2").count(), 1, "{stderr}");
+    }
+}
+
+#[test]
+fn mjcf_with_timestep_zero_is_an_error_not_a_capacity_overflow_panic() {
+    let dir = temp_dir("mjcf-dt0");
+    let xml =
+        armbond::arm::mjcf_for_mode(&ArmParams::builtin(), armbond::arm::params::LoadMode::Idle)
+            .unwrap()
+            .replace(r#"timestep="0.0001""#, r#"timestep="0""#);
+    std::fs::write(dir.join("dt0.xml"), xml).unwrap();
+    let out = armbond(
+        &[
+            "simulate",
+            "--mjcf",
+            "dt0.xml",
+            "--mode",
+            "idle",
+            "--motion",
+            "v",
+            "--out-dir",
+            "out",
+        ],
+        &dir,
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        !stderr.contains("panicked") && stderr.contains("time step"),
+        "{stderr}"
+    );
+    assert!(!dir.join("out").exists());
+}
+
+#[test]
+fn mjcf_with_the_motors_joints_swapped_is_refused() {
+    // It ran to q = -2175 degrees with exit 0.
+    let dir = temp_dir("mjcf-swapped");
+    let xml =
+        armbond::arm::mjcf_for_mode(&ArmParams::builtin(), armbond::arm::params::LoadMode::Idle)
+            .unwrap()
+            .replace(
+                r#"name="motor5" joint="joint5""#,
+                r#"name="motor5" joint="JOINT_B""#,
+            )
+            .replace(
+                r#"name="motor6" joint="joint6""#,
+                r#"name="motor6" joint="joint5""#,
+            )
+            .replace(r#"joint="JOINT_B""#, r#"joint="joint6""#);
+    std::fs::write(dir.join("swapped.xml"), xml).unwrap();
+    let out = armbond(
+        &[
+            "simulate",
+            "--mjcf",
+            "swapped.xml",
+            "--mode",
+            "idle",
+            "--motion",
+            "v",
+            "--out-dir",
+            "out",
+        ],
+        &dir,
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("does not act on joint"), "{stderr}");
+}
+
+/// A serial chain `n` links deep, one `continuous` joint each.
+fn deep_urdf(n: usize) -> String {
+    let mut s = String::from(r#"<robot name="deep"><link name="l0"/>"#);
+    for k in 1..=n {
+        s.push_str(&format!(
+            r#"<link name="l{k}"><inertial><mass value="0.1"/><inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial></link><joint name="j{k}" type="continuous"><parent link="l{}"/><child link="l{k}"/><origin xyz="0.01 0 0"/><axis xyz="0 0 1"/></joint>"#,
+            k - 1
+        ));
+    }
+    s.push_str("</robot>");
+    s
+}
+
+#[test]
+fn urdf_nested_20000_deep_is_refused_not_a_stack_overflow() {
+    let err = read(&deep_urdf(20_000)).unwrap_err().to_string();
+    assert!(err.contains("deeper than 1000"), "{err}");
+}
+
+#[test]
+fn urdf_with_a_hundred_thousand_stray_links_gives_a_short_message() {
+    // It printed a 25 MB one-line message naming every root.
+    let mut s = String::from(r#"<robot name="r"><link name="base"/>"#);
+    for k in 0..100_000 {
+        s.push_str(&format!(r#"<link name="stray{k}"/>"#));
+    }
+    s.push_str("</robot>");
+    let err = read(&s).unwrap_err().to_string();
+    assert!(
+        err.len() < 300 && err.contains("100001 root links"),
+        "{}",
+        err.len()
+    );
+}
+
+#[test]
+fn urdf_with_an_infinite_origin_is_refused_by_mjcf_not_only_by_simulate() {
+    let dir = temp_dir("inf-origin");
+    std::fs::write(
+        dir.join("inf.urdf"),
+        joint_urdf("continuous", "")
+            .replace("<axis", r#"<origin xyz="inf 0 0" rpy="0 0 0"/><axis"#),
+    )
+    .unwrap();
+    let out = armbond(&["mjcf", "--urdf", "inf.urdf", "--out-dir", "out"], &dir);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("inf.urdf") && stderr.contains("finite"),
+        "{stderr}"
+    );
+    assert!(!dir.join("out").exists());
+}
+
+#[test]
+fn two_verify_runs_into_one_rrd_dir_both_succeed_with_intact_files() {
+    // Both used the temporary name <case>.rrd.partial: one failed and some
+    // recordings were corrupt. Temporaries are now unique per process.
+    let dir = temp_dir("concurrent");
+    let args = [
+        "verify",
+        "--mode",
+        "idle",
+        "--motion",
+        "v",
+        "--drive",
+        "closed",
+        "--rrd-dir",
+        "viz",
+        "--plots-dir",
+        "plots",
+        "--log-hz",
+        "5",
+    ];
+    let spawn = || {
+        Command::new(env!("CARGO_BIN_EXE_armbond"))
+            .args(args)
+            .current_dir(&dir)
+            .output()
+    };
+    let (a, b) = std::thread::scope(|s| {
+        let a = s.spawn(spawn);
+        let b = s.spawn(spawn);
+        (a.join().unwrap().unwrap(), b.join().unwrap().unwrap())
+    });
+    for out in [&a, &b] {
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    for sub in ["viz", "plots"] {
+        let names: Vec<String> = std::fs::read_dir(dir.join(sub))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(names.len(), 1, "{sub}: {names:?}");
+        assert!(!names[0].contains("partial"), "{names:?}");
+    }
+    let rrd = std::fs::read(dir.join("viz/idle-v-closed-matched.rrd")).unwrap();
+    // A complete recording starts with rerun's stream header.
+    assert!(rrd.len() > 1000 && rrd.starts_with(b"RRF"), "{}", rrd.len());
+    let png = std::fs::read(dir.join("plots/idle-v-closed-matched.png")).unwrap();
+    assert!(png.starts_with(b"\x89PNG"));
+}

@@ -115,6 +115,11 @@ pub enum Drive<'a> {
     },
 }
 
+/// The most steps one run may take: 1e8 (10^4 s at 0.1 ms), about ten
+/// minutes of the bond graph on this machine; a run asking for more is
+/// refused up front rather than allocating or running for hours.
+pub const MAX_STEPS: usize = 100_000_000;
+
 /// Runs `engine` through `trajectory` under `controller`, logging every
 /// `every`-th step (and the last). `progress` is called with the step count.
 pub fn run(
@@ -124,7 +129,20 @@ pub fn run(
     every: usize,
     progress: impl FnMut(u64),
 ) -> Result<Vec<Sample>, EngineError> {
-    let steps = (trajectory.duration() / engine.timestep()).round() as usize;
+    let dt = engine.timestep();
+    let steps = trajectory.duration() / dt;
+    if !(dt.is_finite() && dt > 0.0) {
+        return Err(EngineError::Invalid(format!(
+            "the time step must be positive and finite, got {dt} s"
+        )));
+    }
+    if !(steps.is_finite() && steps <= MAX_STEPS as f64) {
+        return Err(EngineError::Invalid(format!(
+            "a {} s motion at a {dt} s step is {steps:.3e} steps, above the budget of {MAX_STEPS:.0e}",
+            trajectory.duration()
+        )));
+    }
+    let steps = steps.round() as usize;
     run_drive(
         engine,
         &Drive::Closed {
@@ -153,6 +171,11 @@ pub fn run_drive(
     }
     let n = engine.n_joints();
     let dt = engine.timestep();
+    if steps > MAX_STEPS {
+        return Err(EngineError::Invalid(format!(
+            "{steps} steps is above the budget of {MAX_STEPS:.0e}"
+        )));
+    }
     let start: Vec<f64> = match drive {
         Drive::Closed {
             trajectory,
@@ -184,7 +207,8 @@ pub fn run_drive(
         }
     };
     engine.reset(&start)?;
-    let mut out = Vec::with_capacity(steps / every + 2);
+    // Reserve for the samples kept, at most a million up front.
+    let mut out = Vec::with_capacity((steps / every + 2).min(1 << 20));
     let mut e = 0.0;
     let mut last_power: Option<f64> = None;
     let mut u = vec![0.0; n];

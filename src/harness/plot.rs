@@ -63,7 +63,7 @@ pub fn draw(path: &Path, caption: &str, panels: &[Panel<'_>]) -> Result<(), Plot
     if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| fail(e.to_string()))?;
     }
-    let tmp = path.with_extension("png.partial.png");
+    let tmp = crate::output::temp_path(path);
     let result = (|| -> Result<(), Box<dyn std::error::Error>> {
         let height = 60 + 300 * panels.len() as u32;
         let root = BitMapBackend::new(&tmp, (1100, height)).into_drawing_area();

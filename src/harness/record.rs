@@ -125,7 +125,7 @@ pub fn write_case(
         std::fs::create_dir_all(dir).map_err(|e| fail(e.to_string()))?;
     }
     // Write beside, then rename: no half-written recording under the final name.
-    let tmp = path.with_extension("rrd.partial");
+    let tmp = crate::output::temp_path(path);
     let rec = rerun::RecordingStreamBuilder::new("armbond")
         .recording_name(case_name)
         .save(&tmp)
