@@ -36,15 +36,8 @@ fn path(name: &str) -> PathBuf {
         .join(name)
 }
 
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        (self.0.wrapping_mul(0x2545F4914F6CDD1D) >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
+mod common;
+use common::Rng;
 
 /// Joint accelerations of the bond graph at `q`, `qd`, zero currents, with
 /// external joint torques `tau`.
@@ -136,14 +129,7 @@ fn each_robot_matches_mujocos_own_urdf_import() {
         // (bond graph vs our MJCF, our MJCF vs MuJoCo's import), over M and bias.
         let (mut ours_bg, mut ours_theirs, mut frames) = (0.0f64, 0.0f64, 0.0f64);
         for _ in 0..20 {
-            let q: Vec<f64> = robot
-                .joints
-                .iter()
-                .map(|j| match j.limits {
-                    Some((lo, hi)) => lo + (hi - lo) * rng.next(),
-                    None => (rng.next() - 0.5) * 6.0,
-                })
-                .collect();
+            let q = rng.pose(&robot);
             let qd: Vec<f64> = joints.iter().map(|_| (rng.next() - 0.5) * 4.0).collect();
             let (mt, bt) = mujoco_dynamics(&theirs, &joints, &q, &qd);
             let (mb, bb) = bond_graph_dynamics(&graph, &q, &qd);
@@ -441,14 +427,7 @@ fn the_recursive_and_jacobian_forms_give_the_same_dynamics() {
         let jac = RobotGraph::build_form(robot.clone(), G, GraphForm::Jacobian).unwrap();
         let (mut worst, mut cond) = (0.0f64, 1.0f64);
         for _ in 0..10 {
-            let q: Vec<f64> = robot
-                .joints
-                .iter()
-                .map(|j| match j.limits {
-                    Some((lo, hi)) => lo + (hi - lo) * rng.next(),
-                    None => (rng.next() - 0.5) * 6.0,
-                })
-                .collect();
+            let q = rng.pose(&robot);
             let qd: Vec<f64> = q.iter().map(|_| (rng.next() - 0.5) * 4.0).collect();
             let (ma, ba) = bond_graph_dynamics(&rec, &q, &qd);
             let (mb, bb) = bond_graph_dynamics(&jac, &q, &qd);

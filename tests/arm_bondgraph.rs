@@ -9,18 +9,8 @@ use armbond::mujoco::{Data, Model};
 use armbond::robot::bondgraph::RobotGraph as ArmGraph;
 use nalgebra::{Matrix2, Vector2};
 
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        (self.0.wrapping_mul(0x2545F4914F6CDD1D) >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn range(&mut self, a: f64) -> f64 {
-        (self.next() * 2.0 - 1.0) * a
-    }
-}
+mod common;
+use common::Rng;
 
 /// Joint accelerations of the bond graph at angles q, speeds qd, zero
 /// currents, with external joint torques tau.

@@ -287,19 +287,14 @@ fn missing_file_error_names_the_os_error_once() {
     }
 }
 
-#[test]
-fn mjcf_with_timestep_zero_is_an_error_not_a_capacity_overflow_panic() {
-    let dir = temp_dir("mjcf-dt0");
-    let xml =
-        armbond::arm::mjcf_for_mode(&ArmParams::builtin(), armbond::arm::params::LoadMode::Idle)
-            .unwrap()
-            .replace(r#"timestep="0.0001""#, r#"timestep="0""#);
-    std::fs::write(dir.join("dt0.xml"), xml).unwrap();
-    let out = armbond(
+/// `armbond simulate --mjcf` on this MJCF text (idle mode, joint V's motion).
+fn simulate_mjcf(dir: &Path, xml: &str) -> std::process::Output {
+    std::fs::write(dir.join("model.xml"), xml).unwrap();
+    armbond(
         &[
             "simulate",
             "--mjcf",
-            "dt0.xml",
+            "model.xml",
             "--mode",
             "idle",
             "--motion",
@@ -307,8 +302,18 @@ fn mjcf_with_timestep_zero_is_an_error_not_a_capacity_overflow_panic() {
             "--out-dir",
             "out",
         ],
-        &dir,
-    );
+        dir,
+    )
+}
+
+#[test]
+fn mjcf_with_timestep_zero_is_an_error_not_a_capacity_overflow_panic() {
+    let dir = temp_dir("mjcf-dt0");
+    let xml =
+        armbond::arm::mjcf_for_mode(&ArmParams::builtin(), armbond::arm::params::LoadMode::Idle)
+            .unwrap()
+            .replace(r#"timestep="0.0001""#, r#"timestep="0""#);
+    let out = simulate_mjcf(&dir, &xml);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(
@@ -334,21 +339,7 @@ fn mjcf_with_the_motors_joints_swapped_is_refused() {
                 r#"name="motor6" joint="joint5""#,
             )
             .replace(r#"joint="JOINT_B""#, r#"joint="joint6""#);
-    std::fs::write(dir.join("swapped.xml"), xml).unwrap();
-    let out = armbond(
-        &[
-            "simulate",
-            "--mjcf",
-            "swapped.xml",
-            "--mode",
-            "idle",
-            "--motion",
-            "v",
-            "--out-dir",
-            "out",
-        ],
-        &dir,
-    );
+    let out = simulate_mjcf(&dir, &xml);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("does not act on joint"), "{stderr}");

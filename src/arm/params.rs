@@ -327,11 +327,7 @@ pub const BUILTIN_PATH: &str = "urdf/picking_arm.toml";
 impl ArmParams {
     /// Loads and validates a parameter file.
     pub fn load(path: &Path) -> Result<Self, ParamError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ParamError::Io {
-            path: path.to_owned(),
-            source,
-        })?;
-        Self::from_toml_str(&text, path)
+        Self::from_raw(read_toml(path)?, path)
     }
 
     /// The built-in arm of the paper.
@@ -342,14 +338,11 @@ impl ArmParams {
 
     /// Parses and validates parameter text; `path` names it in errors.
     pub fn from_toml_str(text: &str, path: &Path) -> Result<Self, ParamError> {
-        let raw: RawFile = toml::from_str(text).map_err(|e| ParamError::Syntax {
-            path: path.to_owned(),
-            message: e.to_string(),
-        })?;
-        let mut v = Validator {
-            path,
-            warnings: Vec::new(),
-        };
+        Self::from_raw(parse_toml(text, path)?, path)
+    }
+
+    fn from_raw(raw: RawFile, path: &Path) -> Result<Self, ParamError> {
+        let mut v = Validator::new(path);
         let params = v.build(raw)?;
         Ok(ArmParams {
             warnings: v.warnings,
@@ -380,13 +373,46 @@ impl ArmParams {
     }
 }
 
-struct Validator<'a> {
+/// Reads a parameter file and parses its TOML into `T`, with errors that
+/// name the file (shared by the arm's and the 6-DOF arm's files).
+pub(crate) fn read_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, ParamError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ParamError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    parse_toml(&text, path)
+}
+
+/// Parses parameter-file TOML into `T`; `path` names it in errors.
+pub(crate) fn parse_toml<T: serde::de::DeserializeOwned>(
+    text: &str,
+    path: &Path,
+) -> Result<T, ParamError> {
+    toml::from_str(text).map_err(|e| ParamError::Syntax {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })
+}
+
+/// Checks `{ value, unit, source }` fields of a parameter file, naming the
+/// file and the field in every error.
+pub(crate) struct Validator<'a> {
     path: &'a Path,
     warnings: Vec<String>,
 }
 
+impl<'a> Validator<'a> {
+    /// A validator for the file at `path`.
+    pub(crate) fn new(path: &'a Path) -> Validator<'a> {
+        Validator {
+            path,
+            warnings: Vec::new(),
+        }
+    }
+}
+
 impl Validator<'_> {
-    fn err(&self, field: &str, message: impl Into<String>) -> ParamError {
+    pub(crate) fn err(&self, field: &str, message: impl Into<String>) -> ParamError {
         ParamError::Field {
             path: self.path.to_owned(),
             field: field.to_owned(),
@@ -401,7 +427,12 @@ impl Validator<'_> {
         ));
     }
 
-    fn check_unit(&self, field: &str, q_unit: &str, unit: &str) -> Result<(), ParamError> {
+    pub(crate) fn check_unit(
+        &self,
+        field: &str,
+        q_unit: &str,
+        unit: &str,
+    ) -> Result<(), ParamError> {
         if q_unit.trim() == unit {
             Ok(())
         } else {
@@ -412,7 +443,7 @@ impl Validator<'_> {
         }
     }
 
-    fn check_source(&self, field: &str, source: &str) -> Result<(), ParamError> {
+    pub(crate) fn check_source(&self, field: &str, source: &str) -> Result<(), ParamError> {
         if source.trim().is_empty() {
             Err(self.err(
                 field,
@@ -423,7 +454,7 @@ impl Validator<'_> {
         }
     }
 
-    fn finite(&self, field: &str, x: f64) -> Result<f64, ParamError> {
+    pub(crate) fn finite(&self, field: &str, x: f64) -> Result<f64, ParamError> {
         if x.is_finite() {
             Ok(x)
         } else {
@@ -432,14 +463,14 @@ impl Validator<'_> {
     }
 
     /// Any finite value in the given unit.
-    fn any(&self, field: &str, q: &Scalar, unit: &str) -> Result<f64, ParamError> {
+    pub(crate) fn any(&self, field: &str, q: &Scalar, unit: &str) -> Result<f64, ParamError> {
         self.check_unit(field, &q.unit, unit)?;
         self.check_source(field, &q.source)?;
         self.finite(field, q.value)
     }
 
     /// A strictly positive value in the given unit.
-    fn positive(&self, field: &str, q: &Scalar, unit: &str) -> Result<f64, ParamError> {
+    pub(crate) fn positive(&self, field: &str, q: &Scalar, unit: &str) -> Result<f64, ParamError> {
         let x = self.any(field, q, unit)?;
         if x > 0.0 {
             Ok(x)
@@ -459,7 +490,7 @@ impl Validator<'_> {
     }
 
     /// An angle in "rad" or "deg", returned in radians.
-    fn angle(&self, field: &str, q: &Scalar) -> Result<f64, ParamError> {
+    pub(crate) fn angle(&self, field: &str, q: &Scalar) -> Result<f64, ParamError> {
         self.check_source(field, &q.source)?;
         let x = self.finite(field, q.value)?;
         match q.unit.trim() {
@@ -472,7 +503,12 @@ impl Validator<'_> {
         }
     }
 
-    fn vector(&self, field: &str, q: &Vector, unit: &str) -> Result<[f64; 3], ParamError> {
+    pub(crate) fn vector(
+        &self,
+        field: &str,
+        q: &Vector,
+        unit: &str,
+    ) -> Result<[f64; 3], ParamError> {
         self.check_unit(field, &q.unit, unit)?;
         self.check_source(field, &q.source)?;
         for (k, x) in q.value.iter().enumerate() {

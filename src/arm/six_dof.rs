@@ -10,7 +10,7 @@ use std::sync::Arc;
 
 use serde::Deserialize;
 
-use super::params::{ArmParams, LoadMode, ParamError, Quantity};
+use super::params::{ArmParams, LoadMode, ParamError, Quantity, Validator, parse_toml, read_toml};
 use crate::harness::controller::{Controller, GravityCompensation, JointGains};
 use crate::harness::scenario::{Scenario, ScenarioError};
 use crate::harness::trajectory::{Motion, RampedMove, Trajectory};
@@ -102,11 +102,7 @@ pub struct SixDofParams {
 impl SixDofParams {
     /// Loads and validates the file.
     pub fn load(path: &Path) -> Result<SixDofParams, ParamError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ParamError::Io {
-            path: path.to_owned(),
-            source,
-        })?;
-        Self::from_toml_str(&text, path)
+        Self::from_raw(read_toml(path)?, path)
     }
 
     /// The built-in joints I to IV.
@@ -117,59 +113,16 @@ impl SixDofParams {
 
     /// Parses and validates; `path` names the file in errors.
     pub fn from_toml_str(text: &str, path: &Path) -> Result<SixDofParams, ParamError> {
-        let raw: RawFile = toml::from_str(text).map_err(|e| ParamError::Syntax {
-            path: path.to_owned(),
-            message: e.to_string(),
-        })?;
-        let err = |field: String, message: String| ParamError::Field {
-            path: path.to_owned(),
-            field,
-            message,
-        };
-        let unit = |field: &str, u: &str, want: &[&str], source: &str| {
-            if !want.contains(&u.trim()) {
-                return Err(err(
-                    field.to_owned(),
-                    format!(
-                        "unit must be \"{}\", the file says \"{u}\"",
-                        want.join("\" or \"")
-                    ),
-                ));
-            }
-            if source.trim().is_empty() {
-                return Err(err(field.to_owned(), "`source` is empty".into()));
-            }
-            Ok(())
-        };
-        let finite = |field: &str, v: &[f64]| {
-            if v.iter().all(|x| x.is_finite()) {
-                Ok(())
-            } else {
-                Err(err(field.to_owned(), format!("{v:?} is not finite")))
-            }
-        };
-        let angle = |field: &str, q: &Quantity<f64>| -> Result<f64, ParamError> {
-            unit(field, &q.unit, &["rad", "deg"], &q.source)?;
-            finite(field, &[q.value])?;
-            Ok(if q.unit.trim() == "deg" {
-                q.value.to_radians()
-            } else {
-                q.value
-            })
-        };
-        unit(
-            "wrist.joint5_origin_xyz",
-            &raw.wrist.joint5_origin_xyz.unit,
-            &["m"],
-            &raw.wrist.joint5_origin_xyz.source,
-        )?;
-        finite(
-            "wrist.joint5_origin_xyz",
-            &raw.wrist.joint5_origin_xyz.value,
-        )?;
+        Self::from_raw(parse_toml(text, path)?, path)
+    }
+
+    fn from_raw(raw: RawFile, path: &Path) -> Result<SixDofParams, ParamError> {
+        let v = Validator::new(path);
+        let joint5_origin =
+            v.vector("wrist.joint5_origin_xyz", &raw.wrist.joint5_origin_xyz, "m")?;
         if raw.joint.len() != 4 {
-            return Err(err(
-                "joint".into(),
+            return Err(v.err(
+                "joint",
                 format!(
                     "needs joints I to IV (4 entries), found {}",
                     raw.joint.len()
@@ -179,54 +132,33 @@ impl SixDofParams {
         let mut joints = Vec::with_capacity(4);
         for (k, j) in raw.joint.iter().enumerate() {
             let f = |name: &str| format!("joint[{k}] ({}).{name}", j.name);
-            for (name, q, u) in [
-                ("origin_xyz", &j.origin_xyz, "m"),
-                ("axis", &j.axis, "1"),
-                ("com", &j.com, "m"),
-                ("inertia", &j.inertia, "kg m^2"),
-            ] {
-                unit(&f(name), &q.unit, &[u], &q.source)?;
-                finite(&f(name), &q.value)?;
-            }
-            for (name, q, u) in [("mass", &j.mass, "kg"), ("gear_ratio", &j.gear_ratio, "1")] {
-                unit(&f(name), &q.unit, &[u], &q.source)?;
-                if !(q.value.is_finite() && q.value > 0.0) {
-                    return Err(err(f(name), format!("must be > 0, got {}", q.value)));
-                }
-            }
-            if j.inertia.value.iter().any(|x| *x <= 0.0) {
-                return Err(err(
-                    f("inertia"),
-                    "every principal inertia must be > 0".into(),
-                ));
+            let inertia = v.vector(&f("inertia"), &j.inertia, "kg m^2")?;
+            if inertia.iter().any(|x| *x <= 0.0) {
+                return Err(v.err(&f("inertia"), "every principal inertia must be > 0"));
             }
             let limits = match (&j.limits, j.kind.as_str()) {
                 (Some(l), "revolute") => {
-                    unit(&f("limits"), &l.unit, &["rad", "deg"], &l.source)?;
-                    finite(&f("limits"), &l.value)?;
-                    let s = if l.unit.trim() == "deg" {
-                        l.value.map(f64::to_radians)
-                    } else {
-                        l.value
-                    };
+                    let [lo, hi] = l.value.map(|x| Quantity {
+                        value: x,
+                        unit: l.unit.clone(),
+                        source: l.source.clone(),
+                    });
+                    let s = [v.angle(&f("limits"), &lo)?, v.angle(&f("limits"), &hi)?];
                     if s[0] >= s[1] {
-                        return Err(err(
-                            f("limits"),
-                            format!("lower {} >= upper {}", s[0], s[1]),
-                        ));
+                        return Err(
+                            v.err(&f("limits"), format!("lower {} >= upper {}", s[0], s[1]))
+                        );
                     }
                     Some(s)
                 }
                 (None, "continuous") => None,
-                (_, "revolute") => {
-                    return Err(err(f("limits"), "a revolute joint needs limits".into()));
-                }
+                (_, "revolute") => return Err(v.err(&f("limits"), "a revolute joint needs limits")),
                 (Some(_), "continuous") => {
-                    return Err(err(f("limits"), "a continuous joint has no limits".into()));
+                    return Err(v.err(&f("limits"), "a continuous joint has no limits"));
                 }
                 (_, other) => {
-                    return Err(err(
-                        f("type"),
+                    return Err(v.err(
+                        &f("type"),
                         format!("must be \"continuous\" or \"revolute\", got \"{other}\""),
                     ));
                 }
@@ -235,20 +167,20 @@ impl SixDofParams {
                 name: j.name.clone(),
                 link: j.link.clone(),
                 kind: j.kind.clone(),
-                origin_xyz: j.origin_xyz.value,
-                axis: j.axis.value,
+                origin_xyz: v.vector(&f("origin_xyz"), &j.origin_xyz, "m")?,
+                axis: v.vector(&f("axis"), &j.axis, "1")?,
                 limits,
-                mass: j.mass.value,
-                com: j.com.value,
-                inertia: j.inertia.value,
-                gear_ratio: j.gear_ratio.value,
-                start: angle(&f("start"), &j.start)?,
-                stroke: angle(&f("stroke"), &j.stroke)?,
+                mass: v.positive(&f("mass"), &j.mass, "kg")?,
+                com: v.vector(&f("com"), &j.com, "m")?,
+                inertia,
+                gear_ratio: v.positive(&f("gear_ratio"), &j.gear_ratio, "1")?,
+                start: v.angle(&f("start"), &j.start)?,
+                stroke: v.angle(&f("stroke"), &j.stroke)?,
             });
         }
         Ok(SixDofParams {
             name: raw.model.name,
-            joint5_origin: raw.wrist.joint5_origin_xyz.value,
+            joint5_origin,
             joints,
         })
     }
