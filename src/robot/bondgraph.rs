@@ -797,60 +797,35 @@ impl Generator {
                 ctx.recursive(&angles, gravity)?;
             }
         }
+        // The gyroscopic rings of each body, in its principal frame: the
+        // Euler ring MGY(h_k = I_k w_k) from w_a to w_b, and in the recursive
+        // form the w x (m v) ring MGY(-m w_k) from v_a to v_b, for
+        // (a, b) = (k+1, k+2) mod 3. Each reads the flow of the third
+        // angular component's inertia bond and does no work.
         for (b, body) in robot.bodies.iter().enumerate() {
-            // MGY(h_k) from w_a to w_b, (a, b) = (k+1, k+2) mod 3, h_k = I_k w_k.
             for k in 0..3 {
                 let (a, bb) = ((k + 1) % 3, (k + 2) % 3);
-                let at = |c: usize| b * 6 + 3 + c;
-                let (Some(ja), Some(jb), Some(hk_bond)) = (
-                    comp_junction[at(a)],
-                    comp_junction[at(bb)],
-                    comp_bond[at(k)],
-                ) else {
-                    continue;
-                };
-                let ik = body.principal[k];
-                let m = Modulus::Modulated {
-                    f: Arc::new(move |inp| Dual::constant(ik * inp.signals[0])),
-                    displacements: vec![],
-                    signals: vec![Signal {
-                        bond: hk_bond,
-                        var: Variable::Flow,
-                    }],
-                };
-                let name = format!("{}.euler{}", body.name, k + 1);
-                let mgy = g.add(&name, Kind::Gy(m))?;
-                g.bond(&format!("{name}.b_in"), ja.port(), mgy.p1())?;
-                g.bond(&format!("{name}.b_out"), mgy.p2(), jb.port())?;
-            }
-        }
-
-        if form == GraphForm::Recursive {
-            for (b, body) in robot.bodies.iter().enumerate() {
-                // The w x (m v) ring: MGY(-m w_k) from v_a to v_b,
-                // (a, b) = (k+1, k+2) mod 3, in the principal frame.
-                if body.mass == 0.0 {
-                    continue;
+                let mut rings = vec![("euler", 3, body.principal[k])];
+                if form == GraphForm::Recursive && body.mass > 0.0 {
+                    rings.push(("transport", 0, -body.mass));
                 }
-                for k in 0..3 {
-                    let (a, bb) = ((k + 1) % 3, (k + 2) % 3);
+                for (ring, offset, coefficient) in rings {
                     let (Some(ja), Some(jb), Some(wk_bond)) = (
-                        comp_junction[b * 6 + a],
-                        comp_junction[b * 6 + bb],
+                        comp_junction[b * 6 + offset + a],
+                        comp_junction[b * 6 + offset + bb],
                         comp_bond[b * 6 + 3 + k],
                     ) else {
                         continue;
                     };
-                    let m = body.mass;
                     let modulus = Modulus::Modulated {
-                        f: Arc::new(move |inp| Dual::constant(-m * inp.signals[0])),
+                        f: Arc::new(move |inp| Dual::constant(coefficient * inp.signals[0])),
                         displacements: vec![],
                         signals: vec![Signal {
                             bond: wk_bond,
                             var: Variable::Flow,
                         }],
                     };
-                    let name = format!("{}.transport{}", body.name, k + 1);
+                    let name = format!("{}.{ring}{}", body.name, k + 1);
                     let mgy = g.add(&name, Kind::Gy(modulus))?;
                     g.bond(&format!("{name}.b_in"), ja.port(), mgy.p1())?;
                     g.bond(&format!("{name}.b_out"), mgy.p2(), jb.port())?;
