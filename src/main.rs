@@ -761,6 +761,9 @@ fn cmd_graph(
     Ok(())
 }
 
+/// The most values one recording may hold (about 100 MB of .rrd).
+const MAX_RECORDED_SCALARS: f64 = 1e7;
+
 /// The robot a command works on: any URDF (with an optional drive file),
 /// or the built-in arm from its parameter file.
 enum Target<'a> {
@@ -853,6 +856,9 @@ fn cmd_verify(
         bail!("--log-hz must be positive, got {log_hz}");
     }
     // Fail early on an unwritable report path, before minutes of simulation.
+    // `-` means standard output.
+    let json_stdout = json == Some(Path::new("-"));
+    let json = json.filter(|j| *j != Path::new("-"));
     if let Some(j) = json {
         check_output_path(j).context("--json")?;
     }
@@ -862,6 +868,27 @@ fn cmd_verify(
         }
     }
     let scenarios = target.scenarios()?;
+    if rrd_dir.is_some() {
+        for sc in &scenarios {
+            let rate = 1.0 / sc.options.timestep;
+            if log_hz > rate * (1.0 + 1e-9) {
+                bail!(
+                    "--log-hz {log_hz} is above the simulation rate of {rate} Hz (one sample per step is the most a recording holds)"
+                );
+            }
+            let signals = armbond::harness::compare::signals(&sc.trusted).len();
+            for (name, t) in &sc.motions {
+                let scalars = t.duration() * log_hz * 3.0 * signals as f64;
+                if scalars > MAX_RECORDED_SCALARS {
+                    bail!(
+                        "--log-hz {log_hz}: motion `{name}` of {} would record {scalars:.2e} values ({} s x {log_hz} Hz x 3 x {signals} signals), above the budget of {MAX_RECORDED_SCALARS:e}; lower --log-hz or pass --no-rrd",
+                        sc.name,
+                        t.duration()
+                    );
+                }
+            }
+        }
+    }
     let comparisons: Vec<Comparison> = if reference {
         vec![Comparison::Matched, Comparison::Reference]
     } else {
@@ -929,31 +956,43 @@ fn cmd_verify(
         }
     }
     let results: Vec<verify::CaseResult> = results.into_iter().map(|x| x.1).collect();
-    print!("{}", verify::table(&results));
+    // With `--json -` standard output carries the JSON alone; the table goes
+    // to standard error.
+    let say = |line: String| {
+        if json_stdout {
+            eprintln!("{line}");
+        } else {
+            println!("{line}");
+        }
+    };
+    say(verify::table(&results).trim_end().to_owned());
     let failed: Vec<&verify::CaseResult> = results.iter().filter(|r| !r.pass).collect();
     for r in &failed {
         for (sig, t) in r.failures() {
             let s = r.signals.iter().find(|x| x.signal == sig).expect("listed");
-            println!(
+            say(format!(
                 "FAIL {}: {sig} first exceeds its tolerance {:e} {} at t = {t:.4} s (max |diff| {:.3e} at t = {:.4} s)",
                 r.name, s.tolerance, s.unit, s.max_abs, s.t_max
-            );
+            ));
         }
     }
     for r in &results {
         if let Some(v) = &r.limit_violation {
-            println!("note {}: {v}", r.name);
+            say(format!("note {}: {v}", r.name));
         }
     }
-    println!(
+    say(format!(
         "{} of {} cases pass",
         results.len() - failed.len(),
         results.len()
-    );
+    ));
     if let Some(j) = json {
         let report = verify::report_json(&scenarios, &tol, &results);
         write_atomic(j, serde_json::to_string_pretty(&report)?.as_bytes())?;
         println!("wrote {}", j.display());
+    } else if json_stdout {
+        let report = verify::report_json(&scenarios, &tol, &results);
+        println!("{}", serde_json::to_string_pretty(&report)?);
     }
     Ok(failed.is_empty())
 }
@@ -1169,11 +1208,17 @@ fn cmd_identify(params: Option<&Path>, test: OneMode, out: &Path) -> anyhow::Res
     Ok(())
 }
 
+/// The most points per sweep axis: 4 axes x 1000 runs of 12 s is about an
+/// hour on this machine's two cores.
+const MAX_SWEEP_POINTS: usize = 1000;
+
 fn cmd_sweep(params: Option<&Path>, points: usize, csv: &Path, png: &Path) -> anyhow::Result<()> {
     use armbond::harness::sweep;
     use rayon::prelude::*;
-    if points < 2 {
-        bail!("--points must be at least 2");
+    if !(2..=MAX_SWEEP_POINTS).contains(&points) {
+        bail!(
+            "--points must be from 2 to {MAX_SWEEP_POINTS} (each point is a 12 s run), got {points}"
+        );
     }
     check_output_path(csv)?;
     check_output_path(png)?;

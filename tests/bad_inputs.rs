@@ -451,3 +451,105 @@ fn two_verify_runs_into_one_rrd_dir_both_succeed_with_intact_files() {
     let png = std::fs::read(dir.join("plots/idle-v-closed-matched.png")).unwrap();
     assert!(png.starts_with(b"\x89PNG"));
 }
+
+#[test]
+fn graph_of_dev_zero_is_refused_by_size_not_killed_for_memory() {
+    let dir = temp_dir("dev-zero");
+    let out = armbond(&["graph", "/dev/zero", "--dot", "out.dot"], &dir);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("limit"), "{stderr}");
+}
+
+#[test]
+fn model_file_with_nan_initial_empty_or_inf_source_is_an_error_and_keeps_the_old_dot() {
+    // They exited 0 printing NaN, built a graph of nothing, or replaced the
+    // DOT of the previous good run before failing.
+    let dir = temp_dir("model-nan");
+    let good = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/models/dc_motor_gearbox.toml"),
+    )
+    .unwrap();
+    std::fs::write(dir.join("m.toml"), &good).unwrap();
+    let out = armbond(&["graph", "m.toml", "--dot", "m.dot"], &dir);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let dot = std::fs::read(dir.join("m.dot")).unwrap();
+    let bad = [
+        String::new(),
+        good.replacen("V = 12.0", "V = inf", 1),
+        format!("{good}\n[initial]\nwinding = nan\n"),
+    ];
+    for text in bad {
+        std::fs::write(dir.join("m.toml"), &text).unwrap();
+        let out = armbond(
+            &["graph", "m.toml", "--dot", "m.dot", "--simulate", "0.1"],
+            &dir,
+        );
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{text}\n{stderr}");
+        assert_eq!(
+            std::fs::read(dir.join("m.dot")).unwrap(),
+            dot,
+            "the old DOT stays"
+        );
+    }
+}
+
+#[test]
+fn out_of_range_study_sizes_are_refused_up_front() {
+    // paper --sensitivity 2 evaluated a gear ratio of -20; nan skipped the
+    // study silently; converge --levels 40 and sweep --points 1e11 ran for
+    // hours or aborted on allocation; --log-hz 1e9 wrote 197 MB.
+    let dir = temp_dir("study-sizes");
+    for (args, expect) in [
+        (&["paper", "--sensitivity", "2"][..], "[0, 1)"),
+        (&["paper", "--sensitivity", "nan"][..], "[0, 1)"),
+        (&["converge", "--levels", "40"][..], "at most 8"),
+        (&["sweep", "--points", "100000000000"][..], "from 2 to 1000"),
+        (
+            &["verify", "--log-hz", "1e9"][..],
+            "above the simulation rate",
+        ),
+    ] {
+        let out = armbond(args, &dir);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(expect), "{args:?}: {stderr}");
+    }
+    assert_eq!(
+        std::fs::read_dir(&dir).unwrap().count(),
+        0,
+        "nothing written"
+    );
+}
+
+#[test]
+fn json_dash_writes_the_report_to_standard_output() {
+    // It wrote a file named `-`.
+    let dir = temp_dir("json-dash");
+    let out = armbond(
+        &[
+            "verify",
+            "--mode",
+            "idle",
+            "--motion",
+            "v",
+            "--drive",
+            "closed",
+            "--json",
+            "-",
+            "--no-rrd",
+            "--no-plots",
+        ],
+        &dir,
+    );
+    assert!(out.status.success());
+    let report: serde_json::Value =
+        serde_json::from_slice(&out.stdout).expect("stdout is the JSON");
+    assert_eq!(report["pass"], true);
+    assert!(!dir.join("-").exists());
+}

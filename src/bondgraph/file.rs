@@ -182,12 +182,26 @@ impl Ctx<'_> {
     }
 }
 
-/// Reads and compiles a model file.
+/// Largest model file read, bytes: a model file is kilobytes; the bound
+/// keeps a wrong path (`/dev/zero`, a log) from exhausting memory.
+pub const MAX_FILE_BYTES: u64 = 4 << 20;
+
+/// Reads (at most [`MAX_FILE_BYTES`]) and compiles a model file.
 pub fn load(path: &Path) -> Result<ModelFile, FileError> {
-    let text = std::fs::read_to_string(path).map_err(|source| FileError::Io {
+    use std::io::Read as _;
+    let io = |source| FileError::Io {
         path: path.to_owned(),
         source,
-    })?;
+    };
+    let mut text = String::new();
+    std::fs::File::open(path)
+        .and_then(|f| f.take(MAX_FILE_BYTES + 1).read_to_string(&mut text))
+        .map_err(io)?;
+    if text.len() as u64 > MAX_FILE_BYTES {
+        return Err(io(std::io::Error::other(format!(
+            "larger than the {MAX_FILE_BYTES}-byte limit for a model file"
+        ))));
+    }
     parse(&text, path)
 }
 
@@ -217,13 +231,21 @@ pub fn parse(text: &str, path: &Path) -> Result<ModelFile, FileError> {
             let v = el.value.as_ref().ok_or_else(|| {
                 cx.at(el.name.span(), format!("element `{name}` needs a `value`"))
             })?;
-            match v.get_ref() {
-                Value::Number(x) => Ok(*x),
+            let x = match v.get_ref() {
+                Value::Number(x) => *x,
                 Value::Name(p) => raw
                     .parameters
                     .get(p)
                     .copied()
-                    .ok_or_else(|| cx.at(v.span(), format!("unknown parameter `{p}`"))),
+                    .ok_or_else(|| cx.at(v.span(), format!("unknown parameter `{p}`")))?,
+            };
+            if x.is_finite() {
+                Ok(x)
+            } else {
+                Err(cx.at(
+                    v.span(),
+                    format!("element `{name}`: value {x} is not a finite number"),
+                ))
             }
         };
         let source = || -> Result<Source, FileError> {
@@ -329,6 +351,12 @@ pub fn parse(text: &str, path: &Path) -> Result<ModelFile, FileError> {
         g.add_displacement(d.name.get_ref(), bond)
             .map_err(|e| cx.graph(d.name.span(), e))?;
     }
+    if g.elements().is_empty() {
+        return Err(FileError::Model {
+            path: path.to_owned(),
+            message: "the model has no elements: add [[element]] tables (see docs in src/bondgraph/file.rs)".into(),
+        });
+    }
     let model = Model::compile(g).map_err(|e: CompileError| FileError::Model {
         path: path.to_owned(),
         message: e.to_string(),
@@ -350,6 +378,15 @@ pub fn parse(text: &str, path: &Path) -> Result<ModelFile, FileError> {
                 ),
             )
         })?;
+        if !v.is_finite() {
+            return Err(cx.at(
+                name.span(),
+                format!(
+                    "initial value of `{}` is {v}, not a finite number",
+                    name.get_ref()
+                ),
+            ));
+        }
         initial[k] = *v;
     }
     Ok(ModelFile { model, initial })

@@ -392,6 +392,9 @@ impl BondGraph {
             message,
         };
         match &kind {
+            Kind::Se(Source::Constant(v)) | Kind::Sf(Source::Constant(v)) if !v.is_finite() => {
+                return Err(bad(format!("source value must be finite, got {v}")));
+            }
             Kind::R(Law::Linear(v)) if !(v.is_finite() && *v >= 0.0) => {
                 return Err(bad(format!("resistance must be finite and >= 0, got {v}")));
             }

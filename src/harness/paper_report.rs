@@ -358,6 +358,13 @@ impl Report {
         delta: f64,
         figure: &std::path::Path,
     ) -> Result<Report, VerifyError> {
+        // The study scales assumed values by 1 - delta: they must stay positive.
+        if !(delta.is_finite() && (0.0..1.0).contains(&delta)) {
+            return Err(EngineError::Invalid(format!(
+                "the sensitivity change must be in [0, 1) (it scales the gear ratio and lengths by 1 - delta), got {delta}"
+            ))
+            .into());
+        }
         let jobs: Vec<(LoadMode, Motion)> = LoadMode::ALL
             .iter()
             .flat_map(|m| [Motion::V, Motion::Vi, Motion::Both].map(|mo| (*m, mo)))
