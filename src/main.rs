@@ -545,6 +545,15 @@ fn cmd_simulate(
         ProgressStyle::with_template("{msg:24} [{bar:40}] {percent:>3}% {eta}")
             .expect("valid template"),
     );
+    // Every target checked before the first run: a failure never leaves a
+    // mixed set of new and old CSVs.
+    let engine_name = match engine_arg {
+        EngineArg::Mujoco => "mujoco",
+        EngineArg::Bondgraph => "bondgraph",
+    };
+    for (mode, motion) in &cases {
+        check_output_path(&out_dir.join(format!("sim_{engine_name}_{mode}_{motion}.csv")))?;
+    }
     for (case, (mode, motion)) in cases.into_iter().enumerate() {
         let base = case as u64 * steps;
         let scenario = arm::scenario(&params, &params, mode)?;

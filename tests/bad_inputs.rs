@@ -553,3 +553,35 @@ fn json_dash_writes_the_report_to_standard_output() {
     assert_eq!(report["pass"], true);
     assert!(!dir.join("-").exists());
 }
+
+#[test]
+fn unstable_bond_graph_step_is_named_as_instability_not_only_singular() {
+    // RK4 at 3e-3 s diverged and was reported as "implicit system singular".
+    use armbond::harness::bondgraph_engine::{BondGraphEngine, Scheme};
+    use armbond::harness::engine::Engine;
+    let p = ArmParams::builtin();
+    let g = armbond::arm::bondgraph::for_mode(&p, armbond::arm::params::LoadMode::Idle).unwrap();
+    let mut e =
+        BondGraphEngine::new(&g, Scheme::Fixed(armbond::robot::Integrator::Rk4), 3e-3).unwrap();
+    e.reset(&[0.0, 0.0]).unwrap();
+    let err = (0..10_000)
+        .find_map(|_| e.step(&[24.0, 24.0]).err())
+        .expect("diverges")
+        .to_string();
+    assert!(err.contains("unstable") && err.contains("0.003 s"), "{err}");
+}
+
+#[test]
+fn simulate_with_a_directory_as_the_last_target_writes_no_csv() {
+    // It overwrote the earlier CSVs before failing: a mixed set.
+    let dir = temp_dir("sim-last-dir");
+    std::fs::create_dir_all(dir.join("out/sim_mujoco_harvest_both.csv")).unwrap();
+    let out = armbond(
+        &["simulate", "--engine", "mujoco", "--out-dir", "out"],
+        &dir,
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("is a directory"), "{stderr}");
+    assert_eq!(std::fs::read_dir(dir.join("out")).unwrap().count(), 1);
+}

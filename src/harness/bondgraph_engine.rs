@@ -34,6 +34,7 @@ pub struct BondGraphEngine<'a> {
     /// Whether `dx` holds the rates at the current state and inputs (set by
     /// `evaluate`), so `step` can start from them.
     dx_current: bool,
+    scheme: Scheme,
 }
 
 impl<'a> BondGraphEngine<'a> {
@@ -62,6 +63,7 @@ impl<'a> BondGraphEngine<'a> {
             steps: 0,
             dt,
             dx_current: false,
+            scheme,
         })
     }
 
@@ -149,7 +151,28 @@ impl Engine for BondGraphEngine<'_> {
                 .advance(&mut self.system, &mut t, &mut self.x, t_end)
         };
         self.dx_current = false;
-        result.map_err(|e| EngineError::Invalid(format!("bond graph at t = {} s: {e}", self.t)))?;
+        // A diverging fixed-step run shows as a singular implicit system (the
+        // moduli turn NaN) or a non-finite state: name it as instability.
+        let bad_state = self.x.iter().position(|v| !v.is_finite());
+        if result.is_err() || bad_state.is_some() {
+            let states = self.arm.model.states();
+            let what = match (bad_state, &result) {
+                (Some(k), _) => format!("state `{}` became {}", states[k].name, self.x[k]),
+                (None, Err(e)) => e.to_string(),
+                (None, Ok(())) => unreachable!("checked above"),
+            };
+            let hint = match self.scheme {
+                Scheme::Fixed(_) => format!(
+                    "the run is unstable: the step {} s is probably above the scheme's stability limit for the fastest mode (an electromechanical or stiff one); try a step four times smaller",
+                    self.dt
+                ),
+                Scheme::Adaptive(_) => "the adaptive solver failed".to_owned(),
+            };
+            return Err(EngineError::Invalid(format!(
+                "bond graph at t = {} s: {what}; {hint}",
+                self.t
+            )));
+        }
         // Time from the step count, as the run loop and MuJoCo keep it.
         self.steps += 1;
         self.t = self.steps as f64 * self.dt;
