@@ -1536,6 +1536,13 @@ fn error_text(e: &anyhow::Error) -> String {
 
 fn main() -> ExitCode {
     restore_sigpipe();
+    // On SIGINT or SIGTERM: remove the outputs still being written (every
+    // output goes to a temporary first), keep the finished ones, exit 130.
+    let _ = ctrlc::set_handler(|| {
+        armbond::output::remove_pending();
+        eprintln!("armbond: interrupted; unfinished outputs removed");
+        std::process::exit(130);
+    });
     let cli = Cli::parse();
     match run(cli) {
         Ok(code) => code,

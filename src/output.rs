@@ -30,6 +30,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
         return Err(fail(std::io::Error::other("the path names no file")));
     }
     let tmp = temp_path(path);
+    let _guard = TempGuard::new(&tmp);
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
@@ -59,4 +60,39 @@ pub fn temp_path(path: &Path) -> PathBuf {
         .extension()
         .map_or_else(String::new, |e| format!(".{}", e.to_string_lossy()));
     path.with_file_name(format!(".{stem}.{}-{n}.partial{ext}", std::process::id()))
+}
+
+/// Temporary files being written now, removed by [`remove_pending`] when the
+/// process is interrupted (SIGINT or SIGTERM) so no `.partial` file stays.
+static PENDING: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
+
+/// Registers a temporary file for the life of the guard.
+pub struct TempGuard(PathBuf);
+
+impl TempGuard {
+    /// Registers `path` as being written.
+    pub fn new(path: &Path) -> TempGuard {
+        if let Ok(mut p) = PENDING.lock() {
+            p.push(path.to_owned());
+        }
+        TempGuard(path.to_owned())
+    }
+}
+
+impl Drop for TempGuard {
+    fn drop(&mut self) {
+        if let Ok(mut p) = PENDING.lock() {
+            p.retain(|x| x != &self.0);
+        }
+    }
+}
+
+/// Removes every temporary file still being written (for an interrupt
+/// handler: the finished outputs stay, the unfinished ones go).
+pub fn remove_pending() {
+    if let Ok(p) = PENDING.lock() {
+        for f in p.iter() {
+            let _ = std::fs::remove_file(f);
+        }
+    }
 }

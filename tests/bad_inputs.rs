@@ -585,3 +585,41 @@ fn simulate_with_a_directory_as_the_last_target_writes_no_csv() {
     assert!(stderr.contains("is a directory"), "{stderr}");
     assert_eq!(std::fs::read_dir(dir.join("out")).unwrap().count(), 1);
 }
+
+#[test]
+fn sigterm_while_writing_recordings_leaves_no_partial_file() {
+    // A SIGTERM during `verify` left a stale `.rrd.partial` behind.
+    let dir = temp_dir("sigterm");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_armbond"))
+        .args(["verify", "--rrd-dir", "viz", "--no-plots"])
+        .current_dir(&dir)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait until recordings are being written, then interrupt.
+    let viz = dir.join("viz");
+    let started = std::time::Instant::now();
+    while !(viz.exists() && std::fs::read_dir(&viz).unwrap().count() > 0) {
+        assert!(
+            started.elapsed().as_secs() < 300,
+            "no recording after 300 s"
+        );
+        if child.try_wait().unwrap().is_some() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    let _ = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status();
+    let status = child.wait().unwrap();
+    let left: Vec<String> = std::fs::read_dir(&viz)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains("partial"))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+    // Interrupted (130), or it finished first (0); never a crash.
+    assert!(matches!(status.code(), Some(130) | Some(0)), "{status:?}");
+}

@@ -64,6 +64,7 @@ pub fn draw(path: &Path, caption: &str, panels: &[Panel<'_>]) -> Result<(), Plot
         std::fs::create_dir_all(dir).map_err(|e| fail(e.to_string()))?;
     }
     let tmp = crate::output::temp_path(path);
+    let _guard = crate::output::TempGuard::new(&tmp);
     let result = (|| -> Result<(), Box<dyn std::error::Error>> {
         let height = 60 + 300 * panels.len() as u32;
         let root = BitMapBackend::new(&tmp, (1100, height)).into_drawing_area();

@@ -126,6 +126,7 @@ pub fn write_case(
     }
     // Write beside, then rename: no half-written recording under the final name.
     let tmp = crate::output::temp_path(path);
+    let _guard = crate::output::TempGuard::new(&tmp);
     let rec = rerun::RecordingStreamBuilder::new("armbond")
         .recording_name(case_name)
         .save(&tmp)
