@@ -741,27 +741,17 @@ impl Generator {
                         Reach::None => continue,
                         Reach::Joint(j) => speed[*j],
                         Reach::Mtf(js) => {
-                            let jn = g.add(&format!("{base}.flow"), Kind::One)?;
-                            let target = if js.len() == 1 {
-                                jn
-                            } else {
-                                let sum = g.add(&format!("{base}.sum"), Kind::Zero)?;
-                                g.bond(&format!("{base}.b_sum"), sum.port(), jn.port())?;
-                                sum
-                            };
-                            for &j in js {
-                                let jname = &robot.joints[j].name;
-                                let mtf = g.add(
-                                    &format!("{base}.mtf_{jname}"),
-                                    Kind::Tf(Modulus::Group {
-                                        group,
-                                        index: robot.jacobian_entry(b, c, j),
-                                    }),
-                                )?;
-                                g.bond(&format!("{base}.b_{jname}_in"), speed[j].port(), mtf.p1())?;
-                                g.bond(&format!("{base}.b_{jname}_out"), mtf.p2(), target.port())?;
-                            }
-                            jn
+                            let inputs: Vec<(ElementId, usize, String)> = js
+                                .iter()
+                                .map(|&j| {
+                                    (
+                                        speed[j],
+                                        robot.jacobian_entry(b, c, j),
+                                        robot.joints[j].name.clone(),
+                                    )
+                                })
+                                .collect();
+                            flow_sum(&mut g, &base, &inputs, group)?.expect("Mtf has inputs")
                         }
                     };
                     comp_junction[idx] = Some(junction);
@@ -963,7 +953,7 @@ impl BodyCtx<'_> {
                                 inputs.push((self.speed[j], entry, robot.joints[j].name.clone()));
                             }
                         }
-                        self.sum_of(&base, &inputs, group)?
+                        flow_sum(self.g, &base, &inputs, group)?
                     }
                 };
                 self.comp_junction[idx] = junction;
@@ -984,7 +974,7 @@ impl BodyCtx<'_> {
                     })
                     .collect();
                 if let Some(height) =
-                    self.sum_of(&format!("{}.height", body.name), &inputs, group)?
+                    flow_sum(self.g, &format!("{}.height", body.name), &inputs, group)?
                 {
                     let name = format!("{}.gravity", body.name);
                     self.roles.insert(name.clone(), Role::Gravity);
@@ -1001,39 +991,39 @@ impl BodyCtx<'_> {
         }
         Ok(())
     }
+}
 
-    /// A 1-junction whose flow is the sum of `modulus * source flow` over
-    /// `inputs` (through a 0-junction when there are several); `None` when
-    /// there are none (the flow is structurally zero).
-    fn sum_of(
-        &mut self,
-        base: &str,
-        inputs: &[(ElementId, usize, String)],
-        group: crate::bondgraph::graph::GroupId,
-    ) -> Result<Option<ElementId>, GraphError> {
-        if inputs.is_empty() {
-            return Ok(None);
-        }
-        let g = &mut *self.g;
-        let jn = g.add(&format!("{base}.flow"), Kind::One)?;
-        let target = if inputs.len() == 1 {
-            jn
-        } else {
-            let sum = g.add(&format!("{base}.sum"), Kind::Zero)?;
-            g.bond(&format!("{base}.b_sum"), sum.port(), jn.port())?;
-            sum
-        };
-        for (src, index, from) in inputs {
-            let mtf = g.add(
-                &format!("{base}.mtf_{from}"),
-                Kind::Tf(Modulus::Group {
-                    group,
-                    index: *index,
-                }),
-            )?;
-            g.bond(&format!("{base}.b_{from}_in"), src.port(), mtf.p1())?;
-            g.bond(&format!("{base}.b_{from}_out"), mtf.p2(), target.port())?;
-        }
-        Ok(Some(jn))
+/// A 1-junction whose flow is the sum of `modulus * source flow` over
+/// `inputs` (source junction, index in the modulus group, source name),
+/// through a 0-junction when there are several; `None` when there are none
+/// (the flow is structurally zero).
+fn flow_sum(
+    g: &mut BondGraph,
+    base: &str,
+    inputs: &[(ElementId, usize, String)],
+    group: crate::bondgraph::graph::GroupId,
+) -> Result<Option<ElementId>, GraphError> {
+    if inputs.is_empty() {
+        return Ok(None);
     }
+    let jn = g.add(&format!("{base}.flow"), Kind::One)?;
+    let target = if inputs.len() == 1 {
+        jn
+    } else {
+        let sum = g.add(&format!("{base}.sum"), Kind::Zero)?;
+        g.bond(&format!("{base}.b_sum"), sum.port(), jn.port())?;
+        sum
+    };
+    for (src, index, from) in inputs {
+        let mtf = g.add(
+            &format!("{base}.mtf_{from}"),
+            Kind::Tf(Modulus::Group {
+                group,
+                index: *index,
+            }),
+        )?;
+        g.bond(&format!("{base}.b_{from}_in"), src.port(), mtf.p1())?;
+        g.bond(&format!("{base}.b_{from}_out"), mtf.p2(), target.port())?;
+    }
+    Ok(Some(jn))
 }
