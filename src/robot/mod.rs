@@ -440,9 +440,7 @@ impl Reader<'_> {
             .rev()
             .map(|j| (*j, None, Matrix3::identity(), Vector3::zeros(), 1))
             .collect();
-        let mut visited = 0usize;
         while let Some((j, parent, off_r, off_p, depth)) = stack.pop() {
-            visited += 1;
             if depth > MAX_TREE_DEPTH {
                 return Err(self.err(
                     format!("joint \"{}\"", j.name),
@@ -536,7 +534,6 @@ impl Reader<'_> {
                 ));
             }
         }
-        let _ = visited;
         if robot.joints.is_empty() {
             return Err(self.err(
                 "robot".into(),
