@@ -163,22 +163,18 @@ enum Reach {
     Mtf(Vec<usize>),
 }
 
-fn classify(robot: &Robot, form: GraphForm) -> Vec<Reach> {
-    // Sample the Jacobian at fixed pseudo-random poses: an entry that is
-    // below 1e-12 (relative) at all of them is structurally zero, one that
-    // is 1 at all of them is the joint's own speed.
+/// `f` (filling `n` values from joint coordinates) at seven fixed
+/// pseudo-random poses, and the largest magnitude seen (at least 1): the
+/// samples that tell structural zeros and unit entries from the rest.
+fn sampled(robot: &Robot, n: usize, f: impl Fn(&[f64], &mut [f64])) -> (Vec<Vec<f64>>, f64) {
     let nj = robot.joints.len();
-    let n = robot.n_jacobian_entries();
     let vals: Vec<Vec<f64>> = (0..7)
         .map(|s| {
             let q: Vec<f64> = (0..nj)
                 .map(|j| ((s * 7 + j * 3) as f64 * 0.731).sin() * 3.0)
                 .collect();
             let mut out = vec![0.0; n];
-            match form {
-                GraphForm::Jacobian => robot.jacobians(&q, &mut out),
-                GraphForm::Recursive => robot.principal_jacobians(&q, &mut out),
-            }
+            f(&q, &mut out);
             out
         })
         .collect();
@@ -187,6 +183,17 @@ fn classify(robot: &Robot, form: GraphForm) -> Vec<Reach> {
         .flatten()
         .fold(0.0f64, |m, x| m.max(x.abs()))
         .max(1.0);
+    (vals, scale)
+}
+
+fn classify(robot: &Robot, form: GraphForm) -> Vec<Reach> {
+    // An entry below 1e-12 (relative) at every sampled pose is structurally
+    // zero, one that is 1 at all of them is the joint's own speed.
+    let nj = robot.joints.len();
+    let (vals, scale) = sampled(robot, robot.n_jacobian_entries(), |q, out| match form {
+        GraphForm::Jacobian => robot.jacobians(q, out),
+        GraphForm::Recursive => robot.principal_jacobians(q, out),
+    });
     let mut reach = Vec::with_capacity(robot.bodies.len() * 6);
     for (b, body) in robot.bodies.iter().enumerate() {
         for c in 0..6 {
@@ -896,20 +903,9 @@ impl BodyCtx<'_> {
         use crate::robot::kinematics::RECURSIVE_PER_BODY;
         let robot = self.robot;
         let n_mod = robot.bodies.len() * RECURSIVE_PER_BODY;
-        // Structural zeros of the moduli, from seven fixed poses, as classify.
-        let nj = robot.joints.len();
+        // Structural zeros of the moduli, at the poses classify samples.
+        let (samples, scale) = sampled(robot, n_mod, |q, out| robot.recursive_moduli(q, out));
         let mut nonzero = vec![false; n_mod];
-        let mut out = vec![0.0; n_mod];
-        let mut scale = 1.0f64;
-        let mut samples = Vec::with_capacity(7);
-        for sample in 0..7 {
-            let q: Vec<f64> = (0..nj)
-                .map(|j| ((sample * 7 + j * 3) as f64 * 0.731).sin() * 3.0)
-                .collect();
-            robot.recursive_moduli(&q, &mut out);
-            scale = out.iter().fold(scale, |m, x| m.max(x.abs()));
-            samples.push(out.clone());
-        }
         for v in &samples {
             for (k, x) in v.iter().enumerate() {
                 nonzero[k] |= x.abs() > 1e-12 * scale;
