@@ -989,6 +989,13 @@ fn cmd_verify(
         if let Some(v) = &r.limit_violation {
             say(format!("note {}: {v}", r.name));
         }
+        if let Some(v) = &r.diverged {
+            let h = r.horizon.map_or("none".to_owned(), |h| format!("{h} s"));
+            say(format!(
+                "note {}: the bond graph's open-loop replay stopped: {v} (predictability horizon {h})",
+                r.name
+            ));
+        }
     }
     say(format!(
         "{} of {} cases pass",

@@ -107,7 +107,7 @@ impl Accounts {
 }
 
 /// Energy totals of a run, J, per element, with the balance residual.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
 pub struct Ledger {
     /// Energy delivered by each source.
     pub supplied: Vec<(String, f64)>,

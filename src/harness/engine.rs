@@ -162,8 +162,23 @@ pub fn run_drive(
     drive: &Drive<'_>,
     steps: usize,
     every: usize,
-    mut progress: impl FnMut(u64),
+    progress: impl FnMut(u64),
 ) -> Result<Vec<Sample>, EngineError> {
+    let mut out = Vec::new();
+    run_drive_into(engine, drive, steps, every, progress, &mut out)?;
+    Ok(out)
+}
+
+/// As [`run_drive`], appending the samples to `out` as they are taken, so
+/// a run that fails part way keeps what it logged before the failure.
+pub fn run_drive_into(
+    engine: &mut dyn Engine,
+    drive: &Drive<'_>,
+    steps: usize,
+    every: usize,
+    mut progress: impl FnMut(u64),
+    out: &mut Vec<Sample>,
+) -> Result<(), EngineError> {
     if every == 0 {
         return Err(EngineError::Invalid(
             "the logging interval must be at least one step".into(),
@@ -208,7 +223,7 @@ pub fn run_drive(
     };
     engine.reset(&start)?;
     // Reserve for the samples kept, at most a million up front.
-    let mut out = Vec::with_capacity((steps / every + 2).min(1 << 20));
+    out.reserve((steps / every + 2).min(1 << 20));
     let mut e = 0.0;
     let mut last_power: Option<f64> = None;
     let mut u = vec![0.0; n];
@@ -241,7 +256,7 @@ pub fn run_drive(
         }
         progress(k as u64);
     }
-    Ok(out)
+    Ok(())
 }
 
 /// The CSV header of a run for joints with these names: `t`, then for each

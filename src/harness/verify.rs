@@ -119,6 +119,10 @@ pub struct CaseResult {
     /// own run from a start perturbed at round-off size departs from it by a
     /// tolerance (see [`classify_growth`]); breaches after it are not judged.
     pub horizon: Option<f64>,
+    /// Open loop: the bond graph's replay stopped with this error (an
+    /// unstable motion diverging); its samples end there. It passes only
+    /// past the horizon, as round-off grown by the motion.
+    pub diverged: Option<String>,
     /// MuJoCo's samples (every step).
     #[serde(skip)]
     pub mujoco: Vec<Sample>,
@@ -180,16 +184,31 @@ pub fn run_case(
             commands: &commands,
         },
     };
-    let bondgraph = engine::run_drive(&mut bg, &drive, steps, 1, |_| {})?;
-    let energy = graph.summarize(&bg.ledger()?);
+    let mut bondgraph = Vec::new();
+    let replay = engine::run_drive_into(&mut bg, &drive, steps, 1, |_| {}, &mut bondgraph);
+    // An open-loop replay of an unstable motion may diverge once round-off
+    // has grown past the tolerance: judged below against the horizon. Any
+    // other failure is an error.
+    let diverged = match replay {
+        Ok(()) => None,
+        Err(e) if case.drive == DriveKind::Open && !bondgraph.is_empty() => Some(e.to_string()),
+        Err(e) => return Err(e.into()),
+    };
+    let energy = match &diverged {
+        None => graph.summarize(&bg.ledger()?),
+        // The diverged state has no meaningful ledger: what it gives (NaN
+        // where the state is gone, written as null in JSON), or none.
+        Some(_) => graph.summarize(&bg.ledger().unwrap_or_default()),
+    };
+    let n = bondgraph.len();
     let table = match case.comparison {
         Comparison::Matched => &tolerances.matched,
         Comparison::Reference => &tolerances.reference,
     };
     let specs = signals(&scenario.trusted);
-    let mut signals = compare(&mujoco, &bondgraph, &specs, table);
+    let mut signals = compare(&mujoco[..n], &bondgraph, &specs, table);
     let mut horizon = None;
-    if case.drive == DriveKind::Open && signals.iter().any(|s| !s.pass) {
+    if case.drive == DriveKind::Open && (diverged.is_some() || signals.iter().any(|s| !s.pass)) {
         // How far does round-off grow in this replay? MuJoCo's own run from
         // a start perturbed at round-off size, under the same commands.
         let perturbed: Vec<f64> = start
@@ -206,8 +225,11 @@ pub fn run_case(
             1,
             |_| {},
         )?;
-        horizon = classify_growth(&mut signals, &mujoco, &bondgraph, &c, &specs);
+        horizon = classify_growth(&mut signals, &mujoco[..n], &bondgraph, &c[..n], &specs);
     }
+    // A divergence counts as round-off growth only past the horizon.
+    let diverged_early =
+        diverged.is_some() && !horizon.is_some_and(|h| bondgraph.last().is_some_and(|s| s.t >= h));
     let limit_violation = [("mujoco", &mujoco), ("bondgraph", &bondgraph)]
         .iter()
         .find_map(|(engine, run)| {
@@ -221,10 +243,12 @@ pub fn run_case(
     Ok(CaseResult {
         name: case.to_string(),
         case: case.clone(),
-        pass: signals
-            .iter()
-            .all(|s| s.pass || s.within_roundoff_growth == Some(true)),
+        pass: !diverged_early
+            && signals
+                .iter()
+                .all(|s| s.pass || s.within_roundoff_growth == Some(true)),
         signals,
+        diverged,
         energy,
         limit_violation,
         horizon,
