@@ -58,18 +58,34 @@ fn qdd(g: &RobotGraph, q: &[f64], qd: &[f64], tau: &[f64]) -> DVector<f64> {
 
 /// M and the bias `c + g + damping` of the bond graph.
 fn bond_graph_dynamics(g: &RobotGraph, q: &[f64], qd: &[f64]) -> (DMatrix<f64>, DVector<f64>) {
+    let (m, bias, _) = bond_graph_dynamics_amplified(g, q, qd);
+    (m, bias)
+}
+
+/// As [`bond_graph_dynamics`], with how much recovering `M^-1` column by
+/// column as `qdd(e_c) - qdd(0)` amplifies the round-off of `qdd`: each
+/// accelerations vector carries round-off relative to its own size, so
+/// the difference's relative error grows by `|qdd(0)| / |difference|`.
+fn bond_graph_dynamics_amplified(
+    g: &RobotGraph,
+    q: &[f64],
+    qd: &[f64],
+) -> (DMatrix<f64>, DVector<f64>, f64) {
     let n = q.len();
     let zero = vec![0.0; n];
     let free = qdd(g, q, qd, &zero);
     let mut minv = DMatrix::zeros(n, n);
+    let mut amplification = 1.0f64;
     for c in 0..n {
         let mut tau = zero.clone();
         tau[c] = 1.0;
-        minv.set_column(c, &(qdd(g, q, qd, &tau) - &free));
+        let col = qdd(g, q, qd, &tau) - &free;
+        amplification = amplification.max(free.amax() / col.amax());
+        minv.set_column(c, &col);
     }
     let m = minv.try_inverse().unwrap();
     let bias = -(&m * free);
-    (m, bias)
+    (m, bias, amplification)
 }
 
 /// M and `qfrc_bias - qfrc_passive` of a MuJoCo model, in the robot's joint order.
@@ -425,25 +441,33 @@ fn the_recursive_and_jacobian_forms_give_the_same_dynamics() {
         let robot = Robot::from_urdf_str(&text, Path::new("r.urdf"), None).unwrap();
         let rec = RobotGraph::build_form(robot.clone(), G, GraphForm::Recursive).unwrap();
         let jac = RobotGraph::build_form(robot.clone(), G, GraphForm::Jacobian).unwrap();
-        let (mut worst, mut cond) = (0.0f64, 1.0f64);
+        let (mut worst, mut bound) = (0.0f64, 0.0f64);
+        let mut cond = 1.0f64;
         for _ in 0..10 {
             let q = rng.pose(&robot);
             let qd: Vec<f64> = q.iter().map(|_| (rng.next() - 0.5) * 4.0).collect();
-            let (ma, ba) = bond_graph_dynamics(&rec, &q, &qd);
-            let (mb, bb) = bond_graph_dynamics(&jac, &q, &qd);
-            worst = worst.max(rel(&ma, &mb)).max(relv(&ba, &bb));
+            let (ma, ba, amp_a) = bond_graph_dynamics_amplified(&rec, &q, &qd);
+            let (mb, bb, amp_b) = bond_graph_dynamics_amplified(&jac, &q, &qd);
+            let err = rel(&ma, &mb).max(relv(&ba, &bb));
             let sv = mb.clone().singular_values();
-            cond = cond.max(sv.max() / sv.min());
+            let c = sv.max() / sv.min();
+            // Each engine solves M qdd = tau - b and the test inverts M^-1
+            // back: both lose about cond(M) epsilons, times what recovering
+            // M^-1 by differences of accelerations amplifies.
+            let b = 64.0 * f64::EPSILON * c * amp_a.max(amp_b);
+            worst = worst.max(err / b);
+            bound = bound.max(b);
+            cond = cond.max(c);
         }
-        // Each engine solves M qdd = tau - b and the test inverts M^-1 back:
-        // both lose about cond(M) epsilons, so that is the bound.
-        let bound = 64.0 * f64::EPSILON * cond;
         eprintln!(
-            "{name}: recursive {} bonds, jacobian {} bonds, dynamics agree to {worst:.1e} (cond(M) {cond:.1e}, bound {bound:.1e})",
+            "{name}: recursive {} bonds, jacobian {} bonds, dynamics agree to {worst:.2} of the bound (cond(M) up to {cond:.1e}, bound up to {bound:.1e})",
             rec.n_bonds(),
             jac.n_bonds()
         );
-        assert!(worst < bound, "{name}: {worst:e} >= {bound:e}");
+        assert!(
+            worst < 1.0,
+            "{name}: the forms differ by {worst:.2} times the round-off bound"
+        );
     }
 }
 

@@ -1,9 +1,23 @@
-//! Compilation of a causal bond graph into a flat evaluation order, and the
-//! evaluation of `x_dot = f(x, u, t)` with every bond's effort and flow.
+//! Compilation of a causal bond graph into an evaluation of
+//! `x_dot = f(x, u, t)` with every bond's effort and flow.
 //!
 //! Each bond has two signals, its effort and its flow. Causality gives every
-//! signal exactly one producing equation; the equations are put in an order
-//! where each one's inputs come first. Two things make the system implicit:
+//! signal exactly one producing equation. Compilation runs in named stages:
+//!
+//! 1. `number_states`: integral-causality I
+//!    momenta, C charges, then declared displacements;
+//! 2. `emit_equations`: one equation per signal,
+//!    element by element;
+//! 3. `propagate_rates`: which signals need their time derivative (those
+//!    feeding derivative-causality elements), which moduli their rate, and
+//!    which state rates become unknowns;
+//! 4. `order_equations`: an order where each equation's inputs come first,
+//!    tearing algebraic loops where none exists;
+//! 5. `check_unknowns`: the structures the engine does not solve;
+//! 6. `lower`: the ordered equations become a flat program over f64
+//!    registers ([`super::program`]).
+//!
+//! Two things make the system implicit:
 //!
 //! - **Derivative causality.** A storage element in derivative causality
 //!   produces `e = I d/dt(f)` (or `f = C d/dt(e)`). The rate of `f` is found by
@@ -13,20 +27,21 @@
 //! - **Algebraic loops.** Where no order exists, a signal of the loop is torn:
 //!   it becomes an unknown `z` too, closed by its own equation.
 //!
-//! Each evaluation carries affine forms `c0 + c . z` through the order, then
-//! solves the small linear system `z = c0 + C z` and substitutes. A graph
-//! with neither has no unknowns and evaluates explicitly. The compiled
-//! [`Model`] is immutable; a [`Workspace`] holds everything an evaluation
-//! writes, allocated once.
+//! Each evaluation computes the affine forms, solves the small linear system
+//! for `z` (Cholesky for a mass matrix, LU otherwise) and forms the state
+//! rates. A graph with neither has no unknowns and evaluates explicitly. The
+//! compiled [`Model`] is immutable; a [`Workspace`] holds everything an
+//! evaluation writes, allocated once.
 
 use std::sync::Arc;
 
 use super::causality::{self, Causality, CausalityError};
-use super::dual::Dual;
 use super::graph::{
-    BondGraph, BondId, ElementId, GroupFn, Kind, Law, Modulus, ModulusFn, ModulusInput,
-    NonlinearLaw, Source, TimeFn, Variable,
+    BondGraph, BondId, ElementId, GroupFn, Kind, Law, Modulus, ModulusFn, NonlinearLaw, Source,
+    TimeFn, Variable,
 };
+use super::program::{Factorization, Form, Lowering, Program, ProgramStats, Registers};
+use super::trace::{Sym, TracedGroupFn, TracedInput, TracedModulusFn, traced};
 
 /// An error compiling a graph.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -144,8 +159,14 @@ impl Op {
 
 #[derive(Clone)]
 enum ModSource {
-    Own { f: ModulusFn },
-    Group { group: usize, index: usize },
+    Own {
+        f: ModulusFn,
+        traced: Option<TracedModulusFn>,
+    },
+    Group {
+        group: usize,
+        index: usize,
+    },
 }
 
 #[derive(Clone)]
@@ -160,8 +181,8 @@ struct ModulusSpec {
 #[derive(Clone)]
 struct GroupSpec {
     f: GroupFn,
+    traced: Option<TracedGroupFn>,
     displacements: Vec<usize>,
-    offset: usize,
     outputs: usize,
     need_rate: bool,
 }
@@ -192,48 +213,46 @@ enum Unknown {
 pub struct Model {
     graph: BondGraph,
     causality: Causality,
-    ops: Vec<Op>,
-    moduli: Vec<ModulusSpec>,
-    groups: Vec<GroupSpec>,
-    order: Vec<Step>,
-    unknowns: Vec<Unknown>,
-    need_der: Vec<bool>,
     states: Vec<StateInfo>,
-    /// For each state: (signal giving its rate, sign).
-    rate_of: Vec<(usize, f64)>,
-    n_signals: usize,
+    n_unknowns: usize,
     loops: Vec<String>,
+    program: Arc<Program>,
 }
 
 /// Everything one evaluation writes; make one per thread with [`Model::workspace`].
-#[derive(Clone, Debug)]
+#[derive(Clone)]
 pub struct Workspace {
-    width: usize,
-    val: Vec<f64>,
-    der: Vec<f64>,
-    mod_value: Vec<f64>,
-    mod_rate: Vec<f64>,
-    disp_duals: Vec<Dual>,
-    sig_args: Vec<f64>,
-    group_out: Vec<Dual>,
-    matrix: Vec<f64>,
-    z: Vec<f64>,
-    /// Final effort and flow of every bond: `[e0, f0, e1, f1, ...]`.
-    values: Vec<f64>,
+    program: Arc<Program>,
+    regs: Registers,
 }
 
 impl Workspace {
     /// The effort on a bond after the last evaluation.
     pub fn effort(&self, b: BondId) -> f64 {
-        self.values[2 * b.index()]
+        self.program.signal(&self.regs, sig(b, Variable::Effort))
     }
     /// The flow on a bond after the last evaluation.
     pub fn flow(&self, b: BondId) -> f64 {
-        self.values[2 * b.index() + 1]
+        self.program.signal(&self.regs, sig(b, Variable::Flow))
     }
-    /// All efforts and flows, `[e0, f0, e1, f1, ...]`.
-    pub fn values(&self) -> &[f64] {
-        &self.values
+    /// The matrix of the last evaluation's implicit system, row-major
+    /// `n x n` with `n` the number of unknowns: for a mechanical graph, the
+    /// mass matrix of the independent momenta (for diagnostics: its
+    /// condition number bounds the round-off of the solve).
+    pub fn implicit_matrix(&self) -> (usize, Vec<f64>) {
+        self.program.implicit_matrix(&self.regs)
+    }
+    /// How the last evaluation solved its implicit system.
+    pub fn factorization(&self) -> Factorization {
+        self.regs.factorization
+    }
+}
+
+impl std::fmt::Debug for Workspace {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Workspace")
+            .field("registers", &self.regs.r.len())
+            .finish()
     }
 }
 
@@ -244,8 +263,23 @@ fn sig(b: BondId, v: Variable) -> usize {
 impl Model {
     /// Assigns causality and compiles a complete graph.
     pub fn compile(graph: BondGraph) -> Result<Model, CompileError> {
+        Model::compile_with(graph, true)
+    }
+
+    /// As [`Model::compile`], but calling every modulus through its
+    /// dual-number closure, as if none had a traced version: the reference
+    /// that traced programs are tested against.
+    pub fn compile_opaque(graph: BondGraph) -> Result<Model, CompileError> {
+        Model::compile_with(graph, false)
+    }
+
+    fn compile_with(graph: BondGraph, trace: bool) -> Result<Model, CompileError> {
         let causality = causality::assign(&graph)?;
-        Builder::new(graph, causality).build()
+        let mut b = Builder::new(graph, causality, trace);
+        let state_of = b.number_states();
+        b.emit_equations(&state_of)?;
+        b.number_groups();
+        b.finish()
     }
 
     /// The graph it was compiled from.
@@ -275,49 +309,28 @@ impl Model {
     /// Number of unknowns solved at each evaluation (state rates coupled
     /// through derivative causality, plus torn loop signals).
     pub fn n_unknowns(&self) -> usize {
-        self.unknowns.len()
+        self.n_unknowns
     }
     /// A description of each algebraic loop that was torn.
     pub fn algebraic_loops(&self) -> &[String] {
         &self.loops
     }
+    /// What one evaluation runs: registers, sums, products, calls.
+    pub fn program_stats(&self) -> ProgramStats {
+        self.program.stats()
+    }
 
     /// A workspace for evaluations.
     pub fn workspace(&self) -> Workspace {
-        let width = 1 + self.unknowns.len();
-        let nz = self.unknowns.len();
-        let max_d = self
-            .moduli
-            .iter()
-            .map(|m| m.displacements.len())
-            .chain(self.groups.iter().map(|g| g.displacements.len()))
-            .max()
-            .unwrap_or(0);
-        let n_group_out = self.groups.iter().map(|g| g.outputs).sum();
-        let max_s = self
-            .moduli
-            .iter()
-            .map(|m| m.signals.len())
-            .max()
-            .unwrap_or(0);
         Workspace {
-            width,
-            val: vec![0.0; self.n_signals * width],
-            der: vec![0.0; self.n_signals * width],
-            mod_value: vec![0.0; self.moduli.len()],
-            mod_rate: vec![0.0; self.moduli.len()],
-            disp_duals: vec![Dual::default(); max_d],
-            sig_args: vec![0.0; max_s],
-            group_out: vec![Dual::default(); n_group_out],
-            matrix: vec![0.0; nz * (nz + 1)],
-            z: vec![0.0; nz],
-            values: vec![0.0; 2 * self.graph.bonds.len()],
+            program: Arc::clone(&self.program),
+            regs: self.program.registers(),
         }
     }
 
     /// Evaluates the model at state `x`, inputs `u` and time `t`: writes the
-    /// state derivative into `dx` and every bond's effort and flow into the
-    /// workspace. Allocates nothing.
+    /// state derivative into `dx`; every bond's effort and flow can then be
+    /// read from the workspace. Allocates nothing.
     ///
     /// Returns an error only when the implicit system is singular there.
     pub fn evaluate(
@@ -331,210 +344,38 @@ impl Model {
         assert_eq!(x.len(), self.states.len(), "state vector length");
         assert_eq!(dx.len(), self.states.len(), "derivative vector length");
         assert_eq!(u.len(), self.graph.inputs.len(), "input vector length");
-        let w = ws.width;
-        for step in &self.order {
-            match *step {
-                Step::Modulus(m) => self.eval_modulus(ws, m, t, x),
-                Step::Group(gi) => self.eval_group(ws, gi, t, x),
-                Step::Op(i) => self.eval_op(ws, i, t, x, u),
-            }
-        }
-        // Solve z = c0 + C z.
-        let nz = self.unknowns.len();
-        if nz > 0 {
-            let a = &mut ws.matrix;
-            for (r, unk) in self.unknowns.iter().enumerate() {
-                let (s, sign) = match *unk {
-                    Unknown::StateRate { signal, sign, .. } => (signal, sign),
-                    Unknown::Tear { slot, .. } => (slot, 1.0),
-                };
-                let row = &ws.val[s * w..(s + 1) * w];
-                for c in 0..nz {
-                    a[r * (nz + 1) + c] = f64::from(u8::from(r == c)) - sign * row[1 + c];
-                }
-                a[r * (nz + 1) + nz] = sign * row[0];
-            }
-            solve_in_place(a, nz, &mut ws.z).map_err(|_| SingularSystem { t })?;
-        }
-        for (k, v) in ws.values.iter_mut().enumerate() {
-            let row = &ws.val[k * w..(k + 1) * w];
-            *v = row[0] + row[1..].iter().zip(&ws.z).map(|(c, z)| c * z).sum::<f64>();
-        }
-        for (d, &(s, sign)) in dx.iter_mut().zip(&self.rate_of) {
-            *d = sign * ws.values[s];
-        }
-        Ok(())
-    }
-
-    /// Writes the displacement states `states` into the workspace as duals:
-    /// value, and rate (the flow of the displacement's bond) when `need_rate`.
-    fn displacement_duals(&self, ws: &mut Workspace, states: &[usize], need_rate: bool, x: &[f64]) {
-        let w = ws.width;
-        for (k, &state) in states.iter().enumerate() {
-            let rate = if need_rate {
-                let (s, sign) = self.rate_of[state];
-                sign * ws.val[s * w]
-            } else {
-                0.0
-            };
-            ws.disp_duals[k] = Dual::new(x[state], rate);
-        }
-    }
-
-    fn eval_group(&self, ws: &mut Workspace, gi: usize, t: f64, x: &[f64]) {
-        let spec = &self.groups[gi];
-        self.displacement_duals(ws, &spec.displacements, spec.need_rate, x);
-        let time = Dual::new(t, if spec.need_rate { 1.0 } else { 0.0 });
-        (spec.f)(
-            &ws.disp_duals[..spec.displacements.len()],
-            time,
-            &mut ws.group_out[spec.offset..spec.offset + spec.outputs],
+        assert!(
+            Arc::ptr_eq(&ws.program, &self.program),
+            "a workspace of another model"
         );
+        self.program
+            .run(&mut ws.regs, t, x, u, dx)
+            .map_err(|_| SingularSystem { t })
     }
 
-    fn eval_modulus(&self, ws: &mut Workspace, m: usize, t: f64, x: &[f64]) {
-        let spec = &self.moduli[m];
-        let f = match &spec.src {
-            ModSource::Group { group, index } => {
-                let r = ws.group_out[self.groups[*group].offset + index];
-                ws.mod_value[m] = r.v;
-                ws.mod_rate[m] = r.d;
-                return;
-            }
-            ModSource::Own { f } => f,
-        };
-        self.displacement_duals(ws, &spec.displacements, spec.need_rate, x);
-        let w = ws.width;
-        for (k, &s) in spec.signals.iter().enumerate() {
-            ws.sig_args[k] = ws.val[s * w];
-        }
-        let input = ModulusInput {
-            displacements: &ws.disp_duals[..spec.displacements.len()],
-            signals: &ws.sig_args[..spec.signals.len()],
-            time: Dual::new(t, if spec.need_rate { 1.0 } else { 0.0 }),
-        };
-        let r = f(&input);
-        ws.mod_value[m] = r.v;
-        ws.mod_rate[m] = r.d;
-    }
-
-    fn eval_op(&self, ws: &mut Workspace, i: usize, t: f64, x: &[f64], u: &[f64]) {
-        let op = &self.ops[i];
-        let w = ws.width;
-        let out = op.out;
-        let need = self.need_der[out];
-        // Split borrows: read inputs by index, then write the output row.
-        macro_rules! row {
-            ($v:expr, $s:expr) => {
-                $s * w..($s + 1) * w
-            };
-        }
-        match &op.kind {
-            OpKind::Source(src) => {
-                let v = match src {
-                    Src::Const(c) => *c,
-                    Src::Time(f) => f(t),
-                    Src::Input(k) => u[*k],
-                };
-                ws.val[row!(val, out)].fill(0.0);
-                ws.val[out * w] = v;
-                if need {
-                    ws.der[row!(der, out)].fill(0.0);
-                }
-            }
-            OpKind::Storage { state, law, z } => {
-                let s = x[*state];
-                let (v, slope) = match law {
-                    Law::Linear(k) => (s / k, 1.0 / k),
-                    Law::Nonlinear(l) => (l.value(s), l.derivative(s)),
-                };
-                ws.val[row!(val, out)].fill(0.0);
-                ws.val[out * w] = v;
-                if need {
-                    ws.der[row!(der, out)].fill(0.0);
-                    let z = z.expect("compiler put the state among the unknowns");
-                    ws.der[out * w + 1 + z] = slope;
-                }
-            }
-            OpKind::Sum(terms) => {
-                for c in 0..w {
-                    let mut acc = 0.0;
-                    for &(s, k) in terms {
-                        acc += k * ws.val[s * w + c];
-                    }
-                    ws.val[out * w + c] = acc;
-                }
-                if need {
-                    for c in 0..w {
-                        let mut acc = 0.0;
-                        for &(s, k) in terms {
-                            acc += k * ws.der[s * w + c];
-                        }
-                        ws.der[out * w + c] = acc;
-                    }
-                }
-            }
-            OpKind::Scale { input, k } => {
-                for c in 0..w {
-                    ws.val[out * w + c] = k * ws.val[input * w + c];
-                }
-                if need {
-                    for c in 0..w {
-                        ws.der[out * w + c] = k * ws.der[input * w + c];
-                    }
-                }
-            }
-            OpKind::Modulated {
-                input,
-                modulus,
-                invert,
-            } => {
-                let m = ws.mod_value[*modulus];
-                let k = if *invert { 1.0 / m } else { m };
-                for c in 0..w {
-                    ws.val[out * w + c] = k * ws.val[input * w + c];
-                }
-                if need {
-                    let md = ws.mod_rate[*modulus];
-                    let kd = if *invert { -md / (m * m) } else { md };
-                    // The input is free of unknowns (checked at compile time).
-                    let xin = ws.val[input * w];
-                    for c in 0..w {
-                        ws.der[out * w + c] = k * ws.der[input * w + c];
-                    }
-                    ws.der[out * w] += kd * xin;
-                }
-            }
-            OpKind::Unknown { z } => {
-                ws.val[row!(val, out)].fill(0.0);
-                ws.val[out * w + 1 + z] = 1.0;
-            }
-            OpKind::Derivative { input, k } => {
-                for c in 0..w {
-                    ws.val[out * w + c] = k * ws.der[input * w + c];
-                }
-            }
-            OpKind::Nonlinear {
-                input,
-                law,
-                inverse,
-            } => {
-                let xin = ws.val[input * w];
-                let (v, slope) = if *inverse {
-                    let y = law.inverse(xin).unwrap_or(f64::NAN);
-                    (y, 1.0 / law.derivative(y))
-                } else {
-                    (law.value(xin), law.derivative(xin))
-                };
-                ws.val[row!(val, out)].fill(0.0);
-                ws.val[out * w] = v;
-                if need {
-                    for c in 0..w {
-                        ws.der[out * w + c] = slope * ws.der[input * w + c];
-                    }
-                }
-            }
-        }
+    /// As [`Model::evaluate`], for the rates of the position-like states
+    /// only ([`StateInfo::is_position`]): the other entries of `dx` are left
+    /// as they are, and the workspace's bond signals are not all current
+    /// afterwards (read them after a full evaluation). Semi-implicit Euler's
+    /// second stage needs no more, and runs only what it needs.
+    pub fn evaluate_positions(
+        &self,
+        ws: &mut Workspace,
+        t: f64,
+        x: &[f64],
+        u: &[f64],
+        dx: &mut [f64],
+    ) -> Result<(), SingularSystem> {
+        assert_eq!(x.len(), self.states.len(), "state vector length");
+        assert_eq!(dx.len(), self.states.len(), "derivative vector length");
+        assert_eq!(u.len(), self.graph.inputs.len(), "input vector length");
+        assert!(
+            Arc::ptr_eq(&ws.program, &self.program),
+            "a workspace of another model"
+        );
+        self.program
+            .run_positions(&mut ws.regs, t, x, u, dx)
+            .map_err(|_| SingularSystem { t })
     }
 }
 
@@ -547,43 +388,6 @@ pub struct SingularSystem {
     pub t: f64,
 }
 
-/// Gaussian elimination with partial pivoting on an `n x (n+1)` augmented
-/// matrix, writing the solution into `z`.
-fn solve_in_place(a: &mut [f64], n: usize, z: &mut [f64]) -> Result<(), ()> {
-    let w = n + 1;
-    let scale = a.iter().fold(0.0f64, |m, x| m.max(x.abs())).max(1e-300);
-    for col in 0..n {
-        let piv = (col..n)
-            .max_by(|&i, &j| a[i * w + col].abs().total_cmp(&a[j * w + col].abs()))
-            .expect("non-empty range");
-        if a[piv * w + col].abs() <= 1e-14 * scale {
-            return Err(());
-        }
-        if piv != col {
-            for c in 0..w {
-                a.swap(piv * w + c, col * w + c);
-            }
-        }
-        let d = a[col * w + col];
-        for r in col + 1..n {
-            let f = a[r * w + col] / d;
-            if f != 0.0 {
-                for c in col..w {
-                    a[r * w + c] -= f * a[col * w + c];
-                }
-            }
-        }
-    }
-    for r in (0..n).rev() {
-        let mut s = a[r * w + n];
-        for c in r + 1..n {
-            s -= a[r * w + c] * z[c];
-        }
-        z[r] = s / a[r * w + r];
-    }
-    Ok(())
-}
-
 struct Builder {
     g: BondGraph,
     c: Causality,
@@ -593,10 +397,13 @@ struct Builder {
     producer: Vec<Option<usize>>,
     states: Vec<StateInfo>,
     rate_of: Vec<(usize, f64)>,
+    first_disp: usize,
+    /// Whether moduli with a traced version are traced into the program.
+    trace: bool,
 }
 
 impl Builder {
-    fn new(g: BondGraph, c: Causality) -> Builder {
+    fn new(g: BondGraph, c: Causality, trace: bool) -> Builder {
         let n = 2 * g.bonds.len();
         Builder {
             g,
@@ -607,6 +414,8 @@ impl Builder {
             producer: vec![None; n],
             states: Vec::new(),
             rate_of: Vec::new(),
+            first_disp: 0,
+            trace,
         }
     }
 
@@ -661,9 +470,13 @@ impl Builder {
                 f,
                 displacements,
                 signals,
+                traced,
             } => {
                 self.moduli.push(ModulusSpec {
-                    src: ModSource::Own { f: f.clone() },
+                    src: ModSource::Own {
+                        f: f.clone(),
+                        traced: traced.clone().filter(|_| self.trace),
+                    },
                     // Filled with state indices once states are numbered.
                     displacements: displacements.iter().map(|d| d.index()).collect(),
                     signals: signals.iter().map(|s| sig(s.bond, s.var)).collect(),
@@ -675,8 +488,9 @@ impl Builder {
         }
     }
 
-    fn build(mut self) -> Result<Model, CompileError> {
-        // States: integral I momenta, integral C charges, then declared displacements.
+    /// Stage 1: the state vector. Integral-causality I momenta, then C
+    /// charges, then the declared displacements. Returns each element's state.
+    fn number_states(&mut self) -> Vec<Option<usize>> {
         let n_el = self.g.elements.len();
         let mut state_of = vec![None; n_el];
         for pass in [StateKind::Momentum, StateKind::Charge] {
@@ -719,8 +533,13 @@ impl Builder {
             });
             self.rate_of.push((sig(d.bond, Variable::Flow), 1.0));
         }
+        self.first_disp = first_disp;
+        state_of
+    }
 
-        // Equations, element by element.
+    /// Stage 2: one equation for every signal, element by element.
+    fn emit_equations(&mut self, state_of: &[Option<usize>]) -> Result<(), CompileError> {
+        let n_el = self.g.elements.len();
         for e in 0..n_el {
             let id = ElementId(e as u32);
             let at = self.g.bonds_at(id);
@@ -900,265 +719,604 @@ impl Builder {
         // Moduli read displacement states by state index.
         for m in &mut self.moduli {
             for d in &mut m.displacements {
-                *d += first_disp;
+                *d += self.first_disp;
             }
         }
-        let mut offset = 0;
+        Ok(())
+    }
+
+    /// The modulus groups, with the state indices of their displacements.
+    fn number_groups(&mut self) {
+        let first_disp = self.first_disp;
         for grp in &self.g.groups {
             self.groups.push(GroupSpec {
                 f: grp.f.clone(),
+                traced: grp.traced.clone().filter(|_| self.trace),
                 displacements: grp
                     .displacements
                     .iter()
                     .map(|d| d.index() + first_disp)
                     .collect(),
-                offset,
                 outputs: grp.outputs,
                 need_rate: false,
             });
-            offset += grp.outputs;
         }
-        self.finish()
     }
 
+    /// Stages 3 to 6 on the emitted equations.
     fn finish(self) -> Result<Model, CompileError> {
-        let n_sig = 2 * self.g.bonds.len();
-        // Which signals need their time derivative, and which moduli their rate.
-        let mut need_der = vec![false; n_sig];
-        let mut moduli = self.moduli;
-        let mut groups = self.groups;
-        let mut stack: Vec<usize> = self
-            .ops
-            .iter()
-            .filter_map(|op| match op.kind {
-                OpKind::Derivative { input, .. } => Some(input),
-                _ => None,
-            })
-            .collect();
-        let mut z_states: Vec<usize> = Vec::new();
-        while let Some(s) = stack.pop() {
-            if need_der[s] {
-                continue;
-            }
-            need_der[s] = true;
-            let op = &self.ops[self.producer[s].expect("every signal has a producer")];
-            match &op.kind {
-                OpKind::Source(Src::Time(_)) => {
-                    return Err(CompileError::Unsupported {
-                        element: self.g.elements[op.element.index()].name.clone(),
-                        message: "a time-function source feeds a derivative-causality element: its rate is not known".into(),
-                    });
-                }
-                OpKind::Storage { state, .. } if !z_states.contains(state) => {
-                    z_states.push(*state);
-                }
-                OpKind::Derivative { .. } => {
-                    return Err(CompileError::Unsupported {
-                        element: self.g.elements[op.element.index()].name.clone(),
-                        message:
-                            "two derivative-causality elements in series need a second derivative"
-                                .into(),
-                    });
-                }
-                OpKind::Modulated { modulus, .. } => {
-                    let m = &mut moduli[*modulus];
-                    if !m.signals.is_empty() {
-                        return Err(CompileError::Unsupported {
-                            element: self.g.elements[m.element.index()].name.clone(),
-                            message: "the rate of a modulus that reads bond signals is needed (derivative causality through it)".into(),
-                        });
-                    }
-                    m.need_rate = true;
-                    if let ModSource::Group { group, .. } = m.src {
-                        groups[group].need_rate = true;
-                    }
-                }
-                _ => {}
-            }
-            stack.extend(op.inputs());
-        }
-        z_states.sort_unstable();
-        let mut ops = self.ops;
-        let mut unknowns: Vec<Unknown> = z_states
-            .iter()
-            .map(|&state| Unknown::StateRate {
-                state,
-                signal: self.rate_of[state].0,
-                sign: self.rate_of[state].1,
-            })
-            .collect();
-        for op in &mut ops {
-            if let OpKind::Storage { state, z, .. } = &mut op.kind {
-                *z = z_states.iter().position(|s| s == state);
-            }
-        }
-
-        // Dependencies of each step.
-        let mod_deps = |m: &ModulusSpec, rate_of: &[(usize, f64)]| -> Vec<usize> {
-            let mut d = m.signals.clone();
-            if m.need_rate {
-                d.extend(m.displacements.iter().map(|&s| rate_of[s].0));
-            }
-            d
+        let Builder {
+            g,
+            c,
+            mut ops,
+            mut moduli,
+            mut groups,
+            producer,
+            states,
+            rate_of,
+            ..
+        } = self;
+        let eq = Equations {
+            g: &g,
+            producer: &producer,
+            rate_of: &rate_of,
         };
-        let mut available = vec![false; n_sig];
-        let mut done_op = vec![false; ops.len()];
-        let mut done_mod = vec![false; moduli.len()];
-        let mut done_group = vec![false; groups.len()];
-        let mut order = Vec::new();
-        let mut loops = Vec::new();
-        let mut extra_slots = 0usize;
-        loop {
-            let mut progressed = false;
-            for (gi, spec) in groups.iter().enumerate() {
-                let ready = !spec.need_rate
-                    || spec
-                        .displacements
-                        .iter()
-                        .all(|&d| available[self.rate_of[d].0]);
-                if !done_group[gi] && ready {
-                    done_group[gi] = true;
-                    order.push(Step::Group(gi));
-                    progressed = true;
-                }
-            }
-            for (m, spec) in moduli.iter().enumerate() {
-                let group_ready = match spec.src {
-                    ModSource::Group { group, .. } => done_group[group],
-                    ModSource::Own { .. } => true,
-                };
-                if !done_mod[m]
-                    && group_ready
-                    && mod_deps(spec, &self.rate_of).iter().all(|s| available[*s])
-                {
-                    done_mod[m] = true;
-                    order.push(Step::Modulus(m));
-                    progressed = true;
-                }
-            }
-            for (i, op) in ops.iter().enumerate() {
-                if done_op[i] {
-                    continue;
-                }
-                let mod_ready = match op.kind {
-                    OpKind::Modulated { modulus, .. } => done_mod[modulus],
-                    _ => true,
-                };
-                if mod_ready && op.inputs().iter().all(|s| available[*s]) {
-                    done_op[i] = true;
-                    order.push(Step::Op(i));
-                    available[op.out] = true;
-                    progressed = true;
-                }
-            }
-            if done_op.iter().all(|d| *d) && done_mod.iter().all(|d| *d) {
-                break;
-            }
-            if !progressed {
-                // An algebraic loop: tear the first missing input of a blocked op.
-                let s = ops
-                    .iter()
-                    .enumerate()
-                    .filter(|(i, _)| !done_op[*i])
-                    .find_map(|(_, op)| op.inputs().into_iter().find(|s| !available[*s]))
-                    .ok_or_else(|| CompileError::Unsupported {
-                        element: "(graph)".into(),
-                        message:
-                            "the evaluation order is blocked on a modulus that depends on itself"
-                                .into(),
-                    })?;
-                let bond = &self.g.bonds[s / 2];
-                let var = if s % 2 == 0 { "effort" } else { "flow" };
-                let producer = ops[self.producer[s].expect("producer")].element;
-                loops.push(format!(
-                    "algebraic loop through `{}`: torn at the {var} of bond `{}`",
-                    self.g.elements[producer.index()].name,
-                    bond.name
-                ));
-                let slot = n_sig + extra_slots;
-                extra_slots += 1;
-                available[s] = true;
-                unknowns.push(Unknown::Tear { signal: s, slot });
-            }
-        }
-        // The producers of torn signals write their slots; the torn signals
-        // themselves are the unknowns, set first.
-        let mut tear_units = Vec::new();
-        for (zi, unk) in unknowns.iter().enumerate() {
-            if let Unknown::Tear { signal, slot } = *unk {
-                let p = self.producer[signal].expect("producer");
-                ops[p].out = slot;
-                tear_units.push((signal, zi));
-            }
-        }
-        let n_total = n_sig + extra_slots;
-        let mut need_der_all = need_der;
-        need_der_all.resize(n_total, false);
-        // Which signals depend on the unknowns, and the checks that need it.
-        let mut zdep = vec![false; n_total];
-        for &(s, _) in &tear_units {
-            zdep[s] = true;
-        }
-        for step in &order {
-            if let Step::Op(i) = *step {
-                let op = &ops[i];
-                let dep = match op.kind {
-                    OpKind::Derivative { .. } => !z_states.is_empty(),
-                    _ => op.inputs().iter().any(|s| zdep[*s]),
-                };
-                let fail = |message: &str| CompileError::Unsupported {
-                    element: self.g.elements[op.element.index()].name.clone(),
-                    message: message.into(),
-                };
-                match op.kind {
-                    OpKind::Derivative { input, .. } if zdep[input] => {
-                        return Err(fail("its rate depends on an unknown of an algebraic loop"));
-                    }
-                    OpKind::Nonlinear { input, .. } if zdep[input] => {
-                        return Err(fail(
-                            "a nonlinear R inside an algebraic loop or a derivative-causality coupling is not solved",
-                        ));
-                    }
-                    _ => {}
-                }
-                if need_der_all[op.out] && dep {
-                    return Err(fail("a signal whose rate is needed depends on an unknown"));
-                }
-                zdep[op.out] = dep;
-            }
-        }
-        for spec in &moduli {
-            if spec.signals.iter().any(|s| zdep[*s]) {
-                return Err(CompileError::Unsupported {
-                    element: self.g.elements[spec.element.index()].name.clone(),
-                    message: "its modulus reads a signal that depends on an unknown".into(),
-                });
-            }
-        }
-        let mut final_order = Vec::with_capacity(order.len() + tear_units.len());
-        for &(s, z) in &tear_units {
-            let element = ops[self.producer[s].expect("producer")].element;
-            ops.push(Op {
-                out: s,
-                kind: OpKind::Unknown { z },
-                element,
-            });
-            final_order.push(Step::Op(ops.len() - 1));
-        }
-        final_order.extend(order);
+        let rates = propagate_rates(&eq, &mut ops, &mut moduli, &mut groups)?;
+        let ordered = order_equations(&eq, &mut ops, &moduli, &groups, rates.z_states.clone())?;
+        check_unknowns(&eq, &ops, &moduli, &ordered, &rates)?;
+        let program = lower(
+            &eq,
+            &ops,
+            &moduli,
+            &groups,
+            &ordered,
+            &rates,
+            &states
+                .iter()
+                .map(StateInfo::is_position)
+                .collect::<Vec<_>>(),
+            g.inputs.len(),
+        )?;
         Ok(Model {
-            graph: self.g,
-            causality: self.c,
-            ops,
-            moduli,
-            groups,
-            order: final_order,
-            unknowns,
-            need_der: need_der_all,
-            states: self.states,
-            rate_of: self.rate_of,
-            n_signals: n_total,
-            loops,
+            n_unknowns: ordered.unknowns.len(),
+            loops: ordered.loops,
+            graph: g,
+            causality: c,
+            states,
+            program: Arc::new(program),
         })
     }
+}
+
+/// What the later stages read of the graph and the emitted equations.
+struct Equations<'a> {
+    g: &'a BondGraph,
+    /// The op producing each signal.
+    producer: &'a [Option<usize>],
+    /// For each state: (signal giving its rate, sign).
+    rate_of: &'a [(usize, f64)],
+}
+
+impl Equations<'_> {
+    fn fail(&self, e: ElementId, message: &str) -> CompileError {
+        CompileError::Unsupported {
+            element: self.g.elements[e.index()].name.clone(),
+            message: message.into(),
+        }
+    }
+}
+
+/// Which signals need their time derivative, and which states' rates are
+/// unknowns.
+struct Rates {
+    need_der: Vec<bool>,
+    /// States whose rates are unknowns, in increasing order.
+    z_states: Vec<usize>,
+}
+
+/// Stage 3: walks back from every derivative-causality element through the
+/// equations it depends on, marking the signals whose rate is needed and the
+/// moduli (and groups) whose rate must come with their value.
+fn propagate_rates(
+    eq: &Equations<'_>,
+    ops: &mut [Op],
+    moduli: &mut [ModulusSpec],
+    groups: &mut [GroupSpec],
+) -> Result<Rates, CompileError> {
+    let n_sig = 2 * eq.g.bonds.len();
+    let mut need_der = vec![false; n_sig];
+    let mut stack: Vec<usize> = ops
+        .iter()
+        .filter_map(|op| match op.kind {
+            OpKind::Derivative { input, .. } => Some(input),
+            _ => None,
+        })
+        .collect();
+    let mut z_states: Vec<usize> = Vec::new();
+    while let Some(s) = stack.pop() {
+        if need_der[s] {
+            continue;
+        }
+        need_der[s] = true;
+        let op = &ops[eq.producer[s].expect("every signal has a producer")];
+        match &op.kind {
+            OpKind::Source(Src::Time(_)) => {
+                return Err(eq.fail(
+                    op.element,
+                    "a time-function source feeds a derivative-causality element: its rate is not known",
+                ));
+            }
+            OpKind::Storage { state, .. } if !z_states.contains(state) => {
+                z_states.push(*state);
+            }
+            OpKind::Derivative { .. } => {
+                return Err(eq.fail(
+                    op.element,
+                    "two derivative-causality elements in series need a second derivative",
+                ));
+            }
+            OpKind::Modulated { modulus, .. } => {
+                let m = &mut moduli[*modulus];
+                if !m.signals.is_empty() {
+                    return Err(eq.fail(
+                        m.element,
+                        "the rate of a modulus that reads bond signals is needed (derivative causality through it)",
+                    ));
+                }
+                m.need_rate = true;
+                if let ModSource::Group { group, .. } = m.src {
+                    groups[group].need_rate = true;
+                }
+            }
+            _ => {}
+        }
+        stack.extend(op.inputs());
+    }
+    z_states.sort_unstable();
+    for op in ops.iter_mut() {
+        if let OpKind::Storage { state, z, .. } = &mut op.kind {
+            *z = z_states.iter().position(|s| s == state);
+        }
+    }
+    Ok(Rates { need_der, z_states })
+}
+
+/// The evaluation order and the unknowns.
+struct Ordered {
+    /// Steps, torn signals' unknowns first.
+    order: Vec<Step>,
+    unknowns: Vec<Unknown>,
+    loops: Vec<String>,
+    /// Signals plus one slot per torn signal (its producer's output).
+    n_total: usize,
+}
+
+/// Stage 4: an order where every step's inputs come first. Where none
+/// exists (an algebraic loop), the first missing input of a blocked equation
+/// is torn: it becomes an unknown, and its producer writes a new slot whose
+/// value closes the loop.
+fn order_equations(
+    eq: &Equations<'_>,
+    ops: &mut Vec<Op>,
+    moduli: &[ModulusSpec],
+    groups: &[GroupSpec],
+    z_states: Vec<usize>,
+) -> Result<Ordered, CompileError> {
+    let n_sig = 2 * eq.g.bonds.len();
+    let mut unknowns: Vec<Unknown> = z_states
+        .iter()
+        .map(|&state| Unknown::StateRate {
+            state,
+            signal: eq.rate_of[state].0,
+            sign: eq.rate_of[state].1,
+        })
+        .collect();
+    let mod_deps = |m: &ModulusSpec| -> Vec<usize> {
+        let mut d = m.signals.clone();
+        if m.need_rate {
+            d.extend(m.displacements.iter().map(|&s| eq.rate_of[s].0));
+        }
+        d
+    };
+    let mut available = vec![false; n_sig];
+    let mut done_op = vec![false; ops.len()];
+    let mut done_mod = vec![false; moduli.len()];
+    let mut done_group = vec![false; groups.len()];
+    let mut order = Vec::new();
+    let mut loops = Vec::new();
+    let mut extra_slots = 0usize;
+    loop {
+        let mut progressed = false;
+        for (gi, spec) in groups.iter().enumerate() {
+            let ready = !spec.need_rate
+                || spec
+                    .displacements
+                    .iter()
+                    .all(|&d| available[eq.rate_of[d].0]);
+            if !done_group[gi] && ready {
+                done_group[gi] = true;
+                order.push(Step::Group(gi));
+                progressed = true;
+            }
+        }
+        for (m, spec) in moduli.iter().enumerate() {
+            let group_ready = match spec.src {
+                ModSource::Group { group, .. } => done_group[group],
+                ModSource::Own { .. } => true,
+            };
+            if !done_mod[m] && group_ready && mod_deps(spec).iter().all(|s| available[*s]) {
+                done_mod[m] = true;
+                order.push(Step::Modulus(m));
+                progressed = true;
+            }
+        }
+        for (i, op) in ops.iter().enumerate() {
+            if done_op[i] {
+                continue;
+            }
+            let mod_ready = match op.kind {
+                OpKind::Modulated { modulus, .. } => done_mod[modulus],
+                _ => true,
+            };
+            if mod_ready && op.inputs().iter().all(|s| available[*s]) {
+                done_op[i] = true;
+                order.push(Step::Op(i));
+                available[op.out] = true;
+                progressed = true;
+            }
+        }
+        if done_op.iter().all(|d| *d) && done_mod.iter().all(|d| *d) {
+            break;
+        }
+        if !progressed {
+            let s = ops
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| !done_op[*i])
+                .find_map(|(_, op)| op.inputs().into_iter().find(|s| !available[*s]))
+                .ok_or_else(|| CompileError::Unsupported {
+                    element: "(graph)".into(),
+                    message: "the evaluation order is blocked on a modulus that depends on itself"
+                        .into(),
+                })?;
+            let bond = &eq.g.bonds[s / 2];
+            let var = if s % 2 == 0 { "effort" } else { "flow" };
+            let producer = ops[eq.producer[s].expect("producer")].element;
+            loops.push(format!(
+                "algebraic loop through `{}`: torn at the {var} of bond `{}`",
+                eq.g.elements[producer.index()].name,
+                bond.name
+            ));
+            let slot = n_sig + extra_slots;
+            extra_slots += 1;
+            available[s] = true;
+            unknowns.push(Unknown::Tear { signal: s, slot });
+        }
+    }
+    // The producers of torn signals write their slots; the torn signals
+    // themselves are the unknowns, set first.
+    let mut first = Vec::new();
+    for (zi, unk) in unknowns.iter().enumerate() {
+        if let Unknown::Tear { signal, slot } = *unk {
+            let p = eq.producer[signal].expect("producer");
+            ops[p].out = slot;
+            let element = ops[p].element;
+            ops.push(Op {
+                out: signal,
+                kind: OpKind::Unknown { z: zi },
+                element,
+            });
+            first.push(Step::Op(ops.len() - 1));
+        }
+    }
+    first.extend(order);
+    Ok(Ordered {
+        order: first,
+        unknowns,
+        loops,
+        n_total: n_sig + extra_slots,
+    })
+}
+
+/// Stage 5: refuses what the linear solve of the unknowns cannot handle: a
+/// rate, a nonlinear law or a modulus that would depend on an unknown.
+fn check_unknowns(
+    eq: &Equations<'_>,
+    ops: &[Op],
+    moduli: &[ModulusSpec],
+    ordered: &Ordered,
+    rates: &Rates,
+) -> Result<(), CompileError> {
+    let n_total = ordered.n_total;
+    let need_der = |s: usize| s < rates.need_der.len() && rates.need_der[s];
+    let mut zdep = vec![false; n_total];
+    for step in &ordered.order {
+        let Step::Op(i) = *step else { continue };
+        let op = &ops[i];
+        let dep = match op.kind {
+            OpKind::Unknown { .. } => true,
+            OpKind::Derivative { .. } => !rates.z_states.is_empty(),
+            _ => op.inputs().iter().any(|s| zdep[*s]),
+        };
+        match op.kind {
+            OpKind::Derivative { input, .. } if zdep[input] => {
+                return Err(eq.fail(
+                    op.element,
+                    "its rate depends on an unknown of an algebraic loop",
+                ));
+            }
+            OpKind::Nonlinear { input, .. } if zdep[input] => {
+                return Err(eq.fail(
+                    op.element,
+                    "a nonlinear R inside an algebraic loop or a derivative-causality coupling is not solved",
+                ));
+            }
+            _ => {}
+        }
+        if need_der(op.out) && dep {
+            return Err(eq.fail(
+                op.element,
+                "a signal whose rate is needed depends on an unknown",
+            ));
+        }
+        zdep[op.out] = dep;
+    }
+    for spec in moduli {
+        if spec.signals.iter().any(|s| zdep[*s]) {
+            return Err(eq.fail(
+                spec.element,
+                "its modulus reads a signal that depends on an unknown",
+            ));
+        }
+        if spec.need_rate && spec.displacements.iter().any(|&d| zdep[eq.rate_of[d].0]) {
+            return Err(eq.fail(
+                spec.element,
+                "the rate of a displacement its modulus reads depends on an unknown",
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Stage 6: the ordered equations as a flat program. Every signal becomes
+/// an affine form over the unknowns with only its structural nonzeros;
+/// junction copies and sign flips are aliases.
+#[allow(clippy::too_many_arguments)]
+fn lower(
+    eq: &Equations<'_>,
+    ops: &[Op],
+    moduli: &[ModulusSpec],
+    groups: &[GroupSpec],
+    ordered: &Ordered,
+    rates: &Rates,
+    positions: &[bool],
+    n_inputs: usize,
+) -> Result<Program, CompileError> {
+    let n_states = positions.len();
+    let mut l = Lowering::new(n_states, n_inputs, ordered.unknowns.len());
+    let n_total = ordered.n_total;
+    let mut val: Vec<Form> = vec![Form::default(); n_total];
+    let mut der: Vec<Form> = vec![Form::default(); n_total];
+    let mut group_out: Vec<Vec<(Val, Val)>> = vec![Vec::new(); groups.len()];
+    let mut mod_out: Vec<(Val, Val)> = vec![(None, None); moduli.len()];
+    let need_der = |s: usize| s < rates.need_der.len() && rates.need_der[s];
+    // A displacement's state register and, when wanted, its rate.
+    let displacement = |val: &[Form], d: usize, rate: bool| -> (usize, Val) {
+        let (s, sign) = eq.rate_of[d];
+        let r = val[s].c0();
+        (
+            d,
+            if !rate {
+                None
+            } else if sign < 0.0 {
+                r.map(|t| t.negated())
+            } else {
+                r
+            },
+        )
+    };
+    for step in &ordered.order {
+        match *step {
+            Step::Group(gi) => {
+                let spec = &groups[gi];
+                let disp: Vec<(usize, Val)> = spec
+                    .displacements
+                    .iter()
+                    .map(|&d| displacement(&val, d, spec.need_rate))
+                    .collect();
+                group_out[gi] = match &spec.traced {
+                    Some(f) => {
+                        let q: Vec<Sym> =
+                            disp.iter().map(|&(s, r)| Sym::new(l.state(s), r)).collect();
+                        let time = time_sym(&mut l, spec.need_rate);
+                        let mut out = vec![Sym::new(None, None); spec.outputs];
+                        traced(&mut l, || f(&q, time, &mut out));
+                        out.iter().map(|o| (o.value(), o.rate())).collect()
+                    }
+                    None => l.group(spec.f.clone(), disp, spec.outputs, spec.need_rate),
+                };
+            }
+            Step::Modulus(m) => {
+                let spec = &moduli[m];
+                mod_out[m] = match &spec.src {
+                    ModSource::Group { group, index } => group_out[*group][*index],
+                    ModSource::Own { f, traced: tf } => {
+                        let disp: Vec<(usize, Val)> = spec
+                            .displacements
+                            .iter()
+                            .map(|&d| displacement(&val, d, spec.need_rate))
+                            .collect();
+                        let sigs: Vec<Val> = spec.signals.iter().map(|&s| val[s].c0()).collect();
+                        match tf {
+                            Some(tf) => {
+                                let q: Vec<Sym> =
+                                    disp.iter().map(|&(s, r)| Sym::new(l.state(s), r)).collect();
+                                let sv: Vec<Sym> =
+                                    sigs.iter().map(|&v| Sym::new(v, None)).collect();
+                                let time = time_sym(&mut l, spec.need_rate);
+                                let o = traced(&mut l, || {
+                                    tf(&TracedInput {
+                                        displacements: &q,
+                                        signals: &sv,
+                                        time,
+                                    })
+                                });
+                                (o.value(), o.rate())
+                            }
+                            None => l.modulus(f.clone(), disp, sigs, spec.need_rate),
+                        }
+                    }
+                };
+            }
+            Step::Op(i) => {
+                let op = &ops[i];
+                let need = need_der(op.out);
+                let (v, d) = match &op.kind {
+                    OpKind::Source(src) => {
+                        let v = match src {
+                            Src::Const(c) => l.constant(*c),
+                            Src::Time(f) => l.time(f.clone()),
+                            Src::Input(k) => l.input(*k),
+                        };
+                        (Form::value(v), Form::default())
+                    }
+                    OpKind::Storage { state, law, z } => {
+                        let x = l.state(*state);
+                        let (v, slope) = match law {
+                            Law::Linear(k) => {
+                                let k = *k;
+                                let kk = l.constant(k);
+                                (l.div(x, kk), l.constant(1.0 / k))
+                            }
+                            Law::Nonlinear(law) => l.law(law.clone(), x, false, need),
+                        };
+                        let d = match (need, z) {
+                            (true, Some(z)) => {
+                                let unit = l.unknown(*z);
+                                l.scale(&unit, slope)
+                            }
+                            _ => Form::default(),
+                        };
+                        (Form::value(v), d)
+                    }
+                    OpKind::Sum(terms) => {
+                        let mut parts = Vec::with_capacity(terms.len());
+                        let mut dparts = Vec::new();
+                        for &(s, k) in terms {
+                            let kk = l.constant(k);
+                            parts.push(l.scale(&val[s], kk));
+                            if need {
+                                dparts.push(l.scale(&der[s], kk));
+                            }
+                        }
+                        let refs: Vec<(&Form, bool)> = parts.iter().map(|f| (f, false)).collect();
+                        let v = l.combine(&refs);
+                        let drefs: Vec<(&Form, bool)> = dparts.iter().map(|f| (f, false)).collect();
+                        let d = if need {
+                            l.combine(&drefs)
+                        } else {
+                            Form::default()
+                        };
+                        (v, d)
+                    }
+                    OpKind::Scale { input, k } => {
+                        let kk = l.constant(*k);
+                        let v = l.scale(&val[*input], kk);
+                        let d = if need {
+                            l.scale(&der[*input], kk)
+                        } else {
+                            Form::default()
+                        };
+                        (v, d)
+                    }
+                    OpKind::Modulated {
+                        input,
+                        modulus,
+                        invert,
+                    } => {
+                        let (m, md) = mod_out[*modulus];
+                        let one = l.constant(1.0);
+                        let k = if *invert { l.div(one, m) } else { m };
+                        let v = l.scale(&val[*input], k);
+                        let d = if need {
+                            let kd = if *invert {
+                                let mm = l.mul(m, m);
+                                l.div(md, mm).map(|t| t.negated())
+                            } else {
+                                md
+                            };
+                            // The input is free of unknowns (checked in stage 5).
+                            let spin = Form::value(l.mul(kd, val[*input].c0()));
+                            let scaled = l.scale(&der[*input], k);
+                            l.combine(&[(&scaled, false), (&spin, false)])
+                        } else {
+                            Form::default()
+                        };
+                        (v, d)
+                    }
+                    OpKind::Derivative { input, k } => {
+                        let kk = l.constant(*k);
+                        (l.scale(&der[*input], kk), Form::default())
+                    }
+                    OpKind::Nonlinear {
+                        input,
+                        law,
+                        inverse,
+                    } => {
+                        let (v, slope) = l.law(law.clone(), val[*input].c0(), *inverse, need);
+                        let d = if need {
+                            l.scale(&der[*input], slope)
+                        } else {
+                            Form::default()
+                        };
+                        (Form::value(v), d)
+                    }
+                    OpKind::Unknown { z } => (l.unknown(*z), Form::default()),
+                };
+                val[op.out] = v;
+                if need {
+                    der[op.out] = d;
+                }
+            }
+        }
+    }
+    // The implicit rows, each scaled by its storage parameter so a
+    // mechanical system's matrix comes out as its symmetric mass matrix.
+    let storage_param = |state: usize| {
+        ops.iter().find_map(|op| match &op.kind {
+            OpKind::Storage {
+                state: s,
+                law: Law::Linear(k),
+                ..
+            } if *s == state && *k > 0.0 => Some(*k),
+            _ => None,
+        })
+    };
+    let rows = ordered
+        .unknowns
+        .iter()
+        .map(|u| match *u {
+            Unknown::StateRate {
+                state,
+                signal,
+                sign,
+            } => (val[signal].clone(), sign < 0.0, storage_param(state)),
+            Unknown::Tear { slot, .. } => (val[slot].clone(), false, None),
+        })
+        .collect();
+    let state_rates = eq
+        .rate_of
+        .iter()
+        .map(|&(s, sign)| (val[s].clone(), sign < 0.0))
+        .collect();
+    val.truncate(2 * eq.g.bonds.len());
+    Ok(l.finish(rows, state_rates, positions, val))
+}
+
+type Val = super::program::Val;
+
+/// Time as a traced number, with unit rate when rates are wanted.
+fn time_sym(l: &mut Lowering, rate: bool) -> Sym {
+    let d = if rate { l.constant(1.0) } else { None };
+    Sym::new(l.time_reg(), d)
 }

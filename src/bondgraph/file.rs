@@ -298,6 +298,7 @@ pub fn parse(text: &str, path: &Path) -> Result<ModelFile, FileError> {
                 f: func,
                 displacements: vec![super::graph::DisplacementId(d as u32)],
                 signals: vec![],
+                traced: None,
             })
         };
         let kind = match el.kind.get_ref().as_str() {

@@ -10,6 +10,7 @@ use std::fmt;
 use std::sync::Arc;
 
 use super::dual::Dual;
+use super::trace::{TracedGroupFn, TracedModulusFn};
 
 /// Handle of an element in a [`BondGraph`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -197,6 +198,9 @@ pub struct ModulusGroup {
     pub outputs: usize,
     /// The function.
     pub f: GroupFn,
+    /// The same function over traced numbers, if it has one: the compiler
+    /// then traces it into the program instead of calling `f`.
+    pub traced: Option<TracedGroupFn>,
 }
 
 impl fmt::Debug for ModulusGroup {
@@ -218,6 +222,9 @@ pub enum Modulus {
         displacements: Vec<DisplacementId>,
         /// The bond signals it reads (values only; its rate may then not be needed).
         signals: Vec<Signal>,
+        /// The same function over traced numbers, if it has one: the
+        /// compiler then traces it into the program instead of calling `f`.
+        traced: Option<TracedModulusFn>,
     },
     /// Output `index` of a modulus group (an MTF or MGY).
     Group {
@@ -516,13 +523,40 @@ impl BondGraph {
     }
 
     /// Adds a modulus group with `outputs` outputs; MTFs and MGYs use its
-    /// outputs through [`Modulus::Group`].
+    /// outputs through [`Modulus::Group`]. The compiler calls `f` at every
+    /// evaluation.
     pub fn add_modulus_group(
         &mut self,
         name: &str,
         displacements: Vec<DisplacementId>,
         outputs: usize,
         f: GroupFn,
+    ) -> Result<GroupId, GraphError> {
+        self.push_group(name, displacements, outputs, f, None)
+    }
+
+    /// As [`BondGraph::add_modulus_group`], with the same function over
+    /// traced numbers too (write it once, generic over the number type, and
+    /// pass both instances): the compiler traces it into the program, so it
+    /// costs only the arithmetic its outputs need.
+    pub fn add_traced_modulus_group(
+        &mut self,
+        name: &str,
+        displacements: Vec<DisplacementId>,
+        outputs: usize,
+        f: GroupFn,
+        traced: TracedGroupFn,
+    ) -> Result<GroupId, GraphError> {
+        self.push_group(name, displacements, outputs, f, Some(traced))
+    }
+
+    fn push_group(
+        &mut self,
+        name: &str,
+        displacements: Vec<DisplacementId>,
+        outputs: usize,
+        f: GroupFn,
+        traced: Option<TracedGroupFn>,
     ) -> Result<GroupId, GraphError> {
         if displacements
             .iter()
@@ -538,6 +572,7 @@ impl BondGraph {
             displacements,
             outputs,
             f,
+            traced,
         });
         Ok(GroupId(self.groups.len() as u32 - 1))
     }
@@ -554,6 +589,10 @@ impl BondGraph {
     /// The bonds.
     pub fn bonds(&self) -> &[Bond] {
         &self.bonds
+    }
+    /// The handles of all bonds, in order.
+    pub fn bond_ids(&self) -> impl Iterator<Item = BondId> + use<> {
+        (0..self.bonds.len() as u32).map(BondId)
     }
     /// The displacement states.
     pub fn displacements(&self) -> &[Displacement] {

@@ -33,6 +33,12 @@ pub trait OdeSystem {
     fn is_position(&self, k: usize) -> bool;
     /// Writes `f(t, x)` into `dx`.
     fn rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), IntegrateError>;
+    /// Writes at least the position-like entries of `f(t, x)` into `dx`
+    /// (the others may be left stale): what semi-implicit Euler's second
+    /// stage reads. By default the whole right-hand side.
+    fn position_rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), IntegrateError> {
+        self.rhs(t, x, dx)
+    }
 }
 
 /// Advances a system in time.
@@ -257,7 +263,7 @@ impl SemiImplicitEuler {
                 x[i] += h * self.dx[i];
             }
         }
-        sys.rhs(t, x, &mut self.tmp)?;
+        sys.position_rhs(t, x, &mut self.tmp)?;
         for i in 0..n {
             if sys.is_position(i) {
                 x[i] += h * self.tmp[i];

@@ -3,8 +3,9 @@
 //!
 //! The stages, named after what they do:
 //! [`graph`] (elements and bonds) -> [`causality::assign`] (SCAP) ->
-//! [`compile::Model::compile`] (a flat evaluation order, derivative causality
-//! and algebraic loops solved as one small linear system per evaluation) ->
+//! [`compile::Model::compile`] (an evaluation order, derivative causality and
+//! algebraic loops solved as one small linear system per evaluation) ->
+//! [`program`] (the order lowered to a flat program over f64 registers) ->
 //! [`integrate`] (RK4, semi-implicit Euler, adaptive DOPRI5) ->
 //! [`ledger`] (energy supplied, dissipated, stored, and the residual).
 //! [`mod@file`] reads a model file; [`dot`] draws the graph.
@@ -18,11 +19,15 @@ pub mod graph;
 pub mod integrate;
 pub mod ledger;
 pub mod linear;
+pub mod program;
 pub mod reference;
 pub mod simulate;
+pub mod trace;
 
 pub use compile::{Model, Workspace};
 pub use dual::Dual;
 pub use graph::{
     BondGraph, BondId, DisplacementId, ElementId, InputId, Kind, Law, Modulus, Source,
 };
+pub use program::{Factorization, ProgramStats};
+pub use trace::{Sym, TracedGroupFn, TracedInput, TracedModulusFn};

@@ -9,6 +9,7 @@ use nalgebra::{DMatrix, DVector};
 
 use super::compile::Model;
 use super::graph::{BondGraph, Kind, Law, Modulus, Signal, Source, Variable};
+use super::trace::Sym;
 
 /// A reference problem.
 pub struct Reference {
@@ -217,11 +218,13 @@ pub fn pendulum(theta0: f64) -> Reference {
         f: Arc::new(move |i| i.displacements[0].cos() * l),
         displacements: vec![theta],
         signals: vec![],
+        traced: Some(Arc::new(move |i| i.displacements[0].cos() * Sym::from(l))),
     };
     let sin_mod = Modulus::Modulated {
         f: Arc::new(move |i| i.displacements[0].sin() * l),
         displacements: vec![theta],
         signals: vec![],
+        traced: Some(Arc::new(move |i| i.displacements[0].sin() * Sym::from(l))),
     };
     let tx = g.add("Tx", Kind::Tf(cos_mod)).unwrap();
     let tz = g.add("Tz", Kind::Tf(sin_mod)).unwrap();
@@ -283,6 +286,7 @@ pub fn free_body() -> Reference {
                 bond: bi[k],
                 var: Variable::Flow,
             }],
+            traced: Some(Arc::new(move |inp| Sym::from(ik) * inp.signals[0])),
         };
         let gy = g.add(&format!("MGY{}", k + 1), Kind::Gy(m)).unwrap();
         g.bond(&format!("r{}a", k + 1), j[a].port(), gy.p1())

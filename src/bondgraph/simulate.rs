@@ -122,6 +122,12 @@ impl OdeSystem for System<'_> {
     fn is_position(&self, k: usize) -> bool {
         k < self.n && self.model.states()[k].is_position()
     }
+    fn position_rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), IntegrateError> {
+        let n = self.n;
+        self.model
+            .evaluate_positions(&mut self.ws, t, &x[..n], &self.u, &mut dx[..n])
+            .map_err(|e| IntegrateError::Rhs(e.to_string()))
+    }
     fn rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), IntegrateError> {
         self.evaluate(t, x, dx)?;
         let (n, ns) = (self.n, self.accounts.sources.len());

@@ -47,7 +47,7 @@ use crate::bondgraph::graph::{
     Source, Variable,
 };
 use crate::bondgraph::ledger::Ledger;
-use crate::bondgraph::{Dual, Model, Workspace};
+use crate::bondgraph::{Dual, Model, Sym, Workspace};
 
 /// An error building a robot's bond graph.
 #[derive(Debug, thiserror::Error)]
@@ -411,6 +411,18 @@ impl RobotGraph {
             self.n_bonds(),
             self.model.n_states()
         );
+        let p = self.model.program_stats();
+        let _ = writeln!(
+            s,
+            "  evaluation: {} unknowns, {} registers, {} sums, {} products, {} sin-cos pairs, {} calls, {} nonzeros in the implicit system",
+            self.model.n_unknowns(),
+            p.registers,
+            p.sums,
+            p.products,
+            p.trig,
+            p.calls,
+            p.implicit_entries
+        );
         for j in &self.joints {
             let st = &self.model.states()[j.momentum_state].name;
             let _ = writeln!(
@@ -732,12 +744,14 @@ impl Generator {
         match form {
             GraphForm::Jacobian => {
                 // One modulus group: every Jacobian entry, from one forward-kinematics pass.
-                let kin = robot.clone();
-                let group = g.add_modulus_group(
+                let kin = Arc::new(robot.clone());
+                let traced = Arc::clone(&kin);
+                let group = g.add_traced_modulus_group(
                     "jacobians",
                     angles.clone(),
                     robot.n_jacobian_entries(),
                     Arc::new(move |q: &[Dual], _t: Dual, out: &mut [Dual]| kin.jacobians(q, out)),
+                    Arc::new(move |q: &[Sym], _t: Sym, out: &mut [Sym]| traced.jacobians(q, out)),
                 )?;
 
                 for (idx, r) in reach.iter().enumerate() {
@@ -816,6 +830,7 @@ impl Generator {
                     };
                     let modulus = Modulus::Modulated {
                         f: Arc::new(move |inp| Dual::constant(coefficient * inp.signals[0])),
+                        traced: Some(Arc::new(move |inp| Sym::from(coefficient) * inp.signals[0])),
                         displacements: vec![],
                         signals: vec![Signal {
                             bond: wk_bond,
@@ -911,12 +926,14 @@ impl BodyCtx<'_> {
                 nonzero[k] |= x.abs() > 1e-12 * scale;
             }
         }
-        let kin = robot.clone();
-        let group = self.g.add_modulus_group(
+        let kin = Arc::new(robot.clone());
+        let traced = Arc::clone(&kin);
+        let group = self.g.add_traced_modulus_group(
             "kinematics",
             angles.to_vec(),
             n_mod,
             Arc::new(move |q: &[Dual], _t: Dual, out: &mut [Dual]| kin.recursive_moduli(q, out)),
+            Arc::new(move |q: &[Sym], _t: Sym, out: &mut [Sym]| traced.recursive_moduli(q, out)),
         )?;
         let comp = |idx: usize| format!("{}.{}", robot.bodies[idx / 6].name, COMPONENTS[idx % 6]);
         for (b, body) in robot.bodies.iter().enumerate() {

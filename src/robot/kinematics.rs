@@ -13,7 +13,7 @@ use std::ops::{Add, Mul, Neg, Sub};
 use nalgebra::{Matrix3, Vector3};
 
 use super::{JointKind, Robot};
-use crate::bondgraph::Dual;
+use crate::bondgraph::{Dual, Sym};
 
 /// What the kinematics needs of a number.
 pub trait Scalar:
@@ -23,6 +23,15 @@ pub trait Scalar:
     fn sin(self) -> Self;
     /// Cosine.
     fn cos(self) -> Self;
+}
+
+impl Scalar for Sym {
+    fn sin(self) -> Sym {
+        Sym::sin(self)
+    }
+    fn cos(self) -> Sym {
+        Sym::cos(self)
+    }
 }
 
 impl Scalar for f64 {

@@ -1,0 +1,1248 @@
+//! The flat program an evaluation runs.
+//!
+//! [`super::compile`] orders the causal equations; this stage lowers them,
+//! once, to straight-line instructions over one array of f64 registers, and
+//! runs them. What the lowering decides at compile time, so an evaluation
+//! does not:
+//!
+//! - **Affine forms with a fixed sparsity.** Every signal is `c0 + sum c_j z_j`
+//!   over the unknowns `z` of the implicit part (state rates coupled through
+//!   derivative causality, torn loop signals). Which `c_j` are nonzero is
+//!   known from the graph, so only those are computed.
+//! - **Aliases.** A junction's common variable, a sign flip, a product with
+//!   an exact `+-1`: none costs an instruction, a signal just names another
+//!   signal's register with a sign.
+//! - **Constants folded.** Products and sums of constants are computed at
+//!   compile time with the same operations in the same order as at run time,
+//!   so folding never moves a bit.
+//! - **Common subexpressions merged**: one register per distinct product,
+//!   quotient or sum.
+//! - **The implicit system** of a mechanical graph, scaled column by column
+//!   by the storage parameters, is the symmetric positive-definite mass
+//!   matrix: it is factored by Cholesky, with partial-pivoting LU as the
+//!   general fallback (loops, mixed or non-symmetric couplings).
+//! - **Reads on demand.** An evaluation computes the state rates; a bond's
+//!   effort or flow is `c0 + c . z` from the registers, summed when read.
+//!
+//! Modulus functions and groups stay opaque closures over dual numbers; the
+//! program calls each once per evaluation and keeps its values and rates in
+//! registers.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use super::dual::Dual;
+use super::graph::{GroupFn, ModulusFn, ModulusInput, NonlinearLaw, TimeFn};
+
+/// A register index.
+type Reg = u32;
+
+/// A register read with a sign: `+r` or `-r`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub(super) struct Term {
+    reg: Reg,
+    neg: bool,
+}
+
+impl Term {
+    fn pos(reg: Reg) -> Term {
+        Term { reg, neg: false }
+    }
+    pub(super) fn negated(self) -> Term {
+        Term {
+            reg: self.reg,
+            neg: !self.neg,
+        }
+    }
+    #[inline(always)]
+    fn read(self, r: &[f64]) -> f64 {
+        let v = get(r, self.reg);
+        if self.neg { -v } else { v }
+    }
+}
+
+/// Register `i`. Every register a program names is below the length of
+/// its register file: [`Lowering::finish`] checks it, and [`Program::run`]
+/// checks the file it is given, so the hot loop reads without bounds checks.
+#[inline(always)]
+fn get(r: &[f64], i: Reg) -> f64 {
+    debug_assert!((i as usize) < r.len());
+    // SAFETY: `i < r.len()`, checked when the program was built and the
+    // file's length checked at the start of the run (see above).
+    unsafe { *r.get_unchecked(i as usize) }
+}
+
+/// Writes register `i` (same invariant as [`get`]).
+#[inline(always)]
+fn set(r: &mut [f64], i: Reg, v: f64) {
+    debug_assert!((i as usize) < r.len());
+    // SAFETY: as in `get`.
+    unsafe { *r.get_unchecked_mut(i as usize) = v }
+}
+
+/// A value known to be zero at compile time is `None`.
+pub(super) type Val = Option<Term>;
+
+pub(super) fn neg(v: Val) -> Val {
+    v.map(Term::negated)
+}
+
+/// A signal as an affine form over the unknowns: `c0 + sum_j c_j z_j`, with
+/// only the structurally nonzero `c_j`, in increasing `j`.
+#[derive(Clone, Debug, Default)]
+pub(super) struct Form {
+    c0: Val,
+    z: Vec<(u32, Term)>,
+}
+
+impl Form {
+    /// A form with only a constant part.
+    pub(super) fn value(c0: Val) -> Form {
+        Form { c0, z: Vec::new() }
+    }
+    /// The constant part.
+    pub(super) fn c0(&self) -> Val {
+        self.c0
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+enum Instr {
+    /// `out = a + b`.
+    Add { out: Reg, a: Term, b: Term },
+    /// `out = sum of the terms pool[start..start + len]` (in order).
+    Lin { out: Reg, start: u32, len: u32 },
+    /// `out = a * b`.
+    Mul { out: Reg, a: Reg, b: Reg },
+    /// `out = a / b`.
+    Div { out: Reg, a: Reg, b: Reg },
+    /// `sin = sin(a)`, `cos = cos(a)`.
+    SinCos { sin: Reg, cos: Reg, a: Reg },
+    /// `out = f(t)` for time function `f`.
+    Time { out: Reg, f: u32 },
+    /// A nonlinear law at `input`: `out = phi(input)` (or `phi^-1`), and its
+    /// slope `d out / d input` into `slope` when wanted.
+    Law {
+        out: Reg,
+        slope: Option<Reg>,
+        input: Term,
+        law: u32,
+        inverse: bool,
+    },
+    /// A modulus function or group.
+    Call(u32),
+}
+
+#[derive(Clone)]
+enum CallFn {
+    Group(GroupFn),
+    Modulus(ModulusFn),
+}
+
+#[derive(Clone)]
+struct Call {
+    f: CallFn,
+    /// Each displacement: its state's register and its rate (if wanted).
+    displacements: Vec<(Reg, Val)>,
+    /// Bond signals a modulus reads (values only).
+    signals: Vec<Val>,
+    /// Whether time carries a unit rate.
+    time_rate: bool,
+    /// Each output: the register of its value and of its rate (if wanted).
+    outputs: Vec<(Reg, Option<Reg>)>,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Hash)]
+enum Key {
+    Mul(Reg, Reg),
+    Div(Reg, Reg),
+}
+
+/// The implicit system `z = c0 + C z`, assembled as `S y = b` with
+/// `S = (1 - C) K`, `z = K y`, where `K` is the diagonal of the unknowns'
+/// storage parameters (1 for a torn signal). For a mechanical graph `S` is
+/// the mass matrix of the independent momenta: symmetric positive definite.
+#[derive(Clone, Debug, Default)]
+struct Implicit {
+    n: usize,
+    /// Right-hand side of each row: `sign * c0`.
+    rhs: Vec<(Val, bool)>,
+    /// Nonzero coefficients `(row, column, c)` with the row's sign applied.
+    entries: Vec<(u32, u32, Term)>,
+    /// Column scales `K` (None: 1).
+    scale: Vec<Option<Reg>>,
+}
+
+/// Which factorization solved the last evaluation's implicit system.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Factorization {
+    /// No implicit system.
+    None,
+    /// Cholesky: the scaled system was symmetric positive definite.
+    Cholesky,
+    /// Partial-pivoting LU.
+    Lu,
+}
+
+/// A lowered model: immutable, shared by the model and its workspaces.
+#[derive(Clone)]
+pub(super) struct Program {
+    instrs: Vec<Instr>,
+    /// The instructions the position-like states' rates need.
+    pos_instrs: Vec<Instr>,
+    /// The position-like states.
+    pos_states: Vec<usize>,
+    /// Whether their rates need the implicit system.
+    pos_solve: bool,
+    pool: Vec<Term>,
+    calls: Vec<Call>,
+    times: Vec<TimeFn>,
+    laws: Vec<Arc<dyn NonlinearLaw>>,
+    init: Vec<f64>,
+    n_states: usize,
+    n_inputs: usize,
+    t_reg: Reg,
+    z_base: Reg,
+    implicit: Implicit,
+    /// Each state's rate.
+    rates: Vec<Form>,
+    /// Every bond signal, `[e0, f0, e1, f1, ...]`.
+    signals: Vec<Form>,
+    max_displacements: usize,
+    max_signals: usize,
+    max_outputs: usize,
+}
+
+/// Counts of a lowered program, for reports and benchmarks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ProgramStats {
+    /// Registers.
+    pub registers: usize,
+    /// Sums.
+    pub sums: usize,
+    /// Products and quotients.
+    pub products: usize,
+    /// Sine-cosine pairs.
+    pub trig: usize,
+    /// Calls of modulus functions and groups, time functions and laws.
+    pub calls: usize,
+    /// Nonzero coefficients of the implicit system.
+    pub implicit_entries: usize,
+}
+
+/// Builds a program: registers, instructions, and the forms of signals.
+pub(super) struct Lowering {
+    instrs: Vec<Instr>,
+    pool: Vec<Term>,
+    calls: Vec<Call>,
+    times: Vec<TimeFn>,
+    laws: Vec<Arc<dyn NonlinearLaw>>,
+    /// Compile-time value of each register, if constant.
+    konst: Vec<Option<f64>>,
+    consts: HashMap<u64, Reg>,
+    cse: HashMap<Key, Reg>,
+    sums: HashMap<Vec<Term>, Reg>,
+    sincos: HashMap<Term, (Reg, Reg)>,
+    n_states: usize,
+    n_inputs: usize,
+    n_unknowns: usize,
+    t_reg: Reg,
+    z_base: Reg,
+}
+
+impl Lowering {
+    /// Registers for the states, the inputs, time and the unknowns.
+    pub(super) fn new(n_states: usize, n_inputs: usize, n_unknowns: usize) -> Lowering {
+        let fixed = n_states + n_inputs + 1 + n_unknowns;
+        let t_reg = (n_states + n_inputs) as Reg;
+        Lowering {
+            instrs: Vec::new(),
+            pool: Vec::new(),
+            calls: Vec::new(),
+            times: Vec::new(),
+            laws: Vec::new(),
+            konst: vec![None; fixed],
+            consts: HashMap::new(),
+            cse: HashMap::new(),
+            sums: HashMap::new(),
+            sincos: HashMap::new(),
+            n_states,
+            n_inputs,
+            n_unknowns,
+            t_reg,
+            z_base: t_reg + 1,
+        }
+    }
+
+    fn fresh(&mut self) -> Reg {
+        self.konst.push(None);
+        (self.konst.len() - 1) as Reg
+    }
+
+    /// State `k`.
+    pub(super) fn state(&self, k: usize) -> Val {
+        Some(Term::pos(k as Reg))
+    }
+    /// Time.
+    pub(super) fn time_reg(&self) -> Val {
+        Some(Term::pos(self.t_reg))
+    }
+    /// Input `k`.
+    pub(super) fn input(&self, k: usize) -> Val {
+        Some(Term::pos((self.n_states + k) as Reg))
+    }
+    /// Unknown `j` as a form.
+    pub(super) fn unknown(&mut self, j: usize) -> Form {
+        let one = self.constant(1.0).expect("one is not zero");
+        Form {
+            c0: None,
+            z: vec![(j as u32, one)],
+        }
+    }
+
+    /// A constant: zero is `None`, a negative one a negated register.
+    pub(super) fn constant(&mut self, v: f64) -> Val {
+        if v == 0.0 {
+            return None;
+        }
+        let (mag, negative) = if v < 0.0 { (-v, true) } else { (v, false) };
+        let reg = match self.consts.get(&mag.to_bits()) {
+            Some(&r) => r,
+            None => {
+                let r = self.fresh();
+                self.konst[r as usize] = Some(mag);
+                self.consts.insert(mag.to_bits(), r);
+                r
+            }
+        };
+        Some(Term { reg, neg: negative })
+    }
+
+    fn value_of(&self, v: Val) -> Option<f64> {
+        match v {
+            None => Some(0.0),
+            Some(t) => self.konst[t.reg as usize].map(|k| if t.neg { -k } else { k }),
+        }
+    }
+
+    /// A register holding `v` (the zero constant for `None`), with its sign.
+    fn materialize(&mut self, v: Val) -> Term {
+        match v {
+            Some(t) => t,
+            None => {
+                // A register that is never written: 0 from `init`.
+                let r = self.fresh();
+                self.konst[r as usize] = Some(0.0);
+                Term::pos(r)
+            }
+        }
+    }
+
+    fn emit(&mut self, key: Key, make: impl FnOnce(Reg) -> Instr) -> Reg {
+        if let Some(&r) = self.cse.get(&key) {
+            return r;
+        }
+        let out = self.fresh();
+        self.instrs.push(make(out));
+        self.cse.insert(key, out);
+        out
+    }
+
+    /// `a * b`.
+    pub(super) fn mul(&mut self, a: Val, b: Val) -> Val {
+        let (ta, tb) = (a?, b?);
+        match (self.value_of(a), self.value_of(b)) {
+            (Some(x), Some(y)) => return self.constant(x * y),
+            (Some(1.0), _) => return b,
+            (Some(-1.0), _) => return neg(b),
+            (_, Some(1.0)) => return a,
+            (_, Some(-1.0)) => return neg(a),
+            _ => {}
+        }
+        // IEEE products commute, and (-x) y = -(x y): sign out, operands sorted.
+        let (p, q) = (ta.reg.min(tb.reg), ta.reg.max(tb.reg));
+        let out = self.emit(Key::Mul(p, q), |out| Instr::Mul { out, a: p, b: q });
+        Some(Term {
+            reg: out,
+            neg: ta.neg != tb.neg,
+        })
+    }
+
+    /// `a / b`.
+    pub(super) fn div(&mut self, a: Val, b: Val) -> Val {
+        // 0 / b is 0 (a zero b gives NaN, which the value shows anyway).
+        a?;
+        if let (Some(x), Some(y)) = (self.value_of(a), self.value_of(b)) {
+            return self.constant(x / y);
+        }
+        if self.value_of(b) == Some(1.0) {
+            return a;
+        }
+        let ta = self.materialize(a);
+        let tb = self.materialize(b);
+        let out = self.emit(Key::Div(ta.reg, tb.reg), |out| Instr::Div {
+            out,
+            a: ta.reg,
+            b: tb.reg,
+        });
+        Some(Term {
+            reg: out,
+            neg: ta.neg != tb.neg,
+        })
+    }
+
+    /// The sum of `terms` in order (zeros dropped: adding an exact zero
+    /// changes nothing).
+    pub(super) fn sum(&mut self, terms: &[Val]) -> Val {
+        let live: Vec<Term> = terms.iter().flatten().copied().collect();
+        match live.len() {
+            0 => return None,
+            1 => return Some(live[0]),
+            _ => {}
+        }
+        if live.iter().all(|t| self.konst[t.reg as usize].is_some()) {
+            let mut acc = 0.0;
+            for (k, t) in live.iter().enumerate() {
+                let v = self.value_of(Some(*t)).expect("constant");
+                acc = if k == 0 { v } else { acc + v };
+            }
+            return self.constant(acc);
+        }
+        // -(a + b) = (-a) + (-b) in IEEE arithmetic: lead with a plus sign.
+        let flip = live[0].neg;
+        let canon: Vec<Term> = live
+            .iter()
+            .map(|t| if flip { t.negated() } else { *t })
+            .collect();
+        let out = match self.sums.get(&canon) {
+            Some(&r) => r,
+            None => {
+                let out = self.fresh();
+                if let [a, b] = canon[..] {
+                    self.instrs.push(Instr::Add { out, a, b });
+                } else {
+                    let start = self.pool.len() as u32;
+                    let len = canon.len() as u32;
+                    self.pool.extend_from_slice(&canon);
+                    self.instrs.push(Instr::Lin { out, start, len });
+                }
+                self.sums.insert(canon, out);
+                out
+            }
+        };
+        Some(Term {
+            reg: out,
+            neg: flip,
+        })
+    }
+
+    /// `(sin a, cos a)`, computed once per argument.
+    pub(super) fn sin_cos(&mut self, a: Val) -> (Val, Val) {
+        if let Some(x) = self.value_of(a) {
+            return (self.constant(x.sin()), self.constant(x.cos()));
+        }
+        let t = a.expect("a constant zero is folded above");
+        let (sin, cos) = match self.sincos.get(&t) {
+            Some(&p) => p,
+            None => {
+                let arg = if t.neg {
+                    // A negated argument needs its own register.
+                    let out = self.fresh();
+                    let start = self.pool.len() as u32;
+                    self.pool.push(t);
+                    self.instrs.push(Instr::Lin { out, start, len: 1 });
+                    out
+                } else {
+                    t.reg
+                };
+                let (sin, cos) = (self.fresh(), self.fresh());
+                self.instrs.push(Instr::SinCos { sin, cos, a: arg });
+                self.sincos.insert(t, (sin, cos));
+                (sin, cos)
+            }
+        };
+        (Some(Term::pos(sin)), Some(Term::pos(cos)))
+    }
+
+    /// `k * f`, component by component.
+    pub(super) fn scale(&mut self, f: &Form, k: Val) -> Form {
+        let c0 = self.mul(k, f.c0);
+        let mut z = Vec::with_capacity(f.z.len());
+        for &(j, c) in &f.z {
+            if let Some(t) = self.mul(k, Some(c)) {
+                z.push((j, t));
+            }
+        }
+        Form { c0, z }
+    }
+
+    /// `sum_i s_i f_i` with signs `s_i = +-1`, component by component, terms
+    /// in the order given.
+    pub(super) fn combine(&mut self, parts: &[(&Form, bool)]) -> Form {
+        let sign = |v: Val, negate: bool| if negate { neg(v) } else { v };
+        let c0s: Vec<Val> = parts.iter().map(|(f, n)| sign(f.c0, *n)).collect();
+        let c0 = self.sum(&c0s);
+        let mut js: Vec<u32> = parts
+            .iter()
+            .flat_map(|(f, _)| f.z.iter().map(|e| e.0))
+            .collect();
+        js.sort_unstable();
+        js.dedup();
+        let mut z = Vec::with_capacity(js.len());
+        for j in js {
+            let cs: Vec<Val> = parts
+                .iter()
+                .map(|(f, n)| sign(f.z.iter().find(|e| e.0 == j).map(|e| e.1), *n))
+                .collect();
+            if let Some(t) = self.sum(&cs) {
+                z.push((j, t));
+            }
+        }
+        Form { c0, z }
+    }
+
+    /// `f(t)`.
+    pub(super) fn time(&mut self, f: TimeFn) -> Val {
+        self.times.push(f);
+        let out = self.fresh();
+        self.instrs.push(Instr::Time {
+            out,
+            f: (self.times.len() - 1) as u32,
+        });
+        Some(Term::pos(out))
+    }
+
+    /// A nonlinear law at `input`: its value and, when `slope`, its slope.
+    pub(super) fn law(
+        &mut self,
+        law: Arc<dyn NonlinearLaw>,
+        input: Val,
+        inverse: bool,
+        slope: bool,
+    ) -> (Val, Val) {
+        let input = self.materialize(input);
+        self.laws.push(law);
+        let out = self.fresh();
+        let slope = slope.then(|| self.fresh());
+        self.instrs.push(Instr::Law {
+            out,
+            slope,
+            input,
+            law: (self.laws.len() - 1) as u32,
+            inverse,
+        });
+        (Some(Term::pos(out)), slope.map(Term::pos))
+    }
+
+    /// Calls a group: each output's value and, when `rate`, its rate.
+    pub(super) fn group(
+        &mut self,
+        f: GroupFn,
+        displacements: Vec<(usize, Val)>,
+        outputs: usize,
+        rate: bool,
+    ) -> Vec<(Val, Val)> {
+        self.call(CallFn::Group(f), displacements, Vec::new(), outputs, rate)
+    }
+
+    /// Calls a modulus function: its value and, when `rate`, its rate.
+    pub(super) fn modulus(
+        &mut self,
+        f: ModulusFn,
+        displacements: Vec<(usize, Val)>,
+        signals: Vec<Val>,
+        rate: bool,
+    ) -> (Val, Val) {
+        self.call(CallFn::Modulus(f), displacements, signals, 1, rate)[0]
+    }
+
+    fn call(
+        &mut self,
+        f: CallFn,
+        displacements: Vec<(usize, Val)>,
+        signals: Vec<Val>,
+        outputs: usize,
+        rate: bool,
+    ) -> Vec<(Val, Val)> {
+        let outs: Vec<(Reg, Option<Reg>)> = (0..outputs)
+            .map(|_| {
+                let v = self.fresh();
+                (v, rate.then(|| self.fresh()))
+            })
+            .collect();
+        self.calls.push(Call {
+            f,
+            displacements: displacements
+                .into_iter()
+                .map(|(s, r)| (s as Reg, if rate { r } else { None }))
+                .collect(),
+            signals,
+            time_rate: rate,
+            outputs: outs.clone(),
+        });
+        self.instrs.push(Instr::Call((self.calls.len() - 1) as u32));
+        outs.into_iter()
+            .map(|(v, d)| (Some(Term::pos(v)), d.map(Term::pos)))
+            .collect()
+    }
+
+    /// The finished program: the implicit rows (each unknown's form and
+    /// sign, and its storage parameter), the state rates (form and sign) and
+    /// every bond signal's form.
+    pub(super) fn finish(
+        mut self,
+        rows: Vec<(Form, bool, Option<f64>)>,
+        rates: Vec<(Form, bool)>,
+        positions: &[bool],
+        signals: Vec<Form>,
+    ) -> Program {
+        debug_assert_eq!(rows.len(), self.n_unknowns);
+        let mut implicit = Implicit {
+            n: rows.len(),
+            ..Implicit::default()
+        };
+        for (r, (form, negate, k)) in rows.iter().enumerate() {
+            implicit.rhs.push((form.c0, *negate));
+            for &(c, t) in &form.z {
+                implicit
+                    .entries
+                    .push((r as u32, c, if *negate { t.negated() } else { t }));
+            }
+            let k = k.and_then(|k| self.constant(k)).map(|t| t.reg);
+            implicit
+                .scale
+                .push(k.filter(|&r| self.konst[r as usize] != Some(1.0)));
+        }
+        let minus = self.constant(-1.0);
+        let rates: Vec<Form> = rates
+            .into_iter()
+            .map(|(f, negate)| if negate { self.scale(&f, minus) } else { f })
+            .collect();
+        self.eliminate_dead_code(&rates, &signals, &implicit);
+        // What the position-like states' rates alone need (the second
+        // evaluation of semi-implicit Euler).
+        let pos_states: Vec<usize> = (0..rates.len()).filter(|&k| positions[k]).collect();
+        let pos_roots: Vec<&Form> = pos_states.iter().map(|&k| &rates[k]).collect();
+        let pos_solve = pos_roots.iter().any(|f| !f.z.is_empty());
+        let keep = self.live_instructions(&pos_roots, pos_solve.then_some(&implicit));
+        let pos_instrs = self
+            .instrs
+            .iter()
+            .zip(keep)
+            .filter_map(|(i, k)| k.then_some(*i))
+            .collect();
+        let init = self.konst.iter().map(|k| k.unwrap_or(0.0)).collect();
+        self.check_registers(&rates, &signals, &implicit);
+        let max_displacements = self
+            .calls
+            .iter()
+            .map(|c| c.displacements.len())
+            .max()
+            .unwrap_or(0);
+        let max_signals = self
+            .calls
+            .iter()
+            .map(|c| c.signals.len())
+            .max()
+            .unwrap_or(0);
+        let max_outputs = self
+            .calls
+            .iter()
+            .map(|c| c.outputs.len())
+            .max()
+            .unwrap_or(0);
+        Program {
+            instrs: self.instrs,
+            pos_instrs,
+            pos_states,
+            pos_solve,
+            pool: self.pool,
+            calls: self.calls,
+            times: self.times,
+            laws: self.laws,
+            init,
+            n_states: self.n_states,
+            n_inputs: self.n_inputs,
+            t_reg: self.t_reg,
+            z_base: self.z_base,
+            implicit,
+            rates,
+            signals,
+            max_displacements,
+            max_signals,
+            max_outputs,
+        }
+    }
+}
+
+impl Lowering {
+    /// Every register the program names exists: the bound [`get`] and
+    /// [`set`] rely on.
+    fn check_registers(&self, rates: &[Form], signals: &[Form], implicit: &Implicit) {
+        let n = self.konst.len() as Reg;
+        let ok = |r: Reg| assert!(r < n, "register {r} of {n}");
+        let form = |f: &Form| {
+            f.c0.iter().for_each(|t| ok(t.reg));
+            f.z.iter().for_each(|&(j, t)| {
+                ok(t.reg);
+                ok(self.z_base + j);
+            });
+        };
+        rates.iter().chain(signals).for_each(form);
+        implicit
+            .rhs
+            .iter()
+            .for_each(|(c, _)| c.iter().for_each(|t| ok(t.reg)));
+        implicit.entries.iter().for_each(|&(_, _, t)| ok(t.reg));
+        implicit.scale.iter().flatten().for_each(|&r| ok(r));
+        self.pool.iter().for_each(|t| ok(t.reg));
+        for ins in &self.instrs {
+            match *ins {
+                Instr::Add { out, a, b } => [out, a.reg, b.reg].into_iter().for_each(ok),
+                Instr::Lin { out, start, len } => {
+                    ok(out);
+                    assert!((start + len) as usize <= self.pool.len());
+                }
+                Instr::Mul { out, a, b } | Instr::Div { out, a, b } => {
+                    [out, a, b].into_iter().for_each(ok)
+                }
+                Instr::SinCos { sin, cos, a } => [sin, cos, a].into_iter().for_each(ok),
+                Instr::Time { out, .. } => ok(out),
+                Instr::Law {
+                    out, slope, input, ..
+                } => {
+                    ok(out);
+                    slope.into_iter().for_each(ok);
+                    ok(input.reg);
+                }
+                Instr::Call(c) => {
+                    let c = &self.calls[c as usize];
+                    for &(s, r) in &c.displacements {
+                        ok(s);
+                        r.iter().for_each(|t| ok(t.reg));
+                    }
+                    c.signals.iter().flatten().for_each(|t| ok(t.reg));
+                    for &(v, d) in &c.outputs {
+                        ok(v);
+                        d.into_iter().for_each(ok);
+                    }
+                }
+            }
+        }
+        ok(self.t_reg);
+    }
+
+    /// Drops every instruction whose outputs nothing reads: the state rates,
+    /// the bond signals and the implicit system are what is read. (A traced
+    /// group computes all its outputs; the graph may use only some.)
+    fn eliminate_dead_code(&mut self, rates: &[Form], signals: &[Form], implicit: &Implicit) {
+        let roots: Vec<&Form> = rates.iter().chain(signals).collect();
+        let keep = self.live_instructions(&roots, Some(implicit));
+        let mut k = 0;
+        self.instrs.retain(|_| {
+            k += 1;
+            keep[k - 1]
+        });
+    }
+
+    /// Which instructions the forms `roots` (and the implicit system, when
+    /// given) read, directly or not.
+    fn live_instructions(&self, roots: &[&Form], implicit: Option<&Implicit>) -> Vec<bool> {
+        let mut live = vec![false; self.konst.len()];
+        let mut mark = |t: &Term| live[t.reg as usize] = true;
+        for f in roots {
+            f.c0.iter().for_each(&mut mark);
+            f.z.iter().for_each(|(_, t)| mark(t));
+        }
+        if let Some(implicit) = implicit {
+            implicit
+                .rhs
+                .iter()
+                .for_each(|(c0, _)| c0.iter().for_each(&mut mark));
+            implicit.entries.iter().for_each(|(_, _, t)| mark(t));
+            implicit
+                .scale
+                .iter()
+                .flatten()
+                .for_each(|&r| live[r as usize] = true);
+        }
+        let mut keep = vec![false; self.instrs.len()];
+        for (k, ins) in self.instrs.iter().enumerate().rev() {
+            let used = match *ins {
+                Instr::Lin { out, .. }
+                | Instr::Add { out, .. }
+                | Instr::Mul { out, .. }
+                | Instr::Div { out, .. }
+                | Instr::Time { out, .. } => live[out as usize],
+                Instr::SinCos { sin, cos, .. } => live[sin as usize] || live[cos as usize],
+                Instr::Law { out, slope, .. } => {
+                    live[out as usize] || slope.is_some_and(|s| live[s as usize])
+                }
+                Instr::Call(c) => self.calls[c as usize]
+                    .outputs
+                    .iter()
+                    .any(|&(v, d)| live[v as usize] || d.is_some_and(|d| live[d as usize])),
+            };
+            if !used {
+                continue;
+            }
+            keep[k] = true;
+            match *ins {
+                Instr::Lin { start, len, .. } => {
+                    for t in &self.pool[start as usize..(start + len) as usize] {
+                        live[t.reg as usize] = true;
+                    }
+                }
+                Instr::Add { a, b, .. } => {
+                    live[a.reg as usize] = true;
+                    live[b.reg as usize] = true;
+                }
+                Instr::Mul { a, b, .. } | Instr::Div { a, b, .. } => {
+                    live[a as usize] = true;
+                    live[b as usize] = true;
+                }
+                Instr::SinCos { a, .. } => live[a as usize] = true,
+                Instr::Time { .. } => {}
+                Instr::Law { input, .. } => live[input.reg as usize] = true,
+                Instr::Call(c) => {
+                    let c = &self.calls[c as usize];
+                    for &(s, r) in &c.displacements {
+                        live[s as usize] = true;
+                        if let Some(r) = r {
+                            live[r.reg as usize] = true;
+                        }
+                    }
+                    for t in c.signals.iter().flatten() {
+                        live[t.reg as usize] = true;
+                    }
+                }
+            }
+        }
+        keep
+    }
+}
+
+/// The implicit system is singular.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Singular;
+
+/// Everything a program's run writes, allocated once.
+#[derive(Clone)]
+pub(super) struct Registers {
+    pub(super) r: Vec<f64>,
+    duals: Vec<Dual>,
+    outs: Vec<Dual>,
+    args: Vec<f64>,
+    s: Vec<f64>,
+    b: Vec<f64>,
+    y: Vec<f64>,
+    pub(super) factorization: Factorization,
+}
+
+impl Program {
+    /// Fresh registers: constants set, everything else zero.
+    pub(super) fn registers(&self) -> Registers {
+        let n = self.implicit.n;
+        Registers {
+            r: self.init.clone(),
+            duals: vec![Dual::default(); self.max_displacements],
+            outs: vec![Dual::default(); self.max_outputs],
+            args: vec![0.0; self.max_signals],
+            s: vec![0.0; n * n],
+            b: vec![0.0; n],
+            y: vec![0.0; n],
+            factorization: Factorization::None,
+        }
+    }
+
+    /// Counts of what the program does per evaluation.
+    pub(super) fn stats(&self) -> ProgramStats {
+        let mut s = ProgramStats {
+            registers: self.init.len(),
+            sums: 0,
+            products: 0,
+            trig: 0,
+            calls: 0,
+            implicit_entries: self.implicit.entries.len(),
+        };
+        for i in &self.instrs {
+            match i {
+                Instr::Lin { .. } | Instr::Add { .. } => s.sums += 1,
+                Instr::Mul { .. } | Instr::Div { .. } => s.products += 1,
+                Instr::SinCos { .. } => s.trig += 1,
+                Instr::Time { .. } | Instr::Law { .. } | Instr::Call(_) => s.calls += 1,
+            }
+        }
+        s
+    }
+
+    /// Evaluates: loads `t, x, u`, runs the instructions, solves the
+    /// implicit system and writes the state rates into `dx`.
+    pub(super) fn run(
+        &self,
+        ws: &mut Registers,
+        t: f64,
+        x: &[f64],
+        u: &[f64],
+        dx: &mut [f64],
+    ) -> Result<(), Singular> {
+        self.load(ws, t, x, u);
+        self.exec(&self.instrs, ws, t);
+        self.solve(ws)?;
+        for (d, f) in dx.iter_mut().zip(&self.rates) {
+            *d = self.read_form(&ws.r, f);
+        }
+        Ok(())
+    }
+
+    /// As [`Program::run`], for the rates of the position-like states only:
+    /// the other entries of `dx` are left as they are, and bond signals are
+    /// not all current afterwards.
+    pub(super) fn run_positions(
+        &self,
+        ws: &mut Registers,
+        t: f64,
+        x: &[f64],
+        u: &[f64],
+        dx: &mut [f64],
+    ) -> Result<(), Singular> {
+        self.load(ws, t, x, u);
+        self.exec(&self.pos_instrs, ws, t);
+        if self.pos_solve {
+            self.solve(ws)?;
+        }
+        for &k in &self.pos_states {
+            dx[k] = self.read_form(&ws.r, &self.rates[k]);
+        }
+        Ok(())
+    }
+
+    fn load(&self, ws: &mut Registers, t: f64, x: &[f64], u: &[f64]) {
+        let r = &mut ws.r;
+        // The invariant `get` and `set` rely on.
+        assert_eq!(r.len(), self.init.len(), "registers of another program");
+        r[..self.n_states].copy_from_slice(x);
+        r[self.n_states..self.n_states + self.n_inputs].copy_from_slice(u);
+        r[self.t_reg as usize] = t;
+    }
+
+    fn exec(&self, instrs: &[Instr], ws: &mut Registers, t: f64) {
+        let r = &mut ws.r;
+        for ins in instrs {
+            match *ins {
+                Instr::Add { out, a, b } => {
+                    let v = a.read(r) + b.read(r);
+                    set(r, out, v)
+                }
+                Instr::Mul { out, a, b } => {
+                    let v = get(r, a) * get(r, b);
+                    set(r, out, v)
+                }
+                Instr::Lin { out, start, len } => {
+                    let terms = &self.pool[start as usize..(start + len) as usize];
+                    let mut acc = terms[0].read(r);
+                    for t in &terms[1..] {
+                        acc += t.read(r);
+                    }
+                    set(r, out, acc);
+                }
+                Instr::Div { out, a, b } => {
+                    let v = get(r, a) / get(r, b);
+                    set(r, out, v)
+                }
+                Instr::SinCos { sin, cos, a } => {
+                    let x = r[a as usize];
+                    r[sin as usize] = x.sin();
+                    r[cos as usize] = x.cos();
+                }
+                Instr::Time { out, f } => r[out as usize] = (self.times[f as usize])(t),
+                Instr::Law {
+                    out,
+                    slope,
+                    input,
+                    law,
+                    inverse,
+                } => {
+                    let law = &self.laws[law as usize];
+                    let xin = input.read(r);
+                    let (v, k) = if inverse {
+                        let y = law.inverse(xin).unwrap_or(f64::NAN);
+                        (y, 1.0 / law.derivative(y))
+                    } else {
+                        (law.value(xin), law.derivative(xin))
+                    };
+                    r[out as usize] = v;
+                    if let Some(s) = slope {
+                        r[s as usize] = k;
+                    }
+                }
+                Instr::Call(c) => {
+                    let c = &self.calls[c as usize];
+                    for (d, &(s, rate)) in ws.duals.iter_mut().zip(&c.displacements) {
+                        *d = Dual::new(r[s as usize], rate.map_or(0.0, |t| t.read(r)));
+                    }
+                    let time = Dual::new(t, if c.time_rate { 1.0 } else { 0.0 });
+                    let nd = c.displacements.len();
+                    let no = c.outputs.len();
+                    match &c.f {
+                        CallFn::Group(f) => f(&ws.duals[..nd], time, &mut ws.outs[..no]),
+                        CallFn::Modulus(f) => {
+                            for (a, s) in ws.args.iter_mut().zip(&c.signals) {
+                                *a = s.map_or(0.0, |t| t.read(r));
+                            }
+                            ws.outs[0] = f(&ModulusInput {
+                                displacements: &ws.duals[..nd],
+                                signals: &ws.args[..c.signals.len()],
+                                time,
+                            });
+                        }
+                    }
+                    for (o, &(v, d)) in ws.outs.iter().zip(&c.outputs) {
+                        r[v as usize] = o.v;
+                        if let Some(d) = d {
+                            r[d as usize] = o.d;
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// A bond signal after a run.
+    pub(super) fn signal(&self, ws: &Registers, s: usize) -> f64 {
+        self.read_form(&ws.r, &self.signals[s])
+    }
+
+    #[inline]
+    fn read_form(&self, r: &[f64], f: &Form) -> f64 {
+        let c0 = f.c0.map_or(0.0, |t| t.read(r));
+        let Some((&(j, c), rest)) = f.z.split_first() else {
+            return c0;
+        };
+        let z = |j: u32| r[(self.z_base + j) as usize];
+        let mut acc = c.read(r) * z(j);
+        for &(j, c) in rest {
+            acc += c.read(r) * z(j);
+        }
+        c0 + acc
+    }
+
+    /// The implicit system's matrix `S` of the last run, row-major `n x n`.
+    pub(super) fn implicit_matrix(&self, ws: &Registers) -> (usize, Vec<f64>) {
+        let mut copy = ws.clone();
+        self.assemble(&mut copy);
+        (self.implicit.n, copy.s)
+    }
+
+    fn assemble(&self, ws: &mut Registers) {
+        let n = self.implicit.n;
+        let r = &ws.r;
+        ws.s.fill(0.0);
+        for i in 0..n {
+            ws.s[i * n + i] = 1.0;
+        }
+        for &(row, col, c) in &self.implicit.entries {
+            let k = row as usize * n + col as usize;
+            ws.s[k] -= c.read(r);
+        }
+        for (col, k) in self.implicit.scale.iter().enumerate() {
+            if let Some(k) = k {
+                let k = r[*k as usize];
+                for row in 0..n {
+                    ws.s[row * n + col] *= k;
+                }
+            }
+        }
+        for (b, &(c0, negate)) in ws.b.iter_mut().zip(&self.implicit.rhs) {
+            let v = c0.map_or(0.0, |t| t.read(r));
+            *b = if negate { -v } else { v };
+        }
+    }
+
+    fn solve(&self, ws: &mut Registers) -> Result<(), Singular> {
+        let n = self.implicit.n;
+        if n == 0 {
+            ws.factorization = Factorization::None;
+            return Ok(());
+        }
+        self.assemble(ws);
+        if cholesky(&mut ws.s, n, &ws.b, &mut ws.y) {
+            ws.factorization = Factorization::Cholesky;
+        } else {
+            // Cholesky overwrote the matrix: assemble it again.
+            self.assemble(ws);
+            lu(&mut ws.s, n, &mut ws.b, &mut ws.y)?;
+            ws.factorization = Factorization::Lu;
+        }
+        for (j, y) in ws.y.iter().enumerate() {
+            let z = match self.implicit.scale[j] {
+                Some(k) => ws.r[k as usize] * y,
+                None => *y,
+            };
+            ws.r[self.z_base as usize + j] = z;
+        }
+        Ok(())
+    }
+}
+
+/// Relative asymmetry up to which a matrix counts as symmetric: what
+/// assembling the two triangles along different paths can leave in round-off.
+const SYMMETRY_TOL: f64 = 64.0 * f64::EPSILON;
+
+/// Solves `s y = b` by Cholesky when `s` is symmetric (to round-off) and
+/// positive definite; returns false, leaving `s` overwritten, otherwise.
+fn cholesky(s: &mut [f64], n: usize, b: &[f64], y: &mut [f64]) -> bool {
+    for i in 0..n {
+        let sii = s[i * n + i];
+        if sii.is_nan() || sii <= 0.0 {
+            return false;
+        }
+        for j in 0..i {
+            let (a, c) = (s[i * n + j], s[j * n + i]);
+            if (a - c).abs() > SYMMETRY_TOL * (sii * s[j * n + j]).sqrt() {
+                return false;
+            }
+            s[i * n + j] = 0.5 * (a + c);
+        }
+    }
+    // Lower factor in place: s = L L^T.
+    for j in 0..n {
+        let mut d = s[j * n + j];
+        for k in 0..j {
+            d -= s[j * n + k] * s[j * n + k];
+        }
+        if d.is_nan() || d <= 1e-14 * s[j * n + j] {
+            return false;
+        }
+        let l = d.sqrt();
+        s[j * n + j] = l;
+        for i in j + 1..n {
+            let mut v = s[i * n + j];
+            for k in 0..j {
+                v -= s[i * n + k] * s[j * n + k];
+            }
+            s[i * n + j] = v / l;
+        }
+    }
+    for i in 0..n {
+        let mut v = b[i];
+        for k in 0..i {
+            v -= s[i * n + k] * y[k];
+        }
+        y[i] = v / s[i * n + i];
+    }
+    for i in (0..n).rev() {
+        let mut v = y[i];
+        for k in i + 1..n {
+            v -= s[k * n + i] * y[k];
+        }
+        y[i] = v / s[i * n + i];
+    }
+    true
+}
+
+/// Gaussian elimination with partial pivoting, `a y = b` (both overwritten).
+/// A pivot counts as zero relative to the largest entry of its column, so
+/// the test does not depend on the columns' units (the storage parameters
+/// scale them: kilograms next to kilogram square metres).
+fn lu(a: &mut [f64], n: usize, b: &mut [f64], y: &mut [f64]) -> Result<(), Singular> {
+    // Each column's largest entry, kept in `y` until back substitution.
+    for col in 0..n {
+        y[col] = (0..n)
+            .map(|r| a[r * n + col].abs())
+            .fold(0.0f64, f64::max)
+            .max(f64::MIN_POSITIVE);
+    }
+    for col in 0..n {
+        let mut piv = col;
+        for i in col + 1..n {
+            if a[i * n + col].abs() > a[piv * n + col].abs() {
+                piv = i;
+            }
+        }
+        let p = a[piv * n + col].abs();
+        if p.is_nan() || p <= 1e-14 * y[col] {
+            return Err(Singular);
+        }
+        if piv != col {
+            for c in 0..n {
+                a.swap(piv * n + c, col * n + c);
+            }
+            b.swap(piv, col);
+        }
+        let d = a[col * n + col];
+        for r in col + 1..n {
+            let f = a[r * n + col] / d;
+            if f != 0.0 {
+                for c in col..n {
+                    a[r * n + c] -= f * a[col * n + c];
+                }
+                b[r] -= f * b[col];
+            }
+        }
+    }
+    for r in (0..n).rev() {
+        let mut s = b[r];
+        for c in r + 1..n {
+            s -= a[r * n + c] * y[c];
+        }
+        y[r] = s / a[r * n + r];
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cholesky_and_lu_agree_on_a_mass_matrix() {
+        let m = [4.0, 1.0, 0.5, 1.0, 3.0, 0.25, 0.5, 0.25, 2.0];
+        let b = [1.0, -2.0, 0.5];
+        let (mut s, mut y1) = (m, [0.0; 3]);
+        assert!(cholesky(&mut s, 3, &b, &mut y1));
+        let (mut a, mut bb, mut y2) = (m, b, [0.0; 3]);
+        lu(&mut a, 3, &mut bb, &mut y2).expect("regular");
+        for i in 0..3 {
+            let resid: f64 = (0..3).map(|k| m[i * 3 + k] * y1[k]).sum::<f64>() - b[i];
+            assert!(resid.abs() < 1e-15, "residual {resid}");
+            assert!((y1[i] - y2[i]).abs() < 1e-15);
+        }
+    }
+
+    #[test]
+    fn cholesky_refuses_asymmetric_and_indefinite_matrices() {
+        let b = [1.0, 1.0];
+        let mut y = [0.0; 2];
+        let mut asym = [2.0, 1.0, 0.0, 2.0];
+        assert!(!cholesky(&mut asym, 2, &b, &mut y));
+        let mut indef = [1.0, 2.0, 2.0, 1.0];
+        assert!(!cholesky(&mut indef, 2, &b, &mut y));
+        let mut sing = [1.0, 1.0, 1.0, 1.0];
+        let mut bb = b;
+        assert!(lu(&mut sing, 2, &mut bb, &mut y).is_err());
+    }
+
+    #[test]
+    fn folding_keeps_the_run_time_arithmetic() {
+        let mut l = Lowering::new(1, 0, 0);
+        let a = l.constant(0.1);
+        let b = l.constant(0.2);
+        let c = l.constant(0.3);
+        let s = l.sum(&[a, b, c]);
+        assert_eq!(l.value_of(s), Some(0.1 + 0.2 + 0.3));
+        let p = l.mul(a, neg(b));
+        assert_eq!(l.value_of(p), Some(-(0.1 * 0.2)));
+        // Products with +-1 and 0 are aliases, not instructions.
+        let x = l.state(0);
+        let one = l.constant(1.0);
+        assert_eq!(l.mul(x, neg(one)), neg(x));
+        assert_eq!(l.mul(x, None), None);
+        assert!(l.instrs.is_empty());
+        // A repeated product is one register.
+        let p1 = l.mul(x, a);
+        let p2 = l.mul(a, x);
+        assert_eq!(p1, p2);
+        assert_eq!(l.instrs.len(), 1);
+    }
+}

@@ -1,0 +1,222 @@
+//! The compiled program of the bond-graph engine: moduli traced into it give
+//! the same numbers as calling their dual-number closures; the implicit
+//! system of a mechanical graph is factored as a mass matrix; a step and an
+//! evaluation allocate nothing.
+
+mod common;
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::path::Path;
+
+use armbond::arm::params::{ArmParams, Integrator, LoadMode};
+use armbond::bondgraph::{Factorization, Model, reference};
+use armbond::harness::bondgraph_engine::{BondGraphEngine, Scheme};
+use armbond::harness::engine::Engine;
+use armbond::robot::Robot;
+use armbond::robot::bondgraph::RobotGraph;
+use common::Rng;
+
+/// Counts allocations per thread (tests run in parallel), so a test can
+/// show a loop makes none.
+struct Counting;
+
+thread_local! {
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn allocations() -> usize {
+    ALLOCATIONS.with(Cell::get)
+}
+
+fn count() {
+    ALLOCATIONS.with(|c| c.set(c.get() + 1));
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        count();
+        // SAFETY: forwarded unchanged to the system allocator.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: as above.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        count();
+        // SAFETY: as above.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+const G: f64 = 9.80665;
+
+fn chain_urdf(n: usize) -> String {
+    let mut s = String::from(r#"<robot name="chain"><link name="l0"/>"#);
+    for k in 1..=n {
+        let axis = if k % 2 == 0 { "0 1 0" } else { "0 0 1" };
+        let origin = if k == 1 { "0 0 0" } else { "0.1 0 0" };
+        s.push_str(&format!(
+            r#"<joint name="j{k}" type="revolute"><parent link="l{}"/><child link="l{k}"/><origin xyz="{origin}"/><axis xyz="{axis}"/><limit lower="-3" upper="3" effort="100" velocity="10"/></joint><link name="l{k}"><inertial><origin xyz="0.05 0 0"/><mass value="0.5"/><inertia ixx="1e-3" iyy="2e-3" izz="2e-3" ixy="0" ixz="0" iyz="0"/></inertial></link>"#,
+            k - 1
+        ));
+    }
+    s.push_str("</robot>");
+    s
+}
+
+fn robots() -> Vec<(String, RobotGraph)> {
+    let mut out = Vec::new();
+    let p = ArmParams::builtin();
+    out.push((
+        "arm".to_owned(),
+        armbond::arm::bondgraph::for_mode(&p, LoadMode::Harvest).unwrap(),
+    ));
+    for name in ["tree", "skew_axis", "prismatic", "fixed_links", "damping"] {
+        let f = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("tests/robots/{name}.urdf"));
+        let r = Robot::from_urdf_file(&f, None).unwrap();
+        out.push((name.to_owned(), RobotGraph::build(r, G).unwrap()));
+    }
+    for n in [8, 16] {
+        let r = Robot::from_urdf_str(&chain_urdf(n), Path::new("chain.urdf"), None).unwrap();
+        out.push((format!("chain{n}"), RobotGraph::build(r, G).unwrap()));
+    }
+    out
+}
+
+/// Evaluates both models at one point; the largest difference of any state
+/// rate or bond signal, relative to the largest magnitude.
+fn difference(a: &Model, b: &Model, x: &[f64], u: &[f64]) -> f64 {
+    let (mut wa, mut wb) = (a.workspace(), b.workspace());
+    let (mut da, mut db) = (vec![0.0; x.len()], vec![0.0; x.len()]);
+    a.evaluate(&mut wa, 0.3, x, u, &mut da).unwrap();
+    b.evaluate(&mut wb, 0.3, x, u, &mut db).unwrap();
+    let mut va: Vec<f64> = da.clone();
+    let mut vb: Vec<f64> = db.clone();
+    for bond in a.graph().bond_ids() {
+        va.extend([wa.effort(bond), wa.flow(bond)]);
+        vb.extend([wb.effort(bond), wb.flow(bond)]);
+    }
+    let scale = va.iter().fold(1e-300f64, |m, v| m.max(v.abs()));
+    va.iter()
+        .zip(&vb)
+        .map(|(p, q)| (p - q).abs())
+        .fold(0.0, f64::max)
+        / scale
+}
+
+#[test]
+fn traced_moduli_give_the_bits_of_their_dual_number_closures() {
+    // The tracer applies the dual-number rules term for term and folds
+    // constants with the run-time operations, so the traced program and the
+    // program calling the closures should agree exactly.
+    let mut rng = Rng(0x05EE_D0F7_AACE);
+    for (name, g) in robots() {
+        let traced = &g.model;
+        let opaque = Model::compile_opaque(g.model.graph().clone()).unwrap();
+        assert!(
+            traced.program_stats().calls < opaque.program_stats().calls,
+            "{name}: nothing was traced"
+        );
+        let mut worst = 0.0f64;
+        for _ in 0..20 {
+            let q = rng.pose(&g.robot);
+            let mut x = g.rest_state(&q);
+            for v in x.iter_mut() {
+                *v += rng.range(0.5);
+            }
+            for (k, j) in g.joints.iter().enumerate() {
+                x[j.angle_state] = q[k];
+            }
+            let u: Vec<f64> = (0..traced.n_inputs()).map(|_| rng.range(3.0)).collect();
+            worst = worst.max(difference(traced, &opaque, &x, &u));
+        }
+        eprintln!("{name}: traced vs closures, worst relative difference {worst:e}");
+        assert_eq!(worst, 0.0, "{name}");
+    }
+    for r in reference::all() {
+        let opaque = Model::compile_opaque(r.model.graph().clone()).unwrap();
+        let d = difference(&r.model, &opaque, &r.x0, &r.u);
+        assert_eq!(d, 0.0, "{}", r.name);
+    }
+}
+
+#[test]
+fn a_mechanical_implicit_system_is_factored_by_cholesky() {
+    let mut rng = Rng(0xC401_E5C1);
+    for (name, g) in robots() {
+        if g.model.n_unknowns() == 0 {
+            continue;
+        }
+        let q = rng.pose(&g.robot);
+        let x = g.rest_state(&q);
+        let u = vec![0.0; g.model.n_inputs()];
+        let mut ws = g.model.workspace();
+        let mut dx = vec![0.0; x.len()];
+        g.model.evaluate(&mut ws, 0.0, &x, &u, &mut dx).unwrap();
+        assert_eq!(ws.factorization(), Factorization::Cholesky, "{name}");
+        // Its matrix is the symmetric mass matrix of the independent momenta.
+        let (n, s) = ws.implicit_matrix();
+        for i in 0..n {
+            assert!(s[i * n + i] > 0.0, "{name}");
+            for j in 0..i {
+                let scale = (s[i * n + i] * s[j * n + j]).sqrt();
+                assert!(
+                    (s[i * n + j] - s[j * n + i]).abs() <= 1e-14 * scale,
+                    "{name}"
+                );
+            }
+        }
+    }
+    // A graph with neither derivative causality nor loops solves nothing.
+    let rc = reference::rc();
+    let mut ws = rc.model.workspace();
+    let mut dx = vec![0.0; rc.x0.len()];
+    rc.model
+        .evaluate(&mut ws, 0.0, &rc.x0, &rc.u, &mut dx)
+        .unwrap();
+    assert_eq!(ws.factorization(), Factorization::None);
+}
+
+#[test]
+fn a_step_and_an_evaluation_allocate_nothing() {
+    for (name, g) in robots() {
+        for integrator in [Integrator::Rk4, Integrator::Euler] {
+            let Ok(mut bg) = BondGraphEngine::new(&g, Scheme::Fixed(integrator), 1e-3) else {
+                continue;
+            };
+            let q0 = vec![0.1; g.joints.len()];
+            bg.reset(&q0).unwrap();
+            let u = vec![0.5; g.joints.len()];
+            // The first steps size the integrator's buffers.
+            for _ in 0..3 {
+                bg.step(&u).unwrap();
+            }
+            let before = allocations();
+            for _ in 0..1000 {
+                bg.step(&u).unwrap();
+            }
+            let steps = allocations() - before;
+            let mut ws = g.model.workspace();
+            let x = g.rest_state(&q0);
+            let inputs = vec![0.0; g.model.n_inputs()];
+            let mut dx = vec![0.0; x.len()];
+            let before = allocations();
+            for _ in 0..1000 {
+                g.model
+                    .evaluate(&mut ws, 0.0, &x, &inputs, &mut dx)
+                    .unwrap();
+            }
+            let evals = allocations() - before;
+            assert_eq!(
+                (steps, evals),
+                (0, 0),
+                "{name} {integrator}: allocations in 1000 steps, 1000 evaluations"
+            );
+        }
+    }
+}
