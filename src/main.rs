@@ -256,6 +256,30 @@ enum Command {
         #[arg(long, default_value = "results/sweep.png")]
         png: PathBuf,
     },
+    /// Time MuJoCo and the bond graph side by side, in one run: the bare
+    /// step and evaluate+step (RK4 and Euler) on the arm, the 6-DOF arm and
+    /// any URDF given; the arm's whole 12 s case; serial chains of n links
+    /// (RK4) with each engine's fitted cost exponent.
+    Bench {
+        /// Another robot to time (repeatable), e.g. a published arm.
+        #[arg(long)]
+        urdf: Vec<PathBuf>,
+        /// Chain lengths of the scaling study.
+        #[arg(long, value_delimiter = ',', default_value = "2,4,8,16,32")]
+        chains: Vec<usize>,
+        /// Time step of the chains, s (MuJoCo's C benchmark in the issue used 1e-4).
+        #[arg(long, default_value_t = 1e-4)]
+        chain_dt: f64,
+        /// Short batches (about 0.05 s per measurement): for smoke tests, not for figures.
+        #[arg(long)]
+        quick: bool,
+        /// JSON report.
+        #[arg(long, default_value = "results/bench/bench.json")]
+        json: PathBuf,
+        /// Scaling plot.
+        #[arg(long, default_value = "results/bench/scaling.png")]
+        png: PathBuf,
+    },
     /// Show a bond-graph model file: elements, bonds, causality, states; write
     /// Graphviz DOT; optionally simulate it and print its energy ledger.
     Graph {
@@ -1228,6 +1252,62 @@ fn cmd_identify(params: Option<&Path>, test: OneMode, out: &Path) -> anyhow::Res
 /// hour on this machine's two cores.
 const MAX_SWEEP_POINTS: usize = 1000;
 
+fn cmd_bench(
+    urdfs: &[PathBuf],
+    chains: &[usize],
+    chain_dt: f64,
+    quick: bool,
+    json: &Path,
+    png: &Path,
+) -> anyhow::Result<()> {
+    use armbond::harness::bench;
+    if let Some(&n) = chains.iter().find(|&&n| !(1..=64).contains(&n)) {
+        bail!("--chains: chain lengths must be from 1 to 64, got {n}");
+    }
+    if chains.len() == 1 {
+        bail!("--chains: give at least two lengths to fit an exponent");
+    }
+    if !(chain_dt.is_finite() && chain_dt > 0.0 && chain_dt <= 0.01) {
+        bail!("--chain-dt must be positive and at most 0.01 s, got {chain_dt}");
+    }
+    check_output_path(json)?;
+    check_output_path(png)?;
+    let p = ArmParams::builtin();
+    let six = six_dof::SixDofParams::builtin();
+    let (subjects, arm) = bench::standard_subjects(&p, &six, urdfs)?;
+    let budget = if quick {
+        bench::Budget::QUICK
+    } else {
+        bench::Budget::DEFAULT
+    };
+    let report = bench::run(
+        &subjects,
+        Some((&arm, "both")),
+        chains,
+        chain_dt,
+        budget,
+        |what| eprintln!("timing {what}"),
+    )?;
+    print!("{}", bench::table(&report));
+    write_atomic(json, serde_json::to_string_pretty(&report)?.as_bytes())?;
+    if !report.scaling.is_empty() {
+        let rows: Vec<(usize, f64, f64)> = report
+            .scaling
+            .iter()
+            .map(|r| (r.n, r.mujoco_us, r.bondgraph_us))
+            .collect();
+        armbond::harness::plot::scaling_plot(
+            png,
+            "Serial chains: RK4 step of MuJoCo 2.2 and of the bond graph",
+            &rows,
+            (report.exponents.mujoco, report.exponents.bondgraph),
+        )?;
+        println!("wrote {}", png.display());
+    }
+    println!("wrote {}", json.display());
+    Ok(())
+}
+
 fn cmd_sweep(params: Option<&Path>, points: usize, csv: &Path, png: &Path) -> anyhow::Result<()> {
     use armbond::harness::sweep;
     use rayon::prelude::*;
@@ -1434,6 +1514,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             csv,
             png,
         } => cmd_sweep(params.as_deref(), points, &csv, &png).map(|()| ok)?,
+        Command::Bench {
+            urdf,
+            chains,
+            chain_dt,
+            quick,
+            json,
+            png,
+        } => cmd_bench(&urdf, &chains, chain_dt, quick, &json, &png).map(|()| ok)?,
         Command::Identify { params, test, out } => {
             cmd_identify(params.as_deref(), test, &out).map(|()| ok)?
         }

@@ -220,3 +220,60 @@ fn a_step_and_an_evaluation_allocate_nothing() {
         }
     }
 }
+
+#[test]
+fn bench_reports_both_engines_side_by_side_in_the_documented_json() {
+    let dir = std::env::temp_dir().join(format!("armbond-bench-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let json = dir.join("bench.json");
+    let png = dir.join("scaling.png");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_armbond"))
+        .args(["bench", "--quick", "--chains", "2,4,8", "--json"])
+        .arg(&json)
+        .arg("--png")
+        .arg(&png)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let steps = v["steps"].as_array().unwrap();
+    // The arm and the 6-DOF arm, each with both integrators.
+    assert_eq!(steps.len(), 4);
+    for s in steps {
+        let (m, b, r) = (
+            s["mujoco_us"].as_f64().unwrap(),
+            s["bondgraph_us"].as_f64().unwrap(),
+            s["ratio"].as_f64().unwrap(),
+        );
+        assert!(m > 0.0 && b > 0.0 && (r - b / m).abs() <= 1e-12 * r);
+        assert!(["rk4", "euler"].contains(&s["integrator"].as_str().unwrap()));
+    }
+    let scaling = v["scaling"].as_array().unwrap();
+    assert_eq!(
+        scaling
+            .iter()
+            .map(|r| r["n"].as_u64().unwrap())
+            .collect::<Vec<_>>(),
+        [2, 4, 8]
+    );
+    assert!(v["exponents"]["bondgraph"].as_f64().unwrap().is_finite());
+    let p = ArmParams::builtin();
+    let steps = (p.motion.duration / p.simulation.timestep).round() as u64;
+    assert_eq!(v["cases"][0]["steps"].as_u64(), Some(steps));
+    assert!(std::fs::metadata(&png).unwrap().len() > 1000);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn the_fitted_exponent_of_a_power_law_is_its_power() {
+    use armbond::harness::bench::fit_exponent;
+    let pts: Vec<(f64, f64)> = [2.0, 4.0, 8.0, 16.0]
+        .iter()
+        .map(|&n: &f64| (n, 3.0 * n.powf(1.5)))
+        .collect();
+    assert!((fit_exponent(&pts) - 1.5).abs() < 1e-12);
+}

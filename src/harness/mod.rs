@@ -2,6 +2,7 @@
 //! the run loop that drives them.
 
 pub mod analysis;
+pub mod bench;
 pub mod bondgraph_engine;
 pub mod compare;
 pub mod controller;

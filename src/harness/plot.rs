@@ -216,3 +216,86 @@ pub fn case_plot(
     ];
     draw(path, case_name, &panels)
 }
+
+/// The scaling study: time per step against the number of links, both
+/// engines, log-log, with each engine's fitted exponent in its legend.
+pub fn scaling_plot(
+    path: &Path,
+    caption: &str,
+    rows: &[(usize, f64, f64)],
+    exponents: (f64, f64),
+) -> Result<(), PlotError> {
+    let fail = |message: String| PlotError {
+        path: path.to_owned(),
+        message,
+    };
+    font_ready().map_err(fail)?;
+    if rows.is_empty() {
+        return Err(fail("no rows to plot".into()));
+    }
+    if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| fail(e.to_string()))?;
+    }
+    let tmp = crate::output::temp_path(path);
+    let _guard = crate::output::TempGuard::new(&tmp);
+    let result = (|| -> Result<(), Box<dyn std::error::Error>> {
+        let root = BitMapBackend::new(&tmp, (900, 600)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let n0 = rows.iter().map(|r| r.0).min().unwrap_or(1) as f64;
+        let n1 = rows.iter().map(|r| r.0).max().unwrap_or(2) as f64;
+        let ts = rows.iter().flat_map(|r| [r.1, r.2]);
+        let (t0, t1) = ts.fold((f64::INFINITY, 0.0f64), |(a, b), t| (a.min(t), b.max(t)));
+        let mut chart = ChartBuilder::on(&root)
+            .caption(caption, ("sans-serif", 20))
+            .margin(15)
+            .x_label_area_size(45)
+            .y_label_area_size(70)
+            .build_cartesian_2d(
+                (n0 / 1.2..n1 * 1.2).log_scale(),
+                (t0 / 1.5..t1 * 1.5).log_scale(),
+            )?;
+        chart
+            .configure_mesh()
+            .x_desc("links in the chain, n")
+            .y_desc("time per RK4 step, us")
+            .x_label_formatter(&|v| format!("{v:.0}"))
+            .y_label_formatter(&|v| format!("{v}"))
+            .draw()?;
+        let engines = [
+            (
+                format!("MuJoCo 2.2 mj_step, t ~ n^{:.2}", exponents.0),
+                RGBColor(230, 120, 30),
+                rows.iter().map(|r| (r.0 as f64, r.1)).collect::<Vec<_>>(),
+            ),
+            (
+                format!("bond graph, t ~ n^{:.2}", exponents.1),
+                RGBColor(40, 120, 230),
+                rows.iter().map(|r| (r.0 as f64, r.2)).collect(),
+            ),
+        ];
+        for (label, c, pts) in engines {
+            chart
+                .draw_series(LineSeries::new(pts.iter().copied(), c.stroke_width(2)))?
+                .label(label)
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                });
+            chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.9))
+            .border_style(BLACK)
+            .draw()?;
+        root.present()?;
+        Ok(())
+    })();
+    match result {
+        Ok(()) => std::fs::rename(&tmp, path).map_err(|e| fail(e.to_string())),
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(fail(e.to_string()))
+        }
+    }
+}

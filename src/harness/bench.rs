@@ -1,0 +1,542 @@
+//! Side-by-side timing of MuJoCo and the bond graph on the same robots, in
+//! one run, so the ratios mean something on a shared machine.
+//!
+//! Every figure is the median over batches of the time per call, the two
+//! engines measured in alternating batches (drift on a noisy machine then
+//! hits both alike), each batch at most 1000 steps from the same pose
+//! under the same held commands. Measured:
+//!
+//! - the bare step (`mj_step` against the bond graph's integrator step),
+//!   RK4 and semi-implicit Euler: the figure a sceptic picks;
+//! - evaluate + step, what the harness pays per logged step;
+//! - a whole closed-loop case (the arm's 12 s `both` motion);
+//! - serial chains of `n` identical links, RK4, and the exponent of a
+//!   least-squares fit `t ~ n^k` for each engine.
+
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+
+use super::bondgraph_engine::{BondGraphEngine, Scheme};
+use super::engine::{self, Drive, Engine, EngineError};
+use super::mujoco_engine::MujocoEngine;
+use super::scenario::Scenario;
+use crate::mujoco::Model;
+use crate::robot::bondgraph::RobotGraph;
+use crate::robot::{Integrator, Robot, SimOptions};
+
+/// An error while benchmarking.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    /// An engine failed.
+    #[error("{model}: {source}")]
+    Engine {
+        /// The model.
+        model: String,
+        /// What failed.
+        source: EngineError,
+    },
+    /// A model could not be built.
+    #[error("{model}: {message}")]
+    Build {
+        /// The model.
+        model: String,
+        /// Why.
+        message: String,
+    },
+}
+
+/// One timing of both engines on one model.
+#[derive(Debug, Clone, Serialize)]
+pub struct StepTiming {
+    /// The model.
+    pub model: String,
+    /// Its joints.
+    pub joints: usize,
+    /// `rk4` or `euler`.
+    pub integrator: &'static str,
+    /// MuJoCo, microseconds per call.
+    pub mujoco_us: f64,
+    /// The bond graph, microseconds per call.
+    pub bondgraph_us: f64,
+    /// `bondgraph_us / mujoco_us`.
+    pub ratio: f64,
+}
+
+/// One row of the scaling study (RK4 bare step).
+#[derive(Debug, Clone, Serialize)]
+pub struct ScalingRow {
+    /// Links in the chain.
+    pub n: usize,
+    /// MuJoCo, microseconds per step.
+    pub mujoco_us: f64,
+    /// The bond graph, microseconds per step.
+    pub bondgraph_us: f64,
+    /// `bondgraph_us / mujoco_us`.
+    pub ratio: f64,
+}
+
+/// Fitted exponents `k` of `t ~ n^k`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Exponents {
+    /// MuJoCo.
+    pub mujoco: f64,
+    /// The bond graph.
+    pub bondgraph: f64,
+}
+
+/// A whole case, each engine alone.
+#[derive(Debug, Clone, Serialize)]
+pub struct CaseTiming {
+    /// The scenario and motion.
+    pub case: String,
+    /// Steps of the case.
+    pub steps: usize,
+    /// MuJoCo, seconds.
+    pub mujoco_s: f64,
+    /// The bond graph, seconds.
+    pub bondgraph_s: f64,
+    /// `bondgraph_s / mujoco_s`.
+    pub ratio: f64,
+}
+
+/// Everything one `bench` run measured.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchReport {
+    /// Bare steps.
+    pub steps: Vec<StepTiming>,
+    /// Evaluate (log a sample), then step.
+    pub evaluate_step: Vec<StepTiming>,
+    /// Whole cases.
+    pub cases: Vec<CaseTiming>,
+    /// Serial chains, RK4 bare step.
+    pub scaling: Vec<ScalingRow>,
+    /// Fitted exponents over the chains.
+    pub exponents: Exponents,
+    /// Logical CPUs of the machine.
+    pub cpus: usize,
+}
+
+/// A robot to time: a name, the robot and its simulation options.
+pub struct Subject {
+    /// Name in the report.
+    pub name: String,
+    /// The robot (both engines are built from it).
+    pub robot: Robot,
+    /// Step, integrator (replaced per measurement), gravity.
+    pub options: SimOptions,
+}
+
+/// How long each engine is timed per measurement.
+#[derive(Debug, Clone, Copy)]
+pub struct Budget {
+    /// Batches per engine (the median is reported).
+    pub batches: usize,
+    /// Duration of one batch.
+    pub batch: Duration,
+}
+
+impl Budget {
+    /// About 0.4 s per engine and measurement.
+    pub const DEFAULT: Budget = Budget {
+        batches: 11,
+        batch: Duration::from_millis(35),
+    };
+    /// About 0.05 s: for tests.
+    pub const QUICK: Budget = Budget {
+        batches: 3,
+        batch: Duration::from_millis(5),
+    };
+}
+
+/// Serial chains of `n` identical links: hinges alternating about z and y,
+/// 0.1 m apart, 0.5 kg links with their centre of mass mid-link (the
+/// scaling study's robot).
+pub fn chain_urdf(n: usize) -> String {
+    let mut s = format!(r#"<robot name="chain{n}"><link name="l0"/>"#);
+    for k in 1..=n {
+        let axis = if k % 2 == 0 { "0 1 0" } else { "0 0 1" };
+        let origin = if k == 1 { "0 0 0" } else { "0.1 0 0" };
+        s.push_str(&format!(
+            r#"<joint name="j{k}" type="revolute"><parent link="l{}"/><child link="l{k}"/><origin xyz="{origin}"/><axis xyz="{axis}"/><limit lower="-3" upper="3" effort="100" velocity="10"/></joint><link name="l{k}"><inertial><origin xyz="0.05 0 0"/><mass value="0.5"/><inertia ixx="1e-3" iyy="2e-3" izz="2e-3" ixy="0" ixz="0" iyz="0"/></inertial></link>"#,
+            k - 1
+        ));
+    }
+    s.push_str("</robot>");
+    s
+}
+
+/// Median time per call, in microseconds, of `a` and `b` timed in
+/// alternating batches; `reset` runs before each batch, outside the timing.
+fn alternating(
+    budget: Budget,
+    a: &mut dyn FnMut() -> Result<(), EngineError>,
+    b: &mut dyn FnMut() -> Result<(), EngineError>,
+    reset: &mut dyn FnMut() -> Result<(), EngineError>,
+) -> Result<(f64, f64), EngineError> {
+    // Calls per batch, from a short trial of each.
+    let calls = |f: &mut dyn FnMut() -> Result<(), EngineError>,
+                 reset: &mut dyn FnMut() -> Result<(), EngineError>|
+     -> Result<u64, EngineError> {
+        reset()?;
+        let t0 = Instant::now();
+        let mut k = 0u64;
+        while t0.elapsed() < budget.batch / 4 {
+            f()?;
+            k += 1;
+        }
+        Ok((4 * k).max(10))
+    };
+    let (na, nb) = (calls(a, reset)?, calls(b, reset)?);
+    // A batch is at most MAX_BATCH_STEPS steps from the reset pose, so the
+    // motion stays bounded (a torque held for a long time spins an arm up
+    // until a step goes unstable); more, shorter batches fill the budget.
+    let batches = budget.batches * (na.max(nb).div_ceil(MAX_BATCH_STEPS) as usize).clamp(1, 20);
+    let (na, nb) = (na.min(MAX_BATCH_STEPS), nb.min(MAX_BATCH_STEPS));
+    let mut ta = Vec::with_capacity(batches);
+    let mut tb = Vec::with_capacity(batches);
+    let batch = |f: &mut dyn FnMut() -> Result<(), EngineError>,
+                 n: u64,
+                 reset: &mut dyn FnMut() -> Result<(), EngineError>|
+     -> Result<f64, EngineError> {
+        reset()?;
+        let t0 = Instant::now();
+        for _ in 0..n {
+            f()?;
+        }
+        Ok(t0.elapsed().as_secs_f64() * 1e6 / n as f64)
+    };
+    for _ in 0..batches {
+        ta.push(batch(a, na, reset)?);
+        tb.push(batch(b, nb, reset)?);
+    }
+    Ok((median(&mut ta), median(&mut tb)))
+}
+
+/// Steps per timed batch, at most: 1 s of motion at the default step.
+const MAX_BATCH_STEPS: u64 = 1000;
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Times the bare step and evaluate+step of both engines on one robot.
+pub fn time_subject(
+    s: &Subject,
+    integrator: Integrator,
+    budget: Budget,
+) -> Result<(StepTiming, StepTiming), BenchError> {
+    let fail = |message: String| BenchError::Build {
+        model: s.name.clone(),
+        message,
+    };
+    let engine_err = |source: EngineError| BenchError::Engine {
+        model: s.name.clone(),
+        source,
+    };
+    let options = SimOptions {
+        integrator,
+        ..s.options.clone()
+    };
+    let xml = crate::robot::mjcf::write(&s.robot, &options);
+    let model =
+        Model::from_xml_str(&xml, &format!("{}.xml", s.name)).map_err(|e| fail(e.to_string()))?;
+    let graph =
+        RobotGraph::build(s.robot.clone(), options.gravity).map_err(|e| fail(e.to_string()))?;
+    let mut mj = MujocoEngine::new(&model, &s.robot).map_err(engine_err)?;
+    let mut bg = BondGraphEngine::new(&graph, Scheme::Fixed(integrator), options.timestep)
+        .map_err(engine_err)?;
+    let q0: Vec<f64> = s
+        .robot
+        .joints
+        .iter()
+        .map(|j| j.limits.map_or(0.2, |(lo, hi)| (0.2f64).clamp(lo, hi)))
+        .collect();
+    // Half the effort limit (or 1 N m, or for a drive 1 V): a moving arm.
+    let u: Vec<f64> = s
+        .robot
+        .joints
+        .iter()
+        .map(|j| match (&j.drive, j.effort) {
+            (Some(_), _) => 1.0,
+            (None, Some(e)) => 0.05 * e,
+            (None, None) => 0.0,
+        })
+        .collect();
+    let name = match integrator {
+        Integrator::Rk4 => "rk4",
+        Integrator::Euler => "euler",
+    };
+    let timing = |(m, b): (f64, f64)| StepTiming {
+        model: s.name.clone(),
+        joints: s.robot.joints.len(),
+        integrator: name,
+        mujoco_us: m,
+        bondgraph_us: b,
+        ratio: b / m,
+    };
+    let mj_cell = std::cell::RefCell::new(&mut mj);
+    let bg_cell = std::cell::RefCell::new(&mut bg);
+    let mut reset = || -> Result<(), EngineError> {
+        mj_cell.borrow_mut().reset(&q0)?;
+        bg_cell.borrow_mut().reset(&q0)
+    };
+    let bare = alternating(
+        budget,
+        &mut || mj_cell.borrow_mut().step(&u),
+        &mut || bg_cell.borrow_mut().step(&u),
+        &mut reset,
+    )
+    .map_err(engine_err)?;
+    let logged = alternating(
+        budget,
+        &mut || {
+            let mut e = mj_cell.borrow_mut();
+            e.evaluate(&u)?;
+            e.step(&u)
+        },
+        &mut || {
+            let mut e = bg_cell.borrow_mut();
+            e.evaluate(&u)?;
+            e.step(&u)
+        },
+        &mut reset,
+    )
+    .map_err(engine_err)?;
+    Ok((timing(bare), timing(logged)))
+}
+
+/// Times one whole closed-loop case of a scenario, each engine alone
+/// (median of three runs).
+pub fn time_case(scenario: &Scenario, motion: &str) -> Result<CaseTiming, BenchError> {
+    let name = format!("{}-{motion}-closed", scenario.name);
+    let fail = |message: String| BenchError::Build {
+        model: name.clone(),
+        message,
+    };
+    let engine_err = |source: EngineError| BenchError::Engine {
+        model: name.clone(),
+        source,
+    };
+    let trajectory = scenario
+        .motion(motion)
+        .ok_or_else(|| fail(format!("no motion `{motion}`")))?;
+    let steps = scenario.steps(trajectory);
+    let model = scenario.mujoco_model().map_err(|e| fail(e.to_string()))?;
+    let graph = scenario.bond_graph().map_err(|e| fail(e.to_string()))?;
+    let drive = Drive::Closed {
+        trajectory,
+        controller: &scenario.controller,
+    };
+    let mut mj = MujocoEngine::new(&model, &scenario.trusted).map_err(engine_err)?;
+    let mut bg = BondGraphEngine::new(
+        &graph,
+        Scheme::Fixed(scenario.options.integrator),
+        scenario.options.timestep,
+    )
+    .map_err(engine_err)?;
+    let run = |e: &mut dyn Engine| -> Result<f64, EngineError> {
+        let t0 = Instant::now();
+        engine::run_drive(e, &drive, steps, 1, |_| {})?;
+        Ok(t0.elapsed().as_secs_f64())
+    };
+    let (mut tm, mut tb) = (Vec::new(), Vec::new());
+    for _ in 0..3 {
+        tm.push(run(&mut mj).map_err(engine_err)?);
+        tb.push(run(&mut bg).map_err(engine_err)?);
+    }
+    let (m, b) = (median(&mut tm), median(&mut tb));
+    Ok(CaseTiming {
+        case: name.clone(),
+        steps,
+        mujoco_s: m,
+        bondgraph_s: b,
+        ratio: b / m,
+    })
+}
+
+/// The exponent `k` of a least-squares fit `ln t = c + k ln n`.
+pub fn fit_exponent(points: &[(f64, f64)]) -> f64 {
+    let m = points.len() as f64;
+    let (mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0);
+    for &(n, t) in points {
+        let (x, y) = (n.ln(), t.ln());
+        sx += x;
+        sy += y;
+        sxx += x * x;
+        sxy += x * y;
+    }
+    (m * sxy - sx * sy) / (m * sxx - sx * sx)
+}
+
+/// Times the subjects (both integrators), the case, and the chains.
+pub fn run(
+    subjects: &[Subject],
+    case: Option<(&Scenario, &str)>,
+    chains: &[usize],
+    chain_step: f64,
+    budget: Budget,
+    mut progress: impl FnMut(&str),
+) -> Result<BenchReport, BenchError> {
+    let mut steps = Vec::new();
+    let mut evaluate_step = Vec::new();
+    for s in subjects {
+        for integrator in [Integrator::Rk4, Integrator::Euler] {
+            progress(&format!("{} {integrator}", s.name));
+            let (bare, logged) = time_subject(s, integrator, budget)?;
+            steps.push(bare);
+            evaluate_step.push(logged);
+        }
+    }
+    let mut cases = Vec::new();
+    if let Some((scenario, motion)) = case {
+        progress(&format!("{} {motion} case", scenario.name));
+        cases.push(time_case(scenario, motion)?);
+    }
+    let mut scaling = Vec::new();
+    for &n in chains {
+        progress(&format!("chain{n}"));
+        let text = chain_urdf(n);
+        let robot =
+            Robot::from_urdf_str(&text, std::path::Path::new("chain.urdf"), None).map_err(|e| {
+                BenchError::Build {
+                    model: format!("chain{n}"),
+                    message: e.to_string(),
+                }
+            })?;
+        let subject = Subject {
+            name: format!("chain{n}"),
+            options: SimOptions {
+                model_name: format!("chain{n}"),
+                timestep: chain_step,
+                integrator: Integrator::Rk4,
+                gravity: super::scenario::STANDARD_GRAVITY,
+            },
+            robot,
+        };
+        let (bare, _) = time_subject(&subject, Integrator::Rk4, budget)?;
+        scaling.push(ScalingRow {
+            n,
+            mujoco_us: bare.mujoco_us,
+            bondgraph_us: bare.bondgraph_us,
+            ratio: bare.ratio,
+        });
+    }
+    let fit = |f: fn(&ScalingRow) -> f64| {
+        fit_exponent(
+            &scaling
+                .iter()
+                .map(|r| (r.n as f64, f(r)))
+                .collect::<Vec<_>>(),
+        )
+    };
+    let exponents = Exponents {
+        mujoco: fit(|r| r.mujoco_us),
+        bondgraph: fit(|r| r.bondgraph_us),
+    };
+    Ok(BenchReport {
+        steps,
+        evaluate_step,
+        cases,
+        scaling,
+        exponents,
+        cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
+    })
+}
+
+/// The report as text tables.
+pub fn table(r: &BenchReport) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::new();
+    for (title, rows) in [
+        ("bare step", &r.steps),
+        (
+            "evaluate + step (what the harness pays per logged step)",
+            &r.evaluate_step,
+        ),
+    ] {
+        let _ = writeln!(s, "{title}, microseconds per call:");
+        let _ = writeln!(
+            s,
+            "  {:<24} {:>6} {:<6} {:>10} {:>11} {:>7}",
+            "model", "joints", "step", "MuJoCo", "bond graph", "ratio"
+        );
+        for t in rows.iter() {
+            let _ = writeln!(
+                s,
+                "  {:<24} {:>6} {:<6} {:>10.3} {:>11.3} {:>7.3}",
+                t.model, t.joints, t.integrator, t.mujoco_us, t.bondgraph_us, t.ratio
+            );
+        }
+    }
+    for c in &r.cases {
+        let _ = writeln!(
+            s,
+            "whole case {} ({} steps): MuJoCo {:.3} s, bond graph {:.3} s, ratio {:.3}",
+            c.case, c.steps, c.mujoco_s, c.bondgraph_s, c.ratio
+        );
+    }
+    if !r.scaling.is_empty() {
+        let _ = writeln!(s, "serial chains, RK4 bare step, microseconds:");
+        let _ = writeln!(
+            s,
+            "  {:>4} {:>10} {:>11} {:>7}",
+            "n", "MuJoCo", "bond graph", "ratio"
+        );
+        for row in &r.scaling {
+            let _ = writeln!(
+                s,
+                "  {:>4} {:>10.3} {:>11.3} {:>7.3}",
+                row.n, row.mujoco_us, row.bondgraph_us, row.ratio
+            );
+        }
+        let _ = writeln!(
+            s,
+            "  fitted exponent t ~ n^k: MuJoCo {:.2}, bond graph {:.2}",
+            r.exponents.mujoco, r.exponents.bondgraph
+        );
+    }
+    s
+}
+
+/// The robots `armbond bench` times: the two-joint arm and the whole 6-DOF
+/// arm in harvest mode, then each URDF given (e.g. a published arm), each
+/// with the step and options its verification uses.
+pub fn standard_subjects(
+    params: &crate::arm::params::ArmParams,
+    six: &crate::arm::six_dof::SixDofParams,
+    urdfs: &[std::path::PathBuf],
+) -> Result<(Vec<Subject>, Scenario), BenchError> {
+    use crate::arm::params::LoadMode;
+    let build = |model: &str, e: &dyn std::fmt::Display| BenchError::Build {
+        model: model.to_owned(),
+        message: e.to_string(),
+    };
+    let arm =
+        crate::arm::scenario(params, params, LoadMode::Harvest).map_err(|e| build("arm", &e))?;
+    let whole = crate::arm::six_dof::scenario(params, six, LoadMode::Harvest)
+        .map_err(|e| build("6-DOF arm", &e))?;
+    let mut subjects = vec![
+        Subject {
+            name: "arm (joints V, VI)".into(),
+            robot: arm.trusted.clone(),
+            options: arm.options.clone(),
+        },
+        Subject {
+            name: "6-DOF arm".into(),
+            robot: whole.trusted.clone(),
+            options: whole.options.clone(),
+        },
+    ];
+    for path in urdfs {
+        let s = Scenario::from_urdf(path, None, None, Integrator::Rk4)
+            .map_err(|e| build(&path.display().to_string(), &e))?;
+        subjects.push(Subject {
+            name: s.name.clone(),
+            robot: s.trusted.clone(),
+            options: s.options.clone(),
+        });
+    }
+    Ok((subjects, arm))
+}
