@@ -112,6 +112,10 @@ enum Instr {
     Add { out: Reg, a: Term, b: Term },
     /// `out = sum of the terms pool[start..start + len]` (in order).
     Lin { out: Reg, start: u32, len: u32 },
+    /// `out = sum of +-a*b over dots[start..start + len]` (in order): a sum
+    /// whose single-use products are fused into it (a plain term multiplies
+    /// by the register holding 1, exactly).
+    Dot { out: Reg, start: u32, len: u32 },
     /// `out = a * b`.
     Mul { out: Reg, a: Reg, b: Reg },
     /// `out = a / b`.
@@ -194,7 +198,11 @@ pub(super) struct Program {
     pos_states: Vec<usize>,
     /// Whether their rates need the implicit system.
     pos_solve: bool,
+    /// Registers whose product was fused into a sum: its operands, for
+    /// reading a bond signal that names the register.
+    fused: Vec<Option<(Reg, Reg)>>,
     pool: Vec<Term>,
+    dots: Vec<(Reg, Reg, bool)>,
     calls: Vec<Call>,
     times: Vec<TimeFn>,
     laws: Vec<Arc<dyn NonlinearLaw>>,
@@ -234,6 +242,7 @@ pub struct ProgramStats {
 pub(super) struct Lowering {
     instrs: Vec<Instr>,
     pool: Vec<Term>,
+    dots: Vec<(Reg, Reg, bool)>,
     calls: Vec<Call>,
     times: Vec<TimeFn>,
     laws: Vec<Arc<dyn NonlinearLaw>>,
@@ -258,6 +267,7 @@ impl Lowering {
         Lowering {
             instrs: Vec::new(),
             pool: Vec::new(),
+            dots: Vec::new(),
             calls: Vec::new(),
             times: Vec::new(),
             laws: Vec::new(),
@@ -619,6 +629,7 @@ impl Lowering {
             .map(|(f, negate)| if negate { self.scale(&f, minus) } else { f })
             .collect();
         self.eliminate_dead_code(&rates, &signals, &implicit);
+        let fused = self.fuse_products(&rates, &implicit);
         // What the position-like states' rates alone need (the second
         // evaluation of semi-implicit Euler).
         let pos_states: Vec<usize> = (0..rates.len()).filter(|&k| positions[k]).collect();
@@ -656,7 +667,9 @@ impl Lowering {
             pos_instrs,
             pos_states,
             pos_solve,
+            fused,
             pool: self.pool,
+            dots: self.dots,
             calls: self.calls,
             times: self.times,
             laws: self.laws,
@@ -701,7 +714,15 @@ impl Lowering {
                 Instr::Add { out, a, b } => [out, a.reg, b.reg].into_iter().for_each(ok),
                 Instr::Lin { out, start, len } => {
                     ok(out);
-                    assert!((start + len) as usize <= self.pool.len());
+                    assert!(len > 0 && (start + len) as usize <= self.pool.len());
+                }
+                Instr::Dot { out, start, len } => {
+                    ok(out);
+                    assert!(len > 0 && (start + len) as usize <= self.dots.len());
+                    for &(a, b, _) in &self.dots[start as usize..(start + len) as usize] {
+                        ok(a);
+                        ok(b);
+                    }
                 }
                 Instr::Mul { out, a, b } | Instr::Div { out, a, b } => {
                     [out, a, b].into_iter().for_each(ok)
@@ -730,6 +751,98 @@ impl Lowering {
             }
         }
         ok(self.t_reg);
+    }
+
+    /// Fuses each product read only by one sum into that sum (a `Dot`):
+    /// one dispatch instead of several, the same operations in the same
+    /// order, so the same bits.
+    ///
+    /// Bond signals are read on demand, rarely: a signal whose register was
+    /// fused away is read as the product itself (see [`Program::signal`]),
+    /// so only the state rates and the implicit system count as readers.
+    /// Returns the operands of each fused product.
+    fn fuse_products(&mut self, rates: &[Form], implicit: &Implicit) -> Vec<Option<(Reg, Reg)>> {
+        let one = self.constant(1.0).expect("one is not zero").reg;
+        let n = self.konst.len();
+        let mut uses = vec![0u32; n];
+        let mut bump = |r: Reg| uses[r as usize] += 1;
+        for f in rates {
+            f.c0.iter().for_each(|t| bump(t.reg));
+            f.z.iter().for_each(|(_, t)| bump(t.reg));
+        }
+        implicit
+            .rhs
+            .iter()
+            .for_each(|(c, _)| c.iter().for_each(|t| bump(t.reg)));
+        implicit.entries.iter().for_each(|&(_, _, t)| bump(t.reg));
+        implicit.scale.iter().flatten().for_each(|&r| bump(r));
+        let mut product: Vec<Option<(Reg, Reg)>> = vec![None; n];
+        for ins in &self.instrs {
+            match *ins {
+                Instr::Add { a, b, .. } => {
+                    bump(a.reg);
+                    bump(b.reg);
+                }
+                Instr::Lin { start, len, .. } => self.pool[start as usize..(start + len) as usize]
+                    .iter()
+                    .for_each(|t| bump(t.reg)),
+                Instr::Dot { .. } => unreachable!("fused once"),
+                Instr::Mul { out, a, b } => {
+                    bump(a);
+                    bump(b);
+                    product[out as usize] = Some((a, b));
+                }
+                Instr::Div { a, b, .. } => {
+                    bump(a);
+                    bump(b);
+                }
+                Instr::SinCos { a, .. } => bump(a),
+                Instr::Time { .. } => {}
+                Instr::Law { input, .. } => bump(input.reg),
+                Instr::Call(c) => {
+                    let c = &self.calls[c as usize];
+                    for &(s, r) in &c.displacements {
+                        bump(s);
+                        r.iter().for_each(|t| bump(t.reg));
+                    }
+                    c.signals.iter().flatten().for_each(|t| bump(t.reg));
+                }
+            }
+        }
+        let mut fused = vec![false; n];
+        let mut instrs = std::mem::take(&mut self.instrs);
+        for ins in instrs.iter_mut() {
+            let (out, terms): (Reg, Vec<Term>) = match *ins {
+                Instr::Add { out, a, b } => (out, vec![a, b]),
+                Instr::Lin { out, start, len } => (
+                    out,
+                    self.pool[start as usize..(start + len) as usize].to_vec(),
+                ),
+                _ => continue,
+            };
+            let single = |t: &Term| uses[t.reg as usize] == 1 && product[t.reg as usize].is_some();
+            if !terms.iter().any(single) {
+                continue;
+            }
+            let start = self.dots.len() as u32;
+            for t in &terms {
+                match product[t.reg as usize].filter(|_| single(t)) {
+                    Some((a, b)) => {
+                        fused[t.reg as usize] = true;
+                        self.dots.push((a, b, t.neg));
+                    }
+                    None => self.dots.push((t.reg, one, t.neg)),
+                }
+            }
+            *ins = Instr::Dot {
+                out,
+                start,
+                len: terms.len() as u32,
+            };
+        }
+        instrs.retain(|i| !matches!(*i, Instr::Mul { out, .. } if fused[out as usize]));
+        self.instrs = instrs;
+        (0..n).map(|r| product[r].filter(|_| fused[r])).collect()
     }
 
     /// Drops every instruction whose outputs nothing reads: the state rates,
@@ -770,6 +883,7 @@ impl Lowering {
         for (k, ins) in self.instrs.iter().enumerate().rev() {
             let used = match *ins {
                 Instr::Lin { out, .. }
+                | Instr::Dot { out, .. }
                 | Instr::Add { out, .. }
                 | Instr::Mul { out, .. }
                 | Instr::Div { out, .. }
@@ -796,6 +910,12 @@ impl Lowering {
                 Instr::Add { a, b, .. } => {
                     live[a.reg as usize] = true;
                     live[b.reg as usize] = true;
+                }
+                Instr::Dot { start, len, .. } => {
+                    for &(a, b, _) in &self.dots[start as usize..(start + len) as usize] {
+                        live[a as usize] = true;
+                        live[b as usize] = true;
+                    }
                 }
                 Instr::Mul { a, b, .. } | Instr::Div { a, b, .. } => {
                     live[a as usize] = true;
@@ -867,7 +987,7 @@ impl Program {
         };
         for i in &self.instrs {
             match i {
-                Instr::Lin { .. } | Instr::Add { .. } => s.sums += 1,
+                Instr::Lin { .. } | Instr::Add { .. } | Instr::Dot { .. } => s.sums += 1,
                 Instr::Mul { .. } | Instr::Div { .. } => s.products += 1,
                 Instr::SinCos { .. } => s.trig += 1,
                 Instr::Time { .. } | Instr::Law { .. } | Instr::Call(_) => s.calls += 1,
@@ -950,6 +1070,18 @@ impl Program {
                     let v = get(r, a) / get(r, b);
                     set(r, out, v)
                 }
+                Instr::Dot { out, start, len } => {
+                    let terms = &self.dots[start as usize..(start + len) as usize];
+                    let term = |&(a, b, neg): &(Reg, Reg, bool)| {
+                        let v = get(r, a) * get(r, b);
+                        if neg { -v } else { v }
+                    };
+                    let mut acc = term(&terms[0]);
+                    for t in &terms[1..] {
+                        acc += term(t);
+                    }
+                    set(r, out, acc);
+                }
                 Instr::SinCos { sin, cos, a } => {
                     let x = r[a as usize];
                     r[sin as usize] = x.sin();
@@ -1008,9 +1140,29 @@ impl Program {
         }
     }
 
-    /// A bond signal after a run.
+    /// A bond signal after a run. A register whose product was fused into
+    /// a sum is computed again from its operands (the same product, the
+    /// same bits).
     pub(super) fn signal(&self, ws: &Registers, s: usize) -> f64 {
-        self.read_form(&ws.r, &self.signals[s])
+        let r = &ws.r;
+        let reg = |t: Term| {
+            let v = match self.fused[t.reg as usize] {
+                Some((a, b)) => get(r, a) * get(r, b),
+                None => get(r, t.reg),
+            };
+            if t.neg { -v } else { v }
+        };
+        let f = &self.signals[s];
+        let c0 = f.c0.map_or(0.0, reg);
+        let Some((&(j, c), rest)) = f.z.split_first() else {
+            return c0;
+        };
+        let z = |j: u32| get(r, self.z_base + j);
+        let mut acc = reg(c) * z(j);
+        for &(j, c) in rest {
+            acc += reg(c) * z(j);
+        }
+        c0 + acc
     }
 
     #[inline]
