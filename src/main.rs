@@ -312,6 +312,10 @@ enum Command {
         /// Relative tolerance for DOPRI5.
         #[arg(long, default_value_t = 1e-10)]
         rtol: f64,
+        /// Most integration steps `--simulate` may take: fixed-step runs
+        /// above it are refused up front, DOPRI5 stops when it is used up.
+        #[arg(long, default_value_t = armbond::bondgraph::integrate::DEFAULT_MAX_STEPS)]
+        max_steps: u64,
         /// Input values, `name=value`, repeatable.
         #[arg(long = "input", value_parser = parse_input)]
         inputs: Vec<(String, f64)>,
@@ -656,6 +660,7 @@ fn cmd_graph(
     integrator: IntegratorArg,
     dt: f64,
     rtol: f64,
+    max_steps: u64,
     inputs: &[(String, f64)],
 ) -> anyhow::Result<()> {
     use armbond::bondgraph::integrate::{Dopri5, Rk4, SemiImplicitEuler};
@@ -778,19 +783,63 @@ fn cmd_graph(
         })?;
         u[id.index()] = *v;
     }
+    let fixed = !matches!(integrator, IntegratorArg::Dopri5);
+    if fixed && !(dt.is_finite() && dt > 0.0) {
+        bail!("--dt must be a positive number of seconds, got {dt}");
+    }
+    // t_end and dt are finite and positive here, so the ratio is a number.
+    if fixed && t_end / dt > max_steps as f64 {
+        bail!(
+            "--simulate {t_end} at --dt {dt} is {:.3e} steps, above the budget of {max_steps} (--max-steps): shorten the run, lengthen the step, or raise the budget",
+            t_end / dt
+        );
+    }
     let mut integ: Box<Integ> = match integrator {
         IntegratorArg::Rk4 => Box::new(Rk4::new(dt)?),
         IntegratorArg::Euler => Box::new(SemiImplicitEuler::new(dt)?),
-        IntegratorArg::Dopri5 => Box::new(Dopri5::new(rtol, rtol * 1e-3)?),
+        IntegratorArg::Dopri5 => {
+            let mut d = Dopri5::new(rtol, rtol * 1e-3)?;
+            d.max_steps = max_steps;
+            Box::new(d)
+        }
     };
     let mut sys = bgsim::System::new(model);
     sys.set_inputs(&u);
-    let out = bgsim::sample(&mut sys, integ.as_mut(), 0.0, &initial, &[0.0, t_end])?;
+    // Sampled at 100 points so a divergence is dated, not only seen at the end.
+    let times: Vec<f64> = (0..=100).map(|k| t_end * k as f64 / 100.0).collect();
+    let out = bgsim::sample(&mut sys, integ.as_mut(), 0.0, &initial, &times)?;
+    let n = model.n_states();
+    if let Some((k, x)) = out
+        .iter()
+        .enumerate()
+        .find(|(_, x)| x[..n].iter().any(|v| !v.is_finite()))
+    {
+        let i = x[..n]
+            .iter()
+            .position(|v| !v.is_finite())
+            .expect("found above");
+        let hint = if fixed {
+            format!(
+                "with {} at --dt {dt} s the step is probably above the stability limit of a fast mode: try --dt {} or --integrator dopri5",
+                integ.name(),
+                dt / 4.0
+            )
+        } else {
+            "the model itself diverges".to_owned()
+        };
+        bail!(
+            "the run diverged: state `{}` is {} at t = {} s (the first of 100 samples that is not finite); {hint}",
+            model.states()[i].name,
+            x[i],
+            times[k]
+        );
+    }
+    let last = out.last().expect("101 samples");
     println!("simulated {t_end} s with {}:", integ.name());
     for (k, st) in model.states().iter().enumerate() {
-        println!("  {:<16} {:>16.9e}", st.name, out[1][k]);
+        println!("  {:<16} {:>16.9e}", st.name, last[k]);
     }
-    print!("{}", sys.ledger(0.0, &out[0], t_end, &out[1])?);
+    print!("{}", sys.ledger(0.0, &out[0], t_end, last)?);
     Ok(())
 }
 
@@ -1595,6 +1644,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             integrator,
             dt,
             rtol,
+            max_steps,
             inputs,
         } => cmd_graph(
             file.as_deref(),
@@ -1605,6 +1655,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             integrator,
             dt,
             rtol,
+            max_steps,
             &inputs,
         )
         .map(|()| ok)?,

@@ -19,6 +19,18 @@ pub enum IntegrateError {
         /// The step that was rejected, s.
         h: f64,
     },
+    /// The adaptive solver used up its step budget.
+    #[error(
+        "step budget of {budget} steps used up at t = {t} s (last step {h:e} s): the model is stiff here or the span is long for this tolerance; raise the budget (--max-steps) or shorten the run"
+    )]
+    StepBudget {
+        /// Time reached, s.
+        t: f64,
+        /// The last step tried, s.
+        h: f64,
+        /// The budget, steps (accepted and rejected).
+        budget: u64,
+    },
     /// A bad argument.
     #[error("{0}")]
     Invalid(String),
@@ -302,6 +314,10 @@ impl Integrator for SemiImplicitEuler {
     }
 }
 
+/// The adaptive solver's default step budget: ten million steps, about a
+/// minute for a small model on this machine.
+pub const DEFAULT_MAX_STEPS: u64 = 10_000_000;
+
 /// Adaptive Dormand-Prince 5(4) with a mixed error test
 /// `|err_i| <= atol + rtol |x_i|` and standard step-size control.
 #[derive(Debug, Clone)]
@@ -312,6 +328,10 @@ pub struct Dopri5 {
     pub atol: f64,
     /// Largest step, s.
     pub h_max: f64,
+    /// Most steps (accepted and rejected) over the solver's life before it
+    /// stops with [`IntegrateError::StepBudget`]: a stiff model or a huge
+    /// span otherwise runs for hours.
+    pub max_steps: u64,
     h: f64,
     k: [Vec<f64>; 7],
     y: Vec<f64>,
@@ -375,6 +395,7 @@ impl Dopri5 {
             rtol,
             atol,
             h_max: f64::INFINITY,
+            max_steps: DEFAULT_MAX_STEPS,
             h: 0.0,
             k: Default::default(),
             y: Vec::new(),
@@ -405,6 +426,13 @@ impl Integrator for Dopri5 {
         }
         while *t < t_end {
             let mut h = self.h.min(self.h_max).min(t_end - *t);
+            if self.accepted + self.rejected >= self.max_steps as usize {
+                return Err(IntegrateError::StepBudget {
+                    t: *t,
+                    h,
+                    budget: self.max_steps,
+                });
+            }
             let last = h >= t_end - *t;
             sys.rhs(*t, x, &mut self.k[0])?;
             for s in 1..7 {
