@@ -35,3 +35,10 @@ if [ ! -f "$ARMBOND_ROBOTS_DIR/ur_description/urdf/ur5_robot.urdf" ]; then
   python3 -m pip install --quiet --disable-pip-version-check --no-deps "example-robot-data==6.0.0"
 fi
 export ARMBOND_ROBOTS_DIR
+
+# rerun's own reader, for the test that reads a recording back
+# (scripts/check_recording.py) and for `rerun rrd verify` in CI.
+if ! python3 -c 'import rerun, sys; sys.exit(0 if rerun.__version__ == "0.36.3" else 1)' 2>/dev/null; then
+  echo "setup: installing rerun-sdk 0.36.3 from PyPI" >&2
+  python3 -m pip install --quiet --disable-pip-version-check "rerun-sdk==0.36.3"
+fi

@@ -1017,11 +1017,12 @@ fn cmd_verify(
         if let Some(dir) = rrd_dir {
             let shape = armbond::harness::record::RobotShape { robot: &sc.trusted };
             let path = dir.join(format!("{}.rrd", r.name));
+            let specs = signals(&sc.trusted);
             armbond::harness::record::write_case(
                 &path,
-                &r.name,
+                &armbond::harness::record::CaseSummary::of(r, &specs, &sc.options),
                 &shape,
-                &signals(&sc.trusted),
+                &specs,
                 &r.mujoco,
                 &r.bondgraph,
                 every,

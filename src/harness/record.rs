@@ -1,7 +1,11 @@
 //! Rerun recordings (.rrd) of a verification case: both engines' signals as
 //! time series under `/mujoco/<kind>.<joint>` and `/bondgraph/...`, their
-//! differences under `/error/...`, and both robots in 3D under `/world/...`,
-//! all on the `sim_time` timeline, decimated to a rate the user sets.
+//! differences under `/error/...` with the tolerance band under
+//! `/tolerance/<signal>/{upper,lower}` and the first breach under
+//! `/breach/<signal>`, both robots overlaid in 3D under `/world/...`, and
+//! the verdict and provenance as a text document at `/verdict`, all on the
+//! `sim_time` timeline, decimated to a rate the user sets. A blueprint lays
+//! them out: per joint a tab, per signal both engines over their difference.
 
 use std::path::Path;
 
@@ -107,10 +111,159 @@ impl RobotShape<'_> {
     }
 }
 
-/// Writes one case's recording: signals every `every` samples.
+/// What a recording says about its case: verdict, signals' tolerances and
+/// first breaches, and provenance, as the text panel and the error views show.
+pub struct CaseSummary<'a> {
+    /// The case's name.
+    pub name: &'a str,
+    /// The verdict line, e.g. `pass` or `FAIL: q.joint5 at t = 1.2 s`.
+    pub verdict: String,
+    /// Per signal, in the order of the specs: its tolerance and its first
+    /// breach time, if any.
+    pub tolerances: Vec<(f64, Option<f64>)>,
+    /// Free text: versions, files, options.
+    pub provenance: String,
+}
+
+impl<'a> CaseSummary<'a> {
+    /// The summary of a verified case, for the signals `specs` (matched to
+    /// its reports by name), with the scenario's options as provenance.
+    pub fn of(
+        r: &'a super::verify::CaseResult,
+        specs: &[SignalSpec],
+        options: &crate::robot::SimOptions,
+    ) -> CaseSummary<'a> {
+        let failures = r.failures();
+        let verdict = if !r.pass {
+            let list: Vec<String> = failures
+                .iter()
+                .take(5)
+                .map(|(s, t)| format!("{s} at t = {t:.4} s"))
+                .collect();
+            format!("FAIL: first beyond tolerance {}", list.join(", "))
+        } else if r.signals.iter().all(|s| s.pass) {
+            "pass: every signal within its tolerance".to_owned()
+        } else {
+            "pass~: over tolerance only within the round-off growth of an unstable open-loop motion"
+                .to_owned()
+        };
+        let tolerances = specs
+            .iter()
+            .map(|spec| {
+                r.signals
+                    .iter()
+                    .find(|s| s.signal == spec.name)
+                    .map_or((f64::NAN, None), |s| (s.tolerance, s.first_exceeded))
+            })
+            .collect();
+        let mut provenance = format!(
+            "armbond {}, MuJoCo {}; model `{}`, step {} s, {}, gravity {} m/s^2",
+            env!("CARGO_PKG_VERSION"),
+            crate::mujoco::REQUIRED_VERSION,
+            options.model_name,
+            options.timestep,
+            options.integrator,
+            options.gravity
+        );
+        if let Some(h) = r.horizon {
+            provenance.push_str(&format!("; predictability horizon {h} s"));
+        }
+        if let Some(d) = &r.diverged {
+            provenance.push_str(&format!("; the bond graph's replay stopped: {d}"));
+        }
+        if let Some(v) = &r.limit_violation {
+            provenance.push_str(&format!("; {v}"));
+        }
+        CaseSummary {
+            name: &r.name,
+            verdict,
+            tolerances,
+            provenance,
+        }
+    }
+}
+
+/// The entity paths of one signal in a recording.
+fn paths(sig: &SignalSpec) -> [String; 5] {
+    [
+        format!("mujoco/{}", sig.name),
+        format!("bondgraph/{}", sig.name),
+        format!("error/{}", sig.name),
+        format!("tolerance/{}/upper", sig.name),
+        format!("tolerance/{}/lower", sig.name),
+    ]
+}
+
+/// The layout the viewer opens on: per joint a tab; in it, per kind of
+/// signal, both engines overlaid above their difference with the tolerance
+/// band; beside them the 3D view of both robots overlaid and the verdict.
+fn blueprint(signals: &[SignalSpec], joints: &[String]) -> rerun::blueprint::Blueprint {
+    use rerun::blueprint::{
+        Blueprint, ContainerLike, Horizontal, Spatial3DView, Tabs, TextDocumentView,
+        TimeSeriesView, Vertical,
+    };
+    let mut tabs: Vec<ContainerLike> = Vec::new();
+    let group = |filter: &dyn Fn(&SignalSpec) -> bool, name: String| -> Option<ContainerLike> {
+        let mut rows: Vec<ContainerLike> = Vec::new();
+        for sig in signals.iter().filter(|s| filter(s)) {
+            let [mj, bg, err, up, lo] = paths(sig);
+            rows.push(
+                Vertical::new([
+                    TimeSeriesView::new(format!(
+                        "{}: MuJoCo and bond graph ({})",
+                        sig.name, sig.unit
+                    ))
+                    .with_origin("/")
+                    .with_contents([format!("/{mj}"), format!("/{bg}")])
+                    .into(),
+                    TimeSeriesView::new(format!(
+                        "{}: bond graph - MuJoCo, and the tolerance ({})",
+                        sig.name, sig.unit
+                    ))
+                    .with_origin("/")
+                    .with_contents([
+                        format!("/{err}"),
+                        format!("/{up}"),
+                        format!("/{lo}"),
+                        format!("/breach/{}", sig.name),
+                    ])
+                    .into(),
+                ])
+                .with_name(sig.name.clone())
+                .into(),
+            );
+        }
+        (!rows.is_empty()).then(|| Tabs::new(rows).with_name(name).into())
+    };
+    for (k, j) in joints.iter().enumerate() {
+        if let Some(c) = group(&|s: &SignalSpec| s.joint == Some(k), j.clone()) {
+            tabs.push(c);
+        }
+    }
+    if let Some(c) = group(&|s: &SignalSpec| s.joint.is_none(), "whole robot".into()) {
+        tabs.push(c);
+    }
+    let side = Vertical::new([
+        Spatial3DView::new("both robots (MuJoCo orange, bond graph blue)")
+            .with_origin("/world")
+            .into(),
+        TextDocumentView::new("verdict and provenance")
+            .with_origin("/verdict")
+            .into(),
+    ]);
+    Blueprint::new(
+        Horizontal::new([Tabs::new(tabs).with_name("joints").into(), side.into()])
+            .with_column_shares([3.0, 2.0]),
+    )
+    .with_auto_views(false)
+}
+
+/// Writes one case's recording: signals every `every` samples, with the
+/// blueprint the viewer opens on.
+#[allow(clippy::too_many_arguments)]
 pub fn write_case(
     path: &Path,
-    case_name: &str,
+    summary: &CaseSummary<'_>,
     shape: &RobotShape<'_>,
     signals: &[SignalSpec],
     mujoco: &[Sample],
@@ -121,6 +274,13 @@ pub fn write_case(
         path: path.to_owned(),
         message,
     };
+    if summary.tolerances.len() != signals.len() {
+        return Err(fail(format!(
+            "{} tolerances for {} signals",
+            summary.tolerances.len(),
+            signals.len()
+        )));
+    }
     if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| fail(e.to_string()))?;
     }
@@ -128,18 +288,19 @@ pub fn write_case(
     let tmp = crate::output::temp_path(path);
     let _guard = crate::output::TempGuard::new(&tmp);
     let rec = rerun::RecordingStreamBuilder::new("armbond")
-        .recording_name(case_name)
+        .recording_name(summary.name)
         .save(&tmp)
         .map_err(|e| fail(e.to_string()))?;
+    let joints = shape.robot.joint_names();
     let result = (|| -> Result<(), Box<dyn std::error::Error>> {
+        blueprint(signals, &joints).send(&rec, rerun::blueprint::BlueprintActivation::default())?;
         rec.log_static("world", &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())?;
         rec.log_static(
-            "world/mujoco",
-            &rerun::Transform3D::from_translation([0.0, -0.35, 0.0]),
-        )?;
-        rec.log_static(
-            "world/bondgraph",
-            &rerun::Transform3D::from_translation([0.0, 0.35, 0.0]),
+            "verdict",
+            &rerun::TextDocument::from_markdown(format!(
+                "# {}\n\n**{}**\n\n{}",
+                summary.name, summary.verdict, summary.provenance
+            )),
         )?;
         for (engine, color) in [("mujoco", [230, 120, 30]), ("bondgraph", [40, 120, 230])] {
             for sig in signals {
@@ -147,27 +308,68 @@ pub fn write_case(
                     format!("{engine}/{}", sig.name),
                     &rerun::SeriesLines::new()
                         .with_colors([color])
+                        // The viewer draws `/mujoco` over `/bondgraph`: a thin
+                        // MuJoCo line on a wide bond-graph one, so identical
+                        // curves both show.
+                        .with_widths([if engine == "mujoco" { 1.5 } else { 4.0 }])
                         .with_names([format!("{engine} {} ({})", sig.name, sig.unit)]),
                 )?;
             }
         }
+        for (sig, &(tol, breach)) in signals.iter().zip(&summary.tolerances) {
+            let [_, _, err, up, lo] = paths(sig);
+            rec.log_static(
+                err,
+                &rerun::SeriesLines::new()
+                    .with_colors([[200, 30, 30]])
+                    .with_names([format!("bond graph - MuJoCo, {} ({})", sig.name, sig.unit)]),
+            )?;
+            for (p, name) in [(&up, "+ tolerance"), (&lo, "- tolerance")] {
+                rec.log_static(
+                    p.as_str(),
+                    &rerun::SeriesLines::new()
+                        .with_colors([[120, 120, 120]])
+                        .with_names([format!("{name} {tol:e} {}", sig.unit)]),
+                )?;
+            }
+            // The band, as two constant lines over the run.
+            for s in [mujoco.first(), mujoco.last()].into_iter().flatten() {
+                rec.set_duration_secs("sim_time", s.t);
+                rec.log(up.as_str(), &rerun::Scalars::new([tol]))?;
+                rec.log(lo.as_str(), &rerun::Scalars::new([-tol]))?;
+            }
+            let at = |run: &'_ [Sample], t: f64| run.iter().find(|s| s.t >= t).cloned();
+            if let Some(t) = breach
+                && let (Some(a), Some(b)) = (at(mujoco, t), at(bondgraph, t))
+            {
+                rec.set_duration_secs("sim_time", a.t);
+                rec.log(
+                    format!("breach/{}", sig.name),
+                    &rerun::SeriesPoints::new()
+                        .with_colors([[200, 30, 30]])
+                        .with_marker_sizes([6.0])
+                        .with_names([format!("first breach of {}", sig.name)]),
+                )?;
+                rec.log(
+                    format!("breach/{}", sig.name),
+                    &rerun::Scalars::new([sig.value(&b) - sig.value(&a)]),
+                )?;
+            }
+        }
         for (k, (a, b)) in mujoco.iter().zip(bondgraph).enumerate() {
-            if k % every != 0 && k + 1 != mujoco.len() {
+            if k % every != 0 && k + 1 != mujoco.len().min(bondgraph.len()) {
                 continue;
             }
             rec.set_duration_secs("sim_time", a.t);
             for sig in signals {
                 let (va, vb) = (sig.value(a), sig.value(b));
-                rec.log(format!("mujoco/{}", sig.name), &rerun::Scalars::new([va]))?;
-                rec.log(
-                    format!("bondgraph/{}", sig.name),
-                    &rerun::Scalars::new([vb]),
-                )?;
-                rec.log(
-                    format!("error/{}", sig.name),
-                    &rerun::Scalars::new([vb - va]),
-                )?;
+                let [mj, bg, err, _, _] = paths(sig);
+                rec.log(mj, &rerun::Scalars::new([va]))?;
+                rec.log(bg, &rerun::Scalars::new([vb]))?;
+                rec.log(err, &rerun::Scalars::new([vb - va]))?;
             }
+            // Both robots in one place, one over the other: where they part,
+            // the engines disagree.
             for (engine, s, color) in [
                 ("mujoco", a, rerun::Color::from_rgb(230, 120, 30)),
                 ("bondgraph", b, rerun::Color::from_rgb(40, 120, 230)),

@@ -1,0 +1,126 @@
+//! A verification recording read back with rerun's own reader (rerun-sdk
+//! 0.36.3, installed by scripts/setup.sh): it opens on a blueprint with,
+//! per signal, both engines overlaid and their difference against the
+//! tolerance band, a 3D view of both robots and the verdict as text.
+
+use std::path::Path;
+use std::process::Command;
+
+fn check(file: &Path) -> std::process::Output {
+    Command::new("python3")
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/check_recording.py"))
+        .arg(file)
+        .output()
+        .expect("python3 runs (scripts/setup.sh installs rerun-sdk)")
+}
+
+#[test]
+fn a_recording_opens_on_a_blueprint_with_both_engines_overlaid_and_the_tolerance_band() {
+    let dir = std::env::temp_dir().join(format!("armbond-rrd-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = Command::new(env!("CARGO_BIN_EXE_armbond"))
+        .args([
+            "verify",
+            "--mode",
+            "idle",
+            "--motion",
+            "v",
+            "--drive",
+            "closed",
+            "--log-hz",
+            "10",
+            "--no-plots",
+            "--rrd-dir",
+        ])
+        .arg(&dir)
+        .arg("--json")
+        .arg(dir.join("report.json"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rrd = dir.join("idle-v-closed-matched.rrd");
+    let out = check(&rrd);
+    assert!(
+        out.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // The check can fail: without the verdict it says so.
+    let stripped = dir.join("stripped.rrd");
+    let out = Command::new("python3")
+        .args(["-m", "rerun", "rrd", "filter", "--drop-entity", "/verdict"])
+        .arg(&rrd)
+        .arg("-o")
+        .arg(&stripped)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = check(&stripped);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("/verdict has no verdict"), "{stderr}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_failed_case_recording_marks_the_first_breach_of_each_failing_signal() {
+    // Rod 6's Iyy 1 % off in the bond graph only: the case fails.
+    let dir = std::env::temp_dir().join(format!("armbond-rrd-fail-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("urdf/picking_arm.toml"),
+    )
+    .unwrap();
+    let wrong = text.replacen("iyy = { value = 0.1194,", "iyy = { value = 0.120594,", 1);
+    assert_ne!(wrong, text, "the parameter file still has rod 6's Iyy");
+    std::fs::write(dir.join("wrong.toml"), wrong).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_armbond"))
+        .args([
+            "verify",
+            "--mode",
+            "harvest",
+            "--motion",
+            "both",
+            "--drive",
+            "closed",
+            "--log-hz",
+            "10",
+            "--no-plots",
+            "--bondgraph-params",
+        ])
+        .arg(dir.join("wrong.toml"))
+        .arg("--rrd-dir")
+        .arg(&dir)
+        .arg("--json")
+        .arg(dir.join("report.json"))
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = check(&dir.join("harvest-both-closed-matched.rrd"));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("FAIL, breaches marked: /breach/"),
+        "{stdout}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
