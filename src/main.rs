@@ -1330,7 +1330,7 @@ fn cmd_bench(
     } else {
         bench::Budget::DEFAULT
     };
-    let report = bench::run(
+    let mut report = bench::run(
         &subjects,
         Some((&arm, "both")),
         chains,
@@ -1338,7 +1338,16 @@ fn cmd_bench(
         budget,
         |what| eprintln!("timing {what}"),
     )?;
+    eprintln!("timing verify and sweep");
+    let verify = bench::time_verify(
+        &bench::verify_scenarios(&p, quick)?,
+        &armbond::harness::compare::Tolerances::builtin(),
+    )?;
+    let sweep = bench::time_sweep(&p, if quick { 2 } else { 8 })?;
     print!("{}", bench::table(&report));
+    print!("{}", bench::parallel_table(&verify, &sweep));
+    report.verify = Some(verify);
+    report.sweep = Some(sweep);
     write_atomic(json, serde_json::to_string_pretty(&report)?.as_bytes())?;
     if !report.scaling.is_empty() {
         let rows: Vec<(usize, f64, f64)> = report

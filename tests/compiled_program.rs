@@ -265,6 +265,30 @@ fn bench_reports_both_engines_side_by_side_in_the_documented_json() {
     let steps = (p.motion.duration / p.simulation.timestep).round() as u64;
     assert_eq!(v["cases"][0]["steps"].as_u64(), Some(steps));
     assert!(std::fs::metadata(&png).unwrap().len() > 1000);
+    // verify's phases and the parallel runs.
+    let verify = &v["verify"];
+    assert_eq!(
+        verify["cases"].as_u64(),
+        Some(6),
+        "harvest: 3 motions x 2 drives"
+    );
+    for k in [
+        "mujoco_s",
+        "bondgraph_s",
+        "compare_s",
+        "record_s",
+        "serial_s",
+        "parallel_s",
+    ] {
+        assert!(verify[k].as_f64().unwrap() > 0.0, "{k}");
+    }
+    let sum: f64 = ["mujoco_s", "bondgraph_s", "compare_s", "record_s", "plot_s"]
+        .iter()
+        .map(|k| verify[k].as_f64().unwrap())
+        .sum();
+    // The phases are parts of the serial wall time.
+    assert!(sum <= verify["serial_s"].as_f64().unwrap() * 1.001);
+    assert!(v["sweep"]["serial_per_s"].as_f64().unwrap() > 0.0);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

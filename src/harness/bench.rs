@@ -113,6 +113,10 @@ pub struct BenchReport {
     pub scaling: Vec<ScalingRow>,
     /// Fitted exponents over the chains.
     pub exponents: Exponents,
+    /// `verify` on the arm's matrix, with its phases and parallel speed-up.
+    pub verify: Option<VerifyTiming>,
+    /// Sweep throughput.
+    pub sweep: Option<SweepTiming>,
     /// Logical CPUs of the machine.
     pub cpus: usize,
 }
@@ -441,6 +445,8 @@ pub fn run(
         cases,
         scaling,
         exponents,
+        verify: None,
+        sweep: None,
         cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
     })
 }
@@ -539,4 +545,218 @@ pub fn standard_subjects(
         });
     }
     Ok((subjects, arm))
+}
+
+/// `verify` on a case matrix, timed: each phase summed over the cases run
+/// one after the other, then the whole matrix again on every core.
+#[derive(Debug, Clone, Serialize)]
+pub struct VerifyTiming {
+    /// Cases in the matrix.
+    pub cases: usize,
+    /// MuJoCo's runs, s (serial sum).
+    pub mujoco_s: f64,
+    /// The bond graph's runs, s.
+    pub bondgraph_s: f64,
+    /// Comparison and round-off classification, s.
+    pub compare_s: f64,
+    /// Writing the recordings at 50 Hz, s.
+    pub record_s: f64,
+    /// Drawing the plots, s.
+    pub plot_s: f64,
+    /// `(compare + record) / (mujoco + bondgraph)`: what verification adds
+    /// to the engines' own time at the default recording rate (plots apart).
+    pub overhead: f64,
+    /// Wall time of the matrix on one thread, s.
+    pub serial_s: f64,
+    /// Wall time on every core, s.
+    pub parallel_s: f64,
+    /// Threads of the parallel run.
+    pub threads: usize,
+    /// `serial_s / parallel_s`.
+    pub speedup: f64,
+}
+
+/// A sweep's throughput: configurations (each a 12 s run of the bond
+/// graph) per second, on one thread and on every core.
+#[derive(Debug, Clone, Serialize)]
+pub struct SweepTiming {
+    /// Configurations.
+    pub configurations: usize,
+    /// Per second on one thread.
+    pub serial_per_s: f64,
+    /// Per second on every core.
+    pub parallel_per_s: f64,
+    /// Threads of the parallel run.
+    pub threads: usize,
+    /// `parallel_per_s / serial_per_s`.
+    pub speedup: f64,
+}
+
+/// Times `verify` on every matched case of `scenarios` (recordings at
+/// 50 Hz and plots into a temporary directory, removed after).
+pub fn time_verify(
+    scenarios: &[Scenario],
+    tolerances: &super::compare::Tolerances,
+) -> Result<VerifyTiming, BenchError> {
+    use super::verify::{self, Comparison};
+    use rayon::prelude::*;
+    let fail = |message: String| BenchError::Build {
+        model: "verify matrix".into(),
+        message,
+    };
+    let dir = std::env::temp_dir().join(format!("armbond-bench-verify-{}", std::process::id()));
+    let cases: Vec<(usize, verify::Case)> = scenarios
+        .iter()
+        .enumerate()
+        .flat_map(|(k, s)| {
+            verify::matrix(s, &[Comparison::Matched])
+                .into_iter()
+                .map(move |c| (k, c))
+        })
+        .collect();
+    // One case as `verify` runs it: the case, its recording, its plot.
+    let one =
+        |k: usize, case: &verify::Case| -> Result<(super::verify::Phases, f64, f64), String> {
+            let s = &scenarios[k];
+            let r = verify::run_case(s, case, tolerances).map_err(|e| e.to_string())?;
+            let every = ((1.0 / 50.0) / s.options.timestep).round().max(1.0) as usize;
+            let specs = super::compare::signals(&s.trusted);
+            let t0 = Instant::now();
+            super::record::write_case(
+                &dir.join(format!("{}.rrd", r.name)),
+                &super::record::CaseSummary::of(&r, &specs, &s.options),
+                &super::record::RobotShape { robot: &s.trusted },
+                &specs,
+                &r.mujoco,
+                &r.bondgraph,
+                every,
+            )
+            .map_err(|e| e.to_string())?;
+            let record = t0.elapsed().as_secs_f64();
+            let t0 = Instant::now();
+            super::plot::case_plot(
+                &dir.join(format!("{}.png", r.name)),
+                &r.name,
+                &s.trusted.joint_names(),
+                &r.mujoco,
+                &r.bondgraph,
+            )
+            .map_err(|e| e.to_string())?;
+            Ok((r.phases, record, t0.elapsed().as_secs_f64()))
+        };
+    let t0 = Instant::now();
+    let mut sum = (super::verify::Phases::default(), 0.0, 0.0);
+    for (k, c) in &cases {
+        let (p, r, pl) = one(*k, c).map_err(fail)?;
+        sum.0.mujoco_s += p.mujoco_s;
+        sum.0.bondgraph_s += p.bondgraph_s;
+        sum.0.compare_s += p.compare_s;
+        sum.1 += r;
+        sum.2 += pl;
+    }
+    let serial_s = t0.elapsed().as_secs_f64();
+    let t0 = Instant::now();
+    cases
+        .par_iter()
+        .map(|(k, c)| one(*k, c).map(|_| ()))
+        .collect::<Result<Vec<()>, String>>()
+        .map_err(fail)?;
+    let parallel_s = t0.elapsed().as_secs_f64();
+    let _ = std::fs::remove_dir_all(&dir);
+    let (p, record_s, plot_s) = sum;
+    Ok(VerifyTiming {
+        cases: cases.len(),
+        mujoco_s: p.mujoco_s,
+        bondgraph_s: p.bondgraph_s,
+        compare_s: p.compare_s,
+        record_s,
+        plot_s,
+        overhead: (p.compare_s + record_s) / (p.mujoco_s + p.bondgraph_s),
+        serial_s,
+        parallel_s,
+        threads: rayon::current_num_threads(),
+        speedup: serial_s / parallel_s,
+    })
+}
+
+/// Times `configurations` points of the sweep over the end-effector mass.
+pub fn time_sweep(
+    params: &crate::arm::params::ArmParams,
+    configurations: usize,
+) -> Result<SweepTiming, BenchError> {
+    use rayon::prelude::*;
+    let fail = |e: super::verify::VerifyError| BenchError::Build {
+        model: "sweep".into(),
+        message: e.to_string(),
+    };
+    let axis = &super::sweep::axes()[0];
+    let values: Vec<f64> = (0..configurations)
+        .map(|i| axis.from + (axis.to - axis.from) * i as f64 / (configurations.max(2) - 1) as f64)
+        .collect();
+    let t0 = Instant::now();
+    for &v in &values {
+        super::sweep::point(params, axis, v).map_err(fail)?;
+    }
+    let serial = t0.elapsed().as_secs_f64();
+    let t0 = Instant::now();
+    values
+        .par_iter()
+        .map(|&v| super::sweep::point(params, axis, v).map(|_| ()))
+        .collect::<Result<Vec<()>, _>>()
+        .map_err(fail)?;
+    let parallel = t0.elapsed().as_secs_f64();
+    let n = values.len() as f64;
+    Ok(SweepTiming {
+        configurations: values.len(),
+        serial_per_s: n / serial,
+        parallel_per_s: n / parallel,
+        threads: rayon::current_num_threads(),
+        speedup: serial / parallel,
+    })
+}
+
+/// The scenarios `bench` verifies: the arm in each load mode (`quick`:
+/// harvest only).
+pub fn verify_scenarios(
+    params: &crate::arm::params::ArmParams,
+    quick: bool,
+) -> Result<Vec<Scenario>, BenchError> {
+    use crate::arm::params::LoadMode;
+    let modes: &[LoadMode] = if quick {
+        &[LoadMode::Harvest]
+    } else {
+        &LoadMode::ALL
+    };
+    modes
+        .iter()
+        .map(|&m| {
+            crate::arm::scenario(params, params, m).map_err(|e| BenchError::Build {
+                model: m.name().into(),
+                message: e.to_string(),
+            })
+        })
+        .collect()
+}
+
+/// The verify and sweep timings as text.
+pub fn parallel_table(v: &VerifyTiming, s: &SweepTiming) -> String {
+    format!(
+        "verify, {} matched cases: MuJoCo {:.2} s, bond graph {:.2} s, comparison {:.2} s, recordings (50 Hz) {:.2} s, plots {:.2} s; verification adds {:.0} % to the engines' time (plots apart); wall {:.2} s on 1 thread, {:.2} s on {} (speed-up {:.2})\nsweep, {} configurations: {:.2} per s on 1 thread, {:.2} per s on {} (speed-up {:.2})\n",
+        v.cases,
+        v.mujoco_s,
+        v.bondgraph_s,
+        v.compare_s,
+        v.record_s,
+        v.plot_s,
+        100.0 * v.overhead,
+        v.serial_s,
+        v.parallel_s,
+        v.threads,
+        v.speedup,
+        s.configurations,
+        s.serial_per_s,
+        s.parallel_per_s,
+        s.threads,
+        s.speedup
+    )
 }

@@ -123,6 +123,10 @@ pub struct CaseResult {
     /// unstable motion diverging); its samples end there. It passes only
     /// past the horizon, as round-off grown by the motion.
     pub diverged: Option<String>,
+    /// Where the case's time went (not in the JSON, which stays the same
+    /// from run to run).
+    #[serde(skip)]
+    pub phases: Phases,
     /// MuJoCo's samples (every step).
     #[serde(skip)]
     pub mujoco: Vec<Sample>,
@@ -146,6 +150,19 @@ impl CaseResult {
     }
 }
 
+/// Wall-clock seconds of a case's phases.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Phases {
+    /// MuJoCo's runs (loading the model, the case, an open-loop case's
+    /// perturbed replay).
+    pub mujoco_s: f64,
+    /// The bond graph's run (building and compiling the graph, the case,
+    /// the ledger).
+    pub bondgraph_s: f64,
+    /// Comparing the runs, classifying round-off growth, checking limits.
+    pub compare_s: f64,
+}
+
 /// Runs one case: MuJoCo on the scenario's trusted robot, the bond graph on
 /// its candidate, both under the scenario's controller (closed loop) or the
 /// bond graph under MuJoCo's commands (open loop).
@@ -162,6 +179,7 @@ pub fn run_case(
         })?;
     let dt = scenario.options.timestep;
     let steps = scenario.steps(trajectory);
+    let clock = std::time::Instant::now();
     let model = scenario.mujoco_model().map_err(EngineError::from)?;
     let mut mj = MujocoEngine::new(&model, &scenario.trusted)?;
     let closed = Drive::Closed {
@@ -169,6 +187,11 @@ pub fn run_case(
         controller: &scenario.controller,
     };
     let mujoco = engine::run_drive(&mut mj, &closed, steps, 1, |_| {})?;
+    let mut phases = Phases {
+        mujoco_s: clock.elapsed().as_secs_f64(),
+        ..Phases::default()
+    };
+    let clock = std::time::Instant::now();
     let graph = scenario.bond_graph()?;
     let scheme = match case.comparison {
         Comparison::Matched => Scheme::Fixed(scenario.options.integrator),
@@ -201,6 +224,8 @@ pub fn run_case(
         Some(_) => graph.summarize(&bg.ledger().unwrap_or_default()),
     };
     let n = bondgraph.len();
+    phases.bondgraph_s = clock.elapsed().as_secs_f64();
+    let clock = std::time::Instant::now();
     let table = match case.comparison {
         Comparison::Matched => &tolerances.matched,
         Comparison::Reference => &tolerances.reference,
@@ -215,6 +240,7 @@ pub fn run_case(
             .iter()
             .map(|q| q + GROWTH_SEED * q.abs().max(1.0))
             .collect();
+        let replay = std::time::Instant::now();
         let c = engine::run_drive(
             &mut mj,
             &Drive::Open {
@@ -225,6 +251,9 @@ pub fn run_case(
             1,
             |_| {},
         )?;
+        // MuJoCo's second run counts as MuJoCo's time, not the comparison's.
+        phases.mujoco_s += replay.elapsed().as_secs_f64();
+        phases.compare_s -= replay.elapsed().as_secs_f64();
         horizon = classify_growth(&mut signals, &mujoco[..n], &bondgraph, &c[..n], &specs);
     }
     // A divergence counts as round-off growth only past the horizon.
@@ -240,7 +269,9 @@ pub fn run_case(
                     .err()
             })
         });
+    phases.compare_s += clock.elapsed().as_secs_f64();
     Ok(CaseResult {
+        phases,
         name: case.to_string(),
         case: case.clone(),
         pass: !diverged_early
