@@ -29,16 +29,24 @@ pub struct SignalSpec {
 impl SignalSpec {
     /// Its value in a sample.
     pub fn value(&self, s: &Sample) -> f64 {
-        let Some(k) = self.joint else { return s.e };
-        match self.kind {
-            "q" => s.q[k],
-            "qd" => s.qd[k],
-            "qdd" => s.qdd[k],
-            "i" => s.i[k],
-            "u" => s.u[k],
-            "tau" => s.tau[k],
-            _ => s.p[k],
-        }
+        self.getter()(s)
+    }
+
+    /// Its value in a sample, as a function chosen once: for loops over
+    /// many samples.
+    pub fn getter(&self) -> impl Fn(&Sample) -> f64 + use<> {
+        let f: fn(&Sample, usize) -> f64 = match (self.joint, self.kind) {
+            (None, _) => |s, _| s.e,
+            (Some(_), "q") => |s, k| s.q[k],
+            (Some(_), "qd") => |s, k| s.qd[k],
+            (Some(_), "qdd") => |s, k| s.qdd[k],
+            (Some(_), "i") => |s, k| s.i[k],
+            (Some(_), "u") => |s, k| s.u[k],
+            (Some(_), "tau") => |s, k| s.tau[k],
+            (Some(_), _) => |s, k| s.p[k],
+        };
+        let k = self.joint.unwrap_or(0);
+        move |s| f(s, k)
     }
 }
 
@@ -226,8 +234,9 @@ pub fn compare(
             let tol = tolerances.get(spec.kind).map_or(f64::INFINITY, |t| t.abs);
             let (mut max_abs, mut sq, mut range, mut t_max) = (0.0f64, 0.0f64, 0.0f64, 0.0);
             let mut first = None;
+            let value = spec.getter();
             for (x, y) in a[..n].iter().zip(&b[..n]) {
-                let (va, vb) = (spec.value(x), spec.value(y));
+                let (va, vb) = (value(x), value(y));
                 let d = (va - vb).abs();
                 range = range.max(va.abs());
                 if d > max_abs || d.is_nan() {
@@ -288,17 +297,18 @@ pub fn classify_growth(
     c: &[Sample],
     signals: &[SignalSpec],
 ) -> Option<f64> {
+    let getters: Vec<_> = signals.iter().map(SignalSpec::getter).collect();
     let horizon = a
         .iter()
         .zip(c)
         .find(|(x, z)| {
             reports
                 .iter()
-                .zip(signals)
-                .any(|(r, spec)| (spec.value(z) - spec.value(x)).abs() > r.tolerance)
+                .zip(&getters)
+                .any(|(r, value)| (value(z) - value(x)).abs() > r.tolerance)
         })
         .map(|(x, _)| x.t);
-    for (r, spec) in reports.iter_mut().zip(signals) {
+    for (r, value) in reports.iter_mut().zip(&getters) {
         if r.pass {
             continue;
         }
@@ -308,9 +318,9 @@ pub fn classify_growth(
             if horizon.is_some_and(|h| x.t >= h) {
                 break;
             }
-            let va = spec.value(x);
-            envelope = envelope.max((spec.value(z) - va).abs());
-            let d = (spec.value(y) - va).abs();
+            let va = value(x);
+            envelope = envelope.max((value(z) - va).abs());
+            let d = (value(y) - va).abs();
             if !(d <= r.tolerance || d <= GROWTH_FACTOR * envelope) {
                 explained = false;
                 break;

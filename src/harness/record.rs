@@ -356,18 +356,30 @@ pub fn write_case(
                 )?;
             }
         }
-        for (k, (a, b)) in mujoco.iter().zip(bondgraph).enumerate() {
-            if k % every != 0 && k + 1 != mujoco.len().min(bondgraph.len()) {
-                continue;
+        let n = mujoco.len().min(bondgraph.len());
+        let logged: Vec<usize> = (0..n).filter(|&k| k % every == 0 || k + 1 == n).collect();
+        // The series go as columns, one chunk per entity, not a message per
+        // value.
+        let times = || {
+            rerun::TimeColumn::new_duration_secs("sim_time", logged.iter().map(|&k| mujoco[k].t))
+        };
+        for sig in signals {
+            let value = sig.getter();
+            let [mj, bg, err, _, _] = paths(sig);
+            let va: Vec<f64> = logged.iter().map(|&k| value(&mujoco[k])).collect();
+            let vb: Vec<f64> = logged.iter().map(|&k| value(&bondgraph[k])).collect();
+            let diff: Vec<f64> = va.iter().zip(&vb).map(|(a, b)| b - a).collect();
+            for (path, values) in [(mj, va), (bg, vb), (err, diff)] {
+                rec.send_columns(
+                    path,
+                    [times()],
+                    rerun::Scalars::new(values).columns_of_unit_batches()?,
+                )?;
             }
+        }
+        for &k in &logged {
+            let (a, b) = (&mujoco[k], &bondgraph[k]);
             rec.set_duration_secs("sim_time", a.t);
-            for sig in signals {
-                let (va, vb) = (sig.value(a), sig.value(b));
-                let [mj, bg, err, _, _] = paths(sig);
-                rec.log(mj, &rerun::Scalars::new([va]))?;
-                rec.log(bg, &rerun::Scalars::new([vb]))?;
-                rec.log(err, &rerun::Scalars::new([vb - va]))?;
-            }
             // Both robots in one place, one over the other: where they part,
             // the engines disagree.
             for (engine, s, color) in [

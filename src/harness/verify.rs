@@ -265,7 +265,7 @@ pub fn run_case(
             run.iter().find_map(|s| {
                 scenario
                     .trusted
-                    .check_limits(&s.q, &format!("{engine} at t = {} s", s.t))
+                    .check_limits_with(&s.q, || format!("{engine} at t = {} s", s.t))
                     .err()
             })
         });

@@ -248,12 +248,23 @@ impl Robot {
     /// Checks that angles `q` lie within every joint's limits; the error names
     /// the joint, the value and the limits. `what` says what `q` is.
     pub fn check_limits(&self, q: &[f64], what: &str) -> Result<(), String> {
+        self.check_limits_with(q, || what.to_owned())
+    }
+
+    /// As [`Robot::check_limits`], naming the configuration only when it is
+    /// outside (so checking every sample of a run formats nothing).
+    pub fn check_limits_with(
+        &self,
+        q: &[f64],
+        what: impl FnOnce() -> String,
+    ) -> Result<(), String> {
         for (j, &x) in self.joints.iter().zip(q) {
             if let Some((lo, hi)) = j.limits {
                 let slack = 1e-9 * (hi - lo).abs().max(1.0);
                 if !(x >= lo - slack && x <= hi + slack) {
                     return Err(format!(
-                        "{what}: joint `{}` at {x} {} is outside its limits [{lo}, {hi}] (limits are checked, not enforced, in both engines)",
+                        "{}: joint `{}` at {x} {} is outside its limits [{lo}, {hi}] (limits are checked, not enforced, in both engines)",
+                        what(),
                         j.name,
                         j.kind.unit()
                     ));
