@@ -11,6 +11,7 @@ use std::path::Path;
 
 use armbond::arm::params::{ArmParams, Integrator, LoadMode};
 use armbond::bondgraph::{Factorization, Model, reference};
+use armbond::harness::bench::chain_urdf;
 use armbond::harness::bondgraph_engine::{BondGraphEngine, Scheme};
 use armbond::harness::engine::Engine;
 use armbond::robot::Robot;
@@ -54,20 +55,6 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 const G: f64 = 9.80665;
-
-fn chain_urdf(n: usize) -> String {
-    let mut s = String::from(r#"<robot name="chain"><link name="l0"/>"#);
-    for k in 1..=n {
-        let axis = if k % 2 == 0 { "0 1 0" } else { "0 0 1" };
-        let origin = if k == 1 { "0 0 0" } else { "0.1 0 0" };
-        s.push_str(&format!(
-            r#"<joint name="j{k}" type="revolute"><parent link="l{}"/><child link="l{k}"/><origin xyz="{origin}"/><axis xyz="{axis}"/><limit lower="-3" upper="3" effort="100" velocity="10"/></joint><link name="l{k}"><inertial><origin xyz="0.05 0 0"/><mass value="0.5"/><inertia ixx="1e-3" iyy="2e-3" izz="2e-3" ixy="0" ixz="0" iyz="0"/></inertial></link>"#,
-            k - 1
-        ));
-    }
-    s.push_str("</robot>");
-    s
-}
 
 fn robots() -> Vec<(String, RobotGraph)> {
     let mut out = Vec::new();

@@ -14,29 +14,27 @@ fn check(file: &Path) -> std::process::Output {
         .expect("python3 runs (scripts/setup.sh installs rerun-sdk)")
 }
 
+/// `armbond verify` on one closed-loop case, recordings at 10 Hz into `dir`.
+fn verify(dir: &Path, mode: &str, motion: &str, extra: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_armbond"))
+        .args([
+            "verify", "--mode", mode, "--motion", motion, "--drive", "closed",
+        ])
+        .args(["--log-hz", "10", "--no-plots"])
+        .args(extra)
+        .arg("--rrd-dir")
+        .arg(dir)
+        .arg("--json")
+        .arg(dir.join("report.json"))
+        .output()
+        .unwrap()
+}
+
 #[test]
 fn a_recording_opens_on_a_blueprint_with_both_engines_overlaid_and_the_tolerance_band() {
     let dir = std::env::temp_dir().join(format!("armbond-rrd-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let out = Command::new(env!("CARGO_BIN_EXE_armbond"))
-        .args([
-            "verify",
-            "--mode",
-            "idle",
-            "--motion",
-            "v",
-            "--drive",
-            "closed",
-            "--log-hz",
-            "10",
-            "--no-plots",
-            "--rrd-dir",
-        ])
-        .arg(&dir)
-        .arg("--json")
-        .arg(dir.join("report.json"))
-        .output()
-        .unwrap();
+    let out = verify(&dir, "idle", "v", &[]);
     assert!(
         out.status.success(),
         "{}",
@@ -84,27 +82,13 @@ fn a_failed_case_recording_marks_the_first_breach_of_each_failing_signal() {
     let wrong = text.replacen("iyy = { value = 0.1194,", "iyy = { value = 0.120594,", 1);
     assert_ne!(wrong, text, "the parameter file still has rod 6's Iyy");
     std::fs::write(dir.join("wrong.toml"), wrong).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_armbond"))
-        .args([
-            "verify",
-            "--mode",
-            "harvest",
-            "--motion",
-            "both",
-            "--drive",
-            "closed",
-            "--log-hz",
-            "10",
-            "--no-plots",
-            "--bondgraph-params",
-        ])
-        .arg(dir.join("wrong.toml"))
-        .arg("--rrd-dir")
-        .arg(&dir)
-        .arg("--json")
-        .arg(dir.join("report.json"))
-        .output()
-        .unwrap();
+    let wrong = dir.join("wrong.toml");
+    let out = verify(
+        &dir,
+        "harvest",
+        "both",
+        &["--bondgraph-params", wrong.to_str().unwrap()],
+    );
     assert_eq!(
         out.status.code(),
         Some(1),

@@ -341,6 +341,15 @@ impl Model {
         u: &[f64],
         dx: &mut [f64],
     ) -> Result<(), SingularSystem> {
+        self.check_arguments(ws, x, u, dx);
+        self.program
+            .run(&mut ws.regs, t, x, u, dx)
+            .map_err(|_| SingularSystem { t })
+    }
+
+    /// Programming errors, not bad input: vectors of the wrong length, a
+    /// workspace made by another model.
+    fn check_arguments(&self, ws: &Workspace, x: &[f64], u: &[f64], dx: &[f64]) {
         assert_eq!(x.len(), self.states.len(), "state vector length");
         assert_eq!(dx.len(), self.states.len(), "derivative vector length");
         assert_eq!(u.len(), self.graph.inputs.len(), "input vector length");
@@ -348,9 +357,6 @@ impl Model {
             Arc::ptr_eq(&ws.program, &self.program),
             "a workspace of another model"
         );
-        self.program
-            .run(&mut ws.regs, t, x, u, dx)
-            .map_err(|_| SingularSystem { t })
     }
 
     /// As [`Model::evaluate`], for the rates of the position-like states
@@ -366,13 +372,7 @@ impl Model {
         u: &[f64],
         dx: &mut [f64],
     ) -> Result<(), SingularSystem> {
-        assert_eq!(x.len(), self.states.len(), "state vector length");
-        assert_eq!(dx.len(), self.states.len(), "derivative vector length");
-        assert_eq!(u.len(), self.graph.inputs.len(), "input vector length");
-        assert!(
-            Arc::ptr_eq(&ws.program, &self.program),
-            "a workspace of another model"
-        );
+        self.check_arguments(ws, x, u, dx);
         self.program
             .run_positions(&mut ws.regs, t, x, u, dx)
             .map_err(|_| SingularSystem { t })

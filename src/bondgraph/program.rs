@@ -644,24 +644,10 @@ impl Lowering {
             .collect();
         let init = self.konst.iter().map(|k| k.unwrap_or(0.0)).collect();
         self.check_registers(&rates, &signals, &implicit);
-        let max_displacements = self
-            .calls
-            .iter()
-            .map(|c| c.displacements.len())
-            .max()
-            .unwrap_or(0);
-        let max_signals = self
-            .calls
-            .iter()
-            .map(|c| c.signals.len())
-            .max()
-            .unwrap_or(0);
-        let max_outputs = self
-            .calls
-            .iter()
-            .map(|c| c.outputs.len())
-            .max()
-            .unwrap_or(0);
+        let most = |f: fn(&Call) -> usize| self.calls.iter().map(f).max().unwrap_or(0);
+        let max_displacements = most(|c| c.displacements.len());
+        let max_signals = most(|c| c.signals.len());
+        let max_outputs = most(|c| c.outputs.len());
         Program {
             instrs: self.instrs,
             pos_instrs,

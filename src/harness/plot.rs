@@ -53,8 +53,12 @@ pub struct Panel<'a> {
     pub series: Vec<Series>,
 }
 
-/// Draws panels stacked vertically into a PNG (written atomically).
-pub fn draw(path: &Path, caption: &str, panels: &[Panel<'_>]) -> Result<(), PlotError> {
+/// Draws a PNG with `paint` into a temporary file beside `path` and renames
+/// it into place: no half-written plot under the final name.
+fn write_png(
+    path: &Path,
+    paint: impl FnOnce(&Path) -> Result<(), Box<dyn std::error::Error>>,
+) -> Result<(), PlotError> {
     let fail = |message: String| PlotError {
         path: path.to_owned(),
         message,
@@ -65,9 +69,20 @@ pub fn draw(path: &Path, caption: &str, panels: &[Panel<'_>]) -> Result<(), Plot
     }
     let tmp = crate::output::temp_path(path);
     let _guard = crate::output::TempGuard::new(&tmp);
-    let result = (|| -> Result<(), Box<dyn std::error::Error>> {
+    match paint(&tmp) {
+        Ok(()) => std::fs::rename(&tmp, path).map_err(|e| fail(e.to_string())),
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(fail(e.to_string()))
+        }
+    }
+}
+
+/// Draws panels stacked vertically into a PNG (written atomically).
+pub fn draw(path: &Path, caption: &str, panels: &[Panel<'_>]) -> Result<(), PlotError> {
+    write_png(path, |tmp| {
         let height = 60 + 300 * panels.len() as u32;
-        let root = BitMapBackend::new(&tmp, (1100, height)).into_drawing_area();
+        let root = BitMapBackend::new(tmp, (1100, height)).into_drawing_area();
         root.fill(&WHITE)?;
         let root = root.titled(caption, ("sans-serif", 22))?;
         for (area, panel) in root.split_evenly((panels.len(), 1)).iter().zip(panels) {
@@ -123,14 +138,7 @@ pub fn draw(path: &Path, caption: &str, panels: &[Panel<'_>]) -> Result<(), Plot
         }
         root.present()?;
         Ok(())
-    })();
-    match result {
-        Ok(()) => std::fs::rename(&tmp, path).map_err(|e| fail(e.to_string())),
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            Err(fail(e.to_string()))
-        }
-    }
+    })
 }
 
 /// Per joint: (MuJoCo, bond graph) colours, cycling.
@@ -225,21 +233,14 @@ pub fn scaling_plot(
     rows: &[(usize, f64, f64)],
     exponents: (f64, f64),
 ) -> Result<(), PlotError> {
-    let fail = |message: String| PlotError {
-        path: path.to_owned(),
-        message,
-    };
-    font_ready().map_err(fail)?;
     if rows.is_empty() {
-        return Err(fail("no rows to plot".into()));
+        return Err(PlotError {
+            path: path.to_owned(),
+            message: "no rows to plot".into(),
+        });
     }
-    if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| fail(e.to_string()))?;
-    }
-    let tmp = crate::output::temp_path(path);
-    let _guard = crate::output::TempGuard::new(&tmp);
-    let result = (|| -> Result<(), Box<dyn std::error::Error>> {
-        let root = BitMapBackend::new(&tmp, (900, 600)).into_drawing_area();
+    write_png(path, |tmp| {
+        let root = BitMapBackend::new(tmp, (900, 600)).into_drawing_area();
         root.fill(&WHITE)?;
         let n0 = rows.iter().map(|r| r.0).min().unwrap_or(1) as f64;
         let n1 = rows.iter().map(|r| r.0).max().unwrap_or(2) as f64;
@@ -290,12 +291,5 @@ pub fn scaling_plot(
             .draw()?;
         root.present()?;
         Ok(())
-    })();
-    match result {
-        Ok(()) => std::fs::rename(&tmp, path).map_err(|e| fail(e.to_string())),
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            Err(fail(e.to_string()))
-        }
-    }
+    })
 }
