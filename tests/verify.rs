@@ -178,3 +178,36 @@ fn tolerance_file_needs_every_signal_with_a_reason() {
     let e = Tolerances::from_toml_str(&missing, Path::new("t.toml")).unwrap_err();
     assert!(e.to_string().contains("`tau`"), "{e}");
 }
+
+#[test]
+fn the_verify_json_is_the_same_bit_for_bit_across_runs_and_thread_counts() {
+    // Repeatability: a report that changed between runs, or with the
+    // number of threads, could not be compared against an earlier one.
+    let dir = temp_dir("repeat");
+    let run = |threads: &str, out: &str| {
+        let o = Command::new(env!("CARGO_BIN_EXE_armbond"))
+            .args([
+                "verify",
+                "--mode",
+                "idle",
+                "--motion",
+                "both",
+                "--no-rrd",
+                "--no-plots",
+                "--json",
+                out,
+            ])
+            .env("RAYON_NUM_THREADS", threads)
+            .current_dir(&dir)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        std::fs::read(dir.join(out)).unwrap()
+    };
+    let a = run("1", "a.json");
+    let b = run("1", "b.json");
+    let c = run("2", "c.json");
+    assert!(a.len() > 1000);
+    assert!(a == b, "two runs on one thread differ");
+    assert!(a == c, "one thread and two differ");
+}
