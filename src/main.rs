@@ -31,10 +31,10 @@ enum Command {
     /// Generate the arm's URDF for each load mode and its drive file from the
     /// parameter file, and the same for the whole 6-DOF arm.
     Urdf {
-        /// Parameter file (default: the built-in arm, urdf/picking_arm.toml).
+        /// Parameter file (default: urdf/picking_arm.toml in the working directory, else the built-in copy).
         #[arg(long)]
         params: Option<PathBuf>,
-        /// Joints I to IV of the whole arm (default: urdf/picking_arm_6dof.toml, built in).
+        /// Joints I to IV of the whole arm (default: urdf/picking_arm_6dof.toml in the working directory, else the built-in copy).
         #[arg(long)]
         six_dof: Option<PathBuf>,
         /// Directory to write `<name>_<mode>.urdf` into.
@@ -44,7 +44,7 @@ enum Command {
     /// Convert URDF to MJCF: DC-motor actuators where the drive file gives a
     /// drive, torque motors elsewhere, armature and options.
     Mjcf {
-        /// Parameter file of the built-in arm, for its options (default: built-in).
+        /// Parameter file of the arm, for its options (default: urdf/picking_arm.toml in the working directory, else the built-in copy).
         #[arg(long, conflicts_with = "urdf")]
         params: Option<PathBuf>,
         /// Any fixed-base URDF to convert (default: the arm's
@@ -75,7 +75,7 @@ enum Command {
         /// Which joints move.
         #[arg(long, value_enum, default_value_t = MotionArg::All)]
         motion: MotionArg,
-        /// Parameter file (default: built-in).
+        /// Parameter file (default: urdf/picking_arm.toml in the working directory, else the built-in copy).
         #[arg(long)]
         params: Option<PathBuf>,
         /// Simulate this MJCF instead of the one made from the parameters
@@ -109,14 +109,14 @@ enum Command {
         /// Integrator for `--urdf`.
         #[arg(long, value_enum, default_value_t = FixedArg::Rk4, requires = "urdf")]
         integrator: FixedArg,
-        /// Parameter file (default: built-in); MuJoCo, the motion and the controller use it.
+        /// Parameter file (default: urdf/picking_arm.toml in the working directory, else the built-in copy); MuJoCo, the motion and the controller use it.
         #[arg(long)]
         params: Option<PathBuf>,
         /// A different parameter file for the bond-graph side (to check a modified model
         /// against the trusted one; default: the same as --params).
         #[arg(long)]
         bondgraph_params: Option<PathBuf>,
-        /// Tolerance file (default: the checked-in tolerances.toml).
+        /// Tolerance file (default: tolerances.toml in the working directory, else the built-in copy).
         #[arg(long)]
         tolerances: Option<PathBuf>,
         /// Verify the whole 6-DOF arm (joints I to IV from this file, or the
@@ -159,7 +159,7 @@ enum Command {
     /// MuJoCo's error against the bond graph's adaptive reference for dt, dt/2,
     /// dt/4, dt/8, with the observed order of convergence.
     Converge {
-        /// Parameter file (default: built-in).
+        /// Parameter file (default: urdf/picking_arm.toml in the working directory, else the built-in copy).
         #[arg(long)]
         params: Option<PathBuf>,
         /// Load mode.
@@ -192,7 +192,7 @@ enum Command {
         /// Drive file for `--urdf`.
         #[arg(long, requires = "urdf")]
         drives: Option<PathBuf>,
-        /// Parameter file (default: built-in).
+        /// Parameter file (default: urdf/picking_arm.toml in the working directory, else the built-in copy).
         #[arg(long)]
         params: Option<PathBuf>,
         /// Load mode of the built-in arm.
@@ -211,7 +211,7 @@ enum Command {
     /// The paper's results beside ours: Table 5 recomputed, Table 6 with our
     /// model, energy per cycle, sensitivity to the assumed values, Figure 6.
     Paper {
-        /// Parameter file (default: built-in).
+        /// Parameter file (default: urdf/picking_arm.toml in the working directory, else the built-in copy).
         #[arg(long)]
         params: Option<PathBuf>,
         /// Markdown report.
@@ -230,7 +230,7 @@ enum Command {
     /// Fit joint friction and joint V's stroke start to the measured effective
     /// power of two load modes, test on the third, and write the fitted parameters.
     Identify {
-        /// Parameter file (default: built-in).
+        /// Parameter file (default: urdf/picking_arm.toml in the working directory, else the built-in copy).
         #[arg(long)]
         params: Option<PathBuf>,
         /// The mode held out for the test (the other two are fitted).
@@ -243,7 +243,7 @@ enum Command {
     /// Sweep the end-effector mass, citrus mass, citrus offset and gear ratio
     /// (one at a time), printing energy per cycle and peak torque and current.
     Sweep {
-        /// Parameter file (default: built-in).
+        /// Parameter file (default: urdf/picking_arm.toml in the working directory, else the built-in copy).
         #[arg(long)]
         params: Option<PathBuf>,
         /// Points per axis.
@@ -294,7 +294,7 @@ enum Command {
         /// Drive file for `--urdf`.
         #[arg(long, requires = "urdf")]
         drives: Option<PathBuf>,
-        /// Parameter file for `--arm` (default: built-in).
+        /// Parameter file for `--arm` (default: urdf/picking_arm.toml in the working directory, else the built-in copy).
         #[arg(long, requires = "arm")]
         params: Option<PathBuf>,
         /// Where to write the DOT (default: `results/<file stem>.dot`).
@@ -445,10 +445,30 @@ impl MotionArg {
     }
 }
 
+/// Says, once per file, that a default file is not in the working
+/// directory and its built-in copy is used.
+fn note_builtin(file: &str) {
+    use std::sync::Mutex;
+    static SAID: Mutex<Vec<String>> = Mutex::new(Vec::new());
+    let mut said = SAID.lock().unwrap_or_else(|e| e.into_inner());
+    if !said.iter().any(|f| f == file) {
+        eprintln!(
+            "note: {file} is not in the working directory; using the copy built into armbond (pass the file to choose one)"
+        );
+        said.push(file.to_owned());
+    }
+}
+
 fn load_params(path: Option<&Path>) -> anyhow::Result<ArmParams> {
     let params = match path {
         Some(p) => ArmParams::load(p)?,
-        None => ArmParams::builtin(),
+        None => {
+            let (p, from) = ArmParams::load_default()?;
+            if from.is_none() {
+                note_builtin(armbond::arm::params::BUILTIN_PATH);
+            }
+            p
+        }
     };
     for w in &params.warnings {
         eprintln!("warning: {w}");
@@ -459,7 +479,13 @@ fn load_params(path: Option<&Path>) -> anyhow::Result<ArmParams> {
 fn load_six_dof(path: Option<&Path>) -> anyhow::Result<six_dof::SixDofParams> {
     Ok(match path {
         Some(p) => six_dof::SixDofParams::load(p)?,
-        None => six_dof::SixDofParams::builtin(),
+        None => {
+            let (p, from) = six_dof::SixDofParams::load_default()?;
+            if from.is_none() {
+                note_builtin(six_dof::BUILTIN_PATH);
+            }
+            p
+        }
     })
 }
 
@@ -932,7 +958,13 @@ fn cmd_verify(
     use rayon::prelude::*;
     let tol = match tolerances {
         Some(p) => Tolerances::load(p)?,
-        None => Tolerances::builtin(),
+        None => {
+            let (t, from) = Tolerances::load_default()?;
+            if from.is_none() {
+                note_builtin("tolerances.toml");
+            }
+            t
+        }
     };
     if !(log_hz.is_finite() && log_hz > 0.0) {
         bail!("--log-hz must be positive, got {log_hz}");

@@ -154,3 +154,51 @@ fn missing_file_names_the_path() {
     let err = ArmParams::load(Path::new("/nonexistent/arm.toml")).unwrap_err();
     assert!(err.to_string().contains("/nonexistent/arm.toml"), "{err}");
 }
+
+#[test]
+fn the_parameter_file_in_the_working_directory_is_what_commands_read_by_default() {
+    // Editing urdf/picking_arm.toml changed nothing: the commands read a copy
+    // compiled into the binary.
+    let base = std::env::temp_dir().join(format!("armbond-default-params-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    let (edited, bare) = (base.join("edited"), base.join("bare"));
+    std::fs::create_dir_all(edited.join("urdf")).unwrap();
+    std::fs::create_dir_all(&bare).unwrap();
+    let heavier = BUILTIN_TOML.replacen("mass = { value = 1.05,", "mass = { value = 1.5,", 1);
+    assert_ne!(
+        heavier, BUILTIN_TOML,
+        "the end-effector mass line is in the file"
+    );
+    std::fs::write(edited.join("urdf/picking_arm.toml"), heavier).unwrap();
+    let run = |dir: &Path| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_armbond"))
+            .args(["urdf", "--out-dir", "out"])
+            .current_dir(dir)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let urdf = std::fs::read_to_string(dir.join("out/picking_arm_unload.urdf")).unwrap();
+        (urdf, String::from_utf8_lossy(&out.stderr).into_owned())
+    };
+    let (urdf, stderr) = run(&edited);
+    assert!(urdf.contains(r#"<mass value="1.5"/>"#), "{urdf}");
+    assert!(
+        !stderr.contains("urdf/picking_arm.toml is not in the working directory"),
+        "{stderr}"
+    );
+    // Without the file: the built-in copy, said so once.
+    let (urdf, stderr) = run(&bare);
+    assert!(urdf.contains(r#"<mass value="1.05"/>"#), "{urdf}");
+    assert_eq!(
+        stderr
+            .matches("urdf/picking_arm.toml is not in the working directory")
+            .count(),
+        1,
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&base);
+}

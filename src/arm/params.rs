@@ -330,6 +330,19 @@ impl ArmParams {
         Self::from_raw(read_toml(path)?, path)
     }
 
+    /// The parameter file a command reads when none is given: `urdf/picking_arm.toml`
+    /// in the working directory if there is one (so editing it changes the
+    /// results), else the copy built into the binary. Returns where it came
+    /// from: the file's path, or `None` for the built-in copy.
+    pub fn load_default() -> Result<(Self, Option<PathBuf>), ParamError> {
+        let path = Path::new(BUILTIN_PATH);
+        if path.is_file() {
+            Ok((Self::load(path)?, Some(path.to_owned())))
+        } else {
+            Ok((Self::builtin(), None))
+        }
+    }
+
     /// The built-in arm of the paper.
     pub fn builtin() -> Self {
         Self::from_toml_str(BUILTIN_TOML, Path::new(BUILTIN_PATH))

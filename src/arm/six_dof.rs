@@ -105,6 +105,18 @@ impl SixDofParams {
         Self::from_raw(read_toml(path)?, path)
     }
 
+    /// The file a command reads when none is given:
+    /// `urdf/picking_arm_6dof.toml` in the working directory if there is
+    /// one, else the built-in copy (`None`).
+    pub fn load_default() -> Result<(SixDofParams, Option<PathBuf>), ParamError> {
+        let path = Path::new(BUILTIN_PATH);
+        if path.is_file() {
+            Ok((Self::load(path)?, Some(path.to_owned())))
+        } else {
+            Ok((Self::builtin(), None))
+        }
+    }
+
     /// The built-in joints I to IV.
     pub fn builtin() -> SixDofParams {
         Self::from_toml_str(BUILTIN_TOML, Path::new(BUILTIN_PATH))

@@ -186,6 +186,19 @@ impl Tolerances {
         Self::from_toml_str(&text, path)
     }
 
+    /// The tolerance file a command reads when none is given:
+    /// `tolerances.toml` in the working directory if there is one, else the
+    /// copy built into the binary. Returns where it came from (`None`: the
+    /// built-in copy).
+    pub fn load_default() -> Result<(Tolerances, Option<std::path::PathBuf>), ToleranceError> {
+        let path = Path::new("tolerances.toml");
+        if path.is_file() {
+            Ok((Self::load(path)?, Some(path.to_owned())))
+        } else {
+            Ok((Self::builtin(), None))
+        }
+    }
+
     /// The checked-in tolerances.
     pub fn builtin() -> Tolerances {
         Self::from_toml_str(BUILTIN_TOLERANCES, Path::new("tolerances.toml"))
