@@ -1209,11 +1209,9 @@ fn lower(
                                 dparts.push(l.scale(&der[s], kk));
                             }
                         }
-                        let refs: Vec<(&Form, bool)> = parts.iter().map(|f| (f, false)).collect();
-                        let v = l.combine(&refs);
-                        let drefs: Vec<(&Form, bool)> = dparts.iter().map(|f| (f, false)).collect();
+                        let v = l.combine(&parts.iter().collect::<Vec<_>>());
                         let d = if need {
-                            l.combine(&drefs)
+                            l.combine(&dparts.iter().collect::<Vec<_>>())
                         } else {
                             Form::default()
                         };
@@ -1248,7 +1246,7 @@ fn lower(
                             // The input is free of unknowns (checked in stage 5).
                             let spin = Form::value(l.mul(kd, val[*input].c0()));
                             let scaled = l.scale(&der[*input], k);
-                            l.combine(&[(&scaled, false), (&spin, false)])
+                            l.combine(&[&scaled, &spin])
                         } else {
                             Form::default()
                         };

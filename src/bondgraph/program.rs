@@ -96,6 +96,12 @@ pub(super) struct Form {
 }
 
 impl Form {
+    /// Calls `f` with every register the form reads (its unknowns apart).
+    fn registers(&self, mut f: impl FnMut(Reg)) {
+        self.c0.iter().for_each(|t| f(t.reg));
+        self.z.iter().for_each(|(_, t)| f(t.reg));
+    }
+
     /// A form with only a constant part.
     pub(super) fn value(c0: Val) -> Form {
         Form { c0, z: Vec::new() }
@@ -175,6 +181,17 @@ struct Implicit {
     entries: Vec<(u32, u32, Term)>,
     /// Column scales `K` (None: 1).
     scale: Vec<Option<Reg>>,
+}
+
+impl Implicit {
+    /// Calls `f` with every register the system's assembly reads.
+    fn registers(&self, mut f: impl FnMut(Reg)) {
+        self.rhs
+            .iter()
+            .for_each(|(c0, _)| c0.iter().for_each(|t| f(t.reg)));
+        self.entries.iter().for_each(|&(_, _, t)| f(t.reg));
+        self.scale.iter().flatten().for_each(|&r| f(r));
+    }
 }
 
 /// Which factorization solved the last evaluation's implicit system.
@@ -486,23 +503,18 @@ impl Lowering {
         Form { c0, z }
     }
 
-    /// `sum_i s_i f_i` with signs `s_i = +-1`, component by component, terms
-    /// in the order given.
-    pub(super) fn combine(&mut self, parts: &[(&Form, bool)]) -> Form {
-        let sign = |v: Val, negate: bool| if negate { neg(v) } else { v };
-        let c0s: Vec<Val> = parts.iter().map(|(f, n)| sign(f.c0, *n)).collect();
+    /// `sum_i f_i`, component by component, terms in the order given.
+    pub(super) fn combine(&mut self, parts: &[&Form]) -> Form {
+        let c0s: Vec<Val> = parts.iter().map(|f| f.c0).collect();
         let c0 = self.sum(&c0s);
-        let mut js: Vec<u32> = parts
-            .iter()
-            .flat_map(|(f, _)| f.z.iter().map(|e| e.0))
-            .collect();
+        let mut js: Vec<u32> = parts.iter().flat_map(|f| f.z.iter().map(|e| e.0)).collect();
         js.sort_unstable();
         js.dedup();
         let mut z = Vec::with_capacity(js.len());
         for j in js {
             let cs: Vec<Val> = parts
                 .iter()
-                .map(|(f, n)| sign(f.z.iter().find(|e| e.0 == j).map(|e| e.1), *n))
+                .map(|f| f.z.iter().find(|e| e.0 == j).map(|e| e.1))
                 .collect();
             if let Some(t) = self.sum(&cs) {
                 z.push((j, t));
@@ -675,66 +687,89 @@ impl Lowering {
 }
 
 impl Lowering {
+    /// Calls `f` with every register `ins` reads.
+    fn inputs(&self, ins: &Instr, mut f: impl FnMut(Reg)) {
+        match *ins {
+            Instr::Add { a, b, .. } => {
+                f(a.reg);
+                f(b.reg);
+            }
+            Instr::Lin { start, len, .. } => self.pool[start as usize..(start + len) as usize]
+                .iter()
+                .for_each(|t| f(t.reg)),
+            Instr::Dot { start, len, .. } => {
+                for &(a, b, _) in &self.dots[start as usize..(start + len) as usize] {
+                    f(a);
+                    f(b);
+                }
+            }
+            Instr::Mul { a, b, .. } | Instr::Div { a, b, .. } => {
+                f(a);
+                f(b);
+            }
+            Instr::SinCos { a, .. } => f(a),
+            Instr::Time { .. } => {}
+            Instr::Law { input, .. } => f(input.reg),
+            Instr::Call(c) => {
+                let c = &self.calls[c as usize];
+                for &(s, r) in &c.displacements {
+                    f(s);
+                    r.iter().for_each(|t| f(t.reg));
+                }
+                c.signals.iter().flatten().for_each(|t| f(t.reg));
+            }
+        }
+    }
+
+    /// Calls `f` with every register `ins` writes.
+    fn outputs(&self, ins: &Instr, mut f: impl FnMut(Reg)) {
+        match *ins {
+            Instr::Lin { out, .. }
+            | Instr::Dot { out, .. }
+            | Instr::Add { out, .. }
+            | Instr::Mul { out, .. }
+            | Instr::Div { out, .. }
+            | Instr::Time { out, .. } => f(out),
+            Instr::SinCos { sin, cos, .. } => {
+                f(sin);
+                f(cos);
+            }
+            Instr::Law { out, slope, .. } => {
+                f(out);
+                slope.into_iter().for_each(f);
+            }
+            Instr::Call(c) => {
+                for &(v, d) in &self.calls[c as usize].outputs {
+                    f(v);
+                    d.into_iter().for_each(&mut f);
+                }
+            }
+        }
+    }
+
     /// Every register the program names exists: the bound [`get`] and
     /// [`set`] rely on.
     fn check_registers(&self, rates: &[Form], signals: &[Form], implicit: &Implicit) {
         let n = self.konst.len() as Reg;
         let ok = |r: Reg| assert!(r < n, "register {r} of {n}");
-        let form = |f: &Form| {
-            f.c0.iter().for_each(|t| ok(t.reg));
-            f.z.iter().for_each(|&(j, t)| {
-                ok(t.reg);
-                ok(self.z_base + j);
-            });
-        };
-        rates.iter().chain(signals).for_each(form);
-        implicit
-            .rhs
-            .iter()
-            .for_each(|(c, _)| c.iter().for_each(|t| ok(t.reg)));
-        implicit.entries.iter().for_each(|&(_, _, t)| ok(t.reg));
-        implicit.scale.iter().flatten().for_each(|&r| ok(r));
+        for f in rates.iter().chain(signals) {
+            f.registers(ok);
+            f.z.iter().for_each(|&(j, _)| ok(self.z_base + j));
+        }
+        implicit.registers(ok);
         self.pool.iter().for_each(|t| ok(t.reg));
         for ins in &self.instrs {
             match *ins {
-                Instr::Add { out, a, b } => [out, a.reg, b.reg].into_iter().for_each(ok),
-                Instr::Lin { out, start, len } => {
-                    ok(out);
-                    assert!(len > 0 && (start + len) as usize <= self.pool.len());
+                Instr::Lin { start, len, .. } => {
+                    assert!(len > 0 && (start + len) as usize <= self.pool.len())
                 }
-                Instr::Dot { out, start, len } => {
-                    ok(out);
-                    assert!(len > 0 && (start + len) as usize <= self.dots.len());
-                    for &(a, b, _) in &self.dots[start as usize..(start + len) as usize] {
-                        ok(a);
-                        ok(b);
-                    }
+                Instr::Dot { start, len, .. } => {
+                    assert!(len > 0 && (start + len) as usize <= self.dots.len())
                 }
-                Instr::Mul { out, a, b } | Instr::Div { out, a, b } => {
-                    [out, a, b].into_iter().for_each(ok)
-                }
-                Instr::SinCos { sin, cos, a } => [sin, cos, a].into_iter().for_each(ok),
-                Instr::Time { out, .. } => ok(out),
-                Instr::Law {
-                    out, slope, input, ..
-                } => {
-                    ok(out);
-                    slope.into_iter().for_each(ok);
-                    ok(input.reg);
-                }
-                Instr::Call(c) => {
-                    let c = &self.calls[c as usize];
-                    for &(s, r) in &c.displacements {
-                        ok(s);
-                        r.iter().for_each(|t| ok(t.reg));
-                    }
-                    c.signals.iter().flatten().for_each(|t| ok(t.reg));
-                    for &(v, d) in &c.outputs {
-                        ok(v);
-                        d.into_iter().for_each(ok);
-                    }
-                }
+                _ => {}
             }
+            self.inputs(ins, ok);
+            self.outputs(ins, ok);
         }
         ok(self.t_reg);
     }
@@ -752,47 +787,13 @@ impl Lowering {
         let n = self.konst.len();
         let mut uses = vec![0u32; n];
         let mut bump = |r: Reg| uses[r as usize] += 1;
-        for f in rates {
-            f.c0.iter().for_each(|t| bump(t.reg));
-            f.z.iter().for_each(|(_, t)| bump(t.reg));
-        }
-        implicit
-            .rhs
-            .iter()
-            .for_each(|(c, _)| c.iter().for_each(|t| bump(t.reg)));
-        implicit.entries.iter().for_each(|&(_, _, t)| bump(t.reg));
-        implicit.scale.iter().flatten().for_each(|&r| bump(r));
+        rates.iter().for_each(|f| f.registers(&mut bump));
+        implicit.registers(&mut bump);
         let mut product: Vec<Option<(Reg, Reg)>> = vec![None; n];
         for ins in &self.instrs {
-            match *ins {
-                Instr::Add { a, b, .. } => {
-                    bump(a.reg);
-                    bump(b.reg);
-                }
-                Instr::Lin { start, len, .. } => self.pool[start as usize..(start + len) as usize]
-                    .iter()
-                    .for_each(|t| bump(t.reg)),
-                Instr::Dot { .. } => unreachable!("fused once"),
-                Instr::Mul { out, a, b } => {
-                    bump(a);
-                    bump(b);
-                    product[out as usize] = Some((a, b));
-                }
-                Instr::Div { a, b, .. } => {
-                    bump(a);
-                    bump(b);
-                }
-                Instr::SinCos { a, .. } => bump(a),
-                Instr::Time { .. } => {}
-                Instr::Law { input, .. } => bump(input.reg),
-                Instr::Call(c) => {
-                    let c = &self.calls[c as usize];
-                    for &(s, r) in &c.displacements {
-                        bump(s);
-                        r.iter().for_each(|t| bump(t.reg));
-                    }
-                    c.signals.iter().flatten().for_each(|t| bump(t.reg));
-                }
+            self.inputs(ins, &mut bump);
+            if let Instr::Mul { out, a, b } = *ins {
+                product[out as usize] = Some((a, b));
             }
         }
         let mut fused = vec![false; n];
@@ -848,80 +849,18 @@ impl Lowering {
     /// given) read, directly or not.
     fn live_instructions(&self, roots: &[&Form], implicit: Option<&Implicit>) -> Vec<bool> {
         let mut live = vec![false; self.konst.len()];
-        let mut mark = |t: &Term| live[t.reg as usize] = true;
-        for f in roots {
-            f.c0.iter().for_each(&mut mark);
-            f.z.iter().for_each(|(_, t)| mark(t));
-        }
+        let mut mark = |r: Reg| live[r as usize] = true;
+        roots.iter().for_each(|f| f.registers(&mut mark));
         if let Some(implicit) = implicit {
-            implicit
-                .rhs
-                .iter()
-                .for_each(|(c0, _)| c0.iter().for_each(&mut mark));
-            implicit.entries.iter().for_each(|(_, _, t)| mark(t));
-            implicit
-                .scale
-                .iter()
-                .flatten()
-                .for_each(|&r| live[r as usize] = true);
+            implicit.registers(&mut mark);
         }
         let mut keep = vec![false; self.instrs.len()];
         for (k, ins) in self.instrs.iter().enumerate().rev() {
-            let used = match *ins {
-                Instr::Lin { out, .. }
-                | Instr::Dot { out, .. }
-                | Instr::Add { out, .. }
-                | Instr::Mul { out, .. }
-                | Instr::Div { out, .. }
-                | Instr::Time { out, .. } => live[out as usize],
-                Instr::SinCos { sin, cos, .. } => live[sin as usize] || live[cos as usize],
-                Instr::Law { out, slope, .. } => {
-                    live[out as usize] || slope.is_some_and(|s| live[s as usize])
-                }
-                Instr::Call(c) => self.calls[c as usize]
-                    .outputs
-                    .iter()
-                    .any(|&(v, d)| live[v as usize] || d.is_some_and(|d| live[d as usize])),
-            };
-            if !used {
-                continue;
-            }
-            keep[k] = true;
-            match *ins {
-                Instr::Lin { start, len, .. } => {
-                    for t in &self.pool[start as usize..(start + len) as usize] {
-                        live[t.reg as usize] = true;
-                    }
-                }
-                Instr::Add { a, b, .. } => {
-                    live[a.reg as usize] = true;
-                    live[b.reg as usize] = true;
-                }
-                Instr::Dot { start, len, .. } => {
-                    for &(a, b, _) in &self.dots[start as usize..(start + len) as usize] {
-                        live[a as usize] = true;
-                        live[b as usize] = true;
-                    }
-                }
-                Instr::Mul { a, b, .. } | Instr::Div { a, b, .. } => {
-                    live[a as usize] = true;
-                    live[b as usize] = true;
-                }
-                Instr::SinCos { a, .. } => live[a as usize] = true,
-                Instr::Time { .. } => {}
-                Instr::Law { input, .. } => live[input.reg as usize] = true,
-                Instr::Call(c) => {
-                    let c = &self.calls[c as usize];
-                    for &(s, r) in &c.displacements {
-                        live[s as usize] = true;
-                        if let Some(r) = r {
-                            live[r.reg as usize] = true;
-                        }
-                    }
-                    for t in c.signals.iter().flatten() {
-                        live[t.reg as usize] = true;
-                    }
-                }
+            let mut used = false;
+            self.outputs(ins, |r| used |= live[r as usize]);
+            if used {
+                keep[k] = true;
+                self.inputs(ins, |r| live[r as usize] = true);
             }
         }
         keep
@@ -1131,36 +1070,31 @@ impl Program {
     /// same bits).
     pub(super) fn signal(&self, ws: &Registers, s: usize) -> f64 {
         let r = &ws.r;
-        let reg = |t: Term| {
+        self.eval_form(r, &self.signals[s], |t| {
             let v = match self.fused[t.reg as usize] {
                 Some((a, b)) => get(r, a) * get(r, b),
                 None => get(r, t.reg),
             };
             if t.neg { -v } else { v }
-        };
-        let f = &self.signals[s];
-        let c0 = f.c0.map_or(0.0, reg);
-        let Some((&(j, c), rest)) = f.z.split_first() else {
-            return c0;
-        };
-        let z = |j: u32| get(r, self.z_base + j);
-        let mut acc = reg(c) * z(j);
-        for &(j, c) in rest {
-            acc += reg(c) * z(j);
-        }
-        c0 + acc
+        })
     }
 
     #[inline]
     fn read_form(&self, r: &[f64], f: &Form) -> f64 {
-        let c0 = f.c0.map_or(0.0, |t| t.read(r));
+        self.eval_form(r, f, |t| t.read(r))
+    }
+
+    /// `c0 + sum c_j z_j`, each term read by `term`, in the order of the form.
+    #[inline(always)]
+    fn eval_form(&self, r: &[f64], f: &Form, term: impl Fn(Term) -> f64) -> f64 {
+        let c0 = f.c0.map_or(0.0, &term);
         let Some((&(j, c), rest)) = f.z.split_first() else {
             return c0;
         };
-        let z = |j: u32| r[(self.z_base + j) as usize];
-        let mut acc = c.read(r) * z(j);
+        let z = |j: u32| get(r, self.z_base + j);
+        let mut acc = term(c) * z(j);
         for &(j, c) in rest {
-            acc += c.read(r) * z(j);
+            acc += term(c) * z(j);
         }
         c0 + acc
     }
