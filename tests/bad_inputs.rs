@@ -624,46 +624,38 @@ fn sigterm_while_writing_recordings_leaves_no_partial_file() {
     assert!(matches!(status.code(), Some(130) | Some(0)), "{status:?}");
 }
 
+/// `armbond graph --simulate T` on the motor model file with these options:
+/// its exit code and standard error.
+fn simulate_motor(dir: &Path, t: &str, options: &[&str]) -> (Option<i32>, String) {
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/models/dc_motor_gearbox.toml");
+    let mut args = vec![
+        "graph",
+        model.to_str().unwrap(),
+        "--dot",
+        "m.dot",
+        "--simulate",
+        t,
+    ];
+    args.extend_from_slice(options);
+    let out = armbond(&args, dir);
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
 #[test]
 fn graph_simulate_for_a_billion_seconds_is_refused_up_front_or_stops_at_the_step_budget() {
     // `graph --simulate 1e9` and stiff models under DOPRI5 ran for hours.
     let dir = temp_dir("sim-budget");
-    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/models/dc_motor_gearbox.toml");
-    let m = model.to_str().unwrap();
-    let out = armbond(
-        &[
-            "graph",
-            m,
-            "--dot",
-            "m.dot",
-            "--simulate",
-            "1e9",
-            "--integrator",
-            "rk4",
-        ],
-        &dir,
-    );
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let (code, stderr) = simulate_motor(&dir, "1e9", &["--integrator", "rk4"]);
+    assert_eq!(code, Some(2), "{stderr}");
     assert!(
         stderr.contains("1.000e13 steps") && stderr.contains("--max-steps"),
         "{stderr}"
     );
-    let out = armbond(
-        &[
-            "graph",
-            m,
-            "--dot",
-            "m.dot",
-            "--simulate",
-            "1e9",
-            "--max-steps",
-            "2000",
-        ],
-        &dir,
-    );
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let (code, stderr) = simulate_motor(&dir, "1e9", &["--max-steps", "2000"]);
+    assert_eq!(code, Some(2), "{stderr}");
     assert!(stderr.contains("step budget of 2000 steps"), "{stderr}");
 }
 
@@ -672,24 +664,8 @@ fn rk4_diverging_on_a_stiff_model_file_is_an_error_with_the_time_the_state_and_a
     // RK4 at --dt 0.01 on the motor (L/R = 2.3 ms) went to 1e196 and then
     // inf, and exited 0 printing it.
     let dir = temp_dir("sim-diverge");
-    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/models/dc_motor_gearbox.toml");
-    let out = armbond(
-        &[
-            "graph",
-            model.to_str().unwrap(),
-            "--dot",
-            "m.dot",
-            "--simulate",
-            "5",
-            "--integrator",
-            "rk4",
-            "--dt",
-            "0.01",
-        ],
-        &dir,
-    );
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let (code, stderr) = simulate_motor(&dir, "5", &["--integrator", "rk4", "--dt", "0.01"]);
+    assert_eq!(code, Some(2), "{stderr}");
     assert!(
         stderr.contains("the run diverged: state `")
             && stderr.contains("at t = ")
@@ -697,24 +673,6 @@ fn rk4_diverging_on_a_stiff_model_file_is_an_error_with_the_time_the_state_and_a
         "{stderr}"
     );
     // The same model at a stable step runs.
-    let out = armbond(
-        &[
-            "graph",
-            model.to_str().unwrap(),
-            "--dot",
-            "m.dot",
-            "--simulate",
-            "0.5",
-            "--integrator",
-            "rk4",
-            "--dt",
-            "1e-4",
-        ],
-        &dir,
-    );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let (code, stderr) = simulate_motor(&dir, "0.5", &["--integrator", "rk4", "--dt", "1e-4"]);
+    assert_eq!(code, Some(0), "{stderr}");
 }
