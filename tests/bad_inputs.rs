@@ -614,14 +614,22 @@ fn sigterm_while_writing_recordings_leaves_no_partial_file() {
         .args(["-TERM", &child.id().to_string()])
         .status();
     let status = child.wait().unwrap();
-    let left: Vec<String> = std::fs::read_dir(&viz)
+    let names: Vec<String> = std::fs::read_dir(&viz)
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .filter(|n| n.contains("partial"))
+        .collect();
+    let left: Vec<&String> = names
+        .iter()
+        .filter(|n| n.contains("partial") || n.contains("staging") || n.contains(".lock"))
         .collect();
     assert!(left.is_empty(), "{left:?}");
     // Interrupted (130), or it finished first (0); never a crash.
     assert!(matches!(status.code(), Some(130) | Some(0)), "{status:?}");
+    if status.code() == Some(130) {
+        // The set is published only at the end: an interrupted run adds no
+        // recording at all, not some of them.
+        assert!(names.is_empty(), "{names:?}");
+    }
 }
 
 /// `armbond graph --simulate T` on the motor model file with these options:
@@ -660,16 +668,18 @@ fn graph_simulate_for_a_billion_seconds_is_refused_up_front_or_stops_at_the_step
 }
 
 #[test]
-fn rk4_diverging_on_a_stiff_model_file_is_an_error_with_the_time_the_state_and_a_step() {
+fn rk4_diverging_on_a_stiff_model_file_is_refused_with_the_limit_and_a_step() {
     // RK4 at --dt 0.01 on the motor (L/R = 2.3 ms) went to 1e196 and then
-    // inf, and exited 0 printing it.
+    // inf, and exited 0 printing it. It is now refused before the run, with
+    // the stability limit (2.8e-3 s, from the step's own amplification) and
+    // a step to use.
     let dir = temp_dir("sim-diverge");
     let (code, stderr) = simulate_motor(&dir, "5", &["--integrator", "rk4", "--dt", "0.01"]);
     assert_eq!(code, Some(2), "{stderr}");
     assert!(
-        stderr.contains("the run diverged: state `")
-            && stderr.contains("at t = ")
-            && stderr.contains("--dt 0.0025"),
+        stderr.contains("is unstable for this model")
+            && stderr.contains("stability limit here is about 2.8")
+            && stderr.contains("use a step of at most 1e-3 s"),
         "{stderr}"
     );
     // The same model at a stable step runs.

@@ -22,6 +22,7 @@ pub mod linear;
 pub mod program;
 pub mod reference;
 pub mod simulate;
+pub mod stability;
 pub mod trace;
 
 pub use compile::{Model, Workspace};

@@ -2,6 +2,7 @@
 //! the run loop that drives them.
 
 pub mod analysis;
+#[cfg(feature = "record")]
 pub mod bench;
 pub mod bondgraph_engine;
 pub mod compare;
@@ -11,6 +12,7 @@ pub mod identify;
 pub mod mujoco_engine;
 pub mod paper_report;
 pub mod plot;
+#[cfg(feature = "record")]
 pub mod record;
 pub mod scenario;
 pub mod sweep;

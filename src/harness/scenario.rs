@@ -89,14 +89,62 @@ impl Scenario {
             t.check_limits(&trusted)
                 .map_err(|e| ScenarioError::Invalid(format!("motion `{m}`: {e}")))?;
         }
-        Ok(Scenario {
+        let scenario = Scenario {
             name,
             trusted,
             candidate,
             options,
             controller,
             motions,
-        })
+        };
+        scenario.check_timestep()?;
+        Ok(scenario)
+    }
+
+    /// Refuses a time step above the stability limit of the scheme on the
+    /// trusted robot, at the start of the first motion with zero commands
+    /// (see [`crate::bondgraph::stability`]): the error names the limit and
+    /// a step to use. MuJoCo's step and the bond graph's are the same
+    /// scheme in matched mode, so one check serves both engines. A robot
+    /// whose graph cannot be built is left to the error of the build.
+    pub fn check_timestep(&self) -> Result<(), ScenarioError> {
+        use crate::bondgraph::integrate::{
+            IntegrateError, Integrator as Scheme, Rk4, SemiImplicitEuler,
+        };
+        let Ok(graph) = RobotGraph::build(self.trusted.clone(), self.options.gravity) else {
+            return Ok(());
+        };
+        let q0 = self
+            .motions
+            .first()
+            .map_or_else(|| vec![0.0; self.trusted.joints.len()], |m| m.1.start());
+        let kind = self.options.integrator;
+        let make = |h: f64| -> Result<Box<dyn Scheme>, IntegrateError> {
+            Ok(match kind {
+                Integrator::Rk4 => Box::new(Rk4::new(h)?),
+                Integrator::Euler => Box::new(SemiImplicitEuler::new(h)?),
+            })
+        };
+        let mut system = crate::bondgraph::simulate::System::new(&graph.model);
+        let check = crate::bondgraph::stability::check_step(
+            &mut system,
+            &make,
+            0.0,
+            &graph.rest_state(&q0),
+            self.options.timestep,
+        )
+        .map_err(|e| ScenarioError::Invalid(format!("checking the time step: {e}")))?;
+        if check.is_stable() {
+            return Ok(());
+        }
+        Err(ScenarioError::Invalid(format!(
+            "{} (robot `{}` at rest at the start of its first motion, commands zero)",
+            check.explain(match kind {
+                Integrator::Rk4 => "RK4",
+                Integrator::Euler => "Euler",
+            }),
+            self.name
+        )))
     }
 
     /// A robot from a URDF (and an optional drive file) with the default
@@ -122,6 +170,27 @@ impl Scenario {
     ) -> Result<Scenario, ScenarioError> {
         let drives = drives.map(DriveFile::load).transpose()?;
         let robot = Robot::from_urdf_file(urdf, drives.as_ref())?;
+        let name = urdf
+            .file_stem()
+            .map_or_else(|| robot.name.clone(), |s| s.to_string_lossy().into_owned());
+        let motions = match trajectory {
+            Some(t) => Some(load_motions(t, &robot)?),
+            None => None,
+        };
+        Self::from_robot(name, robot, motions, dt, integrator)
+    }
+
+    /// A scenario for a robot already read: `motions` (or the default
+    /// sweeps), the default controller, RK4 or Euler, standard gravity, and
+    /// the time step `dt` or the default of [`default_timestep`]. Every way
+    /// a URDF robot enters (`--urdf`, the fuzz targets) goes through here.
+    pub fn from_robot(
+        name: String,
+        robot: Robot,
+        motions: Option<Vec<(String, Trajectory)>>,
+        dt: Option<f64>,
+        integrator: Integrator,
+    ) -> Result<Scenario, ScenarioError> {
         if let (Integrator::Euler, Some(j)) =
             (integrator, robot.joints.iter().find(|j| j.damping > 0.0))
         {
@@ -130,13 +199,7 @@ impl Scenario {
                 j.name
             )));
         }
-        let name = urdf
-            .file_stem()
-            .map_or_else(|| robot.name.clone(), |s| s.to_string_lossy().into_owned());
-        let motions = match trajectory {
-            Some(t) => load_motions(t, &robot)?,
-            None => default_sweeps(&robot),
-        };
+        let motions = motions.unwrap_or_else(|| default_sweeps(&robot));
         let q0 = motions[0].1.start();
         let controller = Controller::default_for(&robot, &q0, STANDARD_GRAVITY);
         let options = SimOptions {

@@ -1,0 +1,224 @@
+//! Is a fixed time step stable for this model? Answered before a run, from
+//! the scheme itself rather than from a textbook region: the Jacobian of one
+//! step of the integrator, `Phi_h`, is formed by central differences about a
+//! state, and its spectral radius (how much one step amplifies a small
+//! departure) is compared with the most the exact flow can amplify one in
+//! time `h`, `exp(h max(0, max Re lambda(A)))`, `A` the Jacobian of the
+//! rates. This covers RK4 and the semi-implicit Euler alike (whose regions
+//! differ: an electromechanical current-speed mode is updated explicitly, a
+//! position-velocity oscillator symplectically) and any graph, and for a
+//! linear model it is exact; for a nonlinear one it holds at that state.
+//!
+//! When a step is unstable, the largest stable step is found by bisection,
+//! so the error can name the limit and suggest a step.
+
+use nalgebra::DMatrix;
+
+use super::integrate::{IntegrateError, Integrator, OdeSystem};
+use super::simulate::System;
+
+/// Relative excess of the step's amplification over the exact flow's that
+/// counts as unstable.
+///
+/// It cannot be round-off small: away from an equilibrium (a robot at rest
+/// under gravity with zero commands starts to fall) the one-step map
+/// differs from the linearised flow at the state by `O(h^2)` terms of the
+/// motion within the step; on the UR5 at 1 ms that excess is 3.5e-5 with
+/// no instability anywhere near. Past a stability limit the amplification
+/// rises from 1 with slope `s` in `h / limit`, so the limit found lies
+/// above the true one by about `tol / s`: 2.4e-4 of it for RK4 on a real
+/// mode (`s` = 1.5 x 2.785), 1.4e-4 on an oscillator, 5e-4 for explicit
+/// Euler on a real mode (`s` = 2), and less than 1e-6 for the symplectic
+/// Euler on an oscillator, where the eigenvalues split. A step that close to
+/// its limit grows at most 1e-3 per step, and the run's own divergence
+/// check still stops it.
+pub const GROWTH_TOLERANCE: f64 = 1e-3;
+
+/// What one fixed step does to small departures from a state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepStability {
+    /// The step, s.
+    pub h: f64,
+    /// Spectral radius of the one-step map's Jacobian (infinite if the step
+    /// gave a non-finite state).
+    pub amplification: f64,
+    /// The most the exact flow amplifies a departure in time `h`.
+    pub allowed: f64,
+    /// Magnitude of the fastest mode of the rates' Jacobian, 1/s.
+    pub fastest_rate: f64,
+    /// The largest stable step found when `h` is unstable, s.
+    pub limit: Option<f64>,
+}
+
+impl StepStability {
+    /// Whether the step is stable here.
+    pub fn is_stable(&self) -> bool {
+        self.amplification <= self.allowed * (1.0 + GROWTH_TOLERANCE)
+    }
+
+    /// A sentence for an error: the amplification, the fastest mode, the
+    /// limit and a step to use (half the limit, rounded down to 1, 2 or 5
+    /// in its decade).
+    pub fn explain(&self, scheme: &str) -> String {
+        let mut s = format!(
+            "{scheme} at a step of {:e} s is unstable for this model: one step amplifies a small departure by {:.3e}, where the model itself grows by at most {:.6} (fastest mode {:.3e} 1/s, time constant {:.3e} s)",
+            self.h,
+            self.amplification,
+            self.allowed,
+            self.fastest_rate,
+            1.0 / self.fastest_rate
+        );
+        if let Some(limit) = self.limit {
+            s.push_str(&format!(
+                "; the stability limit here is about {limit:.3e} s: use a step of at most {:e} s",
+                suggested_step(limit)
+            ));
+        }
+        s
+    }
+}
+
+/// Half of `limit`, rounded down to 1, 2 or 5 times a power of ten.
+pub fn suggested_step(limit: f64) -> f64 {
+    let half = 0.5 * limit;
+    let decade = 10f64.powf(half.log10().floor());
+    let m = half / decade;
+    let m = if m >= 5.0 {
+        5.0
+    } else if m >= 2.0 {
+        2.0
+    } else {
+        1.0
+    };
+    m * decade
+}
+
+/// Checks the step `h` of the fixed-step scheme that `make` builds, for
+/// `system` at time `t0` and model state `x0` (inputs as set on the
+/// system). When `h` is unstable, bisects for the largest stable step.
+pub fn check_step(
+    system: &mut System<'_>,
+    make: &dyn Fn(f64) -> Result<Box<dyn Integrator>, IntegrateError>,
+    t0: f64,
+    x0: &[f64],
+    h: f64,
+) -> Result<StepStability, IntegrateError> {
+    let n = system.model().n_states();
+    let base = system.initial_state(x0);
+    let delta: Vec<f64> = x0.iter().map(|v| 1e-6 * v.abs().max(1e-3)).collect();
+    let a = rate_jacobian(system, t0, &base, &delta)?;
+    let (fastest_rate, growth_rate) = if n == 0 {
+        (0.0, 0.0)
+    } else {
+        a.complex_eigenvalues()
+            .iter()
+            .fold((0.0f64, 0.0f64), |(f, g), l| (f.max(l.norm()), g.max(l.re)))
+    };
+    let allowed_at = |h: f64| (h * growth_rate).exp();
+    let mut amplification_at = |h: f64| -> Result<f64, IntegrateError> {
+        let mut integ = make(h)?;
+        step_amplification(system, integ.as_mut(), t0, &base, &delta, h)
+    };
+    let amplification = amplification_at(h)?;
+    let mut out = StepStability {
+        h,
+        amplification,
+        allowed: allowed_at(h),
+        fastest_rate,
+        limit: None,
+    };
+    if out.is_stable() {
+        return Ok(out);
+    }
+    // Bisection in log h between a step small enough to be stable and h.
+    let stable = |amp: f64, h: f64| amp <= allowed_at(h) * (1.0 + GROWTH_TOLERANCE);
+    let mut lo = if fastest_rate > 0.0 {
+        (0.01 / fastest_rate).min(h)
+    } else {
+        h * 1e-6
+    };
+    while !stable(amplification_at(lo)?, lo) {
+        lo *= 0.1;
+        if lo < h * 1e-12 {
+            // No stable step down to a 1e12-th of h: leave the limit unnamed.
+            return Ok(out);
+        }
+    }
+    let mut hi = h;
+    for _ in 0..40 {
+        let mid = (lo * hi).sqrt();
+        if stable(amplification_at(mid)?, mid) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+        if hi / lo < 1.0 + 1e-4 {
+            break;
+        }
+    }
+    out.limit = Some(lo);
+    Ok(out)
+}
+
+/// The rates' Jacobian over the model states, by central differences.
+fn rate_jacobian(
+    system: &mut System<'_>,
+    t0: f64,
+    base: &[f64],
+    delta: &[f64],
+) -> Result<DMatrix<f64>, IntegrateError> {
+    let n = delta.len();
+    let dim = base.len();
+    let mut a = DMatrix::zeros(n, n);
+    let (mut x, mut fp, mut fm) = (base.to_vec(), vec![0.0; dim], vec![0.0; dim]);
+    for j in 0..n {
+        x[j] = base[j] + delta[j];
+        system.evaluate(t0, &x, &mut fp)?;
+        x[j] = base[j] - delta[j];
+        system.evaluate(t0, &x, &mut fm)?;
+        x[j] = base[j];
+        for i in 0..n {
+            a[(i, j)] = (fp[i] - fm[i]) / (2.0 * delta[j]);
+        }
+    }
+    Ok(a)
+}
+
+/// Spectral radius of one step's Jacobian over the model states (infinite
+/// when a perturbed step is not finite, which is instability too).
+fn step_amplification(
+    system: &mut System<'_>,
+    integ: &mut dyn Integrator,
+    t0: f64,
+    base: &[f64],
+    delta: &[f64],
+    h: f64,
+) -> Result<f64, IntegrateError> {
+    let n = delta.len();
+    if n == 0 {
+        return Ok(0.0);
+    }
+    let mut phi = DMatrix::zeros(n, n);
+    let mut step = |x: &mut Vec<f64>| -> Result<(), IntegrateError> {
+        let mut t = t0;
+        integ.advance(system as &mut dyn OdeSystem, &mut t, x, t0 + h)
+    };
+    for j in 0..n {
+        let mut xp = base.to_vec();
+        xp[j] += delta[j];
+        let mut xm = base.to_vec();
+        xm[j] -= delta[j];
+        step(&mut xp)?;
+        step(&mut xm)?;
+        for i in 0..n {
+            phi[(i, j)] = (xp[i] - xm[i]) / (2.0 * delta[j]);
+        }
+    }
+    if phi.iter().any(|v| !v.is_finite()) {
+        return Ok(f64::INFINITY);
+    }
+    Ok(phi
+        .complex_eigenvalues()
+        .iter()
+        .fold(0.0f64, |r, l| r.max(l.norm())))
+}
