@@ -15,7 +15,7 @@ use armbond::harness::mujoco_engine::MujocoEngine;
 use armbond::harness::scenario::Scenario;
 use armbond::harness::trajectory::Motion;
 use armbond::mujoco::Model;
-use armbond::output::write_atomic;
+use armbond::output::{Staging, write_atomic};
 use armbond::robot::{DriveFile, Integrator, Robot};
 
 /// Verification harness for bond-graph models of manipulator joints against MuJoCo 2.2.
@@ -491,21 +491,20 @@ fn load_six_dof(path: Option<&Path>) -> anyhow::Result<six_dof::SixDofParams> {
 
 fn cmd_urdf(params: Option<&Path>, six_dof: Option<&Path>, out_dir: &Path) -> anyhow::Result<()> {
     let params = load_params(params)?;
+    let mut out = Staging::new();
     for mode in LoadMode::ALL {
         let path = out_dir.join(urdf::file_name(&params, mode));
         let text = urdf::generate(&params, mode);
         // Read back as a robot before writing: never write a URDF we cannot read.
         Robot::from_urdf_str(&text, &path, None)
             .with_context(|| format!("generated URDF for mode {mode} does not read back"))?;
-        write_atomic(&path, text.as_bytes())?;
-        println!("wrote {}", path.display());
+        out.write(&path, text.as_bytes())?;
     }
     let path = out_dir.join(arm::drives_file_name(&params));
     let text = arm::drives_toml(&params);
     DriveFile::from_toml_str(&text, &path)
         .context("the generated drive file does not read back")?;
-    write_atomic(&path, text.as_bytes())?;
-    println!("wrote {}", path.display());
+    out.write(&path, text.as_bytes())?;
     // The whole 6-DOF arm: joints I to IV in front of the same V and VI.
     let six = load_six_dof(six_dof)?;
     let drives_path = out_dir.join(six_dof::drives_file_name(&six));
@@ -517,11 +516,14 @@ fn cmd_urdf(params: Option<&Path>, six_dof: Option<&Path>, out_dir: &Path) -> an
         let text = six_dof::generate(&params, &six, mode, false);
         Robot::from_urdf_str(&text, &path, Some(&drives))
             .with_context(|| format!("generated 6-DOF URDF for mode {mode} does not read back"))?;
-        write_atomic(&path, text.as_bytes())?;
+        out.write(&path, text.as_bytes())?;
+    }
+    out.write(&drives_path, drives_text.as_bytes())?;
+    let written: Vec<PathBuf> = out.finals().map(Path::to_owned).collect();
+    out.publish()?;
+    for path in written {
         println!("wrote {}", path.display());
     }
-    write_atomic(&drives_path, drives_text.as_bytes())?;
-    println!("wrote {}", drives_path.display());
     Ok(())
 }
 
@@ -608,6 +610,9 @@ fn cmd_simulate(
     for (mode, motion) in &cases {
         check_output_path(&out_dir.join(format!("sim_{engine_name}_{mode}_{motion}.csv")))?;
     }
+    // Published together at the end: a failure in a later case leaves the
+    // earlier CSVs of a previous run as they were.
+    let mut out = Staging::new();
     for (case, (mode, motion)) in cases.into_iter().enumerate() {
         let base = case as u64 * steps;
         let scenario = arm::scenario(&params, &params, mode)?;
@@ -655,12 +660,12 @@ fn cmd_simulate(
         };
         bar.set_position(base + steps);
         let path = out_dir.join(format!("sim_{name}_{mode}_{motion}.csv"));
-        write_atomic(&path, engine::to_csv(&samples, &joints).as_bytes())?;
+        out.write(&path, engine::to_csv(&samples, &joints).as_bytes())?;
         let last = samples.last().expect("a run logs at least one sample");
         say(
             &bar,
             format!(
-                "wrote {} ({} rows; final q = {:.2}, {:.2} deg; E = {:.3} J)",
+                "{} ({} rows; final q = {:.2}, {:.2} deg; E = {:.3} J)",
                 path.display(),
                 samples.len(),
                 last.q[0].to_degrees(),
@@ -673,6 +678,8 @@ fn cmd_simulate(
         }
     }
     bar.finish_and_clear();
+    out.publish()?;
+    println!("wrote {}", out_dir.display());
     Ok(())
 }
 
@@ -831,6 +838,21 @@ fn cmd_graph(
     };
     let mut sys = bgsim::System::new(model);
     sys.set_inputs(&u);
+    if fixed {
+        let make = |h: f64| -> Result<Box<Integ>, armbond::bondgraph::integrate::IntegrateError> {
+            Ok(match integrator {
+                IntegratorArg::Euler => Box::new(SemiImplicitEuler::new(h)?),
+                _ => Box::new(Rk4::new(h)?),
+            })
+        };
+        let check = armbond::bondgraph::stability::check_step(&mut sys, &make, 0.0, &initial, dt)?;
+        if !check.is_stable() {
+            bail!(
+                "{} (at the initial state; or use --integrator dopri5)",
+                check.explain(integ.name())
+            );
+        }
+    }
     // Sampled at 100 points so a divergence is dated, not only seen at the end.
     let times: Vec<f64> = (0..=100).map(|k| t_end * k as f64 / 100.0).collect();
     let out = bgsim::sample(&mut sys, integ.as_mut(), 0.0, &initial, &times)?;
@@ -1043,6 +1065,7 @@ fn cmd_verify(
         })
         .collect::<anyhow::Result<_>>()?;
     bar.finish_and_clear();
+    let mut out = Staging::new();
     for (k, r) in &results {
         let sc = &scenarios[*k];
         let every = ((1.0 / log_hz) / sc.options.timestep).round().max(1.0) as usize;
@@ -1051,7 +1074,7 @@ fn cmd_verify(
             let path = dir.join(format!("{}.rrd", r.name));
             let specs = signals(&sc.trusted);
             armbond::harness::record::write_case(
-                &path,
+                &out.path(&path)?,
                 &armbond::harness::record::CaseSummary::of(r, &specs, &sc.options),
                 &shape,
                 &specs,
@@ -1062,7 +1085,7 @@ fn cmd_verify(
         }
         if let Some(dir) = plots_dir {
             armbond::harness::plot::case_plot(
-                &dir.join(format!("{}.png", r.name)),
+                &out.path(&dir.join(format!("{}.png", r.name)))?,
                 &r.name,
                 &sc.trusted.joint_names(),
                 &r.mujoco,
@@ -1110,7 +1133,10 @@ fn cmd_verify(
     ));
     if let Some(j) = json {
         let report = verify::report_json(&scenarios, &tol, &results);
-        write_atomic(j, serde_json::to_string_pretty(&report)?.as_bytes())?;
+        out.write(j, serde_json::to_string_pretty(&report)?.as_bytes())?;
+    }
+    out.publish()?;
+    if let Some(j) = json {
         println!("wrote {}", j.display());
     } else if json_stdout {
         let report = verify::report_json(&scenarios, &tol, &results);
@@ -1240,14 +1266,16 @@ fn cmd_paper(
         check_output_path(path)?;
     }
     let report = pr::Report::compute(&p, delta, figure)?;
-    report.figure6()?;
+    let mut out = Staging::new();
+    report.figure6_at(&out.path(figure)?)?;
     let md = report.markdown();
     print!("{md}");
-    write_atomic(markdown, md.as_bytes())?;
-    write_atomic(
+    out.write(markdown, md.as_bytes())?;
+    out.write(
         json,
         serde_json::to_string_pretty(&report.json())?.as_bytes(),
     )?;
+    out.publish()?;
     println!(
         "\nwrote {}, {}, {}",
         markdown.display(),
@@ -1380,7 +1408,8 @@ fn cmd_bench(
     print!("{}", bench::parallel_table(&verify, &sweep));
     report.verify = Some(verify);
     report.sweep = Some(sweep);
-    write_atomic(json, serde_json::to_string_pretty(&report)?.as_bytes())?;
+    let mut out = Staging::new();
+    out.write(json, serde_json::to_string_pretty(&report)?.as_bytes())?;
     if !report.scaling.is_empty() {
         let rows: Vec<(usize, f64, f64)> = report
             .scaling
@@ -1388,14 +1417,17 @@ fn cmd_bench(
             .map(|r| (r.n, r.mujoco_us, r.bondgraph_us))
             .collect();
         armbond::harness::plot::scaling_plot(
-            png,
+            &out.path(png)?,
             "Serial chains: RK4 step of MuJoCo 2.2 and of the bond graph",
             &rows,
             (report.exponents.mujoco, report.exponents.bondgraph),
         )?;
-        println!("wrote {}", png.display());
     }
-    println!("wrote {}", json.display());
+    let written: Vec<PathBuf> = out.finals().map(Path::to_owned).collect();
+    out.publish()?;
+    for path in written {
+        println!("wrote {}", path.display());
+    }
     Ok(())
 }
 
@@ -1449,8 +1481,10 @@ fn cmd_sweep(params: Option<&Path>, points: usize, csv: &Path, png: &Path) -> an
             q.peak_current[1]
         );
     }
-    write_atomic(csv, sweep::to_csv(&out).as_bytes())?;
-    sweep::plot(png, &out)?;
+    let mut files = Staging::new();
+    files.write(csv, sweep::to_csv(&out).as_bytes())?;
+    sweep::plot(&files.path(png)?, &out)?;
+    files.publish()?;
     println!("wrote {} and {}", csv.display(), png.display());
     Ok(())
 }

@@ -50,9 +50,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
 /// writing the same file never share a temporary; the last rename wins
 /// with a complete file.
 pub fn temp_path(path: &Path) -> PathBuf {
-    use std::sync::atomic::{AtomicU64, Ordering};
-    static COUNTER: AtomicU64 = AtomicU64::new(0);
-    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    let n = next_serial();
     let stem = path
         .file_stem()
         .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
@@ -87,12 +85,223 @@ impl Drop for TempGuard {
     }
 }
 
-/// Removes every temporary file still being written (for an interrupt
-/// handler: the finished outputs stay, the unfinished ones go).
+/// Removes every temporary file, staging directory and lock file still
+/// held (for an interrupt handler: the finished outputs stay, the
+/// unfinished ones go).
 pub fn remove_pending() {
     if let Ok(p) = PENDING.lock() {
         for f in p.iter() {
-            let _ = std::fs::remove_file(f);
+            if f.is_dir() {
+                let _ = std::fs::remove_dir_all(f);
+            } else {
+                let _ = std::fs::remove_file(f);
+            }
+        }
+    }
+}
+
+/// A unique number for this process's temporary names.
+fn next_serial() -> u64 {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static SERIAL: AtomicU64 = AtomicU64::new(0);
+    SERIAL.fetch_add(1, Ordering::Relaxed)
+}
+
+/// The set of files one command writes, published together at its end.
+///
+/// Each file is written under its final name into a staging directory
+/// (`.armbond-staging.<pid>-<n>/`) inside its destination directory, so a
+/// failure or an interrupt before [`Staging::publish`] leaves every earlier
+/// output untouched and no new one: never a mixed set. Publishing takes each
+/// destination directory's [`DirLock`] and renames the files into place
+/// (a rename within one file system, so each file appears whole). Two runs
+/// publishing into one directory take turns, and the directory then holds
+/// one run's set entire, the later one's.
+#[derive(Debug, Default)]
+pub struct Staging {
+    /// Destination directory and its staging directory.
+    dirs: Vec<(PathBuf, PathBuf)>,
+    /// Staged path and final path.
+    files: Vec<(PathBuf, PathBuf)>,
+}
+
+impl Staging {
+    /// An empty set.
+    pub fn new() -> Staging {
+        Staging::default()
+    }
+
+    /// Where to write the file that is to end up at `path`: the same name
+    /// in the staging directory beside it (created here, as is the
+    /// destination directory). A destination that is a directory is refused
+    /// now, not at publication.
+    pub fn path(&mut self, path: &Path) -> Result<PathBuf, WriteError> {
+        let fail = |source| WriteError {
+            path: path.to_owned(),
+            source,
+        };
+        let Some(name) = path.file_name() else {
+            return Err(fail(std::io::Error::other("the path names no file")));
+        };
+        if path.is_dir() {
+            return Err(fail(std::io::Error::other("it is a directory")));
+        }
+        if let Some((staged, _)) = self.files.iter().find(|(_, f)| f == path) {
+            return Ok(staged.clone());
+        }
+        let dir = path
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."))
+            .to_owned();
+        let staging = match self.dirs.iter().find(|(d, _)| *d == dir) {
+            Some((_, s)) => s.clone(),
+            None => {
+                std::fs::create_dir_all(&dir).map_err(fail)?;
+                let s = dir.join(format!(
+                    ".armbond-staging.{}-{}",
+                    std::process::id(),
+                    next_serial()
+                ));
+                std::fs::create_dir(&s).map_err(fail)?;
+                if let Ok(mut p) = PENDING.lock() {
+                    p.push(s.clone());
+                }
+                self.dirs.push((dir, s.clone()));
+                s
+            }
+        };
+        let staged = staging.join(name);
+        self.files.push((staged.clone(), path.to_owned()));
+        Ok(staged)
+    }
+
+    /// Writes `bytes` as the file that is to end up at `path`.
+    pub fn write(&mut self, path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
+        let staged = self.path(path)?;
+        write_atomic(&staged, bytes).map_err(|e| WriteError {
+            path: path.to_owned(),
+            source: e.source,
+        })
+    }
+
+    /// The final paths, in the order they were staged.
+    pub fn finals(&self) -> impl Iterator<Item = &Path> {
+        self.files.iter().map(|(_, f)| f.as_path())
+    }
+
+    /// Moves every staged file into place, under the lock of each
+    /// destination directory. A file staged but never written is an error
+    /// before anything moves.
+    pub fn publish(self) -> Result<(), WriteError> {
+        for (staged, fin) in &self.files {
+            if !staged.is_file() {
+                return Err(WriteError {
+                    path: fin.clone(),
+                    source: std::io::Error::other("it was staged but never written"),
+                });
+            }
+        }
+        let mut dirs: Vec<&Path> = self.dirs.iter().map(|(d, _)| d.as_path()).collect();
+        // One order for every run, so two runs never wait on each other's
+        // second lock.
+        dirs.sort();
+        let _locks = dirs
+            .iter()
+            .map(|d| DirLock::acquire(d, LOCK_WAIT))
+            .collect::<Result<Vec<_>, _>>()?;
+        for (staged, fin) in &self.files {
+            std::fs::rename(staged, fin).map_err(|source| WriteError {
+                path: fin.clone(),
+                source,
+            })?;
+        }
+        Ok(())
+    }
+}
+
+impl Drop for Staging {
+    fn drop(&mut self) {
+        for (_, s) in &self.dirs {
+            let _ = std::fs::remove_dir_all(s);
+            if let Ok(mut p) = PENDING.lock() {
+                p.retain(|x| x != s);
+            }
+        }
+    }
+}
+
+/// How long [`Staging::publish`] waits for another run to finish publishing
+/// into the same directory (publishing is renames: milliseconds).
+pub const LOCK_WAIT: std::time::Duration = std::time::Duration::from_secs(60);
+
+/// Name of a directory's lock file.
+pub const LOCK_FILE: &str = ".armbond.lock";
+
+/// A directory's lock: the file `.armbond.lock` in it, created exclusively
+/// and holding the owner's process id, removed on drop (and by
+/// [`remove_pending`] on an interrupt). A lock whose owner no longer runs
+/// (a killed run) is taken over.
+#[derive(Debug)]
+pub struct DirLock(PathBuf);
+
+impl DirLock {
+    /// Takes the lock of `dir`, waiting up to `wait` for a running owner;
+    /// then an error naming the owner's process id and the lock file.
+    pub fn acquire(dir: &Path, wait: std::time::Duration) -> Result<DirLock, WriteError> {
+        let path = dir.join(LOCK_FILE);
+        let start = std::time::Instant::now();
+        loop {
+            match std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(&path)
+            {
+                Ok(mut f) => {
+                    if let Ok(mut p) = PENDING.lock() {
+                        p.push(path.clone());
+                    }
+                    let lock = DirLock(path);
+                    f.write_all(format!("{}\n", std::process::id()).as_bytes())
+                        .map_err(|source| WriteError {
+                            path: lock.0.clone(),
+                            source,
+                        })?;
+                    return Ok(lock);
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                    let owner = std::fs::read_to_string(&path)
+                        .ok()
+                        .and_then(|s| s.trim().parse::<u32>().ok());
+                    // Empty: the owner is between creating and writing it.
+                    if owner.is_some_and(|pid| !Path::new(&format!("/proc/{pid}")).exists()) {
+                        let _ = std::fs::remove_file(&path);
+                        continue;
+                    }
+                    if start.elapsed() >= wait {
+                        return Err(WriteError {
+                            path: path.clone(),
+                            source: std::io::Error::other(format!(
+                                "another armbond run (process {}) has been publishing into {} for over {} s; if no such run is alive, remove the lock file",
+                                owner.map_or("unknown".into(), |p| p.to_string()),
+                                dir.display(),
+                                wait.as_secs()
+                            )),
+                        });
+                    }
+                    std::thread::sleep(std::time::Duration::from_millis(20));
+                }
+                Err(source) => return Err(WriteError { path, source }),
+            }
+        }
+    }
+}
+
+impl Drop for DirLock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+        if let Ok(mut p) = PENDING.lock() {
+            p.retain(|x| x != &self.0);
         }
     }
 }

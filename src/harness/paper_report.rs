@@ -389,9 +389,10 @@ impl Report {
         })
     }
 
-    /// Draws Figure 6 from our runs.
-    pub fn figure6(&self) -> Result<(), super::plot::PlotError> {
-        figure6(&self.figure, &self.runs)
+    /// Draws Figure 6 from our runs at `path` (the report names
+    /// [`Report::figure`]; a command stages the file elsewhere first).
+    pub fn figure6_at(&self, path: &std::path::Path) -> Result<(), super::plot::PlotError> {
+        figure6(path, &self.runs)
     }
 
     /// The JSON report.

@@ -1,0 +1,111 @@
+//! Output sets: staged, published together under a directory lock, and
+//! nothing left behind by a failure.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use armbond::output::{DirLock, LOCK_FILE, Staging};
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("armbond-outputs-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn listing(dir: &std::path::Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn a_published_set_replaces_the_old_files_and_leaves_no_staging_or_lock() {
+    let dir = temp_dir("publish");
+    std::fs::write(dir.join("a.csv"), "old a").unwrap();
+    let mut out = Staging::new();
+    out.write(&dir.join("a.csv"), b"new a").unwrap();
+    out.write(&dir.join("sub/b.csv"), b"new b").unwrap();
+    // Until published, the old file is what a reader sees.
+    assert_eq!(std::fs::read_to_string(dir.join("a.csv")).unwrap(), "old a");
+    assert!(!dir.join("sub/b.csv").exists());
+    out.publish().unwrap();
+    assert_eq!(std::fs::read_to_string(dir.join("a.csv")).unwrap(), "new a");
+    assert_eq!(
+        std::fs::read_to_string(dir.join("sub/b.csv")).unwrap(),
+        "new b"
+    );
+    assert_eq!(listing(&dir), ["a.csv", "sub"]);
+    assert_eq!(listing(&dir.join("sub")), ["b.csv"]);
+}
+
+#[test]
+fn a_set_that_fails_before_publishing_leaves_the_old_set_whole() {
+    // `simulate --mode all` failing on a later case overwrote the earlier
+    // CSVs: a mixed set of new and old.
+    let dir = temp_dir("fail");
+    std::fs::write(dir.join("a.csv"), "old a").unwrap();
+    std::fs::write(dir.join("b.csv"), "old b").unwrap();
+    {
+        let mut out = Staging::new();
+        out.write(&dir.join("a.csv"), b"new a").unwrap();
+        // The command fails here; the set is dropped unpublished.
+    }
+    assert_eq!(std::fs::read_to_string(dir.join("a.csv")).unwrap(), "old a");
+    assert_eq!(std::fs::read_to_string(dir.join("b.csv")).unwrap(), "old b");
+    assert_eq!(listing(&dir), ["a.csv", "b.csv"]);
+}
+
+#[test]
+fn a_file_staged_but_never_written_stops_publication_before_anything_moves() {
+    let dir = temp_dir("unwritten");
+    std::fs::write(dir.join("a.csv"), "old a").unwrap();
+    let mut out = Staging::new();
+    out.write(&dir.join("a.csv"), b"new a").unwrap();
+    let _ = out.path(&dir.join("plot.png")).unwrap();
+    let e = out.publish().unwrap_err().to_string();
+    assert!(e.contains("plot.png") && e.contains("never written"), "{e}");
+    assert_eq!(std::fs::read_to_string(dir.join("a.csv")).unwrap(), "old a");
+    assert_eq!(listing(&dir), ["a.csv"]);
+}
+
+#[test]
+fn a_directory_as_a_destination_is_refused_when_staged() {
+    let dir = temp_dir("dir-target");
+    std::fs::create_dir_all(dir.join("x.csv")).unwrap();
+    let e = Staging::new()
+        .path(&dir.join("x.csv"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("x.csv") && e.contains("is a directory"), "{e}");
+}
+
+#[test]
+fn a_held_lock_makes_a_second_taker_wait_then_name_the_owner() {
+    let dir = temp_dir("lock");
+    let held = DirLock::acquire(&dir, Duration::ZERO).unwrap();
+    let e = DirLock::acquire(&dir, Duration::from_millis(100))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains(&format!("process {}", std::process::id())) && e.contains(LOCK_FILE),
+        "{e}"
+    );
+    drop(held);
+    assert!(!dir.join(LOCK_FILE).exists());
+    DirLock::acquire(&dir, Duration::ZERO).unwrap();
+}
+
+#[test]
+fn a_lock_left_by_a_dead_process_is_taken_over() {
+    let dir = temp_dir("stale");
+    // Above Linux's largest process id (2^22), so no such process runs.
+    std::fs::write(dir.join(LOCK_FILE), "4194305\n").unwrap();
+    let lock = DirLock::acquire(&dir, Duration::ZERO).unwrap();
+    let owner = std::fs::read_to_string(dir.join(LOCK_FILE)).unwrap();
+    assert_eq!(owner.trim(), std::process::id().to_string());
+    drop(lock);
+}
