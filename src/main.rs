@@ -24,6 +24,11 @@ use armbond::robot::{DriveFile, Integrator, Robot};
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// Multiply every work budget (steps per run, values per recording,
+    /// sweep points, convergence halvings) by this factor; a request above
+    /// a budget is refused before any work.
+    #[arg(long, global = true, default_value_t = 1.0)]
+    budget_scale: f64,
 }
 
 #[derive(Subcommand)]
@@ -459,6 +464,27 @@ fn note_builtin(file: &str) {
     }
 }
 
+/// Prints a warning, once per run whatever the number of times it is met.
+fn warn_once(message: &str) {
+    use std::sync::Mutex;
+    static SAID: Mutex<Vec<String>> = Mutex::new(Vec::new());
+    let mut said = SAID.lock().unwrap_or_else(|e| e.into_inner());
+    if !said.iter().any(|m| m == message) {
+        eprintln!("warning: {message}");
+        said.push(message.to_owned());
+    }
+}
+
+/// Warns where a scenario's model cannot follow its motions
+/// ([`Scenario::implausibilities`]).
+fn warn_implausible(scenarios: &[Scenario]) {
+    for s in scenarios {
+        for w in s.implausibilities() {
+            warn_once(&w);
+        }
+    }
+}
+
 fn load_params(path: Option<&Path>) -> anyhow::Result<ArmParams> {
     let params = match path {
         Some(p) => ArmParams::load(p)?,
@@ -471,7 +497,7 @@ fn load_params(path: Option<&Path>) -> anyhow::Result<ArmParams> {
         }
     };
     for w in &params.warnings {
-        eprintln!("warning: {w}");
+        warn_once(w);
     }
     Ok(params)
 }
@@ -616,6 +642,7 @@ fn cmd_simulate(
     for (case, (mode, motion)) in cases.into_iter().enumerate() {
         let base = case as u64 * steps;
         let scenario = arm::scenario(&params, &params, mode)?;
+        warn_implausible(std::slice::from_ref(&scenario));
         let traj = scenario.motion(motion.name()).expect("the arm's motions");
         let controller = &scenario.controller;
         let joints = scenario.trusted.joint_names();
@@ -678,8 +705,9 @@ fn cmd_simulate(
         }
     }
     bar.finish_and_clear();
+    let n = out.finals().count();
     out.publish()?;
-    println!("wrote {}", out_dir.display());
+    println!("wrote {n} CSV file(s) into {}", out_dir.display());
     Ok(())
 }
 
@@ -891,9 +919,6 @@ fn cmd_graph(
     Ok(())
 }
 
-/// The most values one recording may hold (about 100 MB of .rrd).
-const MAX_RECORDED_SCALARS: f64 = 1e7;
-
 /// The robot a command works on: any URDF (with an optional drive file),
 /// or the built-in arm from its parameter file.
 enum Target<'a> {
@@ -917,7 +942,15 @@ enum Target<'a> {
 }
 
 impl Target<'_> {
+    /// The scenarios, with a warning for each that cannot follow its
+    /// motions.
     fn scenarios(&self) -> anyhow::Result<Vec<Scenario>> {
+        let s = self.build()?;
+        warn_implausible(&s);
+        Ok(s)
+    }
+
+    fn build(&self) -> anyhow::Result<Vec<Scenario>> {
         Ok(match self {
             Target::Urdf {
                 urdf,
@@ -1006,23 +1039,7 @@ fn cmd_verify(
     let scenarios = target.scenarios()?;
     if rrd_dir.is_some() {
         for sc in &scenarios {
-            let rate = 1.0 / sc.options.timestep;
-            if log_hz > rate * (1.0 + 1e-9) {
-                bail!(
-                    "--log-hz {log_hz} is above the simulation rate of {rate} Hz (one sample per step is the most a recording holds)"
-                );
-            }
-            let signals = armbond::harness::compare::signals(&sc.trusted).len();
-            for (name, t) in &sc.motions {
-                let scalars = t.duration() * log_hz * 3.0 * signals as f64;
-                if scalars > MAX_RECORDED_SCALARS {
-                    bail!(
-                        "--log-hz {log_hz}: motion `{name}` of {} would record {scalars:.2e} values ({} s x {log_hz} Hz x 3 x {signals} signals), above the budget of {MAX_RECORDED_SCALARS:e}; lower --log-hz or pass --no-rrd",
-                        sc.name,
-                        t.duration()
-                    );
-                }
-            }
+            armbond::harness::record::check_rate(sc, log_hz).map_err(anyhow::Error::msg)?;
         }
     }
     let comparisons: Vec<Comparison> = if reference {
@@ -1358,10 +1375,6 @@ fn cmd_identify(params: Option<&Path>, test: OneMode, out: &Path) -> anyhow::Res
     Ok(())
 }
 
-/// The most points per sweep axis: 4 axes x 1000 runs of 12 s is about an
-/// hour on this machine's two cores.
-const MAX_SWEEP_POINTS: usize = 1000;
-
 fn cmd_bench(
     urdfs: &[PathBuf],
     chains: &[usize],
@@ -1434,9 +1447,11 @@ fn cmd_bench(
 fn cmd_sweep(params: Option<&Path>, points: usize, csv: &Path, png: &Path) -> anyhow::Result<()> {
     use armbond::harness::sweep;
     use rayon::prelude::*;
-    if !(2..=MAX_SWEEP_POINTS).contains(&points) {
+    let most = armbond::harness::budget::sweep_points();
+    if !(2..=most).contains(&points) {
         bail!(
-            "--points must be from 2 to {MAX_SWEEP_POINTS} (each point is a 12 s run), got {points}"
+            "--points must be from 2 to {most} (each point is a 12 s run; {}), got {points}",
+            armbond::harness::budget::how_to_raise()
         );
     }
     check_output_path(csv)?;
@@ -1540,6 +1555,7 @@ fn restore_sigpipe() {
 
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     let ok = ExitCode::SUCCESS;
+    armbond::harness::budget::set_scale(cli.budget_scale).map_err(anyhow::Error::msg)?;
     Ok(match cli.command {
         Command::Urdf {
             params,

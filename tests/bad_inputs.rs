@@ -686,3 +686,164 @@ fn rk4_diverging_on_a_stiff_model_file_is_refused_with_the_limit_and_a_step() {
     let (code, stderr) = simulate_motor(&dir, "0.5", &["--integrator", "rk4", "--dt", "1e-4"]);
     assert_eq!(code, Some(0), "{stderr}");
 }
+
+/// `simulate --mode harvest --motion v` with the parameter file edited by
+/// `edit`: exit code and standard error.
+fn simulate_edited(name: &str, edit: impl Fn(&str) -> String) -> (Option<i32>, String) {
+    let dir = temp_dir(name);
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("urdf/picking_arm.toml"),
+    )
+    .unwrap();
+    std::fs::write(dir.join("p.toml"), edit(&text)).unwrap();
+    let out = armbond(
+        &[
+            "simulate",
+            "--params",
+            "p.toml",
+            "--mode",
+            "harvest",
+            "--motion",
+            "v",
+            "--out-dir",
+            "out",
+        ],
+        &dir,
+    );
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// Replaces the value of the first line starting with `key = { value = `.
+fn set_value(text: &str, key: &str, after: &str, value: &str) -> String {
+    let start = text.find(after).expect("section") + after.len();
+    let at = start
+        + text[start..]
+            .find(&format!("\n{key} = {{ value = "))
+            .expect("key")
+        + 1;
+    let v0 = at + key.len() + " = { value = ".len();
+    let v1 = v0 + text[v0..].find(',').unwrap();
+    format!("{}{value}{}", &text[..v0], &text[v1..])
+}
+
+#[test]
+fn gravity_1e6_or_a_1e9_kg_citrus_warns_that_the_joint_cannot_follow() {
+    // Both ran to exit 0 with the arm never moving, and no warning.
+    for (name, key, after, value) in [
+        ("gravity", "gravity", "", "1e6"),
+        ("citrus", "mass", "[citrus]", "1e9"),
+    ] {
+        let (code, stderr) = simulate_edited(name, |t| set_value(t, key, after, value));
+        assert_eq!(code, Some(0), "{stderr}");
+        let w = stderr
+            .lines()
+            .find(|l| l.contains("cannot follow the motion"))
+            .unwrap_or_else(|| panic!("{name}: no warning in {stderr}"));
+        assert!(
+            w.starts_with("warning: scenario `harvest`, motion `v`: joint `joint5` needs")
+                && w.contains("at 24 V")
+                && w.contains("too weak for the load"),
+            "{w}"
+        );
+        // Printed once, not once per case or engine.
+        assert_eq!(stderr.matches(w).count(), 1, "{stderr}");
+    }
+    // The shipped parameters draw no such warning.
+    let (code, stderr) = simulate_edited("plausible", str::to_owned);
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(!stderr.contains("cannot follow"), "{stderr}");
+}
+
+#[test]
+fn gear_ratio_1e12_is_refused_as_an_unstable_step_not_run_to_exit_0() {
+    // It ran to exit 0 with the arm never moving: the reflected rotor
+    // inertia N^2 Je makes the electromechanical mode far faster than the
+    // step.
+    let (code, stderr) =
+        simulate_edited("gear", |t| set_value(t, "gear_ratio", "[joint5]", "1e12"));
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(
+        stderr.contains("is unstable for this model") && stderr.contains("use a step of at most"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn a_stroke_faster_than_the_no_load_speed_warns_too_slow() {
+    // Gear ratio 200: no-load speed 24 V / (0.39 V s/rad x 200) = 0.31
+    // rad/s at the joint, below joint VI's 0.55 rad/s stroke.
+    let (code, stderr) =
+        simulate_edited("slow", |t| set_value(t, "gear_ratio", "[joint6]", "200.0"));
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(
+        stderr.contains("joint `joint6` needs") && stderr.contains("too slow for the stroke"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn budget_scale_moves_every_work_budget_both_ways() {
+    // The budgets had no override. One flag scales them all; shown here by
+    // tightening, since raising one means a run of hours.
+    let dir = temp_dir("budget-scale");
+    let out = armbond(
+        &[
+            "simulate",
+            "--mode",
+            "idle",
+            "--motion",
+            "v",
+            "--budget-scale",
+            "1e-3",
+        ],
+        &dir,
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("1.200e5 steps, above the budget of 1e5 steps per run")
+            && stderr.contains("pass --budget-scale to raise it"),
+        "{stderr}"
+    );
+    let verify = |scale: &str| {
+        armbond(
+            &[
+                "verify",
+                "--mode",
+                "idle",
+                "--motion",
+                "v",
+                "--drive",
+                "closed",
+                "--log-hz",
+                "1000",
+                "--no-plots",
+                "--rrd-dir",
+                "viz",
+                "--budget-scale",
+                scale,
+            ],
+            &dir,
+        )
+    };
+    // 12 s x 1000 Hz x 3 x 15 signals = 5.4e5 values: above 1e5, below 1e6.
+    let out = verify("0.01");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("5.40e5 values") && stderr.contains("above the budget of 1e5"),
+        "{stderr}"
+    );
+    let out = verify("0.1");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = armbond(&["simulate", "--budget-scale", "0"], &dir);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("must be a positive number"));
+}

@@ -108,3 +108,70 @@ fn a_failed_case_recording_marks_the_first_breach_of_each_failing_signal() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+fn compare(a: &Path, b: &Path) -> (bool, String) {
+    let out = Command::new("python3")
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/compare_recordings.py"))
+        .args([a, b])
+        .output()
+        .expect("python3 runs (scripts/setup.sh installs rerun-sdk)");
+    (
+        out.status.success(),
+        format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        ),
+    )
+}
+
+#[test]
+fn recordings_hold_the_same_content_across_runs_and_thread_counts() {
+    // The JSON was bit-identical; the recordings were not checked. Rerun
+    // stamps row ids and the start time from the clock, so the files differ
+    // byte for byte; what they hold (every series value, the blueprint's
+    // views) must not.
+    let root = std::env::temp_dir().join(format!("armbond-rrd-repeat-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let run = |sub: &str, threads: &str, extra: &[&str]| {
+        let dir = root.join(sub);
+        std::fs::create_dir_all(&dir).unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_armbond"))
+            .env("RAYON_NUM_THREADS", threads)
+            .args(["verify", "--mode", "harvest", "--motion", "both"])
+            .args(["--log-hz", "10", "--no-plots", "--rrd-dir"])
+            .arg(&dir)
+            .args(extra)
+            .output()
+            .unwrap();
+        (dir, out.status.code())
+    };
+    let (one, code) = run("one", "1", &[]);
+    assert_eq!(code, Some(0));
+    let (two, code) = run("two", "2", &[]);
+    assert_eq!(code, Some(0));
+    for case in [
+        "harvest-both-closed-matched.rrd",
+        "harvest-both-open-matched.rrd",
+    ] {
+        let (same, said) = compare(&one.join(case), &two.join(case));
+        assert!(same && said.contains("same content"), "{case}: {said}");
+    }
+    // The comparison can fail: rod 6's Iyy 1 % off in the bond graph.
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("urdf/picking_arm.toml"),
+    )
+    .unwrap();
+    let wrong = root.join("wrong.toml");
+    std::fs::write(
+        &wrong,
+        text.replacen("iyy = { value = 0.1194,", "iyy = { value = 0.120594,", 1),
+    )
+    .unwrap();
+    let (off, code) = run("off", "2", &["--bondgraph-params", wrong.to_str().unwrap()]);
+    assert_eq!(code, Some(1));
+    let case = "harvest-both-closed-matched.rrd";
+    let (same, said) = compare(&one.join(case), &off.join(case));
+    assert!(!same && said.contains("differ"), "{said}");
+    let _ = std::fs::remove_dir_all(&root);
+}

@@ -48,10 +48,6 @@ fn trajectory<'s>(scenario: &'s Scenario, motion: &str) -> Result<&'s Trajectory
         })
 }
 
-/// The most halvings of a convergence study: the finest level runs
-/// 2^8 = 256 times the steps of the first.
-pub const MAX_LEVELS: usize = 8;
-
 /// MuJoCo at `base_dt / 2^k` (k = 0..levels) against the bond graph with its
 /// adaptive solver at `rtol`, all driven open-loop by the same commands: the
 /// closed-loop commands of a MuJoCo run at `base_dt`, held over each `base_dt`
@@ -63,10 +59,12 @@ pub fn convergence(
     levels: usize,
     rtol: f64,
 ) -> Result<Vec<ConvergenceRow>, VerifyError> {
-    if levels > MAX_LEVELS {
+    let most = super::budget::convergence_levels();
+    if levels > most {
         return Err(EngineError::Invalid(format!(
-            "{levels} halvings would run MuJoCo at {}x the steps; at most {MAX_LEVELS}",
-            1u64 << levels.min(63)
+            "{levels} halvings would run MuJoCo at {}x the steps; at most {most} ({})",
+            1u64 << levels.min(63),
+            super::budget::how_to_raise()
         ))
         .into());
     }

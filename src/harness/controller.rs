@@ -50,17 +50,7 @@ impl GravityCompensation {
     /// The torque (force) on each joint that balances gravity at `q`:
     /// `sum over bodies of m g dz_c/dq`, from the centre-of-mass Jacobians.
     pub fn torques(&self, q: &[f64], out: &mut [f64]) {
-        let r = &self.robot;
-        let mut jac = vec![0.0; r.n_jacobian_entries()];
-        r.jacobians(q, &mut jac);
-        for (k, o) in out.iter_mut().enumerate() {
-            *o = r
-                .bodies
-                .iter()
-                .enumerate()
-                .map(|(b, body)| body.mass * self.gravity * jac[r.jacobian_entry(b, 2, k)])
-                .sum();
-        }
+        self.robot.gravity_torques(q, self.gravity, out);
     }
 }
 

@@ -115,11 +115,6 @@ pub enum Drive<'a> {
     },
 }
 
-/// The most steps one run may take: 1e8 (10^4 s at 0.1 ms), about ten
-/// minutes of the bond graph on this machine; a run asking for more is
-/// refused up front rather than allocating or running for hours.
-pub const MAX_STEPS: usize = 100_000_000;
-
 /// Runs `engine` through `trajectory` under `controller`, logging every
 /// `every`-th step (and the last). `progress` is called with the step count.
 pub fn run(
@@ -136,10 +131,14 @@ pub fn run(
             "the time step must be positive and finite, got {dt} s"
         )));
     }
-    if !(steps.is_finite() && steps <= MAX_STEPS as f64) {
+    // A run asking for more steps than the budget is refused up front
+    // rather than allocating or running for hours.
+    let budget = super::budget::steps_per_run();
+    if !(steps.is_finite() && steps <= budget) {
         return Err(EngineError::Invalid(format!(
-            "a {} s motion at a {dt} s step is {steps:.3e} steps, above the budget of {MAX_STEPS:.0e}",
-            trajectory.duration()
+            "a {} s motion at a {dt} s step is {steps:.3e} steps, above the budget of {budget:.0e} steps per run ({})",
+            trajectory.duration(),
+            super::budget::how_to_raise()
         )));
     }
     let steps = steps.round() as usize;
@@ -186,9 +185,11 @@ pub fn run_drive_into(
     }
     let n = engine.n_joints();
     let dt = engine.timestep();
-    if steps > MAX_STEPS {
+    let budget = super::budget::steps_per_run();
+    if steps as f64 > budget {
         return Err(EngineError::Invalid(format!(
-            "{steps} steps is above the budget of {MAX_STEPS:.0e}"
+            "{steps} steps is above the budget of {budget:.0e} steps per run ({})",
+            super::budget::how_to_raise()
         )));
     }
     let start: Vec<f64> = match drive {

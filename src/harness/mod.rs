@@ -5,6 +5,7 @@ pub mod analysis;
 #[cfg(feature = "record")]
 pub mod bench;
 pub mod bondgraph_engine;
+pub mod budget;
 pub mod compare;
 pub mod controller;
 pub mod engine;

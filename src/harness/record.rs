@@ -258,6 +258,36 @@ fn blueprint(signals: &[SignalSpec], joints: &[String]) -> rerun::blueprint::Blu
     .with_auto_views(false)
 }
 
+/// Refuses a recording rate `log_hz` above the scenario's simulation rate
+/// (a recording holds at most one sample per step) or one whose longest
+/// motion would record more values than the budget
+/// ([`super::budget::recorded_values`]), with the numbers.
+pub fn check_rate(scenario: &super::scenario::Scenario, log_hz: f64) -> Result<(), String> {
+    if !(log_hz.is_finite() && log_hz > 0.0) {
+        return Err(format!("--log-hz must be positive, got {log_hz}"));
+    }
+    let rate = 1.0 / scenario.options.timestep;
+    if log_hz > rate * (1.0 + 1e-9) {
+        return Err(format!(
+            "--log-hz {log_hz} is above the simulation rate of {rate} Hz (one sample per step is the most a recording holds)"
+        ));
+    }
+    let signals = super::compare::signals(&scenario.trusted).len();
+    let budget = super::budget::recorded_values();
+    for (name, t) in &scenario.motions {
+        let values = t.duration() * log_hz * 3.0 * signals as f64;
+        if values > budget {
+            return Err(format!(
+                "--log-hz {log_hz}: motion `{name}` of {} would record {values:.2e} values ({} s x {log_hz} Hz x 3 x {signals} signals), above the budget of {budget:e} ({}); lower --log-hz or pass --no-rrd",
+                scenario.name,
+                t.duration(),
+                super::budget::how_to_raise()
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Writes one case's recording: signals every `every` samples, with the
 /// blueprint the viewer opens on.
 #[allow(clippy::too_many_arguments)]

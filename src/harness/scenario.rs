@@ -226,6 +226,38 @@ impl Scenario {
         RobotGraph::build(self.candidate.clone(), self.options.gravity)
     }
 
+    /// Where a finite, valid model makes no physical sense for its motions,
+    /// one sentence each (empty: plausible). For every motion, sampled at
+    /// [`PLAUSIBILITY_SAMPLES`] points, each joint's reference needs the
+    /// effort `M(q) qdd + b qd + g(q)` (Coriolis terms left out: a lower
+    /// bound); a drive gives at most `N Kt (V - Ke N |qd|) / R` at speed
+    /// `qd` from its supply `V` (the DC motor's torque-speed line), a torque
+    /// source at most its URDF effort limit. A joint past that line cannot
+    /// follow the motion: it is held by gravity, or the gearbox is too slow
+    /// for the stroke. Checked on both robots when they differ.
+    pub fn implausibilities(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        let robots: &[(&Robot, &str)] = if self.trusted == self.candidate {
+            &[(&self.trusted, "")]
+        } else {
+            &[
+                (&self.trusted, " (MuJoCo's robot)"),
+                (&self.candidate, " (the bond graph's robot)"),
+            ]
+        };
+        for (robot, which) in robots {
+            for (name, traj) in &self.motions {
+                if let Some(w) = effort_shortfall(robot, self.options.gravity, traj) {
+                    out.push(format!(
+                        "scenario `{}`{which}, motion `{name}`: {w}",
+                        self.name
+                    ));
+                }
+            }
+        }
+        out
+    }
+
     /// A motion by name.
     pub fn motion(&self, name: &str) -> Option<&Trajectory> {
         self.motions.iter().find(|(n, _)| n == name).map(|x| &x.1)
@@ -259,4 +291,68 @@ pub fn default_timestep(robot: &Robot, q0: &[f64]) -> f64 {
     } else {
         MAX_DEFAULT_TIMESTEP
     }
+}
+
+/// Samples per motion in [`Scenario::implausibilities`].
+pub const PLAUSIBILITY_SAMPLES: usize = 400;
+
+/// The first joint (by the largest shortfall) whose needed effort exceeds
+/// what its drive or effort limit gives along `traj`, as a sentence.
+fn effort_shortfall(robot: &Robot, gravity: f64, traj: &Trajectory) -> Option<String> {
+    let n = robot.joints.len();
+    let mut g = vec![0.0; n];
+    // (ratio needed / available, joint, t, needed, available, speed)
+    let mut worst: Option<(f64, usize, f64, f64, f64, f64)> = None;
+    for i in 0..=PLAUSIBILITY_SAMPLES {
+        let t = traj.duration() * i as f64 / PLAUSIBILITY_SAMPLES as f64;
+        let r = traj.at(t);
+        let q: Vec<f64> = r.iter().map(|x| x.q).collect();
+        let m = robot.mass_matrix(&q);
+        robot.gravity_torques(&q, gravity, &mut g);
+        for (k, j) in robot.joints.iter().enumerate() {
+            let inertial: f64 = (0..n).map(|c| m[(k, c)] * r[c].qdd).sum();
+            let needed = (inertial + j.damping * r[k].qd + g[k]).abs();
+            let available = match (&j.drive, j.effort) {
+                (Some(d), _) => {
+                    let mo = &d.motor;
+                    let back_emf = mo.back_emf_constant * d.gear_ratio * r[k].qd.abs();
+                    d.gear_ratio * mo.torque_constant * (d.voltage_limit - back_emf) / mo.resistance
+                }
+                (None, Some(limit)) => limit,
+                (None, None) => continue,
+            };
+            let ratio = if available > 0.0 {
+                needed / available
+            } else {
+                f64::INFINITY
+            };
+            if needed > available && worst.is_none_or(|w| ratio > w.0) {
+                worst = Some((ratio, k, t, needed, available, r[k].qd));
+            }
+        }
+    }
+    let (_, k, t, needed, available, qd) = worst?;
+    let j = &robot.joints[k];
+    let (eu, su) = (j.kind.effort_unit(), j.kind.unit());
+    Some(match &j.drive {
+        Some(d) => {
+            let mo = &d.motor;
+            let stall = d.gear_ratio * mo.torque_constant * d.voltage_limit / mo.resistance;
+            let no_load = d.voltage_limit / (mo.back_emf_constant * d.gear_ratio);
+            format!(
+                "joint `{}` needs {needed:.4e} {eu} at {qd:.4e} {su}/s (t = {t:.3} s) but its drive gives at most {available:.4e} {eu} there at {} V (stall {stall:.4e} {eu}, no-load speed {no_load:.4e} {su}/s): it cannot follow the motion ({})",
+                j.name,
+                d.voltage_limit,
+                if stall < needed {
+                    "too weak for the load"
+                } else {
+                    "too slow for the stroke"
+                }
+            )
+        }
+        None => format!(
+            "joint `{}` needs {needed:.4e} {eu} (t = {t:.3} s), above its effort limit {available:.4e} {eu}: it cannot follow the motion",
+            j.name
+        ),
+    })
 }

@@ -223,6 +223,22 @@ impl Robot {
             .collect()
     }
 
+    /// The torque (force) on each joint that balances gravity `gravity`
+    /// (m/s^2 along world -z) at `q`: `sum over bodies of m g dz_c/dq`,
+    /// from the centre-of-mass Jacobians.
+    pub fn gravity_torques(&self, q: &[f64], gravity: f64, out: &mut [f64]) {
+        let mut jac = vec![0.0; self.n_jacobian_entries()];
+        self.jacobians(q, &mut jac);
+        for (k, o) in out.iter_mut().enumerate() {
+            *o = self
+                .bodies
+                .iter()
+                .enumerate()
+                .map(|(b, body)| body.mass * gravity * jac[self.jacobian_entry(b, 2, k)])
+                .sum();
+        }
+    }
+
     /// The joint-space mass matrix at `q` from the Jacobians (rotor inertias
     /// `Je N^2` included on the diagonal), kg m^2.
     pub fn mass_matrix(&self, q: &[f64]) -> nalgebra::DMatrix<f64> {
