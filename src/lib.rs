@@ -4,6 +4,7 @@
 pub mod arm;
 pub mod bondgraph;
 pub mod harness;
+pub mod input;
 pub mod mujoco;
 pub mod output;
 pub mod robot;

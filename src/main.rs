@@ -657,7 +657,13 @@ fn cmd_simulate(
         let (name, samples, ledger) = match engine_arg {
             EngineArg::Mujoco => {
                 let model = match mjcf_file {
-                    Some(f) => Model::from_file(f)?,
+                    Some(f) => {
+                        let m = Model::from_file(f)?;
+                        scenario
+                            .check_model_step(&m)
+                            .with_context(|| format!("the time step of {}", f.display()))?;
+                        m
+                    }
                     None => scenario.mujoco_model()?,
                 };
                 let mut eng = MujocoEngine::new(&model, &scenario.trusted).with_context(|| {
@@ -1308,9 +1314,8 @@ fn cmd_identify(params: Option<&Path>, test: OneMode, out: &Path) -> anyhow::Res
     use armbond::harness::verify::{self, Case, Comparison, DriveKind};
     check_output_path(out)?;
     let text = match params {
-        Some(p) => {
-            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?
-        }
+        Some(p) => armbond::input::read_limited(p, armbond::input::MAX_TOML_BYTES)
+            .with_context(|| format!("reading {}", p.display()))?,
         None => armbond::arm::params::BUILTIN_TOML.to_owned(),
     };
     let p = load_params(params)?;

@@ -847,3 +847,112 @@ fn budget_scale_moves_every_work_budget_both_ways() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("must be a positive number"));
 }
+
+#[test]
+fn every_input_file_is_read_with_a_size_limit() {
+    // Only the model file and the URDF had a limit: a parameter or
+    // tolerance file of /dev/zero was read until memory ran out.
+    let dir = temp_dir("dev-zero-inputs");
+    for (args, expect) in [
+        (&["simulate", "--params", "/dev/zero"][..], "byte limit"),
+        (&["verify", "--tolerances", "/dev/zero"][..], "byte limit"),
+        (
+            &["simulate", "--mjcf", "/dev/zero", "--mode", "harvest"][..],
+            "not a regular file",
+        ),
+    ] {
+        let out = armbond(args, &dir);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(
+            stderr.contains("/dev/zero") && stderr.contains(expect),
+            "{args:?}: {stderr}"
+        );
+    }
+}
+
+#[test]
+fn mjcf_with_a_step_above_its_stability_limit_is_refused_before_running() {
+    // `--mjcf` took the file's timestep unchecked: at 3 ms MuJoCo's RK4 is
+    // unstable on the arm's electromechanical mode (limit near 2.5 ms).
+    let dir = temp_dir("mjcf-unstable");
+    let xml =
+        armbond::arm::mjcf_for_mode(&ArmParams::builtin(), armbond::arm::params::LoadMode::Idle)
+            .unwrap();
+    assert!(xml.contains(r#"integrator="RK4""#), "{xml}");
+    let out = simulate_mjcf(
+        &dir,
+        &xml.replace(r#"timestep="0.0001""#, r#"timestep="0.003""#),
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("model.xml")
+            && stderr.contains("RK4 at a step of 3e-3 s is unstable")
+            && stderr.contains("use a step of at most 1e-3 s"),
+        "{stderr}"
+    );
+    assert!(!dir.join("out").exists());
+    // At its own step it runs.
+    let out = simulate_mjcf(&dir, &xml);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// A fuzzing find kept in `fuzz/crashes/urdf/`.
+fn fuzz_find(name: &str) -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fuzz/crashes/urdf")
+        .join(name)
+}
+
+#[test]
+fn a_non_finite_energy_account_is_an_error_not_an_index_panic() {
+    // Found by fuzzing: a link with Ixx = 1.1e-17 kg m^2 drove the bond
+    // graph's ledger to infinity, and naming the bad entry indexed the model
+    // states with an augmented-state index ("len is 4 but the index is 6").
+    use armbond::harness::bondgraph_engine::{BondGraphEngine, Scheme};
+    use armbond::harness::engine::Engine;
+    use armbond::robot::Integrator;
+    let path = fuzz_find("ledger-index-panic-tiny-ixx.urdf");
+    let robot = Robot::from_urdf_file(&path, None).unwrap();
+    let g = armbond::robot::bondgraph::RobotGraph::build(robot, 9.81).unwrap();
+    // Stepped as the fuzz target did (1 ms, commands 0.5) until it fails.
+    let mut e = BondGraphEngine::new(&g, Scheme::Fixed(Integrator::Rk4), 1e-3).unwrap();
+    e.reset(&[0.0, 0.0]).unwrap();
+    let err = (0..100_000)
+        .find_map(|_| e.step(&[0.5, 0.5]).err())
+        .expect("the run fails")
+        .to_string();
+    assert!(err.contains("became") && err.contains("unstable"), "{err}");
+}
+
+#[test]
+fn a_nilpotent_rate_jacobian_does_not_hang_the_step_check() {
+    // Found by fuzzing: a prismatic joint with its axis tag mangled (so the
+    // default x axis) gave a 4 x 4 nilpotent rate Jacobian on which
+    // nalgebra's Schur decomposition looped forever; the step check now uses
+    // no eigen-decomposition. The robot is valid and verifies.
+    let dir = temp_dir("nilpotent");
+    let path = fuzz_find("schur-hang-nilpotent-jacobian.urdf");
+    let out = armbond(
+        &[
+            "verify",
+            "--urdf",
+            path.to_str().unwrap(),
+            "--no-rrd",
+            "--no-plots",
+        ],
+        &dir,
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("6 of 6 cases pass"), "{stdout}");
+}

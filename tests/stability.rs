@@ -224,3 +224,29 @@ fn simulate_refuses_an_unstable_parameter_file_step_and_writes_nothing() {
         assert!(!dir.join("out").exists(), "nothing written");
     }
 }
+
+#[test]
+fn spectral_radius_of_known_matrices() {
+    use armbond::bondgraph::stability::spectral_radius;
+    use nalgebra::DMatrix;
+    // The nilpotent Jacobian that hung nalgebra's Schur decomposition.
+    let nil = DMatrix::from_row_slice(
+        4,
+        4,
+        &[
+            0.0, 0.0, 0.0, -4.20285, 0.0, 0.0, 0.0, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0, 166.7, 0.0, 0.0,
+        ],
+    );
+    assert_eq!(spectral_radius(&nil), 0.0);
+    // A rotation scaled by 0.9: complex pair of modulus 0.9.
+    let (c, s) = (0.3f64.cos(), 0.3f64.sin());
+    let rot = DMatrix::from_row_slice(2, 2, &[0.9 * c, -0.9 * s, 0.9 * s, 0.9 * c]);
+    assert!((spectral_radius(&rot) - 0.9).abs() < 1e-12);
+    // A Jordan block at 1 (a free joint's position under a step): radius 1
+    // though its powers grow linearly.
+    let jordan = DMatrix::from_row_slice(2, 2, &[1.0, 1e-3, 0.0, 1.0]);
+    assert!((spectral_radius(&jordan) - 1.0).abs() < 1e-10);
+    // Non-normal with a dominant real eigenvalue 3.
+    let upper = DMatrix::from_row_slice(3, 3, &[3.0, 100.0, 0.0, 0.0, -2.0, 5.0, 0.0, 0.0, 0.5]);
+    assert!((spectral_radius(&upper) - 3.0).abs() < 1e-10);
+}

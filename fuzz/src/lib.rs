@@ -120,7 +120,8 @@ pub fn urdf(data: &[u8]) {
 }
 
 /// An MJCF for the arm, as `simulate --mjcf FILE --mode harvest` takes it:
-/// load in MuJoCo, check it against the arm, a few steps.
+/// load in MuJoCo, check its step and its joints and motors against the
+/// arm, a few steps.
 pub fn mjcf(data: &[u8]) {
     let Some(text) = text(data) else { return };
     let Ok(sc) = arm::scenario(
@@ -133,6 +134,9 @@ pub fn mjcf(data: &[u8]) {
     let Ok(model) = Model::from_xml_str(text, "fuzz.xml") else {
         return;
     };
+    if sc.check_model_step(&model).is_err() {
+        return;
+    }
     if let Ok(mut eng) = MujocoEngine::new(&model, &sc.trusted) {
         step(&mut eng, &sc.motions[0].1.start());
     }

@@ -389,10 +389,13 @@ impl ArmParams {
 /// Reads a parameter file and parses its TOML into `T`, with errors that
 /// name the file (shared by the arm's and the 6-DOF arm's files).
 pub(crate) fn read_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, ParamError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ParamError::Io {
-        path: path.to_owned(),
-        source,
-    })?;
+    let text =
+        crate::input::read_limited(path, crate::input::MAX_TOML_BYTES).map_err(|source| {
+            ParamError::Io {
+                path: path.to_owned(),
+                source,
+            }
+        })?;
     parse_toml(&text, path)
 }
 

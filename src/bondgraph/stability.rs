@@ -3,7 +3,7 @@
 //! step of the integrator, `Phi_h`, is formed by central differences about a
 //! state, and its spectral radius (how much one step amplifies a small
 //! departure) is compared with the most the exact flow can amplify one in
-//! time `h`, `exp(h max(0, max Re lambda(A)))`, `A` the Jacobian of the
+//! time `h`, the spectral radius of `exp(h A)` (at least 1), `A` the Jacobian of the
 //! rates. This covers RK4 and the semi-implicit Euler alike (whose regions
 //! differ: an electromechanical current-speed mode is updated explicitly, a
 //! position-velocity oscillator symplectically) and any graph, and for a
@@ -103,18 +103,20 @@ pub fn check_step(
     x0: &[f64],
     h: f64,
 ) -> Result<StepStability, IntegrateError> {
-    let n = system.model().n_states();
     let base = system.initial_state(x0);
     let delta: Vec<f64> = x0.iter().map(|v| 1e-6 * v.abs().max(1e-3)).collect();
     let a = rate_jacobian(system, t0, &base, &delta)?;
-    let (fastest_rate, growth_rate) = if n == 0 {
-        (0.0, 0.0)
-    } else {
-        a.complex_eigenvalues()
-            .iter()
-            .fold((0.0f64, 0.0f64), |(f, g), l| (f.max(l.norm()), g.max(l.re)))
-    };
-    let allowed_at = |h: f64| (h * growth_rate).exp();
+    if a.iter().any(|v| !v.is_finite()) {
+        return Err(IntegrateError::Rhs(format!(
+            "the rates are not finite near the state at t = {t0} s, so no step is stable there"
+        )));
+    }
+    let fastest_rate = spectral_radius(&a);
+    // The exact flow over h is exp(h A); its spectral radius is
+    // exp(h max Re lambda). A decaying model allows 1: a step may damp a
+    // mode less than the flow does (RK4's |R(-1)| = 0.375 > exp(-1)) and
+    // still be stable.
+    let allowed_at = |h: f64| spectral_radius(&(&a * h).exp()).max(1.0);
     let mut amplification_at = |h: f64| -> Result<f64, IntegrateError> {
         let mut integ = make(h)?;
         step_amplification(system, integ.as_mut(), t0, &base, &delta, h)
@@ -217,8 +219,42 @@ fn step_amplification(
     if phi.iter().any(|v| !v.is_finite()) {
         return Ok(f64::INFINITY);
     }
-    Ok(phi
-        .complex_eigenvalues()
-        .iter()
-        .fold(0.0f64, |r, l| r.max(l.norm())))
+    Ok(spectral_radius(&phi))
+}
+
+/// Squarings in [`spectral_radius`]: the estimate from `||M^k||^(1/k)` at
+/// k = 2^40 is off by `ln(C) / k` for a transient growth `C` (a Jordan block
+/// of size s gives `C ~ k^(s-1)`: 3e-11 relative at s = 2), far inside
+/// [`GROWTH_TOLERANCE`].
+const SQUARINGS: u32 = 40;
+
+/// The spectral radius of a square matrix by repeated squaring with
+/// renormalisation, `lim ||M^k||^(1/k)` (Gelfand's formula): no
+/// eigen-decomposition, which does not always converge (nalgebra's Schur
+/// looped forever on a nilpotent 4 x 4 rate Jacobian found in fuzzing), so
+/// the answer comes in a fixed 40 products. Infinite for a non-finite
+/// matrix, 0 for a nilpotent one.
+pub fn spectral_radius(m: &DMatrix<f64>) -> f64 {
+    let norm = m.norm();
+    if norm == 0.0 {
+        return 0.0;
+    }
+    if !norm.is_finite() {
+        return f64::INFINITY;
+    }
+    // M^k = exp(log) x with ||x|| = 1.
+    let mut x = m / norm;
+    let mut log = norm.ln();
+    let mut k = 1.0f64;
+    for _ in 0..SQUARINGS {
+        x = &x * &x;
+        let n = x.norm();
+        if n == 0.0 {
+            return 0.0;
+        }
+        log = 2.0 * log + n.ln();
+        x /= n;
+        k *= 2.0;
+    }
+    (log / k).exp()
 }

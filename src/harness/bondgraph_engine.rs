@@ -157,7 +157,16 @@ impl Engine for BondGraphEngine<'_> {
         if result.is_err() || bad_state.is_some() {
             let states = self.arm.model.states();
             let what = match (bad_state, &result) {
-                (Some(k), _) => format!("state `{}` became {}", states[k].name, self.x[k]),
+                // The augmented state: the model's states, then the energy
+                // ledger's accounts.
+                (Some(k), _) if k < states.len() => {
+                    format!("state `{}` became {}", states[k].name, self.x[k])
+                }
+                (Some(k), _) => format!(
+                    "energy account {} of the ledger became {}",
+                    k - states.len(),
+                    self.x[k]
+                ),
                 (None, Err(e)) => e.to_string(),
                 (None, Ok(())) => unreachable!("checked above"),
             };

@@ -179,9 +179,11 @@ impl Tolerances {
 
     /// Loads a tolerance file.
     pub fn load(path: &Path) -> Result<Tolerances, ToleranceError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ToleranceError {
-            path: path.to_owned(),
-            message: e.to_string(),
+        let text = crate::input::read_limited(path, crate::input::MAX_TOML_BYTES).map_err(|e| {
+            ToleranceError {
+                path: path.to_owned(),
+                message: e.to_string(),
+            }
         })?;
         Self::from_toml_str(&text, path)
     }

@@ -101,6 +101,29 @@ impl Scenario {
         Ok(scenario)
     }
 
+    /// [`Scenario::check_timestep`] at the time step and integrator of a
+    /// MuJoCo model given for this scenario's robot (`simulate --mjcf`),
+    /// whose step the scenario did not choose. MuJoCo's implicit integrator
+    /// has no explicit limit and is not checked.
+    pub fn check_model_step(&self, model: &Model) -> Result<(), ScenarioError> {
+        use crate::mujoco::ffi;
+        let integrator = match model.integrator() as u32 {
+            x if x == ffi::mjtIntegrator__mjINT_EULER as u32 => Integrator::Euler,
+            x if x == ffi::mjtIntegrator__mjINT_RK4 as u32 => Integrator::Rk4,
+            _ => return Ok(()),
+        };
+        let mut at = self.clone();
+        at.options.timestep = model.timestep();
+        at.options.integrator = integrator;
+        if !(at.options.timestep.is_finite() && at.options.timestep > 0.0) {
+            return Err(ScenarioError::Invalid(format!(
+                "the MJCF's time step must be positive and finite, got {} s",
+                at.options.timestep
+            )));
+        }
+        at.check_timestep()
+    }
+
     /// Refuses a time step above the stability limit of the scheme on the
     /// trusted robot, at the start of the first motion with zero commands
     /// (see [`crate::bondgraph::stability`]): the error names the limit and

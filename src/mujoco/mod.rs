@@ -130,8 +130,19 @@ impl Model {
             path: path.to_owned(),
             message,
         };
-        if !path.is_file() {
-            return Err(load_err("no such file".into()));
+        match std::fs::metadata(path) {
+            Err(e) => return Err(load_err(e.to_string())),
+            Ok(m) if !m.is_file() => {
+                return Err(load_err("not a regular file".into()));
+            }
+            Ok(m) if m.len() > crate::input::MAX_MJCF_BYTES => {
+                return Err(load_err(format!(
+                    "{} bytes, larger than the {}-byte limit for an MJCF file",
+                    m.len(),
+                    crate::input::MAX_MJCF_BYTES
+                )));
+            }
+            Ok(_) => {}
         }
         let c_path = CString::new(path.as_os_str().as_encoded_bytes())
             .map_err(|_| load_err("the path contains a NUL byte".into()))?;

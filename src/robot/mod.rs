@@ -275,22 +275,12 @@ impl Robot {
     }
 }
 
-/// Reads a file of at most `limit` bytes.
+/// Reads a file of at most `limit` bytes ([`crate::input::read_limited`]).
 pub fn read_limited(path: &Path, limit: u64) -> Result<String, RobotError> {
-    use std::io::Read as _;
-    let io = |message: String| RobotError::Io {
+    crate::input::read_limited(path, limit).map_err(|e| RobotError::Io {
         path: path.to_owned(),
-        message,
-    };
-    let file = std::fs::File::open(path).map_err(|e| io(e.to_string()))?;
-    let mut text = String::new();
-    file.take(limit + 1)
-        .read_to_string(&mut text)
-        .map_err(|e| io(e.to_string()))?;
-    if text.len() as u64 > limit {
-        return Err(io(format!("larger than the {limit}-byte limit")));
-    }
-    Ok(text)
+        message: e.to_string(),
+    })
 }
 
 fn rpy_matrix(rpy: [f64; 3]) -> Matrix3<f64> {
