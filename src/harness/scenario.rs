@@ -108,8 +108,8 @@ impl Scenario {
     pub fn check_model_step(&self, model: &Model) -> Result<(), ScenarioError> {
         use crate::mujoco::ffi;
         let integrator = match model.integrator() as u32 {
-            x if x == ffi::mjtIntegrator__mjINT_EULER as u32 => Integrator::Euler,
-            x if x == ffi::mjtIntegrator__mjINT_RK4 as u32 => Integrator::Rk4,
+            x if x == ffi::mjtIntegrator__mjINT_EULER => Integrator::Euler,
+            x if x == ffi::mjtIntegrator__mjINT_RK4 => Integrator::Rk4,
             _ => return Ok(()),
         };
         let mut at = self.clone();
