@@ -29,6 +29,51 @@ struct Cli {
     /// a budget is refused before any work.
     #[arg(long, global = true, default_value_t = 1.0)]
     budget_scale: f64,
+    /// Print no warnings or notes (errors still go to standard error).
+    #[arg(long, global = true, conflicts_with = "verbose")]
+    quiet: bool,
+    /// Say more: which files each command reads, and each scenario's step
+    /// and integrator.
+    #[arg(long, global = true)]
+    verbose: bool,
+}
+
+/// How much the commands say on standard error besides errors.
+#[derive(Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+enum Verbosity {
+    Quiet,
+    Normal,
+    Verbose,
+}
+
+static VERBOSITY: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(1);
+
+fn verbosity() -> Verbosity {
+    match VERBOSITY.load(std::sync::atomic::Ordering::Relaxed) {
+        0 => Verbosity::Quiet,
+        1 => Verbosity::Normal,
+        _ => Verbosity::Verbose,
+    }
+}
+
+/// Prints `message` on standard error with `--verbose` only.
+fn say_verbose(message: &str) {
+    if verbosity() == Verbosity::Verbose {
+        eprintln!("{message}");
+    }
+}
+
+/// `--version`: armbond's version and the MuJoCo library it loads.
+fn long_version() -> String {
+    let mj = armbond::mujoco::version();
+    format!(
+        "{} (MuJoCo library {}.{}.{}, mj_version() = {mj}; bindings for {})",
+        env!("CARGO_PKG_VERSION"),
+        mj / 100,
+        mj / 10 % 10,
+        mj % 10,
+        armbond::mujoco::REQUIRED_VERSION
+    )
 }
 
 #[derive(Subcommand)]
@@ -454,6 +499,9 @@ impl MotionArg {
 /// directory and its built-in copy is used.
 fn note_builtin(file: &str) {
     use std::sync::Mutex;
+    if verbosity() == Verbosity::Quiet {
+        return;
+    }
     static SAID: Mutex<Vec<String>> = Mutex::new(Vec::new());
     let mut said = SAID.lock().unwrap_or_else(|e| e.into_inner());
     if !said.iter().any(|f| f == file) {
@@ -467,6 +515,9 @@ fn note_builtin(file: &str) {
 /// Prints a warning, once per run whatever the number of times it is met.
 fn warn_once(message: &str) {
     use std::sync::Mutex;
+    if verbosity() == Verbosity::Quiet {
+        return;
+    }
     static SAID: Mutex<Vec<String>> = Mutex::new(Vec::new());
     let mut said = SAID.lock().unwrap_or_else(|e| e.into_inner());
     if !said.iter().any(|m| m == message) {
@@ -479,6 +530,15 @@ fn warn_once(message: &str) {
 /// ([`Scenario::implausibilities`]).
 fn warn_implausible(scenarios: &[Scenario]) {
     for s in scenarios {
+        say_verbose(&format!(
+            "scenario `{}`: {} joints from {}, step {} s, {}, {} motion(s); the step passed the stability check",
+            s.name,
+            s.trusted.joints.len(),
+            s.trusted.source.display(),
+            s.options.timestep,
+            s.options.integrator.mjcf_name(),
+            s.motions.len()
+        ));
         for w in s.implausibilities() {
             warn_once(&w);
         }
@@ -487,11 +547,15 @@ fn warn_implausible(scenarios: &[Scenario]) {
 
 fn load_params(path: Option<&Path>) -> anyhow::Result<ArmParams> {
     let params = match path {
-        Some(p) => ArmParams::load(p)?,
+        Some(p) => {
+            say_verbose(&format!("reading parameters from {}", p.display()));
+            ArmParams::load(p)?
+        }
         None => {
             let (p, from) = ArmParams::load_default()?;
-            if from.is_none() {
-                note_builtin(armbond::arm::params::BUILTIN_PATH);
+            match from {
+                None => note_builtin(armbond::arm::params::BUILTIN_PATH),
+                Some(f) => say_verbose(&format!("reading parameters from {}", f.display())),
             }
             p
         }
@@ -1786,7 +1850,24 @@ fn main() -> ExitCode {
         eprintln!("armbond: interrupted; unfinished outputs removed");
         std::process::exit(130);
     });
-    let cli = Cli::parse();
+    use clap::{CommandFactory as _, FromArgMatches as _};
+    // Leaked once: clap takes a static string here.
+    let version: &'static str = long_version().leak();
+    let matches = Cli::command().long_version(version).get_matches();
+    let cli = match Cli::from_arg_matches(&matches) {
+        Ok(c) => c,
+        Err(e) => e.exit(),
+    };
+    VERBOSITY.store(
+        if cli.quiet {
+            0
+        } else if cli.verbose {
+            2
+        } else {
+            1
+        },
+        std::sync::atomic::Ordering::Relaxed,
+    );
     match run(cli) {
         Ok(code) => code,
         Err(e) => {

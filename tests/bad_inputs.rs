@@ -956,3 +956,38 @@ fn a_nilpotent_rate_jacobian_does_not_hang_the_step_check() {
     );
     assert!(stdout.contains("6 of 6 cases pass"), "{stdout}");
 }
+
+#[test]
+fn quiet_silences_warnings_and_notes_verbose_names_the_files_and_version_names_mujoco() {
+    // Every command printed the rod-inertia warnings, with no way to
+    // silence them; --version gave no MuJoCo version.
+    let dir = temp_dir("verbosity");
+    let args = [
+        "simulate",
+        "--mode",
+        "idle",
+        "--motion",
+        "v",
+        "--out-dir",
+        "out",
+    ];
+    let normal = armbond(&args, &dir);
+    let stderr = String::from_utf8_lossy(&normal.stderr);
+    assert!(normal.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("warning: ") && stderr.contains("note: "),
+        "{stderr}"
+    );
+    let quiet = armbond(&[&args[..], &["--quiet"]].concat(), &dir);
+    assert!(quiet.status.success());
+    assert_eq!(String::from_utf8_lossy(&quiet.stderr), "");
+    let verbose = armbond(&[&args[..], &["--verbose"]].concat(), &dir);
+    let stderr = String::from_utf8_lossy(&verbose.stderr);
+    assert!(
+        stderr.contains("scenario `idle`: 2 joints") && stderr.contains("step 0.0001 s, RK4"),
+        "{stderr}"
+    );
+    let version = armbond(&["--version"], &dir);
+    let stdout = String::from_utf8_lossy(&version.stdout);
+    assert!(stdout.contains("MuJoCo library 2.2.2"), "{stdout}");
+}

@@ -65,11 +65,17 @@ pub enum MujocoError {
     Invalid(String),
 }
 
-/// Checks once per process that the MuJoCo library is version 2.2.2.
-pub fn check_version() -> Result<(), MujocoError> {
+/// The version of the MuJoCo library loaded, as `mj_version()` gives it
+/// (222 for 2.2.2).
+pub fn version() -> i32 {
     static FOUND: OnceLock<i32> = OnceLock::new();
     // SAFETY: mj_version takes no arguments and only returns a constant.
-    let found = *FOUND.get_or_init(|| unsafe { ffi::mj_version() });
+    *FOUND.get_or_init(|| unsafe { ffi::mj_version() })
+}
+
+/// Checks once per process that the MuJoCo library is version 2.2.2.
+pub fn check_version() -> Result<(), MujocoError> {
+    let found = version();
     if found == REQUIRED_VERSION {
         Ok(())
     } else {
