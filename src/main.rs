@@ -1020,6 +1020,60 @@ impl Target<'_> {
         Ok(s)
     }
 
+    /// The files this target reads, with the tolerance file, for the
+    /// report's provenance.
+    fn provenance(
+        &self,
+        tolerances: Option<&Path>,
+    ) -> anyhow::Result<armbond::harness::provenance::Provenance> {
+        use armbond::arm::params::{BUILTIN_PATH, BUILTIN_TOML};
+        let mut p = armbond::harness::provenance::Provenance::new();
+        match self {
+            Target::Urdf {
+                urdf,
+                drives,
+                trajectory,
+                ..
+            } => {
+                p.file("urdf", urdf)?;
+                if let Some(d) = drives {
+                    p.file("drives", d)?;
+                }
+                if let Some(t) = trajectory {
+                    p.file("trajectory", t)?;
+                }
+            }
+            Target::Arm {
+                params,
+                bondgraph_params,
+                ..
+            } => {
+                p.file_or_default("parameters", *params, BUILTIN_PATH, BUILTIN_TOML)?;
+                if let Some(b) = bondgraph_params {
+                    p.file("bond-graph parameters", b)?;
+                }
+            }
+            Target::SixDof {
+                params, six_dof, ..
+            } => {
+                p.file_or_default("parameters", *params, BUILTIN_PATH, BUILTIN_TOML)?;
+                p.file_or_default(
+                    "6-DOF parameters",
+                    *six_dof,
+                    six_dof::BUILTIN_PATH,
+                    six_dof::BUILTIN_TOML,
+                )?;
+            }
+        }
+        p.file_or_default(
+            "tolerances",
+            tolerances,
+            "tolerances.toml",
+            armbond::harness::compare::BUILTIN_TOLERANCES,
+        )?;
+        Ok(p)
+    }
+
     fn build(&self) -> anyhow::Result<Vec<Scenario>> {
         Ok(match self {
             Target::Urdf {
@@ -1107,6 +1161,7 @@ fn cmd_verify(
         }
     }
     let scenarios = target.scenarios()?;
+    let provenance = target.provenance(tolerances)?;
     if rrd_dir.is_some() {
         for sc in &scenarios {
             armbond::harness::record::check_rate(sc, log_hz).map_err(anyhow::Error::msg)?;
@@ -1219,14 +1274,14 @@ fn cmd_verify(
         results.len()
     ));
     if let Some(j) = json {
-        let report = verify::report_json(&scenarios, &tol, &results);
+        let report = verify::report_json(&scenarios, &tol, &results, &provenance);
         out.write(j, serde_json::to_string_pretty(&report)?.as_bytes())?;
     }
     out.publish()?;
     if let Some(j) = json {
         println!("wrote {}", j.display());
     } else if json_stdout {
-        let report = verify::report_json(&scenarios, &tol, &results);
+        let report = verify::report_json(&scenarios, &tol, &results, &provenance);
         println!("{}", serde_json::to_string_pretty(&report)?);
     }
     Ok(failed.is_empty())
@@ -1355,12 +1410,19 @@ fn cmd_paper(
     let report = pr::Report::compute(&p, delta, figure)?;
     let mut out = Staging::new();
     report.figure6_at(&out.path(figure)?)?;
-    let md = report.markdown();
+    let mut provenance = armbond::harness::provenance::Provenance::new();
+    provenance.file_or_default(
+        "parameters",
+        params,
+        armbond::arm::params::BUILTIN_PATH,
+        armbond::arm::params::BUILTIN_TOML,
+    )?;
+    let md = report.markdown(&provenance);
     print!("{md}");
     out.write(markdown, md.as_bytes())?;
     out.write(
         json,
-        serde_json::to_string_pretty(&report.json())?.as_bytes(),
+        serde_json::to_string_pretty(&report.json(&provenance))?.as_bytes(),
     )?;
     out.publish()?;
     println!(

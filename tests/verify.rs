@@ -211,3 +211,67 @@ fn the_verify_json_is_the_same_bit_for_bit_across_runs_and_thread_counts() {
     assert!(a == b, "two runs on one thread differ");
     assert!(a == c, "one thread and two differ");
 }
+
+#[test]
+fn the_verify_json_names_its_inputs_with_their_sha256_and_the_versions() {
+    // The JSON said nothing of which parameter file, tolerances, armbond
+    // or MuJoCo made it: an edited file gave a report indistinguishable
+    // from the baseline's.
+    let dir = temp_dir("provenance");
+    let text = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("urdf/picking_arm.toml"),
+    )
+    .unwrap();
+    std::fs::write(dir.join("a.toml"), &text).unwrap();
+    std::fs::write(
+        dir.join("b.toml"),
+        text.replacen("value = 1.05,", "value = 1.5,", 1),
+    )
+    .unwrap();
+    let run = |params: &str| -> serde_json::Value {
+        let o = Command::new(env!("CARGO_BIN_EXE_armbond"))
+            .args([
+                "verify",
+                "--mode",
+                "idle",
+                "--motion",
+                "v",
+                "--drive",
+                "closed",
+                "--no-rrd",
+                "--no-plots",
+                "--json",
+                "-",
+                "--params",
+                params,
+            ])
+            .current_dir(&dir)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+    let (a, b) = (run("a.toml"), run("b.toml"));
+    let inputs = |r: &serde_json::Value| r["provenance"]["inputs"].as_array().unwrap().clone();
+    let ia = inputs(&a);
+    assert_eq!(ia[0]["role"], "parameters");
+    assert_eq!(ia[0]["path"], "a.toml");
+    // sha256sum of the file's bytes.
+    let expected = armbond::harness::provenance::sha256_hex(text.as_bytes());
+    assert_eq!(ia[0]["sha256"], expected.as_str());
+    assert_eq!(expected.len(), 64);
+    assert_ne!(inputs(&b)[0]["sha256"], ia[0]["sha256"]);
+    assert_eq!(ia[1]["role"], "tolerances");
+    assert_eq!(ia[1]["path"], "built-in tolerances.toml");
+    assert_eq!(a["provenance"]["mujoco"], "2.2.2");
+    assert_eq!(a["provenance"]["armbond"], env!("CARGO_PKG_VERSION"));
+}
+
+#[test]
+fn sha256_of_known_text() {
+    // FIPS 180-2's "abc" example.
+    assert_eq!(
+        armbond::harness::provenance::sha256_hex(b"abc"),
+        "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+    );
+}

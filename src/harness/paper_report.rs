@@ -396,8 +396,9 @@ impl Report {
     }
 
     /// The JSON report.
-    pub fn json(&self) -> serde_json::Value {
+    pub fn json(&self, provenance: &super::provenance::Provenance) -> serde_json::Value {
         serde_json::json!({
+            "provenance": provenance,
             "table5": self.table5,
             "table6": self.table6,
             "energy_per_cycle": self.cycle,
@@ -406,16 +407,25 @@ impl Report {
         })
     }
 
-    /// The Markdown report.
-    pub fn markdown(&self) -> String {
+    /// The Markdown report; its head names the parameter file it was
+    /// computed from, by path and SHA-256 (`provenance`'s first input).
+    pub fn markdown(&self, provenance: &super::provenance::Provenance) -> String {
         use std::fmt::Write as _;
         let p = &self.params;
         let mut md = String::new();
         let _ = writeln!(md, "# The paper's results beside armbond's\n");
+        let source = provenance.inputs.first().map_or_else(
+            || format!("`{}`", p.name),
+            |i| format!("`{}` (SHA-256 {})", i.path, &i.sha256[..16]),
+        );
         let _ = writeln!(
             md,
-            "Xie et al., Agriculture 2026, 16(1), 14. Parameters: `{}` (time step {} s, {}).\n",
-            p.name, p.simulation.timestep, p.simulation.integrator
+            "Xie et al., Agriculture 2026, 16(1), 14. Parameters: {source}, model `{}` (time step {} s, {}); armbond {}, MuJoCo {}.\n",
+            p.name,
+            p.simulation.timestep,
+            p.simulation.integrator,
+            provenance.armbond,
+            provenance.mujoco
         );
         let _ = writeln!(
             md,

@@ -357,13 +357,15 @@ pub fn table(results: &[CaseResult]) -> String {
     s
 }
 
-/// The JSON report of a verification: the verdict, each scenario's robot
+/// The JSON report of a verification: the verdict, where it came from
+/// (versions and input files with their SHA-256), each scenario's robot
 /// (source, joints, step, integrator), the tolerances and every case with
 /// named fields.
 pub fn report_json(
     scenarios: &[Scenario],
     tolerances: &Tolerances,
     results: &[CaseResult],
+    provenance: &super::provenance::Provenance,
 ) -> serde_json::Value {
     let models: Vec<serde_json::Value> = scenarios
         .iter()
@@ -379,6 +381,7 @@ pub fn report_json(
         .collect();
     serde_json::json!({
         "pass": results.iter().all(|r| r.pass),
+        "provenance": provenance,
         "timestep": scenarios.first().map(|s| s.options.timestep),
         "integrator": scenarios.first().map(|s| s.options.integrator.mjcf_name()),
         "models": models,
