@@ -991,3 +991,31 @@ fn quiet_silences_warnings_and_notes_verbose_names_the_files_and_version_names_m
     let stdout = String::from_utf8_lossy(&version.stdout);
     assert!(stdout.contains("MuJoCo library 2.2.2"), "{stdout}");
 }
+
+#[test]
+fn a_1e_12_s_step_or_a_1e9_s_motion_is_refused_by_the_step_budget_not_an_allocation_abort() {
+    // Both aborted: "memory allocation of 153600000000256 bytes failed".
+    for (name, key, after, value, steps) in [
+        (
+            "tiny-dt",
+            "timestep",
+            "[simulation]",
+            "1e-12",
+            "1.200e13 steps",
+        ),
+        (
+            "long-motion",
+            "duration",
+            "[motion]",
+            "1e9",
+            "1.000e13 steps",
+        ),
+    ] {
+        let (code, stderr) = simulate_edited(name, |t| set_value(t, key, after, value));
+        assert_eq!(code, Some(2), "{name}: {stderr}");
+        assert!(
+            stderr.contains(steps) && stderr.contains("above the budget of 1e8 steps per run"),
+            "{name}: {stderr}"
+        );
+    }
+}
