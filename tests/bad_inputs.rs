@@ -8,6 +8,9 @@ use armbond::arm::params::{ArmParams, BUILTIN_TOML};
 use armbond::mujoco::{Model, MujocoError};
 use armbond::robot::{DriveFile, Robot, RobotError};
 
+mod common;
+use common::{armbond, temp_dir};
+
 fn one_link_urdf(inertial: &str, joint: &str) -> String {
     format!(
         r#"<robot name="r"><link name="base"/><link name="arm">{inertial}</link>
@@ -194,21 +197,6 @@ fn missing_files_name_the_path() {
         .err()
         .unwrap();
     assert!(err.to_string().contains("/nonexistent/arm.xml"), "{err}");
-}
-
-fn armbond(args: &[&str], dir: &Path) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_armbond"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("the armbond binary runs")
-}
-
-fn temp_dir(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("armbond-test-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
 
 #[test]

@@ -1,17 +1,12 @@
 //! Output sets: staged, published together under a directory lock, and
 //! nothing left behind by a failure.
 
-use std::path::PathBuf;
 use std::time::Duration;
 
 use armbond::output::{DirLock, LOCK_FILE, Staging};
 
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("armbond-outputs-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+mod common;
+use common::temp_dir;
 
 fn listing(dir: &std::path::Path) -> Vec<String> {
     let mut v: Vec<String> = std::fs::read_dir(dir)

@@ -4,12 +4,14 @@
 //! the limit before running.
 
 use std::path::Path;
-use std::process::Command;
 
 use armbond::bondgraph::file;
 use armbond::bondgraph::integrate::{IntegrateError, Integrator, Rk4, SemiImplicitEuler};
 use armbond::bondgraph::simulate::System;
 use armbond::bondgraph::stability::{StepStability, check_step, suggested_step};
+
+mod common;
+use common::{armbond, temp_dir};
 
 /// RK4's stability interval on the negative real axis: the root of
 /// `1 + z + z^2/2 + z^3/6 + z^4/24 = -1`... that is, `|R(-x)| = 1` at
@@ -136,21 +138,6 @@ fn suggested_steps_are_half_the_limit_rounded_down_to_1_2_5() {
     assert_eq!(suggested_step(2.806e-3), 1e-3);
     assert_eq!(suggested_step(4.5e-3), 2e-3);
     assert_eq!(suggested_step(1.2e-2), 5e-3);
-}
-
-fn armbond(args: &[&str], dir: &Path) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_armbond"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .unwrap()
-}
-
-fn temp_dir(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("armbond-stability-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
 
 #[test]

@@ -11,6 +11,9 @@ use armbond::harness::compare::{BUILTIN_TOLERANCES, Tolerances};
 use armbond::harness::trajectory::Motion;
 use armbond::harness::verify::{Case, Comparison, DriveKind, run_case};
 
+mod common;
+use common::{armbond, temp_dir};
+
 fn case(drive: DriveKind) -> Case {
     Case {
         model: LoadMode::Harvest.name().to_owned(),
@@ -22,13 +25,6 @@ fn case(drive: DriveKind) -> Case {
 
 fn scenario(trusted: &ArmParams, candidate: &ArmParams) -> armbond::harness::scenario::Scenario {
     armbond::arm::scenario(trusted, candidate, LoadMode::Harvest).unwrap()
-}
-
-fn temp_dir(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("armbond-verify-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
 
 #[test]
@@ -72,14 +68,6 @@ fn an_inertia_off_by_one_percent_fails_and_names_signal_and_time() {
             .iter()
             .all(|s| s.first_exceeded.is_none_or(|t| t > 0.0))
     );
-}
-
-fn armbond(args: &[&str], dir: &Path) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_armbond"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .unwrap()
 }
 
 #[test]

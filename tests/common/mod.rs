@@ -2,6 +2,26 @@
 
 #![allow(dead_code)]
 
+use std::path::{Path, PathBuf};
+
+/// A fresh, empty directory `armbond-<name>-<pid>` under the system's
+/// temporary directory (the process id keeps test binaries apart).
+pub fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("armbond-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Runs the armbond binary with `args` in `dir`.
+pub fn armbond(args: &[&str], dir: &Path) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_armbond"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("the armbond binary runs")
+}
+
 /// A deterministic xorshift64* generator: repeatable poses, no dependency.
 pub struct Rng(pub u64);
 
