@@ -37,6 +37,7 @@
 //! ```
 //!
 //! Every name that does not resolve is an error with the file, line and column.
+//! `docs/model-file.md` documents the format with worked examples.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
