@@ -271,25 +271,30 @@ pub fn sensitivity(params: &ArmParams, delta: f64) -> Result<Vec<Sensitivity>, V
 /// Draws the paper's Figure 6 from our model: output torque and power of
 /// both joints in all three modes (each joint moving alone).
 pub fn figure6(path: &std::path::Path, runs: &[Run]) -> Result<(), super::plot::PlotError> {
-    use super::plot::{Panel, draw};
+    use super::plot::{Panel, Series, draw};
     use plotters::style::RGBColor;
+    // A hue per joint (V blue, VI orange), a shade per load mode (idle
+    // light, unload middle, harvest dark).
     let colors = [
-        RGBColor(40, 120, 230),
-        RGBColor(230, 120, 30),
-        RGBColor(30, 160, 60),
+        [
+            RGBColor(120, 180, 250),
+            RGBColor(40, 120, 230),
+            RGBColor(10, 50, 140),
+        ],
+        [
+            RGBColor(250, 180, 110),
+            RGBColor(230, 120, 30),
+            RGBColor(150, 60, 0),
+        ],
     ];
     let mut torque = Vec::new();
     let mut power = Vec::new();
     for (k, (joint, motion)) in [("V", Motion::V), ("VI", Motion::Vi)].iter().enumerate() {
         for (m, mode) in LoadMode::ALL.iter().enumerate() {
             if let Some(r) = runs.iter().find(|r| r.mode == *mode && r.motion == *motion) {
-                let c = if k == 0 {
-                    colors[m]
-                } else {
-                    RGBColor(colors[m].0 / 2, colors[m].1 / 2, colors[m].2 / 2)
-                };
+                let c = colors[k][m];
                 let every = (r.bondgraph.len() / 2000).max(1);
-                torque.push((
+                torque.push(Series::line(
                     format!("joint {joint}, {mode}"),
                     c,
                     r.bondgraph
@@ -298,7 +303,7 @@ pub fn figure6(path: &std::path::Path, runs: &[Run]) -> Result<(), super::plot::
                         .map(|s| (s.t, s.tau[k]))
                         .collect(),
                 ));
-                power.push((
+                power.push(Series::line(
                     format!("joint {joint}, {mode}"),
                     c,
                     r.bondgraph
@@ -316,14 +321,14 @@ pub fn figure6(path: &std::path::Path, runs: &[Run]) -> Result<(), super::plot::
         &[
             Panel {
                 title: "gearbox output torque on the link".into(),
-                x_label: "t (s)",
-                y_label: "T (N m)",
+                x_label: "t (s)".into(),
+                y_label: "T (N m)".into(),
                 series: torque,
             },
             Panel {
                 title: "motor output power T * qdot".into(),
-                x_label: "t (s)",
-                y_label: "P (W)",
+                x_label: "t (s)".into(),
+                y_label: "P (W)".into(),
                 series: power,
             },
         ],

@@ -38,19 +38,82 @@ fn font_ready() -> Result<(), String> {
         .clone()
 }
 
-/// A named, coloured line of (t, value) points.
-pub type Series = (String, RGBColor, Vec<(f64, f64)>);
+/// How a series is drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Style {
+    /// A 2-pixel line.
+    Line,
+    /// A 6-pixel pale band, for a reference another series is drawn over
+    /// (the bond graph under MuJoCo's thin line: both stay visible where
+    /// they agree).
+    Band,
+    /// A 1-pixel line, drawn over a band.
+    Thin,
+    /// A 2-pixel line with a dot at every point (few points, e.g. a sweep).
+    Markers,
+}
 
-/// One panel: named series of (t, value).
-pub struct Panel<'a> {
+/// A named, coloured series of (x, value) points.
+#[derive(Debug, Clone)]
+pub struct Series {
+    /// Legend text.
+    pub label: String,
+    /// Colour.
+    pub color: RGBColor,
+    /// Points.
+    pub points: Vec<(f64, f64)>,
+    /// How it is drawn.
+    pub style: Style,
+}
+
+impl Series {
+    /// A series drawn as a line.
+    pub fn line(label: impl Into<String>, color: RGBColor, points: Vec<(f64, f64)>) -> Series {
+        Series {
+            label: label.into(),
+            color,
+            points,
+            style: Style::Line,
+        }
+    }
+
+    /// The same series in another style.
+    pub fn styled(self, style: Style) -> Series {
+        Series { style, ..self }
+    }
+}
+
+/// One panel: named series of (x, value).
+pub struct Panel {
     /// Title.
     pub title: String,
-    /// X-axis label.
-    pub x_label: &'a str,
-    /// Y-axis label.
-    pub y_label: &'a str,
-    /// (label, colour, points).
+    /// X-axis label, with its unit.
+    pub x_label: String,
+    /// Y-axis label, with its unit.
+    pub y_label: String,
+    /// The series, drawn in order (later ones on top).
     pub series: Vec<Series>,
+}
+
+/// A y-axis tick: plain decimals from 1e-3 to 1e4 (at most 4 significant
+/// digits, trailing zeros dropped), scientific notation outside, `0` for 0.
+pub fn tick(v: f64) -> String {
+    let a = v.abs();
+    if a == 0.0 || a < 1e-300 {
+        return "0".into();
+    }
+    if (1e-3..1e4).contains(&a) {
+        let decimals = (3 - a.log10().floor() as i32).clamp(0, 6) as usize;
+        let s = format!("{v:.decimals$}");
+        let s = if s.contains('.') {
+            s.trim_end_matches('0').trim_end_matches('.').to_owned()
+        } else {
+            s
+        };
+        if s == "-0" { "0".into() } else { s }
+    } else {
+        format!("{v:.2e}")
+    }
 }
 
 /// Draws a PNG with `paint` into a temporary file beside `path` and renames
@@ -79,7 +142,7 @@ fn write_png(
 }
 
 /// Draws panels stacked vertically into a PNG (written atomically).
-pub fn draw(path: &Path, caption: &str, panels: &[Panel<'_>]) -> Result<(), PlotError> {
+pub fn draw(path: &Path, caption: &str, panels: &[Panel]) -> Result<(), PlotError> {
     write_png(path, |tmp| {
         let height = 60 + 300 * panels.len() as u32;
         let root = BitMapBackend::new(tmp, (1100, height)).into_drawing_area();
@@ -92,8 +155,8 @@ pub fn draw(path: &Path, caption: &str, panels: &[Panel<'_>]) -> Result<(), Plot
                 f64::INFINITY,
                 f64::NEG_INFINITY,
             );
-            for (_, _, pts) in &panel.series {
-                for &(t, y) in pts {
+            for series in &panel.series {
+                for &(t, y) in &series.points {
                     if y.is_finite() {
                         t0 = t0.min(t);
                         t1 = t1.max(t);
@@ -109,30 +172,43 @@ pub fn draw(path: &Path, caption: &str, panels: &[Panel<'_>]) -> Result<(), Plot
             if y1.partial_cmp(&y0) != Some(std::cmp::Ordering::Greater) {
                 (y0, y1) = (y0 - 1.0, y0 + 1.0);
             }
+            // The legend sits right of the data, in a margin of its own,
+            // not over the curves.
+            let legend_room = (t1 - t0) * 0.28;
             let mut chart = ChartBuilder::on(area)
                 .caption(&panel.title, ("sans-serif", 16))
                 .margin(10)
                 .x_label_area_size(35)
                 .y_label_area_size(80)
-                .build_cartesian_2d(t0..t1, (y0 - pad)..(y1 + pad))?;
+                .build_cartesian_2d(t0..t1 + legend_room, (y0 - pad)..(y1 + pad))?;
             chart
                 .configure_mesh()
-                .x_desc(panel.x_label)
-                .y_desc(panel.y_label)
-                .y_label_formatter(&|v| format!("{v:.3e}"))
+                .x_desc(panel.x_label.as_str())
+                .y_desc(panel.y_label.as_str())
+                .x_label_formatter(&|v| if *v <= t1 { tick(*v) } else { String::new() })
+                .y_label_formatter(&|v| tick(*v))
                 .draw()?;
-            for (label, color, pts) in &panel.series {
-                let c = *color;
+            for series in &panel.series {
+                let c = series.color;
+                let (style, legend) = match series.style {
+                    Style::Line | Style::Markers => (c.stroke_width(2), c.stroke_width(2)),
+                    Style::Band => (c.mix(0.45).stroke_width(6), c.mix(0.45).stroke_width(6)),
+                    Style::Thin => (c.stroke_width(1), c.stroke_width(2)),
+                };
                 chart
-                    .draw_series(LineSeries::new(pts.iter().copied(), c.stroke_width(2)))?
-                    .label(label.as_str())
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-                    });
+                    .draw_series(LineSeries::new(series.points.iter().copied(), style))?
+                    .label(series.label.as_str())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], legend));
+                if series.style == Style::Markers {
+                    chart.draw_series(
+                        series.points.iter().map(|&p| Circle::new(p, 4, c.filled())),
+                    )?;
+                }
             }
             chart
                 .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.9))
                 .border_style(BLACK)
                 .draw()?;
         }
@@ -155,6 +231,16 @@ fn colours(k: usize) -> (RGBColor, RGBColor) {
     PALETTE[k % PALETTE.len()]
 }
 
+/// Per joint in a difference panel: one distinct hue each, cycling.
+const DISTINCT: [RGBColor; 6] = [
+    RGBColor(40, 120, 230),
+    RGBColor(230, 120, 30),
+    RGBColor(20, 150, 90),
+    RGBColor(200, 40, 120),
+    RGBColor(110, 60, 190),
+    RGBColor(150, 130, 0),
+];
+
 /// Every joint of one quantity from both engines.
 fn both_engines(
     joints: &[String],
@@ -169,11 +255,13 @@ fn both_engines(
             .map(|x| (x.t, f(x, k)))
             .collect()
     };
+    // The bond graph as a pale band, MuJoCo as a thin line over it: where
+    // they agree (to round-off) both stay visible.
     let mut v = Vec::with_capacity(2 * joints.len());
     for (k, j) in joints.iter().enumerate() {
         let (mj, bg) = colours(k);
-        v.push((format!("MuJoCo {j}"), mj, line(mujoco, k)));
-        v.push((format!("bond graph {j}"), bg, line(bondgraph, k)));
+        v.push(Series::line(format!("bond graph {j}"), bg, line(bondgraph, k)).styled(Style::Band));
+        v.push(Series::line(format!("MuJoCo {j}"), mj, line(mujoco, k)).styled(Style::Thin));
     }
     v
 }
@@ -196,30 +284,36 @@ pub fn case_plot(
             .map(|(a, b)| (a.t, f(b, k) - f(a, k)))
             .collect()
     };
-    let mut differences = Vec::with_capacity(2 * joints.len());
+    let (mut d_tau, mut d_p) = (Vec::new(), Vec::new());
     for (k, j) in joints.iter().enumerate() {
-        let (mj, bg) = colours(k);
-        differences.push((format!("tau {j}"), bg, diff(k, |s, k| s.tau[k])));
-        differences.push((format!("P {j}"), mj, diff(k, |s, k| s.p[k])));
+        let c = DISTINCT[k % DISTINCT.len()];
+        d_tau.push(Series::line(j.clone(), c, diff(k, |s, k| s.tau[k])));
+        d_p.push(Series::line(j.clone(), c, diff(k, |s, k| s.p[k])));
     }
     let panels = [
         Panel {
             title: "torque on the link".into(),
-            x_label: "t (s)",
-            y_label: "tau (N m)",
+            x_label: "t (s)".into(),
+            y_label: "tau (N m)".into(),
             series: both_engines(joints, mujoco, bondgraph, every, |s, k| s.tau[k]),
         },
         Panel {
+            title: "torque difference, bond graph - MuJoCo".into(),
+            x_label: "t (s)".into(),
+            y_label: "d tau (N m)".into(),
+            series: d_tau,
+        },
+        Panel {
             title: "joint output power (tau * qd)".into(),
-            x_label: "t (s)",
-            y_label: "P (W)",
+            x_label: "t (s)".into(),
+            y_label: "P (W)".into(),
             series: both_engines(joints, mujoco, bondgraph, every, |s, k| s.p[k]),
         },
         Panel {
-            title: "difference, bond graph - MuJoCo".into(),
-            x_label: "t (s)",
-            y_label: "d tau (N m), d P (W)",
-            series: differences,
+            title: "power difference, bond graph - MuJoCo".into(),
+            x_label: "t (s)".into(),
+            y_label: "d P (W)".into(),
+            series: d_p,
         },
     ];
     draw(path, case_name, &panels)

@@ -135,34 +135,32 @@ pub fn to_csv(points: &[Point]) -> String {
 
 /// One panel per axis: energy per joint and in total against the value.
 pub fn plot(path: &std::path::Path, points: &[Point]) -> Result<(), super::plot::PlotError> {
-    use super::plot::{Panel, draw};
+    use super::plot::{Panel, Series, Style, draw};
     use plotters::style::RGBColor;
-    let panels: Vec<Panel<'_>> = axes()
+    let panels: Vec<Panel> = axes()
         .iter()
         .map(|a| {
             let pts: Vec<&Point> = points.iter().filter(|p| p.parameter == a.name).collect();
             let line =
                 |f: &dyn Fn(&Point) -> f64| pts.iter().map(|p| (p.value, f(p))).collect::<Vec<_>>();
+            let series = |label: &str, color, f: &dyn Fn(&Point) -> f64| {
+                Series::line(label, color, line(f)).styled(Style::Markers)
+            };
+            let named = if a.unit == "1" {
+                format!("{} (dimensionless)", a.name)
+            } else {
+                format!("{} ({})", a.name, a.unit)
+            };
             Panel {
-                title: format!("{} ({})", a.name, a.unit),
-                x_label: a.unit,
-                y_label: "energy per cycle (J)",
+                title: named.clone(),
+                x_label: named,
+                y_label: "energy per cycle (J)".into(),
                 series: vec![
-                    (
-                        "joint V".into(),
-                        RGBColor(40, 120, 230),
-                        line(&|p| p.energy[0]),
-                    ),
-                    (
-                        "joint VI".into(),
-                        RGBColor(230, 120, 30),
-                        line(&|p| p.energy[1]),
-                    ),
-                    (
-                        "total".into(),
-                        RGBColor(30, 30, 30),
-                        line(&|p| p.energy[0] + p.energy[1]),
-                    ),
+                    series("joint V", RGBColor(40, 120, 230), &|p| p.energy[0]),
+                    series("joint VI", RGBColor(230, 120, 30), &|p| p.energy[1]),
+                    series("total", RGBColor(30, 30, 30), &|p| {
+                        p.energy[0] + p.energy[1]
+                    }),
                 ],
             }
         })
