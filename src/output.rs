@@ -121,8 +121,8 @@ fn next_serial() -> u64 {
 pub struct Staging {
     /// Destination directory and its staging directory.
     dirs: Vec<(PathBuf, PathBuf)>,
-    /// Staged path and final path.
-    files: Vec<(PathBuf, PathBuf)>,
+    /// Staged path, final path (canonical directory) and the path as given.
+    files: Vec<(PathBuf, PathBuf, PathBuf)>,
 }
 
 impl Staging {
@@ -146,18 +146,21 @@ impl Staging {
         if path.is_dir() {
             return Err(fail(std::io::Error::other("it is a directory")));
         }
-        if let Some((staged, _)) = self.files.iter().find(|(_, f)| f == path) {
-            return Ok(staged.clone());
-        }
         let dir = path
             .parent()
             .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."))
-            .to_owned();
+            .unwrap_or(Path::new("."));
+        std::fs::create_dir_all(dir).map_err(fail)?;
+        // One directory however it is spelt (`viz`, `./viz`, a symlink): one
+        // staging directory and one lock for it, one entry per file.
+        let dir = std::fs::canonicalize(dir).map_err(fail)?;
+        let fin = dir.join(name);
+        if let Some((staged, _, _)) = self.files.iter().find(|(_, f, _)| *f == fin) {
+            return Ok(staged.clone());
+        }
         let staging = match self.dirs.iter().find(|(d, _)| *d == dir) {
             Some((_, s)) => s.clone(),
             None => {
-                std::fs::create_dir_all(&dir).map_err(fail)?;
                 let s = dir.join(format!(
                     ".armbond-staging.{}-{}",
                     std::process::id(),
@@ -172,7 +175,7 @@ impl Staging {
             }
         };
         let staged = staging.join(name);
-        self.files.push((staged.clone(), path.to_owned()));
+        self.files.push((staged.clone(), fin, path.to_owned()));
         Ok(staged)
     }
 
@@ -185,19 +188,19 @@ impl Staging {
         })
     }
 
-    /// The final paths, in the order they were staged.
+    /// The final paths as given, in the order they were staged.
     pub fn finals(&self) -> impl Iterator<Item = &Path> {
-        self.files.iter().map(|(_, f)| f.as_path())
+        self.files.iter().map(|(_, _, given)| given.as_path())
     }
 
     /// Moves every staged file into place, under the lock of each
     /// destination directory. A file staged but never written is an error
     /// before anything moves.
     pub fn publish(self) -> Result<(), WriteError> {
-        for (staged, fin) in &self.files {
+        for (staged, _, given) in &self.files {
             if !staged.is_file() {
                 return Err(WriteError {
-                    path: fin.clone(),
+                    path: given.clone(),
                     source: std::io::Error::other("it was staged but never written"),
                 });
             }
@@ -210,9 +213,9 @@ impl Staging {
             .iter()
             .map(|d| DirLock::acquire(d, LOCK_WAIT))
             .collect::<Result<Vec<_>, _>>()?;
-        for (staged, fin) in &self.files {
+        for (staged, fin, given) in &self.files {
             std::fs::rename(staged, fin).map_err(|source| WriteError {
-                path: fin.clone(),
+                path: given.clone(),
                 source,
             })?;
         }

@@ -104,3 +104,25 @@ fn a_lock_left_by_a_dead_process_is_taken_over() {
     assert_eq!(owner.trim(), std::process::id().to_string());
     drop(lock);
 }
+
+#[test]
+fn one_directory_spelt_two_ways_is_staged_and_locked_once() {
+    // `viz` and `./viz` were two staging directories, so publishing took
+    // the same lock twice and waited on itself; one file named two ways was
+    // staged twice and its second rename failed.
+    let dir = temp_dir("two-spellings");
+    std::fs::create_dir(dir.join("sub")).unwrap();
+    let mut out = Staging::new();
+    out.write(&dir.join("a.csv"), b"a").unwrap();
+    out.write(&dir.join("./b.csv"), b"b").unwrap();
+    out.write(&dir.join("sub/../a.csv"), b"a again").unwrap();
+    let start = std::time::Instant::now();
+    out.publish().unwrap();
+    assert!(start.elapsed() < Duration::from_secs(5));
+    assert_eq!(listing(&dir), ["a.csv", "b.csv", "sub"]);
+    // The later write of the one file is the one published.
+    assert_eq!(
+        std::fs::read_to_string(dir.join("a.csv")).unwrap(),
+        "a again"
+    );
+}
