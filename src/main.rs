@@ -794,7 +794,8 @@ fn cmd_graph(
     max_steps: u64,
     inputs: &[(String, f64)],
 ) -> anyhow::Result<()> {
-    use armbond::bondgraph::integrate::{Dopri5, Rk4, SemiImplicitEuler};
+    use armbond::bondgraph::integrate::Dopri5;
+    use armbond::harness::bondgraph_engine::fixed_integrator;
     type Integ = dyn armbond::bondgraph::integrate::Integrator;
     use armbond::bondgraph::{causality::End, dot, file as model_file, simulate as bgsim};
     let (arm_graph, mf);
@@ -914,7 +915,12 @@ fn cmd_graph(
         })?;
         u[id.index()] = *v;
     }
-    let fixed = !matches!(integrator, IntegratorArg::Dopri5);
+    let fixed_kind = match integrator {
+        IntegratorArg::Rk4 => Some(Integrator::Rk4),
+        IntegratorArg::Euler => Some(Integrator::Euler),
+        IntegratorArg::Dopri5 => None,
+    };
+    let fixed = fixed_kind.is_some();
     if fixed && !(dt.is_finite() && dt > 0.0) {
         bail!("--dt must be a positive number of seconds, got {dt}");
     }
@@ -925,10 +931,9 @@ fn cmd_graph(
             t_end / dt
         );
     }
-    let mut integ: Box<Integ> = match integrator {
-        IntegratorArg::Rk4 => Box::new(Rk4::new(dt)?),
-        IntegratorArg::Euler => Box::new(SemiImplicitEuler::new(dt)?),
-        IntegratorArg::Dopri5 => {
+    let mut integ: Box<Integ> = match fixed_kind {
+        Some(kind) => fixed_integrator(kind, dt)?,
+        None => {
             let mut d = Dopri5::new(rtol, rtol * 1e-3)?;
             d.max_steps = max_steps;
             Box::new(d)
@@ -936,13 +941,8 @@ fn cmd_graph(
     };
     let mut sys = bgsim::System::new(model);
     sys.set_inputs(&u);
-    if fixed {
-        let make = |h: f64| -> Result<Box<Integ>, armbond::bondgraph::integrate::IntegrateError> {
-            Ok(match integrator {
-                IntegratorArg::Euler => Box::new(SemiImplicitEuler::new(h)?),
-                _ => Box::new(Rk4::new(h)?),
-            })
-        };
+    if let Some(kind) = fixed_kind {
+        let make = |h: f64| fixed_integrator(kind, h);
         let check = armbond::bondgraph::stability::check_step(&mut sys, &make, 0.0, &initial, dt)?;
         if !check.is_stable() {
             bail!(

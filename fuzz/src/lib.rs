@@ -15,9 +15,9 @@ use std::path::Path;
 use std::process::ExitCode;
 
 use armbond::arm::{self, params::ArmParams, params::LoadMode};
-use armbond::bondgraph::integrate::{Dopri5, IntegrateError, Integrator as Stepper, Rk4};
+use armbond::bondgraph::integrate::{Dopri5, Rk4};
 use armbond::bondgraph::{dot, file, simulate, stability};
-use armbond::harness::bondgraph_engine::{BondGraphEngine, Scheme};
+use armbond::harness::bondgraph_engine::{BondGraphEngine, Scheme, fixed_integrator};
 use armbond::harness::engine::Engine;
 use armbond::harness::mujoco_engine::MujocoEngine;
 use armbond::harness::scenario::Scenario;
@@ -48,7 +48,7 @@ pub fn model_file(data: &[u8]) {
     let _ = dot::to_dot(&mf.model);
     let mut sys = simulate::System::new(&mf.model);
     sys.set_inputs(&vec![1.0; mf.model.n_inputs()]);
-    let make = |h: f64| -> Result<Box<dyn Stepper>, IntegrateError> { Ok(Box::new(Rk4::new(h)?)) };
+    let make = |h: f64| fixed_integrator(Integrator::Rk4, h);
     let _ = stability::check_step(&mut sys, &make, 0.0, &mf.initial, 1e-3);
     let times = [0.0, 2e-3, 5e-3];
     if let Ok(mut rk4) = Rk4::new(1e-3)

@@ -4,7 +4,9 @@
 //! [`Engine`] trait.
 
 use super::engine::{Engine, EngineError, JointState, Sample};
-use crate::bondgraph::integrate::{Dopri5, Integrator, OdeSystem, Rk4, SemiImplicitEuler};
+use crate::bondgraph::integrate::{
+    Dopri5, IntegrateError, Integrator, OdeSystem, Rk4, SemiImplicitEuler,
+};
 use crate::bondgraph::ledger::Ledger;
 use crate::bondgraph::simulate::System;
 use crate::robot::Integrator as IntegratorKind;
@@ -37,16 +39,25 @@ pub struct BondGraphEngine<'a> {
     scheme: Scheme,
 }
 
+/// The bond graph's fixed-step integrator of a kind (MuJoCo's RK4 or
+/// semi-implicit Euler) at step `h`: what the engine steps with, and what
+/// the step check ([`crate::bondgraph::stability`]) linearises.
+pub fn fixed_integrator(
+    kind: IntegratorKind,
+    h: f64,
+) -> Result<Box<dyn Integrator>, IntegrateError> {
+    Ok(match kind {
+        IntegratorKind::Rk4 => Box::new(Rk4::new(h)?),
+        IntegratorKind::Euler => Box::new(SemiImplicitEuler::new(h)?),
+    })
+}
+
 impl<'a> BondGraphEngine<'a> {
     /// An engine stepping `arm` by `dt` with `scheme`.
     pub fn new(arm: &'a RobotGraph, scheme: Scheme, dt: f64) -> Result<Self, EngineError> {
-        let bad =
-            |e: crate::bondgraph::integrate::IntegrateError| EngineError::Invalid(e.to_string());
+        let bad = |e: IntegrateError| EngineError::Invalid(e.to_string());
         let integrator: Box<dyn Integrator> = match scheme {
-            Scheme::Fixed(IntegratorKind::Rk4) => Box::new(Rk4::new(dt).map_err(bad)?),
-            Scheme::Fixed(IntegratorKind::Euler) => {
-                Box::new(SemiImplicitEuler::new(dt).map_err(bad)?)
-            }
+            Scheme::Fixed(kind) => fixed_integrator(kind, dt).map_err(bad)?,
             Scheme::Adaptive(rtol) => Box::new(Dopri5::new(rtol, rtol * 1e-3).map_err(bad)?),
         };
         let system = System::new(&arm.model);

@@ -131,9 +131,6 @@ impl Scenario {
     /// scheme in matched mode, so one check serves both engines. A robot
     /// whose graph cannot be built is left to the error of the build.
     pub fn check_timestep(&self) -> Result<(), ScenarioError> {
-        use crate::bondgraph::integrate::{
-            IntegrateError, Integrator as Scheme, Rk4, SemiImplicitEuler,
-        };
         let Ok(graph) = RobotGraph::build(self.trusted.clone(), self.options.gravity) else {
             return Ok(());
         };
@@ -142,12 +139,7 @@ impl Scenario {
             .first()
             .map_or_else(|| vec![0.0; self.trusted.joints.len()], |m| m.1.start());
         let kind = self.options.integrator;
-        let make = |h: f64| -> Result<Box<dyn Scheme>, IntegrateError> {
-            Ok(match kind {
-                Integrator::Rk4 => Box::new(Rk4::new(h)?),
-                Integrator::Euler => Box::new(SemiImplicitEuler::new(h)?),
-            })
-        };
+        let make = |h: f64| super::bondgraph_engine::fixed_integrator(kind, h);
         let mut system = crate::bondgraph::simulate::System::new(&graph.model);
         let check = crate::bondgraph::stability::check_step(
             &mut system,
