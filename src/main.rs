@@ -11,6 +11,7 @@ use armbond::arm::params::{ArmParams, LoadMode};
 use armbond::arm::{self, six_dof, urdf};
 use armbond::harness::bondgraph_engine::{BondGraphEngine, Scheme};
 use armbond::harness::engine;
+use armbond::harness::graph_run;
 use armbond::harness::mujoco_engine::MujocoEngine;
 use armbond::harness::scenario::Scenario;
 use armbond::harness::trajectory::Motion;
@@ -369,6 +370,15 @@ enum Command {
         /// Input values, `name=value`, repeatable.
         #[arg(long = "input", value_parser = parse_input)]
         inputs: Vec<(String, f64)>,
+        /// Sample intervals of `--simulate` (the series has one more row, t = 0 included).
+        #[arg(long, default_value_t = 1000)]
+        samples: usize,
+        /// Write the run of `--simulate` as CSV: time, every state, every bond's effort and flow, and the ledger, with SI units in the header.
+        #[arg(long)]
+        csv: Option<PathBuf>,
+        /// Write the run of `--simulate` as a rerun recording (one time series per column).
+        #[arg(long)]
+        rrd: Option<PathBuf>,
     },
 }
 
@@ -781,46 +791,65 @@ fn cmd_simulate(
     Ok(())
 }
 
+/// What `graph --simulate` writes besides its summary.
+struct GraphOutputs<'a> {
+    csv: Option<&'a Path>,
+    rrd: Option<&'a Path>,
+}
+
 #[allow(clippy::too_many_arguments)]
 fn cmd_graph(
     file: Option<&Path>,
     arm: Option<(OneMode, Option<&Path>)>,
     robot_urdf: Option<(&Path, Option<&Path>)>,
     dot: Option<&Path>,
-    simulate: Option<f64>,
-    integrator: IntegratorArg,
-    dt: f64,
-    rtol: f64,
-    max_steps: u64,
+    request: Option<graph_run::Request>,
     inputs: &[(String, f64)],
+    outputs: GraphOutputs<'_>,
 ) -> anyhow::Result<()> {
-    use armbond::bondgraph::integrate::Dopri5;
-    use armbond::harness::bondgraph_engine::fixed_integrator;
-    type Integ = dyn armbond::bondgraph::integrate::Integrator;
-    use armbond::bondgraph::{causality::End, dot, file as model_file, simulate as bgsim};
-    let (arm_graph, mf);
+    use armbond::bondgraph::{dot, file as model_file, simulate::System};
+    use std::io::Write as _;
+    if request.is_none() && (outputs.csv.is_some() || outputs.rrd.is_some()) {
+        bail!("--csv and --rrd write the run of --simulate: give --simulate SECONDS too");
+    }
+    // Every destination checked before the work.
+    // `--csv -` sends the series to standard output and everything else
+    // printed here to standard error.
+    let csv_stdout = outputs.csv == Some(Path::new("-"));
+    let mut info: Box<dyn std::io::Write> = if csv_stdout {
+        Box::new(std::io::stderr())
+    } else {
+        Box::new(std::io::stdout())
+    };
+    let mut out = Staging::new();
+    let csv_path = match outputs.csv {
+        Some(p) if !csv_stdout => Some(out.path(p)?),
+        _ => None,
+    };
+    let rrd_path = outputs.rrd.map(|p| out.path(p)).transpose()?;
+    let arm_graph;
+    let mf = file.map(model_file::load).transpose()?;
     let (model, initial, label): (&armbond::bondgraph::Model, Vec<f64>, String) =
-        match (file, arm, robot_urdf) {
-            (Some(f), None, None) => {
-                mf = model_file::load(f)?;
+        match (file, &mf, arm, robot_urdf) {
+            (Some(f), Some(mf), None, None) => {
                 (&mf.model, mf.initial.clone(), f.display().to_string())
             }
-            (None, Some((mode, params)), None) => {
+            (None, None, Some((mode, params)), None) => {
                 let p = load_params(params)?;
                 arm_graph = arm::bondgraph::for_mode(&p, mode.mode())?;
                 let x0 = arm_graph.rest_state(&[p.joint5.start, p.joint6.start]);
-                print!("{}", arm_graph.describe());
+                write!(info, "{}", arm_graph.describe())?;
                 (
                     &arm_graph.model,
                     x0,
                     format!("arm {} ({})", p.name, mode.mode()),
                 )
             }
-            (None, None, Some((u, drives))) => {
+            (None, None, None, Some((u, drives))) => {
                 let sc = Scenario::from_urdf(u, drives, None, Integrator::Rk4)?;
                 let x0 = sc.motions[0].1.start();
                 arm_graph = sc.bond_graph()?;
-                print!("{}", arm_graph.describe());
+                write!(info, "{}", arm_graph.describe())?;
                 (
                     &arm_graph.model,
                     arm_graph.rest_state(&x0),
@@ -829,61 +858,7 @@ fn cmd_graph(
             }
             _ => bail!("give a model file, --arm MODE or --urdf FILE"),
         };
-    let g = model.graph();
-    println!("model {label}");
-    println!("elements ({}):", g.elements().len());
-    for el in g.elements() {
-        println!("  {:<4} {}", el.kind.short(), el.name);
-    }
-    println!(
-        "bonds ({}), half-arrow from -> to, [effort set by]:",
-        g.bonds().len()
-    );
-    for (b, c) in g.bonds().iter().zip(&model.causality().effort_by) {
-        let name =
-            |p: armbond::bondgraph::graph::Port| g.elements()[p.element.index()].name.clone();
-        let setter = match c {
-            End::From => name(b.from),
-            End::To => name(b.to),
-        };
-        println!(
-            "  {:<8} {} -> {}   [effort by {setter}]",
-            b.name,
-            name(b.from),
-            name(b.to)
-        );
-    }
-    let names = |ids: &[armbond::bondgraph::ElementId]| -> String {
-        if ids.is_empty() {
-            "none".into()
-        } else {
-            ids.iter()
-                .map(|e| g.elements()[e.index()].name.clone())
-                .collect::<Vec<_>>()
-                .join(", ")
-        }
-    };
-    println!(
-        "derivative causality: {}",
-        names(&model.causality().derivative)
-    );
-    if model.algebraic_loops().is_empty() {
-        println!("algebraic loops: none");
-    }
-    for l in model.algebraic_loops() {
-        println!("{l}");
-    }
-    println!(
-        "state vector ({}), {} implicit unknown(s) per evaluation:",
-        model.n_states(),
-        model.n_unknowns()
-    );
-    for (k, st) in model.states().iter().enumerate() {
-        println!(
-            "  x[{k}] {:<16} {:?}  initial {}",
-            st.name, st.kind, initial[k]
-        );
-    }
+    write!(info, "{}", graph_run::describe(model, &label, &initial))?;
     let dot_path = match dot {
         Some(p) => p.to_owned(),
         None => Path::new("results").join(match (file, arm, robot_urdf) {
@@ -897,95 +872,48 @@ fn cmd_graph(
         }),
     };
     write_atomic(&dot_path, dot::to_dot(model).as_bytes())?;
-    println!("wrote {}", dot_path.display());
+    writeln!(info, "wrote {}", dot_path.display())?;
 
-    let Some(t_end) = simulate else {
+    let Some(req) = request else {
         return Ok(());
     };
-    if !(t_end.is_finite() && t_end > 0.0) {
-        bail!("--simulate needs a positive duration, got {t_end}");
-    }
-    let mut u = vec![0.0; model.n_inputs()];
-    for (name, v) in inputs {
-        let id = g.input_id(name).with_context(|| {
-            format!(
-                "the model has no input `{name}` (inputs: {})",
-                g.inputs().join(", ")
-            )
-        })?;
-        u[id.index()] = *v;
-    }
-    let fixed_kind = match integrator {
-        IntegratorArg::Rk4 => Some(Integrator::Rk4),
-        IntegratorArg::Euler => Some(Integrator::Euler),
-        IntegratorArg::Dopri5 => None,
+    let mut sys = match &mf {
+        Some(mf) => mf.system(),
+        None => System::new(model),
     };
-    let fixed = fixed_kind.is_some();
-    if fixed && !(dt.is_finite() && dt > 0.0) {
-        bail!("--dt must be a positive number of seconds, got {dt}");
-    }
-    // t_end and dt are finite and positive here, so the ratio is a number.
-    if fixed && t_end / dt > max_steps as f64 {
-        bail!(
-            "--simulate {t_end} at --dt {dt} is {:.3e} steps, above the budget of {max_steps} (--max-steps): shorten the run, lengthen the step, or raise the budget",
-            t_end / dt
-        );
-    }
-    let mut integ: Box<Integ> = match fixed_kind {
-        Some(kind) => fixed_integrator(kind, dt)?,
-        None => {
-            let mut d = Dopri5::new(rtol, rtol * 1e-3)?;
-            d.max_steps = max_steps;
-            Box::new(d)
-        }
-    };
-    let mut sys = bgsim::System::new(model);
-    sys.set_inputs(&u);
-    if let Some(kind) = fixed_kind {
-        let make = |h: f64| fixed_integrator(kind, h);
-        let check = armbond::bondgraph::stability::check_step(&mut sys, &make, 0.0, &initial, dt)?;
-        if !check.is_stable() {
-            bail!(
-                "{} (at the initial state; or use --integrator dopri5)",
-                check.explain(integ.name())
-            );
+    graph_run::set_inputs(&mut sys, inputs)?;
+    let domain_of =
+        |b: armbond::bondgraph::graph::BondId| mf.as_ref().and_then(|mf| mf.domains[b.index()]);
+    let run = graph_run::run(&mut sys, &initial, &req, &domain_of)?;
+    let last = run.series.rows.last().expect("at least two samples");
+    writeln!(
+        info,
+        "simulated {} s with {} ({} samples):",
+        req.t_end,
+        run.scheme,
+        run.series.rows.len()
+    )?;
+    for (k, c) in run.series.columns.iter().enumerate() {
+        if let Some(name) = c.name.strip_prefix("state.") {
+            writeln!(info, "  {name:<16} {:>16.9e} {}", last[k], c.unit)?;
         }
     }
-    // Sampled at 100 points so a divergence is dated, not only seen at the end.
-    let times: Vec<f64> = (0..=100).map(|k| t_end * k as f64 / 100.0).collect();
-    let out = bgsim::sample(&mut sys, integ.as_mut(), 0.0, &initial, &times)?;
-    let n = model.n_states();
-    if let Some((k, x)) = out
-        .iter()
-        .enumerate()
-        .find(|(_, x)| x[..n].iter().any(|v| !v.is_finite()))
-    {
-        let i = x[..n]
-            .iter()
-            .position(|v| !v.is_finite())
-            .expect("found above");
-        let hint = if fixed {
-            format!(
-                "with {} at --dt {dt} s the step is probably above the stability limit of a fast mode: try --dt {} or --integrator dopri5",
-                integ.name(),
-                dt / 4.0
-            )
-        } else {
-            "the model itself diverges".to_owned()
-        };
-        bail!(
-            "the run diverged: state `{}` is {} at t = {} s (the first of 100 samples that is not finite); {hint}",
-            model.states()[i].name,
-            x[i],
-            times[k]
-        );
+    write!(info, "{}", run.ledger)?;
+    if csv_stdout {
+        use std::io::Write as _;
+        std::io::stdout().write_all(run.series.to_csv().as_bytes())?;
     }
-    let last = out.last().expect("101 samples");
-    println!("simulated {t_end} s with {}:", integ.name());
-    for (k, st) in model.states().iter().enumerate() {
-        println!("  {:<16} {:>16.9e}", st.name, last[k]);
+    if let Some(p) = &csv_path {
+        write_atomic(p, run.series.to_csv().as_bytes())?;
     }
-    print!("{}", sys.ledger(0.0, &out[0], t_end, last)?);
+    if let Some(p) = &rrd_path {
+        armbond::harness::record::record_series(&run.series, &label, p)?;
+    }
+    let written: Vec<String> = out.finals().map(|p| p.display().to_string()).collect();
+    out.publish()?;
+    for p in written {
+        writeln!(info, "wrote {p}")?;
+    }
     Ok(())
 }
 
@@ -1869,17 +1797,35 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             rtol,
             max_steps,
             inputs,
+            samples,
+            csv,
+            rrd,
         } => cmd_graph(
             file.as_deref(),
             arm.map(|m| (m, params.as_deref())),
             urdf.as_deref().map(|u| (u, drives.as_deref())),
             dot.as_deref(),
-            simulate,
-            integrator,
-            dt,
-            rtol,
-            max_steps,
+            simulate.map(|t_end| graph_run::Request {
+                t_end,
+                samples,
+                stepping: match integrator {
+                    IntegratorArg::Rk4 => graph_run::Stepping::Fixed {
+                        kind: Integrator::Rk4,
+                        dt,
+                    },
+                    IntegratorArg::Euler => graph_run::Stepping::Fixed {
+                        kind: Integrator::Euler,
+                        dt,
+                    },
+                    IntegratorArg::Dopri5 => graph_run::Stepping::Adaptive { rtol },
+                },
+                max_steps,
+            }),
             &inputs,
+            GraphOutputs {
+                csv: csv.as_deref(),
+                rrd: rrd.as_deref(),
+            },
         )
         .map(|()| ok)?,
     })

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use armbond::bondgraph::file::{self, ModelFile};
 use armbond::bondgraph::integrate::Dopri5;
-use armbond::bondgraph::simulate::{System, sample};
+use armbond::bondgraph::simulate::sample;
 
 fn examples() -> Vec<String> {
     let page =
@@ -21,22 +21,78 @@ fn parse(text: &str) -> ModelFile {
     file::parse(text, Path::new("docs/model-file.md")).unwrap_or_else(|e| panic!("{e}\n{text}"))
 }
 
-/// The state after `t` s from the file's initial state with inputs `u`.
+/// The state after `t` s from the file's initial state with inputs `u`
+/// (and the file's waveforms).
 fn run(mf: &ModelFile, u: &[f64], t: f64) -> Vec<f64> {
-    let mut sys = System::new(&mf.model);
-    sys.set_inputs(u);
+    let mut sys = mf.system();
+    if !u.is_empty() {
+        sys.set_inputs(u);
+    }
     let mut d = Dopri5::new(1e-10, 1e-13).unwrap();
     let out = sample(&mut sys, &mut d, 0.0, &mf.initial, &[0.0, t]).unwrap();
     out[1][..mf.model.n_states()].to_vec()
 }
 
 #[test]
-fn the_page_has_three_examples_and_each_compiles() {
+fn the_page_has_five_examples_and_each_compiles_and_together_they_use_every_kind() {
     let ex = examples();
-    assert_eq!(ex.len(), 3, "examples on the page");
+    assert_eq!(ex.len(), 5, "examples on the page");
+    let mut kinds = std::collections::BTreeSet::new();
     for e in &ex {
-        parse(e);
+        let mf = parse(e);
+        for el in mf.model.graph().elements() {
+            kinds.insert(el.kind.short().to_owned());
+        }
     }
+    let all: std::collections::BTreeSet<String> = [
+        "Se", "Sf", "R", "C", "I", "TF", "GY", "MTF", "MGY", "0", "1",
+    ]
+    .map(String::from)
+    .into();
+    assert_eq!(kinds, all);
+}
+
+#[test]
+fn the_rc_example_follows_its_closed_form_with_units() {
+    let mf = parse(&examples()[3]);
+    let (a, w, r, c, v0) = (0.01, std::f64::consts::TAU * 50.0, 100.0, 1e-4, 2.0);
+    assert_eq!(mf.initial, [c * v0], "the initial effort as a charge");
+    for t in [0.003, 0.02, 0.1] {
+        let q = run(&mf, &[], t)[0];
+        let (tau, wrc) = (r * c, w * r * c);
+        let v = v0 * (-t / tau).exp()
+            + a * r / (1.0 + wrc * wrc)
+                * ((w * t).sin() - wrc * (w * t).cos() + wrc * (-t / tau).exp());
+        assert!(
+            (q / c - v).abs() < 1e-8,
+            "t = {t}: {} V, closed form {v} V",
+            q / c
+        );
+    }
+}
+
+#[test]
+fn the_machine_example_has_its_states_units_and_a_closed_ledger() {
+    use armbond::harness::graph_run::{Request, Stepping, run};
+    let mf = parse(&examples()[4]);
+    let names: Vec<&str> = mf.model.states().iter().map(|s| s.name.as_str()).collect();
+    assert_eq!(names, ["L", "rotor", "theta"]);
+    assert_eq!(mf.initial, [0.0, 2e-3, 0.0]);
+    let mut sys = mf.system();
+    let req = Request {
+        t_end: 0.2,
+        samples: 100,
+        stepping: Stepping::Adaptive { rtol: 1e-10 },
+        max_steps: 1_000_000,
+    };
+    let out = run(&mut sys, &mf.initial, &req, &|b| mf.domains[b.index()]).unwrap();
+    let units: Vec<&str> = out.series.columns[1..4]
+        .iter()
+        .map(|c| c.unit.as_str())
+        .collect();
+    assert_eq!(units, ["V s", "N m s", "rad"]);
+    let residual = out.ledger.residual();
+    assert!(residual.abs() < 1e-9, "ledger residual {residual} J");
 }
 
 #[test]

@@ -15,10 +15,10 @@ use std::path::Path;
 use std::process::ExitCode;
 
 use armbond::arm::{self, params::ArmParams, params::LoadMode};
-use armbond::bondgraph::integrate::{Dopri5, Rk4};
-use armbond::bondgraph::{dot, file, simulate, stability};
-use armbond::harness::bondgraph_engine::{BondGraphEngine, Scheme, fixed_integrator};
+use armbond::bondgraph::{dot, file};
+use armbond::harness::bondgraph_engine::{BondGraphEngine, Scheme};
 use armbond::harness::engine::Engine;
+use armbond::harness::graph_run;
 use armbond::harness::mujoco_engine::MujocoEngine;
 use armbond::harness::scenario::Scenario;
 use armbond::mujoco::Model;
@@ -46,19 +46,28 @@ pub fn model_file(data: &[u8]) {
         return;
     };
     let _ = dot::to_dot(&mf.model);
-    let mut sys = simulate::System::new(&mf.model);
+    let mut sys = mf.system();
     sys.set_inputs(&vec![1.0; mf.model.n_inputs()]);
-    let make = |h: f64| fixed_integrator(Integrator::Rk4, h);
-    let _ = stability::check_step(&mut sys, &make, 0.0, &mf.initial, 1e-3);
-    let times = [0.0, 2e-3, 5e-3];
-    if let Ok(mut rk4) = Rk4::new(1e-3)
-        && let Ok(out) = simulate::sample(&mut sys, &mut rk4, 0.0, &mf.initial, &times)
-    {
-        let _ = sys.ledger(0.0, &out[0], times[2], &out[2]);
-    }
-    if let Ok(mut d) = Dopri5::new(1e-6, 1e-9) {
-        d.max_steps = 500;
-        let _ = simulate::sample(&mut sys, &mut d, 0.0, &mf.initial, &times);
+    // The CLI's run: the step check, the series with its divergence check,
+    // the ledger; fixed and adaptive, on small budgets.
+    for stepping in [
+        graph_run::Stepping::Fixed {
+            kind: Integrator::Rk4,
+            dt: 1e-3,
+        },
+        graph_run::Stepping::Adaptive { rtol: 1e-6 },
+    ] {
+        let req = graph_run::Request {
+            t_end: 5e-3,
+            samples: 5,
+            stepping,
+            max_steps: 500,
+        };
+        if let Ok(out) = graph_run::run(&mut sys, &mf.initial, &req, &|b| {
+            mf.domains.get(b.index()).copied().flatten()
+        }) {
+            let _ = out.series.to_csv();
+        }
     }
 }
 

@@ -11,7 +11,9 @@
 //! [[element]]
 //! name = "V"
 //! kind = "Se"             # Se Sf R C I TF GY MTF MGY 0 1
-//! input = "u"             # Se/Sf: an input ... or `value = 12.0` for a constant
+//! input = "u"             # Se/Sf: an input, `value = 12.0` for a constant, or a
+//!                         # waveform: signal = { fn = "step", at = 0.1, after = 12.0 }
+//!                         # (step, ramp, sine, table: see `docs/model-file.md`)
 //!
 //! [[element]]
 //! name = "Ra"
@@ -27,6 +29,7 @@
 //! name = "b1"
 //! from = "V"
 //! to = "J1"
+//! domain = "electrical"   # optional: units (electrical rotational translational hydraulic)
 //!
 //! [[displacement]]        # a state: the integral of a bond's flow
 //! name = "theta"
@@ -34,6 +37,7 @@
 //!
 //! [initial]               # initial values of states, by state name (default 0)
 //! theta = 0.1
+//! L = { flow = 2.0 }      # an inertia's flow (p = I f); `{ effort = x }` for a C
 //! ```
 //!
 //! Every name that does not resolve is an error with the file, line and column.
@@ -48,6 +52,8 @@ use toml::Spanned;
 
 use super::compile::{CompileError, Model};
 use super::graph::{BondGraph, GraphError, Kind, Law, Modulus, ModulusFn, Source};
+use super::simulate::{Domain, System};
+use super::waveform::Waveform;
 
 /// An error in a model file, with its position where known.
 #[derive(Debug, thiserror::Error)]
@@ -96,7 +102,40 @@ struct RawFile {
     #[serde(default)]
     displacement: Vec<RawDisplacement>,
     #[serde(default)]
-    initial: HashMap<Spanned<String>, f64>,
+    initial: HashMap<Spanned<String>, Spanned<RawInitial>>,
+}
+
+/// An initial value: the state itself, or for a linear storage element the
+/// flow (an I element's speed or current) or effort (a C element's force or
+/// voltage) it starts with.
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum RawInitial {
+    State(f64),
+    Flow { flow: f64 },
+    Effort { effort: f64 },
+}
+
+/// A source's waveform, every field optional here so that a missing one
+/// is named in the error.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSignal {
+    #[serde(rename = "fn")]
+    function: Spanned<String>,
+    at: Option<f64>,
+    before: Option<f64>,
+    after: Option<f64>,
+    t0: Option<f64>,
+    t1: Option<f64>,
+    from: Option<f64>,
+    to: Option<f64>,
+    amplitude: Option<f64>,
+    frequency: Option<f64>,
+    phase: Option<f64>,
+    offset: Option<f64>,
+    t: Option<Vec<f64>>,
+    v: Option<Vec<f64>>,
 }
 
 #[derive(Deserialize)]
@@ -135,6 +174,7 @@ struct RawElement {
     kind: Spanned<String>,
     value: Option<Spanned<Value>>,
     input: Option<Spanned<String>>,
+    signal: Option<Spanned<RawSignal>>,
     modulus: Option<Spanned<RawModulus>>,
 }
 
@@ -144,6 +184,7 @@ struct RawBond {
     name: Spanned<String>,
     from: Spanned<String>,
     to: Spanned<String>,
+    domain: Option<Spanned<String>>,
 }
 
 #[derive(Deserialize)]
@@ -153,12 +194,31 @@ struct RawDisplacement {
     bond: Spanned<String>,
 }
 
-/// A model read from a file: the compiled model and its initial state.
+/// A model read from a file: the compiled model, its initial state, the
+/// waveforms of its time-varying sources and the domains of its bonds.
 pub struct ModelFile {
     /// The compiled model.
     pub model: Model,
     /// Initial state, in the model's state order.
     pub initial: Vec<f64>,
+    /// Waveform-driven inputs: (input index, waveform). Each source with a
+    /// `signal` drives an input of its own, named `<source>.signal`.
+    pub signals: Vec<(usize, Waveform)>,
+    /// Each bond's domain (for units), in bond order; `None` where the file
+    /// gives none.
+    pub domains: Vec<Option<Domain>>,
+}
+
+impl ModelFile {
+    /// The model as an ODE system with its waveforms attached (every other
+    /// input zero until set).
+    pub fn system(&self) -> System<'_> {
+        let mut sys = System::new(&self.model);
+        for (k, w) in &self.signals {
+            sys.drive_input(*k, w.clone());
+        }
+        sys
+    }
 }
 
 struct Ctx<'a> {
@@ -226,8 +286,15 @@ pub fn parse(text: &str, path: &Path) -> Result<ModelFile, FileError> {
         .enumerate()
         .map(|(k, d)| (d.name.get_ref().as_str(), k))
         .collect();
+    let mut signals = Vec::new();
     for el in &raw.element {
         let name = el.name.get_ref();
+        if el.signal.is_some() && !matches!(el.kind.get_ref().as_str(), "Se" | "Sf") {
+            return Err(cx.at(
+                el.name.span(),
+                format!("`{name}`: only a source (Se, Sf) takes a `signal`"),
+            ));
+        }
         let value = || -> Result<f64, FileError> {
             let v = el.value.as_ref().ok_or_else(|| {
                 cx.at(el.name.span(), format!("element `{name}` needs a `value`"))
@@ -249,16 +316,26 @@ pub fn parse(text: &str, path: &Path) -> Result<ModelFile, FileError> {
                 ))
             }
         };
-        let source = || -> Result<Source, FileError> {
-            match (&el.input, &el.value) {
-                (Some(i), None) => g
+        let mut source = |g: &mut BondGraph| -> Result<Source, FileError> {
+            match (&el.input, &el.value, &el.signal) {
+                (Some(i), None, None) => g
                     .input_id(i.get_ref())
                     .map(Source::Input)
                     .ok_or_else(|| cx.at(i.span(), format!("unknown input `{}`", i.get_ref()))),
-                (None, Some(_)) => Ok(Source::Constant(value()?)),
+                (None, Some(_), None) => Ok(Source::Constant(value()?)),
+                (None, None, Some(sig)) => {
+                    let w = waveform(sig.get_ref())
+                        .map_err(|m| cx.at(sig.span(), format!("source `{name}`: {m}")))?;
+                    let input = format!("{name}.signal");
+                    let id = g
+                        .add_input(&input)
+                        .map_err(|e| cx.graph(el.name.span(), e))?;
+                    signals.push((id.index(), w));
+                    Ok(Source::Input(id))
+                }
                 _ => Err(cx.at(
                     el.name.span(),
-                    format!("source `{name}` needs exactly one of `value` and `input`"),
+                    format!("source `{name}` needs exactly one of `value`, `input` and `signal`"),
                 )),
             }
         };
@@ -303,8 +380,8 @@ pub fn parse(text: &str, path: &Path) -> Result<ModelFile, FileError> {
             })
         };
         let kind = match el.kind.get_ref().as_str() {
-            "Se" => Kind::Se(source()?),
-            "Sf" => Kind::Sf(source()?),
+            "Se" => Kind::Se(source(&mut g)?),
+            "Sf" => Kind::Sf(source(&mut g)?),
             "R" => Kind::R(Law::Linear(value()?)),
             "C" => Kind::C(Law::Linear(value()?)),
             "I" => Kind::I(Law::Linear(value()?)),
@@ -323,6 +400,7 @@ pub fn parse(text: &str, path: &Path) -> Result<ModelFile, FileError> {
         };
         g.add(name, kind).map_err(|e| cx.graph(el.name.span(), e))?;
     }
+    let mut domains = Vec::with_capacity(raw.bond.len());
     for b in &raw.bond {
         let port = |r: &Spanned<String>, out: bool| -> Result<super::graph::Port, FileError> {
             let id = g
@@ -342,6 +420,25 @@ pub fn parse(text: &str, path: &Path) -> Result<ModelFile, FileError> {
         let (from, to) = (port(&b.from, true)?, port(&b.to, false)?);
         g.bond(b.name.get_ref(), from, to)
             .map_err(|e| cx.graph(b.name.span(), e))?;
+        domains.push(match &b.domain {
+            None => None,
+            Some(d) => Some(
+                Domain::ALL
+                    .iter()
+                    .find(|(n, _)| n == d.get_ref())
+                    .map(|(_, d)| *d)
+                    .ok_or_else(|| {
+                        cx.at(
+                            d.span(),
+                            format!(
+                                "unknown domain `{}` ({})",
+                                d.get_ref(),
+                                Domain::ALL.map(|(n, _)| n).join(", ")
+                            ),
+                        )
+                    })?,
+            ),
+        });
     }
     for d in &raw.displacement {
         let bond = g.bond_id(d.bond.get_ref()).ok_or_else(|| {
@@ -380,16 +477,132 @@ pub fn parse(text: &str, path: &Path) -> Result<ModelFile, FileError> {
                 ),
             )
         })?;
-        if !v.is_finite() {
-            return Err(cx.at(
-                name.span(),
-                format!(
-                    "initial value of `{}` is {v}, not a finite number",
-                    name.get_ref()
-                ),
+        let state = initial_state(&model, k, v.get_ref()).map_err(|m| {
+            cx.at(
+                v.span(),
+                format!("initial value of `{}`: {m}", name.get_ref()),
+            )
+        })?;
+        initial[k] = state;
+    }
+    Ok(ModelFile {
+        model,
+        initial,
+        signals,
+        domains,
+    })
+}
+
+/// The state value of an initial value: as given, or an I element's
+/// momentum `p = I f` from its flow, or a C element's charge `q = C e`
+/// from its effort.
+fn initial_state(model: &Model, k: usize, v: &RawInitial) -> Result<f64, String> {
+    use super::compile::StateKind;
+    let st = &model.states()[k];
+    let law = st
+        .element
+        .map(|e| &model.graph().elements()[e.index()].kind);
+    let (x, what) = match (v, st.kind, law) {
+        (RawInitial::State(x), _, _) => (*x, "value"),
+        (RawInitial::Flow { flow }, StateKind::Momentum, Some(Kind::I(Law::Linear(i)))) => {
+            (i * flow, "flow")
+        }
+        (RawInitial::Effort { effort }, StateKind::Charge, Some(Kind::C(Law::Linear(c)))) => {
+            (c * effort, "effort")
+        }
+        (RawInitial::Flow { .. }, ..) => {
+            return Err(format!(
+                "`{}` is a {:?} state: a `flow` sets only an I element's momentum",
+                st.name, st.kind
             ));
         }
-        initial[k] = *v;
+        (RawInitial::Effort { .. }, ..) => {
+            return Err(format!(
+                "`{}` is a {:?} state: an `effort` sets only a C element's charge",
+                st.name, st.kind
+            ));
+        }
+    };
+    if x.is_finite() {
+        Ok(x)
+    } else {
+        Err(format!("the {what} gives {x}, not a finite number"))
     }
-    Ok(ModelFile { model, initial })
+}
+
+/// A waveform from its file form; the message names what is missing or wrong.
+fn waveform(r: &RawSignal) -> Result<Waveform, String> {
+    let f = r.function.get_ref().as_str();
+    let need =
+        |x: Option<f64>, field: &str| x.ok_or_else(|| format!("a `{f}` signal needs `{field}`"));
+    let given: Vec<&str> = [
+        ("at", r.at.is_some()),
+        ("before", r.before.is_some()),
+        ("after", r.after.is_some()),
+        ("t0", r.t0.is_some()),
+        ("t1", r.t1.is_some()),
+        ("from", r.from.is_some()),
+        ("to", r.to.is_some()),
+        ("amplitude", r.amplitude.is_some()),
+        ("frequency", r.frequency.is_some()),
+        ("phase", r.phase.is_some()),
+        ("offset", r.offset.is_some()),
+        ("t", r.t.is_some()),
+        ("v", r.v.is_some()),
+    ]
+    .into_iter()
+    .filter_map(|(n, g)| g.then_some(n))
+    .collect();
+    let (w, fields): (Waveform, &[&str]) = match f {
+        "step" => (
+            Waveform::Step {
+                at: need(r.at, "at")?,
+                before: r.before.unwrap_or(0.0),
+                after: need(r.after, "after")?,
+            },
+            &["at", "before", "after"],
+        ),
+        "ramp" => (
+            Waveform::Ramp {
+                t0: need(r.t0, "t0")?,
+                t1: need(r.t1, "t1")?,
+                from: r.from.unwrap_or(0.0),
+                to: need(r.to, "to")?,
+            },
+            &["t0", "t1", "from", "to"],
+        ),
+        "sine" => (
+            Waveform::Sine {
+                amplitude: need(r.amplitude, "amplitude")?,
+                frequency: need(r.frequency, "frequency")?,
+                phase: r.phase.unwrap_or(0.0),
+                offset: r.offset.unwrap_or(0.0),
+            },
+            &["amplitude", "frequency", "phase", "offset"],
+        ),
+        "table" => (
+            Waveform::Table {
+                t: r.t.clone().ok_or("a `table` signal needs `t`")?,
+                v: r.v.clone().ok_or("a `table` signal needs `v`")?,
+            },
+            &["t", "v"],
+        ),
+        other => {
+            return Err(format!(
+                "unknown signal function `{other}` (step, ramp, sine, table)"
+            ));
+        }
+    };
+    if let Some(extra) = given.iter().find(|g| !fields.contains(g)) {
+        return Err(format!(
+            "a `{f}` signal takes {}, not `{extra}`",
+            fields
+                .iter()
+                .map(|x| format!("`{x}`"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
+    w.check().map_err(|m| format!("`{f}` signal: {m}"))?;
+    Ok(w)
 }

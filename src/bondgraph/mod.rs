@@ -24,6 +24,7 @@ pub mod reference;
 pub mod simulate;
 pub mod stability;
 pub mod trace;
+pub mod waveform;
 
 pub use compile::{Model, Workspace};
 pub use dual::Dual;

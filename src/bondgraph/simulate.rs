@@ -5,6 +5,7 @@
 use super::compile::{Model, Workspace};
 use super::integrate::{IntegrateError, Integrator, OdeSystem};
 use super::ledger::{Accounts, Ledger};
+use super::waveform::Waveform;
 
 /// A model, its workspace and inputs, as an [`OdeSystem`] over
 /// `[x, energy supplied per source, energy dissipated per resistor]`.
@@ -13,6 +14,7 @@ pub struct System<'m> {
     ws: Workspace,
     accounts: Accounts,
     u: Vec<f64>,
+    signals: Vec<(usize, Waveform)>,
     n: usize,
 }
 
@@ -23,6 +25,7 @@ impl<'m> System<'m> {
         System {
             ws: model.workspace(),
             u: vec![0.0; model.n_inputs()],
+            signals: Vec::new(),
             n: model.n_states(),
             model,
             accounts,
@@ -32,9 +35,22 @@ impl<'m> System<'m> {
     pub fn model(&self) -> &'m Model {
         self.model
     }
-    /// Sets the inputs, held until changed.
+    /// Sets the inputs, held until changed (an input driven by a waveform
+    /// takes the waveform's value at each evaluation instead).
     pub fn set_inputs(&mut self, u: &[f64]) {
         self.u.copy_from_slice(u);
+    }
+    /// Drives input `index` by a waveform of time, evaluated at every stage
+    /// of the integrator; replaces an earlier waveform on the same input.
+    pub fn drive_input(&mut self, index: usize, w: Waveform) {
+        assert!(index < self.u.len(), "input {index} of {}", self.u.len());
+        self.signals.retain(|(k, _)| *k != index);
+        self.signals.push((index, w));
+    }
+    fn apply_signals(&mut self, t: f64) {
+        for (k, w) in &self.signals {
+            self.u[*k] = w.at(t);
+        }
     }
     /// The inputs.
     pub fn inputs(&self) -> &[f64] {
@@ -51,6 +67,7 @@ impl<'m> System<'m> {
     /// Evaluates the model at `(t, x)` (the first `n_states` entries of an
     /// augmented state are used), writing the state rates into `dx`.
     pub fn evaluate(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), IntegrateError> {
+        self.apply_signals(t);
         let n = self.n;
         self.model
             .evaluate(&mut self.ws, t, &x[..n], &self.u, &mut dx[..n])
@@ -123,6 +140,7 @@ impl OdeSystem for System<'_> {
         k < self.n && self.model.states()[k].is_position()
     }
     fn position_rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), IntegrateError> {
+        self.apply_signals(t);
         let n = self.n;
         self.model
             .evaluate_positions(&mut self.ws, t, &x[..n], &self.u, &mut dx[..n])
@@ -160,4 +178,253 @@ pub fn sample(
         out.push(x.clone());
     }
     Ok(out)
+}
+
+/// The physical domain of a bond, for the units of its effort and flow and
+/// of the states integrated from them. The engine computes the same in any
+/// domain; the domain only names units.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Domain {
+    /// Voltage (V) and current (A).
+    Electrical,
+    /// Torque (N m) and angular speed (rad/s).
+    Rotational,
+    /// Force (N) and speed (m/s).
+    Translational,
+    /// Pressure (Pa) and volume flow (m^3/s).
+    Hydraulic,
+}
+
+impl Domain {
+    /// Every domain with its name in a model file.
+    pub const ALL: [(&'static str, Domain); 4] = [
+        ("electrical", Domain::Electrical),
+        ("rotational", Domain::Rotational),
+        ("translational", Domain::Translational),
+        ("hydraulic", Domain::Hydraulic),
+    ];
+    /// SI units of effort, flow, momentum (the effort's integral) and
+    /// displacement (the flow's integral).
+    pub fn units(self) -> [&'static str; 4] {
+        match self {
+            Domain::Electrical => ["V", "A", "V s", "C"],
+            Domain::Rotational => ["N m", "rad/s", "N m s", "rad"],
+            Domain::Translational => ["N", "m/s", "N s", "m"],
+            Domain::Hydraulic => ["Pa", "m^3/s", "Pa s", "m^3"],
+        }
+    }
+}
+
+/// Units where no domain is given: named by what they are.
+const GENERIC_UNITS: [&str; 4] = ["effort", "flow", "effort s", "flow s"];
+
+/// One column of a [`Series`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Column {
+    /// Name, e.g. `e.b1` (effort on bond b1) or `state.L`.
+    pub name: String,
+    /// Unit, SI where the bond's domain is known.
+    pub unit: String,
+}
+
+/// A run sampled over time: the time, every state, every bond's effort and
+/// flow, and the energy ledger (supplied per source, dissipated per
+/// resistor, stored per storage element, and the balance's residual).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Series {
+    /// The columns, `t` first.
+    pub columns: Vec<Column>,
+    /// One row per sample, in column order.
+    pub rows: Vec<Vec<f64>>,
+}
+
+impl Series {
+    /// The series as CSV: a header of `name (unit)`, then one line per
+    /// sample, every number with 17 significant digits (round-trips f64).
+    pub fn to_csv(&self) -> String {
+        let mut s = self
+            .columns
+            .iter()
+            .map(|c| format!("{} ({})", c.name, c.unit))
+            .collect::<Vec<_>>()
+            .join(",");
+        s.push('\n');
+        for row in &self.rows {
+            let line: Vec<String> = row.iter().map(|v| format!("{v:.16e}")).collect();
+            s.push_str(&line.join(","));
+            s.push('\n');
+        }
+        s
+    }
+    /// The column index of `name`.
+    pub fn column(&self, name: &str) -> Option<usize> {
+        self.columns.iter().position(|c| c.name == name)
+    }
+}
+
+/// Why [`series`] stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum SeriesError {
+    /// The integrator or the model failed.
+    #[error(transparent)]
+    Integrate(#[from] IntegrateError),
+    /// A sample holds a value that is not finite.
+    #[error(
+        "the run diverged: {column} is {value} at t = {t} s (the last finite sample is at t = {last_finite} s); {hint}"
+    )]
+    Diverged {
+        /// The first non-finite column, with its unit.
+        column: String,
+        /// Its value.
+        value: f64,
+        /// The sample's time, s.
+        t: f64,
+        /// The previous sample's time, s.
+        last_finite: f64,
+        /// What to do about it.
+        hint: String,
+    },
+}
+
+/// A fixed step and how to build its integrator, for [`series`] to say
+/// which step would be stable when a run diverges.
+pub type StepCheck<'a> = (
+    f64,
+    &'a dyn Fn(f64) -> Result<Box<dyn Integrator>, IntegrateError>,
+);
+
+/// Integrates `system` from model state `x0` at `t0` and samples every
+/// state, bond signal and ledger account at each of `times` (increasing,
+/// from `t0`). `domain_of` gives a bond's domain for the units (`None`:
+/// generic). A sample that is not finite stops the run with
+/// [`SeriesError::Diverged`]; for a fixed-step run (`fixed`), the error
+/// says whether the step is stable at the last finite sample and, if not,
+/// which step is.
+pub fn series(
+    system: &mut System<'_>,
+    integrator: &mut dyn Integrator,
+    t0: f64,
+    x0: &[f64],
+    times: &[f64],
+    domain_of: &dyn Fn(super::graph::BondId) -> Option<Domain>,
+    fixed: Option<StepCheck<'_>>,
+) -> Result<Series, SeriesError> {
+    let model = system.model;
+    let g = model.graph();
+    let units = |b: super::graph::BondId| domain_of(b).map_or(GENERIC_UNITS, Domain::units);
+    let col = |name: String, unit: &str| Column {
+        name,
+        unit: unit.to_owned(),
+    };
+    let mut columns = vec![col("t".into(), "s")];
+    for st in model.states() {
+        let u = units(st.bond);
+        let unit = match st.kind {
+            super::compile::StateKind::Momentum => u[2],
+            _ => u[3],
+        };
+        columns.push(col(format!("state.{}", st.name), unit));
+    }
+    for (k, b) in g.bonds().iter().enumerate() {
+        let u = units(super::graph::BondId(k as u32));
+        columns.push(col(format!("e.{}", b.name), u[0]));
+        columns.push(col(format!("f.{}", b.name), u[1]));
+    }
+    let element = |e: super::graph::ElementId| g.elements()[e.index()].name.clone();
+    let accounts = system.accounts.clone();
+    for e in &accounts.sources {
+        columns.push(col(format!("supplied.{}", element(e.element)), "J"));
+    }
+    for e in &accounts.resistors {
+        columns.push(col(format!("dissipated.{}", element(e.element)), "J"));
+    }
+    for e in &accounts.storages {
+        columns.push(col(format!("stored.{}", element(e.element)), "J"));
+    }
+    columns.push(col("residual".into(), "J"));
+
+    let (n, ns, nr) = (system.n, accounts.sources.len(), accounts.resistors.len());
+    let mut x = system.initial_state(x0);
+    let mut dx = vec![0.0; x.len()];
+    let mut stored = vec![0.0; accounts.storages.len()];
+    system.evaluate(t0, &x, &mut dx)?;
+    accounts.stored(model, &system.ws, &x[..n], &mut stored);
+    let stored0: f64 = stored.iter().sum();
+    let mut t = t0;
+    let mut rows = Vec::with_capacity(times.len());
+    for &ts in times {
+        if ts < t {
+            return Err(IntegrateError::Invalid(format!("sample time {ts} is before {t}")).into());
+        }
+        let last_finite = t;
+        let x_before = x.clone();
+        integrator.advance(system, &mut t, &mut x, ts)?;
+        let mut row = Vec::with_capacity(columns.len());
+        row.push(ts);
+        row.extend_from_slice(&x[..n]);
+        // A state that is already not finite makes the evaluation
+        // meaningless; the row is judged below.
+        if x[..n].iter().all(|v| v.is_finite()) {
+            system.evaluate(ts, &x, &mut dx)?;
+            for k in 0..g.bonds().len() {
+                let b = super::graph::BondId(k as u32);
+                row.push(system.ws.effort(b));
+                row.push(system.ws.flow(b));
+            }
+            accounts.stored(model, &system.ws, &x[..n], &mut stored);
+        } else {
+            row.resize(1 + n + 2 * g.bonds().len(), f64::NAN);
+            stored.fill(f64::NAN);
+        }
+        row.extend_from_slice(&x[n..n + ns + nr]);
+        row.extend_from_slice(&stored);
+        let supplied: f64 = x[n..n + ns].iter().sum();
+        let dissipated: f64 = x[n + ns..n + ns + nr].iter().sum();
+        row.push(supplied - dissipated - (stored.iter().sum::<f64>() - stored0));
+        if let Some(k) = row.iter().position(|v| !v.is_finite()) {
+            let c = &columns[k];
+            let hint = divergence_hint(system, fixed, last_finite, &x_before[..n]);
+            return Err(SeriesError::Diverged {
+                column: format!("{} ({})", c.name, c.unit),
+                value: row[k],
+                t: ts,
+                last_finite,
+                hint,
+            });
+        }
+        rows.push(row);
+    }
+    Ok(Series { columns, rows })
+}
+
+/// What to do about a divergence after `t`, from state `x`: for a fixed
+/// step, whether that step is stable there and which one is.
+fn divergence_hint(
+    system: &mut System<'_>,
+    fixed: Option<StepCheck<'_>>,
+    t: f64,
+    x: &[f64],
+) -> String {
+    let Some((h, make)) = fixed else {
+        return "the adaptive integrator kept its error bound, so the model itself diverges (a source or a negative parameter feeding energy in)".into();
+    };
+    let scheme = make(h).map_or_else(|_| "the integrator".to_owned(), |i| i.name().to_owned());
+    match super::stability::check_step(system, make, t, x, h) {
+        Ok(c) if !c.is_stable() => format!(
+            "{} (at the last finite sample); or use an adaptive integrator",
+            c.explain(&scheme)
+        ),
+        Ok(c) if c.allowed > 1.0 + super::stability::GROWTH_TOLERANCE => format!(
+            "the model itself grows there: its fastest growing mode multiplies a departure by {:.3e} per step of {h:e} s ({:.3e} 1/s), and {scheme} follows it stably; check the signs of the parameters and sources",
+            c.allowed,
+            c.allowed.ln() / h
+        ),
+        Ok(_) => format!(
+            "{scheme} at a step of {h:e} s is stable at the last finite sample, so the growth came later in the interval: try a step of {:e} s or an adaptive integrator",
+            super::stability::suggested_step(h / 2.0)
+        ),
+        Err(e) => format!(
+            "the rates are not usable at the last finite sample ({e}): try a smaller step or an adaptive integrator"
+        ),
+    }
 }

@@ -9,6 +9,7 @@ pub mod budget;
 pub mod compare;
 pub mod controller;
 pub mod engine;
+pub mod graph_run;
 pub mod identify;
 pub mod mujoco_engine;
 pub mod paper_report;

@@ -440,3 +440,79 @@ pub fn write_case(
         }
     }
 }
+
+/// Writes a bond graph's run on its own (`armbond graph --simulate --rrd`)
+/// as a recording: one time series per column of `series` (named with its
+/// unit) under `/state`, `/effort`, `/flow` and `/energy`, and a blueprint
+/// with one view per group.
+pub fn record_series(
+    series: &crate::bondgraph::simulate::Series,
+    name: &str,
+    path: &Path,
+) -> Result<(), RecordError> {
+    use rerun::blueprint::{Blueprint, Tabs, TimeSeriesView};
+    let fail = |message: String| RecordError {
+        path: path.to_owned(),
+        message,
+    };
+    // Each column's entity: its group and its name within it.
+    let entity = |c: &crate::bondgraph::simulate::Column| -> Option<String> {
+        let (prefix, rest) = c.name.split_once('.')?;
+        let group = match prefix {
+            "state" => "state",
+            "e" => "effort",
+            "f" => "flow",
+            _ => "energy",
+        };
+        Some(match group {
+            "energy" => format!("energy/{prefix}/{rest}"),
+            _ => format!("{group}/{rest}"),
+        })
+    };
+    let tmp = crate::output::temp_path(path);
+    let _guard = crate::output::TempGuard::new(&tmp);
+    let rec = rerun::RecordingStreamBuilder::new("armbond")
+        .recording_name(name)
+        .save(&tmp)
+        .map_err(|e| fail(e.to_string()))?;
+    let result = (|| -> Result<(), Box<dyn std::error::Error>> {
+        let views = ["state", "effort", "flow", "energy"].map(|g| {
+            TimeSeriesView::new(match g {
+                "state" => "states",
+                "effort" => "efforts",
+                "flow" => "flows",
+                _ => "energy: supplied, dissipated, stored (J)",
+            })
+            .with_origin(format!("/{g}"))
+            .into()
+        });
+        Blueprint::new(Tabs::new(views))
+            .with_auto_views(false)
+            .send(&rec, rerun::blueprint::BlueprintActivation::default())?;
+        let times =
+            || rerun::TimeColumn::new_duration_secs("sim_time", series.rows.iter().map(|r| r[0]));
+        for (k, c) in series.columns.iter().enumerate() {
+            let Some(path) = entity(c) else { continue };
+            rec.log_static(
+                path.as_str(),
+                &rerun::SeriesLines::new().with_names([format!("{} ({})", c.name, c.unit)]),
+            )?;
+            let values: Vec<f64> = series.rows.iter().map(|r| r[k]).collect();
+            rec.send_columns(
+                path.as_str(),
+                [times()],
+                rerun::Scalars::new(values).columns_of_unit_batches()?,
+            )?;
+        }
+        rec.flush_blocking()?;
+        Ok(())
+    })();
+    drop(rec);
+    match result {
+        Ok(()) => std::fs::rename(&tmp, path).map_err(|e| fail(e.to_string())),
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(fail(e.to_string()))
+        }
+    }
+}
