@@ -92,14 +92,29 @@ fn check_h(h: f64) -> Result<(), IntegrateError> {
     }
 }
 
-/// Number of fixed steps from `t` to `t_end` and the step that lands on `t_end`.
+/// Number of fixed steps from `t` to `t_end` and the step that lands on
+/// `t_end`.
+///
+/// When the span is `n` steps of `h` up to the rounding of the two times
+/// (a caller's `t_end = t + n h` is rounded to the ulp of its magnitude),
+/// the step is `h` itself, not `span / n`: at t = 2 s an ulp is 4.4e-16 s,
+/// so `(t + 1e-4) - t` misses 1e-4 by up to 4.4e-12 of the step, with a
+/// sign that holds over long stretches of time. A step that short or long
+/// by 2e-12 made the bond graph's angles drift from MuJoCo's (which steps
+/// by its timestep exactly) by 5e-13 rad/s at 0.27 rad/s: invisible in
+/// closed loop, 1e-8 rad after an open-loop replay of 12 s.
 fn fixed_steps(t: f64, t_end: f64, h: f64) -> (usize, f64) {
     let span = t_end - t;
     if span <= 0.0 {
         return (0, h);
     }
-    let n = (span / h - 1e-9).ceil().max(1.0) as usize;
-    (n, span / n as f64)
+    let n = (span / h - 1e-9).ceil().max(1.0);
+    let rounding = 4.0 * f64::EPSILON * t.abs().max(t_end.abs());
+    if (span - n * h).abs() <= rounding {
+        (n as usize, h)
+    } else {
+        (n as usize, span / n)
+    }
 }
 
 /// Covers `*t .. t_end` with equal steps no longer than `h`, calling
