@@ -1176,12 +1176,8 @@ fn cmd_verify(
     say(verify::table(&results).trim_end().to_owned());
     let failed: Vec<&verify::CaseResult> = results.iter().filter(|r| !r.pass).collect();
     for r in &failed {
-        for (sig, t) in r.failures() {
-            let s = r.signals.iter().find(|x| x.signal == sig).expect("listed");
-            say(format!(
-                "FAIL {}: {sig} first exceeds its tolerance {:e} {} at t = {t:.4} s (max |diff| {:.3e} at t = {:.4} s)",
-                r.name, s.tolerance, s.unit, s.max_abs, s.t_max
-            ));
+        for line in verify::failure_lines(r) {
+            say(line);
         }
     }
     for r in &results {

@@ -9,7 +9,7 @@ use armbond::mujoco::{Model, MujocoError};
 use armbond::robot::{DriveFile, Robot, RobotError};
 
 mod common;
-use common::{armbond, temp_dir};
+use common::{armbond, set_value, temp_dir};
 
 fn one_link_urdf(inertial: &str, joint: &str) -> String {
     format!(
@@ -702,19 +702,6 @@ fn simulate_edited(name: &str, edit: impl Fn(&str) -> String) -> (Option<i32>, S
         out.status.code(),
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
-}
-
-/// Replaces the value of the first line starting with `key = { value = `.
-fn set_value(text: &str, key: &str, after: &str, value: &str) -> String {
-    let start = text.find(after).expect("section") + after.len();
-    let at = start
-        + text[start..]
-            .find(&format!("\n{key} = {{ value = "))
-            .expect("key")
-        + 1;
-    let v0 = at + key.len() + " = { value = ".len();
-    let v1 = v0 + text[v0..].find(',').unwrap();
-    format!("{}{value}{}", &text[..v0], &text[v1..])
 }
 
 #[test]

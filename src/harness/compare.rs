@@ -112,14 +112,27 @@ pub fn signals(robot: &Robot) -> Vec<SignalSpec> {
     v
 }
 
-/// One tolerance with its reason.
+/// One tolerance with its reason: at each sample the difference may be
+/// `abs + rel * |trusted value|`, an absolute floor plus a part that
+/// scales with the signal (round-off is relative to the numbers it rounds,
+/// so a heavier robot or a larger gear ratio moves it up with them).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Tolerance {
-    /// Largest allowed absolute difference, in the signal's unit.
+    /// Absolute floor, in the signal's unit.
     pub abs: f64,
+    /// Relative part, dimensionless (0 when the file gives none).
+    #[serde(default)]
+    pub rel: f64,
     /// Why it is that size.
     pub why: String,
+}
+
+impl Tolerance {
+    /// The allowed difference where the trusted value is `value`.
+    pub fn at(&self, value: f64) -> f64 {
+        self.abs + self.rel * value.abs()
+    }
 }
 
 /// Tolerances per comparison mode and signal kind.
@@ -162,6 +175,14 @@ impl Tolerances {
                     return Err(err(format!(
                         "[{mode}].{kind}: abs must be positive, got {}",
                         tol.abs
+                    )));
+                }
+                // A relative part of 1 or more would pass a signal against
+                // its own negative.
+                if !(tol.rel.is_finite() && (0.0..1.0).contains(&tol.rel)) {
+                    return Err(err(format!(
+                        "[{mode}].{kind}: rel must be at least 0 and below 1, got {}",
+                        tol.rel
                     )));
                 }
                 if tol.why.trim().is_empty() {
@@ -225,14 +246,27 @@ pub struct SignalReport {
     pub t_max: f64,
     /// First time the tolerance is exceeded, s.
     pub first_exceeded: Option<f64>,
-    /// The tolerance.
+    /// The tolerance's absolute floor, in the signal's unit.
     pub tolerance: f64,
+    /// The tolerance's relative part: at each sample the allowed
+    /// difference is `tolerance + tolerance_rel * |trusted value|`.
+    pub tolerance_rel: f64,
+    /// The largest allowed difference over the run (at the largest trusted
+    /// value).
+    pub tolerance_max: f64,
     /// Whether the signal stays within its tolerance.
     pub pass: bool,
     /// For a signal over tolerance in an open-loop case: whether every
     /// breach lies within the growth of a round-off-sized perturbation of
     /// the trusted engine's own run (see [`classify_growth`]).
     pub within_roundoff_growth: Option<bool>,
+}
+
+impl SignalReport {
+    /// The allowed difference where the trusted value is `value`.
+    pub fn allowed(&self, value: f64) -> f64 {
+        self.tolerance + self.tolerance_rel * value.abs()
+    }
 }
 
 /// Compares two runs sample by sample (they must share their time grid).
@@ -246,7 +280,11 @@ pub fn compare(
     signals
         .iter()
         .map(|spec| {
-            let tol = tolerances.get(spec.kind).map_or(f64::INFINITY, |t| t.abs);
+            let tol = tolerances.get(spec.kind).cloned().unwrap_or(Tolerance {
+                abs: f64::INFINITY,
+                rel: 0.0,
+                why: String::new(),
+            });
             let (mut max_abs, mut sq, mut range, mut t_max) = (0.0f64, 0.0f64, 0.0f64, 0.0);
             let mut first = None;
             let value = spec.getter();
@@ -260,7 +298,7 @@ pub fn compare(
                 }
                 sq += d * d;
                 // NaN differences count as exceeding.
-                if first.is_none() && (d.is_nan() || d > tol) {
+                if first.is_none() && (d.is_nan() || d > tol.at(va)) {
                     first = Some(x.t);
                 }
             }
@@ -273,7 +311,9 @@ pub fn compare(
                 max_rel: if range > 0.0 { max_abs / range } else { 0.0 },
                 t_max,
                 first_exceeded: first,
-                tolerance: tol,
+                tolerance: tol.abs,
+                tolerance_rel: tol.rel,
+                tolerance_max: tol.at(range),
                 pass: first.is_none() && length_ok,
                 within_roundoff_growth: None,
             }
@@ -293,6 +333,11 @@ pub const GROWTH_FACTOR: f64 = 10.0;
 /// about the difference the two engines accumulate by round-off in a
 /// matched closed-loop run of 1e5 steps.
 pub const GROWTH_SEED: f64 = 1e-14;
+
+/// Size of the nudge on every command of the perturbed run (relative, with
+/// a floor of 1 in the command's unit): a few units of round-off (2.2e-16)
+/// of the forces the two engines compute differently at every step.
+pub const GROWTH_STEP_SEED: f64 = 1e-15;
 
 /// For each failed signal of `reports` (trusted run `a`, candidate `b`):
 /// whether every sample where `|b - a|` exceeds the tolerance is explained
@@ -320,7 +365,7 @@ pub fn classify_growth(
             reports
                 .iter()
                 .zip(&getters)
-                .any(|(r, value)| (value(z) - value(x)).abs() > r.tolerance)
+                .any(|(r, value)| (value(z) - value(x)).abs() > r.allowed(value(x)))
         })
         .map(|(x, _)| x.t);
     for (r, value) in reports.iter_mut().zip(&getters) {
@@ -336,7 +381,7 @@ pub fn classify_growth(
             let va = value(x);
             envelope = envelope.max((value(z) - va).abs());
             let d = (value(y) - va).abs();
-            if !(d <= r.tolerance || d <= GROWTH_FACTOR * envelope) {
+            if !(d <= r.allowed(va) || d <= GROWTH_FACTOR * envelope) {
                 explained = false;
                 break;
             }

@@ -120,7 +120,7 @@ pub struct CaseSummary<'a> {
     pub verdict: String,
     /// Per signal, in the order of the specs: its tolerance and its first
     /// breach time, if any.
-    pub tolerances: Vec<(f64, Option<f64>)>,
+    pub tolerances: Vec<(f64, f64, Option<f64>)>,
     /// Free text: versions, files, options.
     pub provenance: String,
 }
@@ -153,7 +153,9 @@ impl<'a> CaseSummary<'a> {
                 r.signals
                     .iter()
                     .find(|s| s.signal == spec.name)
-                    .map_or((f64::NAN, None), |s| (s.tolerance, s.first_exceeded))
+                    .map_or((f64::NAN, 0.0, None), |s| {
+                        (s.tolerance, s.tolerance_rel, s.first_exceeded)
+                    })
             })
             .collect();
         let mut provenance = format!(
@@ -346,7 +348,7 @@ pub fn write_case(
                 )?;
             }
         }
-        for (sig, &(tol, breach)) in signals.iter().zip(&summary.tolerances) {
+        for (sig, &(tol, rel, breach)) in signals.iter().zip(&summary.tolerances) {
             let [_, _, err, up, lo] = paths(sig);
             rec.log_static(
                 err,
@@ -354,19 +356,18 @@ pub fn write_case(
                     .with_colors([[200, 30, 30]])
                     .with_names([format!("bond graph - MuJoCo, {} ({})", sig.name, sig.unit)]),
             )?;
+            let band = if rel > 0.0 {
+                format!("{tol:e} {} + {rel:e} x |MuJoCo|", sig.unit)
+            } else {
+                format!("{tol:e} {}", sig.unit)
+            };
             for (p, name) in [(&up, "+ tolerance"), (&lo, "- tolerance")] {
                 rec.log_static(
                     p.as_str(),
                     &rerun::SeriesLines::new()
                         .with_colors([[120, 120, 120]])
-                        .with_names([format!("{name} {tol:e} {}", sig.unit)]),
+                        .with_names([format!("{name} {band}")]),
                 )?;
-            }
-            // The band, as two constant lines over the run.
-            for s in [mujoco.first(), mujoco.last()].into_iter().flatten() {
-                rec.set_duration_secs("sim_time", s.t);
-                rec.log(up.as_str(), &rerun::Scalars::new([tol]))?;
-                rec.log(lo.as_str(), &rerun::Scalars::new([-tol]))?;
             }
             let at = |run: &'_ [Sample], t: f64| run.iter().find(|s| s.t >= t).cloned();
             if let Some(t) = breach
@@ -393,13 +394,17 @@ pub fn write_case(
         let times = || {
             rerun::TimeColumn::new_duration_secs("sim_time", logged.iter().map(|&k| mujoco[k].t))
         };
-        for sig in signals {
+        for (sig, &(tol, rel, _)) in signals.iter().zip(&summary.tolerances) {
             let value = sig.getter();
-            let [mj, bg, err, _, _] = paths(sig);
+            let [mj, bg, err, up, lo] = paths(sig);
             let va: Vec<f64> = logged.iter().map(|&k| value(&mujoco[k])).collect();
             let vb: Vec<f64> = logged.iter().map(|&k| value(&bondgraph[k])).collect();
             let diff: Vec<f64> = va.iter().zip(&vb).map(|(a, b)| b - a).collect();
-            for (path, values) in [(mj, va), (bg, vb), (err, diff)] {
+            // The band follows the trusted value where the tolerance has a
+            // relative part.
+            let upper: Vec<f64> = va.iter().map(|a| tol + rel * a.abs()).collect();
+            let lower: Vec<f64> = upper.iter().map(|u| -u).collect();
+            for (path, values) in [(mj, va), (bg, vb), (err, diff), (up, upper), (lo, lower)] {
                 rec.send_columns(
                     path,
                     [times()],

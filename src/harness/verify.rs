@@ -7,7 +7,8 @@ use serde::Serialize;
 
 use super::bondgraph_engine::{BondGraphEngine, Scheme};
 use super::compare::{
-    GROWTH_FACTOR, GROWTH_SEED, SignalReport, Tolerances, classify_growth, compare, signals,
+    GROWTH_FACTOR, GROWTH_SEED, GROWTH_STEP_SEED, SignalReport, Tolerances, classify_growth,
+    compare, signals,
 };
 use super::engine::{self, Drive, EngineError, Sample};
 use super::mujoco_engine::MujocoEngine;
@@ -235,17 +236,22 @@ pub fn run_case(
     let mut horizon = None;
     if case.drive == DriveKind::Open && (diverged.is_some() || signals.iter().any(|s| !s.pass)) {
         // How far does round-off grow in this replay? MuJoCo's own run from
-        // a start perturbed at round-off size, under the same commands.
+        // a start perturbed at round-off size, under the same commands each
+        // perturbed at round-off size too: round-off enters at every step,
+        // and a motion that is stable early and unstable late amplifies
+        // what enters late, which a start perturbation alone, damped out
+        // by then, does not show.
         let perturbed: Vec<f64> = start
             .iter()
             .map(|q| q + GROWTH_SEED * q.abs().max(1.0))
             .collect();
+        let nudged = perturb_commands(&commands);
         let replay = std::time::Instant::now();
         let c = engine::run_drive(
             &mut mj,
             &Drive::Open {
                 start: &perturbed,
-                commands: &commands,
+                commands: &nudged,
             },
             steps,
             1,
@@ -286,6 +292,57 @@ pub fn run_case(
         mujoco,
         bondgraph,
     })
+}
+
+/// The commands with a round-off-sized nudge on each,
+/// `u (1 + s GROWTH_STEP_SEED)` with a floor of 1 in the command's unit and
+/// a pseudo-random sign `s` per step and joint (a fixed sequence, so runs
+/// repeat bit for bit).
+fn perturb_commands(commands: &[Vec<f64>]) -> Vec<Vec<f64>> {
+    let mut state: u64 = 0x9E37_79B9_7F4A_7C15;
+    commands
+        .iter()
+        .map(|u| {
+            u.iter()
+                .map(|&v| {
+                    // xorshift64
+                    state ^= state << 13;
+                    state ^= state >> 7;
+                    state ^= state << 17;
+                    let sign = if state & 1 == 0 { 1.0 } else { -1.0 };
+                    v + sign * GROWTH_STEP_SEED * v.abs().max(1.0)
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// One line per signal of a failed case that is beyond its tolerance and
+/// beyond round-off: the tolerance, when and how far, and why round-off
+/// cannot explain it.
+pub fn failure_lines(r: &CaseResult) -> Vec<String> {
+    r.failures()
+        .into_iter()
+        .map(|(sig, t)| {
+            let s = r.signals.iter().find(|x| x.signal == sig).expect("listed");
+            let tol = if s.tolerance_rel > 0.0 {
+                format!("{:e} {} + {:e} x |MuJoCo|", s.tolerance, s.unit, s.tolerance_rel)
+            } else {
+                format!("{:e} {}", s.tolerance, s.unit)
+            };
+            let why = match s.within_roundoff_growth {
+                Some(_) => format!(
+                    "beyond what round-off can explain: MuJoCo's own run, started {GROWTH_SEED:e} away and nudged by {GROWTH_STEP_SEED:e} at every step, stays more than {GROWTH_FACTOR} times closer"
+                ),
+                None if r.case.drive == DriveKind::Closed => "beyond what round-off can explain: the closed loop holds round-off near its one-step size, orders below the tolerance".to_owned(),
+                None => "beyond what round-off can explain".to_owned(),
+            };
+            format!(
+                "FAIL {}: {sig} first exceeds its tolerance {tol} at t = {t:.4} s (max |diff| {:.3e} {} at t = {:.4} s), {why}",
+                r.name, s.max_abs, s.unit, s.t_max
+            )
+        })
+        .collect()
 }
 
 /// A human table of results: one line per case with its worst signals.
@@ -350,7 +407,7 @@ pub fn table(results: &[CaseResult]) -> String {
     if any_growth {
         let _ = writeln!(
             s,
-            "pass~: over tolerance only where MuJoCo itself, started {GROWTH_SEED:e} away, departs as far (within a factor {GROWTH_FACTOR}), \
+            "pass~: over tolerance only where MuJoCo itself, started {GROWTH_SEED:e} away and nudged by {GROWTH_STEP_SEED:e} at every step, departs as far (within a factor {GROWTH_FACTOR}), \
              or past the horizon where that perturbation reaches the tolerance: round-off grown by an unstable open-loop motion, not a model mismatch"
         );
     }

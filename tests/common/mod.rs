@@ -52,3 +52,17 @@ impl Rng {
             .collect()
     }
 }
+
+/// Replaces the value of the first line starting with `key = { value = `
+/// after the text `after` (a section header such as `[joint5]`).
+pub fn set_value(text: &str, key: &str, after: &str, value: &str) -> String {
+    let start = text.find(after).expect("section") + after.len();
+    let at = start
+        + text[start..]
+            .find(&format!("\n{key} = {{ value = "))
+            .expect("key")
+        + 1;
+    let v0 = at + key.len() + " = { value = ".len();
+    let v1 = v0 + text[v0..].find(',').unwrap();
+    format!("{}{value}{}", &text[..v0], &text[v1..])
+}
