@@ -1160,6 +1160,7 @@ fn cmd_verify(
                 &sc.trusted.joint_names(),
                 &r.mujoco,
                 &r.bondgraph,
+                [r.band("tau"), r.band("p")],
             )?;
         }
     }

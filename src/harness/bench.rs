@@ -640,6 +640,7 @@ pub fn time_verify(
                 &s.trusted.joint_names(),
                 &r.mujoco,
                 &r.bondgraph,
+                [r.band("tau"), r.band("p")],
             )
             .map_err(|e| e.to_string())?;
             Ok((r.phases, record, t0.elapsed().as_secs_f64()))

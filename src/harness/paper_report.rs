@@ -324,12 +324,14 @@ pub fn figure6(path: &std::path::Path, runs: &[Run]) -> Result<(), super::plot::
                 x_label: "t (s)".into(),
                 y_label: "T (N m)".into(),
                 series: torque,
+                log_y: false,
             },
             Panel {
                 title: "motor output power T * qdot".into(),
                 x_label: "t (s)".into(),
                 y_label: "P (W)".into(),
                 series: power,
+                log_y: false,
             },
         ],
     )

@@ -93,7 +93,13 @@ pub struct Panel {
     pub y_label: String,
     /// The series, drawn in order (later ones on top).
     pub series: Vec<Series>,
+    /// Draw `|value|` on a log axis (floored at [`LOG_FLOOR`]): for
+    /// differences beside their tolerance, orders of magnitude apart.
+    pub log_y: bool,
 }
+
+/// The smallest magnitude a log panel shows; exact zeros sit on it.
+pub const LOG_FLOOR: f64 = 1e-18;
 
 /// A y-axis tick: plain decimals from 1e-3 to 1e4 (at most 4 significant
 /// digits, trailing zeros dropped), scientific notation outside, `0` for 0.
@@ -155,8 +161,16 @@ pub fn draw(path: &Path, caption: &str, panels: &[Panel]) -> Result<(), PlotErro
                 f64::INFINITY,
                 f64::NEG_INFINITY,
             );
+            let map = |y: f64| {
+                if panel.log_y {
+                    y.abs().max(LOG_FLOOR).log10()
+                } else {
+                    y
+                }
+            };
             for series in &panel.series {
                 for &(t, y) in &series.points {
+                    let y = map(y);
                     if y.is_finite() {
                         t0 = t0.min(t);
                         t1 = t1.max(t);
@@ -186,7 +200,16 @@ pub fn draw(path: &Path, caption: &str, panels: &[Panel]) -> Result<(), PlotErro
                 .x_desc(panel.x_label.as_str())
                 .y_desc(panel.y_label.as_str())
                 .x_label_formatter(&|v| if *v <= t1 { tick(*v) } else { String::new() })
-                .y_label_formatter(&|v| tick(*v))
+                .y_label_formatter(&|v| {
+                    if !panel.log_y {
+                        tick(*v)
+                    } else if (v - v.round()).abs() < 1e-6 {
+                        // Decades only: 1e-12, not 3.16e-12.
+                        format!("1e{}", v.round())
+                    } else {
+                        String::new()
+                    }
+                })
                 .draw()?;
             for series in &panel.series {
                 let c = series.color;
@@ -195,14 +218,14 @@ pub fn draw(path: &Path, caption: &str, panels: &[Panel]) -> Result<(), PlotErro
                     Style::Band => (c.mix(0.45).stroke_width(6), c.mix(0.45).stroke_width(6)),
                     Style::Thin => (c.stroke_width(1), c.stroke_width(2)),
                 };
+                let points: Vec<(f64, f64)> =
+                    series.points.iter().map(|&(t, y)| (t, map(y))).collect();
                 chart
-                    .draw_series(LineSeries::new(series.points.iter().copied(), style))?
+                    .draw_series(LineSeries::new(points.iter().copied(), style))?
                     .label(series.label.as_str())
                     .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], legend));
                 if series.style == Style::Markers {
-                    chart.draw_series(
-                        series.points.iter().map(|&p| Circle::new(p, 4, c.filled())),
-                    )?;
+                    chart.draw_series(points.iter().map(|&p| Circle::new(p, 4, c.filled())))?;
                 }
             }
             chart
@@ -266,14 +289,26 @@ fn both_engines(
     v
 }
 
+/// A tolerance drawn under a difference panel: `abs + rel x |MuJoCo|`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Band {
+    /// Absolute floor.
+    pub abs: f64,
+    /// Relative part.
+    pub rel: f64,
+}
+
 /// The torque / power / difference plot of one verification case, for
-/// joints with these names.
+/// joints with these names: both engines overlaid, and each joint's
+/// `|bond graph - MuJoCo|` on a log axis under its tolerance (`tau`,
+/// `p`), so the margin reads in orders of magnitude.
 pub fn case_plot(
     path: &Path,
     case_name: &str,
     joints: &[String],
     mujoco: &[Sample],
     bondgraph: &[Sample],
+    tolerance: [Band; 2],
 ) -> Result<(), PlotError> {
     let every = (mujoco.len() / 2000).max(1);
     let diff = |k: usize, f: fn(&Sample, usize) -> f64| -> Vec<(f64, f64)> {
@@ -284,11 +319,39 @@ pub fn case_plot(
             .map(|(a, b)| (a.t, f(b, k) - f(a, k)))
             .collect()
     };
-    let (mut d_tau, mut d_p) = (Vec::new(), Vec::new());
+    // The tolerance at each sample, at the largest trusted value over the
+    // joints (the loosest of the joints' own bands).
+    let band = |b: Band, f: fn(&Sample, usize) -> f64| -> Vec<(f64, f64)> {
+        mujoco
+            .iter()
+            .step_by(every)
+            .map(|a| {
+                let m = (0..joints.len()).map(|k| f(a, k).abs()).fold(0.0, f64::max);
+                (a.t, b.abs + b.rel * m)
+            })
+            .collect()
+    };
+    let label = |b: Band, unit: &str| {
+        if b.rel > 0.0 {
+            format!("tolerance {} {unit} + {:e} |MuJoCo|", tick(b.abs), b.rel)
+        } else {
+            format!("tolerance {} {unit}", tick(b.abs))
+        }
+    };
+    let grey = RGBColor(120, 120, 120);
+    let [tol_tau, tol_p] = tolerance;
+    let mut d_tau = vec![
+        Series::line(label(tol_tau, "N m"), grey, band(tol_tau, |s, k| s.tau[k]))
+            .styled(Style::Band),
+    ];
+    let mut d_p =
+        vec![Series::line(label(tol_p, "W"), grey, band(tol_p, |s, k| s.p[k])).styled(Style::Band)];
     for (k, j) in joints.iter().enumerate() {
         let c = DISTINCT[k % DISTINCT.len()];
-        d_tau.push(Series::line(j.clone(), c, diff(k, |s, k| s.tau[k])));
-        d_p.push(Series::line(j.clone(), c, diff(k, |s, k| s.p[k])));
+        // Round-off zigzags over decades: 1-pixel lines (a wide line's
+        // miter joins spike far past the data at each reversal).
+        d_tau.push(Series::line(j.clone(), c, diff(k, |s, k| s.tau[k])).styled(Style::Thin));
+        d_p.push(Series::line(j.clone(), c, diff(k, |s, k| s.p[k])).styled(Style::Thin));
     }
     let panels = [
         Panel {
@@ -296,24 +359,28 @@ pub fn case_plot(
             x_label: "t (s)".into(),
             y_label: "tau (N m)".into(),
             series: both_engines(joints, mujoco, bondgraph, every, |s, k| s.tau[k]),
+            log_y: false,
         },
         Panel {
-            title: "torque difference, bond graph - MuJoCo".into(),
+            title: "torque difference |bond graph - MuJoCo| and its tolerance".into(),
             x_label: "t (s)".into(),
-            y_label: "d tau (N m)".into(),
+            y_label: "|d tau| (N m, log)".into(),
             series: d_tau,
+            log_y: true,
         },
         Panel {
             title: "joint output power (tau * qd)".into(),
             x_label: "t (s)".into(),
             y_label: "P (W)".into(),
             series: both_engines(joints, mujoco, bondgraph, every, |s, k| s.p[k]),
+            log_y: false,
         },
         Panel {
-            title: "power difference, bond graph - MuJoCo".into(),
+            title: "power difference |bond graph - MuJoCo| and its tolerance".into(),
             x_label: "t (s)".into(),
-            y_label: "d P (W)".into(),
+            y_label: "|d P| (W, log)".into(),
             series: d_p,
+            log_y: true,
         },
     ];
     draw(path, case_name, &panels)

@@ -162,6 +162,7 @@ pub fn plot(path: &std::path::Path, points: &[Point]) -> Result<(), super::plot:
                         p.energy[0] + p.energy[1]
                     }),
                 ],
+                log_y: false,
             }
         })
         .collect();

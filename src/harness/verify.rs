@@ -137,6 +137,25 @@ pub struct CaseResult {
 }
 
 impl CaseResult {
+    /// The tolerance of a signal kind (`tau`, `p`, ...) in this case, as a
+    /// plot's band: the first signal of that kind's (every joint of a kind
+    /// has the same).
+    pub fn band(&self, kind: &str) -> super::plot::Band {
+        self.signals
+            .iter()
+            .find(|s| s.signal.split('.').next() == Some(kind))
+            .map_or(
+                super::plot::Band {
+                    abs: f64::NAN,
+                    rel: 0.0,
+                },
+                |s| super::plot::Band {
+                    abs: s.tolerance,
+                    rel: s.tolerance_rel,
+                },
+            )
+    }
+
     /// The signals that failed beyond what round-off growth explains, with
     /// the time each first exceeded its tolerance, earliest first.
     pub fn failures(&self) -> Vec<(&str, f64)> {
