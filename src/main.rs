@@ -1121,20 +1121,17 @@ fn cmd_verify(
             }
         }
     }
-    let bar = ProgressBar::new(cases.len() as u64).with_style(
-        ProgressStyle::with_template("verify [{bar:40}] {pos}/{len} cases {msg}")
-            .expect("valid template"),
-    );
+    let progress = Progress::new("verify: cases", Some(cases.len() as u64));
     let results: Vec<(usize, verify::CaseResult)> = cases
         .par_iter()
         .map(|(k, case)| {
             let r = verify::run_case(&scenarios[*k], case, &tol)
                 .with_context(|| format!("case {case}"));
-            bar.inc(1);
+            progress.bar.inc(1);
             r.map(|r| (*k, r))
         })
         .collect::<anyhow::Result<_>>()?;
-    bar.finish_and_clear();
+    drop(progress);
     let mut out = Staging::new();
     for (k, r) in &results {
         let sc = &scenarios[*k];
@@ -1237,6 +1234,7 @@ fn cmd_converge(
         bail!("--dt must be positive and --levels at least 1");
     }
     let scenario = arm::scenario(&p, &p, mode.mode())?;
+    let progress = Progress::new("converge", None);
     let rows = armbond::harness::analysis::convergence(
         &scenario,
         motion.motion().name(),
@@ -1244,6 +1242,7 @@ fn cmd_converge(
         levels,
         rtol,
     )?;
+    drop(progress);
     println!(
         "MuJoCo {} against the bond graph's DOPRI5 reference (rtol {rtol:e}), {} {}, same piecewise-constant voltages:",
         p.simulation.integrator,
@@ -1332,7 +1331,9 @@ fn cmd_paper(
     for path in [markdown, json, figure] {
         check_output_path(path)?;
     }
+    let progress = Progress::new("paper", None);
     let report = pr::Report::compute(&p, delta, figure)?;
+    drop(progress);
     let mut out = Staging::new();
     report.figure6_at(&out.path(figure)?)?;
     let mut provenance = armbond::harness::provenance::Provenance::new();
@@ -1343,15 +1344,15 @@ fn cmd_paper(
         armbond::arm::params::BUILTIN_TOML,
     )?;
     let md = report.markdown(&provenance);
-    print!("{md}");
     out.write(markdown, md.as_bytes())?;
     out.write(
         json,
         serde_json::to_string_pretty(&report.json(&provenance))?.as_bytes(),
     )?;
     out.publish()?;
+    print!("{}", report.summary());
     println!(
-        "\nwrote {}, {}, {}",
+        "wrote {} (the report), {}, {}",
         markdown.display(),
         json.display(),
         figure.display()
@@ -1375,7 +1376,9 @@ fn cmd_identify(params: Option<&Path>, test: OneMode, out: &Path) -> anyhow::Res
         .position(|m| *m == test.mode())
         .expect("a mode");
     let fit_modes: Vec<usize> = (0..3).filter(|m| *m != t).collect();
+    let progress = Progress::new("identify", None);
     let id = identify::identify(&p, [fit_modes[0], fit_modes[1]])?;
+    drop(progress);
     println!(
         "fitted on {} modes, tested on {}:",
         id.fitted_on.join(" and "),
@@ -1521,19 +1524,17 @@ fn cmd_sweep(params: Option<&Path>, points: usize, csv: &Path, png: &Path) -> an
             (0..points).map(move |i| (k, a.from + (a.to - a.from) * i as f64 / (points - 1) as f64))
         })
         .collect();
-    let bar = ProgressBar::new(jobs.len() as u64).with_style(
-        ProgressStyle::with_template("sweep [{bar:40}] {pos}/{len} {eta}").expect("valid template"),
-    );
+    let progress = Progress::new("sweep: points", Some(jobs.len() as u64));
     let out: Vec<sweep::Point> = jobs
         .par_iter()
         .map(|&(k, v)| {
             let r =
                 sweep::point(&p, &axes[k], v).with_context(|| format!("{} = {v}", axes[k].name));
-            bar.inc(1);
+            progress.bar.inc(1);
             r
         })
         .collect::<anyhow::Result<_>>()?;
-    bar.finish_and_clear();
+    drop(progress);
     println!(
         "{:<38} {:>9} {:>10} {:>10} {:>10} {:>9} {:>9} {:>8} {:>8}",
         "parameter", "value", "E5 (J)", "E6 (J)", "E (J)", "T5max", "T6max", "i5max", "i6max"
@@ -1581,6 +1582,80 @@ fn check_output_path(path: &Path) -> anyhow::Result<()> {
         ancestor = a.parent();
     }
     Ok(())
+}
+
+/// A progress bar on standard error, hidden when that is not a terminal:
+/// `len` units when the count is known (cases, points), else a spinner;
+/// its message counts the engine runs, the simulated seconds and the rate
+/// against the wall clock, fed by the harness's progress sink while the
+/// bar lives.
+struct Progress {
+    bar: ProgressBar,
+}
+
+/// The sink behind a [`Progress`]: runs and simulated seconds so far.
+struct BarSink {
+    bar: ProgressBar,
+    done: std::sync::Mutex<(u64, f64)>,
+    start: std::time::Instant,
+}
+
+impl BarSink {
+    fn show(&self, runs: u64, simulated: f64) {
+        let wall = self.start.elapsed().as_secs_f64().max(1e-9);
+        self.bar.set_message(format!(
+            "{runs} runs, {simulated:.0} s simulated, {:.0}x real time",
+            simulated / wall
+        ));
+    }
+}
+
+impl armbond::harness::progress::Sink for BarSink {
+    fn advance(&self, simulated: f64) {
+        if let Ok(mut d) = self.done.lock() {
+            d.1 += simulated;
+            self.show(d.0, d.1);
+        }
+    }
+    fn run_done(&self) {
+        if let Ok(mut d) = self.done.lock() {
+            d.0 += 1;
+            self.show(d.0, d.1);
+        }
+    }
+}
+
+impl Progress {
+    fn new(what: &str, len: Option<u64>) -> Progress {
+        let bar = match len {
+            Some(n) => ProgressBar::new(n).with_style(
+                ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {msg} (eta {eta})")
+                    .expect("valid template"),
+            ),
+            None => {
+                let b = ProgressBar::new_spinner().with_style(
+                    ProgressStyle::with_template("{spinner} {prefix}: {msg} ({elapsed})")
+                        .expect("valid template"),
+                );
+                b.enable_steady_tick(std::time::Duration::from_millis(200));
+                b
+            }
+        };
+        bar.set_prefix(what.to_owned());
+        armbond::harness::progress::set_sink(Some(std::sync::Arc::new(BarSink {
+            bar: bar.clone(),
+            done: std::sync::Mutex::new((0, 0.0)),
+            start: std::time::Instant::now(),
+        })));
+        Progress { bar }
+    }
+}
+
+impl Drop for Progress {
+    fn drop(&mut self) {
+        armbond::harness::progress::set_sink(None);
+        self.bar.finish_and_clear();
+    }
 }
 
 /// Prints a line above a progress bar, or plainly when the bar is hidden

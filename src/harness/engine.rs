@@ -256,7 +256,12 @@ pub fn run_drive_into(
             engine.step(&u)?;
         }
         progress(k as u64);
+        if k < steps && (k + 1) % super::progress::REPORT_EVERY == 0 {
+            super::progress::advance(super::progress::REPORT_EVERY as f64 * dt);
+        }
     }
+    super::progress::advance((steps % super::progress::REPORT_EVERY) as f64 * dt);
+    super::progress::run_done();
     Ok(())
 }
 

@@ -14,6 +14,7 @@ pub mod identify;
 pub mod mujoco_engine;
 pub mod paper_report;
 pub mod plot;
+pub mod progress;
 pub mod provenance;
 #[cfg(feature = "record")]
 pub mod record;

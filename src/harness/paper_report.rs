@@ -414,6 +414,60 @@ impl Report {
         })
     }
 
+    /// A few lines for the terminal: how much of Table 5 reproduces, how
+    /// far our Table 6 is from the measurements and the paper's own model,
+    /// and how far the two engines part on it. The report has the rest.
+    pub fn summary(&self) -> String {
+        use std::fmt::Write as _;
+        let mut s = String::new();
+        let ok = self.table5.iter().filter(|e| e.reproduces).count();
+        let _ = writeln!(
+            s,
+            "Table 5: {ok} of {} printed values reproduce from Section 3.5's averages",
+            self.table5.len()
+        );
+        let worst = |f: fn(&Table6Row) -> f64| {
+            self.table6
+                .iter()
+                .map(|r| (f(r).abs(), r))
+                .max_by(|a, b| a.0.total_cmp(&b.0))
+        };
+        if let Some((e, r)) = worst(|r| r.error_power) {
+            let _ = writeln!(
+                s,
+                "Table 6: our mean power is within {e:.1} % of the measured in every row (worst: {} joint {})",
+                r.mode, r.joint
+            );
+        }
+        if let Some((e, r)) = worst(|r| r.error_torque) {
+            let _ = writeln!(
+                s,
+                "Table 6: our torque referred to ne is within {e:.1} % of the measured (worst: {} joint {})",
+                r.mode, r.joint
+            );
+        }
+        let engines = self
+            .table6
+            .iter()
+            .map(|r| {
+                (r.torque_bondgraph - r.torque_mujoco).abs() / r.torque_mujoco.abs().max(1e-300)
+            })
+            .fold(0.0, f64::max);
+        let _ = writeln!(
+            s,
+            "Table 6: bond graph and MuJoCo mean torques agree to {engines:.1e} (relative, worst row)"
+        );
+        if !self.sensitivity.is_empty() {
+            let _ = writeln!(
+                s,
+                "sensitivity: {} results of moving each assumed value by {} % either way",
+                self.sensitivity.len(),
+                self.delta * 100.0
+            );
+        }
+        s
+    }
+
     /// The Markdown report; its head names the parameter file it was
     /// computed from, by path and SHA-256 (`provenance`'s first input).
     pub fn markdown(&self, provenance: &super::provenance::Provenance) -> String {

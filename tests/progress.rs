@@ -1,0 +1,108 @@
+//! Feedback on long work: on a terminal, a progress bar on standard error
+//! counts the engine runs, the simulated seconds and the rate; when
+//! standard error is not a terminal (a pipe, a log, CI) nothing of it is
+//! printed.
+
+mod common;
+
+use common::{armbond, temp_dir};
+
+#[test]
+fn a_sweep_shows_runs_and_simulated_time_on_a_terminal_and_nothing_in_a_pipe() {
+    let dir = temp_dir("progress");
+    let args = [
+        "sweep", "--points", "2", "--csv", "s.csv", "--png", "s.png", "--quiet",
+    ];
+    // Piped: the summary table only.
+    let out = armbond(&args, &dir);
+    assert!(out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !stderr.contains("simulated"),
+        "progress in a pipe: {stderr}"
+    );
+    // On a terminal (util-linux `script` gives the command a pseudo-terminal).
+    let command = std::iter::once(env!("CARGO_BIN_EXE_armbond").to_owned())
+        .chain(args.iter().map(|a| a.to_string()))
+        .collect::<Vec<_>>()
+        .join(" ");
+    let out = std::process::Command::new("script")
+        .args(["-qec", &command, "/dev/null"])
+        .current_dir(&dir)
+        .output()
+        .expect("script (util-linux) runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let screen = String::from_utf8_lossy(&out.stdout);
+    // 4 axes x 2 points, each a 12 s run of the bond graph.
+    assert!(
+        screen.contains("sweep: points [")
+            && screen.contains(" runs, ")
+            && screen.contains(" s simulated, ")
+            && screen.contains("x real time"),
+        "{screen}"
+    );
+}
+
+/// Counts what the harness reports.
+#[derive(Default)]
+struct Tally(std::sync::Mutex<(u64, f64)>);
+
+impl armbond::harness::progress::Sink for Tally {
+    fn advance(&self, simulated: f64) {
+        self.0.lock().unwrap().1 += simulated;
+    }
+    fn run_done(&self) {
+        self.0.lock().unwrap().0 += 1;
+    }
+}
+
+#[test]
+fn every_run_reports_its_simulated_time_once_and_its_end() {
+    use armbond::arm::params::{ArmParams, LoadMode};
+    use armbond::harness::engine;
+    use armbond::harness::mujoco_engine::MujocoEngine;
+    use armbond::harness::trajectory::{Motion, Trajectory};
+    use std::sync::Arc;
+    let p = ArmParams::builtin();
+    let sc = armbond::arm::scenario(&p, &p, LoadMode::Idle).unwrap();
+    let model = sc.mujoco_model().unwrap();
+    let traj = Trajectory::paper(&p, Motion::V);
+    let tally = Arc::new(Tally::default());
+    armbond::harness::progress::set_sink(Some(tally.clone()));
+    // 12 s at 1e-4 s: 120 000 steps, reported in 1000-step pieces.
+    let mut mj = MujocoEngine::new(&model, &sc.trusted).unwrap();
+    engine::run(&mut mj, &traj, &sc.controller, 100, |_| {}).unwrap();
+    armbond::harness::progress::set_sink(None);
+    let (runs, simulated) = *tally.0.lock().unwrap();
+    assert_eq!(runs, 1);
+    assert!((simulated - 12.0).abs() < 1e-9, "{simulated} s");
+}
+
+#[test]
+fn paper_writes_its_report_to_files_and_prints_a_summary_and_the_paths() {
+    // It printed the whole Markdown report to standard output.
+    let dir = temp_dir("paper-summary");
+    let out = armbond(&["paper", "--sensitivity", "0", "--quiet"], &dir);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let md = std::fs::read_to_string(dir.join("results/paper.md")).unwrap();
+    assert!(md.contains("## Table 5 recomputed"));
+    assert!(!stdout.contains("## Table"), "{stdout}");
+    assert!(stdout.lines().count() <= 8, "{stdout}");
+    assert!(
+        stdout.contains("Table 5: ")
+            && stdout.contains("agree to")
+            && stdout.contains(
+                "wrote results/paper.md (the report), results/paper.json, results/figure6.png"
+            ),
+        "{stdout}"
+    );
+}
