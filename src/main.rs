@@ -133,12 +133,14 @@ enum Command {
         /// (needs `--mode` other than `all`; the mode picks the trajectory only).
         #[arg(long)]
         mjcf: Option<PathBuf>,
-        /// Directory for `sim_<engine>_<mode>_<motion>.csv`.
-        #[arg(long, default_value = "results")]
-        out_dir: PathBuf,
+        /// Directory for `sim_<engine>_<mode>_<motion>.csv` (default: the run directory).
+        #[arg(long)]
+        out_dir: Option<PathBuf>,
         /// Log every N-th time step (1 logs every step).
         #[arg(long, default_value_t = 10)]
         log_every: usize,
+        #[command(flatten)]
+        run: RunOut,
     },
     /// Run the case matrix through MuJoCo and the bond graph and compare every
     /// signal at every step. Exit 0 when every case passes, 1 when any fails, 2 on error.
@@ -188,24 +190,26 @@ enum Command {
         /// Also run the reference comparison (bond graph with the adaptive solver).
         #[arg(long)]
         reference: bool,
-        /// Write the report as JSON here.
+        /// Write the report as JSON here (default: report.json in the run directory; `-`: standard output).
         #[arg(long)]
         json: Option<PathBuf>,
-        /// Directory for one rerun recording per case.
-        #[arg(long, default_value = "viz")]
-        rrd_dir: PathBuf,
+        /// Directory for one rerun recording per case (default: rrd/ in the run directory).
+        #[arg(long)]
+        rrd_dir: Option<PathBuf>,
         /// Do not write rerun recordings.
         #[arg(long)]
         no_rrd: bool,
         /// Logging rate of the recordings, Hz of simulated time.
         #[arg(long, default_value_t = 50.0)]
         log_hz: f64,
-        /// Directory for the per-case PNG plots.
-        #[arg(long, default_value = "results/plots")]
-        plots_dir: PathBuf,
+        /// Directory for the per-case PNG plots (default: plots/ in the run directory).
+        #[arg(long)]
+        plots_dir: Option<PathBuf>,
         /// Do not write plots.
         #[arg(long)]
         no_plots: bool,
+        #[command(flatten)]
+        run: RunOut,
     },
     /// MuJoCo's error against the bond graph's adaptive reference for dt, dt/2,
     /// dt/4, dt/8, with the observed order of convergence.
@@ -265,18 +269,20 @@ enum Command {
         /// Parameter file (default: urdf/picking_arm.toml in the working directory, else the built-in copy).
         #[arg(long)]
         params: Option<PathBuf>,
-        /// Markdown report.
-        #[arg(long, default_value = "results/paper.md")]
-        markdown: PathBuf,
-        /// JSON report.
-        #[arg(long, default_value = "results/paper.json")]
-        json: PathBuf,
-        /// Figure 6 from our model (PNG).
-        #[arg(long, default_value = "results/figure6.png")]
-        figure: PathBuf,
+        /// Markdown report (default: paper.md in the run directory).
+        #[arg(long)]
+        markdown: Option<PathBuf>,
+        /// JSON report (default: paper.json in the run directory).
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Figure 6 from our model, PNG (default: figure6.png in the run directory).
+        #[arg(long)]
+        figure: Option<PathBuf>,
         /// Relative change for the sensitivity study (0 skips it).
         #[arg(long, default_value_t = 0.2)]
         sensitivity: f64,
+        #[command(flatten)]
+        run: RunOut,
     },
     /// Fit joint friction and joint V's stroke start to the measured effective
     /// power of two load modes, test on the third, and write the fitted parameters.
@@ -300,12 +306,14 @@ enum Command {
         /// Points per axis.
         #[arg(long, default_value_t = 7)]
         points: usize,
-        /// CSV output.
-        #[arg(long, default_value = "results/sweep.csv")]
-        csv: PathBuf,
-        /// PNG output.
-        #[arg(long, default_value = "results/sweep.png")]
-        png: PathBuf,
+        /// CSV output (default: sweep.csv in the run directory).
+        #[arg(long)]
+        csv: Option<PathBuf>,
+        /// PNG output (default: sweep.png in the run directory).
+        #[arg(long)]
+        png: Option<PathBuf>,
+        #[command(flatten)]
+        run: RunOut,
     },
     /// Time MuJoCo and the bond graph side by side, in one run: the bare
     /// step and evaluate+step (RK4 and Euler) on the arm, the 6-DOF arm and
@@ -380,6 +388,19 @@ enum Command {
         #[arg(long)]
         rrd: Option<PathBuf>,
     },
+}
+
+/// Where a run's results go.
+#[derive(clap::Args, Debug, Clone)]
+struct RunOut {
+    /// The run directory: report, plots, recordings and run.json (what made them: command line,
+    /// versions, git revision, input files with SHA-256, machine). Default: a new
+    /// results/<command>-<UTC time>/, and results/latest points at it.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Write into an --out directory that already holds files.
+    #[arg(long)]
+    force: bool,
 }
 
 fn parse_input(s: &str) -> Result<(String, f64), String> {
@@ -681,10 +702,19 @@ fn cmd_simulate(
     motion: MotionArg,
     params: Option<&Path>,
     mjcf_file: Option<&Path>,
-    out_dir: &Path,
+    out_dir: Option<&Path>,
     log_every: usize,
+    run_out: &RunOut,
 ) -> anyhow::Result<()> {
+    let params_path = params;
     let params = load_params(params)?;
+    let run = armbond::harness::run_dir::RunDir::create(
+        run_out.out.as_deref(),
+        "simulate",
+        run_out.force,
+    )?;
+    let out_dir = out_dir.map_or_else(|| run.dir().to_owned(), Path::to_owned);
+    let out_dir = out_dir.as_path();
     if log_every == 0 {
         bail!("--log-every must be at least 1");
     }
@@ -786,8 +816,22 @@ fn cmd_simulate(
     }
     bar.finish_and_clear();
     let n = out.finals().count();
-    out.publish()?;
-    println!("wrote {n} CSV file(s) into {}", out_dir.display());
+    let mut provenance = armbond::harness::provenance::Provenance::new();
+    provenance.file_or_default(
+        "parameters",
+        params_path,
+        armbond::arm::params::BUILTIN_PATH,
+        armbond::arm::params::BUILTIN_TOML,
+    )?;
+    if let Some(m) = mjcf_file {
+        provenance.file("mjcf", m)?;
+    }
+    let dir = publish_run(run, out, &provenance, None, None)?;
+    println!(
+        "wrote {n} CSV file(s) into {}; run directory {}",
+        out_dir.display(),
+        dir.display()
+    );
     Ok(())
 }
 
@@ -1049,17 +1093,49 @@ impl Target<'_> {
 }
 
 #[allow(clippy::too_many_arguments)]
+/// Publishes a run's staged files with its `run.json` (listing them) and
+/// keeps its directory; returns the directory for the closing message.
+fn publish_run(
+    run: armbond::harness::run_dir::RunDir,
+    mut out: Staging,
+    provenance: &armbond::harness::provenance::Provenance,
+    tolerances: Option<&armbond::harness::compare::Tolerances>,
+    pass: Option<bool>,
+) -> anyhow::Result<PathBuf> {
+    let mut written: Vec<PathBuf> = out.finals().map(Path::to_owned).collect();
+    let manifest_path = run.join("run.json");
+    written.push(manifest_path.clone());
+    let manifest = run.manifest(provenance, tolerances, &written, pass);
+    out.write(
+        &manifest_path,
+        serde_json::to_string_pretty(&manifest)?.as_bytes(),
+    )?;
+    out.publish()?;
+    let dir = run.dir().to_owned();
+    run.keep();
+    Ok(dir)
+}
+
+/// Where `verify` writes: each `None` inside an `Option` is the run
+/// directory's default; an outer `None` writes nothing of that kind.
+struct VerifyOutputs<'a> {
+    json: Option<&'a Path>,
+    rrd_dir: Option<Option<&'a Path>>,
+    log_hz: f64,
+    plots_dir: Option<Option<&'a Path>>,
+    run: &'a RunOut,
+}
+
 fn cmd_verify(
     target: Target<'_>,
     tolerances: Option<&Path>,
     motion: &str,
     drive: DriveArg,
     reference: bool,
-    json: Option<&Path>,
-    rrd_dir: Option<&Path>,
-    log_hz: f64,
-    plots_dir: Option<&Path>,
+    outputs: VerifyOutputs<'_>,
 ) -> anyhow::Result<bool> {
+    use armbond::harness::run_dir::RunDir;
+    let log_hz = outputs.log_hz;
     use armbond::harness::compare::{Tolerances, signals};
     use armbond::harness::verify::{self, Comparison, DriveKind};
     use rayon::prelude::*;
@@ -1078,8 +1154,21 @@ fn cmd_verify(
     }
     // Fail early on an unwritable report path, before minutes of simulation.
     // `-` means standard output.
-    let json_stdout = json == Some(Path::new("-"));
-    let json = json.filter(|j| *j != Path::new("-"));
+    let run = RunDir::create(outputs.run.out.as_deref(), "verify", outputs.run.force)?;
+    let json_stdout = outputs.json == Some(Path::new("-"));
+    let json_path = match outputs.json {
+        Some(j) if j == Path::new("-") => None,
+        Some(j) => Some(j.to_owned()),
+        None => Some(run.join("report.json")),
+    };
+    let json = json_path.as_deref();
+    let rrd_path = outputs
+        .rrd_dir
+        .map(|d| d.map_or_else(|| run.join("rrd"), Path::to_owned));
+    let plots_path = outputs
+        .plots_dir
+        .map(|d| d.map_or_else(|| run.join("plots"), Path::to_owned));
+    let (rrd_dir, plots_dir) = (rrd_path.as_deref(), plots_path.as_deref());
     if let Some(j) = json {
         check_output_path(j).context("--json")?;
     }
@@ -1199,14 +1288,20 @@ fn cmd_verify(
         let report = verify::report_json(&scenarios, &tol, &results, &provenance);
         out.write(j, serde_json::to_string_pretty(&report)?.as_bytes())?;
     }
-    out.publish()?;
+    let pass = failed.is_empty();
+    let dir = publish_run(run, out, &provenance, Some(&tol), Some(pass))?;
     if let Some(j) = json {
-        println!("wrote {}", j.display());
-    } else if json_stdout {
+        say(format!("wrote {}", j.display()));
+    }
+    say(format!(
+        "run directory {} (run.json: what made these results)",
+        dir.display()
+    ));
+    if json_stdout {
         let report = verify::report_json(&scenarios, &tol, &results, &provenance);
         println!("{}", serde_json::to_string_pretty(&report)?);
     }
-    Ok(failed.is_empty())
+    Ok(pass)
 }
 
 fn cmd_converge(
@@ -1321,21 +1416,28 @@ fn cmd_inverse(
 
 fn cmd_paper(
     params: Option<&Path>,
-    markdown: &Path,
-    json: &Path,
-    figure: &Path,
+    paths: [Option<&Path>; 3],
     delta: f64,
+    run_out: &RunOut,
 ) -> anyhow::Result<()> {
     use armbond::harness::paper_report as pr;
     let p = load_params(params)?;
-    for path in [markdown, json, figure] {
+    let run =
+        armbond::harness::run_dir::RunDir::create(run_out.out.as_deref(), "paper", run_out.force)?;
+    let [markdown, json, figure] = [
+        (paths[0], "paper.md"),
+        (paths[1], "paper.json"),
+        (paths[2], "figure6.png"),
+    ]
+    .map(|(given, name)| given.map_or_else(|| run.join(name), Path::to_owned));
+    for path in [&markdown, &json, &figure] {
         check_output_path(path)?;
     }
     let progress = Progress::new("paper", None);
-    let report = pr::Report::compute(&p, delta, figure)?;
+    let report = pr::Report::compute(&p, delta, &figure)?;
     drop(progress);
     let mut out = Staging::new();
-    report.figure6_at(&out.path(figure)?)?;
+    report.figure6_at(&out.path(&figure)?)?;
     let mut provenance = armbond::harness::provenance::Provenance::new();
     provenance.file_or_default(
         "parameters",
@@ -1344,18 +1446,19 @@ fn cmd_paper(
         armbond::arm::params::BUILTIN_TOML,
     )?;
     let md = report.markdown(&provenance);
-    out.write(markdown, md.as_bytes())?;
+    out.write(&markdown, md.as_bytes())?;
     out.write(
-        json,
+        &json,
         serde_json::to_string_pretty(&report.json(&provenance))?.as_bytes(),
     )?;
-    out.publish()?;
+    let dir = publish_run(run, out, &provenance, None, None)?;
     print!("{}", report.summary());
     println!(
-        "wrote {} (the report), {}, {}",
+        "wrote {} (the report), {}, {}; run directory {}",
         markdown.display(),
         json.display(),
-        figure.display()
+        figure.display(),
+        dir.display()
     );
     Ok(())
 }
@@ -1503,7 +1606,13 @@ fn cmd_bench(
     Ok(())
 }
 
-fn cmd_sweep(params: Option<&Path>, points: usize, csv: &Path, png: &Path) -> anyhow::Result<()> {
+fn cmd_sweep(
+    params: Option<&Path>,
+    points: usize,
+    csv: Option<&Path>,
+    png: Option<&Path>,
+    run_out: &RunOut,
+) -> anyhow::Result<()> {
     use armbond::harness::sweep;
     use rayon::prelude::*;
     let most = armbond::harness::budget::sweep_points();
@@ -1513,9 +1622,13 @@ fn cmd_sweep(params: Option<&Path>, points: usize, csv: &Path, png: &Path) -> an
             armbond::harness::budget::how_to_raise()
         );
     }
-    check_output_path(csv)?;
-    check_output_path(png)?;
     let p = load_params(params)?;
+    let run =
+        armbond::harness::run_dir::RunDir::create(run_out.out.as_deref(), "sweep", run_out.force)?;
+    let csv = csv.map_or_else(|| run.join("sweep.csv"), Path::to_owned);
+    let png = png.map_or_else(|| run.join("sweep.png"), Path::to_owned);
+    check_output_path(&csv)?;
+    check_output_path(&png)?;
     let axes = sweep::axes();
     let jobs: Vec<(usize, f64)> = axes
         .iter()
@@ -1554,10 +1667,22 @@ fn cmd_sweep(params: Option<&Path>, points: usize, csv: &Path, png: &Path) -> an
         );
     }
     let mut files = Staging::new();
-    files.write(csv, sweep::to_csv(&out).as_bytes())?;
-    sweep::plot(&files.path(png)?, &out)?;
-    files.publish()?;
-    println!("wrote {} and {}", csv.display(), png.display());
+    files.write(&csv, sweep::to_csv(&out).as_bytes())?;
+    sweep::plot(&files.path(&png)?, &out)?;
+    let mut provenance = armbond::harness::provenance::Provenance::new();
+    provenance.file_or_default(
+        "parameters",
+        params,
+        armbond::arm::params::BUILTIN_PATH,
+        armbond::arm::params::BUILTIN_TOML,
+    )?;
+    let dir = publish_run(run, files, &provenance, None, None)?;
+    println!(
+        "wrote {} and {}; run directory {}",
+        csv.display(),
+        png.display(),
+        dir.display()
+    );
     Ok(())
 }
 
@@ -1717,14 +1842,16 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             mjcf,
             out_dir,
             log_every,
+            run,
         } => cmd_simulate(
             engine,
             mode,
             motion,
             params.as_deref(),
             mjcf.as_deref(),
-            &out_dir,
+            out_dir.as_deref(),
             log_every,
+            &run,
         )
         .map(|()| ok)?,
         Command::Verify {
@@ -1747,6 +1874,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             log_hz,
             plots_dir,
             no_plots,
+            run,
         } => {
             let target = match (urdf.as_deref(), six_dof.as_deref()) {
                 (Some(u), _) => Target::Urdf {
@@ -1773,10 +1901,13 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 &motion,
                 drive,
                 reference,
-                json.as_deref(),
-                (!no_rrd).then_some(rrd_dir.as_path()),
-                log_hz,
-                (!no_plots).then_some(plots_dir.as_path()),
+                VerifyOutputs {
+                    json: json.as_deref(),
+                    rrd_dir: (!no_rrd).then_some(rrd_dir.as_deref()),
+                    log_hz,
+                    plots_dir: (!no_plots).then_some(plots_dir.as_deref()),
+                    run: &run,
+                },
             )?;
             if pass { ok } else { ExitCode::from(1) }
         }
@@ -1785,7 +1916,15 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             points,
             csv,
             png,
-        } => cmd_sweep(params.as_deref(), points, &csv, &png).map(|()| ok)?,
+            run,
+        } => cmd_sweep(
+            params.as_deref(),
+            points,
+            csv.as_deref(),
+            png.as_deref(),
+            &run,
+        )
+        .map(|()| ok)?,
         Command::Bench {
             urdf,
             chains,
@@ -1803,7 +1942,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             json,
             figure,
             sensitivity,
-        } => cmd_paper(params.as_deref(), &markdown, &json, &figure, sensitivity).map(|()| ok)?,
+            run,
+        } => cmd_paper(
+            params.as_deref(),
+            [markdown.as_deref(), json.as_deref(), figure.as_deref()],
+            sensitivity,
+            &run,
+        )
+        .map(|()| ok)?,
         Command::Converge {
             params,
             mode,

@@ -93,16 +93,16 @@ fn paper_writes_its_report_to_files_and_prints_a_summary_and_the_paths() {
         String::from_utf8_lossy(&out.stderr)
     );
     let stdout = String::from_utf8_lossy(&out.stdout);
-    let md = std::fs::read_to_string(dir.join("results/paper.md")).unwrap();
+    let md = std::fs::read_to_string(dir.join("results/latest/paper.md")).unwrap();
     assert!(md.contains("## Table 5 recomputed"));
     assert!(!stdout.contains("## Table"), "{stdout}");
     assert!(stdout.lines().count() <= 8, "{stdout}");
     assert!(
         stdout.contains("Table 5: ")
             && stdout.contains("agree to")
-            && stdout.contains(
-                "wrote results/paper.md (the report), results/paper.json, results/figure6.png"
-            ),
+            && stdout.contains("wrote results/paper-")
+            && stdout.contains("/paper.md (the report), results/paper-")
+            && stdout.contains("/figure6.png; run directory results/paper-"),
         "{stdout}"
     );
 }

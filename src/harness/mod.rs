@@ -18,6 +18,7 @@ pub mod progress;
 pub mod provenance;
 #[cfg(feature = "record")]
 pub mod record;
+pub mod run_dir;
 pub mod scenario;
 pub mod sweep;
 pub mod trajectory;

@@ -1,0 +1,319 @@
+//! One directory per run: a command's report, plots, recordings and CSVs go
+//! into `results/<command>-<UTC time>/` (or `--out DIR`), beside a
+//! `run.json` that says what made them: the command line, armbond's version
+//! and the source tree's git revision, the MuJoCo library, every input file
+//! with its SHA-256, and the machine. A second run never writes into the
+//! first's directory: default names are new for every run, and an `--out`
+//! directory that holds files is refused unless the command is told
+//! `--force`. `results/latest` points at the newest run.
+
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use super::provenance::Provenance;
+
+/// Why a run directory cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum RunDirError {
+    /// The directory already holds files.
+    #[error(
+        "run directory {0} already holds files: give another --out, or --force to write into it"
+    )]
+    NotEmpty(PathBuf),
+    /// The directory is a file, or cannot be made or read.
+    #[error("run directory {path}: {source}")]
+    Io {
+        /// The directory.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+}
+
+/// A run's directory. Dropped without [`RunDir::keep`] (the run failed),
+/// it is removed if it is still empty.
+#[derive(Debug)]
+pub struct RunDir {
+    dir: PathBuf,
+    started: String,
+    kept: bool,
+    /// `results/` did not exist before this run made it.
+    made_parent: bool,
+}
+
+impl Drop for RunDir {
+    fn drop(&mut self) {
+        if !self.kept {
+            // Only empty directories go (remove_dir refuses any other): the
+            // subdirectories made for outputs never written, then the run's.
+            if let Ok(entries) = std::fs::read_dir(&self.dir) {
+                for e in entries.flatten() {
+                    let _ = std::fs::remove_dir(e.path());
+                }
+            }
+            let _ = std::fs::remove_dir(&self.dir);
+            if self.made_parent
+                && let Some(parent) = self.dir.parent()
+            {
+                let _ = std::fs::remove_dir(parent);
+            }
+        }
+    }
+}
+
+/// The machine a run ran on.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Machine {
+    /// Host name.
+    pub hostname: String,
+    /// Operating system and kernel release.
+    pub os: String,
+    /// CPU architecture.
+    pub arch: &'static str,
+    /// CPU model, from `/proc/cpuinfo` where there is one.
+    pub cpu: String,
+    /// Hardware threads available to the process.
+    pub threads: usize,
+}
+
+impl Machine {
+    /// This machine.
+    pub fn this() -> Machine {
+        let read = |p: &str| {
+            std::fs::read_to_string(p)
+                .map(|s| s.trim().to_owned())
+                .unwrap_or_default()
+        };
+        let cpu = read("/proc/cpuinfo")
+            .lines()
+            .find_map(|l| {
+                l.strip_prefix("model name")
+                    .map(|r| r.trim_start_matches([' ', '\t', ':']).to_owned())
+            })
+            .unwrap_or_else(|| "unknown".into());
+        let kernel = read("/proc/sys/kernel/osrelease");
+        Machine {
+            hostname: read("/proc/sys/kernel/hostname"),
+            os: if kernel.is_empty() {
+                std::env::consts::OS.to_owned()
+            } else {
+                format!("{} {kernel}", std::env::consts::OS)
+            },
+            arch: std::env::consts::ARCH,
+            cpu,
+            threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        }
+    }
+}
+
+/// What `run.json` holds.
+#[derive(Debug, Clone, Serialize)]
+pub struct Manifest<'a> {
+    /// The command line, program name first.
+    pub command_line: Vec<String>,
+    /// The working directory.
+    pub working_directory: String,
+    /// When the run started and when it wrote this, UTC, ISO 8601.
+    pub started: String,
+    /// When the run finished.
+    pub finished: String,
+    /// The source tree's git revision (with `-dirty` when it has
+    /// uncommitted changes), or `unknown` outside a git checkout.
+    pub git_revision: String,
+    /// Versions and input files with their SHA-256.
+    pub provenance: &'a Provenance,
+    /// The tolerances used, when the command compares.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tolerances: Option<&'a super::compare::Tolerances>,
+    /// The machine.
+    pub machine: Machine,
+    /// The files the run wrote, relative to the run directory where inside it.
+    pub outputs: Vec<String>,
+    /// Whether the run's checks passed (for commands that check).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pass: Option<bool>,
+}
+
+impl RunDir {
+    /// The directory `out` (refused when it holds files, unless `force`),
+    /// or a new `results/<command>-<UTC time>` (with `-2`, `-3`, ... when a
+    /// run of the same second has it). Created here.
+    pub fn create(out: Option<&Path>, command: &str, force: bool) -> Result<RunDir, RunDirError> {
+        let started = utc_now();
+        let io = |path: &Path| {
+            let path = path.to_owned();
+            move |source| RunDirError::Io { path, source }
+        };
+        let mut made_parent = false;
+        let dir = match out {
+            Some(d) => {
+                if d.exists() {
+                    let mut entries = std::fs::read_dir(d).map_err(io(d))?;
+                    if entries.next().is_some() && !force {
+                        return Err(RunDirError::NotEmpty(d.to_owned()));
+                    }
+                } else {
+                    made_parent = d
+                        .parent()
+                        .is_some_and(|p| !p.as_os_str().is_empty() && !p.exists());
+                    std::fs::create_dir_all(d).map_err(io(d))?;
+                }
+                d.to_owned()
+            }
+            None => {
+                let stamp = started.replace([':', '-'], "").replace('T', "-");
+                let stamp = stamp.trim_end_matches('Z');
+                let base = Path::new("results");
+                made_parent = !base.exists();
+                std::fs::create_dir_all(base).map_err(io(base))?;
+                let mut n = 1;
+                loop {
+                    let name = if n == 1 {
+                        format!("{command}-{stamp}")
+                    } else {
+                        format!("{command}-{stamp}-{n}")
+                    };
+                    let d = base.join(name);
+                    // create_dir (not _all) fails if another run took it.
+                    match std::fs::create_dir(&d) {
+                        Ok(()) => break d,
+                        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => n += 1,
+                        Err(e) => return Err(io(&d)(e)),
+                    }
+                }
+            }
+        };
+        Ok(RunDir {
+            dir,
+            started,
+            kept: false,
+            made_parent,
+        })
+    }
+
+    /// Keeps the directory (the run wrote its results) and points
+    /// `results/latest` at it.
+    pub fn keep(mut self) {
+        self.kept = true;
+        self.mark_latest();
+    }
+
+    /// The directory.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// A file in the directory.
+    pub fn join(&self, name: &str) -> PathBuf {
+        self.dir.join(name)
+    }
+
+    /// The manifest of this run, finished now.
+    pub fn manifest<'a>(
+        &self,
+        provenance: &'a Provenance,
+        tolerances: Option<&'a super::compare::Tolerances>,
+        outputs: &[PathBuf],
+        pass: Option<bool>,
+    ) -> Manifest<'a> {
+        Manifest {
+            command_line: std::env::args().collect(),
+            working_directory: std::env::current_dir()
+                .map(|d| d.display().to_string())
+                .unwrap_or_default(),
+            started: self.started.clone(),
+            finished: utc_now(),
+            git_revision: git_revision(),
+            provenance,
+            tolerances,
+            machine: Machine::this(),
+            outputs: outputs
+                .iter()
+                .map(|p| p.strip_prefix(&self.dir).unwrap_or(p).display().to_string())
+                .collect(),
+            pass,
+        }
+    }
+
+    /// Points `results/latest` at this directory when it is a default run
+    /// directory under `results/` (best effort: a file system without
+    /// symlinks keeps no pointer).
+    fn mark_latest(&self) {
+        let results = Path::new("results");
+        if self.dir.parent() != Some(results) {
+            return;
+        }
+        let Some(name) = self.dir.file_name() else {
+            return;
+        };
+        let link = results.join("latest");
+        let tmp = results.join(format!(".latest.{}", std::process::id()));
+        #[cfg(unix)]
+        {
+            let _ = std::fs::remove_file(&tmp);
+            if std::os::unix::fs::symlink(name, &tmp).is_ok()
+                && std::fs::rename(&tmp, &link).is_err()
+            {
+                let _ = std::fs::remove_file(&tmp);
+            }
+        }
+        #[cfg(not(unix))]
+        let _ = (name, link, tmp);
+    }
+}
+
+/// The source tree's git revision at run time: `git rev-parse HEAD` in the
+/// crate's directory, `-dirty` appended when tracked files have changes;
+/// `unknown` without git or outside a checkout.
+pub fn git_revision() -> String {
+    let dir = env!("CARGO_MANIFEST_DIR");
+    let git = |args: &[&str]| {
+        std::process::Command::new("git")
+            .arg("-C")
+            .arg(dir)
+            .args(args)
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned())
+    };
+    match git(&["rev-parse", "HEAD"]) {
+        Some(rev) if !rev.is_empty() => {
+            let dirty = git(&["status", "--porcelain", "--untracked-files=no"])
+                .is_some_and(|s| !s.is_empty());
+            if dirty { format!("{rev}-dirty") } else { rev }
+        }
+        _ => "unknown".into(),
+    }
+}
+
+/// Now, UTC, as `YYYY-MM-DDTHH:MM:SSZ`.
+pub fn utc_now() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    utc_from_unix(secs)
+}
+
+/// A Unix time, UTC, as `YYYY-MM-DDTHH:MM:SSZ` (the proleptic Gregorian
+/// calendar, by Howard Hinnant's days-from-civil inverse).
+pub fn utc_from_unix(secs: u64) -> String {
+    let days = (secs / 86_400) as i64;
+    let rem = secs % 86_400;
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}Z",
+        rem / 3600,
+        rem / 60 % 60,
+        rem % 60
+    )
+}
