@@ -1424,12 +1424,20 @@ fn cmd_paper(
     let p = load_params(params)?;
     let run =
         armbond::harness::run_dir::RunDir::create(run_out.out.as_deref(), "paper", run_out.force)?;
+    // `-` sends a text report to standard output (and the summary to
+    // standard error).
+    let dash = |p: Option<&Path>| p == Some(Path::new("-"));
+    let (md_stdout, json_stdout) = (dash(paths[0]), dash(paths[1]));
     let [markdown, json, figure] = [
         (paths[0], "paper.md"),
         (paths[1], "paper.json"),
         (paths[2], "figure6.png"),
     ]
-    .map(|(given, name)| given.map_or_else(|| run.join(name), Path::to_owned));
+    .map(|(given, name)| {
+        given
+            .filter(|g| *g != Path::new("-"))
+            .map_or_else(|| run.join(name), Path::to_owned)
+    });
     for path in [&markdown, &json, &figure] {
         check_output_path(path)?;
     }
@@ -1446,20 +1454,32 @@ fn cmd_paper(
         armbond::arm::params::BUILTIN_TOML,
     )?;
     let md = report.markdown(&provenance);
-    out.write(&markdown, md.as_bytes())?;
-    out.write(
-        &json,
-        serde_json::to_string_pretty(&report.json(&provenance))?.as_bytes(),
-    )?;
+    let js = serde_json::to_string_pretty(&report.json(&provenance))?;
+    if !md_stdout {
+        out.write(&markdown, md.as_bytes())?;
+    }
+    if !json_stdout {
+        out.write(&json, js.as_bytes())?;
+    }
+    let written: Vec<String> = out.finals().map(|p| p.display().to_string()).collect();
     let dir = publish_run(run, out, &provenance, None, None)?;
-    print!("{}", report.summary());
-    println!(
-        "wrote {} (the report), {}, {}; run directory {}",
-        markdown.display(),
-        json.display(),
-        figure.display(),
+    let summary = format!(
+        "{}wrote {}; run directory {}",
+        report.summary(),
+        written.join(", "),
         dir.display()
     );
+    if md_stdout || json_stdout {
+        eprintln!("{summary}");
+        if md_stdout {
+            print!("{md}");
+        }
+        if json_stdout {
+            println!("{js}");
+        }
+    } else {
+        println!("{summary}");
+    }
     Ok(())
 }
 
@@ -1625,7 +1645,10 @@ fn cmd_sweep(
     let p = load_params(params)?;
     let run =
         armbond::harness::run_dir::RunDir::create(run_out.out.as_deref(), "sweep", run_out.force)?;
-    let csv = csv.map_or_else(|| run.join("sweep.csv"), Path::to_owned);
+    let csv_stdout = csv == Some(Path::new("-"));
+    let csv = csv
+        .filter(|c| *c != Path::new("-"))
+        .map_or_else(|| run.join("sweep.csv"), Path::to_owned);
     let png = png.map_or_else(|| run.join("sweep.png"), Path::to_owned);
     check_output_path(&csv)?;
     check_output_path(&png)?;
@@ -1648,12 +1671,21 @@ fn cmd_sweep(
         })
         .collect::<anyhow::Result<_>>()?;
     drop(progress);
-    println!(
+    // With `--csv -` the CSV alone goes to standard output, the table to
+    // standard error.
+    let say = |line: String| {
+        if csv_stdout {
+            eprintln!("{line}");
+        } else {
+            println!("{line}");
+        }
+    };
+    say(format!(
         "{:<38} {:>9} {:>10} {:>10} {:>10} {:>9} {:>9} {:>8} {:>8}",
         "parameter", "value", "E5 (J)", "E6 (J)", "E (J)", "T5max", "T6max", "i5max", "i6max"
-    );
+    ));
     for q in &out {
-        println!(
+        say(format!(
             "{:<38} {:>9.4} {:>10.4} {:>10.4} {:>10.4} {:>9.4} {:>9.4} {:>8.4} {:>8.4}",
             q.parameter,
             q.value,
@@ -1664,10 +1696,14 @@ fn cmd_sweep(
             q.peak_torque[1],
             q.peak_current[0],
             q.peak_current[1]
-        );
+        ));
     }
     let mut files = Staging::new();
-    files.write(&csv, sweep::to_csv(&out).as_bytes())?;
+    if csv_stdout {
+        print!("{}", sweep::to_csv(&out));
+    } else {
+        files.write(&csv, sweep::to_csv(&out).as_bytes())?;
+    }
     sweep::plot(&files.path(&png)?, &out)?;
     let mut provenance = armbond::harness::provenance::Provenance::new();
     provenance.file_or_default(
@@ -1676,19 +1712,25 @@ fn cmd_sweep(
         armbond::arm::params::BUILTIN_PATH,
         armbond::arm::params::BUILTIN_TOML,
     )?;
+    let written: Vec<String> = files.finals().map(|p| p.display().to_string()).collect();
     let dir = publish_run(run, files, &provenance, None, None)?;
-    println!(
-        "wrote {} and {}; run directory {}",
-        csv.display(),
-        png.display(),
+    say(format!(
+        "wrote {}; run directory {}",
+        written.join(" and "),
         dir.display()
-    );
+    ));
     Ok(())
 }
 
 /// Fails early when an output file cannot be written where asked: the path
 /// is a directory, or an ancestor that exists is not a directory.
 fn check_output_path(path: &Path) -> anyhow::Result<()> {
+    if path.starts_with("-") {
+        bail!(
+            "`{}`: `-` (standard output) is taken only for text reports (verify --json, paper --markdown and --json, sweep --csv, graph --csv); give a file name here",
+            path.display()
+        );
+    }
     if path.is_dir() {
         bail!("{} is a directory, not a file", path.display());
     }

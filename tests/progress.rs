@@ -101,8 +101,59 @@ fn paper_writes_its_report_to_files_and_prints_a_summary_and_the_paths() {
         stdout.contains("Table 5: ")
             && stdout.contains("agree to")
             && stdout.contains("wrote results/paper-")
-            && stdout.contains("/paper.md (the report), results/paper-")
-            && stdout.contains("/figure6.png; run directory results/paper-"),
+            && stdout.contains("/paper.md, results/paper-")
+            && stdout.contains("/paper.json; run directory results/paper-"),
         "{stdout}"
     );
+}
+
+#[test]
+fn a_dash_is_standard_output_for_text_reports_and_refused_for_other_files() {
+    let dir = temp_dir("dash");
+    // The sweep's CSV alone on standard output, its table on standard error.
+    let out = armbond(&["sweep", "--points", "2", "--csv", "-", "--quiet"], &dir);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.starts_with("parameter,"), "{stdout}");
+    assert_eq!(stdout.lines().count(), 1 + 4 * 2);
+    // The paper's JSON alone on standard output.
+    let out = armbond(
+        &["paper", "--sensitivity", "0", "--json", "-", "--quiet"],
+        &dir,
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON alone");
+    assert!(json["table6"].is_array());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("run directory"));
+    // A PNG or a directory cannot go to standard output.
+    for args in [
+        &["sweep", "--points", "2", "--png", "-"][..],
+        &[
+            "verify",
+            "--mode",
+            "idle",
+            "--motion",
+            "v",
+            "--plots-dir",
+            "-",
+        ][..],
+    ] {
+        let out = armbond(args, &dir);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        assert!(
+            String::from_utf8_lossy(&out.stderr)
+                .contains("`-` (standard output) is taken only for text reports"),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    assert!(!dir.join("-").exists(), "a file named -");
 }
