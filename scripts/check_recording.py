@@ -68,6 +68,8 @@ def check(path):
             problems.append(f"no tolerance band logged for {sig}")
     if not any(v[0] == "3D" and v[2] == "/world" for v in views.values()):
         problems.append("no 3D view of /world")
+    if "Boxes3D:half_sizes" not in data.get("/world/swept_box", {}):
+        problems.append("no /world/swept_box: the 3D view would open on the first pose only")
     if not any(v[0] == "TextDocument" and v[2] == "/verdict" for v in views.values()):
         problems.append("no text view of /verdict")
     text = data.get("/verdict", {}).get("TextDocument:text")

@@ -161,7 +161,7 @@ impl<'a> CaseSummary<'a> {
         let mut provenance = format!(
             "armbond {}, MuJoCo {}; model `{}`, step {} s, {}, gravity {} m/s^2",
             env!("CARGO_PKG_VERSION"),
-            crate::mujoco::REQUIRED_VERSION,
+            super::provenance::Provenance::new().mujoco,
             options.model_name,
             options.timestep,
             options.integrator,
@@ -411,6 +411,44 @@ pub fn write_case(
                     rerun::Scalars::new(values).columns_of_unit_batches()?,
                 )?;
             }
+        }
+        // The box swept by both robots over the run, drawn faint and
+        // static: the viewer's default eye frames the scene's bounds, so the
+        // 3D view opens on the whole motion, not on the first pose only.
+        let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+        for &k in &logged {
+            for s in [&mujoco[k], &bondgraph[k]] {
+                let (segs, loads) = shape.segments(&s.q);
+                let points = segs
+                    .iter()
+                    .flat_map(|(a, b, _)| [a, b])
+                    .map(|p| [p.x as f32, p.y as f32, p.z as f32])
+                    .chain(loads);
+                for p in points.filter(|p| p.iter().all(|v| v.is_finite())) {
+                    for i in 0..3 {
+                        lo[i] = lo[i].min(p[i]);
+                        hi[i] = hi[i].max(p[i]);
+                    }
+                }
+            }
+        }
+        if lo.iter().zip(&hi).all(|(l, h)| l <= h) {
+            // A margin of a capsule's radius and a load's sphere.
+            let margin = 0.05;
+            rec.log_static(
+                "world/swept_box",
+                &rerun::Boxes3D::from_mins_and_sizes(
+                    [[lo[0] - margin, lo[1] - margin, lo[2] - margin]],
+                    [[
+                        hi[0] - lo[0] + 2.0 * margin,
+                        hi[1] - lo[1] + 2.0 * margin,
+                        hi[2] - lo[2] + 2.0 * margin,
+                    ]],
+                )
+                .with_colors([rerun::Color::from_unmultiplied_rgba(120, 120, 120, 90)])
+                .with_radii([0.002])
+                .with_labels(["swept by both robots"]),
+            )?;
         }
         for &k in &logged {
             let (a, b) = (&mujoco[k], &bondgraph[k]);
