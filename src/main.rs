@@ -1136,7 +1136,7 @@ fn cmd_verify(
 ) -> anyhow::Result<bool> {
     use armbond::harness::run_dir::RunDir;
     let log_hz = outputs.log_hz;
-    use armbond::harness::compare::{Tolerances, signals};
+    use armbond::harness::compare::Tolerances;
     use armbond::harness::verify::{self, Comparison, DriveKind};
     use rayon::prelude::*;
     let tol = match tolerances {
@@ -1223,32 +1223,14 @@ fn cmd_verify(
     drop(progress);
     let mut out = Staging::new();
     for (k, r) in &results {
-        let sc = &scenarios[*k];
-        let every = ((1.0 / log_hz) / sc.options.timestep).round().max(1.0) as usize;
-        if let Some(dir) = rrd_dir {
-            let shape = armbond::harness::record::RobotShape { robot: &sc.trusted };
-            let path = dir.join(format!("{}.rrd", r.name));
-            let specs = signals(&sc.trusted);
-            armbond::harness::record::write_case(
-                &out.path(&path)?,
-                &armbond::harness::record::CaseSummary::of(r, &specs, &sc.options),
-                &shape,
-                &specs,
-                &r.mujoco,
-                &r.bondgraph,
-                every,
-            )?;
-        }
-        if let Some(dir) = plots_dir {
-            armbond::harness::plot::case_plot(
-                &out.path(&dir.join(format!("{}.png", r.name)))?,
-                &r.name,
-                &sc.trusted.joint_names(),
-                &r.mujoco,
-                &r.bondgraph,
-                [r.band("tau"), r.band("p")],
-            )?;
-        }
+        armbond::harness::record::write_case_files(
+            &mut out,
+            &scenarios[*k],
+            r,
+            rrd_dir,
+            plots_dir,
+            log_hz,
+        )?;
     }
     let results: Vec<verify::CaseResult> = results.into_iter().map(|x| x.1).collect();
     // With `--json -` standard output carries the JSON alone; the table goes

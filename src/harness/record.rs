@@ -559,3 +559,60 @@ pub fn record_series(
         }
     }
 }
+
+/// Why a case's files could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum CaseFilesError {
+    /// The recording.
+    #[error(transparent)]
+    Record(#[from] RecordError),
+    /// The plot.
+    #[error(transparent)]
+    Plot(#[from] super::plot::PlotError),
+    /// The staging directory.
+    #[error(transparent)]
+    Write(#[from] crate::output::WriteError),
+}
+
+/// Writes a verified case's files into `out` (staged, published with the
+/// rest of the run): its recording `<rrd_dir>/<case>.rrd` logged at
+/// `log_hz`, and its torque and power plot `<plots_dir>/<case>.png`; a
+/// `None` directory writes nothing of that kind.
+pub fn write_case_files(
+    out: &mut crate::output::Staging,
+    scenario: &super::scenario::Scenario,
+    r: &super::verify::CaseResult,
+    rrd_dir: Option<&Path>,
+    plots_dir: Option<&Path>,
+    log_hz: f64,
+) -> Result<(), CaseFilesError> {
+    if let Some(dir) = rrd_dir {
+        let every = ((1.0 / log_hz) / scenario.options.timestep)
+            .round()
+            .max(1.0) as usize;
+        let shape = RobotShape {
+            robot: &scenario.trusted,
+        };
+        let specs = super::compare::signals(&scenario.trusted);
+        write_case(
+            &out.path(&dir.join(format!("{}.rrd", r.name)))?,
+            &CaseSummary::of(r, &specs, &scenario.options),
+            &shape,
+            &specs,
+            &r.mujoco,
+            &r.bondgraph,
+            every,
+        )?;
+    }
+    if let Some(dir) = plots_dir {
+        super::plot::case_plot(
+            &out.path(&dir.join(format!("{}.png", r.name)))?,
+            &r.name,
+            &scenario.trusted.joint_names(),
+            &r.mujoco,
+            &r.bondgraph,
+            [r.band("tau"), r.band("p")],
+        )?;
+    }
+    Ok(())
+}
