@@ -816,13 +816,7 @@ fn cmd_simulate(
     }
     bar.finish_and_clear();
     let n = out.finals().count();
-    let mut provenance = armbond::harness::provenance::Provenance::new();
-    provenance.file_or_default(
-        "parameters",
-        params_path,
-        armbond::arm::params::BUILTIN_PATH,
-        armbond::arm::params::BUILTIN_TOML,
-    )?;
+    let mut provenance = params_provenance(params_path)?;
     if let Some(m) = mjcf_file {
         provenance.file("mjcf", m)?;
     }
@@ -1093,6 +1087,21 @@ impl Target<'_> {
 }
 
 #[allow(clippy::too_many_arguments)]
+/// The versions and the parameter file a command read (`params`, else the
+/// working directory's `urdf/picking_arm.toml`, else the built-in copy).
+fn params_provenance(
+    params: Option<&Path>,
+) -> anyhow::Result<armbond::harness::provenance::Provenance> {
+    let mut provenance = armbond::harness::provenance::Provenance::new();
+    provenance.file_or_default(
+        "parameters",
+        params,
+        armbond::arm::params::BUILTIN_PATH,
+        armbond::arm::params::BUILTIN_TOML,
+    )?;
+    Ok(provenance)
+}
+
 /// Publishes a run's staged files with its `run.json` (listing them) and
 /// keeps its directory; returns the directory for the closing message.
 fn publish_run(
@@ -1428,13 +1437,7 @@ fn cmd_paper(
     drop(progress);
     let mut out = Staging::new();
     report.figure6_at(&out.path(&figure)?)?;
-    let mut provenance = armbond::harness::provenance::Provenance::new();
-    provenance.file_or_default(
-        "parameters",
-        params,
-        armbond::arm::params::BUILTIN_PATH,
-        armbond::arm::params::BUILTIN_TOML,
-    )?;
+    let provenance = params_provenance(params)?;
     let md = report.markdown(&provenance);
     let js = serde_json::to_string_pretty(&report.json(&provenance))?;
     if !md_stdout {
@@ -1687,13 +1690,7 @@ fn cmd_sweep(
         files.write(&csv, sweep::to_csv(&out).as_bytes())?;
     }
     sweep::plot(&files.path(&png)?, &out)?;
-    let mut provenance = armbond::harness::provenance::Provenance::new();
-    provenance.file_or_default(
-        "parameters",
-        params,
-        armbond::arm::params::BUILTIN_PATH,
-        armbond::arm::params::BUILTIN_TOML,
-    )?;
+    let provenance = params_provenance(params)?;
     let written: Vec<String> = files.finals().map(|p| p.display().to_string()).collect();
     let dir = publish_run(run, files, &provenance, None, None)?;
     say(format!(

@@ -313,19 +313,9 @@ pub fn write_case(
             signals.len()
         )));
     }
-    if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| fail(e.to_string()))?;
-    }
-    // Write beside, then rename: no half-written recording under the final name.
-    let tmp = crate::output::temp_path(path);
-    let _guard = crate::output::TempGuard::new(&tmp);
-    let rec = rerun::RecordingStreamBuilder::new("armbond")
-        .recording_name(summary.name)
-        .save(&tmp)
-        .map_err(|e| fail(e.to_string()))?;
     let joints = shape.robot.joint_names();
-    let result = (|| -> Result<(), Box<dyn std::error::Error>> {
-        blueprint(signals, &joints).send(&rec, rerun::blueprint::BlueprintActivation::default())?;
+    recording(path, summary.name, |rec| {
+        blueprint(signals, &joints).send(rec, rerun::blueprint::BlueprintActivation::default())?;
         rec.log_static("world", &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())?;
         rec.log_static(
             "verdict",
@@ -471,9 +461,32 @@ pub fn write_case(
                 }
             }
         }
-        rec.flush_blocking()?;
         Ok(())
-    })();
+    })
+}
+
+/// Opens a recording named `name` beside `path`, lets `log` write it, and
+/// renames it into place only when `log` succeeded: no half-written
+/// recording under the final name.
+fn recording(
+    path: &Path,
+    name: &str,
+    log: impl FnOnce(&rerun::RecordingStream) -> Result<(), Box<dyn std::error::Error>>,
+) -> Result<(), RecordError> {
+    let fail = |message: String| RecordError {
+        path: path.to_owned(),
+        message,
+    };
+    if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| fail(e.to_string()))?;
+    }
+    let tmp = crate::output::temp_path(path);
+    let _guard = crate::output::TempGuard::new(&tmp);
+    let rec = rerun::RecordingStreamBuilder::new("armbond")
+        .recording_name(name)
+        .save(&tmp)
+        .map_err(|e| fail(e.to_string()))?;
+    let result = log(&rec).and_then(|()| Ok(rec.flush_blocking()?));
     drop(rec);
     match result {
         Ok(()) => std::fs::rename(&tmp, path).map_err(|e| fail(e.to_string())),
@@ -494,10 +507,6 @@ pub fn record_series(
     path: &Path,
 ) -> Result<(), RecordError> {
     use rerun::blueprint::{Blueprint, Tabs, TimeSeriesView};
-    let fail = |message: String| RecordError {
-        path: path.to_owned(),
-        message,
-    };
     // Each column's entity: its group and its name within it.
     let entity = |c: &crate::bondgraph::simulate::Column| -> Option<String> {
         let (prefix, rest) = c.name.split_once('.')?;
@@ -512,13 +521,7 @@ pub fn record_series(
             _ => format!("{group}/{rest}"),
         })
     };
-    let tmp = crate::output::temp_path(path);
-    let _guard = crate::output::TempGuard::new(&tmp);
-    let rec = rerun::RecordingStreamBuilder::new("armbond")
-        .recording_name(name)
-        .save(&tmp)
-        .map_err(|e| fail(e.to_string()))?;
-    let result = (|| -> Result<(), Box<dyn std::error::Error>> {
+    recording(path, name, |rec| {
         let views = ["state", "effort", "flow", "energy"].map(|g| {
             TimeSeriesView::new(match g {
                 "state" => "states",
@@ -531,7 +534,7 @@ pub fn record_series(
         });
         Blueprint::new(Tabs::new(views))
             .with_auto_views(false)
-            .send(&rec, rerun::blueprint::BlueprintActivation::default())?;
+            .send(rec, rerun::blueprint::BlueprintActivation::default())?;
         let times =
             || rerun::TimeColumn::new_duration_secs("sim_time", series.rows.iter().map(|r| r[0]));
         for (k, c) in series.columns.iter().enumerate() {
@@ -547,17 +550,8 @@ pub fn record_series(
                 rerun::Scalars::new(values).columns_of_unit_batches()?,
             )?;
         }
-        rec.flush_blocking()?;
         Ok(())
-    })();
-    drop(rec);
-    match result {
-        Ok(()) => std::fs::rename(&tmp, path).map_err(|e| fail(e.to_string())),
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            Err(fail(e.to_string()))
-        }
-    }
+    })
 }
 
 /// Why a case's files could not be written.
