@@ -34,9 +34,9 @@ fn run(mf: &ModelFile, u: &[f64], t: f64) -> Vec<f64> {
 }
 
 #[test]
-fn the_page_has_five_examples_and_each_compiles_and_together_they_use_every_kind() {
+fn the_page_has_six_examples_and_each_compiles_and_together_they_use_every_kind() {
     let ex = examples();
-    assert_eq!(ex.len(), 5, "examples on the page");
+    assert_eq!(ex.len(), 6, "examples on the page");
     let mut kinds = std::collections::BTreeSet::new();
     for e in &ex {
         let mf = parse(e);
@@ -130,4 +130,31 @@ fn the_input_example_settles_at_u_i_over_r() {
     let p = run(&mf, &[1.0], 8.0)[0];
     let expected = 4.0 * (1.0 - (-2.0f64).exp());
     assert!((p - expected).abs() < 1e-8, "{p} vs {expected}");
+}
+
+#[test]
+fn the_spring_example_stores_what_the_page_says_and_its_ledger_closes_with_drag() {
+    use armbond::harness::graph_run::{Request, Stepping, run};
+    let mf = parse(&examples()[5]);
+    assert_eq!(mf.initial, [0.0, 0.3]);
+    let mut sys = mf.system();
+    let req = Request {
+        t_end: 3.0,
+        samples: 300,
+        stepping: Stepping::Adaptive { rtol: 1e-10 },
+        max_steps: 1_000_000,
+    };
+    let out = run(&mut sys, &mf.initial, &req, &|b| mf.domains[b.index()]).unwrap();
+    let (k, a, q): (f64, f64, f64) = (2.0, 50.0, 0.3);
+    let e0 = k * q * q / 2.0 + a * q.powi(4) / 4.0;
+    let stored0: f64 = out.ledger.stored_start.iter().map(|x| x.1).sum();
+    assert!((stored0 - e0).abs() < 1e-15, "{stored0} J vs {e0} J");
+    assert!((e0 - 0.1912).abs() < 1e-4);
+    let dissipated: f64 = out.ledger.dissipated.iter().map(|x| x.1).sum();
+    assert!(dissipated > 0.01 * e0, "the drag took {dissipated} J");
+    assert!(
+        out.ledger.residual().abs() < 1e-9 * e0,
+        "residual {} J",
+        out.ledger.residual()
+    );
 }

@@ -492,3 +492,59 @@ cap = 1e-4
     );
     assert!(dir.join("mtf.csv").exists());
 }
+
+#[test]
+fn a_polynomial_law_is_read_with_its_exact_value_and_misuse_is_named() {
+    let linear = circuit(
+        "Se",
+        "{ fn = \"step\", at = 0.0, after = 1.0 }",
+        "1",
+        ("I", 1e-3),
+        1.0,
+    );
+    let with_law =
+        |law: &str| linear.replace("kind = \"R\"\nvalue = 1", &format!("kind = \"R\"\n{law}"));
+    // e = f + 0.5 f |f| (a linear and a quadratic drag).
+    let mf = file::parse(
+        &with_law("law = { poly = [1.0, 0.5], odd = true }"),
+        Path::new("m.toml"),
+    )
+    .unwrap();
+    let r = mf
+        .model
+        .graph()
+        .elements()
+        .iter()
+        .find(|e| e.name == "res")
+        .unwrap();
+    let armbond::bondgraph::graph::Kind::R(armbond::bondgraph::graph::Law::Nonlinear(l)) = &r.kind
+    else {
+        panic!("{:?}", r.kind);
+    };
+    // At f = -2: -2 - 0.5 * 4 = -4, slope 1 + 0.5 * 2 * 2 = 3.
+    assert_eq!((l.value(-2.0), l.derivative(-2.0)), (-4.0, 3.0));
+    for (law, expected) in [
+        (
+            "value = 1.0\nlaw = { poly = [1.0] }",
+            "has both a `value` and a `law`",
+        ),
+        (
+            "law = { poly = [] }",
+            "`poly` needs at least one coefficient",
+        ),
+        ("law = { poly = [1.0, nan] }", "every one a finite number"),
+        (
+            "law = { poly = [1.0], even = true }",
+            "unknown field `even`",
+        ),
+    ] {
+        let e = match file::parse(&with_law(law), Path::new("m.toml")) {
+            Err(e) => e.to_string(),
+            Ok(_) => panic!("accepted {law}"),
+        };
+        assert!(
+            e.starts_with("m.toml:") && e.contains(expected),
+            "{law}: {e}"
+        );
+    }
+}

@@ -18,7 +18,9 @@
 //! [[element]]
 //! name = "Ra"
 //! kind = "R"
-//! value = "Rm"            # a number, or a parameter's name
+//! value = "Rm"            # a number, or a parameter's name; or for R, C, I a
+//!                         # nonlinear law: law = { poly = [k, 0, a] } is
+//!                         # k x + a x^3, `odd = true` uses x |x|^n
 //!
 //! [[element]]             # MTF/MGY modulus: gain * f(displacement + phase)
 //! name = "arm"
@@ -176,6 +178,72 @@ struct RawElement {
     input: Option<Spanned<String>>,
     signal: Option<Spanned<RawSignal>>,
     modulus: Option<Spanned<RawModulus>>,
+    law: Option<Spanned<RawLaw>>,
+}
+
+/// A nonlinear law: `phi(x) = sum_k c[k] x^(k+1)` (`odd`: `x |x|^k`, the
+/// same sign as `x`).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawLaw {
+    poly: Vec<f64>,
+    #[serde(default)]
+    odd: bool,
+}
+
+/// The polynomial law of a model file: `phi(x) = sum_k c[k] x^(k+1)`, or
+/// with `odd`, `sum_k c[k] x |x|^k` (a drag `c f |f|` is `poly = [0, c]`,
+/// `odd = true`). Its derivative and stored energy are exact.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PolynomialLaw {
+    /// Coefficients of x, x^2, x^3, ...
+    pub coefficients: Vec<f64>,
+    /// Odd powers of |x| with the sign of x, instead of plain powers.
+    pub odd: bool,
+}
+
+impl super::graph::NonlinearLaw for PolynomialLaw {
+    fn value(&self, x: f64) -> f64 {
+        self.coefficients
+            .iter()
+            .enumerate()
+            .map(|(k, c)| {
+                let m = x.abs().powi(k as i32);
+                c * if self.odd {
+                    x * m
+                } else {
+                    x.powi(k as i32 + 1)
+                }
+            })
+            .sum()
+    }
+    fn derivative(&self, x: f64) -> f64 {
+        // d/dx x |x|^k = (k + 1) |x|^k; d/dx x^(k+1) = (k + 1) x^k.
+        self.coefficients
+            .iter()
+            .enumerate()
+            .map(|(k, c)| {
+                let p = if self.odd {
+                    x.abs().powi(k as i32)
+                } else {
+                    x.powi(k as i32)
+                };
+                c * (k as f64 + 1.0) * p
+            })
+            .sum()
+    }
+    fn energy(&self, x: f64) -> f64 {
+        // The integral of phi from 0: x^(k+2) / (k+2), or |x|^(k+2) / (k+2).
+        self.coefficients
+            .iter()
+            .enumerate()
+            .map(|(k, c)| {
+                let e = k as i32 + 2;
+                let p = if self.odd { x.abs().powi(e) } else { x.powi(e) };
+                c * p / e as f64
+            })
+            .sum()
+    }
 }
 
 #[derive(Deserialize)]
@@ -379,12 +447,41 @@ pub fn parse(text: &str, path: &Path) -> Result<ModelFile, FileError> {
                 traced: None,
             })
         };
+        // A linear `value`, or a polynomial `law`: one of the two.
+        let law = || -> Result<Law, FileError> {
+            match (&el.value, &el.law) {
+                (_, None) => Ok(Law::Linear(value()?)),
+                (None, Some(l)) => {
+                    let raw = l.get_ref();
+                    if raw.poly.is_empty() || raw.poly.iter().any(|c| !c.is_finite()) {
+                        return Err(cx.at(
+                            l.span(),
+                            format!("`{name}`: `poly` needs at least one coefficient, every one a finite number"),
+                        ));
+                    }
+                    Ok(Law::Nonlinear(Arc::new(PolynomialLaw {
+                        coefficients: raw.poly.clone(),
+                        odd: raw.odd,
+                    })))
+                }
+                (Some(_), Some(l)) => Err(cx.at(
+                    l.span(),
+                    format!("`{name}` has both a `value` and a `law`: give one"),
+                )),
+            }
+        };
+        if el.law.is_some() && !matches!(el.kind.get_ref().as_str(), "R" | "C" | "I") {
+            return Err(cx.at(
+                el.name.span(),
+                format!("`{name}`: only R, C and I take a `law`"),
+            ));
+        }
         let kind = match el.kind.get_ref().as_str() {
             "Se" => Kind::Se(source(&mut g)?),
             "Sf" => Kind::Sf(source(&mut g)?),
-            "R" => Kind::R(Law::Linear(value()?)),
-            "C" => Kind::C(Law::Linear(value()?)),
-            "I" => Kind::I(Law::Linear(value()?)),
+            "R" => Kind::R(law()?),
+            "C" => Kind::C(law()?),
+            "I" => Kind::I(law()?),
             "TF" => Kind::Tf(Modulus::Constant(value()?)),
             "GY" => Kind::Gy(Modulus::Constant(value()?)),
             "MTF" => Kind::Tf(modulus()?),
@@ -509,6 +606,16 @@ fn initial_state(model: &Model, k: usize, v: &RawInitial) -> Result<f64, String>
         }
         (RawInitial::Effort { effort }, StateKind::Charge, Some(Kind::C(Law::Linear(c)))) => {
             (c * effort, "effort")
+        }
+        (
+            RawInitial::Flow { .. } | RawInitial::Effort { .. },
+            _,
+            Some(Kind::I(Law::Nonlinear(_)) | Kind::C(Law::Nonlinear(_))),
+        ) => {
+            return Err(format!(
+                "`{}` has a nonlinear law: give its state itself (a number), not a flow or an effort",
+                st.name
+            ));
         }
         (RawInitial::Flow { .. }, ..) => {
             return Err(format!(
