@@ -367,6 +367,27 @@ fn graph_simulate_writes_the_series_as_csv_and_a_recording_and_csv_dash_is_stdou
     assert_eq!(stdout.lines().count(), 12);
     assert!(String::from_utf8_lossy(&out.stderr).contains("simulated 0.01 s"));
     assert!(!dir.join("-").exists());
+
+    // A waveform-driven input is not also set from the command line.
+    let out = armbond(
+        &[
+            "graph",
+            m,
+            "--simulate",
+            "0.01",
+            "--input",
+            "src.signal=3",
+            "--dot",
+            "rl.dot",
+        ],
+        &dir,
+    );
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("is driven by its source's `signal`"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 #[test]

@@ -47,6 +47,10 @@ impl<'m> System<'m> {
         self.signals.retain(|(k, _)| *k != index);
         self.signals.push((index, w));
     }
+    /// Whether input `index` is driven by a waveform.
+    pub fn is_driven(&self, index: usize) -> bool {
+        self.signals.iter().any(|(k, _)| *k == index)
+    }
     fn apply_signals(&mut self, t: f64) {
         for (k, w) in &self.signals {
             self.u[*k] = w.at(t);

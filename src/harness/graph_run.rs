@@ -76,6 +76,11 @@ pub fn set_inputs(system: &mut System<'_>, inputs: &[(String, f64)]) -> anyhow::
         if !v.is_finite() {
             bail!("input `{name}` = {v} is not a finite number");
         }
+        if system.is_driven(id.index()) {
+            bail!(
+                "input `{name}` is driven by its source's `signal` in the model file; change the signal there"
+            );
+        }
         u[id.index()] = *v;
     }
     system.set_inputs(&u);
@@ -134,12 +139,13 @@ pub fn run(
         }
     };
     let scheme = integ.name();
-    let make = |h: f64| -> Result<Box<dyn Integrator>, _> {
-        match req.stepping {
-            Stepping::Fixed { kind, .. } => fixed_integrator(kind, h),
-            Stepping::Adaptive { .. } => unreachable!("only fixed steps are checked"),
-        }
+    // The step check's integrator builder: the fixed scheme's (only a
+    // fixed step is checked).
+    let kind = match req.stepping {
+        Stepping::Fixed { kind, .. } => kind,
+        Stepping::Adaptive { .. } => FixedKind::Rk4,
     };
+    let make = move |h: f64| fixed_integrator(kind, h);
     let fixed = match req.stepping {
         Stepping::Fixed { dt, .. } => {
             let check = check_step(system, &make, 0.0, x0, dt)?;
