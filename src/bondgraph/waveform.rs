@@ -79,7 +79,11 @@ impl Waveform {
                 offset,
             } => offset + amplitude * (std::f64::consts::TAU * frequency * t + phase).sin(),
             Waveform::Table { t: ts, v } => {
-                // Checked non-empty and increasing by `check`.
+                // `check` refuses these; built unchecked, the value is NaN,
+                // which a run reports as a non-finite sample, not a panic.
+                if ts.is_empty() || ts.len() != v.len() {
+                    return f64::NAN;
+                }
                 let k = ts.partition_point(|&x| x <= t);
                 if k == 0 {
                     v[0]

@@ -335,8 +335,10 @@ pub const GROWTH_FACTOR: f64 = 10.0;
 pub const GROWTH_SEED: f64 = 1e-14;
 
 /// Size of the nudge on every command of the perturbed run (relative, with
-/// a floor of 1 in the command's unit): a few units of round-off (2.2e-16)
-/// of the forces the two engines compute differently at every step.
+/// a floor of 1 in the command's unit, a pseudo-random sign per step): the
+/// two engines' forces differ by about this much at every evaluation
+/// (`armbond inverse` on the arm: mean |tau_bondgraph - tau_mujoco| 1e-15
+/// to 2.4e-15 of the largest torque, mean signed 1e-16, largest 4e-14).
 pub const GROWTH_STEP_SEED: f64 = 1e-15;
 
 /// For each failed signal of `reports` (trusted run `a`, candidate `b`):
