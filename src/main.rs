@@ -1219,28 +1219,42 @@ fn cmd_verify(
             }
         }
     }
+    // Each case's files staged up front, so the cases write them in
+    // parallel as they finish (and drop their samples), and publish together.
+    let mut out = Staging::new();
+    let staged: Vec<(Option<PathBuf>, Option<PathBuf>)> = cases
+        .iter()
+        .map(|(_, case)| -> anyhow::Result<_> {
+            let mut at = |dir: Option<&Path>, ext: &str| {
+                dir.map(|d| out.path(&d.join(format!("{case}.{ext}"))))
+                    .transpose()
+            };
+            Ok((at(rrd_dir, "rrd")?, at(plots_dir, "png")?))
+        })
+        .collect::<anyhow::Result<_>>()?;
     let progress = Progress::new("verify: cases", Some(cases.len() as u64));
     let results: Vec<(usize, verify::CaseResult)> = cases
         .par_iter()
-        .map(|(k, case)| {
-            let r = verify::run_case(&scenarios[*k], case, &tol)
-                .with_context(|| format!("case {case}"));
+        .zip(&staged)
+        .map(|((k, case), (rrd, png))| -> anyhow::Result<_> {
+            let mut r = verify::run_case(&scenarios[*k], case, &tol)
+                .with_context(|| format!("case {case}"))?;
+            armbond::harness::record::write_case_files(
+                &scenarios[*k],
+                &r,
+                rrd.as_deref(),
+                png.as_deref(),
+                log_hz,
+            )
+            .with_context(|| format!("case {case}"))?;
+            // Written: the summary needs the reports only.
+            r.mujoco = Vec::new();
+            r.bondgraph = Vec::new();
             progress.bar.inc(1);
-            r.map(|r| (*k, r))
+            Ok((*k, r))
         })
         .collect::<anyhow::Result<_>>()?;
     drop(progress);
-    let mut out = Staging::new();
-    for (k, r) in &results {
-        armbond::harness::record::write_case_files(
-            &mut out,
-            &scenarios[*k],
-            r,
-            rrd_dir,
-            plots_dir,
-            log_hz,
-        )?;
-    }
     let results: Vec<verify::CaseResult> = results.into_iter().map(|x| x.1).collect();
     // With `--json -` standard output carries the JSON alone; the table goes
     // to standard error.

@@ -563,24 +563,20 @@ pub enum CaseFilesError {
     /// The plot.
     #[error(transparent)]
     Plot(#[from] super::plot::PlotError),
-    /// The staging directory.
-    #[error(transparent)]
-    Write(#[from] crate::output::WriteError),
 }
 
-/// Writes a verified case's files into `out` (staged, published with the
-/// rest of the run): its recording `<rrd_dir>/<case>.rrd` logged at
-/// `log_hz`, and its torque and power plot `<plots_dir>/<case>.png`; a
-/// `None` directory writes nothing of that kind.
+/// Writes a verified case's files: its recording at `rrd` logged at
+/// `log_hz`, and its torque and power plot at `png`; `None` writes nothing
+/// of that kind. The paths are a run's staged ones, so cases can write in
+/// parallel and publish together.
 pub fn write_case_files(
-    out: &mut crate::output::Staging,
     scenario: &super::scenario::Scenario,
     r: &super::verify::CaseResult,
-    rrd_dir: Option<&Path>,
-    plots_dir: Option<&Path>,
+    rrd: Option<&Path>,
+    png: Option<&Path>,
     log_hz: f64,
 ) -> Result<(), CaseFilesError> {
-    if let Some(dir) = rrd_dir {
+    if let Some(path) = rrd {
         let every = ((1.0 / log_hz) / scenario.options.timestep)
             .round()
             .max(1.0) as usize;
@@ -589,7 +585,7 @@ pub fn write_case_files(
         };
         let specs = super::compare::signals(&scenario.trusted);
         write_case(
-            &out.path(&dir.join(format!("{}.rrd", r.name)))?,
+            path,
             &CaseSummary::of(r, &specs, &scenario.options),
             &shape,
             &specs,
@@ -598,9 +594,9 @@ pub fn write_case_files(
             every,
         )?;
     }
-    if let Some(dir) = plots_dir {
+    if let Some(path) = png {
         super::plot::case_plot(
-            &out.path(&dir.join(format!("{}.png", r.name)))?,
+            path,
             &r.name,
             &scenario.trusted.joint_names(),
             &r.mujoco,
