@@ -33,6 +33,18 @@ fn run(mf: &ModelFile, u: &[f64], t: f64) -> Vec<f64> {
     out[1][..mf.model.n_states()].to_vec()
 }
 
+/// The file's run under DOPRI5 at rtol 1e-10, as `graph --simulate` runs it.
+fn adaptive(mf: &ModelFile, t_end: f64, samples: usize) -> armbond::harness::graph_run::Output {
+    use armbond::harness::graph_run::{Request, Stepping, run_file};
+    let req = Request {
+        t_end,
+        samples,
+        stepping: Stepping::Adaptive { rtol: 1e-10 },
+        max_steps: 1_000_000,
+    };
+    run_file(mf, &req).unwrap()
+}
+
 #[test]
 fn the_page_has_six_examples_and_each_compiles_and_together_they_use_every_kind() {
     let ex = examples();
@@ -73,19 +85,11 @@ fn the_rc_example_follows_its_closed_form_with_units() {
 
 #[test]
 fn the_machine_example_has_its_states_units_and_a_closed_ledger() {
-    use armbond::harness::graph_run::{Request, Stepping, run};
     let mf = parse(&examples()[4]);
     let names: Vec<&str> = mf.model.states().iter().map(|s| s.name.as_str()).collect();
     assert_eq!(names, ["L", "rotor", "theta"]);
     assert_eq!(mf.initial, [0.0, 2e-3, 0.0]);
-    let mut sys = mf.system();
-    let req = Request {
-        t_end: 0.2,
-        samples: 100,
-        stepping: Stepping::Adaptive { rtol: 1e-10 },
-        max_steps: 1_000_000,
-    };
-    let out = run(&mut sys, &mf.initial, &req, &|b| mf.domains[b.index()]).unwrap();
+    let out = adaptive(&mf, 0.2, 100);
     let units: Vec<&str> = out.series.columns[1..4]
         .iter()
         .map(|c| c.unit.as_str())
@@ -134,17 +138,9 @@ fn the_input_example_settles_at_u_i_over_r() {
 
 #[test]
 fn the_spring_example_stores_what_the_page_says_and_its_ledger_closes_with_drag() {
-    use armbond::harness::graph_run::{Request, Stepping, run};
     let mf = parse(&examples()[5]);
     assert_eq!(mf.initial, [0.0, 0.3]);
-    let mut sys = mf.system();
-    let req = Request {
-        t_end: 3.0,
-        samples: 300,
-        stepping: Stepping::Adaptive { rtol: 1e-10 },
-        max_steps: 1_000_000,
-    };
-    let out = run(&mut sys, &mf.initial, &req, &|b| mf.domains[b.index()]).unwrap();
+    let out = adaptive(&mf, 3.0, 300);
     let (k, a, q): (f64, f64, f64) = (2.0, 50.0, 0.3);
     let e0 = k * q * q / 2.0 + a * q.powi(4) / 4.0;
     let stored0: f64 = out.ledger.stored_start.iter().map(|x| x.1).sum();

@@ -63,17 +63,13 @@ domain = "electrical"
 
 fn run(text: &str, t_end: f64, samples: usize) -> Series {
     let mf = file::parse(text, Path::new("m.toml")).unwrap();
-    let mut sys = mf.system();
     let req = Request {
         t_end,
         samples,
         stepping: Stepping::Adaptive { rtol: 1e-11 },
         max_steps: 10_000_000,
     };
-    let domains = mf.domains.clone();
-    graph_run::run(&mut sys, &mf.initial, &req, &|b| domains[b.index()])
-        .unwrap()
-        .series
+    graph_run::run_file(&mf, &req).unwrap().series
 }
 
 fn col(s: &Series, name: &str) -> usize {

@@ -188,6 +188,15 @@ pub fn run(
     })
 }
 
+/// Runs a model file from its initial state with its waveforms and bond
+/// domains, every other input zero (see [`run`]).
+pub fn run_file(mf: &crate::bondgraph::file::ModelFile, req: &Request) -> anyhow::Result<Output> {
+    let mut sys = mf.system();
+    run(&mut sys, &mf.initial, req, &|b| {
+        mf.domains.get(b.index()).copied().flatten()
+    })
+}
+
 /// The model's structure as text: elements, bonds with their causality,
 /// derivative causality, algebraic loops and the state vector with its
 /// initial values (what `armbond graph` prints).
