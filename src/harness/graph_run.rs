@@ -5,8 +5,6 @@
 //! into a [`Series`] of every state, bond effort and flow and ledger
 //! account, with its [`Ledger`].
 
-use anyhow::{Context, bail};
-
 use super::bondgraph_engine::fixed_integrator;
 use super::budget;
 use crate::bondgraph::Model;
@@ -16,6 +14,27 @@ use crate::bondgraph::ledger::Ledger;
 use crate::bondgraph::simulate::{Domain, Series, System, series};
 use crate::bondgraph::stability::check_step;
 use crate::robot::Integrator as FixedKind;
+
+/// Why a run was refused or stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum GraphRunError {
+    /// The request is outside what can run (named field, the numbers).
+    #[error("{0}")]
+    Refused(String),
+    /// The integrator or the model failed before any sample.
+    #[error(transparent)]
+    Integrate(#[from] crate::bondgraph::integrate::IntegrateError),
+    /// A sample was not finite, or the run stopped part way.
+    #[error(transparent)]
+    Series(#[from] crate::bondgraph::simulate::SeriesError),
+}
+
+/// Refuses with a formatted message.
+macro_rules! refuse {
+    ($($arg:tt)*) => {
+        return Err(GraphRunError::Refused(format!($($arg)*)))
+    };
+}
 
 /// How the run steps.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -59,25 +78,25 @@ pub struct Output {
 }
 
 /// Sets constant inputs by name on `system`, or names the inputs there are.
-pub fn set_inputs(system: &mut System<'_>, inputs: &[(String, f64)]) -> anyhow::Result<()> {
+pub fn set_inputs(system: &mut System<'_>, inputs: &[(String, f64)]) -> Result<(), GraphRunError> {
     let g = system.model().graph();
     let mut u = system.inputs().to_vec();
     for (name, v) in inputs {
-        let id = g.input_id(name).with_context(|| {
-            format!(
+        let Some(id) = g.input_id(name) else {
+            refuse!(
                 "the model has no input `{name}` (inputs: {})",
                 if g.inputs().is_empty() {
                     "none".to_owned()
                 } else {
                     g.inputs().join(", ")
                 }
-            )
-        })?;
+            );
+        };
         if !v.is_finite() {
-            bail!("input `{name}` = {v} is not a finite number");
+            refuse!("input `{name}` = {v} is not a finite number");
         }
         if system.is_driven(id.index()) {
-            bail!(
+            refuse!(
                 "input `{name}` is driven by its source's `signal` in the model file; change the signal there"
             );
         }
@@ -97,20 +116,20 @@ pub fn run(
     x0: &[f64],
     req: &Request,
     domain_of: &dyn Fn(BondId) -> Option<Domain>,
-) -> anyhow::Result<Output> {
+) -> Result<Output, GraphRunError> {
     let t_end = req.t_end;
     if !(t_end.is_finite() && t_end > 0.0) {
-        bail!("--simulate needs a positive duration, got {t_end}");
+        refuse!("--simulate needs a positive duration, got {t_end}");
     }
     if req.samples == 0 {
-        bail!("--samples must be at least 1");
+        refuse!("--samples must be at least 1");
     }
     let model: &Model = system.model();
     let columns =
         1 + model.n_states() + 2 * model.graph().bonds().len() + 3 * model.graph().elements().len();
     let values = (req.samples as f64 + 1.0) * columns as f64;
     if values > budget::recorded_values() {
-        bail!(
+        refuse!(
             "--samples {} with about {columns} columns is {values:.3e} values, above the budget of {:.3e} ({}): take fewer samples",
             req.samples,
             budget::recorded_values(),
@@ -120,11 +139,11 @@ pub fn run(
     let mut integ: Box<dyn Integrator> = match req.stepping {
         Stepping::Fixed { kind, dt } => {
             if !(dt.is_finite() && dt > 0.0) {
-                bail!("--dt must be a positive number of seconds, got {dt}");
+                refuse!("--dt must be a positive number of seconds, got {dt}");
             }
             // t_end and dt are finite and positive here, so the ratio is a number.
             if t_end / dt > req.max_steps as f64 {
-                bail!(
+                refuse!(
                     "--simulate {t_end} at --dt {dt} is {:.3e} steps, above the budget of {} (--max-steps): shorten the run, lengthen the step, or raise the budget",
                     t_end / dt,
                     req.max_steps
@@ -150,7 +169,7 @@ pub fn run(
         Stepping::Fixed { dt, .. } => {
             let check = check_step(system, &make, 0.0, x0, dt)?;
             if !check.is_stable() {
-                bail!(
+                refuse!(
                     "{} (at the initial state; or use --integrator dopri5)",
                     check.explain(scheme)
                 );
@@ -190,7 +209,10 @@ pub fn run(
 
 /// Runs a model file from its initial state with its waveforms and bond
 /// domains, every other input zero (see [`run`]).
-pub fn run_file(mf: &crate::bondgraph::file::ModelFile, req: &Request) -> anyhow::Result<Output> {
+pub fn run_file(
+    mf: &crate::bondgraph::file::ModelFile,
+    req: &Request,
+) -> Result<Output, GraphRunError> {
     let mut sys = mf.system();
     run(&mut sys, &mf.initial, req, &|b| {
         mf.domains.get(b.index()).copied().flatten()
