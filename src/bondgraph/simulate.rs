@@ -264,6 +264,27 @@ impl Series {
     pub fn column(&self, name: &str) -> Option<usize> {
         self.columns.iter().position(|c| c.name == name)
     }
+
+    /// The ledger between the first and the last sample, from the
+    /// series' own `supplied.`, `dissipated.` and `stored.` columns.
+    pub fn ledger(&self) -> Ledger {
+        let (Some(first), Some(last)) = (self.rows.first(), self.rows.last()) else {
+            return Ledger::default();
+        };
+        let accounts = |prefix: &str, row: &dyn Fn(usize) -> f64| -> Vec<(String, f64)> {
+            self.columns
+                .iter()
+                .enumerate()
+                .filter_map(|(k, c)| c.name.strip_prefix(prefix).map(|n| (n.to_owned(), row(k))))
+                .collect()
+        };
+        Ledger {
+            supplied: accounts("supplied.", &|k| last[k] - first[k]),
+            dissipated: accounts("dissipated.", &|k| last[k] - first[k]),
+            stored_start: accounts("stored.", &|k| first[k]),
+            stored_end: accounts("stored.", &|k| last[k]),
+        }
+    }
 }
 
 /// Why [`series`] stopped.
@@ -356,12 +377,13 @@ pub fn series(
     let stored0: f64 = stored.iter().sum();
     let mut t = t0;
     let mut rows = Vec::with_capacity(times.len());
+    let mut x_before = x.clone();
     for &ts in times {
         if ts < t {
             return Err(IntegrateError::Invalid(format!("sample time {ts} is before {t}")).into());
         }
         let last_finite = t;
-        let x_before = x.clone();
+        x_before.copy_from_slice(&x);
         integrator.advance(system, &mut t, &mut x, ts)?;
         let mut row = Vec::with_capacity(columns.len());
         row.push(ts);

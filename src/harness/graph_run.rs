@@ -182,24 +182,7 @@ pub fn run(
         .map(|k| t_end * k as f64 / req.samples as f64)
         .collect();
     let s = series(system, integ.as_mut(), 0.0, x0, &times, domain_of, fixed)?;
-    // The ledger from the first and last rows: states, then supplied and
-    // dissipated energies, as the augmented state holds them.
-    let n = model.n_states();
-    let augmented = |row: &[f64]| -> Vec<f64> {
-        let first_account = 1 + n + 2 * model.graph().bonds().len();
-        let accounts = system.accounts();
-        let k = accounts.sources.len() + accounts.resistors.len();
-        row[1..1 + n]
-            .iter()
-            .chain(&row[first_account..first_account + k])
-            .copied()
-            .collect()
-    };
-    let (first, last) = (
-        augmented(&s.rows[0]),
-        augmented(s.rows.last().expect("samples >= 1")),
-    );
-    let ledger = system.ledger(0.0, &first, t_end, &last)?;
+    let ledger = s.ledger();
     Ok(Output {
         series: s,
         ledger,
