@@ -128,10 +128,17 @@ pub struct Tolerance {
     pub why: String,
 }
 
+/// The tolerance rule, in one place: the difference allowed where the
+/// trusted value is `value`, for an absolute floor `abs` and a relative
+/// part `rel`.
+pub fn allowed(abs: f64, rel: f64, value: f64) -> f64 {
+    abs + rel * value.abs()
+}
+
 impl Tolerance {
     /// The allowed difference where the trusted value is `value`.
     pub fn at(&self, value: f64) -> f64 {
-        self.abs + self.rel * value.abs()
+        allowed(self.abs, self.rel, value)
     }
 }
 
@@ -265,7 +272,7 @@ pub struct SignalReport {
 impl SignalReport {
     /// The allowed difference where the trusted value is `value`.
     pub fn allowed(&self, value: f64) -> f64 {
-        self.tolerance + self.tolerance_rel * value.abs()
+        allowed(self.tolerance, self.tolerance_rel, value)
     }
 }
 
@@ -280,11 +287,9 @@ pub fn compare(
     signals
         .iter()
         .map(|spec| {
-            let tol = tolerances.get(spec.kind).cloned().unwrap_or(Tolerance {
-                abs: f64::INFINITY,
-                rel: 0.0,
-                why: String::new(),
-            });
+            let (abs, rel) = tolerances
+                .get(spec.kind)
+                .map_or((f64::INFINITY, 0.0), |t| (t.abs, t.rel));
             let (mut max_abs, mut sq, mut range, mut t_max) = (0.0f64, 0.0f64, 0.0f64, 0.0);
             let mut first = None;
             let value = spec.getter();
@@ -298,7 +303,7 @@ pub fn compare(
                 }
                 sq += d * d;
                 // NaN differences count as exceeding.
-                if first.is_none() && (d.is_nan() || d > tol.at(va)) {
+                if first.is_none() && (d.is_nan() || d > allowed(abs, rel, va)) {
                     first = Some(x.t);
                 }
             }
@@ -311,9 +316,9 @@ pub fn compare(
                 max_rel: if range > 0.0 { max_abs / range } else { 0.0 },
                 t_max,
                 first_exceeded: first,
-                tolerance: tol.abs,
-                tolerance_rel: tol.rel,
-                tolerance_max: tol.at(range),
+                tolerance: abs,
+                tolerance_rel: rel,
+                tolerance_max: allowed(abs, rel, range),
                 pass: first.is_none() && length_ok,
                 within_roundoff_growth: None,
             }

@@ -327,7 +327,7 @@ pub fn case_plot(
             .step_by(every)
             .map(|a| {
                 let m = (0..joints.len()).map(|k| f(a, k).abs()).fold(0.0, f64::max);
-                (a.t, b.abs + b.rel * m)
+                (a.t, super::compare::allowed(b.abs, b.rel, m))
             })
             .collect()
     };

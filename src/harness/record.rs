@@ -392,7 +392,10 @@ pub fn write_case(
             let diff: Vec<f64> = va.iter().zip(&vb).map(|(a, b)| b - a).collect();
             // The band follows the trusted value where the tolerance has a
             // relative part.
-            let upper: Vec<f64> = va.iter().map(|a| tol + rel * a.abs()).collect();
+            let upper: Vec<f64> = va
+                .iter()
+                .map(|&a| super::compare::allowed(tol, rel, a))
+                .collect();
             let lower: Vec<f64> = upper.iter().map(|u| -u).collect();
             for (path, values) in [(mj, va), (bg, vb), (err, diff), (up, upper), (lo, lower)] {
                 rec.send_columns(
