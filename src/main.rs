@@ -726,11 +726,6 @@ fn cmd_simulate(
         .into_iter()
         .flat_map(|m| motion.motions().into_iter().map(move |mo| (m, mo)))
         .collect();
-    let steps = (params.motion.duration / params.simulation.timestep).round() as u64 + 1;
-    let bar = ProgressBar::new(steps * cases.len() as u64).with_style(
-        ProgressStyle::with_template("{msg:24} [{bar:40}] {percent:>3}% {eta}")
-            .expect("valid template"),
-    );
     // Every target checked before the first run: a failure never leaves a
     // mixed set of new and old CSVs.
     let engine_name = match engine_arg {
@@ -743,21 +738,14 @@ fn cmd_simulate(
     // Published together at the end: a failure in a later case leaves the
     // earlier CSVs of a previous run as they were.
     let mut out = Staging::new();
-    for (case, (mode, motion)) in cases.into_iter().enumerate() {
-        let base = case as u64 * steps;
+    let progress = Progress::new("simulate: cases", Some(cases.len() as u64));
+    let bar = &progress.bar;
+    for (mode, motion) in cases {
         let scenario = arm::scenario(&params, &params, mode)?;
         warn_implausible(std::slice::from_ref(&scenario));
         let traj = scenario.motion(motion.name()).expect("the arm's motions");
         let controller = &scenario.controller;
         let joints = scenario.trusted.joint_names();
-        let progress = |base: u64| {
-            let bar = bar.clone();
-            move |k: u64| {
-                if k.is_multiple_of(256) {
-                    bar.set_position(base + k);
-                }
-            }
-        };
         let (name, samples, ledger) = match engine_arg {
             EngineArg::Mujoco => {
                 let model = match mjcf_file {
@@ -773,8 +761,7 @@ fn cmd_simulate(
                 let mut eng = MujocoEngine::new(&model, &scenario.trusted).with_context(|| {
                     format!("the MJCF does not carry the arm's joints and motors (mode {mode})")
                 })?;
-                bar.set_message(format!("mujoco {mode} {motion}"));
-                let samples = engine::run(&mut eng, traj, controller, log_every, progress(base))
+                let samples = engine::run(&mut eng, traj, controller, log_every, |_| {})
                     .with_context(|| format!("simulating mode {mode}, motion {motion}"))?;
                 ("mujoco", samples, None)
             }
@@ -788,19 +775,18 @@ fn cmd_simulate(
                     Scheme::Fixed(params.simulation.integrator),
                     params.simulation.timestep,
                 )?;
-                bar.set_message(format!("bondgraph {mode} {motion}"));
-                let samples = engine::run(&mut eng, traj, controller, log_every, progress(base))
+                let samples = engine::run(&mut eng, traj, controller, log_every, |_| {})
                     .with_context(|| format!("simulating mode {mode}, motion {motion}"))?;
                 let ledger = arm_graph.summarize(&eng.ledger()?);
                 ("bondgraph", samples, Some(ledger))
             }
         };
-        bar.set_position(base + steps);
+        bar.inc(1);
         let path = out_dir.join(format!("sim_{name}_{mode}_{motion}.csv"));
         out.write(&path, engine::to_csv(&samples, &joints).as_bytes())?;
         let last = samples.last().expect("a run logs at least one sample");
         say(
-            &bar,
+            bar,
             format!(
                 "{} ({} rows; final q = {:.2}, {:.2} deg; E = {:.3} J)",
                 path.display(),
@@ -811,10 +797,10 @@ fn cmd_simulate(
             ),
         );
         if let Some(ledger) = ledger {
-            say(&bar, ledger.to_string());
+            say(bar, ledger.to_string());
         }
     }
-    bar.finish_and_clear();
+    drop(progress);
     let n = out.finals().count();
     let mut provenance = params_provenance(params_path)?;
     if let Some(m) = mjcf_file {
