@@ -2095,7 +2095,17 @@ fn main() -> ExitCode {
     let _ = ctrlc::set_handler(|| {
         armbond::output::remove_pending();
         eprintln!("armbond: interrupted; unfinished outputs removed");
-        std::process::exit(130);
+        // `_exit`, not `exit`: the worker threads may be inside MuJoCo or
+        // rerun's writer, and `exit` would run the C libraries' exit
+        // handlers and static destructors under them (a SIGTERM during the
+        // parallel cases of `verify` ended in SIGSEGV once in CI). Nothing
+        // is left to flush: the unfinished outputs are gone, and standard
+        // error is unbuffered.
+        unsafe extern "C" {
+            fn _exit(status: i32) -> !;
+        }
+        // SAFETY: `_exit` ends the process at once; it reads no Rust state.
+        unsafe { _exit(130) }
     });
     use clap::{CommandFactory as _, FromArgMatches as _};
     // Leaked once: clap takes a static string here.
