@@ -585,10 +585,23 @@ fn sigterm_while_writing_recordings_leaves_no_partial_file() {
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
-    // Wait until recordings are being written, then interrupt.
+    // Wait until recordings are being written (a file in the staging
+    // directory, which is made before the cases run), then interrupt.
     let viz = dir.join("viz");
+    let writing = || {
+        std::fs::read_dir(&viz)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .any(|e| {
+                e.file_name()
+                    .to_string_lossy()
+                    .starts_with(".armbond-staging")
+                    && std::fs::read_dir(e.path()).is_ok_and(|mut d| d.next().is_some())
+            })
+    };
     let started = std::time::Instant::now();
-    while !(viz.exists() && std::fs::read_dir(&viz).unwrap().count() > 0) {
+    while !writing() {
         assert!(
             started.elapsed().as_secs() < 300,
             "no recording after 300 s"
