@@ -1,5 +1,6 @@
 //! The compiled program of the bond-graph engine: moduli traced into it give
-//! the same numbers as calling their dual-number closures; the implicit
+//! the same numbers as calling their dual-number closures; scheduling its
+//! instructions into runs of one kind moves no bit; the implicit
 //! system of a mechanical graph is factored as a mass matrix; a step and an
 //! evaluation allocate nothing.
 
@@ -128,6 +129,61 @@ fn traced_moduli_give_the_bits_of_their_dual_number_closures() {
     for r in reference::all() {
         let opaque = Model::compile_opaque(r.model.graph().clone()).unwrap();
         let d = difference(&r.model, &opaque, &r.x0, &r.u);
+        assert_eq!(d, 0.0, "{}", r.name);
+    }
+}
+
+#[test]
+fn scheduling_the_instructions_into_runs_moves_no_bit() {
+    // The schedule only reorders instructions that do not read each other,
+    // each doing the same operations in the same order; a sign is applied
+    // by flipping the sign bit, as negation does. Full evaluations and the
+    // position-only evaluation of semi-implicit Euler must agree exactly
+    // with the program run in the order the lowering emitted it.
+    let mut rng = Rng(0x5C4E_D01E);
+    for (name, g) in robots() {
+        let scheduled = &g.model;
+        let in_order = Model::compile_unscheduled(g.model.graph().clone()).unwrap();
+        let p = scheduled.program_stats();
+        let instructions = p.sums + p.products + p.trig + p.calls;
+        let (runs, runs_in_order) = (p.runs, in_order.program_stats().runs);
+        eprintln!(
+            "{name}: {instructions} instructions in {runs} runs scheduled, {runs_in_order} in the lowering's order"
+        );
+        if name.starts_with("chain") {
+            // Long programs: several instructions per dispatch (chain8:
+            // 8.7, against 2.6 in the lowering's order).
+            assert!(
+                5 * runs < instructions && 2 * runs < runs_in_order,
+                "{name}: the schedule does not group instructions"
+            );
+        }
+        let (mut ws, mut wo) = (scheduled.workspace(), in_order.workspace());
+        for _ in 0..20 {
+            let q = rng.pose(&g.robot);
+            let mut x = g.rest_state(&q);
+            for v in x.iter_mut() {
+                *v += rng.range(0.5);
+            }
+            for (k, j) in g.joints.iter().enumerate() {
+                x[j.angle_state] = q[k];
+            }
+            let u: Vec<f64> = (0..scheduled.n_inputs()).map(|_| rng.range(3.0)).collect();
+            assert_eq!(difference(scheduled, &in_order, &x, &u), 0.0, "{name}");
+            let (mut ds, mut d_o) = (vec![0.0; x.len()], vec![0.0; x.len()]);
+            scheduled
+                .evaluate_positions(&mut ws, 0.3, &x, &u, &mut ds)
+                .unwrap();
+            in_order
+                .evaluate_positions(&mut wo, 0.3, &x, &u, &mut d_o)
+                .unwrap();
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&ds), bits(&d_o), "{name}: position rates");
+        }
+    }
+    for r in reference::all() {
+        let in_order = Model::compile_unscheduled(r.model.graph().clone()).unwrap();
+        let d = difference(&r.model, &in_order, &r.x0, &r.u);
         assert_eq!(d, 0.0, "{}", r.name);
     }
 }

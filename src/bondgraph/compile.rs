@@ -263,19 +263,28 @@ fn sig(b: BondId, v: Variable) -> usize {
 impl Model {
     /// Assigns causality and compiles a complete graph.
     pub fn compile(graph: BondGraph) -> Result<Model, CompileError> {
-        Model::compile_with(graph, true)
+        Model::compile_with(graph, true, true)
     }
 
     /// As [`Model::compile`], but calling every modulus through its
     /// dual-number closure, as if none had a traced version: the reference
     /// that traced programs are tested against.
     pub fn compile_opaque(graph: BondGraph) -> Result<Model, CompileError> {
-        Model::compile_with(graph, false)
+        Model::compile_with(graph, false, true)
     }
 
-    fn compile_with(graph: BondGraph, trace: bool) -> Result<Model, CompileError> {
+    /// As [`Model::compile`], but running the instructions in the order the
+    /// lowering emits them, not scheduled into runs of one kind: the
+    /// reference that the schedule is tested against (it must not move a
+    /// bit).
+    pub fn compile_unscheduled(graph: BondGraph) -> Result<Model, CompileError> {
+        Model::compile_with(graph, true, false)
+    }
+
+    fn compile_with(graph: BondGraph, trace: bool, schedule: bool) -> Result<Model, CompileError> {
         let causality = causality::assign(&graph)?;
         let mut b = Builder::new(graph, causality, trace);
+        b.schedule = schedule;
         let state_of = b.number_states();
         b.emit_equations(&state_of)?;
         b.number_groups();
@@ -400,6 +409,8 @@ struct Builder {
     first_disp: usize,
     /// Whether moduli with a traced version are traced into the program.
     trace: bool,
+    /// Whether the program's instructions are scheduled into runs.
+    schedule: bool,
 }
 
 impl Builder {
@@ -416,6 +427,7 @@ impl Builder {
             rate_of: Vec::new(),
             first_disp: 0,
             trace,
+            schedule: true,
         }
     }
 
@@ -754,6 +766,7 @@ impl Builder {
             producer,
             states,
             rate_of,
+            schedule,
             ..
         } = self;
         let eq = Equations {
@@ -776,6 +789,7 @@ impl Builder {
                 .map(StateInfo::is_position)
                 .collect::<Vec<_>>(),
             g.inputs.len(),
+            schedule,
         )?;
         Ok(Model {
             n_unknowns: ordered.unknowns.len(),
@@ -1091,9 +1105,11 @@ fn lower(
     rates: &Rates,
     positions: &[bool],
     n_inputs: usize,
+    schedule: bool,
 ) -> Result<Program, CompileError> {
     let n_states = positions.len();
     let mut l = Lowering::new(n_states, n_inputs, ordered.unknowns.len());
+    l.schedule = schedule;
     let n_total = ordered.n_total;
     let mut val: Vec<Form> = vec![Form::default(); n_total];
     let mut der: Vec<Form> = vec![Form::default(); n_total];

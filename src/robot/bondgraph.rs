@@ -414,13 +414,15 @@ impl RobotGraph {
         let p = self.model.program_stats();
         let _ = writeln!(
             s,
-            "  evaluation: {} unknowns, {} registers, {} sums, {} products, {} sin-cos pairs, {} calls, {} nonzeros in the implicit system",
+            "  evaluation: {} unknowns, {} registers, {} sums, {} products, {} sin-cos pairs, {} calls, {} additions and multiplications in {} runs, {} nonzeros in the implicit system",
             self.model.n_unknowns(),
             p.registers,
             p.sums,
             p.products,
             p.trig,
             p.calls,
+            p.flops,
+            p.runs,
             p.implicit_entries
         );
         for j in &self.joints {

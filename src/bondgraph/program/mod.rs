@@ -28,8 +28,12 @@
 //! program calls each once per evaluation and keeps its values and rates in
 //! registers.
 
+mod code;
+
 use std::collections::HashMap;
 use std::sync::Arc;
+
+use code::Code;
 
 use super::dual::Dual;
 use super::graph::{GroupFn, ModulusFn, ModulusInput, NonlinearLaw, TimeFn};
@@ -208,9 +212,12 @@ pub enum Factorization {
 /// A lowered model: immutable, shared by the model and its workspaces.
 #[derive(Clone)]
 pub(super) struct Program {
+    /// The instructions, in the lowering's order (for counts).
     instrs: Vec<Instr>,
-    /// The instructions the position-like states' rates need.
-    pos_instrs: Vec<Instr>,
+    /// The same, scheduled for execution.
+    code: Code,
+    /// What the position-like states' rates need, scheduled.
+    pos_code: Code,
     /// The position-like states.
     pos_states: Vec<usize>,
     /// Whether their rates need the implicit system.
@@ -218,8 +225,6 @@ pub(super) struct Program {
     /// Registers whose product was fused into a sum: its operands, for
     /// reading a bond signal that names the register.
     fused: Vec<Option<(Reg, Reg)>>,
-    pool: Vec<Term>,
-    dots: Vec<(Reg, Reg, bool)>,
     calls: Vec<Call>,
     times: Vec<TimeFn>,
     laws: Vec<Arc<dyn NonlinearLaw>>,
@@ -253,6 +258,12 @@ pub struct ProgramStats {
     pub calls: usize,
     /// Nonzero coefficients of the implicit system.
     pub implicit_entries: usize,
+    /// Floating-point additions and multiplications of the instructions
+    /// (the implicit system's assembly and solution apart).
+    pub flops: usize,
+    /// Runs of instructions of one kind the evaluation executes (see
+    /// [`Code`]): the dispatches an evaluation pays.
+    pub runs: usize,
 }
 
 /// Builds a program: registers, instructions, and the forms of signals.
@@ -274,6 +285,9 @@ pub(super) struct Lowering {
     n_unknowns: usize,
     t_reg: Reg,
     z_base: Reg,
+    /// Whether to schedule the instructions into runs of one kind (else
+    /// they run in the order emitted).
+    pub(super) schedule: bool,
 }
 
 impl Lowering {
@@ -298,6 +312,7 @@ impl Lowering {
             n_unknowns,
             t_reg,
             z_base: t_reg + 1,
+            schedule: true,
         }
     }
 
@@ -648,7 +663,7 @@ impl Lowering {
         let pos_roots: Vec<&Form> = pos_states.iter().map(|&k| &rates[k]).collect();
         let pos_solve = pos_roots.iter().any(|f| !f.z.is_empty());
         let keep = self.live_instructions(&pos_roots, pos_solve.then_some(&implicit));
-        let pos_instrs = self
+        let pos_instrs: Vec<Instr> = self
             .instrs
             .iter()
             .zip(keep)
@@ -656,18 +671,24 @@ impl Lowering {
             .collect();
         let init = self.konst.iter().map(|k| k.unwrap_or(0.0)).collect();
         self.check_registers(&rates, &signals, &implicit);
+        let build = if self.schedule {
+            Code::schedule
+        } else {
+            Code::in_order
+        };
+        let code = build(&self, &self.instrs);
+        let pos_code = build(&self, &pos_instrs);
         let most = |f: fn(&Call) -> usize| self.calls.iter().map(f).max().unwrap_or(0);
         let max_displacements = most(|c| c.displacements.len());
         let max_signals = most(|c| c.signals.len());
         let max_outputs = most(|c| c.outputs.len());
         Program {
             instrs: self.instrs,
-            pos_instrs,
+            code,
+            pos_code,
             pos_states,
             pos_solve,
             fused,
-            pool: self.pool,
-            dots: self.dots,
             calls: self.calls,
             times: self.times,
             laws: self.laws,
@@ -867,6 +888,19 @@ impl Lowering {
     }
 }
 
+/// Additions and multiplications `instrs` do.
+fn flops(instrs: &[Instr]) -> usize {
+    instrs
+        .iter()
+        .map(|i| match *i {
+            Instr::Add { .. } | Instr::Mul { .. } | Instr::Div { .. } => 1,
+            Instr::Lin { len, .. } => len as usize - 1,
+            Instr::Dot { len, .. } => 2 * len as usize - 1,
+            Instr::SinCos { .. } | Instr::Time { .. } | Instr::Law { .. } | Instr::Call(_) => 0,
+        })
+        .sum()
+}
+
 /// The implicit system is singular.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Singular;
@@ -909,6 +943,8 @@ impl Program {
             trig: 0,
             calls: 0,
             implicit_entries: self.implicit.entries.len(),
+            flops: flops(&self.instrs),
+            runs: self.code.n_runs(),
         };
         for i in &self.instrs {
             match i {
@@ -932,7 +968,7 @@ impl Program {
         dx: &mut [f64],
     ) -> Result<(), Singular> {
         self.load(ws, t, x, u);
-        self.exec(&self.instrs, ws, t);
+        self.exec(&self.code, ws, t);
         self.solve(ws)?;
         for (d, f) in dx.iter_mut().zip(&self.rates) {
             *d = self.read_form(&ws.r, f);
@@ -952,7 +988,7 @@ impl Program {
         dx: &mut [f64],
     ) -> Result<(), Singular> {
         self.load(ws, t, x, u);
-        self.exec(&self.pos_instrs, ws, t);
+        self.exec(&self.pos_code, ws, t);
         if self.pos_solve {
             self.solve(ws)?;
         }
@@ -971,97 +1007,87 @@ impl Program {
         r[self.t_reg as usize] = t;
     }
 
-    fn exec(&self, instrs: &[Instr], ws: &mut Registers, t: f64) {
-        let r = &mut ws.r;
-        for ins in instrs {
-            match *ins {
-                Instr::Add { out, a, b } => {
-                    let v = a.read(r) + b.read(r);
-                    set(r, out, v)
+    fn exec(&self, code: &Code, ws: &mut Registers, t: f64) {
+        let Registers {
+            r,
+            duals,
+            outs,
+            args,
+            ..
+        } = ws;
+        code.exec(r, |r, ins| self.other(ins, r, duals, outs, args, t));
+    }
+
+    /// A call, law, time function or sine-cosine pair.
+    fn other(
+        &self,
+        ins: &Instr,
+        r: &mut [f64],
+        duals: &mut [Dual],
+        outs: &mut [Dual],
+        args: &mut [f64],
+        t: f64,
+    ) {
+        match *ins {
+            Instr::SinCos { sin, cos, a } => {
+                let x = r[a as usize];
+                r[sin as usize] = x.sin();
+                r[cos as usize] = x.cos();
+            }
+            Instr::Time { out, f } => r[out as usize] = (self.times[f as usize])(t),
+            Instr::Law {
+                out,
+                slope,
+                input,
+                law,
+                inverse,
+            } => {
+                let law = &self.laws[law as usize];
+                let xin = input.read(r);
+                let (v, k) = if inverse {
+                    let y = law.inverse(xin).unwrap_or(f64::NAN);
+                    (y, 1.0 / law.derivative(y))
+                } else {
+                    (law.value(xin), law.derivative(xin))
+                };
+                r[out as usize] = v;
+                if let Some(s) = slope {
+                    r[s as usize] = k;
                 }
-                Instr::Mul { out, a, b } => {
-                    let v = get(r, a) * get(r, b);
-                    set(r, out, v)
+            }
+            Instr::Call(c) => {
+                let c = &self.calls[c as usize];
+                for (d, &(s, rate)) in duals.iter_mut().zip(&c.displacements) {
+                    *d = Dual::new(r[s as usize], rate.map_or(0.0, |t| t.read(r)));
                 }
-                Instr::Lin { out, start, len } => {
-                    let terms = &self.pool[start as usize..(start + len) as usize];
-                    let mut acc = terms[0].read(r);
-                    for t in &terms[1..] {
-                        acc += t.read(r);
-                    }
-                    set(r, out, acc);
-                }
-                Instr::Div { out, a, b } => {
-                    let v = get(r, a) / get(r, b);
-                    set(r, out, v)
-                }
-                Instr::Dot { out, start, len } => {
-                    let terms = &self.dots[start as usize..(start + len) as usize];
-                    let term = |&(a, b, neg): &(Reg, Reg, bool)| {
-                        let v = get(r, a) * get(r, b);
-                        if neg { -v } else { v }
-                    };
-                    let mut acc = term(&terms[0]);
-                    for t in &terms[1..] {
-                        acc += term(t);
-                    }
-                    set(r, out, acc);
-                }
-                Instr::SinCos { sin, cos, a } => {
-                    let x = r[a as usize];
-                    r[sin as usize] = x.sin();
-                    r[cos as usize] = x.cos();
-                }
-                Instr::Time { out, f } => r[out as usize] = (self.times[f as usize])(t),
-                Instr::Law {
-                    out,
-                    slope,
-                    input,
-                    law,
-                    inverse,
-                } => {
-                    let law = &self.laws[law as usize];
-                    let xin = input.read(r);
-                    let (v, k) = if inverse {
-                        let y = law.inverse(xin).unwrap_or(f64::NAN);
-                        (y, 1.0 / law.derivative(y))
-                    } else {
-                        (law.value(xin), law.derivative(xin))
-                    };
-                    r[out as usize] = v;
-                    if let Some(s) = slope {
-                        r[s as usize] = k;
-                    }
-                }
-                Instr::Call(c) => {
-                    let c = &self.calls[c as usize];
-                    for (d, &(s, rate)) in ws.duals.iter_mut().zip(&c.displacements) {
-                        *d = Dual::new(r[s as usize], rate.map_or(0.0, |t| t.read(r)));
-                    }
-                    let time = Dual::new(t, if c.time_rate { 1.0 } else { 0.0 });
-                    let nd = c.displacements.len();
-                    let no = c.outputs.len();
-                    match &c.f {
-                        CallFn::Group(f) => f(&ws.duals[..nd], time, &mut ws.outs[..no]),
-                        CallFn::Modulus(f) => {
-                            for (a, s) in ws.args.iter_mut().zip(&c.signals) {
-                                *a = s.map_or(0.0, |t| t.read(r));
-                            }
-                            ws.outs[0] = f(&ModulusInput {
-                                displacements: &ws.duals[..nd],
-                                signals: &ws.args[..c.signals.len()],
-                                time,
-                            });
+                let time = Dual::new(t, if c.time_rate { 1.0 } else { 0.0 });
+                let nd = c.displacements.len();
+                let no = c.outputs.len();
+                match &c.f {
+                    CallFn::Group(f) => f(&duals[..nd], time, &mut outs[..no]),
+                    CallFn::Modulus(f) => {
+                        for (a, s) in args.iter_mut().zip(&c.signals) {
+                            *a = s.map_or(0.0, |t| t.read(r));
                         }
+                        outs[0] = f(&ModulusInput {
+                            displacements: &duals[..nd],
+                            signals: &args[..c.signals.len()],
+                            time,
+                        });
                     }
-                    for (o, &(v, d)) in ws.outs.iter().zip(&c.outputs) {
-                        r[v as usize] = o.v;
-                        if let Some(d) = d {
-                            r[d as usize] = o.d;
-                        }
+                }
+                for (o, &(v, d)) in outs.iter().zip(&c.outputs) {
+                    r[v as usize] = o.v;
+                    if let Some(d) = d {
+                        r[d as usize] = o.d;
                     }
                 }
             }
+            Instr::Add { .. }
+            | Instr::Lin { .. }
+            | Instr::Dot { .. }
+            | Instr::Mul { .. }
+            | Instr::Div { .. } => unreachable!("arithmetic runs in its own kind"),
         }
     }
 

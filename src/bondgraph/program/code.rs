@@ -1,0 +1,346 @@
+//! The executable form of an instruction list: the same instructions,
+//! reordered into runs of one kind and stored in one typed array per kind.
+//!
+//! An interpreter that dispatches on every instruction pays a jump per few
+//! flops, and a sum's terms wait on each other. Any order in which every
+//! instruction comes after the instructions it reads is as good as the
+//! lowering's, so [`Code::schedule`] picks one that puts instructions of the
+//! same kind side by side: each step takes every ready instruction of the
+//! kind with the most ready ones. A run then loops over independent
+//! instructions of one shape (a product, a sum of two products, ...), with
+//! no dispatch inside and nothing for the processor to wait on between
+//! iterations.
+//!
+//! Each instruction computes the same operations in the same order as
+//! before (a sign is applied by flipping the sign bit, which is what
+//! negation does), so the reordering moves no bit.
+
+use super::{Instr, Lowering, Reg, Term, get, set};
+
+/// A register read with a sign, packed: the top bit is the sign.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Signed(u32);
+
+impl Signed {
+    fn new(reg: Reg, neg: bool) -> Signed {
+        assert!(reg < SIGN, "register {reg} beyond the packed range");
+        Signed(reg | if neg { SIGN } else { 0 })
+    }
+    fn term(t: Term) -> Signed {
+        Signed::new(t.reg, t.neg)
+    }
+    #[inline(always)]
+    fn reg(self) -> Reg {
+        self.0 & !SIGN
+    }
+    /// The sign as a mask for the bits of an f64.
+    #[inline(always)]
+    fn mask(self) -> u64 {
+        u64::from(self.0 >> 31) << 63
+    }
+    /// The register's value with the sign applied.
+    #[inline(always)]
+    fn read(self, r: &[f64]) -> f64 {
+        flip(get(r, self.reg()), self.mask())
+    }
+}
+
+const SIGN: u32 = 1 << 31;
+
+/// `v` with its sign bit flipped where `mask` has it: `-v` or `v`.
+#[inline(always)]
+fn flip(v: f64, mask: u64) -> f64 {
+    f64::from_bits(v.to_bits() ^ mask)
+}
+
+/// One term of a sum of products: `+-a*b` (the sign on `b`).
+#[derive(Clone, Copy, Debug)]
+pub(super) struct Prod {
+    a: Reg,
+    b: Signed,
+}
+
+impl Prod {
+    #[inline(always)]
+    fn eval(self, r: &[f64]) -> f64 {
+        flip(get(r, self.a) * get(r, self.b.reg()), self.b.mask())
+    }
+}
+
+/// The shape of a run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+enum Kind {
+    Mul,
+    Dot2,
+    Dot3,
+    Dot4,
+    Add,
+    DotN,
+    Lin,
+    Div,
+    /// Calls, laws, time functions, sine-cosine pairs: executed one by one.
+    Other,
+}
+
+const KINDS: usize = 9;
+
+impl Kind {
+    fn of(ins: &Instr) -> Kind {
+        match *ins {
+            Instr::Mul { .. } => Kind::Mul,
+            Instr::Dot { len: 2, .. } => Kind::Dot2,
+            Instr::Dot { len: 3, .. } => Kind::Dot3,
+            Instr::Dot { len: 4, .. } => Kind::Dot4,
+            Instr::Dot { .. } => Kind::DotN,
+            Instr::Add { .. } => Kind::Add,
+            Instr::Lin { .. } => Kind::Lin,
+            Instr::Div { .. } => Kind::Div,
+            Instr::SinCos { .. } | Instr::Time { .. } | Instr::Law { .. } | Instr::Call(_) => {
+                Kind::Other
+            }
+        }
+    }
+}
+
+/// A run: entries `start..end` of its kind's array.
+#[derive(Clone, Copy, Debug)]
+struct Run {
+    kind: Kind,
+    start: u32,
+    end: u32,
+}
+
+/// An instruction list as runs over typed arrays.
+#[derive(Clone, Debug, Default)]
+pub(super) struct Code {
+    runs: Vec<Run>,
+    muls: Vec<(Reg, Reg, Reg)>,
+    divs: Vec<(Reg, Reg, Reg)>,
+    adds: Vec<(Reg, Signed, Signed)>,
+    dot2: Vec<(Reg, [Prod; 2])>,
+    dot3: Vec<(Reg, [Prod; 3])>,
+    dot4: Vec<(Reg, [Prod; 4])>,
+    /// Longer sums of products: output and a range of `prods`.
+    dotn: Vec<(Reg, u32, u32)>,
+    prods: Vec<Prod>,
+    /// Sums of terms: output and a range of `terms`.
+    lins: Vec<(Reg, u32, u32)>,
+    terms: Vec<Signed>,
+    others: Vec<Instr>,
+}
+
+impl Code {
+    /// The runs executed per evaluation.
+    pub(super) fn n_runs(&self) -> usize {
+        self.runs.len()
+    }
+
+    /// `instrs` in their own order (each follows what it reads, as the
+    /// lowering emits them), as runs: the reference the schedule is tested
+    /// against.
+    pub(super) fn in_order(l: &Lowering, instrs: &[Instr]) -> Code {
+        let mut code = Code::default();
+        instrs.iter().for_each(|ins| code.push(l, ins));
+        code
+    }
+
+    /// Schedules `instrs` (in an order where each instruction follows what
+    /// it reads, as the lowering emits them) into runs.
+    pub(super) fn schedule(l: &Lowering, instrs: &[Instr]) -> Code {
+        let n = instrs.len();
+        // The instruction writing each register, if any.
+        let mut producer = vec![u32::MAX; l.konst.len()];
+        for (k, ins) in instrs.iter().enumerate() {
+            l.outputs(ins, |r| {
+                debug_assert_eq!(producer[r as usize], u32::MAX, "register {r} written twice");
+                producer[r as usize] = k as u32;
+            });
+        }
+        let mut waiting = vec![0u32; n];
+        let mut readers: Vec<Vec<u32>> = vec![Vec::new(); n];
+        for (k, ins) in instrs.iter().enumerate() {
+            let mut deps: Vec<u32> = Vec::new();
+            l.inputs(ins, |r| {
+                let p = producer[r as usize];
+                if p != u32::MAX {
+                    debug_assert!((p as usize) < k, "instruction {k} reads a later result");
+                    deps.push(p);
+                }
+            });
+            deps.sort_unstable();
+            deps.dedup();
+            waiting[k] = deps.len() as u32;
+            for p in deps {
+                readers[p as usize].push(k as u32);
+            }
+        }
+        let mut ready: [Vec<u32>; KINDS] = Default::default();
+        for (k, ins) in instrs.iter().enumerate() {
+            if waiting[k] == 0 {
+                ready[Kind::of(ins) as usize].push(k as u32);
+            }
+        }
+        let mut code = Code::default();
+        let mut done = 0;
+        while done < n {
+            // The kind with the most ready instructions (the first on ties).
+            let kind = (0..KINDS)
+                .max_by_key(|&k| (ready[k].len(), std::cmp::Reverse(k)))
+                .expect("kinds");
+            let mut batch = std::mem::take(&mut ready[kind]);
+            assert!(!batch.is_empty(), "a dependency cycle in the program");
+            batch.sort_unstable();
+            for &k in &batch {
+                code.push(l, &instrs[k as usize]);
+                for &q in &readers[k as usize] {
+                    waiting[q as usize] -= 1;
+                    if waiting[q as usize] == 0 {
+                        ready[Kind::of(&instrs[q as usize]) as usize].push(q);
+                    }
+                }
+            }
+            done += batch.len();
+        }
+        code
+    }
+
+    /// Appends `ins` to its kind's array, extending the last run or
+    /// starting one.
+    fn push(&mut self, l: &Lowering, ins: &Instr) {
+        let kind = Kind::of(ins);
+        let prod = |&(a, b, neg): &(Reg, Reg, bool)| Prod {
+            a,
+            b: Signed::new(b, neg),
+        };
+        let index = match *ins {
+            Instr::Mul { out, a, b } => {
+                self.muls.push((out, a, b));
+                self.muls.len()
+            }
+            Instr::Div { out, a, b } => {
+                self.divs.push((out, a, b));
+                self.divs.len()
+            }
+            Instr::Add { out, a, b } => {
+                self.adds.push((out, Signed::term(a), Signed::term(b)));
+                self.adds.len()
+            }
+            Instr::Dot { out, start, len } => {
+                let t = &l.dots[start as usize..(start + len) as usize];
+                match kind {
+                    Kind::Dot2 => {
+                        self.dot2.push((out, [prod(&t[0]), prod(&t[1])]));
+                        self.dot2.len()
+                    }
+                    Kind::Dot3 => {
+                        self.dot3
+                            .push((out, [prod(&t[0]), prod(&t[1]), prod(&t[2])]));
+                        self.dot3.len()
+                    }
+                    Kind::Dot4 => {
+                        let p = [prod(&t[0]), prod(&t[1]), prod(&t[2]), prod(&t[3])];
+                        self.dot4.push((out, p));
+                        self.dot4.len()
+                    }
+                    _ => {
+                        let start = self.prods.len() as u32;
+                        self.prods.extend(t.iter().map(prod));
+                        self.dotn.push((out, start, len));
+                        self.dotn.len()
+                    }
+                }
+            }
+            Instr::Lin { out, start, len } => {
+                let first = self.terms.len() as u32;
+                let t = &l.pool[start as usize..(start + len) as usize];
+                self.terms.extend(t.iter().map(|&t| Signed::term(t)));
+                self.lins.push((out, first, len));
+                self.lins.len()
+            }
+            Instr::SinCos { .. } | Instr::Time { .. } | Instr::Law { .. } | Instr::Call(_) => {
+                self.others.push(*ins);
+                self.others.len()
+            }
+        } as u32;
+        match self.runs.last_mut() {
+            Some(run) if run.kind == kind => run.end = index,
+            _ => self.runs.push(Run {
+                kind,
+                start: index - 1,
+                end: index,
+            }),
+        }
+    }
+
+    /// Runs the code on the registers `r`; `other` executes a call, law,
+    /// time function or sine-cosine pair.
+    #[inline]
+    pub(super) fn exec(&self, r: &mut [f64], mut other: impl FnMut(&mut [f64], &Instr)) {
+        for run in &self.runs {
+            let (s, e) = (run.start as usize, run.end as usize);
+            match run.kind {
+                Kind::Mul => {
+                    for &(o, a, b) in &self.muls[s..e] {
+                        let v = get(r, a) * get(r, b);
+                        set(r, o, v);
+                    }
+                }
+                Kind::Dot2 => {
+                    for &(o, [p, q]) in &self.dot2[s..e] {
+                        let v = p.eval(r) + q.eval(r);
+                        set(r, o, v);
+                    }
+                }
+                Kind::Dot3 => {
+                    for &(o, [p, q, w]) in &self.dot3[s..e] {
+                        let v = p.eval(r) + q.eval(r) + w.eval(r);
+                        set(r, o, v);
+                    }
+                }
+                Kind::Dot4 => {
+                    for &(o, [p, q, w, x]) in &self.dot4[s..e] {
+                        let v = p.eval(r) + q.eval(r) + w.eval(r) + x.eval(r);
+                        set(r, o, v);
+                    }
+                }
+                Kind::Add => {
+                    for &(o, a, b) in &self.adds[s..e] {
+                        let v = a.read(r) + b.read(r);
+                        set(r, o, v);
+                    }
+                }
+                Kind::DotN => {
+                    for &(o, start, len) in &self.dotn[s..e] {
+                        let t = &self.prods[start as usize..(start + len) as usize];
+                        let mut acc = t[0].eval(r);
+                        for p in &t[1..] {
+                            acc += p.eval(r);
+                        }
+                        set(r, o, acc);
+                    }
+                }
+                Kind::Lin => {
+                    for &(o, start, len) in &self.lins[s..e] {
+                        let t = &self.terms[start as usize..(start + len) as usize];
+                        let mut acc = t[0].read(r);
+                        for x in &t[1..] {
+                            acc += x.read(r);
+                        }
+                        set(r, o, acc);
+                    }
+                }
+                Kind::Div => {
+                    for &(o, a, b) in &self.divs[s..e] {
+                        let v = get(r, a) / get(r, b);
+                        set(r, o, v);
+                    }
+                }
+                Kind::Other => {
+                    for ins in &self.others[s..e] {
+                        other(r, ins);
+                    }
+                }
+            }
+        }
+    }
+}
