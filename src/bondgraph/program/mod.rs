@@ -23,6 +23,10 @@
 //!   general fallback (loops, mixed or non-symmetric couplings).
 //! - **Reads on demand.** An evaluation computes the state rates; a bond's
 //!   effort or flow is `c0 + c . z` from the registers, summed when read.
+//! - **Runs of one kind.** The instructions are executed in an order that
+//!   groups independent instructions of one shape (a product, a sum of two
+//!   products, ...) into runs over typed arrays ([`code`]): one dispatch per
+//!   run instead of per instruction, the same operations, the same bits.
 //!
 //! Modulus functions and groups stay opaque closures over dual numbers; the
 //! program calls each once per evaluation and keeps its values and rates in
@@ -1197,7 +1201,10 @@ fn cholesky(s: &mut [f64], n: usize, b: &[f64], y: &mut [f64]) -> bool {
         }
         for j in 0..i {
             let (a, c) = (s[i * n + j], s[j * n + i]);
-            if (a - c).abs() > SYMMETRY_TOL * (sii * s[j * n + j]).sqrt() {
+            // |a - c| > tol sqrt(s_ii s_jj), squared: no square root per
+            // entry (both sides are non-negative; s_jj > 0 was checked).
+            let d = a - c;
+            if d * d > SYMMETRY_TOL * SYMMETRY_TOL * (sii * s[j * n + j]) {
                 return false;
             }
             s[i * n + j] = 0.5 * (a + c);
