@@ -746,15 +746,19 @@ fn gravity_1e6_or_a_1e9_kg_citrus_warns_that_the_joint_cannot_follow() {
 }
 
 #[test]
-fn gear_ratio_1e12_is_refused_as_an_unstable_step_not_run_to_exit_0() {
-    // It ran to exit 0 with the arm never moving: the reflected rotor
-    // inertia N^2 Je makes the electromechanical mode far faster than the
-    // step.
+fn gear_ratio_1e12_runs_with_a_warning_that_the_drive_cannot_follow() {
+    // The arm cannot move: the motor's no-load speed at the joint is
+    // 6e-11 rad/s. That is the right answer, not an unstable step (the
+    // fastest mode stays the winding-rotor oscillation at 6254.6 1/s, see
+    // tests/stability.rs; a refusal here was the round-off of an N^2-scaled
+    // row). The run says why the arm does not follow.
     let (code, stderr) =
         simulate_edited("gear", |t| set_value(t, "gear_ratio", "[joint5]", "1e12"));
-    assert_eq!(code, Some(2), "{stderr}");
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(!stderr.contains("unstable"), "{stderr}");
     assert!(
-        stderr.contains("is unstable for this model") && stderr.contains("use a step of at most"),
+        stderr.contains("joint `joint5`")
+            && stderr.contains("cannot follow the motion (too weak for the load)"),
         "{stderr}"
     );
 }

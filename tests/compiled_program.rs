@@ -1,6 +1,8 @@
 //! The compiled program of the bond-graph engine: moduli traced into it give
 //! the same numbers as calling their dual-number closures; scheduling its
-//! instructions into runs of one kind moves no bit; the implicit
+//! instructions into runs of one kind moves no bit; an integrator's stage
+//! computes one triangle of a mass matrix and gives the full evaluation's
+//! rates; the implicit
 //! system of a mechanical graph is factored as a mass matrix; a step and an
 //! evaluation allocate nothing.
 
@@ -11,6 +13,7 @@ use std::cell::Cell;
 use std::path::Path;
 
 use armbond::arm::params::{ArmParams, Integrator, LoadMode};
+use armbond::bondgraph::graph::Kind;
 use armbond::bondgraph::{Factorization, Model, reference};
 use armbond::harness::bench::chain_urdf;
 use armbond::harness::bondgraph_engine::{BondGraphEngine, Scheme};
@@ -186,6 +189,68 @@ fn scheduling_the_instructions_into_runs_moves_no_bit() {
         let d = difference(&r.model, &in_order, &r.x0, &r.u);
         assert_eq!(d, 0.0, "{}", r.name);
     }
+}
+
+/// Whether either end of bond `b` is an element of a kind `pick` accepts.
+fn touches(m: &Model, b: armbond::bondgraph::BondId, pick: impl Fn(&Kind) -> bool) -> bool {
+    let bond = &m.graph().bonds()[b.index()];
+    [bond.from, bond.to]
+        .iter()
+        .any(|p| pick(&m.graph().elements()[p.element.index()].kind))
+}
+
+#[test]
+fn a_stage_gives_the_rates_of_a_full_evaluation_bit_for_bit() {
+    // An integrator's stage (`evaluate_rates`) runs only what the rates and
+    // the energy accounts need: for a robot, one triangle of its mass
+    // matrix, which is symmetric by construction. The rates, and the
+    // sources' and resistors' signals, must be those of a full evaluation.
+    let mut rng = Rng(0x57A6_E0F1);
+    for (name, g) in robots() {
+        let m = &g.model;
+        let p = m.program_stats();
+        if m.n_unknowns() > 0 {
+            assert!(p.symmetric, "{name}: not symmetric by construction");
+        }
+        assert!(p.stage_flops <= p.flops, "{name}");
+        let (mut wf, mut wh) = (m.workspace(), m.workspace());
+        for _ in 0..10 {
+            let q = rng.pose(&g.robot);
+            let mut x = g.rest_state(&q);
+            for v in x.iter_mut() {
+                *v += rng.range(0.5);
+            }
+            let u: Vec<f64> = (0..m.n_inputs()).map(|_| rng.range(3.0)).collect();
+            let (mut df, mut dh) = (vec![0.0; x.len()], vec![0.0; x.len()]);
+            m.evaluate(&mut wf, 0.3, &x, &u, &mut df).unwrap();
+            m.evaluate_rates(&mut wh, 0.3, &x, &u, &mut dh).unwrap();
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&df), bits(&dh), "{name}: rates");
+            for b in m.graph().bond_ids() {
+                if touches(m, b, |k| {
+                    matches!(k, Kind::Se(_) | Kind::Sf(_) | Kind::R(_))
+                }) {
+                    assert_eq!(wf.effort(b).to_bits(), wh.effort(b).to_bits(), "{name}");
+                    assert_eq!(wf.flow(b).to_bits(), wh.flow(b).to_bits(), "{name}");
+                }
+            }
+        }
+        // Any other signal is not current after a stage: reading it is a
+        // programming error, caught.
+        let inertia = m
+            .graph()
+            .bond_ids()
+            .find(|&b| touches(m, b, |k| matches!(k, Kind::I(_))));
+        if let Some(b) = inertia {
+            let read = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| wh.effort(b)));
+            assert!(read.is_err(), "{name}: a stale signal was read");
+        }
+    }
+    // A torn algebraic loop is not symmetric by construction: its system is
+    // assembled whole and checked at run time.
+    let lp = reference::algebraic_loop();
+    assert!(lp.model.n_unknowns() > 0);
+    assert!(!lp.model.program_stats().symmetric);
 }
 
 #[test]

@@ -237,3 +237,38 @@ fn spectral_radius_of_known_matrices() {
     let upper = DMatrix::from_row_slice(3, 3, &[3.0, 100.0, 0.0, 0.0, -2.0, 5.0, 0.0, 0.0, 0.5]);
     assert!((spectral_radius(&upper) - 3.0).abs() < 1e-10);
 }
+
+#[test]
+fn a_huge_gear_ratio_leaves_the_winding_rotor_oscillation_as_the_fastest_mode() {
+    // As N grows the load decouples from the motor (it is reflected as
+    // J / N^2), and the fastest mode tends to the winding-rotor
+    // oscillation, sqrt(K^2 / (L Je)) = 6254.6 1/s with Table 3's motor:
+    // far inside RK4's interval at 1e-4 s. A gear ratio of 1e12 was once
+    // refused here as an unstable step, limit 3.5e-6 s: the unknown's rate
+    // was read back from its implicit row, whose coefficients scale as N^2
+    // (1e24), and the round-off made the one-step map look like it grew
+    // by 599. The rate is now the solved unknown itself.
+    use armbond::arm::params::{ArmParams, LoadMode};
+    let mut p = ArmParams::builtin();
+    let m = &p.motor;
+    let expected =
+        (m.torque_constant * m.back_emf_constant / (m.inductance * m.rotor_inertia)).sqrt();
+    for n in [1e6, 1e9, 1e12] {
+        p.joint5.gear_ratio = n;
+        p.joint6.gear_ratio = n;
+        let g = armbond::arm::bondgraph::for_mode(&p, LoadMode::Harvest).unwrap();
+        let mut system = System::new(&g.model);
+        let x0 = g.rest_state(&[p.joint5.start, p.joint6.start]);
+        let c = check_step(&mut system, &rk4, 0.0, &x0, 1e-4).unwrap();
+        eprintln!(
+            "N = {n:e}: fastest mode {:e} 1/s, expected {expected:e}",
+            c.fastest_rate
+        );
+        assert!(
+            (c.fastest_rate - expected).abs() <= 1e-6 * expected,
+            "N = {n:e}: fastest mode {} 1/s, expected {expected}",
+            c.fastest_rate
+        );
+        assert!(c.is_stable(), "N = {n:e}: {c:?}");
+    }
+}

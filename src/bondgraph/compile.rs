@@ -368,6 +368,26 @@ impl Model {
         );
     }
 
+    /// As [`Model::evaluate`], with only the effort and flow of each source
+    /// and resistor current afterwards (what the energy ledger integrates):
+    /// an integrator's stage, which needs no other bond signal, runs only
+    /// what it needs. The state rates are those of [`Model::evaluate`], bit
+    /// for bit. Reading another bond signal from the workspace before a
+    /// full evaluation panics.
+    pub fn evaluate_rates(
+        &self,
+        ws: &mut Workspace,
+        t: f64,
+        x: &[f64],
+        u: &[f64],
+        dx: &mut [f64],
+    ) -> Result<(), SingularSystem> {
+        self.check_arguments(ws, x, u, dx);
+        self.program
+            .run_hot(&mut ws.regs, t, x, u, dx)
+            .map_err(|_| SingularSystem { t })
+    }
+
     /// As [`Model::evaluate`], for the rates of the position-like states
     /// only ([`StateInfo::is_position`]): the other entries of `dx` are left
     /// as they are, and the workspace's bond signals are not all current
@@ -1131,7 +1151,14 @@ fn lower(
             },
         )
     };
+    // Whether the implicit system is symmetric by construction (see
+    // `symmetric_by_construction`): cleared by any op that carries the
+    // unknowns through anything but junctions, transformers and inertias.
+    let mut reciprocal = true;
     for step in &ordered.order {
+        if let Step::Op(i) = *step {
+            reciprocal &= carries_unknowns_reciprocally(eq, &ops[i], &val, &der);
+        }
         match *step {
             Step::Group(gi) => {
                 let spec = &groups[gi];
@@ -1318,13 +1345,77 @@ fn lower(
             Unknown::Tear { slot, .. } => (val[slot].clone(), false, None),
         })
         .collect();
-    let state_rates = eq
+    let symmetric = reciprocal && symmetric_unknowns(eq, ops, &ordered.unknowns);
+    let mut state_rates: Vec<(Form, bool)> = eq
         .rate_of
         .iter()
         .map(|&(s, sign)| (val[s].clone(), sign < 0.0))
         .collect();
+    if symmetric {
+        // The rate of a state whose rate is an unknown is that unknown, as
+        // solved: its own row's form would need every coefficient of the
+        // row, both triangles of the system.
+        for (z, u) in ordered.unknowns.iter().enumerate() {
+            if let Unknown::StateRate { state, .. } = *u {
+                state_rates[state] = (l.unknown(z), false);
+            }
+        }
+    }
     val.truncate(2 * eq.g.bonds.len());
-    Ok(l.finish(rows, state_rates, positions, val))
+    // The hot signals: the effort and flow of each source and resistor,
+    // which the energy ledger integrates at every stage.
+    let mut hot = vec![false; val.len()];
+    for (i, el) in eq.g.elements().iter().enumerate() {
+        if matches!(el.kind, Kind::Se(_) | Kind::Sf(_) | Kind::R(_)) {
+            for (b, _) in eq.g.bonds_at(ElementId(i as u32)) {
+                hot[sig(b, Variable::Effort)] = true;
+                hot[sig(b, Variable::Flow)] = true;
+            }
+        }
+    }
+    Ok(l.finish(rows, state_rates, positions, val, hot, symmetric))
+}
+
+/// Whether `op` keeps the implicit system symmetric: it carries no unknown
+/// (in its inputs' values or rates), or it is a junction's sum with unit
+/// signs, a transformer (constant or modulated) or an inertia's derivative
+/// (linear law). Those are power-conserving and reciprocal: what maps the
+/// unknowns' rates forward to the dependent inertias' flow rates, `T`, maps
+/// their efforts back as `T^T`, so the scaled system is
+/// `K + T^T diag(m) T` (see [`symmetric_unknowns`]). A gyrator, resistor,
+/// capacitor or nonlinear law on the path would break that.
+fn carries_unknowns_reciprocally(eq: &Equations<'_>, op: &Op, val: &[Form], der: &[Form]) -> bool {
+    let carries = |s: usize| val[s].has_unknowns() || der[s].has_unknowns();
+    if !op.inputs().into_iter().any(carries) {
+        return true;
+    }
+    let kind = &eq.g.elements()[op.element.index()].kind;
+    match (&op.kind, kind) {
+        (OpKind::Sum(terms), Kind::Zero | Kind::One) => {
+            terms.iter().all(|&(_, k)| k == 1.0 || k == -1.0)
+        }
+        (OpKind::Scale { .. } | OpKind::Modulated { .. }, Kind::Tf(_)) => true,
+        // Any sign: the unit pairs' `-1` is symmetric too (definiteness is
+        // Cholesky's to find).
+        (OpKind::Derivative { .. }, Kind::I(Law::Linear(_))) => true,
+        _ => false,
+    }
+}
+
+/// Whether every unknown is the rate of an inertia's momentum with a
+/// positive linear law (no torn loop signal, no capacitor): with
+/// [`carries_unknowns_reciprocally`] on every op, the implicit system
+/// scaled by those inertias is a symmetric mass matrix by construction.
+fn symmetric_unknowns(eq: &Equations<'_>, ops: &[Op], unknowns: &[Unknown]) -> bool {
+    !unknowns.is_empty()
+        && unknowns.iter().all(|u| match *u {
+            Unknown::StateRate { state, .. } => ops.iter().any(|op| {
+                matches!(op.kind, OpKind::Storage { state: s, law: Law::Linear(k), .. }
+                    if s == state && k > 0.0)
+                    && matches!(eq.g.elements()[op.element.index()].kind, Kind::I(_))
+            }),
+            Unknown::Tear { .. } => false,
+        })
 }
 
 type Val = super::program::Val;

@@ -151,12 +151,33 @@ impl OdeSystem for System<'_> {
             .map_err(|e| IntegrateError::Rhs(e.to_string()))
     }
     fn rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), IntegrateError> {
+        self.apply_signals(t);
+        let n = self.n;
+        self.model
+            .evaluate_rates(&mut self.ws, t, &x[..n], &self.u, &mut dx[..n])
+            .map_err(|e| IntegrateError::Rhs(e.to_string()))?;
+        self.account_powers(dx);
+        Ok(())
+    }
+}
+
+impl System<'_> {
+    /// The augmented rates, as [`OdeSystem::rhs`] (the same bits), with
+    /// every bond signal current afterwards in [`System::workspace`]: a
+    /// stage computes only what the rates and the ledger need.
+    pub fn rhs_all(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), IntegrateError> {
         self.evaluate(t, x, dx)?;
+        self.account_powers(dx);
+        Ok(())
+    }
+
+    /// The ledger's rates: each source's power in and each resistor's
+    /// power dissipated, once the model's rates are in `dx`.
+    fn account_powers(&self, dx: &mut [f64]) {
         let (n, ns) = (self.n, self.accounts.sources.len());
         let (src, res) = dx[n..].split_at_mut(ns);
         self.accounts.source_powers(&self.ws, src);
         self.accounts.resistor_powers(&self.ws, res);
-        Ok(())
     }
 }
 

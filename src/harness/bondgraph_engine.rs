@@ -135,7 +135,7 @@ impl Engine for BondGraphEngine<'_> {
     fn evaluate(&mut self, u: &[f64]) -> Result<Sample, EngineError> {
         self.set_u(u);
         self.system
-            .rhs(self.t, &self.x, &mut self.dx)
+            .rhs_all(self.t, &self.x, &mut self.dx)
             .map_err(|e| EngineError::Invalid(e.to_string()))?;
         self.dx_current = true;
         let s = self.state();

@@ -414,7 +414,7 @@ impl RobotGraph {
         let p = self.model.program_stats();
         let _ = writeln!(
             s,
-            "  evaluation: {} unknowns, {} registers, {} sums, {} products, {} sin-cos pairs, {} calls, {} additions and multiplications in {} runs, {} nonzeros in the implicit system",
+            "  evaluation: {} unknowns, {} registers, {} sums, {} products, {} sin-cos pairs, {} calls, {} additions and multiplications in {} runs ({} in an integrator's stage), {} nonzeros in the implicit system{}",
             self.model.n_unknowns(),
             p.registers,
             p.sums,
@@ -423,7 +423,13 @@ impl RobotGraph {
             p.calls,
             p.flops,
             p.runs,
-            p.implicit_entries
+            p.stage_flops,
+            p.implicit_entries,
+            if p.symmetric {
+                ", symmetric by construction (one triangle, Cholesky)"
+            } else {
+                ""
+            }
         );
         for j in &self.joints {
             let st = &self.model.states()[j.momentum_state].name;

@@ -135,6 +135,21 @@ impl Code {
         self.runs.len()
     }
 
+    /// Additions and multiplications per execution.
+    pub(super) fn flops(&self) -> usize {
+        let sum = |v: &[(Reg, u32, u32)], per: usize| -> usize {
+            v.iter().map(|&(_, _, len)| per * len as usize - 1).sum()
+        };
+        self.muls.len()
+            + self.divs.len()
+            + self.adds.len()
+            + 3 * self.dot2.len()
+            + 5 * self.dot3.len()
+            + 7 * self.dot4.len()
+            + sum(&self.dotn, 2)
+            + sum(&self.lins, 1)
+    }
+
     /// `instrs` in their own order (each follows what it reads, as the
     /// lowering emits them), as runs: the reference the schedule is tested
     /// against.

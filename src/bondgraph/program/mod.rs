@@ -20,12 +20,20 @@
 //! - **The implicit system** of a mechanical graph, scaled column by column
 //!   by the storage parameters, is the symmetric positive-definite mass
 //!   matrix: it is factored by Cholesky, with partial-pivoting LU as the
-//!   general fallback (loops, mixed or non-symmetric couplings).
+//!   general fallback (loops, mixed or non-symmetric couplings). When the
+//!   compiler shows it symmetric by construction, one triangle, the cheaper
+//!   to compute, is assembled and mirrored, and a state whose rate is an
+//!   unknown takes that unknown as solved (its row's form would need both
+//!   triangles, and reading it back amplifies the row's round-off).
+//! - **Stages compute less.** An integrator's stage (`Model::evaluate_rates`)
+//!   runs only what the state rates and the energy accounts' signals (each
+//!   source's and resistor's effort and flow) need; a full evaluation
+//!   computes every bond signal. The rates are the same bits.
 //! - **Reads on demand.** An evaluation computes the state rates; a bond's
 //!   effort or flow is `c0 + c . z` from the registers, summed when read.
 //! - **Runs of one kind.** The instructions are executed in an order that
 //!   groups independent instructions of one shape (a product, a sum of two
-//!   products, ...) into runs over typed arrays ([`code`]): one dispatch per
+//!   products, ...) into runs over typed arrays (module `code`): one dispatch per
 //!   run instead of per instruction, the same operations, the same bits.
 //!
 //! Modulus functions and groups stay opaque closures over dual numbers; the
@@ -118,6 +126,10 @@ impl Form {
     pub(super) fn c0(&self) -> Val {
         self.c0
     }
+    /// Whether the form depends on any unknown.
+    pub(super) fn has_unknowns(&self) -> bool {
+        !self.z.is_empty()
+    }
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -187,18 +199,60 @@ struct Implicit {
     rhs: Vec<(Val, bool)>,
     /// Nonzero coefficients `(row, column, c)` with the row's sign applied.
     entries: Vec<(u32, u32, Term)>,
+    /// For a system symmetric by construction: the entries of the one
+    /// triangle that is assembled and mirrored (the cheaper to compute),
+    /// so the other triangle's coefficients are not computed in a stage.
+    triangle: Option<Vec<(u32, u32, Term)>>,
     /// Column scales `K` (None: 1).
     scale: Vec<Option<Reg>>,
 }
 
 impl Implicit {
-    /// Calls `f` with every register the system's assembly reads.
+    /// Calls `f` with every register the system's solution reads.
     fn registers(&self, mut f: impl FnMut(Reg)) {
         self.rhs
             .iter()
             .for_each(|(c0, _)| c0.iter().for_each(|t| f(t.reg)));
-        self.entries.iter().for_each(|&(_, _, t)| f(t.reg));
+        self.solved_entries().iter().for_each(|&(_, _, t)| f(t.reg));
         self.scale.iter().flatten().for_each(|&r| f(r));
+    }
+
+    /// The entries the solution assembles: one triangle when the system is
+    /// symmetric by construction, else all.
+    fn solved_entries(&self) -> &[(u32, u32, Term)] {
+        self.triangle.as_deref().unwrap_or(&self.entries)
+    }
+
+    /// `s = (1 - C) K` over `entries` (each read by `read`) and `b`, the
+    /// right-hand side.
+    fn fill(
+        &self,
+        entries: &[(u32, u32, Term)],
+        s: &mut [f64],
+        b: &mut [f64],
+        r: &[f64],
+        read: impl Fn(Term) -> f64,
+    ) {
+        let n = self.n;
+        s.fill(0.0);
+        for i in 0..n {
+            s[i * n + i] = 1.0;
+        }
+        for &(row, col, c) in entries {
+            s[row as usize * n + col as usize] -= read(c);
+        }
+        for (col, k) in self.scale.iter().enumerate() {
+            if let Some(k) = k {
+                let k = r[*k as usize];
+                for row in 0..n {
+                    s[row * n + col] *= k;
+                }
+            }
+        }
+        for (b, &(c0, negate)) in b.iter_mut().zip(&self.rhs) {
+            let v = c0.map_or(0.0, |t| t.read(r));
+            *b = if negate { -v } else { v };
+        }
     }
 }
 
@@ -218,8 +272,14 @@ pub enum Factorization {
 pub(super) struct Program {
     /// The instructions, in the lowering's order (for counts).
     instrs: Vec<Instr>,
-    /// The same, scheduled for execution.
+    /// The same, scheduled for execution: the state rates and every bond
+    /// signal.
     code: Code,
+    /// What an integrator's stage needs, scheduled: the state rates and the
+    /// hot signals.
+    hot_code: Code,
+    /// Which bond signals are current after a run of `hot_code`.
+    hot: Vec<bool>,
     /// What the position-like states' rates need, scheduled.
     pos_code: Code,
     /// The position-like states.
@@ -265,9 +325,15 @@ pub struct ProgramStats {
     /// Floating-point additions and multiplications of the instructions
     /// (the implicit system's assembly and solution apart).
     pub flops: usize,
-    /// Runs of instructions of one kind the evaluation executes (see
-    /// [`Code`]): the dispatches an evaluation pays.
+    /// Runs of instructions of one kind a full evaluation executes: the
+    /// dispatches it pays.
     pub runs: usize,
+    /// Additions and multiplications of an integrator's stage, which
+    /// computes the state rates and the energy accounts' signals only.
+    pub stage_flops: usize,
+    /// Whether the implicit system is symmetric by construction, so one
+    /// triangle is computed and factored by Cholesky.
+    pub symmetric: bool,
 }
 
 /// Builds a program: registers, instructions, and the forms of signals.
@@ -636,8 +702,11 @@ impl Lowering {
         rates: Vec<(Form, bool)>,
         positions: &[bool],
         signals: Vec<Form>,
+        hot: Vec<bool>,
+        symmetric: bool,
     ) -> Program {
         debug_assert_eq!(rows.len(), self.n_unknowns);
+        debug_assert_eq!(hot.len(), signals.len());
         let mut implicit = Implicit {
             n: rows.len(),
             ..Implicit::default()
@@ -660,19 +729,30 @@ impl Lowering {
             .map(|(f, negate)| if negate { self.scale(&f, minus) } else { f })
             .collect();
         self.eliminate_dead_code(&rates, &signals, &implicit);
+        if symmetric {
+            implicit.triangle = Some(self.cheaper_triangle(&rates, &signals, &hot, &implicit));
+        }
         let fused = self.fuse_products(&rates, &implicit);
         // What the position-like states' rates alone need (the second
         // evaluation of semi-implicit Euler).
         let pos_states: Vec<usize> = (0..rates.len()).filter(|&k| positions[k]).collect();
         let pos_roots: Vec<&Form> = pos_states.iter().map(|&k| &rates[k]).collect();
         let pos_solve = pos_roots.iter().any(|f| !f.z.is_empty());
-        let keep = self.live_instructions(&pos_roots, pos_solve.then_some(&implicit));
-        let pos_instrs: Vec<Instr> = self
-            .instrs
+        let keep = self.live_instructions(&pos_roots, pos_solve.then_some(&implicit), &fused);
+        let pos_instrs = self.kept(&keep);
+        // What an integrator's stage needs: the rates, the implicit system
+        // and the hot signals (a signal may name a fused product).
+        let hot_roots: Vec<&Form> = rates
             .iter()
-            .zip(keep)
-            .filter_map(|(i, k)| k.then_some(*i))
+            .chain(
+                signals
+                    .iter()
+                    .zip(&hot)
+                    .filter_map(|(f, &h)| h.then_some(f)),
+            )
             .collect();
+        let keep = self.live_instructions(&hot_roots, Some(&implicit), &fused);
+        let hot_instrs = self.kept(&keep);
         let init = self.konst.iter().map(|k| k.unwrap_or(0.0)).collect();
         self.check_registers(&rates, &signals, &implicit);
         let build = if self.schedule {
@@ -681,6 +761,7 @@ impl Lowering {
             Code::in_order
         };
         let code = build(&self, &self.instrs);
+        let hot_code = build(&self, &hot_instrs);
         let pos_code = build(&self, &pos_instrs);
         let most = |f: fn(&Call) -> usize| self.calls.iter().map(f).max().unwrap_or(0);
         let max_displacements = most(|c| c.displacements.len());
@@ -689,6 +770,8 @@ impl Lowering {
         Program {
             instrs: self.instrs,
             code,
+            hot_code,
+            hot,
             pos_code,
             pos_states,
             pos_solve,
@@ -862,7 +945,7 @@ impl Lowering {
     /// group computes all its outputs; the graph may use only some.)
     fn eliminate_dead_code(&mut self, rates: &[Form], signals: &[Form], implicit: &Implicit) {
         let roots: Vec<&Form> = rates.iter().chain(signals).collect();
-        let keep = self.live_instructions(&roots, Some(implicit));
+        let keep = self.live_instructions(&roots, Some(implicit), &[]);
         let mut k = 0;
         self.instrs.retain(|_| {
             k += 1;
@@ -870,11 +953,64 @@ impl Lowering {
         });
     }
 
+    /// Of the two triangles of a symmetric implicit system, the one whose
+    /// coefficients cost fewer operations in a stage (rates, hot signals
+    /// and the system): its entries, the diagonal included.
+    fn cheaper_triangle(
+        &self,
+        rates: &[Form],
+        signals: &[Form],
+        hot: &[bool],
+        implicit: &Implicit,
+    ) -> Vec<(u32, u32, Term)> {
+        let roots: Vec<&Form> = rates
+            .iter()
+            .chain(signals.iter().zip(hot).filter_map(|(f, &h)| h.then_some(f)))
+            .collect();
+        let pick = |lower: bool| -> Vec<(u32, u32, Term)> {
+            let e = implicit.entries.iter();
+            e.filter(|&&(r, c, _)| if lower { r >= c } else { r <= c })
+                .copied()
+                .collect()
+        };
+        let cost = |entries: Vec<(u32, u32, Term)>| {
+            let sys = Implicit {
+                triangle: Some(entries),
+                ..implicit.clone()
+            };
+            let keep = self.live_instructions(&roots, Some(&sys), &[]);
+            (flops(&self.kept(&keep)), sys.triangle.expect("set above"))
+        };
+        let (lower, upper) = (cost(pick(true)), cost(pick(false)));
+        if upper.0 < lower.0 { upper.1 } else { lower.1 }
+    }
+
+    /// The instructions `keep` marks, in order.
+    fn kept(&self, keep: &[bool]) -> Vec<Instr> {
+        self.instrs
+            .iter()
+            .zip(keep)
+            .filter_map(|(i, &k)| k.then_some(*i))
+            .collect()
+    }
+
     /// Which instructions the forms `roots` (and the implicit system, when
-    /// given) read, directly or not.
-    fn live_instructions(&self, roots: &[&Form], implicit: Option<&Implicit>) -> Vec<bool> {
+    /// given) read, directly or not. A root naming a product fused away
+    /// (`fused`, empty before fusion) reads that product's operands.
+    fn live_instructions(
+        &self,
+        roots: &[&Form],
+        implicit: Option<&Implicit>,
+        fused: &[Option<(Reg, Reg)>],
+    ) -> Vec<bool> {
         let mut live = vec![false; self.konst.len()];
-        let mut mark = |r: Reg| live[r as usize] = true;
+        let mut mark = |r: Reg| {
+            live[r as usize] = true;
+            if let Some(&Some((a, b))) = fused.get(r as usize) {
+                live[a as usize] = true;
+                live[b as usize] = true;
+            }
+        };
         roots.iter().for_each(|f| f.registers(&mut mark));
         if let Some(implicit) = implicit {
             implicit.registers(&mut mark);
@@ -920,6 +1056,19 @@ pub(super) struct Registers {
     b: Vec<f64>,
     y: Vec<f64>,
     pub(super) factorization: Factorization,
+    /// Which bond signals the last run left current.
+    current: Current,
+}
+
+/// Which bond signals a run leaves current.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Current {
+    /// Every one ([`Program::run`]).
+    All,
+    /// The hot ones ([`Program::run_hot`]).
+    Hot,
+    /// None ([`Program::run_positions`]).
+    None,
 }
 
 impl Program {
@@ -935,6 +1084,7 @@ impl Program {
             b: vec![0.0; n],
             y: vec![0.0; n],
             factorization: Factorization::None,
+            current: Current::All,
         }
     }
 
@@ -947,8 +1097,10 @@ impl Program {
             trig: 0,
             calls: 0,
             implicit_entries: self.implicit.entries.len(),
-            flops: flops(&self.instrs),
+            flops: self.code.flops(),
             runs: self.code.n_runs(),
+            stage_flops: self.hot_code.flops(),
+            symmetric: self.implicit.triangle.is_some(),
         };
         for i in &self.instrs {
             match i {
@@ -972,7 +1124,29 @@ impl Program {
         dx: &mut [f64],
     ) -> Result<(), Singular> {
         self.load(ws, t, x, u);
+        ws.current = Current::All;
         self.exec(&self.code, ws, t);
+        self.solve(ws)?;
+        for (d, f) in dx.iter_mut().zip(&self.rates) {
+            *d = self.read_form(&ws.r, f);
+        }
+        Ok(())
+    }
+
+    /// As [`Program::run`], with only the hot bond signals current
+    /// afterwards: what an integrator's stage needs. The state rates are the
+    /// same, bit for bit.
+    pub(super) fn run_hot(
+        &self,
+        ws: &mut Registers,
+        t: f64,
+        x: &[f64],
+        u: &[f64],
+        dx: &mut [f64],
+    ) -> Result<(), Singular> {
+        self.load(ws, t, x, u);
+        ws.current = Current::Hot;
+        self.exec(&self.hot_code, ws, t);
         self.solve(ws)?;
         for (d, f) in dx.iter_mut().zip(&self.rates) {
             *d = self.read_form(&ws.r, f);
@@ -992,6 +1166,7 @@ impl Program {
         dx: &mut [f64],
     ) -> Result<(), Singular> {
         self.load(ws, t, x, u);
+        ws.current = Current::None;
         self.exec(&self.pos_code, ws, t);
         if self.pos_solve {
             self.solve(ws)?;
@@ -1099,14 +1274,16 @@ impl Program {
     /// a sum is computed again from its operands (the same product, the
     /// same bits).
     pub(super) fn signal(&self, ws: &Registers, s: usize) -> f64 {
+        assert!(
+            match ws.current {
+                Current::All => true,
+                Current::Hot => self.hot[s],
+                Current::None => false,
+            },
+            "bond signal {s} read after an evaluation that does not compute it"
+        );
         let r = &ws.r;
-        self.eval_form(r, &self.signals[s], |t| {
-            let v = match self.fused[t.reg as usize] {
-                Some((a, b)) => get(r, a) * get(r, b),
-                None => get(r, t.reg),
-            };
-            if t.neg { -v } else { v }
-        })
+        self.eval_form(r, &self.signals[s], |t| self.term(r, t))
     }
 
     #[inline]
@@ -1130,34 +1307,42 @@ impl Program {
     }
 
     /// The implicit system's matrix `S` of the last run, row-major `n x n`.
+    /// Every entry assembled, both triangles even where one is solved (a
+    /// product fused away is computed from its operands): after a full
+    /// evaluation, so a test can see the symmetry the solution relies on.
     pub(super) fn implicit_matrix(&self, ws: &Registers) -> (usize, Vec<f64>) {
-        let mut copy = ws.clone();
-        self.assemble(&mut copy);
-        (self.implicit.n, copy.s)
+        let n = self.implicit.n;
+        let mut s = vec![0.0; n * n];
+        let mut b = vec![0.0; n];
+        self.implicit
+            .fill(&self.implicit.entries, &mut s, &mut b, &ws.r, |t| {
+                self.term(&ws.r, t)
+            });
+        (n, s)
     }
 
+    /// A register read with its sign; a product fused into a sum is
+    /// computed again from its operands (the same product, the same bits).
+    #[inline]
+    fn term(&self, r: &[f64], t: Term) -> f64 {
+        let v = match self.fused[t.reg as usize] {
+            Some((a, b)) => get(r, a) * get(r, b),
+            None => get(r, t.reg),
+        };
+        if t.neg { -v } else { v }
+    }
+
+    /// Assembles the system to solve; a triangle is mirrored.
     fn assemble(&self, ws: &mut Registers) {
-        let n = self.implicit.n;
         let r = &ws.r;
-        ws.s.fill(0.0);
-        for i in 0..n {
-            ws.s[i * n + i] = 1.0;
-        }
-        for &(row, col, c) in &self.implicit.entries {
-            let k = row as usize * n + col as usize;
-            ws.s[k] -= c.read(r);
-        }
-        for (col, k) in self.implicit.scale.iter().enumerate() {
-            if let Some(k) = k {
-                let k = r[*k as usize];
-                for row in 0..n {
-                    ws.s[row * n + col] *= k;
-                }
+        let imp = &self.implicit;
+        imp.fill(imp.solved_entries(), &mut ws.s, &mut ws.b, r, |t| t.read(r));
+        if let Some(triangle) = &imp.triangle {
+            let n = imp.n;
+            for &(row, col, _) in triangle {
+                let (row, col) = (row as usize, col as usize);
+                ws.s[col * n + row] = ws.s[row * n + col];
             }
-        }
-        for (b, &(c0, negate)) in ws.b.iter_mut().zip(&self.implicit.rhs) {
-            let v = c0.map_or(0.0, |t| t.read(r));
-            *b = if negate { -v } else { v };
         }
     }
 
@@ -1168,7 +1353,8 @@ impl Program {
             return Ok(());
         }
         self.assemble(ws);
-        if cholesky(&mut ws.s, n, &ws.b, &mut ws.y) {
+        let check = self.implicit.triangle.is_none();
+        if cholesky(&mut ws.s, n, &ws.b, &mut ws.y, check) {
             ws.factorization = Factorization::Cholesky;
         } else {
             // Cholesky overwrote the matrix: assemble it again.
@@ -1191,13 +1377,17 @@ impl Program {
 /// assembling the two triangles along different paths can leave in round-off.
 const SYMMETRY_TOL: f64 = 64.0 * f64::EPSILON;
 
-/// Solves `s y = b` by Cholesky when `s` is symmetric (to round-off) and
-/// positive definite; returns false, leaving `s` overwritten, otherwise.
-fn cholesky(s: &mut [f64], n: usize, b: &[f64], y: &mut [f64]) -> bool {
+/// Solves `s y = b` by Cholesky when `s` is symmetric (to round-off, when
+/// `check`; exactly, by construction, otherwise) and positive definite;
+/// returns false, leaving `s` overwritten, otherwise.
+fn cholesky(s: &mut [f64], n: usize, b: &[f64], y: &mut [f64], check: bool) -> bool {
     for i in 0..n {
         let sii = s[i * n + i];
         if sii.is_nan() || sii <= 0.0 {
             return false;
+        }
+        if !check {
+            continue;
         }
         for j in 0..i {
             let (a, c) = (s[i * n + j], s[j * n + i]);
@@ -1305,7 +1495,7 @@ mod tests {
         let m = [4.0, 1.0, 0.5, 1.0, 3.0, 0.25, 0.5, 0.25, 2.0];
         let b = [1.0, -2.0, 0.5];
         let (mut s, mut y1) = (m, [0.0; 3]);
-        assert!(cholesky(&mut s, 3, &b, &mut y1));
+        assert!(cholesky(&mut s, 3, &b, &mut y1, true));
         let (mut a, mut bb, mut y2) = (m, b, [0.0; 3]);
         lu(&mut a, 3, &mut bb, &mut y2).expect("regular");
         for i in 0..3 {
@@ -1320,9 +1510,14 @@ mod tests {
         let b = [1.0, 1.0];
         let mut y = [0.0; 2];
         let mut asym = [2.0, 1.0, 0.0, 2.0];
-        assert!(!cholesky(&mut asym, 2, &b, &mut y));
+        assert!(!cholesky(&mut asym, 2, &b, &mut y, true));
         let mut indef = [1.0, 2.0, 2.0, 1.0];
-        assert!(!cholesky(&mut indef, 2, &b, &mut y));
+        assert!(!cholesky(&mut indef, 2, &b, &mut y, true));
+        let mut indef = [1.0, 2.0, 2.0, 1.0];
+        assert!(
+            !cholesky(&mut indef, 2, &b, &mut y, false),
+            "unchecked symmetry"
+        );
         let mut sing = [1.0, 1.0, 1.0, 1.0];
         let mut bb = b;
         assert!(lu(&mut sing, 2, &mut bb, &mut y).is_err());
