@@ -7,6 +7,7 @@
 use std::path::Path;
 use std::sync::OnceLock;
 
+use plotters::coord::combinators::BindKeyPoints;
 use plotters::prelude::*;
 
 use super::engine::Sample;
@@ -413,7 +414,10 @@ pub fn scaling_plot(
             .x_label_area_size(45)
             .y_label_area_size(70)
             .build_cartesian_2d(
-                (n0 / 1.2..n1 * 1.2).log_scale(),
+                // A tick at each chain length measured.
+                (n0 / 1.2..n1 * 1.2)
+                    .log_scale()
+                    .with_key_points(rows.iter().map(|r| r.0 as f64).collect()),
                 (t0 / 1.5..t1 * 1.5).log_scale(),
             )?;
         chart
