@@ -79,6 +79,21 @@ fn robots() -> Vec<(String, RobotGraph)> {
     out
 }
 
+/// A random pose, with every state nudged (angles kept at the pose), and
+/// random inputs.
+fn random_point(rng: &mut Rng, g: &RobotGraph) -> (Vec<f64>, Vec<f64>) {
+    let q = rng.pose(&g.robot);
+    let mut x = g.rest_state(&q);
+    for v in x.iter_mut() {
+        *v += rng.range(0.5);
+    }
+    for (k, j) in g.joints.iter().enumerate() {
+        x[j.angle_state] = q[k];
+    }
+    let u = (0..g.model.n_inputs()).map(|_| rng.range(3.0)).collect();
+    (x, u)
+}
+
 /// Evaluates both models at one point; the largest difference of any state
 /// rate or bond signal, relative to the largest magnitude.
 fn difference(a: &Model, b: &Model, x: &[f64], u: &[f64]) -> f64 {
@@ -115,15 +130,7 @@ fn traced_moduli_give_the_bits_of_their_dual_number_closures() {
         );
         let mut worst = 0.0f64;
         for _ in 0..20 {
-            let q = rng.pose(&g.robot);
-            let mut x = g.rest_state(&q);
-            for v in x.iter_mut() {
-                *v += rng.range(0.5);
-            }
-            for (k, j) in g.joints.iter().enumerate() {
-                x[j.angle_state] = q[k];
-            }
-            let u: Vec<f64> = (0..traced.n_inputs()).map(|_| rng.range(3.0)).collect();
+            let (x, u) = random_point(&mut rng, &g);
             worst = worst.max(difference(traced, &opaque, &x, &u));
         }
         eprintln!("{name}: traced vs closures, worst relative difference {worst:e}");
@@ -163,15 +170,7 @@ fn scheduling_the_instructions_into_runs_moves_no_bit() {
         }
         let (mut ws, mut wo) = (scheduled.workspace(), in_order.workspace());
         for _ in 0..20 {
-            let q = rng.pose(&g.robot);
-            let mut x = g.rest_state(&q);
-            for v in x.iter_mut() {
-                *v += rng.range(0.5);
-            }
-            for (k, j) in g.joints.iter().enumerate() {
-                x[j.angle_state] = q[k];
-            }
-            let u: Vec<f64> = (0..scheduled.n_inputs()).map(|_| rng.range(3.0)).collect();
+            let (x, u) = random_point(&mut rng, &g);
             assert_eq!(difference(scheduled, &in_order, &x, &u), 0.0, "{name}");
             let (mut ds, mut d_o) = (vec![0.0; x.len()], vec![0.0; x.len()]);
             scheduled
@@ -215,12 +214,7 @@ fn a_stage_gives_the_rates_of_a_full_evaluation_bit_for_bit() {
         assert!(p.stage_flops <= p.flops, "{name}");
         let (mut wf, mut wh) = (m.workspace(), m.workspace());
         for _ in 0..10 {
-            let q = rng.pose(&g.robot);
-            let mut x = g.rest_state(&q);
-            for v in x.iter_mut() {
-                *v += rng.range(0.5);
-            }
-            let u: Vec<f64> = (0..m.n_inputs()).map(|_| rng.range(3.0)).collect();
+            let (x, u) = random_point(&mut rng, &g);
             let (mut df, mut dh) = (vec![0.0; x.len()], vec![0.0; x.len()]);
             m.evaluate(&mut wf, 0.3, &x, &u, &mut df).unwrap();
             m.evaluate_rates(&mut wh, 0.3, &x, &u, &mut dh).unwrap();

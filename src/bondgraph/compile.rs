@@ -40,7 +40,7 @@ use super::graph::{
     BondGraph, BondId, ElementId, GroupFn, Kind, Law, Modulus, ModulusFn, NonlinearLaw, Source,
     TimeFn, Variable,
 };
-use super::program::{Factorization, Form, Lowering, Program, ProgramStats, Registers};
+use super::program::{Factorization, Form, Lowering, Part, Program, ProgramStats, Registers};
 use super::trace::{Sym, TracedGroupFn, TracedInput, TracedModulusFn, traced};
 
 /// An error compiling a graph.
@@ -350,22 +350,7 @@ impl Model {
         u: &[f64],
         dx: &mut [f64],
     ) -> Result<(), SingularSystem> {
-        self.check_arguments(ws, x, u, dx);
-        self.program
-            .run(&mut ws.regs, t, x, u, dx)
-            .map_err(|_| SingularSystem { t })
-    }
-
-    /// Programming errors, not bad input: vectors of the wrong length, a
-    /// workspace made by another model.
-    fn check_arguments(&self, ws: &Workspace, x: &[f64], u: &[f64], dx: &[f64]) {
-        assert_eq!(x.len(), self.states.len(), "state vector length");
-        assert_eq!(dx.len(), self.states.len(), "derivative vector length");
-        assert_eq!(u.len(), self.graph.inputs.len(), "input vector length");
-        assert!(
-            Arc::ptr_eq(&ws.program, &self.program),
-            "a workspace of another model"
-        );
+        self.run(Part::All, ws, t, x, u, dx)
     }
 
     /// As [`Model::evaluate`], with only the effort and flow of each source
@@ -382,17 +367,14 @@ impl Model {
         u: &[f64],
         dx: &mut [f64],
     ) -> Result<(), SingularSystem> {
-        self.check_arguments(ws, x, u, dx);
-        self.program
-            .run_hot(&mut ws.regs, t, x, u, dx)
-            .map_err(|_| SingularSystem { t })
+        self.run(Part::Stage, ws, t, x, u, dx)
     }
 
     /// As [`Model::evaluate`], for the rates of the position-like states
     /// only ([`StateInfo::is_position`]): the other entries of `dx` are left
-    /// as they are, and the workspace's bond signals are not all current
-    /// afterwards (read them after a full evaluation). Semi-implicit Euler's
-    /// second stage needs no more, and runs only what it needs.
+    /// as they are, and no bond signal is current afterwards (reading one
+    /// before a full evaluation panics). Semi-implicit Euler's second stage
+    /// needs no more, and runs only what it needs.
     pub fn evaluate_positions(
         &self,
         ws: &mut Workspace,
@@ -401,9 +383,29 @@ impl Model {
         u: &[f64],
         dx: &mut [f64],
     ) -> Result<(), SingularSystem> {
-        self.check_arguments(ws, x, u, dx);
+        self.run(Part::Positions, ws, t, x, u, dx)
+    }
+
+    fn run(
+        &self,
+        part: Part,
+        ws: &mut Workspace,
+        t: f64,
+        x: &[f64],
+        u: &[f64],
+        dx: &mut [f64],
+    ) -> Result<(), SingularSystem> {
+        // Programming errors, not bad input: vectors of the wrong length, a
+        // workspace made by another model.
+        assert_eq!(x.len(), self.states.len(), "state vector length");
+        assert_eq!(dx.len(), self.states.len(), "derivative vector length");
+        assert_eq!(u.len(), self.graph.inputs.len(), "input vector length");
+        assert!(
+            Arc::ptr_eq(&ws.program, &self.program),
+            "a workspace of another model"
+        );
         self.program
-            .run_positions(&mut ws.regs, t, x, u, dx)
+            .run(part, &mut ws.regs, t, x, u, dx)
             .map_err(|_| SingularSystem { t })
     }
 }
@@ -1152,8 +1154,9 @@ fn lower(
         )
     };
     // Whether the implicit system is symmetric by construction (see
-    // `symmetric_by_construction`): cleared by any op that carries the
-    // unknowns through anything but junctions, transformers and inertias.
+    // `carries_unknowns_reciprocally` and `symmetric_unknowns`): cleared by
+    // any op that carries the unknowns through anything but junctions,
+    // transformers and inertias.
     let mut reciprocal = true;
     for step in &ordered.order {
         if let Step::Op(i) = *step {
@@ -1363,7 +1366,8 @@ fn lower(
     }
     val.truncate(2 * eq.g.bonds.len());
     // The hot signals: the effort and flow of each source and resistor,
-    // which the energy ledger integrates at every stage.
+    // which the energy ledger (`ledger::Accounts`) integrates at every
+    // stage.
     let mut hot = vec![false; val.len()];
     for (i, el) in eq.g.elements().iter().enumerate() {
         if matches!(el.kind, Kind::Se(_) | Kind::Sf(_) | Kind::R(_)) {

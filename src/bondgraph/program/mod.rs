@@ -278,7 +278,7 @@ pub(super) struct Program {
     /// What an integrator's stage needs, scheduled: the state rates and the
     /// hot signals.
     hot_code: Code,
-    /// Which bond signals are current after a run of `hot_code`.
+    /// Which bond signals are current after a stage.
     hot: Vec<bool>,
     /// What the position-like states' rates need, scheduled.
     pos_code: Code,
@@ -1056,19 +1056,21 @@ pub(super) struct Registers {
     b: Vec<f64>,
     y: Vec<f64>,
     pub(super) factorization: Factorization,
-    /// Which bond signals the last run left current.
-    current: Current,
+    /// What the last run computed, so which bond signals are current.
+    current: Part,
 }
 
-/// Which bond signals a run leaves current.
+/// What a run computes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Current {
-    /// Every one ([`Program::run`]).
+pub(super) enum Part {
+    /// The state rates and every bond signal.
     All,
-    /// The hot ones ([`Program::run_hot`]).
-    Hot,
-    /// None ([`Program::run_positions`]).
-    None,
+    /// An integrator's stage: the state rates and the hot signals (each
+    /// source's and resistor's effort and flow) only.
+    Stage,
+    /// The position-like states' rates only, no bond signal (semi-implicit
+    /// Euler's second stage).
+    Positions,
 }
 
 impl Program {
@@ -1084,7 +1086,7 @@ impl Program {
             b: vec![0.0; n],
             y: vec![0.0; n],
             factorization: Factorization::None,
-            current: Current::All,
+            current: Part::All,
         }
     }
 
@@ -1113,10 +1115,13 @@ impl Program {
         s
     }
 
-    /// Evaluates: loads `t, x, u`, runs the instructions, solves the
-    /// implicit system and writes the state rates into `dx`.
+    /// Evaluates `part`: loads `t, x, u`, runs its instructions, solves
+    /// the implicit system when it needs it and writes the state rates
+    /// (for [`Part::Positions`], only the position-like states' rates; the
+    /// other entries of `dx` are left as they are).
     pub(super) fn run(
         &self,
+        part: Part,
         ws: &mut Registers,
         t: f64,
         x: &[f64],
@@ -1124,55 +1129,25 @@ impl Program {
         dx: &mut [f64],
     ) -> Result<(), Singular> {
         self.load(ws, t, x, u);
-        ws.current = Current::All;
-        self.exec(&self.code, ws, t);
-        self.solve(ws)?;
-        for (d, f) in dx.iter_mut().zip(&self.rates) {
-            *d = self.read_form(&ws.r, f);
-        }
-        Ok(())
-    }
-
-    /// As [`Program::run`], with only the hot bond signals current
-    /// afterwards: what an integrator's stage needs. The state rates are the
-    /// same, bit for bit.
-    pub(super) fn run_hot(
-        &self,
-        ws: &mut Registers,
-        t: f64,
-        x: &[f64],
-        u: &[f64],
-        dx: &mut [f64],
-    ) -> Result<(), Singular> {
-        self.load(ws, t, x, u);
-        ws.current = Current::Hot;
-        self.exec(&self.hot_code, ws, t);
-        self.solve(ws)?;
-        for (d, f) in dx.iter_mut().zip(&self.rates) {
-            *d = self.read_form(&ws.r, f);
-        }
-        Ok(())
-    }
-
-    /// As [`Program::run`], for the rates of the position-like states only:
-    /// the other entries of `dx` are left as they are, and bond signals are
-    /// not all current afterwards.
-    pub(super) fn run_positions(
-        &self,
-        ws: &mut Registers,
-        t: f64,
-        x: &[f64],
-        u: &[f64],
-        dx: &mut [f64],
-    ) -> Result<(), Singular> {
-        self.load(ws, t, x, u);
-        ws.current = Current::None;
-        self.exec(&self.pos_code, ws, t);
-        if self.pos_solve {
+        ws.current = part;
+        let code = match part {
+            Part::All => &self.code,
+            Part::Stage => &self.hot_code,
+            Part::Positions => &self.pos_code,
+        };
+        self.exec(code, ws, t);
+        if part == Part::Positions {
+            if self.pos_solve {
+                self.solve(ws)?;
+            }
+            for &k in &self.pos_states {
+                dx[k] = self.read_form(&ws.r, &self.rates[k]);
+            }
+        } else {
             self.solve(ws)?;
-        }
-        for &k in &self.pos_states {
-            dx[k] = self.read_form(&ws.r, &self.rates[k]);
+            for (d, f) in dx.iter_mut().zip(&self.rates) {
+                *d = self.read_form(&ws.r, f);
+            }
         }
         Ok(())
     }
@@ -1276,9 +1251,9 @@ impl Program {
     pub(super) fn signal(&self, ws: &Registers, s: usize) -> f64 {
         assert!(
             match ws.current {
-                Current::All => true,
-                Current::Hot => self.hot[s],
-                Current::None => false,
+                Part::All => true,
+                Part::Stage => self.hot[s],
+                Part::Positions => false,
             },
             "bond signal {s} read after an evaluation that does not compute it"
         );
