@@ -85,9 +85,53 @@ impl Drop for TempGuard {
     }
 }
 
+/// Directories made for a run that has not finished, each with whether
+/// its parent was made for it too: removed by [`remove_pending`] if they
+/// are still empty.
+static EMPTY_DIRS: std::sync::Mutex<Vec<(PathBuf, bool)>> = std::sync::Mutex::new(Vec::new());
+
+/// Registers a directory made for a run, for the life of the guard, so an
+/// interrupt removes it if nothing was published into it.
+#[derive(Debug)]
+pub struct DirGuard(PathBuf);
+
+impl DirGuard {
+    /// Registers `dir` (and its parent, when `parent_too`: made for it).
+    pub fn new(dir: &Path, parent_too: bool) -> DirGuard {
+        if let Ok(mut d) = EMPTY_DIRS.lock() {
+            d.push((dir.to_owned(), parent_too));
+        }
+        DirGuard(dir.to_owned())
+    }
+}
+
+impl Drop for DirGuard {
+    fn drop(&mut self) {
+        if let Ok(mut d) = EMPTY_DIRS.lock() {
+            d.retain(|(x, _)| x != &self.0);
+        }
+    }
+}
+
+/// Removes `dir` if it holds nothing but empty subdirectories, and then its
+/// parent if `parent_too` and it is empty (`remove_dir` refuses any
+/// directory with something in it, so nothing written is lost).
+pub fn remove_if_empty(dir: &Path, parent_too: bool) {
+    if let Ok(entries) = std::fs::read_dir(dir) {
+        for e in entries.flatten() {
+            let _ = std::fs::remove_dir(e.path());
+        }
+    }
+    let _ = std::fs::remove_dir(dir);
+    if parent_too && let Some(parent) = dir.parent() {
+        let _ = std::fs::remove_dir(parent);
+    }
+}
+
 /// Removes every temporary file, staging directory and lock file still
-/// held (for an interrupt handler: the finished outputs stay, the
-/// unfinished ones go).
+/// held, then the directories made for unfinished runs if they are empty
+/// (for an interrupt handler: the finished outputs stay, the unfinished
+/// ones go).
 pub fn remove_pending() {
     if let Ok(p) = PENDING.lock() {
         for f in p.iter() {
@@ -96,6 +140,11 @@ pub fn remove_pending() {
             } else {
                 let _ = std::fs::remove_file(f);
             }
+        }
+    }
+    if let Ok(d) = EMPTY_DIRS.lock() {
+        for (dir, parent_too) in d.iter().rev() {
+            remove_if_empty(dir, *parent_too);
         }
     }
 }

@@ -628,8 +628,13 @@ fn sigterm_while_writing_recordings_leaves_no_partial_file() {
     assert!(matches!(status.code(), Some(130) | Some(0)), "{status:?}");
     if status.code() == Some(130) {
         // The set is published only at the end: an interrupted run adds no
-        // recording at all, not some of them.
+        // recording at all, not some of them, and its run directory (and
+        // the `results/` it made) does not stay behind empty.
         assert!(names.is_empty(), "{names:?}");
+        assert!(
+            !dir.join("results").exists(),
+            "an empty run directory stayed"
+        );
     }
 }
 

@@ -40,24 +40,16 @@ pub struct RunDir {
     kept: bool,
     /// `results/` did not exist before this run made it.
     made_parent: bool,
+    /// Removes the directory, if still empty, when the run is interrupted.
+    guard: Option<crate::output::DirGuard>,
 }
 
 impl Drop for RunDir {
     fn drop(&mut self) {
         if !self.kept {
-            // Only empty directories go (remove_dir refuses any other): the
-            // subdirectories made for outputs never written, then the run's.
-            if let Ok(entries) = std::fs::read_dir(&self.dir) {
-                for e in entries.flatten() {
-                    let _ = std::fs::remove_dir(e.path());
-                }
-            }
-            let _ = std::fs::remove_dir(&self.dir);
-            if self.made_parent
-                && let Some(parent) = self.dir.parent()
-            {
-                let _ = std::fs::remove_dir(parent);
-            }
+            // Only empty directories go: the subdirectories made for
+            // outputs never written, then the run's, then `results/`.
+            crate::output::remove_if_empty(&self.dir, self.made_parent);
         }
     }
 }
@@ -185,6 +177,7 @@ impl RunDir {
             }
         };
         Ok(RunDir {
+            guard: Some(crate::output::DirGuard::new(&dir, made_parent)),
             dir,
             started,
             kept: false,
@@ -196,6 +189,7 @@ impl RunDir {
     /// `results/latest` at it.
     pub fn keep(mut self) {
         self.kept = true;
+        self.guard = None;
         self.mark_latest();
     }
 
