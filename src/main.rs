@@ -839,7 +839,7 @@ fn cmd_graph(
     // Every destination checked before the work.
     // `--csv -` sends the series to standard output and everything else
     // printed here to standard error.
-    let csv_stdout = outputs.csv == Some(Path::new("-"));
+    let csv_stdout = is_stdout(outputs.csv);
     let mut info: Box<dyn std::io::Write> = if csv_stdout {
         Box::new(std::io::stderr())
     } else {
@@ -1072,7 +1072,6 @@ impl Target<'_> {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
 /// The versions and the parameter file a command read (`params`, else the
 /// working directory's `urdf/picking_arm.toml`, else the built-in copy).
 fn params_provenance(
@@ -1129,11 +1128,11 @@ fn cmd_verify(
     reference: bool,
     outputs: VerifyOutputs<'_>,
 ) -> anyhow::Result<bool> {
-    use armbond::harness::run_dir::RunDir;
-    let log_hz = outputs.log_hz;
     use armbond::harness::compare::Tolerances;
+    use armbond::harness::run_dir::RunDir;
     use armbond::harness::verify::{self, Comparison, DriveKind};
     use rayon::prelude::*;
+    let log_hz = outputs.log_hz;
     let tol = match tolerances {
         Some(p) => Tolerances::load(p)?,
         None => {
@@ -1150,12 +1149,8 @@ fn cmd_verify(
     // Fail early on an unwritable report path, before minutes of simulation.
     // `-` means standard output.
     let run = RunDir::create(outputs.run.out.as_deref(), "verify", outputs.run.force)?;
-    let json_stdout = outputs.json == Some(Path::new("-"));
-    let json_path = match outputs.json {
-        Some(j) if j == Path::new("-") => None,
-        Some(j) => Some(j.to_owned()),
-        None => Some(run.join("report.json")),
-    };
+    let json_path = report_file(outputs.json, || run.join("report.json"));
+    let json_stdout = json_path.is_none();
     let json = json_path.as_deref();
     let rrd_path = outputs
         .rrd_dir
@@ -1244,13 +1239,7 @@ fn cmd_verify(
     let results: Vec<verify::CaseResult> = results.into_iter().map(|x| x.1).collect();
     // With `--json -` standard output carries the JSON alone; the table goes
     // to standard error.
-    let say = |line: String| {
-        if json_stdout {
-            eprintln!("{line}");
-        } else {
-            println!("{line}");
-        }
-    };
+    let say = |line: String| human(json_stdout, &line);
     say(verify::table(&results).trim_end().to_owned());
     let failed: Vec<&verify::CaseResult> = results.iter().filter(|r| !r.pass).collect();
     for r in &failed {
@@ -1417,21 +1406,13 @@ fn cmd_paper(
         armbond::harness::run_dir::RunDir::create(run_out.out.as_deref(), "paper", run_out.force)?;
     // `-` sends a text report to standard output (and the summary to
     // standard error).
-    let dash = |p: Option<&Path>| p == Some(Path::new("-"));
-    let (md_stdout, json_stdout) = (dash(paths[0]), dash(paths[1]));
-    let [markdown, json, figure] = [
-        (paths[0], "paper.md"),
-        (paths[1], "paper.json"),
-        (paths[2], "figure6.png"),
-    ]
-    .map(|(given, name)| {
-        given
-            .filter(|g| *g != Path::new("-"))
-            .map_or_else(|| run.join(name), Path::to_owned)
-    });
-    for path in [&markdown, &json, &figure] {
+    let markdown = report_file(paths[0], || run.join("paper.md"));
+    let json = report_file(paths[1], || run.join("paper.json"));
+    let figure = paths[2].map_or_else(|| run.join("figure6.png"), Path::to_owned);
+    for path in markdown.iter().chain(&json).chain([&figure]) {
         check_output_path(path)?;
     }
+    let (md_stdout, json_stdout) = (markdown.is_none(), json.is_none());
     let progress = Progress::new("paper", None);
     let report = pr::Report::compute(&p, delta, &figure)?;
     drop(progress);
@@ -1440,11 +1421,11 @@ fn cmd_paper(
     let provenance = params_provenance(params)?;
     let md = report.markdown(&provenance);
     let js = serde_json::to_string_pretty(&report.json(&provenance))?;
-    if !md_stdout {
-        out.write(&markdown, md.as_bytes())?;
+    if let Some(path) = &markdown {
+        out.write(path, md.as_bytes())?;
     }
-    if !json_stdout {
-        out.write(&json, js.as_bytes())?;
+    if let Some(path) = &json {
+        out.write(path, js.as_bytes())?;
     }
     let written: Vec<String> = out.finals().map(|p| p.display().to_string()).collect();
     let dir = publish_run(run, out, &provenance, None, None)?;
@@ -1630,13 +1611,12 @@ fn cmd_sweep(
     let p = load_params(params)?;
     let run =
         armbond::harness::run_dir::RunDir::create(run_out.out.as_deref(), "sweep", run_out.force)?;
-    let csv_stdout = csv == Some(Path::new("-"));
-    let csv = csv
-        .filter(|c| *c != Path::new("-"))
-        .map_or_else(|| run.join("sweep.csv"), Path::to_owned);
+    let csv = report_file(csv, || run.join("sweep.csv"));
+    let csv_stdout = csv.is_none();
     let png = png.map_or_else(|| run.join("sweep.png"), Path::to_owned);
-    check_output_path(&csv)?;
-    check_output_path(&png)?;
+    for path in csv.iter().chain([&png]) {
+        check_output_path(path)?;
+    }
     let axes = sweep::axes();
     let jobs: Vec<(usize, f64)> = axes
         .iter()
@@ -1658,13 +1638,7 @@ fn cmd_sweep(
     drop(progress);
     // With `--csv -` the CSV alone goes to standard output, the table to
     // standard error.
-    let say = |line: String| {
-        if csv_stdout {
-            eprintln!("{line}");
-        } else {
-            println!("{line}");
-        }
-    };
+    let say = |line: String| human(csv_stdout, &line);
     say(format!(
         "{:<38} {:>9} {:>10} {:>10} {:>10} {:>9} {:>9} {:>8} {:>8}",
         "parameter", "value", "E5 (J)", "E6 (J)", "E (J)", "T5max", "T6max", "i5max", "i6max"
@@ -1684,10 +1658,9 @@ fn cmd_sweep(
         ));
     }
     let mut files = Staging::new();
-    if csv_stdout {
-        print!("{}", sweep::to_csv(&out));
-    } else {
-        files.write(&csv, sweep::to_csv(&out).as_bytes())?;
+    match &csv {
+        Some(path) => files.write(path, sweep::to_csv(&out).as_bytes())?,
+        None => print!("{}", sweep::to_csv(&out)),
     }
     sweep::plot(&files.path(&png)?, &out)?;
     let provenance = params_provenance(params)?;
@@ -1699,6 +1672,28 @@ fn cmd_sweep(
         dir.display()
     ));
     Ok(())
+}
+
+/// A text report's file: the path given, else `default`; `None` for `-`,
+/// which sends the report to standard output (and the human text to
+/// standard error, see [`human`]).
+fn report_file(given: Option<&Path>, default: impl FnOnce() -> PathBuf) -> Option<PathBuf> {
+    (!is_stdout(given)).then(|| given.map_or_else(default, Path::to_owned))
+}
+
+/// Whether an output path is `-`, standard output.
+fn is_stdout(given: Option<&Path>) -> bool {
+    given == Some(Path::new("-"))
+}
+
+/// Prints a line of the human text: to standard error when standard output
+/// carries a report (`-`), else to standard output.
+fn human(report_on_stdout: bool, line: &str) {
+    if report_on_stdout {
+        eprintln!("{line}");
+    } else {
+        println!("{line}");
+    }
 }
 
 /// Fails early when an output file cannot be written where asked: the path

@@ -26,6 +26,15 @@ fn run_dirs(dir: &Path) -> Vec<String> {
     v
 }
 
+/// A JSON array of strings.
+fn strings(v: &serde_json::Value) -> Vec<&str> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s.as_str().unwrap())
+        .collect()
+}
+
 #[test]
 fn two_runs_write_two_directories_each_with_its_run_json_and_latest_names_the_second() {
     let dir = temp_dir("run-dirs");
@@ -70,12 +79,7 @@ fn two_runs_write_two_directories_each_with_its_run_json_and_latest_names_the_se
     let manifest: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("results/latest/run.json")).unwrap())
             .unwrap();
-    let args: Vec<&str> = manifest["command_line"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|a| a.as_str().unwrap())
-        .collect();
+    let args = strings(&manifest["command_line"]);
     assert_eq!(&args[1..], QUICK);
     let rev = manifest["git_revision"].as_str().unwrap();
     assert!(rev == "unknown" || rev.len() >= 40, "{rev}");
@@ -90,12 +94,7 @@ fn two_runs_write_two_directories_each_with_its_run_json_and_latest_names_the_se
     assert!(manifest["machine"]["threads"].as_u64().unwrap() >= 1);
     assert!(!manifest["machine"]["arch"].as_str().unwrap().is_empty());
     assert_eq!(manifest["pass"], true);
-    let outputs: Vec<&str> = manifest["outputs"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|o| o.as_str().unwrap())
-        .collect();
+    let outputs = strings(&manifest["outputs"]);
     for f in [
         "report.json",
         "run.json",

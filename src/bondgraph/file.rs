@@ -202,17 +202,24 @@ pub struct PolynomialLaw {
     pub odd: bool,
 }
 
+impl PolynomialLaw {
+    /// `|x|^e` for an odd law, `x^e` otherwise.
+    fn pow(&self, x: f64, e: i32) -> f64 {
+        if self.odd { x.abs().powi(e) } else { x.powi(e) }
+    }
+}
+
 impl super::graph::NonlinearLaw for PolynomialLaw {
     fn value(&self, x: f64) -> f64 {
         self.coefficients
             .iter()
             .enumerate()
             .map(|(k, c)| {
-                let m = x.abs().powi(k as i32);
+                let k = k as i32;
                 c * if self.odd {
-                    x * m
+                    x * self.pow(x, k)
                 } else {
-                    x.powi(k as i32 + 1)
+                    self.pow(x, k + 1)
                 }
             })
             .sum()
@@ -222,14 +229,7 @@ impl super::graph::NonlinearLaw for PolynomialLaw {
         self.coefficients
             .iter()
             .enumerate()
-            .map(|(k, c)| {
-                let p = if self.odd {
-                    x.abs().powi(k as i32)
-                } else {
-                    x.powi(k as i32)
-                };
-                c * (k as f64 + 1.0) * p
-            })
+            .map(|(k, c)| c * (k as f64 + 1.0) * self.pow(x, k as i32))
             .sum()
     }
     fn energy(&self, x: f64) -> f64 {
@@ -239,8 +239,7 @@ impl super::graph::NonlinearLaw for PolynomialLaw {
             .enumerate()
             .map(|(k, c)| {
                 let e = k as i32 + 2;
-                let p = if self.odd { x.abs().powi(e) } else { x.powi(e) };
-                c * p / e as f64
+                c * self.pow(x, e) / e as f64
             })
             .sum()
     }
