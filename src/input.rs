@@ -25,3 +25,12 @@ pub fn read_limited(path: &Path, limit: u64) -> std::io::Result<String> {
     }
     Ok(text)
 }
+
+/// SHA-256 of `bytes`, as 64 hexadecimal digits.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::{Digest as _, Sha256};
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}

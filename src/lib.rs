@@ -6,5 +6,6 @@ pub mod bondgraph;
 pub mod harness;
 pub mod input;
 pub mod mujoco;
+pub mod names;
 pub mod output;
 pub mod robot;

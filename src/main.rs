@@ -688,7 +688,7 @@ fn cmd_mjcf(
                 robot.source.display()
             )
         })?;
-        let path = out_dir.join(format!("{stem}.xml"));
+        let path = out_dir.join(armbond::names::file_name(&stem, "xml"));
         write_atomic(&path, xml.as_bytes())?;
         println!("wrote {}", path.display());
     }
@@ -886,10 +886,10 @@ fn cmd_graph(
     let dot_path = match dot {
         Some(p) => p.to_owned(),
         None => Path::new("results").join(match (file, arm, robot_urdf) {
-            (Some(f), _, _) | (None, None, Some((f, _))) => format!(
-                "{}.dot",
-                f.file_stem()
-                    .map_or("model".into(), |s| s.to_string_lossy())
+            (Some(f), _, _) | (None, None, Some((f, _))) => armbond::names::file_name(
+                &f.file_stem()
+                    .map_or("model".into(), |s| s.to_string_lossy()),
+                "dot",
             ),
             (None, Some((mode, _)), _) => format!("arm_{}.dot", mode.mode()),
             _ => "model.dot".into(),
@@ -1202,12 +1202,16 @@ fn cmd_verify(
     }
     // Each case's files staged up front, so the cases write them in
     // parallel as they finish (and drop their samples), and publish together.
+    // A case's name holds joint and motion names from the input files:
+    // data, never a path (armbond::names).
     let mut out = Staging::new();
+    let mut names = armbond::names::FileNames::new();
     let staged: Vec<(Option<PathBuf>, Option<PathBuf>)> = cases
         .iter()
         .map(|(_, case)| -> anyhow::Result<_> {
+            let case = case.to_string();
             let mut at = |dir: Option<&Path>, ext: &str| {
-                dir.map(|d| out.path(&d.join(format!("{case}.{ext}"))))
+                dir.map(|d| out.path(&d.join(names.file_name(&case, ext))))
                     .transpose()
             };
             Ok((at(rrd_dir, "rrd")?, at(plots_dir, "png")?))
@@ -1379,7 +1383,10 @@ fn cmd_inverse(
         .context("no scenario")?;
     let motion = motion.unwrap_or(default_motion);
     let path = out.map(Path::to_owned).unwrap_or_else(|| {
-        Path::new("results").join(format!("inverse_{}_{motion}.csv", scenario.name))
+        Path::new("results").join(armbond::names::file_name(
+            &format!("inverse_{}_{motion}", scenario.name),
+            "csv",
+        ))
     });
     check_output_path(&path)?;
     let rows = analysis::inverse_dynamics(&scenario, motion, every)?;

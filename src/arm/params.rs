@@ -399,6 +399,23 @@ pub(crate) fn read_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T
     parse_toml(&text, path)
 }
 
+/// A parameter file's `model.name`, trimmed: it names the generated files,
+/// so it must be a non-empty word of letters, digits, `_` and `-`; else
+/// the message saying so.
+pub(crate) fn model_name(raw: &str) -> Result<String, String> {
+    let name = raw.trim().to_owned();
+    if name.is_empty()
+        || !name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    {
+        return Err(format!(
+            "must be a non-empty file-name-safe word (letters, digits, _ and -), got {name:?}"
+        ));
+    }
+    Ok(name)
+}
+
 /// Parses parameter-file TOML into `T`; `path` names it in errors.
 pub(crate) fn parse_toml<T: serde::de::DeserializeOwned>(
     text: &str,
@@ -654,17 +671,7 @@ impl Validator<'_> {
     }
 
     fn build(&mut self, raw: RawFile) -> Result<ArmParams, ParamError> {
-        let name = raw.model.name.trim().to_owned();
-        if name.is_empty()
-            || !name
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
-        {
-            return Err(self.err(
-                "model.name",
-                format!("must be a non-empty file-name-safe word (letters, digits, _ and -), got {name:?}"),
-            ));
-        }
+        let name = model_name(&raw.model.name).map_err(|m| self.err("model.name", m))?;
         let gravity =
             self.non_negative("environment.gravity", &raw.environment.gravity, "m/s^2")?;
         let rod5 = self.rod("rod5", &raw.rod5)?;

@@ -190,8 +190,10 @@ impl SixDofParams {
                 stroke: v.angle(&f("stroke"), &j.stroke)?,
             });
         }
+        let name =
+            super::params::model_name(&raw.model.name).map_err(|m| v.err("model.name", m))?;
         Ok(SixDofParams {
-            name: raw.model.name,
+            name,
             joint5_origin,
             joints,
         })

@@ -623,7 +623,7 @@ pub fn time_verify(
             let specs = super::compare::signals(&s.trusted);
             let t0 = Instant::now();
             super::record::write_case(
-                &dir.join(format!("{}.rrd", r.name)),
+                &dir.join(crate::names::file_name(&r.name, "rrd")),
                 &super::record::CaseSummary::of(&r, &specs, &s.options),
                 &super::record::RobotShape { robot: &s.trusted },
                 &specs,
@@ -635,7 +635,7 @@ pub fn time_verify(
             let record = t0.elapsed().as_secs_f64();
             let t0 = Instant::now();
             super::plot::case_plot(
-                &dir.join(format!("{}.png", r.name)),
+                &dir.join(crate::names::file_name(&r.name, "png")),
                 &r.name,
                 &s.trusted.joint_names(),
                 &r.mujoco,

@@ -8,7 +8,6 @@
 use std::path::Path;
 
 use serde::Serialize;
-use sha2::{Digest as _, Sha256};
 
 /// One input of a run.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -90,10 +89,4 @@ impl Provenance {
     }
 }
 
-/// SHA-256 of `bytes`, as 64 hexadecimal digits.
-pub fn sha256_hex(bytes: &[u8]) -> String {
-    Sha256::digest(bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
-}
+pub use crate::input::sha256_hex;

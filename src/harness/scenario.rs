@@ -85,7 +85,22 @@ impl Scenario {
                 trusted.joints.len()
             ));
         }
+        let mut seen = std::collections::HashSet::new();
         for (m, t) in &motions {
+            // A case is named by its motion: two motions of one name would
+            // report one motion's results twice and never run the other.
+            if !seen.insert(m.as_str()) {
+                return bad(format!(
+                    "two motions are named `{m}` (a joint of that name and the motion of all joints, or a trajectory file's [[motion]] twice): every motion needs a name of its own"
+                ));
+            }
+            if !(t.duration() >= options.timestep) {
+                return bad(format!(
+                    "motion `{m}` lasts {} s, less than one {} s step: nothing would be compared",
+                    t.duration(),
+                    options.timestep
+                ));
+            }
             t.check_limits(&trusted)
                 .map_err(|e| ScenarioError::Invalid(format!("motion `{m}`: {e}")))?;
         }

@@ -359,9 +359,12 @@ pub fn load_motions(
     if raw.motion.is_empty() {
         return Err(err("has no [[motion]]".into()));
     }
-    let mut out = Vec::with_capacity(raw.motion.len());
+    let mut out: Vec<(String, Trajectory)> = Vec::with_capacity(raw.motion.len());
     for m in raw.motion {
         let at = |what: &str| format!("motion `{}`: {what}", m.name);
+        if out.iter().any(|(n, _)| *n == m.name) {
+            return Err(err(at("is the name of an earlier [[motion]] too: give each its own")));
+        }
         let seconds = |v: RawValue, what: &str| -> Result<f64, TrajectoryError> {
             if v.unit != Unit::S || !v.value.is_finite() || v.value < 0.0 {
                 return Err(err(at(&format!(
