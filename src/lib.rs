@@ -3,9 +3,12 @@
 
 pub mod arm;
 pub mod bondgraph;
+#[cfg(feature = "record")]
+pub mod cli;
 pub mod harness;
 pub mod input;
 pub mod mujoco;
 pub mod names;
 pub mod output;
 pub mod robot;
+pub mod run;

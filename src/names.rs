@@ -36,7 +36,7 @@ pub fn is_safe_component(name: &str) -> bool {
 /// A single, safe file-name component for `name`: `name` itself when
 /// [`is_safe_component`] holds; otherwise every character that is not plain
 /// becomes `_`, a leading `.` becomes `_`, the result is cut to leave room,
-/// and `-` plus the first [`HASH_DIGITS`] hexadecimal digits of the
+/// and `-` plus the first 10 hexadecimal digits of the
 /// SHA-256 of the original is appended. `x/../../evil` becomes
 /// `x_.._.._evil-<hash>`: readable, one component, and distinct from the
 /// component of any other changed name. Cost: linear in the name.
@@ -108,7 +108,12 @@ mod tests {
 
     #[test]
     fn safe_names_are_kept_as_they_are() {
-        for n in ["shoulder_pan_joint", "harvest-both-closed-matched", "a.b", "j+1"] {
+        for n in [
+            "shoulder_pan_joint",
+            "harvest-both-closed-matched",
+            "a.b",
+            "j+1",
+        ] {
             assert_eq!(file_component(n), n);
         }
     }

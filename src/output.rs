@@ -15,7 +15,9 @@ pub struct WriteError {
 
 /// Writes `bytes` to `path` atomically: into a temporary file beside it, then
 /// renamed over it, so a reader never sees a partial file and a failure
-/// leaves any earlier file untouched. Creates the parent directory.
+/// leaves any earlier file untouched. Creates the parent directory. The
+/// commands write into a [`Staging`] directory, which an interrupt removes
+/// whole ([`Cleanup`]), so the temporary needs no registration of its own.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
     let fail = |source| WriteError {
         path: path.to_owned(),
@@ -29,10 +31,8 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
     if path.file_name().is_none() {
         return Err(fail(std::io::Error::other("the path names no file")));
     }
-    let tmp = temp_path(path);
-    let _guard = TempGuard::new(&tmp);
+    let (tmp, mut f) = create_temp(path).map_err(fail)?;
     let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
         f.sync_all()?;
         std::fs::rename(&tmp, path)
@@ -44,13 +44,10 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
     Ok(())
 }
 
-/// A temporary name beside `path`, unique to this process and call
+/// A temporary name beside `path` for attempt `n` of this process
 /// (`.<stem>.<pid>-<n>.partial.<ext>`), keeping the extension last so
-/// writers that choose a format by extension (PNG) still do. Two runs
-/// writing the same file never share a temporary; the last rename wins
-/// with a complete file.
-pub fn temp_path(path: &Path) -> PathBuf {
-    let n = next_serial();
+/// writers that choose a format by extension (PNG) still do.
+fn temp_name(path: &Path, n: u64) -> PathBuf {
     let stem = path
         .file_stem()
         .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
@@ -60,55 +57,121 @@ pub fn temp_path(path: &Path) -> PathBuf {
     path.with_file_name(format!(".{stem}.{}-{n}.partial{ext}", std::process::id()))
 }
 
-/// Temporary files being written now, removed by [`remove_pending`] when the
-/// process is interrupted (SIGINT or SIGTERM) so no `.partial` file stays.
-static PENDING: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
+/// Creates a new temporary file beside `path` ([`temp_name`], the first
+/// number not taken: `create_new` makes the choice atomic, so two writers
+/// of one file, in one process or two, never share a temporary and the
+/// last rename wins with a complete file).
+fn create_temp(path: &Path) -> std::io::Result<(PathBuf, std::fs::File)> {
+    for n in 0.. {
+        let tmp = temp_name(path, n);
+        match std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&tmp)
+        {
+            Ok(f) => return Ok((tmp, f)),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => return Err(e),
+        }
+    }
+    unreachable!("u64 attempts")
+}
 
-/// Registers a temporary file for the life of the guard.
-pub struct TempGuard(PathBuf);
+/// A temporary path beside `path` that no other writer holds, for writers
+/// that open the file themselves (the rerun SDK, the PNG encoder): the file
+/// is created empty here, for the writer to replace.
+pub fn temp_path(path: &Path) -> std::io::Result<PathBuf> {
+    create_temp(path).map(|(p, _)| p)
+}
 
-impl TempGuard {
-    /// Registers `path` as being written.
-    pub fn new(path: &Path) -> TempGuard {
-        if let Ok(mut p) = PENDING.lock() {
+/// What a run has made that an interrupt must undo: temporary files,
+/// staging directories and lock files (removed whole), and the directories
+/// made for the run (removed only while empty). One registry per run,
+/// passed in the run context and shared with the interrupt handler; each
+/// entry is held by a guard for as long as it is unfinished.
+#[derive(Debug, Clone, Default)]
+pub struct Cleanup(std::sync::Arc<CleanupLists>);
+
+#[derive(Debug, Default)]
+struct CleanupLists {
+    /// Removed whole.
+    held: std::sync::Mutex<Vec<PathBuf>>,
+    /// Removed if empty, each with whether its parent was made for it too.
+    empty_dirs: std::sync::Mutex<Vec<(PathBuf, bool)>>,
+}
+
+/// Removes its path from the [`Cleanup`] registry when dropped (the file or
+/// directory is finished, or removed by its owner).
+#[derive(Debug)]
+pub struct Held {
+    cleanup: Cleanup,
+    path: PathBuf,
+    whole: bool,
+}
+
+impl Drop for Held {
+    fn drop(&mut self) {
+        let lists = &self.cleanup.0;
+        if self.whole {
+            if let Ok(mut p) = lists.held.lock() {
+                p.retain(|x| x != &self.path);
+            }
+        } else if let Ok(mut d) = lists.empty_dirs.lock() {
+            d.retain(|(x, _)| x != &self.path);
+        }
+    }
+}
+
+impl Cleanup {
+    /// An empty registry.
+    pub fn new() -> Cleanup {
+        Cleanup::default()
+    }
+
+    /// Registers a file or directory to remove whole on an interrupt, for
+    /// the life of the guard.
+    pub fn hold(&self, path: &Path) -> Held {
+        if let Ok(mut p) = self.0.held.lock() {
             p.push(path.to_owned());
         }
-        TempGuard(path.to_owned())
-    }
-}
-
-impl Drop for TempGuard {
-    fn drop(&mut self) {
-        if let Ok(mut p) = PENDING.lock() {
-            p.retain(|x| x != &self.0);
+        Held {
+            cleanup: self.clone(),
+            path: path.to_owned(),
+            whole: true,
         }
     }
-}
 
-/// Directories made for a run that has not finished, each with whether
-/// its parent was made for it too: removed by [`remove_pending`] if they
-/// are still empty.
-static EMPTY_DIRS: std::sync::Mutex<Vec<(PathBuf, bool)>> = std::sync::Mutex::new(Vec::new());
-
-/// Registers a directory made for a run, for the life of the guard, so an
-/// interrupt removes it if nothing was published into it.
-#[derive(Debug)]
-pub struct DirGuard(PathBuf);
-
-impl DirGuard {
-    /// Registers `dir` (and its parent, when `parent_too`: made for it).
-    pub fn new(dir: &Path, parent_too: bool) -> DirGuard {
-        if let Ok(mut d) = EMPTY_DIRS.lock() {
+    /// Registers a directory made for a run (and its parent, when
+    /// `parent_too`: made for it), to remove on an interrupt if nothing was
+    /// published into it, for the life of the guard.
+    pub fn hold_empty_dir(&self, dir: &Path, parent_too: bool) -> Held {
+        if let Ok(mut d) = self.0.empty_dirs.lock() {
             d.push((dir.to_owned(), parent_too));
         }
-        DirGuard(dir.to_owned())
+        Held {
+            cleanup: self.clone(),
+            path: dir.to_owned(),
+            whole: false,
+        }
     }
-}
 
-impl Drop for DirGuard {
-    fn drop(&mut self) {
-        if let Ok(mut d) = EMPTY_DIRS.lock() {
-            d.retain(|(x, _)| x != &self.0);
+    /// Removes everything still held, then the directories made for
+    /// unfinished runs if they are empty (for an interrupt handler: the
+    /// finished outputs stay, the unfinished ones go).
+    pub fn remove_all(&self) {
+        if let Ok(p) = self.0.held.lock() {
+            for f in p.iter() {
+                if f.is_dir() {
+                    let _ = std::fs::remove_dir_all(f);
+                } else {
+                    let _ = std::fs::remove_file(f);
+                }
+            }
+        }
+        if let Ok(d) = self.0.empty_dirs.lock() {
+            for (dir, parent_too) in d.iter().rev() {
+                remove_if_empty(dir, *parent_too);
+            }
         }
     }
 }
@@ -128,34 +191,6 @@ pub fn remove_if_empty(dir: &Path, parent_too: bool) {
     }
 }
 
-/// Removes every temporary file, staging directory and lock file still
-/// held, then the directories made for unfinished runs if they are empty
-/// (for an interrupt handler: the finished outputs stay, the unfinished
-/// ones go).
-pub fn remove_pending() {
-    if let Ok(p) = PENDING.lock() {
-        for f in p.iter() {
-            if f.is_dir() {
-                let _ = std::fs::remove_dir_all(f);
-            } else {
-                let _ = std::fs::remove_file(f);
-            }
-        }
-    }
-    if let Ok(d) = EMPTY_DIRS.lock() {
-        for (dir, parent_too) in d.iter().rev() {
-            remove_if_empty(dir, *parent_too);
-        }
-    }
-}
-
-/// A unique number for this process's temporary names.
-fn next_serial() -> u64 {
-    use std::sync::atomic::{AtomicU64, Ordering};
-    static SERIAL: AtomicU64 = AtomicU64::new(0);
-    SERIAL.fetch_add(1, Ordering::Relaxed)
-}
-
 /// The set of files one command writes, published together at its end.
 ///
 /// Each file is written under its final name into a staging directory
@@ -166,18 +201,25 @@ fn next_serial() -> u64 {
 /// (a rename within one file system, so each file appears whole). Two runs
 /// publishing into one directory take turns, and the directory then holds
 /// one run's set entire, the later one's.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct Staging {
-    /// Destination directory and its staging directory.
-    dirs: Vec<(PathBuf, PathBuf)>,
+    /// The run's registry, holding the staging directories until they go.
+    cleanup: Cleanup,
+    /// Destination directory, its staging directory and the registration.
+    dirs: Vec<(PathBuf, PathBuf, Held)>,
     /// Staged path, final path (canonical directory) and the path as given.
     files: Vec<(PathBuf, PathBuf, PathBuf)>,
 }
 
 impl Staging {
-    /// An empty set.
-    pub fn new() -> Staging {
-        Staging::default()
+    /// An empty set, whose staging directories `cleanup` removes on an
+    /// interrupt.
+    pub fn new(cleanup: &Cleanup) -> Staging {
+        Staging {
+            cleanup: cleanup.clone(),
+            dirs: Vec::new(),
+            files: Vec::new(),
+        }
     }
 
     /// Where to write the file that is to end up at `path`: the same name
@@ -207,19 +249,12 @@ impl Staging {
         if let Some((staged, _, _)) = self.files.iter().find(|(_, f, _)| *f == fin) {
             return Ok(staged.clone());
         }
-        let staging = match self.dirs.iter().find(|(d, _)| *d == dir) {
-            Some((_, s)) => s.clone(),
+        let staging = match self.dirs.iter().find(|(d, _, _)| *d == dir) {
+            Some((_, s, _)) => s.clone(),
             None => {
-                let s = dir.join(format!(
-                    ".armbond-staging.{}-{}",
-                    std::process::id(),
-                    next_serial()
-                ));
-                std::fs::create_dir(&s).map_err(fail)?;
-                if let Ok(mut p) = PENDING.lock() {
-                    p.push(s.clone());
-                }
-                self.dirs.push((dir, s.clone()));
+                let s = create_staging_dir(&dir).map_err(fail)?;
+                let held = self.cleanup.hold(&s);
+                self.dirs.push((dir, s.clone(), held));
                 s
             }
         };
@@ -254,13 +289,13 @@ impl Staging {
                 });
             }
         }
-        let mut dirs: Vec<&Path> = self.dirs.iter().map(|(d, _)| d.as_path()).collect();
+        let mut dirs: Vec<&Path> = self.dirs.iter().map(|(d, _, _)| d.as_path()).collect();
         // One order for every run, so two runs never wait on each other's
         // second lock.
         dirs.sort();
         let _locks = dirs
             .iter()
-            .map(|d| DirLock::acquire(d, LOCK_WAIT))
+            .map(|d| DirLock::acquire(d, LOCK_WAIT, &self.cleanup))
             .collect::<Result<Vec<_>, _>>()?;
         for (staged, fin, given) in &self.files {
             std::fs::rename(staged, fin).map_err(|source| WriteError {
@@ -274,13 +309,26 @@ impl Staging {
 
 impl Drop for Staging {
     fn drop(&mut self) {
-        for (_, s) in &self.dirs {
+        // Each registration goes with its directory.
+        for (_, s, _) in self.dirs.drain(..) {
             let _ = std::fs::remove_dir_all(s);
-            if let Ok(mut p) = PENDING.lock() {
-                p.retain(|x| x != s);
-            }
         }
     }
+}
+
+/// Makes a new staging directory in `dir`: `.armbond-staging.<pid>-<n>`,
+/// the first `n` not taken (`create_dir` makes the choice atomic, so two
+/// runs, or two sets in one process, never share one).
+fn create_staging_dir(dir: &Path) -> std::io::Result<PathBuf> {
+    for n in 0.. {
+        let s = dir.join(format!(".armbond-staging.{}-{n}", std::process::id()));
+        match std::fs::create_dir(&s) {
+            Ok(()) => return Ok(s),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => return Err(e),
+        }
+    }
+    unreachable!("u64 attempts")
 }
 
 /// How long [`Staging::publish`] waits for another run to finish publishing
@@ -291,16 +339,20 @@ pub const LOCK_WAIT: std::time::Duration = std::time::Duration::from_secs(60);
 pub const LOCK_FILE: &str = ".armbond.lock";
 
 /// A directory's lock: the file `.armbond.lock` in it, created exclusively
-/// and holding the owner's process id, removed on drop (and by
-/// [`remove_pending`] on an interrupt). A lock whose owner no longer runs
-/// (a killed run) is taken over.
+/// and holding the owner's process id, removed on drop (and by the run's
+/// [`Cleanup`] on an interrupt). A lock whose owner no longer runs (a
+/// killed run) is taken over.
 #[derive(Debug)]
-pub struct DirLock(PathBuf);
+pub struct DirLock(PathBuf, #[allow(dead_code)] Held);
 
 impl DirLock {
     /// Takes the lock of `dir`, waiting up to `wait` for a running owner;
     /// then an error naming the owner's process id and the lock file.
-    pub fn acquire(dir: &Path, wait: std::time::Duration) -> Result<DirLock, WriteError> {
+    pub fn acquire(
+        dir: &Path,
+        wait: std::time::Duration,
+        cleanup: &Cleanup,
+    ) -> Result<DirLock, WriteError> {
         let path = dir.join(LOCK_FILE);
         let start = std::time::Instant::now();
         loop {
@@ -310,10 +362,8 @@ impl DirLock {
                 .open(&path)
             {
                 Ok(mut f) => {
-                    if let Ok(mut p) = PENDING.lock() {
-                        p.push(path.clone());
-                    }
-                    let lock = DirLock(path);
+                    let held = cleanup.hold(&path);
+                    let lock = DirLock(path, held);
                     f.write_all(format!("{}\n", std::process::id()).as_bytes())
                         .map_err(|source| WriteError {
                             path: lock.0.clone(),
@@ -352,8 +402,5 @@ impl DirLock {
 impl Drop for DirLock {
     fn drop(&mut self) {
         let _ = std::fs::remove_file(&self.0);
-        if let Ok(mut p) = PENDING.lock() {
-            p.retain(|x| x != &self.0);
-        }
     }
 }

@@ -8,7 +8,7 @@
 use std::path::{Path, PathBuf};
 
 use armbond::harness::compare::Tolerances;
-use armbond::harness::scenario::Scenario;
+use armbond::harness::scenario::{Scenario, Setup};
 use armbond::harness::trajectory::{RampedMove, Trajectory};
 use armbond::harness::verify::{self, Comparison};
 use armbond::mujoco::{Data, Model};
@@ -217,7 +217,7 @@ fn relv(a: &DVector<f64>, b: &DVector<f64>) -> f64 {
 fn verify_all(s: &Scenario) {
     let tol = Tolerances::builtin();
     for case in verify::matrix(s, &[Comparison::Matched]) {
-        let r = verify::run_case(s, &case, &tol).unwrap();
+        let (r, _) = verify::run_case(s, &case, &tol, &Default::default()).unwrap();
         assert!(r.pass, "{}", verify::table(std::slice::from_ref(&r)));
         // Under the shared controller both engines stay inside the limits;
         // an open-loop replay whose round-off grows may wander out of them.
@@ -235,8 +235,14 @@ fn verify_all(s: &Scenario) {
 #[test]
 fn matched_verification_passes_on_each_robot_with_rk4() {
     for name in ROBOTS {
-        let s = Scenario::from_urdf(&path(&format!("{name}.urdf")), None, None, Integrator::Rk4)
-            .unwrap();
+        let s = Scenario::from_urdf(
+            &path(&format!("{name}.urdf")),
+            None,
+            None,
+            Integrator::Rk4,
+            &Default::default(),
+        )
+        .unwrap();
         verify_all(&s);
     }
 }
@@ -251,6 +257,7 @@ fn matched_verification_passes_with_euler_where_there_is_no_damping() {
             None,
             None,
             Integrator::Euler,
+            &Default::default(),
         )
         .unwrap();
         verify_all(&s);
@@ -264,14 +271,15 @@ fn a_drive_file_puts_a_dc_motor_on_one_joint_and_a_torque_source_on_the_other() 
         Some(&path("drives.toml")),
         None,
         Integrator::Rk4,
+        &Default::default(),
     )
     .unwrap();
-    assert!(s.trusted.joints[0].drive.is_some() && s.trusted.joints[1].drive.is_none());
+    assert!(s.trusted().joints[0].drive.is_some() && s.trusted().joints[1].drive.is_none());
     // The fastest drive mode sets the default step below 1 ms.
-    assert!(s.options.timestep < 1e-3, "{}", s.options.timestep);
-    let g = s.bond_graph().unwrap();
+    assert!(s.options().timestep < 1e-3, "{}", s.options().timestep);
+    let g = s.bond_graph();
     assert!(g.joints[0].current_state.is_some() && g.joints[1].current_state.is_none());
-    let model = s.mujoco_model().unwrap();
+    let model = s.mujoco_model();
     assert_eq!((model.nu(), model.na()), (2, 1));
     verify_all(&s);
 }
@@ -315,9 +323,16 @@ fn welded_links_are_kept_and_massless_frames_dropped() {
 
 #[test]
 fn default_sweeps_stay_inside_the_limits_and_a_trajectory_outside_is_refused() {
-    let s = Scenario::from_urdf(&path("limits.urdf"), None, None, Integrator::Rk4).unwrap();
-    for (name, t) in &s.motions {
-        t.check_limits(&s.trusted)
+    let s = Scenario::from_urdf(
+        &path("limits.urdf"),
+        None,
+        None,
+        Integrator::Rk4,
+        &Default::default(),
+    )
+    .unwrap();
+    for (name, t) in s.motions() {
+        t.check_limits(s.trusted())
             .unwrap_or_else(|e| panic!("{name}: {e}"));
     }
     let outside = Trajectory {
@@ -337,12 +352,12 @@ fn default_sweeps_stay_inside_the_limits_and_a_trajectory_outside_is_refused() {
         ],
     };
     let err = Scenario::new(
-        "limits".into(),
-        s.trusted.clone(),
-        s.candidate.clone(),
-        s.options.clone(),
-        s.controller.clone(),
-        vec![("out".into(), outside)],
+        Setup {
+            name: "limits".into(),
+            motions: vec![("out".into(), outside)],
+            ..s.setup().clone()
+        },
+        &Default::default(),
     )
     .unwrap_err()
     .to_string();
@@ -357,12 +372,20 @@ fn a_one_percent_mass_error_fails_open_loop_beyond_round_off_growth() {
     // fixed_links is a double pendulum: its open-loop replay amplifies
     // round-off (the unperturbed cases pass only as `pass~`), yet a model
     // error of 1 % must still fail, and not be explained away as growth.
-    let s = Scenario::from_urdf(&path("fixed_links.urdf"), None, None, Integrator::Rk4).unwrap();
-    let mut wrong = s.clone();
-    wrong.candidate.bodies[1].mass *= 1.01;
+    let s = Scenario::from_urdf(
+        &path("fixed_links.urdf"),
+        None,
+        None,
+        Integrator::Rk4,
+        &Default::default(),
+    )
+    .unwrap();
+    let mut setup = s.setup().clone();
+    setup.candidate.bodies[1].mass *= 1.01;
+    let wrong = Scenario::new(setup, &Default::default()).unwrap();
     let tol = Tolerances::builtin();
     for case in verify::matrix(&wrong, &[Comparison::Matched]) {
-        let r = verify::run_case(&wrong, &case, &tol).unwrap();
+        let (r, _) = verify::run_case(&wrong, &case, &tol, &Default::default()).unwrap();
         assert!(!r.pass, "{}", verify::table(std::slice::from_ref(&r)));
         let (signal, t) = r.failures()[0];
         assert!(t < 0.5, "{}: {signal} first at {t}", r.name);
@@ -473,15 +496,16 @@ fn the_recursive_and_jacobian_forms_give_the_same_dynamics() {
 
 #[test]
 fn a_trajectory_file_gives_the_motions_and_bad_ones_name_the_joint() {
-    let s = Scenario::from_urdf_with(
+    let s = Scenario::from_files(
         &path("tree.urdf"),
         None,
         Some(&path("tree_motions.toml")),
         None,
         Integrator::Rk4,
+        &Default::default(),
     )
     .unwrap();
-    let names: Vec<&str> = s.motions.iter().map(|m| m.0.as_str()).collect();
+    let names: Vec<&str> = s.motions().iter().map(|m| m.0.as_str()).collect();
     assert_eq!(names, ["grasp", "release"]);
     let grasp = s.motion("grasp").unwrap();
     assert!((grasp.end()[0] - std::f64::consts::FRAC_PI_2).abs() < 1e-15);
@@ -517,10 +541,16 @@ fn a_trajectory_file_gives_the_motions_and_bad_ones_name_the_joint() {
     ] {
         let f = dir.join("bad.toml");
         std::fs::write(&f, bad).unwrap();
-        let err =
-            Scenario::from_urdf_with(&path("tree.urdf"), None, Some(&f), None, Integrator::Rk4)
-                .unwrap_err()
-                .to_string();
+        let err = Scenario::from_files(
+            &path("tree.urdf"),
+            None,
+            Some(&f),
+            None,
+            Integrator::Rk4,
+            &Default::default(),
+        )
+        .unwrap_err()
+        .to_string();
         assert!(err.contains(expect), "{expect}: {err}");
     }
     let _ = std::fs::remove_dir_all(&dir);
@@ -528,8 +558,14 @@ fn a_trajectory_file_gives_the_motions_and_bad_ones_name_the_joint() {
 
 #[test]
 fn euler_with_damping_is_refused_with_the_reason() {
-    let err = Scenario::from_urdf(&path("damping.urdf"), None, None, Integrator::Euler)
-        .unwrap_err()
-        .to_string();
+    let err = Scenario::from_urdf(
+        &path("damping.urdf"),
+        None,
+        None,
+        Integrator::Euler,
+        &Default::default(),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(err.contains("`j1`") && err.contains("RK4"), "{err}");
 }

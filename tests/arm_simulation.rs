@@ -3,13 +3,13 @@
 //! energy ledger balances over the 12 s motion, and in matched mode (same
 //! scheme, same step) it agrees with MuJoCo to near round-off.
 
+use armbond::arm::motions::Motion;
 use armbond::arm::params::{ArmParams, Integrator, LoadMode};
 use armbond::arm::{self};
 use armbond::bondgraph::reference::linear_exact;
 use armbond::harness::bondgraph_engine::{BondGraphEngine, Scheme};
 use armbond::harness::engine::{self, Engine};
 use armbond::harness::mujoco_engine::MujocoEngine;
-use armbond::harness::trajectory::{Motion, Trajectory};
 use armbond::mujoco::Model;
 use nalgebra::{DMatrix, DVector};
 
@@ -73,10 +73,10 @@ fn energy_ledger_balances_over_the_twelve_second_motion() {
         .unwrap();
         let run = engine::run(
             &mut eng,
-            &Trajectory::paper(&p, Motion::Both),
+            &Motion::Both.trajectory(&p),
             &c,
             1000,
-            |_| {},
+            &Default::default(),
         )
         .unwrap();
         let ledger = eng.ledger().unwrap();
@@ -105,14 +105,14 @@ fn matched(mode: LoadMode, motion: Motion, integrator: Integrator) -> (f64, f64)
     let mut p = ArmParams::builtin();
     p.simulation.integrator = integrator;
     let c = arm::controller(&p);
-    let traj = Trajectory::paper(&p, motion);
+    let traj = motion.trajectory(&p);
     let model = Model::from_xml_str(&arm::mjcf_for_mode(&p, mode).unwrap(), "arm.xml").unwrap();
     let mut mj = MujocoEngine::new(&model, &arm::robot(&p, mode).unwrap()).unwrap();
-    let a = engine::run(&mut mj, &traj, &c, 1, |_| {}).unwrap();
+    let a = engine::run(&mut mj, &traj, &c, 1, &Default::default()).unwrap();
     let arm_graph = arm::bondgraph::for_mode(&p, mode).unwrap();
     let mut bg =
         BondGraphEngine::new(&arm_graph, Scheme::Fixed(integrator), p.simulation.timestep).unwrap();
-    let b = engine::run(&mut bg, &traj, &c, 1, |_| {}).unwrap();
+    let b = engine::run(&mut bg, &traj, &c, 1, &Default::default()).unwrap();
     let dq = a
         .iter()
         .zip(&b)

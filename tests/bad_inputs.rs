@@ -9,7 +9,7 @@ use armbond::mujoco::{Model, MujocoError};
 use armbond::robot::{DriveFile, Robot, RobotError};
 
 mod common;
-use common::{armbond, set_value, temp_dir};
+use common::{armbond, in_dir, set_value, temp_dir};
 
 fn one_link_urdf(inertial: &str, joint: &str) -> String {
     format!(
@@ -208,29 +208,38 @@ fn cli_rejects_a_bad_parameter_file_and_writes_nothing() {
         1,
     );
     std::fs::write(dir.join("bad.toml"), bad).unwrap();
-    let out = armbond(
-        &["simulate", "--params", "bad.toml", "--out-dir", "out"],
+    let (code, out) = in_dir(
         &dir,
+        &[
+            "simulate",
+            "--params",
+            "@bad.toml",
+            "--out-dir",
+            "@out",
+            "--out",
+            "@run",
+        ],
     );
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let stderr = out.stderr();
+    assert_eq!(code, 2, "{stderr}");
     assert!(
         stderr.contains("bad.toml") && stderr.contains("rod6.mass"),
         "{stderr}"
     );
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert!(!dir.join("out").exists(), "no output directory on error");
+    assert!(!dir.join("run").exists(), "no run directory on error");
 }
 
 #[test]
 fn cli_rejects_a_missing_urdf_and_writes_nothing() {
     let dir = temp_dir("cli-urdf");
-    let out = armbond(
-        &["mjcf", "--urdf", "missing.urdf", "--out-dir", "out"],
+    let (code, out) = in_dir(
         &dir,
+        &["mjcf", "--urdf", "@missing.urdf", "--out-dir", "@out"],
     );
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let stderr = out.stderr();
+    assert_eq!(code, 2, "{stderr}");
     assert!(stderr.contains("missing.urdf"), "{stderr}");
     assert!(!dir.join("out").exists());
 }
@@ -264,34 +273,38 @@ fn missing_file_error_names_the_os_error_once() {
     // directory (os error 2)": the cause was in the message and the chain.
     let dir = temp_dir("missing-once");
     for args in [
-        &["simulate", "--params", "missing.toml"][..],
-        &["graph", "missing.toml"][..],
-        &["verify", "--urdf", "missing.urdf"][..],
+        &["simulate", "--params", "@missing.toml", "--out", "@run"][..],
+        &["graph", "@missing.toml", "--dot", "@m.dot"][..],
+        &["verify", "--urdf", "@missing.urdf", "--out", "@run"][..],
     ] {
-        let out = armbond(args, &dir);
-        let stderr = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{stderr}");
+        let (code, out) = in_dir(&dir, args);
+        let stderr = out.stderr();
+        assert_eq!(code, 2, "{stderr}");
         assert_eq!(stderr.matches("os error 2").count(), 1, "{stderr}");
     }
 }
 
-/// `armbond simulate --mjcf` on this MJCF text (idle mode, joint V's motion).
-fn simulate_mjcf(dir: &Path, xml: &str) -> std::process::Output {
+/// `armbond simulate --mjcf` on this MJCF text (idle mode, joint V's
+/// motion), in process: the exit code and standard error.
+fn simulate_mjcf(dir: &Path, xml: &str) -> (u8, String) {
     std::fs::write(dir.join("model.xml"), xml).unwrap();
-    armbond(
+    let (code, out) = in_dir(
+        dir,
         &[
             "simulate",
             "--mjcf",
-            "model.xml",
+            "@model.xml",
             "--mode",
             "idle",
             "--motion",
             "v",
             "--out-dir",
-            "out",
+            "@out",
+            "--out",
+            "@run",
         ],
-        dir,
-    )
+    );
+    (code, out.stderr())
 }
 
 #[test]
@@ -301,9 +314,8 @@ fn mjcf_with_timestep_zero_is_an_error_not_a_capacity_overflow_panic() {
         armbond::arm::mjcf_for_mode(&ArmParams::builtin(), armbond::arm::params::LoadMode::Idle)
             .unwrap()
             .replace(r#"timestep="0.0001""#, r#"timestep="0""#);
-    let out = simulate_mjcf(&dir, &xml);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let (code, stderr) = simulate_mjcf(&dir, &xml);
+    assert_eq!(code, 2, "{stderr}");
     assert!(
         !stderr.contains("panicked") && stderr.contains("time step"),
         "{stderr}"
@@ -327,9 +339,8 @@ fn mjcf_with_the_motors_joints_swapped_is_refused() {
                 r#"name="motor6" joint="joint5""#,
             )
             .replace(r#"joint="JOINT_B""#, r#"joint="joint6""#);
-    let out = simulate_mjcf(&dir, &xml);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let (code, stderr) = simulate_mjcf(&dir, &xml);
+    assert_eq!(code, 2, "{stderr}");
     assert!(stderr.contains("does not act on joint"), "{stderr}");
 }
 
@@ -443,10 +454,11 @@ fn two_verify_runs_into_one_rrd_dir_both_succeed_with_intact_files() {
 #[test]
 fn graph_of_dev_zero_is_refused_by_size_not_killed_for_memory() {
     let dir = temp_dir("dev-zero");
-    let out = armbond(&["graph", "/dev/zero", "--dot", "out.dot"], &dir);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let (code, out) = in_dir(&dir, &["graph", "/dev/zero", "--dot", "@out.dot"]);
+    let stderr = out.stderr();
+    assert_eq!(code, 2, "{stderr}");
     assert!(stderr.contains("limit"), "{stderr}");
+    assert!(!dir.join("out.dot").exists());
 }
 
 #[test]
@@ -459,12 +471,8 @@ fn model_file_with_nan_initial_empty_or_inf_source_is_an_error_and_keeps_the_old
     )
     .unwrap();
     std::fs::write(dir.join("m.toml"), &good).unwrap();
-    let out = armbond(&["graph", "m.toml", "--dot", "m.dot"], &dir);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let (code, out) = in_dir(&dir, &["graph", "@m.toml", "--dot", "@m.dot"]);
+    assert_eq!(code, 0, "{}", out.stderr());
     let dot = std::fs::read(dir.join("m.dot")).unwrap();
     let bad = [
         String::new(),
@@ -473,12 +481,12 @@ fn model_file_with_nan_initial_empty_or_inf_source_is_an_error_and_keeps_the_old
     ];
     for text in bad {
         std::fs::write(dir.join("m.toml"), &text).unwrap();
-        let out = armbond(
-            &["graph", "m.toml", "--dot", "m.dot", "--simulate", "0.1"],
+        let (code, out) = in_dir(
             &dir,
+            &["graph", "@m.toml", "--dot", "@m.dot", "--simulate", "0.1"],
         );
-        let stderr = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{text}\n{stderr}");
+        let stderr = out.stderr();
+        assert_eq!(code, 2, "{text}\n{stderr}");
         assert_eq!(
             std::fs::read(dir.join("m.dot")).unwrap(),
             dot,
@@ -877,12 +885,11 @@ fn mjcf_with_a_step_above_its_stability_limit_is_refused_before_running() {
         armbond::arm::mjcf_for_mode(&ArmParams::builtin(), armbond::arm::params::LoadMode::Idle)
             .unwrap();
     assert!(xml.contains(r#"integrator="RK4""#), "{xml}");
-    let out = simulate_mjcf(
+    let (code, stderr) = simulate_mjcf(
         &dir,
         &xml.replace(r#"timestep="0.0001""#, r#"timestep="0.003""#),
     );
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert_eq!(code, 2, "{stderr}");
     assert!(
         stderr.contains("model.xml")
             && stderr.contains("RK4 at a step of 3e-3 s is unstable")
@@ -891,12 +898,8 @@ fn mjcf_with_a_step_above_its_stability_limit_is_refused_before_running() {
     );
     assert!(!dir.join("out").exists());
     // At its own step it runs.
-    let out = simulate_mjcf(&dir, &xml);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let (code, stderr) = simulate_mjcf(&dir, &xml);
+    assert_eq!(code, 0, "{stderr}");
 }
 
 /// A fuzzing find kept in `fuzz/crashes/urdf/`.

@@ -63,11 +63,7 @@ fn a_joint_named_to_climb_out_writes_nothing_outside_the_run_directory() {
     let sandbox = temp_dir("hostile-verify");
     let work = sandbox.join("a/b/c/d/e/f/g");
     std::fs::create_dir_all(&work).unwrap();
-    std::fs::write(
-        work.join("hostile.urdf"),
-        urdf_with_joint_names("j1", EVIL),
-    )
-    .unwrap();
+    std::fs::write(work.join("hostile.urdf"), urdf_with_joint_names("j1", EVIL)).unwrap();
     let traj = format!(
         "[[motion]]\nname = \"{EVIL}/motion\"\nduration = {{ value = 0.2, unit = \"s\" }}\nramp = {{ value = 0.05, unit = \"s\" }}\n[motion.joints.j1]\nfrom = {{ value = 0.0, unit = \"rad\" }}\nto = {{ value = 0.1, unit = \"rad\" }}\n"
     );
@@ -186,7 +182,7 @@ fn a_motion_shorter_than_one_step_is_refused_not_passed_with_nothing_compared() 
     std::fs::write(dir.join("r.urdf"), urdf_with_joint_names("j1", "j2")).unwrap();
     std::fs::write(
         dir.join("m.toml"),
-        "[[motion]]\nname = \"blink\"\nduration = { value = 1e-6, unit = \"s\" }\nramp = { value = 0.0, unit = \"s\" }\n",
+        "[[motion]]\nname = \"blink\"\nduration = { value = 1e-6, unit = \"s\" }\nramp = { value = 0.0, unit = \"s\" }\n[motion.joints]\n",
     )
     .unwrap();
     let out = armbond(

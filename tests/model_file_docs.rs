@@ -34,9 +34,10 @@ fn run(mf: &ModelFile, u: &[f64], t: f64) -> Vec<f64> {
 }
 
 /// The file's run under DOPRI5 at rtol 1e-10, as `graph --simulate` runs it.
-fn adaptive(mf: &ModelFile, t_end: f64, samples: usize) -> armbond::harness::graph_run::Output {
-    use armbond::harness::graph_run::{Request, Stepping, run_file};
+fn adaptive(mf: &ModelFile, t_end: f64, samples: usize) -> armbond::bondgraph::run::Output {
+    use armbond::bondgraph::run::{Request, Stepping, run_file};
     let req = Request {
+        max_values: 1e7,
         t_end,
         samples,
         stepping: Stepping::Adaptive { rtol: 1e-10 },

@@ -9,9 +9,9 @@ mod common;
 use std::path::Path;
 
 use armbond::bondgraph::file;
+use armbond::bondgraph::run::{self, Request, Stepping};
 use armbond::bondgraph::simulate::Series;
 use armbond::bondgraph::waveform::Waveform;
-use armbond::harness::graph_run::{self, Request, Stepping};
 use common::{armbond, temp_dir};
 
 /// A source `kind` (Se or Sf) with the waveform `signal` (TOML inline
@@ -64,12 +64,13 @@ domain = "electrical"
 fn run(text: &str, t_end: f64, samples: usize) -> Series {
     let mf = file::parse(text, Path::new("m.toml")).unwrap();
     let req = Request {
+        max_values: 1e7,
         t_end,
         samples,
         stepping: Stepping::Adaptive { rtol: 1e-11 },
         max_steps: 10_000_000,
     };
-    graph_run::run_file(&mf, &req).unwrap().series
+    run::run_file(&mf, &req).unwrap().series
 }
 
 fn col(s: &Series, name: &str) -> usize {

@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use armbond::output::{DirLock, LOCK_FILE, Staging};
+use armbond::output::{Cleanup, DirLock, LOCK_FILE, Staging};
 
 mod common;
 use common::temp_dir;
@@ -21,7 +21,7 @@ fn listing(dir: &std::path::Path) -> Vec<String> {
 fn a_published_set_replaces_the_old_files_and_leaves_no_staging_or_lock() {
     let dir = temp_dir("publish");
     std::fs::write(dir.join("a.csv"), "old a").unwrap();
-    let mut out = Staging::new();
+    let mut out = Staging::new(&Cleanup::new());
     out.write(&dir.join("a.csv"), b"new a").unwrap();
     out.write(&dir.join("sub/b.csv"), b"new b").unwrap();
     // Until published, the old file is what a reader sees.
@@ -45,7 +45,7 @@ fn a_set_that_fails_before_publishing_leaves_the_old_set_whole() {
     std::fs::write(dir.join("a.csv"), "old a").unwrap();
     std::fs::write(dir.join("b.csv"), "old b").unwrap();
     {
-        let mut out = Staging::new();
+        let mut out = Staging::new(&Cleanup::new());
         out.write(&dir.join("a.csv"), b"new a").unwrap();
         // The command fails here; the set is dropped unpublished.
     }
@@ -58,7 +58,7 @@ fn a_set_that_fails_before_publishing_leaves_the_old_set_whole() {
 fn a_file_staged_but_never_written_stops_publication_before_anything_moves() {
     let dir = temp_dir("unwritten");
     std::fs::write(dir.join("a.csv"), "old a").unwrap();
-    let mut out = Staging::new();
+    let mut out = Staging::new(&Cleanup::new());
     out.write(&dir.join("a.csv"), b"new a").unwrap();
     let _ = out.path(&dir.join("plot.png")).unwrap();
     let e = out.publish().unwrap_err().to_string();
@@ -71,7 +71,7 @@ fn a_file_staged_but_never_written_stops_publication_before_anything_moves() {
 fn a_directory_as_a_destination_is_refused_when_staged() {
     let dir = temp_dir("dir-target");
     std::fs::create_dir_all(dir.join("x.csv")).unwrap();
-    let e = Staging::new()
+    let e = Staging::new(&Cleanup::new())
         .path(&dir.join("x.csv"))
         .unwrap_err()
         .to_string();
@@ -81,8 +81,8 @@ fn a_directory_as_a_destination_is_refused_when_staged() {
 #[test]
 fn a_held_lock_makes_a_second_taker_wait_then_name_the_owner() {
     let dir = temp_dir("lock");
-    let held = DirLock::acquire(&dir, Duration::ZERO).unwrap();
-    let e = DirLock::acquire(&dir, Duration::from_millis(100))
+    let held = DirLock::acquire(&dir, Duration::ZERO, &Cleanup::new()).unwrap();
+    let e = DirLock::acquire(&dir, Duration::from_millis(100), &Cleanup::new())
         .unwrap_err()
         .to_string();
     assert!(
@@ -91,7 +91,7 @@ fn a_held_lock_makes_a_second_taker_wait_then_name_the_owner() {
     );
     drop(held);
     assert!(!dir.join(LOCK_FILE).exists());
-    DirLock::acquire(&dir, Duration::ZERO).unwrap();
+    DirLock::acquire(&dir, Duration::ZERO, &Cleanup::new()).unwrap();
 }
 
 #[test]
@@ -99,7 +99,7 @@ fn a_lock_left_by_a_dead_process_is_taken_over() {
     let dir = temp_dir("stale");
     // Above Linux's largest process id (2^22), so no such process runs.
     std::fs::write(dir.join(LOCK_FILE), "4194305\n").unwrap();
-    let lock = DirLock::acquire(&dir, Duration::ZERO).unwrap();
+    let lock = DirLock::acquire(&dir, Duration::ZERO, &Cleanup::new()).unwrap();
     let owner = std::fs::read_to_string(dir.join(LOCK_FILE)).unwrap();
     assert_eq!(owner.trim(), std::process::id().to_string());
     drop(lock);
@@ -112,7 +112,7 @@ fn one_directory_spelt_two_ways_is_staged_and_locked_once() {
     // staged twice and its second rename failed.
     let dir = temp_dir("two-spellings");
     std::fs::create_dir(dir.join("sub")).unwrap();
-    let mut out = Staging::new();
+    let mut out = Staging::new(&Cleanup::new());
     out.write(&dir.join("a.csv"), b"a").unwrap();
     out.write(&dir.join("./b.csv"), b"b").unwrap();
     out.write(&dir.join("sub/../a.csv"), b"a again").unwrap();

@@ -44,11 +44,20 @@ fn table5_reproduces_where_the_papers_arithmetic_does() {
 
 #[test]
 fn table6_columns_come_from_both_engines_and_eq33() {
+    use armbond::arm::motions::Motion;
     use armbond::arm::params::{ArmParams, LoadMode};
-    use armbond::harness::paper_report::{run, table6};
-    use armbond::harness::trajectory::Motion;
+    use armbond::arm::report::{run_both, table6};
     let p = ArmParams::builtin();
-    let runs = vec![run(&p, LoadMode::Harvest, Motion::V, true).unwrap()];
+    let runs = vec![
+        run_both(
+            &armbond::arm::scenario(&p, &p, LoadMode::Harvest, &Default::default()).unwrap(),
+            &p,
+            LoadMode::Harvest,
+            Motion::V,
+            &Default::default(),
+        )
+        .unwrap(),
+    ];
     let rows = table6(&p, &runs);
     assert_eq!(rows.len(), 1);
     let r = &rows[0];
@@ -72,10 +81,10 @@ fn table6_columns_come_from_both_engines_and_eq33() {
 
 #[test]
 fn identification_fits_two_modes_and_reports_the_third() {
+    use armbond::arm::identify::{identify, write_into};
     use armbond::arm::params::{ArmParams, BUILTIN_TOML};
-    use armbond::harness::identify::{identify, write_into};
     let p = ArmParams::builtin();
-    let id = identify(&p, [0, 1]).unwrap();
+    let id = identify(&p, [0, 1], &Default::default()).unwrap();
     assert_eq!(id.tested_on, "harvest");
     // The fitted modes are reproduced to about a per cent (the friction's
     // effect on tracking is not in the linear estimate).
@@ -99,12 +108,12 @@ fn identification_fits_two_modes_and_reports_the_third() {
 #[test]
 fn sweep_energy_and_peak_torque_grow_with_the_end_effector_mass() {
     use armbond::arm::params::ArmParams;
-    use armbond::harness::sweep::{CSV_HEADER, axes, point, to_csv};
+    use armbond::arm::sweep::{CSV_HEADER, axes, point, to_csv};
     let p = ArmParams::builtin();
     let ax = &axes()[0];
     assert_eq!(ax.name, "end_effector.mass");
-    let light = point(&p, ax, 0.5).unwrap();
-    let heavy = point(&p, ax, 2.0).unwrap();
+    let light = point(&p, ax, 0.5, &Default::default()).unwrap();
+    let heavy = point(&p, ax, 2.0, &Default::default()).unwrap();
     assert!(heavy.energy[0] + heavy.energy[1] > light.energy[0] + light.energy[1]);
     assert!(
         heavy.peak_torque[0] > light.peak_torque[0]

@@ -51,7 +51,7 @@ fn a_sweep_shows_runs_and_simulated_time_on_a_terminal_and_nothing_in_a_pipe() {
 #[derive(Default)]
 struct Tally(std::sync::Mutex<(u64, f64)>);
 
-impl armbond::harness::progress::Sink for Tally {
+impl armbond::run::progress::Sink for Tally {
     fn advance(&self, simulated: f64) {
         self.0.lock().unwrap().1 += simulated;
     }
@@ -62,21 +62,20 @@ impl armbond::harness::progress::Sink for Tally {
 
 #[test]
 fn every_run_reports_its_simulated_time_once_and_its_end() {
+    use armbond::arm::motions::Motion;
     use armbond::arm::params::{ArmParams, LoadMode};
     use armbond::harness::engine;
     use armbond::harness::mujoco_engine::MujocoEngine;
-    use armbond::harness::trajectory::{Motion, Trajectory};
     use std::sync::Arc;
     let p = ArmParams::builtin();
-    let sc = armbond::arm::scenario(&p, &p, LoadMode::Idle).unwrap();
-    let model = sc.mujoco_model().unwrap();
-    let traj = Trajectory::paper(&p, Motion::V);
+    let sc = armbond::arm::scenario(&p, &p, LoadMode::Idle, &Default::default()).unwrap();
+    let model = sc.mujoco_model();
+    let traj = Motion::V.trajectory(&p);
     let tally = Arc::new(Tally::default());
-    armbond::harness::progress::set_sink(Some(tally.clone()));
+    let ctx = armbond::run::RunContext::new(tally.clone());
     // 12 s at 1e-4 s: 120 000 steps, reported in 1000-step pieces.
-    let mut mj = MujocoEngine::new(&model, &sc.trusted).unwrap();
-    engine::run(&mut mj, &traj, &sc.controller, 100, |_| {}).unwrap();
-    armbond::harness::progress::set_sink(None);
+    let mut mj = MujocoEngine::new(model, sc.trusted()).unwrap();
+    engine::run(&mut mj, &traj, sc.controller(), 100, &ctx).unwrap();
     let (runs, simulated) = *tally.0.lock().unwrap();
     assert_eq!(runs, 1);
     assert!((simulated - 12.0).abs() < 1e-9, "{simulated} s");

@@ -38,14 +38,21 @@ fn published(rel: &str) -> PathBuf {
 }
 
 fn check(rel: &str, joints: usize) {
-    let s = Scenario::from_urdf(&published(rel), None, None, Integrator::Rk4).unwrap();
-    assert_eq!(s.trusted.joints.len(), joints);
-    let g = s.bond_graph().unwrap();
+    let s = Scenario::from_urdf(
+        &published(rel),
+        None,
+        None,
+        Integrator::Rk4,
+        &Default::default(),
+    )
+    .unwrap();
+    assert_eq!(s.trusted().joints.len(), joints);
+    let g = s.bond_graph();
     eprintln!("{}", g.describe());
     let tol = Tolerances::builtin();
     let mut worst_closed = 0.0f64;
     for case in verify::matrix(&s, &[Comparison::Matched]) {
-        let r = verify::run_case(&s, &case, &tol).unwrap();
+        let (r, _) = verify::run_case(&s, &case, &tol, &Default::default()).unwrap();
         assert!(r.pass, "{}", verify::table(std::slice::from_ref(&r)));
         if case.drive == verify::DriveKind::Closed {
             let dq = r
@@ -59,7 +66,7 @@ fn check(rel: &str, joints: usize) {
     }
     eprintln!("{rel}: worst closed-loop matched |dq| {worst_closed:.2e} rad");
     assert!(worst_closed < 1e-11, "{worst_closed:e}");
-    let rows = inverse_dynamics(&s, "all_joints", 10).unwrap();
+    let rows = inverse_dynamics(&s, "all_joints", 10, &Default::default()).unwrap();
     let rel_err = inverse_max_relative(&rows);
     eprintln!("{rel}: inverse dynamics {rel_err:.2e} relative");
     assert!(
@@ -85,6 +92,7 @@ fn panda_is_refused_for_its_mimic_finger_joint() {
         None,
         None,
         Integrator::Rk4,
+        &Default::default(),
     )
     .unwrap_err()
     .to_string();

@@ -6,7 +6,7 @@ mod common;
 
 use std::path::Path;
 
-use armbond::harness::run_dir::utc_from_unix;
+use armbond::run::run_dir::utc_from_unix;
 use common::{armbond, temp_dir};
 
 const QUICK: [&str; 8] = [

@@ -3,11 +3,11 @@
 
 use std::process::Command;
 
+use armbond::arm::motions::Motion;
 use armbond::arm::params::{ArmParams, LoadMode};
 use armbond::arm::{self};
 use armbond::harness::engine::{self, csv_header};
 use armbond::harness::mujoco_engine::MujocoEngine;
-use armbond::harness::trajectory::{Motion, Trajectory};
 use armbond::mujoco::Model;
 
 #[test]
@@ -25,8 +25,8 @@ fn every_motion_reaches_its_stroke_in_every_mode() {
         let model = Model::from_xml_str(&arm::mjcf_for_mode(&p, mode).unwrap(), "arm.xml").unwrap();
         for motion in Motion::ALL {
             let mut eng = MujocoEngine::new(&model, &arm::robot(&p, mode).unwrap()).unwrap();
-            let traj = Trajectory::paper(&p, motion);
-            let run = engine::run(&mut eng, &traj, &c, 100, |_| {}).unwrap();
+            let traj = motion.trajectory(&p);
+            let run = engine::run(&mut eng, &traj, &c, 100, &Default::default()).unwrap();
             let last = run.last().unwrap();
             assert!((last.t - p.motion.duration).abs() < 1e-12);
             let target = [

@@ -5,13 +5,13 @@
 
 use std::path::Path;
 
+use armbond::arm::motions::Motion;
 use armbond::arm::params::{ArmParams, LoadMode};
 use armbond::arm::six_dof::{self, SixDofParams};
 use armbond::arm::{self};
 use armbond::harness::bondgraph_engine::{BondGraphEngine, Scheme};
 use armbond::harness::compare::Tolerances;
 use armbond::harness::engine;
-use armbond::harness::trajectory::{Motion, Trajectory};
 use armbond::harness::verify::{self, Case, Comparison, DriveKind};
 use armbond::robot::bondgraph::RobotGraph;
 
@@ -33,7 +33,7 @@ fn held_base_joints_reproduce_the_two_joint_model_to_round_off() {
             names(&two),
             "the same states, by the same rule"
         );
-        let traj = Trajectory::paper(&p, Motion::Both);
+        let traj = Motion::Both.trajectory(&p);
         let c = arm::controller(&p);
         let run = |g: &RobotGraph| {
             let mut e = BondGraphEngine::new(
@@ -42,7 +42,7 @@ fn held_base_joints_reproduce_the_two_joint_model_to_round_off() {
                 p.simulation.timestep,
             )
             .unwrap();
-            engine::run(&mut e, &traj, &c, 10, |_| {}).unwrap()
+            engine::run(&mut e, &traj, &c, 10, &Default::default()).unwrap()
         };
         let (a, b) = (run(&two), run(&held));
         let worst = |f: fn(&engine::Sample) -> &[f64]| {
@@ -71,22 +71,23 @@ fn held_base_joints_reproduce_the_two_joint_model_to_round_off() {
 fn all_six_joints_moving_pass_the_matched_verification() {
     let p = ArmParams::builtin();
     let six = SixDofParams::builtin();
-    let s = six_dof::scenario(&p, &six, LoadMode::Harvest).unwrap();
-    assert_eq!(s.trusted.joints.len(), 6);
-    let g = s.bond_graph().unwrap();
+    let s = six_dof::scenario(&p, &six, LoadMode::Harvest, &Default::default()).unwrap();
+    assert_eq!(s.trusted().joints.len(), 6);
+    let g = s.bond_graph();
     eprintln!("{}", g.describe());
     for drive in [DriveKind::Closed, DriveKind::Open] {
         let case = Case {
-            model: s.name.clone(),
+            model: s.name().to_owned(),
             motion: "all".into(),
             drive,
             comparison: Comparison::Matched,
         };
-        let r = verify::run_case(&s, &case, &Tolerances::builtin()).unwrap();
+        let (r, traces) =
+            verify::run_case(&s, &case, &Tolerances::builtin(), &Default::default()).unwrap();
         assert!(r.pass, "{}", verify::table(std::slice::from_ref(&r)));
         assert!(r.signals.iter().all(|x| x.pass), "no breach at all");
         // Every joint moved: the base joints through their strokes.
-        let last = r.mujoco.last().unwrap();
+        let last = traces.mujoco.last().unwrap();
         for (k, j) in six.joints.iter().enumerate() {
             assert!(
                 (last.q[k] - (j.start + j.stroke)).abs() < 0.05,

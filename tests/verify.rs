@@ -6,9 +6,9 @@
 use std::path::Path;
 use std::process::Command;
 
+use armbond::arm::motions::Motion;
 use armbond::arm::params::{ArmParams, BUILTIN_TOML, LoadMode};
 use armbond::harness::compare::{BUILTIN_TOLERANCES, Tolerances};
-use armbond::harness::trajectory::Motion;
 use armbond::harness::verify::{Case, Comparison, DriveKind, run_case};
 
 mod common;
@@ -24,7 +24,7 @@ fn case(drive: DriveKind) -> Case {
 }
 
 fn scenario(trusted: &ArmParams, candidate: &ArmParams) -> armbond::harness::scenario::Scenario {
-    armbond::arm::scenario(trusted, candidate, LoadMode::Harvest).unwrap()
+    armbond::arm::scenario(trusted, candidate, LoadMode::Harvest, &Default::default()).unwrap()
 }
 
 #[test]
@@ -32,7 +32,7 @@ fn matched_cases_pass_on_the_model() {
     let p = ArmParams::builtin();
     let tol = Tolerances::builtin();
     for drive in [DriveKind::Closed, DriveKind::Open] {
-        let r = run_case(&scenario(&p, &p), &case(drive), &tol).unwrap();
+        let (r, _) = run_case(&scenario(&p, &p), &case(drive), &tol, &Default::default()).unwrap();
         assert!(
             r.pass,
             "{}",
@@ -48,10 +48,11 @@ fn an_inertia_off_by_one_percent_fails_and_names_signal_and_time() {
     let trusted = ArmParams::builtin();
     let mut wrong = trusted.clone();
     wrong.rod6.inertia.iyy *= 1.01;
-    let r = run_case(
+    let (r, _) = run_case(
         &scenario(&trusted, &wrong),
         &case(DriveKind::Closed),
         &Tolerances::builtin(),
+        &Default::default(),
     )
     .unwrap();
     assert!(!r.pass);
@@ -245,7 +246,7 @@ fn the_verify_json_names_its_inputs_with_their_sha256_and_the_versions() {
     assert_eq!(ia[0]["role"], "parameters");
     assert_eq!(ia[0]["path"], "a.toml");
     // sha256sum of the file's bytes.
-    let expected = armbond::harness::provenance::sha256_hex(text.as_bytes());
+    let expected = armbond::run::provenance::sha256_hex(text.as_bytes());
     assert_eq!(ia[0]["sha256"], expected.as_str());
     assert_eq!(expected.len(), 64);
     assert_ne!(inputs(&b)[0]["sha256"], ia[0]["sha256"]);
@@ -259,7 +260,7 @@ fn the_verify_json_names_its_inputs_with_their_sha256_and_the_versions() {
 fn sha256_of_known_text() {
     // FIPS 180-2's "abc" example.
     assert_eq!(
-        armbond::harness::provenance::sha256_hex(b"abc"),
+        armbond::run::provenance::sha256_hex(b"abc"),
         "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
     );
 }

@@ -15,10 +15,10 @@ use std::path::Path;
 use std::process::ExitCode;
 
 use armbond::arm::{self, params::ArmParams, params::LoadMode};
+use armbond::bondgraph::run as graph_run;
 use armbond::bondgraph::{dot, file};
-use armbond::harness::bondgraph_engine::{BondGraphEngine, Scheme};
+use armbond::harness::bondgraph_engine::Scheme;
 use armbond::harness::engine::Engine;
-use armbond::harness::graph_run;
 use armbond::harness::mujoco_engine::MujocoEngine;
 use armbond::harness::scenario::Scenario;
 use armbond::mujoco::Model;
@@ -62,6 +62,7 @@ pub fn model_file(data: &[u8]) {
             samples: 5,
             stepping,
             max_steps: 500,
+            max_values: 1e6,
         };
         if let Ok(out) = graph_run::run(&mut sys, &mf.initial, &req, &|b| {
             mf.domains.get(b.index()).copied().flatten()
@@ -71,21 +72,14 @@ pub fn model_file(data: &[u8]) {
     }
 }
 
-/// Runs both engines of a scenario for a few steps at rest.
+/// Runs both engines of a scenario (its compiled models) for a few steps
+/// at rest.
 fn run_scenario(sc: &Scenario) {
-    let q0 = sc.motions[0].1.start();
-    if let Ok(model) = sc.mujoco_model()
-        && let Ok(mut eng) = MujocoEngine::new(&model, &sc.trusted)
-    {
+    let q0 = sc.motions()[0].1.start();
+    if let Ok(mut eng) = sc.mujoco_engine() {
         step(&mut eng, &q0);
     }
-    if let Ok(g) = sc.bond_graph()
-        && let Ok(mut eng) = BondGraphEngine::new(
-            &g,
-            Scheme::Fixed(sc.options.integrator),
-            sc.options.timestep,
-        )
-    {
+    if let Ok(mut eng) = sc.bondgraph_engine(Scheme::Fixed(sc.options().integrator)) {
         step(&mut eng, &q0);
     }
 }
@@ -110,7 +104,7 @@ pub fn params(data: &[u8]) {
         return;
     };
     for mode in [LoadMode::Idle, LoadMode::Unload, LoadMode::Harvest] {
-        if let Ok(sc) = arm::scenario(&p, &p, mode) {
+        if let Ok(sc) = arm::scenario(&p, &p, mode, &Default::default()) {
             run_scenario(&sc);
         }
     }
@@ -123,7 +117,14 @@ pub fn urdf(data: &[u8]) {
     let Ok(robot) = Robot::from_urdf_str(text, Path::new("fuzz.urdf"), None) else {
         return;
     };
-    if let Ok(sc) = Scenario::from_robot("fuzz".into(), robot, None, None, Integrator::Rk4) {
+    if let Ok(sc) = Scenario::from_robot(
+        "fuzz".into(),
+        robot,
+        None,
+        None,
+        Integrator::Rk4,
+        &Default::default(),
+    ) {
         run_scenario(&sc);
     }
 }
@@ -137,6 +138,7 @@ pub fn mjcf(data: &[u8]) {
         &ArmParams::builtin(),
         &ArmParams::builtin(),
         LoadMode::Harvest,
+        &Default::default(),
     ) else {
         return;
     };
@@ -146,8 +148,8 @@ pub fn mjcf(data: &[u8]) {
     if sc.check_model_step(&model).is_err() {
         return;
     }
-    if let Ok(mut eng) = MujocoEngine::new(&model, &sc.trusted) {
-        step(&mut eng, &sc.motions[0].1.start());
+    if let Ok(mut eng) = MujocoEngine::new(&model, sc.trusted()) {
+        step(&mut eng, &sc.motions()[0].1.start());
     }
 }
 

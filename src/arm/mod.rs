@@ -1,23 +1,35 @@
 //! The arm of the paper as one client of [`crate::robot`]: its parameter
 //! file produces a URDF per load mode and a drive file (one DC motor and
 //! gearbox per joint); the robot model, the MJCF, the bond graph and the
-//! verification scenario are made from those like any other robot's.
+//! verification scenario are made from those like any other robot's. The
+//! paper's studies live here too: its motions ([`motions`]), the report of
+//! its tables and figure ([`report`]), the identification of the friction
+//! it neglects ([`identify`]), the load sweep ([`sweep`]) and the arm's
+//! benchmark cases.
 
+#[cfg(feature = "record")]
+pub mod bench;
 pub mod bondgraph;
+pub mod identify;
+pub mod motions;
 pub mod paper;
 pub mod params;
+pub mod report;
 pub mod six_dof;
+pub mod sweep;
 pub mod urdf;
 
 use std::path::Path;
 
 use params::{ArmParams, LoadMode};
 
+use motions::Motion;
+
 use crate::harness::controller::{Controller, JointGains};
-use crate::harness::scenario::{Scenario, ScenarioError};
-use crate::harness::trajectory::{Motion, Trajectory};
+use crate::harness::scenario::{Scenario, ScenarioError, Setup};
 use crate::mujoco::dc_motor::DcMotor;
 use crate::robot::{Drive, DriveFile, Robot, RobotError, SimOptions};
+use crate::run::RunContext;
 
 /// File name of the MJCF for a mode, e.g. `picking_arm_harvest.xml`.
 pub fn mjcf_file_name(params: &ArmParams, mode: LoadMode) -> String {
@@ -121,21 +133,25 @@ pub fn controller(p: &ArmParams) -> Controller {
 
 /// The verification scenario of the arm in a mode: MuJoCo, the motions and
 /// the controller from `trusted`, the bond graph from `candidate`. Motions:
-/// the paper's `v`, `vi` and `both`.
+/// the paper's `v`, `vi` and `both`. Compiled once here.
 pub fn scenario(
     trusted: &ArmParams,
     candidate: &ArmParams,
     mode: LoadMode,
+    ctx: &RunContext,
 ) -> Result<Scenario, ScenarioError> {
     Scenario::new(
-        mode.name().to_owned(),
-        robot(trusted, mode)?,
-        robot(candidate, mode)?,
-        sim_options(trusted, mode),
-        controller(trusted),
-        Motion::ALL
-            .iter()
-            .map(|&m| (m.name().to_owned(), Trajectory::paper(trusted, m)))
-            .collect(),
+        Setup {
+            name: mode.name().to_owned(),
+            trusted: robot(trusted, mode)?,
+            candidate: robot(candidate, mode)?,
+            options: sim_options(trusted, mode),
+            controller: controller(trusted),
+            motions: Motion::ALL
+                .iter()
+                .map(|&m| (m.name().to_owned(), m.trajectory(trusted)))
+                .collect(),
+        },
+        ctx,
     )
 }

@@ -251,7 +251,7 @@ pub struct SimulationParams {
 }
 
 /// The three load modes of the paper (Section 3.3).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, clap::ValueEnum)]
 pub enum LoadMode {
     /// No end-effector: only the links.
     Idle,
@@ -400,17 +400,20 @@ pub(crate) fn read_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T
 }
 
 /// A parameter file's `model.name`, trimmed: it names the generated files,
-/// so it must be a non-empty word of letters, digits, `_` and `-`; else
-/// the message saying so.
-pub(crate) fn model_name(raw: &str) -> Result<String, String> {
+/// so it must be a non-empty word of letters, digits, `_` and `-`; else an
+/// error of `v`'s file naming the field.
+pub(crate) fn model_name(v: &Validator<'_>, raw: &str) -> Result<String, ParamError> {
     let name = raw.trim().to_owned();
     if name.is_empty()
         || !name
             .chars()
             .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
     {
-        return Err(format!(
-            "must be a non-empty file-name-safe word (letters, digits, _ and -), got {name:?}"
+        return Err(v.err(
+            "model.name",
+            format!(
+                "must be a non-empty file-name-safe word (letters, digits, _ and -), got {name:?}"
+            ),
         ));
     }
     Ok(name)
@@ -671,7 +674,7 @@ impl Validator<'_> {
     }
 
     fn build(&mut self, raw: RawFile) -> Result<ArmParams, ParamError> {
-        let name = model_name(&raw.model.name).map_err(|m| self.err("model.name", m))?;
+        let name = model_name(self, &raw.model.name)?;
         let gravity =
             self.non_negative("environment.gravity", &raw.environment.gravity, "m/s^2")?;
         let rod5 = self.rod("rod5", &raw.rod5)?;

@@ -10,10 +10,11 @@ use std::sync::Arc;
 
 use serde::Deserialize;
 
+use super::motions::Motion;
 use super::params::{ArmParams, LoadMode, ParamError, Quantity, Validator, parse_toml, read_toml};
 use crate::harness::controller::{Controller, GravityCompensation, JointGains};
-use crate::harness::scenario::{Scenario, ScenarioError};
-use crate::harness::trajectory::{Motion, RampedMove, Trajectory};
+use crate::harness::scenario::{Scenario, ScenarioError, Setup};
+use crate::harness::trajectory::{RampedMove, Trajectory};
 use crate::robot::{Drive, DriveFile, Robot, RobotError};
 
 /// The built-in file, compiled in as a fallback.
@@ -190,8 +191,7 @@ impl SixDofParams {
                 stroke: v.angle(&f("stroke"), &j.stroke)?,
             });
         }
-        let name =
-            super::params::model_name(&raw.model.name).map_err(|m| v.err("model.name", m))?;
+        let name = super::params::model_name(&v, &raw.model.name)?;
         Ok(SixDofParams {
             name,
             joint5_origin,
@@ -339,9 +339,10 @@ pub fn scenario(
     params: &ArmParams,
     six: &SixDofParams,
     mode: LoadMode,
+    ctx: &crate::run::RunContext,
 ) -> Result<Scenario, ScenarioError> {
     let robot = robot(params, six, mode, false)?;
-    let paper = |m: Motion| Trajectory::paper(params, m);
+    let paper = |m: Motion| m.trajectory(params);
     let base = |moving: bool| -> Vec<RampedMove> {
         six.joints
             .iter()
@@ -386,14 +387,17 @@ pub fn scenario(
         ..super::sim_options(params, mode)
     };
     Scenario::new(
-        format!("6dof-{}", mode.name()),
-        robot.clone(),
-        robot,
-        options,
-        Controller {
-            joints,
-            gravity: Some(compensation),
+        Setup {
+            name: format!("6dof-{}", mode.name()),
+            trusted: robot.clone(),
+            candidate: robot,
+            options,
+            controller: Controller {
+                joints,
+                gravity: Some(compensation),
+            },
+            motions,
         },
-        motions,
+        ctx,
     )
 }

@@ -801,9 +801,11 @@ impl Builder {
         check_unknowns(&eq, &ops, &moduli, &ordered, &rates)?;
         let program = lower(
             &eq,
-            &ops,
-            &moduli,
-            &groups,
+            &Emitted {
+                ops: &ops,
+                moduli: &moduli,
+                groups: &groups,
+            },
             &ordered,
             &rates,
             &states
@@ -822,6 +824,14 @@ impl Builder {
             program: Arc::new(program),
         })
     }
+}
+
+/// The ops, moduli and groups as emitted and marked by stages 3 to 5: what
+/// the lowering reads.
+struct Emitted<'a> {
+    ops: &'a [Op],
+    moduli: &'a [ModulusSpec],
+    groups: &'a [GroupSpec],
 }
 
 /// What the later stages read of the graph and the emitted equations.
@@ -1117,18 +1127,20 @@ fn check_unknowns(
 /// Stage 6: the ordered equations as a flat program. Every signal becomes
 /// an affine form over the unknowns with only its structural nonzeros;
 /// junction copies and sign flips are aliases.
-#[allow(clippy::too_many_arguments)]
 fn lower(
     eq: &Equations<'_>,
-    ops: &[Op],
-    moduli: &[ModulusSpec],
-    groups: &[GroupSpec],
+    emitted: &Emitted<'_>,
     ordered: &Ordered,
     rates: &Rates,
     positions: &[bool],
     n_inputs: usize,
     schedule: bool,
 ) -> Result<Program, CompileError> {
+    let Emitted {
+        ops,
+        moduli,
+        groups,
+    } = *emitted;
     let n_states = positions.len();
     let mut l = Lowering::new(n_states, n_inputs, ordered.unknowns.len());
     l.schedule = schedule;

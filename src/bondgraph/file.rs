@@ -709,6 +709,6 @@ fn waveform(r: &RawSignal) -> Result<Waveform, String> {
                 .join(", ")
         ));
     }
-    w.check().map_err(|m| format!("`{f}` signal: {m}"))?;
+    w.check().map_err(|e| format!("`{f}` signal: {e}"))?;
     Ok(w)
 }

@@ -6,9 +6,12 @@
 /// An error while integrating.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum IntegrateError {
-    /// The right-hand side failed.
-    #[error("{0}")]
-    Rhs(String),
+    /// The right-hand side failed: the model's implicit system is singular.
+    #[error(transparent)]
+    Rhs(#[from] super::compile::SingularSystem),
+    /// The rates are not finite near a state, so no step can be judged.
+    #[error("the rates are not finite near the state at t = {0} s, so no step is stable there")]
+    NonFiniteRates(f64),
     /// The adaptive step fell below its floor.
     #[error(
         "step size underflow at t = {t} s (h = {h:e} s): the problem is too stiff or singular here"
@@ -21,7 +24,7 @@ pub enum IntegrateError {
     },
     /// The adaptive solver used up its step budget.
     #[error(
-        "step budget of {budget} steps used up at t = {t} s (last step {h:e} s): the model is stiff here or the span is long for this tolerance; raise the budget (--max-steps) or shorten the run"
+        "step budget of {budget} steps used up at t = {t} s (last step {h:e} s): the model is stiff here or the span is long for this tolerance; raise the step budget or shorten the run"
     )]
     StepBudget {
         /// Time reached, s.
@@ -31,9 +34,59 @@ pub enum IntegrateError {
         /// The budget, steps (accepted and rejected).
         budget: u64,
     },
-    /// A bad argument.
-    #[error("{0}")]
-    Invalid(String),
+    /// A step that is not a positive number.
+    #[error("the time step must be positive, got {0}")]
+    Step(f64),
+    /// Adaptive tolerances that are not positive.
+    #[error("tolerances must be positive, got rtol {rtol} and atol {atol}")]
+    Tolerances {
+        /// Relative tolerance.
+        rtol: f64,
+        /// Absolute tolerance.
+        atol: f64,
+    },
+    /// Sample times that go backwards.
+    #[error("sample time {sample} is before {t}")]
+    SampleOrder {
+        /// The sample time asked for, s.
+        sample: f64,
+        /// The time already reached, s.
+        t: f64,
+    },
+}
+
+/// A fixed-step scheme: the two MuJoCo has, named as MuJoCo names them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum FixedScheme {
+    /// Semi-implicit (symplectic) Euler with MuJoCo's order of updates.
+    Euler,
+    /// Classic fourth-order Runge-Kutta.
+    Rk4,
+}
+
+impl FixedScheme {
+    /// The name, as MuJoCo's MJCF spells it (`Euler`, `RK4`).
+    pub fn name(self) -> &'static str {
+        match self {
+            FixedScheme::Euler => "Euler",
+            FixedScheme::Rk4 => "RK4",
+        }
+    }
+
+    /// The integrator of this scheme at step `h`: what an engine steps with
+    /// and what the step check ([`super::stability`]) linearises.
+    pub fn integrator(self, h: f64) -> Result<Box<dyn Integrator>, IntegrateError> {
+        Ok(match self {
+            FixedScheme::Rk4 => Box::new(Rk4::new(h)?),
+            FixedScheme::Euler => Box::new(SemiImplicitEuler::new(h)?),
+        })
+    }
+}
+
+impl std::fmt::Display for FixedScheme {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// A first-order system `x' = f(t, x)`.
@@ -86,9 +139,7 @@ fn check_h(h: f64) -> Result<(), IntegrateError> {
     if h.is_finite() && h > 0.0 {
         Ok(())
     } else {
-        Err(IntegrateError::Invalid(format!(
-            "the time step must be positive, got {h}"
-        )))
+        Err(IntegrateError::Step(h))
     }
 }
 
@@ -402,9 +453,7 @@ impl Dopri5 {
     /// A solver with the given tolerances.
     pub fn new(rtol: f64, atol: f64) -> Result<Dopri5, IntegrateError> {
         if !(rtol > 0.0 && atol > 0.0) {
-            return Err(IntegrateError::Invalid(
-                "tolerances must be positive".into(),
-            ));
+            return Err(IntegrateError::Tolerances { rtol, atol });
         }
         Ok(Dopri5 {
             rtol,

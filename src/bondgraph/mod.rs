@@ -8,7 +8,8 @@
 //! [`program`] (the order lowered to a flat program over f64 registers) ->
 //! [`integrate`] (RK4, semi-implicit Euler, adaptive DOPRI5) ->
 //! [`ledger`] (energy supplied, dissipated, stored, and the residual).
-//! [`mod@file`] reads a model file; [`dot`] draws the graph.
+//! [`mod@file`] reads a model file, [`run`] runs one on its own, [`dot`]
+//! draws the graph.
 
 pub mod causality;
 pub mod compile;
@@ -21,6 +22,7 @@ pub mod ledger;
 pub mod linear;
 pub mod program;
 pub mod reference;
+pub mod run;
 pub mod simulate;
 pub mod stability;
 pub mod trace;

@@ -75,7 +75,7 @@ impl<'m> System<'m> {
         let n = self.n;
         self.model
             .evaluate(&mut self.ws, t, &x[..n], &self.u, &mut dx[..n])
-            .map_err(|e| IntegrateError::Rhs(e.to_string()))
+            .map_err(IntegrateError::from)
     }
     /// An augmented initial state: the model state `x0` with zero energies.
     pub fn initial_state(&self, x0: &[f64]) -> Vec<f64> {
@@ -148,14 +148,14 @@ impl OdeSystem for System<'_> {
         let n = self.n;
         self.model
             .evaluate_positions(&mut self.ws, t, &x[..n], &self.u, &mut dx[..n])
-            .map_err(|e| IntegrateError::Rhs(e.to_string()))
+            .map_err(IntegrateError::from)
     }
     fn rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), IntegrateError> {
         self.apply_signals(t);
         let n = self.n;
         self.model
             .evaluate_rates(&mut self.ws, t, &x[..n], &self.u, &mut dx[..n])
-            .map_err(|e| IntegrateError::Rhs(e.to_string()))?;
+            .map_err(IntegrateError::from)?;
         self.account_powers(dx);
         Ok(())
     }
@@ -195,9 +195,7 @@ pub fn sample(
     let mut out = Vec::with_capacity(times.len());
     for &ts in times {
         if ts < t {
-            return Err(IntegrateError::Invalid(format!(
-                "sample time {ts} is before {t}"
-            )));
+            return Err(IntegrateError::SampleOrder { sample: ts, t });
         }
         integrator.advance(system, &mut t, &mut x, ts)?;
         out.push(x.clone());
@@ -401,7 +399,7 @@ pub fn series(
     let mut x_before = x.clone();
     for &ts in times {
         if ts < t {
-            return Err(IntegrateError::Invalid(format!("sample time {ts} is before {t}")).into());
+            return Err(IntegrateError::SampleOrder { sample: ts, t }.into());
         }
         let last_finite = t;
         x_before.copy_from_slice(&x);

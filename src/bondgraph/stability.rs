@@ -107,9 +107,7 @@ pub fn check_step(
     let delta: Vec<f64> = x0.iter().map(|v| 1e-6 * v.abs().max(1e-3)).collect();
     let a = rate_jacobian(system, t0, &base, &delta)?;
     if a.iter().any(|v| !v.is_finite()) {
-        return Err(IntegrateError::Rhs(format!(
-            "the rates are not finite near the state at t = {t0} s, so no step is stable there"
-        )));
+        return Err(IntegrateError::NonFiniteRates(t0));
     }
     let fastest_rate = spectral_radius(&a);
     // The exact flow over h is exp(h A); its spectral radius is

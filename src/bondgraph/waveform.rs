@@ -99,13 +99,16 @@ impl Waveform {
 
     /// Checks the numbers: all finite, a ramp's end after its start, a
     /// table non-empty with one value per strictly increasing time. The
-    /// message names the field.
-    pub fn check(&self) -> Result<(), String> {
+    /// error names the field.
+    pub fn check(&self) -> Result<(), WaveformError> {
         let finite = |name: &str, x: f64| {
             if x.is_finite() {
                 Ok(())
             } else {
-                Err(format!("`{name}` is {x}, not a finite number"))
+                Err(WaveformError::NotFinite {
+                    field: name.to_owned(),
+                    value: x,
+                })
             }
         };
         match self {
@@ -120,7 +123,7 @@ impl Waveform {
                 finite("from", *from)?;
                 finite("to", *to)?;
                 if t1 <= t0 {
-                    return Err(format!("`t1` ({t1} s) must be after `t0` ({t0} s)"));
+                    return Err(WaveformError::RampOrder { t0: *t0, t1: *t1 });
                 }
                 Ok(())
             }
@@ -137,28 +140,69 @@ impl Waveform {
             }
             Waveform::Table { t, v } => {
                 if t.is_empty() {
-                    return Err("`t` is empty: a table needs at least one point".into());
+                    return Err(WaveformError::EmptyTable);
                 }
                 if t.len() != v.len() {
-                    return Err(format!(
-                        "`t` has {} times but `v` has {} values",
-                        t.len(),
-                        v.len()
-                    ));
+                    return Err(WaveformError::TableLengths {
+                        times: t.len(),
+                        values: v.len(),
+                    });
                 }
                 for (k, (&tk, &vk)) in t.iter().zip(v).enumerate() {
                     finite(&format!("t[{k}]"), tk)?;
                     finite(&format!("v[{k}]"), vk)?;
                     if k > 0 && tk <= t[k - 1] {
-                        return Err(format!(
-                            "`t` must increase strictly: t[{k}] = {tk} s follows t[{}] = {} s",
-                            k - 1,
-                            t[k - 1]
-                        ));
+                        return Err(WaveformError::TableOrder {
+                            k,
+                            t: tk,
+                            before: t[k - 1],
+                        });
                     }
                 }
                 Ok(())
             }
         }
     }
+}
+
+/// A waveform whose numbers cannot be used, naming the field.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum WaveformError {
+    /// A number that is not finite.
+    #[error("`{field}` is {value}, not a finite number")]
+    NotFinite {
+        /// The field, e.g. `at` or `t[3]`.
+        field: String,
+        /// Its value.
+        value: f64,
+    },
+    /// A ramp that ends before it starts.
+    #[error("`t1` ({t1} s) must be after `t0` ({t0} s)")]
+    RampOrder {
+        /// Start, s.
+        t0: f64,
+        /// End, s.
+        t1: f64,
+    },
+    /// A table with no point.
+    #[error("`t` is empty: a table needs at least one point")]
+    EmptyTable,
+    /// A table with a value per time missing.
+    #[error("`t` has {times} times but `v` has {values} values")]
+    TableLengths {
+        /// Times.
+        times: usize,
+        /// Values.
+        values: usize,
+    },
+    /// Table times that do not increase.
+    #[error("`t` must increase strictly: t[{k}] = {t} s follows t[{}] = {before} s", .k - 1)]
+    TableOrder {
+        /// The index.
+        k: usize,
+        /// Its time, s.
+        t: f64,
+        /// The time before, s.
+        before: f64,
+    },
 }

@@ -4,13 +4,14 @@
 
 use serde::Serialize;
 
-use super::bondgraph_engine::{BondGraphEngine, Scheme};
+use super::bondgraph_engine::Scheme;
 use super::engine::{self, Drive, EngineError, Sample};
-use super::mujoco_engine::MujocoEngine;
 use super::scenario::Scenario;
 use super::trajectory::Trajectory;
 use super::verify::VerifyError;
 use crate::mujoco::Data;
+use crate::run::RunContext;
+use crate::run::budget::Kind;
 
 /// One row of a convergence study.
 #[derive(Debug, Clone, Serialize)]
@@ -43,7 +44,7 @@ fn trajectory<'s>(scenario: &'s Scenario, motion: &str) -> Result<&'s Trajectory
     scenario
         .motion(motion)
         .ok_or_else(|| VerifyError::NoMotion {
-            scenario: scenario.name.clone(),
+            scenario: scenario.name().to_owned(),
             motion: motion.to_owned(),
         })
 }
@@ -51,48 +52,48 @@ fn trajectory<'s>(scenario: &'s Scenario, motion: &str) -> Result<&'s Trajectory
 /// MuJoCo at `base_dt / 2^k` (k = 0..levels) against the bond graph with its
 /// adaptive solver at `rtol`, all driven open-loop by the same commands: the
 /// closed-loop commands of a MuJoCo run at `base_dt`, held over each `base_dt`
-/// interval, so every run solves the same continuous problem.
+/// interval, so every run solves the same continuous problem. Each level
+/// is the scenario at its step ([`Scenario::with_timestep`]: MuJoCo's model
+/// compiled again, the bond graph shared).
 pub fn convergence(
     scenario: &Scenario,
     motion: &str,
     base_dt: f64,
     levels: usize,
     rtol: f64,
+    ctx: &RunContext,
 ) -> Result<Vec<ConvergenceRow>, VerifyError> {
-    let most = super::budget::convergence_levels();
-    if levels > most {
-        return Err(EngineError::Invalid(format!(
-            "{levels} halvings would run MuJoCo at {}x the steps; at most {most} ({})",
-            1u64 << levels.min(63),
-            super::budget::how_to_raise()
-        ))
-        .into());
-    }
+    ctx.budget
+        .check(Kind::ConvergenceLevels, levels as f64, || {
+            format!(
+                "{levels} halvings (MuJoCo at {}x the steps)",
+                1u64 << levels.min(63)
+            )
+        })
+        .map_err(EngineError::Budget)?;
     if !(rtol.is_finite() && rtol > 0.0 && rtol < 1.0) {
-        return Err(EngineError::Invalid(format!(
-            "the reference tolerance must be in (0, 1), got {rtol}"
-        ))
-        .into());
+        return Err(VerifyError::OutOfRange {
+            what: "the reference tolerance",
+            value: rtol,
+            range: "(0, 1)",
+        });
     }
     let trajectory = trajectory(scenario, motion)?;
-    let mut s = scenario.clone();
-    s.options.timestep = base_dt;
+    let s = scenario.with_timestep(base_dt, ctx)?;
     let steps = s.steps(trajectory);
-    let model = s.mujoco_model().map_err(EngineError::from)?;
     let closed = engine::run_drive(
-        &mut MujocoEngine::new(&model, &s.trusted)?,
+        &mut s.mujoco_engine()?,
         &Drive::Closed {
             trajectory,
-            controller: &s.controller,
+            controller: s.controller(),
         },
         steps,
         1,
-        |_| {},
+        ctx,
     )?;
     let commands: Vec<Vec<f64>> = closed.iter().map(|x| x.u.clone()).collect();
     let start = trajectory.start();
-    let graph = s.bond_graph()?;
-    let mut reference_engine = BondGraphEngine::new(&graph, Scheme::Adaptive(rtol), base_dt)?;
+    let mut reference_engine = s.bondgraph_engine(Scheme::Adaptive(rtol))?;
     let reference = engine::run_drive(
         &mut reference_engine,
         &Drive::Open {
@@ -101,25 +102,24 @@ pub fn convergence(
         },
         steps,
         1,
-        |_| {},
+        ctx,
     )?;
     let mut rows: Vec<ConvergenceRow> = Vec::new();
     for level in 0..=levels {
         let factor = 1usize << level;
-        s.options.timestep = base_dt / factor as f64;
-        let model = s.mujoco_model().map_err(EngineError::from)?;
+        let at = s.with_timestep(base_dt / factor as f64, ctx)?;
         let fine: Vec<Vec<f64>> = (0..=steps * factor)
             .map(|m| commands[(m / factor).min(steps)].clone())
             .collect();
         let run = engine::run_drive(
-            &mut MujocoEngine::new(&model, &s.trusted)?,
+            &mut at.mujoco_engine()?,
             &Drive::Open {
                 start: &start,
                 commands: &fine,
             },
             steps * factor,
             factor,
-            |_| {},
+            ctx,
         )?;
         let error_q = max_diff(&run, &reference, |x| &x.q);
         let error_i = max_diff(&run, &reference, |x| &x.i);
@@ -131,7 +131,7 @@ pub fn convergence(
             None => (None, None),
         };
         rows.push(ConvergenceRow {
-            dt: s.options.timestep,
+            dt: at.options().timestep,
             error_q,
             error_i,
             order_q,
@@ -178,21 +178,22 @@ pub fn inverse_dynamics(
     scenario: &Scenario,
     motion: &str,
     every: usize,
+    ctx: &RunContext,
 ) -> Result<Vec<InverseRow>, VerifyError> {
     let trajectory = trajectory(scenario, motion)?;
-    let model = scenario.mujoco_model().map_err(EngineError::from)?;
     let run = engine::run(
-        &mut MujocoEngine::new(&model, &scenario.trusted)?,
+        &mut scenario.mujoco_engine()?,
         trajectory,
-        &scenario.controller,
+        scenario.controller(),
         every,
-        |_| {},
+        ctx,
     )?;
-    let graph = scenario.bond_graph()?;
+    let graph = scenario.bond_graph();
+    let model = scenario.mujoco_model();
     let mut ws = graph.model.workspace();
-    let mut data = Data::new(&model);
+    let mut data = Data::new(model);
     let joints: Vec<usize> = scenario
-        .trusted
+        .trusted()
         .joints
         .iter()
         .map(|j| model.joint_id(&j.name))
@@ -202,7 +203,7 @@ pub fn inverse_dynamics(
     for s in &run {
         let tau_bg = graph
             .inverse_dynamics(&mut ws, &s.q, &s.qd, &s.qdd)
-            .map_err(|e| EngineError::Invalid(e.to_string()))?;
+            .map_err(EngineError::from)?;
         for (k, &j) in joints.iter().enumerate() {
             let (a, v) = (model.joint_qpos_adr(j), model.joint_dof_adr(j));
             data.qpos_mut()[a] = s.q[k];

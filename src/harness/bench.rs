@@ -24,6 +24,10 @@ use super::scenario::Scenario;
 use crate::mujoco::Model;
 use crate::robot::bondgraph::RobotGraph;
 use crate::robot::{Integrator, Robot, SimOptions};
+use crate::run::RunContext;
+
+/// Any error a model's set-up gives, kept as the source.
+pub type BuildError = Box<dyn std::error::Error + Send + Sync>;
 
 /// An error while benchmarking.
 #[derive(Debug, thiserror::Error)]
@@ -37,12 +41,20 @@ pub enum BenchError {
         source: EngineError,
     },
     /// A model could not be built.
-    #[error("{model}: {message}")]
+    #[error("{model}: {source}")]
     Build {
         /// The model.
         model: String,
         /// Why.
-        message: String,
+        source: BuildError,
+    },
+    /// A scenario has no motion of that name.
+    #[error("{model}: no motion `{motion}`")]
+    NoMotion {
+        /// The case.
+        model: String,
+        /// The motion asked for.
+        motion: String,
     },
 }
 
@@ -231,9 +243,9 @@ pub fn time_subject(
     integrator: Integrator,
     budget: Budget,
 ) -> Result<(StepTiming, StepTiming), BenchError> {
-    let fail = |message: String| BenchError::Build {
+    let fail = |source: BuildError| BenchError::Build {
         model: s.name.clone(),
-        message,
+        source,
     };
     let engine_err = |source: EngineError| BenchError::Engine {
         model: s.name.clone(),
@@ -245,9 +257,8 @@ pub fn time_subject(
     };
     let xml = crate::robot::mjcf::write(&s.robot, &options);
     let model =
-        Model::from_xml_str(&xml, &format!("{}.xml", s.name)).map_err(|e| fail(e.to_string()))?;
-    let graph =
-        RobotGraph::build(s.robot.clone(), options.gravity).map_err(|e| fail(e.to_string()))?;
+        Model::from_xml_str(&xml, &format!("{}.xml", s.name)).map_err(|e| fail(e.into()))?;
+    let graph = RobotGraph::build(s.robot.clone(), options.gravity).map_err(|e| fail(e.into()))?;
     let mut mj = MujocoEngine::new(&model, &s.robot).map_err(engine_err)?;
     let mut bg = BondGraphEngine::new(&graph, Scheme::Fixed(integrator), options.timestep)
         .map_err(engine_err)?;
@@ -312,37 +323,35 @@ pub fn time_subject(
 }
 
 /// Times one whole closed-loop case of a scenario, each engine alone
-/// (median of three runs).
-pub fn time_case(scenario: &Scenario, motion: &str) -> Result<CaseTiming, BenchError> {
-    let name = format!("{}-{motion}-closed", scenario.name);
-    let fail = |message: String| BenchError::Build {
-        model: name.clone(),
-        message,
-    };
+/// (median of three runs), on the scenario's compiled models.
+pub fn time_case(
+    scenario: &Scenario,
+    motion: &str,
+    ctx: &RunContext,
+) -> Result<CaseTiming, BenchError> {
+    let name = format!("{}-{motion}-closed", scenario.name());
     let engine_err = |source: EngineError| BenchError::Engine {
         model: name.clone(),
         source,
     };
     let trajectory = scenario
         .motion(motion)
-        .ok_or_else(|| fail(format!("no motion `{motion}`")))?;
+        .ok_or_else(|| BenchError::NoMotion {
+            model: name.clone(),
+            motion: motion.to_owned(),
+        })?;
     let steps = scenario.steps(trajectory);
-    let model = scenario.mujoco_model().map_err(|e| fail(e.to_string()))?;
-    let graph = scenario.bond_graph().map_err(|e| fail(e.to_string()))?;
     let drive = Drive::Closed {
         trajectory,
-        controller: &scenario.controller,
+        controller: scenario.controller(),
     };
-    let mut mj = MujocoEngine::new(&model, &scenario.trusted).map_err(engine_err)?;
-    let mut bg = BondGraphEngine::new(
-        &graph,
-        Scheme::Fixed(scenario.options.integrator),
-        scenario.options.timestep,
-    )
-    .map_err(engine_err)?;
+    let mut mj = scenario.mujoco_engine().map_err(engine_err)?;
+    let mut bg = scenario
+        .bondgraph_engine(Scheme::Fixed(scenario.options().integrator))
+        .map_err(engine_err)?;
     let run = |e: &mut dyn Engine| -> Result<f64, EngineError> {
         let t0 = Instant::now();
-        engine::run_drive(e, &drive, steps, 1, |_| {})?;
+        engine::run_drive(e, &drive, steps, 1, ctx)?;
         Ok(t0.elapsed().as_secs_f64())
     };
     let (mut tm, mut tb) = (Vec::new(), Vec::new());
@@ -374,20 +383,21 @@ pub fn fit_exponent(points: &[(f64, f64)]) -> f64 {
     (m * sxy - sx * sy) / (m * sxx - sx * sx)
 }
 
-/// Times the subjects (both integrators), the case, and the chains.
+/// Times the subjects (both integrators), the case, and the chains,
+/// saying what it times as a note to `ctx`.
 pub fn run(
     subjects: &[Subject],
     case: Option<(&Scenario, &str)>,
     chains: &[usize],
     chain_step: f64,
     budget: Budget,
-    mut progress: impl FnMut(&str),
+    ctx: &RunContext,
 ) -> Result<BenchReport, BenchError> {
     let mut steps = Vec::new();
     let mut evaluate_step = Vec::new();
     for s in subjects {
         for integrator in [Integrator::Rk4, Integrator::Euler] {
-            progress(&format!("{} {integrator}", s.name));
+            ctx.info(&format!("timing {} {integrator}", s.name));
             let (bare, logged) = time_subject(s, integrator, budget)?;
             steps.push(bare);
             evaluate_step.push(logged);
@@ -395,18 +405,18 @@ pub fn run(
     }
     let mut cases = Vec::new();
     if let Some((scenario, motion)) = case {
-        progress(&format!("{} {motion} case", scenario.name));
-        cases.push(time_case(scenario, motion)?);
+        ctx.info(&format!("timing {} {motion} case", scenario.name()));
+        cases.push(time_case(scenario, motion, ctx)?);
     }
     let mut scaling = Vec::new();
     for &n in chains {
-        progress(&format!("chain{n}"));
+        ctx.info(&format!("timing chain{n}"));
         let text = chain_urdf(n);
         let robot =
             Robot::from_urdf_str(&text, std::path::Path::new("chain.urdf"), None).map_err(|e| {
                 BenchError::Build {
                     model: format!("chain{n}"),
-                    message: e.to_string(),
+                    source: e.into(),
                 }
             })?;
         let subject = Subject {
@@ -506,47 +516,6 @@ pub fn table(r: &BenchReport) -> String {
     s
 }
 
-/// The robots `armbond bench` times: the two-joint arm and the whole 6-DOF
-/// arm in harvest mode, then each URDF given (e.g. a published arm), each
-/// with the step and options its verification uses.
-pub fn standard_subjects(
-    params: &crate::arm::params::ArmParams,
-    six: &crate::arm::six_dof::SixDofParams,
-    urdfs: &[std::path::PathBuf],
-) -> Result<(Vec<Subject>, Scenario), BenchError> {
-    use crate::arm::params::LoadMode;
-    let build = |model: &str, e: &dyn std::fmt::Display| BenchError::Build {
-        model: model.to_owned(),
-        message: e.to_string(),
-    };
-    let arm =
-        crate::arm::scenario(params, params, LoadMode::Harvest).map_err(|e| build("arm", &e))?;
-    let whole = crate::arm::six_dof::scenario(params, six, LoadMode::Harvest)
-        .map_err(|e| build("6-DOF arm", &e))?;
-    let mut subjects = vec![
-        Subject {
-            name: "arm (joints V, VI)".into(),
-            robot: arm.trusted.clone(),
-            options: arm.options.clone(),
-        },
-        Subject {
-            name: "6-DOF arm".into(),
-            robot: whole.trusted.clone(),
-            options: whole.options.clone(),
-        },
-    ];
-    for path in urdfs {
-        let s = Scenario::from_urdf(path, None, None, Integrator::Rk4)
-            .map_err(|e| build(&path.display().to_string(), &e))?;
-        subjects.push(Subject {
-            name: s.name.clone(),
-            robot: s.trusted.clone(),
-            options: s.options.clone(),
-        });
-    }
-    Ok((subjects, arm))
-}
-
 /// `verify` on a case matrix, timed: each phase summed over the cases run
 /// one after the other, then the whole matrix again on every core.
 #[derive(Debug, Clone, Serialize)]
@@ -597,12 +566,13 @@ pub struct SweepTiming {
 pub fn time_verify(
     scenarios: &[Scenario],
     tolerances: &super::compare::Tolerances,
+    ctx: &RunContext,
 ) -> Result<VerifyTiming, BenchError> {
     use super::verify::{self, Comparison};
     use rayon::prelude::*;
-    let fail = |message: String| BenchError::Build {
+    let fail = |source: BuildError| BenchError::Build {
         model: "verify matrix".into(),
-        message,
+        source,
     };
     let dir = std::env::temp_dir().join(format!("armbond-bench-verify-{}", std::process::id()));
     let cases: Vec<(usize, verify::Case)> = scenarios
@@ -616,33 +586,31 @@ pub fn time_verify(
         .collect();
     // One case as `verify` runs it: the case, its recording, its plot.
     let one =
-        |k: usize, case: &verify::Case| -> Result<(super::verify::Phases, f64, f64), String> {
+        |k: usize, case: &verify::Case| -> Result<(super::verify::Phases, f64, f64), BuildError> {
             let s = &scenarios[k];
-            let r = verify::run_case(s, case, tolerances).map_err(|e| e.to_string())?;
-            let every = ((1.0 / 50.0) / s.options.timestep).round().max(1.0) as usize;
-            let specs = super::compare::signals(&s.trusted);
+            let (r, traces) = verify::run_case(s, case, tolerances, ctx)?;
+            let every = ((1.0 / 50.0) / s.options().timestep).round().max(1.0) as usize;
+            let specs = super::compare::signals(s.trusted());
             let t0 = Instant::now();
             super::record::write_case(
                 &dir.join(crate::names::file_name(&r.name, "rrd")),
-                &super::record::CaseSummary::of(&r, &specs, &s.options),
-                &super::record::RobotShape { robot: &s.trusted },
+                &super::record::CaseSummary::of(&r, &specs, s.options()),
+                &super::record::RobotShape { robot: s.trusted() },
                 &specs,
-                &r.mujoco,
-                &r.bondgraph,
+                &traces.mujoco,
+                &traces.bondgraph,
                 every,
-            )
-            .map_err(|e| e.to_string())?;
+            )?;
             let record = t0.elapsed().as_secs_f64();
             let t0 = Instant::now();
             super::plot::case_plot(
                 &dir.join(crate::names::file_name(&r.name, "png")),
                 &r.name,
-                &s.trusted.joint_names(),
-                &r.mujoco,
-                &r.bondgraph,
+                &s.trusted().joint_names(),
+                &traces.mujoco,
+                &traces.bondgraph,
                 [r.band("tau"), r.band("p")],
-            )
-            .map_err(|e| e.to_string())?;
+            )?;
             Ok((r.phases, record, t0.elapsed().as_secs_f64()))
         };
     let t0 = Instant::now();
@@ -660,7 +628,7 @@ pub fn time_verify(
     cases
         .par_iter()
         .map(|(k, c)| one(*k, c).map(|_| ()))
-        .collect::<Result<Vec<()>, String>>()
+        .collect::<Result<Vec<()>, BuildError>>()
         .map_err(fail)?;
     let parallel_s = t0.elapsed().as_secs_f64();
     let _ = std::fs::remove_dir_all(&dir);
@@ -678,65 +646,6 @@ pub fn time_verify(
         threads: rayon::current_num_threads(),
         speedup: serial_s / parallel_s,
     })
-}
-
-/// Times `configurations` points of the sweep over the end-effector mass.
-pub fn time_sweep(
-    params: &crate::arm::params::ArmParams,
-    configurations: usize,
-) -> Result<SweepTiming, BenchError> {
-    use rayon::prelude::*;
-    let fail = |e: super::verify::VerifyError| BenchError::Build {
-        model: "sweep".into(),
-        message: e.to_string(),
-    };
-    let axis = &super::sweep::axes()[0];
-    let values: Vec<f64> = (0..configurations)
-        .map(|i| axis.from + (axis.to - axis.from) * i as f64 / (configurations.max(2) - 1) as f64)
-        .collect();
-    let t0 = Instant::now();
-    for &v in &values {
-        super::sweep::point(params, axis, v).map_err(fail)?;
-    }
-    let serial = t0.elapsed().as_secs_f64();
-    let t0 = Instant::now();
-    values
-        .par_iter()
-        .map(|&v| super::sweep::point(params, axis, v).map(|_| ()))
-        .collect::<Result<Vec<()>, _>>()
-        .map_err(fail)?;
-    let parallel = t0.elapsed().as_secs_f64();
-    let n = values.len() as f64;
-    Ok(SweepTiming {
-        configurations: values.len(),
-        serial_per_s: n / serial,
-        parallel_per_s: n / parallel,
-        threads: rayon::current_num_threads(),
-        speedup: serial / parallel,
-    })
-}
-
-/// The scenarios `bench` verifies: the arm in each load mode (`quick`:
-/// harvest only).
-pub fn verify_scenarios(
-    params: &crate::arm::params::ArmParams,
-    quick: bool,
-) -> Result<Vec<Scenario>, BenchError> {
-    use crate::arm::params::LoadMode;
-    let modes: &[LoadMode] = if quick {
-        &[LoadMode::Harvest]
-    } else {
-        &LoadMode::ALL
-    };
-    modes
-        .iter()
-        .map(|&m| {
-            crate::arm::scenario(params, params, m).map_err(|e| BenchError::Build {
-                model: m.name().into(),
-                message: e.to_string(),
-            })
-        })
-        .collect()
 }
 
 /// The verify and sweep timings as text.

@@ -4,9 +4,7 @@
 //! [`Engine`] trait.
 
 use super::engine::{Engine, EngineError, JointState, Sample};
-use crate::bondgraph::integrate::{
-    Dopri5, IntegrateError, Integrator, OdeSystem, Rk4, SemiImplicitEuler,
-};
+use crate::bondgraph::integrate::{Dopri5, Integrator, OdeSystem};
 use crate::bondgraph::ledger::Ledger;
 use crate::bondgraph::simulate::System;
 use crate::robot::Integrator as IntegratorKind;
@@ -39,26 +37,12 @@ pub struct BondGraphEngine<'a> {
     scheme: Scheme,
 }
 
-/// The bond graph's fixed-step integrator of a kind (MuJoCo's RK4 or
-/// semi-implicit Euler) at step `h`: what the engine steps with, and what
-/// the step check ([`crate::bondgraph::stability`]) linearises.
-pub fn fixed_integrator(
-    kind: IntegratorKind,
-    h: f64,
-) -> Result<Box<dyn Integrator>, IntegrateError> {
-    Ok(match kind {
-        IntegratorKind::Rk4 => Box::new(Rk4::new(h)?),
-        IntegratorKind::Euler => Box::new(SemiImplicitEuler::new(h)?),
-    })
-}
-
 impl<'a> BondGraphEngine<'a> {
     /// An engine stepping `arm` by `dt` with `scheme`.
     pub fn new(arm: &'a RobotGraph, scheme: Scheme, dt: f64) -> Result<Self, EngineError> {
-        let bad = |e: IntegrateError| EngineError::Invalid(e.to_string());
         let integrator: Box<dyn Integrator> = match scheme {
-            Scheme::Fixed(kind) => fixed_integrator(kind, dt).map_err(bad)?,
-            Scheme::Adaptive(rtol) => Box::new(Dopri5::new(rtol, rtol * 1e-3).map_err(bad)?),
+            Scheme::Fixed(kind) => kind.integrator(dt)?,
+            Scheme::Adaptive(rtol) => Box::new(Dopri5::new(rtol, rtol * 1e-3)?),
         };
         let system = System::new(&arm.model);
         let n = system.dim();
@@ -82,7 +66,7 @@ impl<'a> BondGraphEngine<'a> {
     pub fn ledger(&mut self) -> Result<Ledger, EngineError> {
         self.system
             .ledger(0.0, &self.x_start, self.t, &self.x)
-            .map_err(|e| EngineError::Invalid(e.to_string()))
+            .map_err(EngineError::from)
     }
 
     /// The robot's graph.
@@ -134,9 +118,7 @@ impl Engine for BondGraphEngine<'_> {
 
     fn evaluate(&mut self, u: &[f64]) -> Result<Sample, EngineError> {
         self.set_u(u);
-        self.system
-            .rhs_all(self.t, &self.x, &mut self.dx)
-            .map_err(|e| EngineError::Invalid(e.to_string()))?;
+        self.system.rhs_all(self.t, &self.x, &mut self.dx)?;
         self.dx_current = true;
         let s = self.state();
         let j = &self.arm.joints;
@@ -188,10 +170,11 @@ impl Engine for BondGraphEngine<'_> {
                 ),
                 Scheme::Adaptive(_) => "the adaptive solver failed".to_owned(),
             };
-            return Err(EngineError::Invalid(format!(
-                "bond graph at t = {} s: {what}; {hint}",
-                self.t
-            )));
+            return Err(EngineError::Diverged {
+                t: self.t,
+                what,
+                hint,
+            });
         }
         // Time from the step count, as the run loop and MuJoCo keep it.
         self.steps += 1;

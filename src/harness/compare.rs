@@ -142,7 +142,8 @@ impl Tolerance {
     }
 }
 
-/// Tolerances per comparison mode and signal kind.
+/// Tolerances per comparison mode and signal kind, and the pass criteria of
+/// the convergence study and the inverse-dynamics comparison.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Tolerances {
@@ -150,6 +151,47 @@ pub struct Tolerances {
     pub matched: BTreeMap<String, Tolerance>,
     /// Bond graph with the adaptive solver.
     pub reference: BTreeMap<String, Tolerance>,
+    /// `armbond converge` (default: the built-in file's).
+    #[serde(default = "builtin_converge")]
+    pub converge: ConvergeCriterion,
+    /// `armbond inverse` (default: the built-in file's).
+    #[serde(default = "builtin_inverse")]
+    pub inverse: InverseCriterion,
+}
+
+/// A largest allowed value with its reason.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Bound {
+    /// The largest value that passes.
+    pub max: f64,
+    /// Why it is that size.
+    pub why: String,
+}
+
+/// When a convergence study passes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConvergeCriterion {
+    /// Largest |median observed order - the scheme's order|.
+    pub order: Bound,
+}
+
+/// When the inverse-dynamics comparison passes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InverseCriterion {
+    /// Largest |tau_bondgraph - tau_mujoco| relative to the largest
+    /// |tau_mujoco| along the motion.
+    pub relative: Bound,
+}
+
+fn builtin_converge() -> ConvergeCriterion {
+    Tolerances::builtin().converge
+}
+
+fn builtin_inverse() -> InverseCriterion {
+    Tolerances::builtin().inverse
 }
 
 /// A tolerance file that cannot be used.
@@ -200,6 +242,20 @@ impl Tolerances {
                 return Err(err(format!(
                     "[{mode}] has an unknown signal kind `{extra}`"
                 )));
+            }
+        }
+        for (field, bound) in [
+            ("converge.order", &t.converge.order),
+            ("inverse.relative", &t.inverse.relative),
+        ] {
+            if !(bound.max.is_finite() && bound.max > 0.0) {
+                return Err(err(format!(
+                    "[{field}]: max must be positive, got {}",
+                    bound.max
+                )));
+            }
+            if bound.why.trim().is_empty() {
+                return Err(err(format!("[{field}]: say why (`why`)")));
             }
         }
         Ok(t)

@@ -3,6 +3,9 @@
 
 use super::controller::Controller;
 use super::trajectory::Trajectory;
+use crate::run::RunContext;
+use crate::run::budget::{Exceeded, Kind};
+use crate::run::progress::REPORT_EVERY;
 
 /// Everything logged at one instant, in SI units (angles in rad, lengths in
 /// m), one entry per joint in the robot's order. The state (`q`, `qd`, `i`)
@@ -38,12 +41,100 @@ pub enum EngineError {
     /// MuJoCo failed (load, lookup or a simulation warning).
     #[error(transparent)]
     Mujoco(#[from] crate::mujoco::MujocoError),
-    /// The model does not have what the harness needs.
+    /// The MuJoCo model does not carry the robot as the harness needs it.
+    #[error(transparent)]
+    Mismatch(#[from] Mismatch),
+    /// The bond graph's evaluation or integrator failed.
+    #[error(transparent)]
+    BondGraph(#[from] crate::bondgraph::integrate::IntegrateError),
+    /// The bond graph's run became non-finite: unstable, or the solver gave up.
+    #[error("bond graph at t = {t} s: {what}; {hint}")]
+    Diverged {
+        /// Time, s.
+        t: f64,
+        /// What became non-finite, or the solver's error.
+        what: String,
+        /// What to do about it.
+        hint: String,
+    },
+    /// The implicit system has no solution at a sample of an inverse-dynamics run.
+    #[error(transparent)]
+    Singular(#[from] crate::bondgraph::compile::SingularSystem),
+    /// The time step is not a positive number.
+    #[error("the time step must be positive and finite, got {0} s")]
+    Step(f64),
+    /// No step is logged.
+    #[error("the logging interval must be at least one step")]
+    LogInterval,
+    /// The trajectory, the controller and the engine disagree on the joints.
+    #[error(
+        "the trajectory has {trajectory} joints and the controller {controller}, the engine {engine}"
+    )]
+    Joints {
+        /// The trajectory's.
+        trajectory: usize,
+        /// The controller's.
+        controller: usize,
+        /// The engine's.
+        engine: usize,
+    },
+    /// An open-loop drive with fewer commands than steps.
+    #[error("open-loop drive has {have} command samples for {need} steps")]
+    Commands {
+        /// Commands given.
+        have: usize,
+        /// Commands needed (steps + 1).
+        need: usize,
+    },
+    /// An open-loop command of the wrong width.
+    #[error("open-loop drive: every command needs {0} values")]
+    CommandWidth(usize),
+    /// The run would take more steps than the budget allows.
     #[error("{0}")]
-    Model(String),
-    /// A bad argument to the run loop.
-    #[error("{0}")]
-    Invalid(String),
+    Budget(#[source] Exceeded),
+}
+
+/// Where a MuJoCo model does not carry a robot's joints and actuators.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Mismatch {
+    /// A hinge where the robot has a slider, or the other way.
+    #[error("joint `{joint}` is a {mjcf} in the MJCF but {robot:?} in the robot")]
+    JointKind {
+        /// The joint.
+        joint: String,
+        /// `hinge` or `slide`.
+        mjcf: &'static str,
+        /// The robot's kind.
+        robot: crate::robot::JointKind,
+    },
+    /// The joint's actuator acts elsewhere.
+    #[error("actuator `{actuator}` does not act on joint `{joint}`")]
+    Actuator {
+        /// The actuator.
+        actuator: String,
+        /// The joint it should act on.
+        joint: String,
+    },
+    /// A drive in the robot, no DC motor in the MJCF.
+    #[error(
+        "actuator `{actuator}` on joint `{joint}` is not a user-dynamics DC motor (dyntype=\"user\"), but the robot has a drive there"
+    )]
+    NotMotor {
+        /// The actuator.
+        actuator: String,
+        /// The joint.
+        joint: String,
+    },
+    /// Dynamics in the MJCF, no drive in the robot.
+    #[error(
+        "actuator `{actuator}` on joint `{joint}` has dynamics, but the robot has no drive there"
+    )]
+    Dynamics {
+        /// The actuator.
+        actuator: String,
+        /// The joint.
+        joint: String,
+    },
 }
 
 impl Sample {
@@ -116,31 +207,26 @@ pub enum Drive<'a> {
 }
 
 /// Runs `engine` through `trajectory` under `controller`, logging every
-/// `every`-th step (and the last). `progress` is called with the step count.
+/// `every`-th step (and the last), reporting progress to `ctx`.
 pub fn run(
     engine: &mut dyn Engine,
     trajectory: &Trajectory,
     controller: &Controller,
     every: usize,
-    progress: impl FnMut(u64),
+    ctx: &RunContext,
 ) -> Result<Vec<Sample>, EngineError> {
     let dt = engine.timestep();
     let steps = trajectory.duration() / dt;
     if !(dt.is_finite() && dt > 0.0) {
-        return Err(EngineError::Invalid(format!(
-            "the time step must be positive and finite, got {dt} s"
-        )));
+        return Err(EngineError::Step(dt));
     }
     // A run asking for more steps than the budget is refused up front
     // rather than allocating or running for hours.
-    let budget = super::budget::steps_per_run();
-    if !(steps.is_finite() && steps <= budget) {
-        return Err(EngineError::Invalid(format!(
-            "a {} s motion at a {dt} s step is {steps:.3e} steps, above the budget of {budget:.0e} steps per run ({})",
-            trajectory.duration(),
-            super::budget::how_to_raise()
-        )));
-    }
+    ctx.budget
+        .check(Kind::Steps, steps, || {
+            format!("a {} s motion at a {dt} s step", trajectory.duration())
+        })
+        .map_err(EngineError::Budget)?;
     let steps = steps.round() as usize;
     run_drive(
         engine,
@@ -150,7 +236,7 @@ pub fn run(
         },
         steps,
         every,
-        progress,
+        ctx,
     )
 }
 
@@ -161,10 +247,10 @@ pub fn run_drive(
     drive: &Drive<'_>,
     steps: usize,
     every: usize,
-    progress: impl FnMut(u64),
+    ctx: &RunContext,
 ) -> Result<Vec<Sample>, EngineError> {
     let mut out = Vec::new();
-    run_drive_into(engine, drive, steps, every, progress, &mut out)?;
+    run_drive_into(engine, drive, steps, every, ctx, &mut out)?;
     Ok(out)
 }
 
@@ -175,49 +261,42 @@ pub fn run_drive_into(
     drive: &Drive<'_>,
     steps: usize,
     every: usize,
-    mut progress: impl FnMut(u64),
+    ctx: &RunContext,
     out: &mut Vec<Sample>,
 ) -> Result<(), EngineError> {
     if every == 0 {
-        return Err(EngineError::Invalid(
-            "the logging interval must be at least one step".into(),
-        ));
+        return Err(EngineError::LogInterval);
     }
     let n = engine.n_joints();
     let dt = engine.timestep();
-    let budget = super::budget::steps_per_run();
-    if steps as f64 > budget {
-        return Err(EngineError::Invalid(format!(
-            "{steps} steps is above the budget of {budget:.0e} steps per run ({})",
-            super::budget::how_to_raise()
-        )));
-    }
+    ctx.budget
+        .check(Kind::Steps, steps as f64, || {
+            format!("a run of {steps} steps")
+        })
+        .map_err(EngineError::Budget)?;
     let start: Vec<f64> = match drive {
         Drive::Closed {
             trajectory,
             controller,
         } => {
             if trajectory.joints.len() != n || controller.joints.len() != n {
-                return Err(EngineError::Invalid(format!(
-                    "the trajectory has {} joints and the controller {}, the engine {n}",
-                    trajectory.joints.len(),
-                    controller.joints.len()
-                )));
+                return Err(EngineError::Joints {
+                    trajectory: trajectory.joints.len(),
+                    controller: controller.joints.len(),
+                    engine: n,
+                });
             }
             trajectory.start()
         }
         Drive::Open { start, commands } => {
             if commands.len() < steps + 1 {
-                return Err(EngineError::Invalid(format!(
-                    "open-loop drive has {} command samples for {} steps",
-                    commands.len(),
-                    steps + 1
-                )));
+                return Err(EngineError::Commands {
+                    have: commands.len(),
+                    need: steps + 1,
+                });
             }
             if start.len() != n || commands.iter().any(|c| c.len() != n) {
-                return Err(EngineError::Invalid(format!(
-                    "open-loop drive: every command needs {n} values"
-                )));
+                return Err(EngineError::CommandWidth(n));
             }
             start.to_vec()
         }
@@ -255,13 +334,12 @@ pub fn run_drive_into(
         if k < steps {
             engine.step(&u)?;
         }
-        progress(k as u64);
-        if k < steps && (k + 1) % super::progress::REPORT_EVERY == 0 {
-            super::progress::advance(super::progress::REPORT_EVERY as f64 * dt);
+        if k < steps && (k + 1) % REPORT_EVERY == 0 {
+            ctx.advance(REPORT_EVERY as f64 * dt);
         }
     }
-    super::progress::advance((steps % super::progress::REPORT_EVERY) as f64 * dt);
-    super::progress::run_done();
+    ctx.advance((steps % REPORT_EVERY) as f64 * dt);
+    ctx.run_done();
     Ok(())
 }
 

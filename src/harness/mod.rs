@@ -1,25 +1,21 @@
-//! Trajectories, the shared controller, the engines behind one trait, and
-//! the run loop that drives them.
+//! The generic harness: trajectories, the shared controller, the engines
+//! behind one trait, the scenario that compiles a robot's models once and
+//! hands out engines, the comparison and the verification matrix,
+//! convergence and inverse dynamics, recordings, plots and the benchmark
+//! timing. Nothing here knows the paper's arm: the `arm` room is a client
+//! of this one, never the other way.
 
 pub mod analysis;
 #[cfg(feature = "record")]
 pub mod bench;
 pub mod bondgraph_engine;
-pub mod budget;
 pub mod compare;
 pub mod controller;
 pub mod engine;
-pub mod graph_run;
-pub mod identify;
 pub mod mujoco_engine;
-pub mod paper_report;
 pub mod plot;
-pub mod progress;
-pub mod provenance;
 #[cfg(feature = "record")]
 pub mod record;
-pub mod run_dir;
 pub mod scenario;
-pub mod sweep;
 pub mod trajectory;
 pub mod verify;

@@ -1,7 +1,7 @@
 //! The MuJoCo side of the harness: a robot's MJCF in MuJoCo 2.2 with its
 //! DC-motor and torque actuators, behind the [`Engine`] trait.
 
-use super::engine::{Engine, EngineError, JointState, Sample};
+use super::engine::{Engine, EngineError, JointState, Mismatch, Sample};
 use crate::mujoco::{Data, Model};
 use crate::robot::{Robot, actuator_name};
 
@@ -29,40 +29,43 @@ impl<'m> MujocoEngine<'m> {
         for j in &robot.joints {
             let id = model.joint_id(&j.name)?;
             if model.joint_is_slide(id) == j.kind.is_rotational() {
-                return Err(EngineError::Model(format!(
-                    "joint `{}` is a {} in the MJCF but {:?} in the robot",
-                    j.name,
-                    if model.joint_is_slide(id) {
+                return Err(Mismatch::JointKind {
+                    joint: j.name.clone(),
+                    mjcf: if model.joint_is_slide(id) {
                         "slide"
                     } else {
                         "hinge"
                     },
-                    j.kind
-                )));
+                    robot: j.kind,
+                }
+                .into());
             }
             let motor = actuator_name(&j.name);
             let a = model.actuator_id(&motor)?;
             if model.actuator_joint(a) != Some(id) {
-                return Err(EngineError::Model(format!(
-                    "actuator `{motor}` does not act on joint `{}`",
-                    j.name
-                )));
+                return Err(Mismatch::Actuator {
+                    actuator: motor,
+                    joint: j.name.clone(),
+                }
+                .into());
             }
             let is_motor = crate::mujoco::dc_motor::motor_of(model, a).is_some();
             let act = model.actuator_act_adr(a);
             match (&j.drive, is_motor, act) {
                 (Some(_), true, Some(_)) | (None, false, None) => {}
                 (Some(_), _, _) => {
-                    return Err(EngineError::Model(format!(
-                        "actuator `{motor}` on joint `{}` is not a user-dynamics DC motor (dyntype=\"user\"), but the robot has a drive there",
-                        j.name
-                    )));
+                    return Err(Mismatch::NotMotor {
+                        actuator: motor,
+                        joint: j.name.clone(),
+                    }
+                    .into());
                 }
                 (None, _, _) => {
-                    return Err(EngineError::Model(format!(
-                        "actuator `{motor}` on joint `{}` has dynamics, but the robot has no drive there",
-                        j.name
-                    )));
+                    return Err(Mismatch::Dynamics {
+                        actuator: motor,
+                        joint: j.name.clone(),
+                    }
+                    .into());
                 }
             }
             index.push(JointIndex {

@@ -137,8 +137,7 @@ fn write_png(
     if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| fail(e.to_string()))?;
     }
-    let tmp = crate::output::temp_path(path);
-    let _guard = crate::output::TempGuard::new(&tmp);
+    let tmp = crate::output::temp_path(path).map_err(|e| fail(e.to_string()))?;
     match paint(&tmp) {
         Ok(()) => std::fs::rename(&tmp, path).map_err(|e| fail(e.to_string())),
         Err(e) => {

@@ -161,7 +161,7 @@ impl<'a> CaseSummary<'a> {
         let mut provenance = format!(
             "armbond {}, MuJoCo {}; model `{}`, step {} s, {}, gravity {} m/s^2",
             env!("CARGO_PKG_VERSION"),
-            super::provenance::Provenance::new().mujoco,
+            crate::run::provenance::Provenance::new().mujoco,
             options.model_name,
             options.timestep,
             options.integrator,
@@ -260,39 +260,60 @@ fn blueprint(signals: &[SignalSpec], joints: &[String]) -> rerun::blueprint::Blu
     .with_auto_views(false)
 }
 
+/// A recording rate that cannot be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RateError {
+    /// Not a positive number.
+    #[error("the recording rate must be positive, got {0} Hz")]
+    NotPositive(f64),
+    /// Above one sample per step.
+    #[error(
+        "the recording rate {log_hz} Hz is above the simulation rate of {rate} Hz (one sample per step is the most a recording holds)"
+    )]
+    AboveSimulation {
+        /// The rate asked for, Hz.
+        log_hz: f64,
+        /// The simulation's, Hz.
+        rate: f64,
+    },
+    /// A motion's recording would hold more values than the budget.
+    #[error("{0}")]
+    Budget(#[source] crate::run::budget::Exceeded),
+}
+
 /// Refuses a recording rate `log_hz` above the scenario's simulation rate
 /// (a recording holds at most one sample per step) or one whose longest
-/// motion would record more values than the budget
-/// ([`super::budget::recorded_values`]), with the numbers.
-pub fn check_rate(scenario: &super::scenario::Scenario, log_hz: f64) -> Result<(), String> {
+/// motion would record more values than the budget, with the numbers.
+pub fn check_rate(
+    scenario: &super::scenario::Scenario,
+    log_hz: f64,
+    budget: &crate::run::Budget,
+) -> Result<(), RateError> {
     if !(log_hz.is_finite() && log_hz > 0.0) {
-        return Err(format!("--log-hz must be positive, got {log_hz}"));
+        return Err(RateError::NotPositive(log_hz));
     }
-    let rate = 1.0 / scenario.options.timestep;
+    let rate = 1.0 / scenario.options().timestep;
     if log_hz > rate * (1.0 + 1e-9) {
-        return Err(format!(
-            "--log-hz {log_hz} is above the simulation rate of {rate} Hz (one sample per step is the most a recording holds)"
-        ));
+        return Err(RateError::AboveSimulation { log_hz, rate });
     }
-    let signals = super::compare::signals(&scenario.trusted).len();
-    let budget = super::budget::recorded_values();
-    for (name, t) in &scenario.motions {
+    let signals = super::compare::signals(scenario.trusted()).len();
+    for (name, t) in scenario.motions() {
         let values = t.duration() * log_hz * 3.0 * signals as f64;
-        if values > budget {
-            return Err(format!(
-                "--log-hz {log_hz}: motion `{name}` of {} would record {values:.2e} values ({} s x {log_hz} Hz x 3 x {signals} signals), above the budget of {budget:e} ({}); lower --log-hz or pass --no-rrd",
-                scenario.name,
-                t.duration(),
-                super::budget::how_to_raise()
-            ));
-        }
+        budget
+            .check(crate::run::budget::Kind::RecordedValues, values, || {
+                format!(
+                    "recording motion `{name}` of {} ({} s x {log_hz} Hz x 3 x {signals} signals)",
+                    scenario.name(),
+                    t.duration()
+                )
+            })
+            .map_err(RateError::Budget)?;
     }
     Ok(())
 }
 
 /// Writes one case's recording: signals every `every` samples, with the
 /// blueprint the viewer opens on.
-#[allow(clippy::too_many_arguments)]
 pub fn write_case(
     path: &Path,
     summary: &CaseSummary<'_>,
@@ -483,8 +504,7 @@ fn recording(
     if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| fail(e.to_string()))?;
     }
-    let tmp = crate::output::temp_path(path);
-    let _guard = crate::output::TempGuard::new(&tmp);
+    let tmp = crate::output::temp_path(path).map_err(|e| fail(e.to_string()))?;
     let rec = rerun::RecordingStreamBuilder::new("armbond")
         .recording_name(name)
         .save(&tmp)
@@ -575,25 +595,26 @@ pub enum CaseFilesError {
 pub fn write_case_files(
     scenario: &super::scenario::Scenario,
     r: &super::verify::CaseResult,
+    traces: &super::verify::Traces,
     rrd: Option<&Path>,
     png: Option<&Path>,
     log_hz: f64,
 ) -> Result<(), CaseFilesError> {
     if let Some(path) = rrd {
-        let every = ((1.0 / log_hz) / scenario.options.timestep)
+        let every = ((1.0 / log_hz) / scenario.options().timestep)
             .round()
             .max(1.0) as usize;
         let shape = RobotShape {
-            robot: &scenario.trusted,
+            robot: scenario.trusted(),
         };
-        let specs = super::compare::signals(&scenario.trusted);
+        let specs = super::compare::signals(scenario.trusted());
         write_case(
             path,
-            &CaseSummary::of(r, &specs, &scenario.options),
+            &CaseSummary::of(r, &specs, scenario.options()),
             &shape,
             &specs,
-            &r.mujoco,
-            &r.bondgraph,
+            &traces.mujoco,
+            &traces.bondgraph,
             every,
         )?;
     }
@@ -601,9 +622,9 @@ pub fn write_case_files(
         super::plot::case_plot(
             path,
             &r.name,
-            &scenario.trusted.joint_names(),
-            &r.mujoco,
-            &r.bondgraph,
+            &scenario.trusted().joint_names(),
+            &traces.mujoco,
+            &traces.bondgraph,
             [r.band("tau"), r.band("p")],
         )?;
     }

@@ -1,15 +1,23 @@
 //! One scenario: the robot both engines simulate (a trusted copy for MuJoCo
 //! and a candidate for the bond graph, normally the same), the simulation
-//! options, the shared controller and the motions. It hands out the MJCF,
-//! the MuJoCo model and the bond graph, so the set-up is written once.
+//! options, the shared controller and the motions, compiled once: the MJCF,
+//! the MuJoCo model and the candidate's bond graph are made when the
+//! scenario is, and every case, check and study gets engines (the data) for
+//! those models, as MuJoCo and Pinocchio hand out data for one model.
 
 use std::path::Path;
+use std::sync::Arc;
 
+use super::bondgraph_engine::{BondGraphEngine, Scheme};
 use super::controller::Controller;
+use super::engine::EngineError;
+use super::mujoco_engine::MujocoEngine;
 use super::trajectory::{Trajectory, TrajectoryError, default_sweeps, load_motions};
+use crate::input::Source;
 use crate::mujoco::{Model, MujocoError};
 use crate::robot::bondgraph::{RobotGraph, RobotGraphError};
 use crate::robot::{DriveFile, Integrator, Robot, RobotError, SimOptions};
+use crate::run::RunContext;
 
 /// Standard gravity, m/s^2 (ISO 80000-3), for robots read from a URDF.
 pub const STANDARD_GRAVITY: f64 = 9.80665;
@@ -27,14 +35,92 @@ pub enum ScenarioError {
     /// The trajectory file is unusable.
     #[error(transparent)]
     Trajectory(#[from] TrajectoryError),
-    /// A setting is out of range or inconsistent.
-    #[error("{0}")]
-    Invalid(String),
+    /// MuJoCo refuses the robot's MJCF.
+    #[error("MuJoCo rejects the MJCF of `{name}`: {source}")]
+    Mujoco {
+        /// The scenario.
+        name: String,
+        /// MuJoCo's error.
+        #[source]
+        source: MujocoError,
+    },
+    /// The bond graph of the robot cannot be built.
+    #[error(transparent)]
+    Graph(#[from] RobotGraphError),
+    /// The time step is above the scheme's stability limit.
+    #[error(
+        "{explanation} (robot `{name}` at rest at the start of its first motion, commands zero)"
+    )]
+    UnstableStep {
+        /// The scenario.
+        name: String,
+        /// The limit and a step to use.
+        explanation: String,
+    },
+    /// A motion does not fit the robot.
+    #[error("motion `{motion}`: {source}")]
+    Motion {
+        /// The motion.
+        motion: String,
+        /// How it does not fit.
+        #[source]
+        source: super::trajectory::MotionError,
+    },
+    /// The step check could not linearise the model.
+    #[error("checking the time step: {0}")]
+    StepCheck(#[source] crate::bondgraph::integrate::IntegrateError),
+    /// The time step is not a positive number.
+    #[error("the time step must be positive and finite, got {0} s")]
+    Step(f64),
+    /// An MJCF given with a time step that is not a positive number.
+    #[error("the MJCF's time step must be positive and finite, got {0} s")]
+    MjcfStep(f64),
+    /// Gravity that is not a number.
+    #[error("gravity must be finite, got {0}")]
+    Gravity(f64),
+    /// The two robots do not have the same joints.
+    #[error("the two robots have different joints: {trusted:?} and {candidate:?}")]
+    Joints {
+        /// MuJoCo's robot's.
+        trusted: Vec<String>,
+        /// The bond graph's robot's.
+        candidate: Vec<String>,
+    },
+    /// A controller loop per joint is needed.
+    #[error("the controller has {loops} loops for {joints} joints")]
+    Loops {
+        /// Loops.
+        loops: usize,
+        /// Joints.
+        joints: usize,
+    },
+    /// Two motions of one name.
+    #[error(
+        "two motions are named `{0}` (a joint of that name and the motion of all joints, or a trajectory file's [[motion]] twice): every motion needs a name of its own"
+    )]
+    DuplicateMotion(String),
+    /// A motion shorter than one step.
+    #[error(
+        "motion `{motion}` lasts {duration} s, less than one {step} s step: nothing would be compared"
+    )]
+    ShortMotion {
+        /// The motion.
+        motion: String,
+        /// Its duration, s.
+        duration: f64,
+        /// The step, s.
+        step: f64,
+    },
+    /// Damping under Euler, which the two engines integrate differently.
+    #[error(
+        "joint `{0}` has damping and the integrator is Euler: MuJoCo 2.2's Euler integrates damping implicitly, the bond graph's semi-implicit Euler explicitly, so the matched comparison would differ by design; use RK4"
+    )]
+    EulerWithDamping(String),
 }
 
-/// Robots, options, controller and motions of one verification.
+/// What a scenario is made of: robots, options, controller and motions.
 #[derive(Debug, Clone)]
-pub struct Scenario {
+pub struct Setup {
     /// A label for case names and files, e.g. `harvest` or `ur5`.
     pub name: String,
     /// The robot MuJoCo simulates.
@@ -49,74 +135,139 @@ pub struct Scenario {
     pub motions: Vec<(String, Trajectory)>,
 }
 
+/// Robots, options, controller and motions of one verification, with the
+/// models compiled from them. Immutable once made: what changes a model
+/// makes a new scenario ([`Scenario::with_timestep`]). Cloning shares the
+/// compiled models.
+#[derive(Clone)]
+pub struct Scenario {
+    setup: Setup,
+    mjcf: Arc<str>,
+    mujoco: Arc<Model>,
+    graph: Arc<RobotGraph>,
+}
+
+impl std::fmt::Debug for Scenario {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Scenario")
+            .field("setup", &self.setup)
+            .finish_non_exhaustive()
+    }
+}
+
 impl Scenario {
-    /// A scenario, checked: a positive finite time step, every motion with
-    /// one move per joint and inside the joint limits, a controller loop
-    /// per joint, the two robots with the same joints.
-    pub fn new(
-        name: String,
-        trusted: Robot,
-        candidate: Robot,
-        options: SimOptions,
-        controller: Controller,
-        motions: Vec<(String, Trajectory)>,
-    ) -> Result<Scenario, ScenarioError> {
-        let bad = |m: String| Err(ScenarioError::Invalid(m));
-        if !(options.timestep.is_finite() && options.timestep > 0.0) {
-            return bad(format!(
-                "the time step must be positive and finite, got {} s",
-                options.timestep
-            ));
-        }
-        if !options.gravity.is_finite() {
-            return bad(format!("gravity must be finite, got {}", options.gravity));
-        }
-        if trusted.joint_names() != candidate.joint_names() {
-            return bad(format!(
-                "the two robots have different joints: {:?} and {:?}",
-                trusted.joint_names(),
-                candidate.joint_names()
-            ));
-        }
-        if controller.joints.len() != trusted.joints.len() {
-            return bad(format!(
-                "the controller has {} loops for {} joints",
-                controller.joints.len(),
-                trusted.joints.len()
-            ));
-        }
-        let mut seen = std::collections::HashSet::new();
-        for (m, t) in &motions {
-            // A case is named by its motion: two motions of one name would
-            // report one motion's results twice and never run the other.
-            if !seen.insert(m.as_str()) {
-                return bad(format!(
-                    "two motions are named `{m}` (a joint of that name and the motion of all joints, or a trajectory file's [[motion]] twice): every motion needs a name of its own"
-                ));
-            }
-            if !(t.duration() >= options.timestep) {
-                return bad(format!(
-                    "motion `{m}` lasts {} s, less than one {} s step: nothing would be compared",
-                    t.duration(),
-                    options.timestep
-                ));
-            }
-            t.check_limits(&trusted)
-                .map_err(|e| ScenarioError::Invalid(format!("motion `{m}`: {e}")))?;
-        }
+    /// A scenario, checked and compiled: a positive finite time step, every
+    /// motion named once, at least one step long and inside the joint
+    /// limits, a controller loop per joint, the two robots with the same
+    /// joints; then the MJCF and the MuJoCo model of the trusted robot and
+    /// the bond graph of the candidate, each compiled once (reported to
+    /// `ctx` as compiled), and the step checked against the scheme's
+    /// stability limit.
+    pub fn new(setup: Setup, ctx: &RunContext) -> Result<Scenario, ScenarioError> {
+        setup.check()?;
+        let mjcf: Arc<str> = crate::robot::mjcf::write(&setup.trusted, &setup.options).into();
+        let mujoco = Model::from_xml_str(&mjcf, &format!("{}.xml", setup.options.model_name))
+            .map_err(|source| ScenarioError::Mujoco {
+                name: setup.name.clone(),
+                source,
+            })?;
+        ctx.compiled(&format!("MuJoCo model {}", setup.name));
+        let graph = RobotGraph::build(setup.candidate.clone(), setup.options.gravity)?;
+        ctx.compiled(&format!("bond graph {}", setup.name));
         let scenario = Scenario {
-            name,
-            trusted,
-            candidate,
-            options,
-            controller,
-            motions,
+            setup,
+            mjcf,
+            mujoco: Arc::new(mujoco),
+            graph: Arc::new(graph),
         };
-        scenario.check_timestep()?;
+        scenario.check_timestep(ctx)?;
         Ok(scenario)
     }
 
-    /// [`Scenario::check_timestep`] at the time step and integrator of a
+    /// The same scenario at another time step: the MJCF and the MuJoCo
+    /// model are compiled again (the step is part of them), the bond graph
+    /// is shared (it does not depend on the step).
+    pub fn with_timestep(&self, dt: f64, ctx: &RunContext) -> Result<Scenario, ScenarioError> {
+        let mut setup = self.setup.clone();
+        setup.options.timestep = dt;
+        setup.check()?;
+        let mjcf: Arc<str> = crate::robot::mjcf::write(&setup.trusted, &setup.options).into();
+        let mujoco = Model::from_xml_str(&mjcf, &format!("{}.xml", setup.options.model_name))
+            .map_err(|source| ScenarioError::Mujoco {
+                name: setup.name.clone(),
+                source,
+            })?;
+        ctx.compiled(&format!("MuJoCo model {} at {dt} s", setup.name));
+        Ok(Scenario {
+            setup,
+            mjcf,
+            mujoco: Arc::new(mujoco),
+            graph: self.graph.clone(),
+        })
+    }
+
+    /// What the scenario is made of.
+    pub fn setup(&self) -> &Setup {
+        &self.setup
+    }
+
+    /// Its label.
+    pub fn name(&self) -> &str {
+        &self.setup.name
+    }
+
+    /// The robot MuJoCo simulates.
+    pub fn trusted(&self) -> &Robot {
+        &self.setup.trusted
+    }
+
+    /// The robot the bond graph is generated from.
+    pub fn candidate(&self) -> &Robot {
+        &self.setup.candidate
+    }
+
+    /// Time step, integrator, gravity.
+    pub fn options(&self) -> &SimOptions {
+        &self.setup.options
+    }
+
+    /// The shared controller.
+    pub fn controller(&self) -> &Controller {
+        &self.setup.controller
+    }
+
+    /// Named motions.
+    pub fn motions(&self) -> &[(String, Trajectory)] {
+        &self.setup.motions
+    }
+
+    /// The MJCF of the trusted robot.
+    pub fn mjcf(&self) -> &str {
+        &self.mjcf
+    }
+
+    /// The trusted robot in MuJoCo.
+    pub fn mujoco_model(&self) -> &Model {
+        &self.mujoco
+    }
+
+    /// The candidate robot's bond graph.
+    pub fn bond_graph(&self) -> &RobotGraph {
+        &self.graph
+    }
+
+    /// A MuJoCo engine (new data) on the scenario's model.
+    pub fn mujoco_engine(&self) -> Result<MujocoEngine<'_>, EngineError> {
+        MujocoEngine::new(&self.mujoco, &self.setup.trusted)
+    }
+
+    /// A bond-graph engine (new workspace and state) on the scenario's
+    /// graph, stepping by the scenario's time step with `scheme`.
+    pub fn bondgraph_engine(&self, scheme: Scheme) -> Result<BondGraphEngine<'_>, EngineError> {
+        BondGraphEngine::new(&self.graph, scheme, self.setup.options.timestep)
+    }
+
+    /// The step check of [`Scenario::new`] at the time step and integrator of a
     /// MuJoCo model given for this scenario's robot (`simulate --mjcf`),
     /// whose step the scenario did not choose. MuJoCo's implicit integrator
     /// has no explicit limit and is not checked.
@@ -127,87 +278,127 @@ impl Scenario {
             x if x == ffi::mjtIntegrator__mjINT_RK4 => Integrator::Rk4,
             _ => return Ok(()),
         };
-        let mut at = self.clone();
-        at.options.timestep = model.timestep();
-        at.options.integrator = integrator;
-        if !(at.options.timestep.is_finite() && at.options.timestep > 0.0) {
-            return Err(ScenarioError::Invalid(format!(
-                "the MJCF's time step must be positive and finite, got {} s",
-                at.options.timestep
-            )));
+        let dt = model.timestep();
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(ScenarioError::MjcfStep(dt));
         }
-        at.check_timestep()
+        self.check_step_of(&self.graph, integrator, dt)
     }
 
     /// Refuses a time step above the stability limit of the scheme on the
     /// trusted robot, at the start of the first motion with zero commands
     /// (see [`crate::bondgraph::stability`]): the error names the limit and
     /// a step to use. MuJoCo's step and the bond graph's are the same
-    /// scheme in matched mode, so one check serves both engines. A robot
-    /// whose graph cannot be built is left to the error of the build.
-    pub fn check_timestep(&self) -> Result<(), ScenarioError> {
-        let Ok(graph) = RobotGraph::build(self.trusted.clone(), self.options.gravity) else {
-            return Ok(());
-        };
-        let q0 = self
-            .motions
-            .first()
-            .map_or_else(|| vec![0.0; self.trusted.joints.len()], |m| m.1.start());
-        let kind = self.options.integrator;
-        let make = |h: f64| super::bondgraph_engine::fixed_integrator(kind, h);
+    /// scheme in matched mode, so one check serves both engines. The
+    /// compiled graph serves when the two robots are the same; a different
+    /// trusted robot gets a graph of its own for the check.
+    fn check_timestep(&self, ctx: &RunContext) -> Result<(), ScenarioError> {
+        let (kind, dt) = (self.setup.options.integrator, self.setup.options.timestep);
+        if self.setup.trusted == self.setup.candidate {
+            return self.check_step_of(&self.graph, kind, dt);
+        }
+        let trusted = RobotGraph::build(self.setup.trusted.clone(), self.setup.options.gravity)?;
+        ctx.compiled(&format!(
+            "bond graph {} (MuJoCo's robot, for the step check)",
+            self.setup.name
+        ));
+        self.check_step_of(&trusted, kind, dt)
+    }
+
+    fn check_step_of(
+        &self,
+        graph: &RobotGraph,
+        kind: Integrator,
+        dt: f64,
+    ) -> Result<(), ScenarioError> {
+        let q0 = self.setup.motions.first().map_or_else(
+            || vec![0.0; self.setup.trusted.joints.len()],
+            |m| m.1.start(),
+        );
+        let make = |h: f64| kind.integrator(h);
         let mut system = crate::bondgraph::simulate::System::new(&graph.model);
         let check = crate::bondgraph::stability::check_step(
             &mut system,
             &make,
             0.0,
             &graph.rest_state(&q0),
-            self.options.timestep,
+            dt,
         )
-        .map_err(|e| ScenarioError::Invalid(format!("checking the time step: {e}")))?;
+        .map_err(ScenarioError::StepCheck)?;
         if check.is_stable() {
             return Ok(());
         }
-        Err(ScenarioError::Invalid(format!(
-            "{} (robot `{}` at rest at the start of its first motion, commands zero)",
-            check.explain(match kind {
-                Integrator::Rk4 => "RK4",
-                Integrator::Euler => "Euler",
-            }),
-            self.name
-        )))
+        Err(ScenarioError::UnstableStep {
+            name: self.setup.name.clone(),
+            explanation: check.explain(kind.name()),
+        })
     }
 
-    /// A robot from a URDF (and an optional drive file) with the default
-    /// sweeps and controller, RK4, standard gravity, and the time step
-    /// `dt` or the default of [`default_timestep`].
-    pub fn from_urdf(
-        urdf: &Path,
-        drives: Option<&Path>,
+    /// A robot from a URDF (and an optional drive file and trajectory
+    /// file), each read once as a [`Source`], with the default sweeps (or
+    /// the file's motions) and controller, `integrator`, standard gravity,
+    /// and the time step `dt` or the default of [`default_timestep`].
+    pub fn from_sources(
+        urdf: &Source,
+        drives: Option<&Source>,
+        trajectory: Option<&Source>,
         dt: Option<f64>,
         integrator: Integrator,
+        ctx: &RunContext,
     ) -> Result<Scenario, ScenarioError> {
-        Self::from_urdf_with(urdf, drives, None, dt, integrator)
+        let drives = drives
+            .map(|d| DriveFile::from_toml_str(&d.text, d.path()))
+            .transpose()?;
+        let robot = Robot::from_urdf_str(&urdf.text, urdf.path(), drives.as_ref())?;
+        let name = urdf
+            .path()
+            .file_stem()
+            .map_or_else(|| robot.name.clone(), |s| s.to_string_lossy().into_owned());
+        let motions = match trajectory {
+            Some(t) => Some(load_motions(&t.text, t.path(), &robot)?),
+            None => None,
+        };
+        Self::from_robot(name, robot, motions, dt, integrator, ctx)
     }
 
-    /// As [`Scenario::from_urdf`], with the motions of a trajectory file
-    /// (see [`load_motions`]) instead of the default sweeps when given.
-    pub fn from_urdf_with(
+    /// [`Scenario::from_sources`] from paths: the URDF and the optional
+    /// drive and trajectory files read here.
+    pub fn from_files(
         urdf: &Path,
         drives: Option<&Path>,
         trajectory: Option<&Path>,
         dt: Option<f64>,
         integrator: Integrator,
+        ctx: &RunContext,
     ) -> Result<Scenario, ScenarioError> {
-        let drives = drives.map(DriveFile::load).transpose()?;
-        let robot = Robot::from_urdf_file(urdf, drives.as_ref())?;
-        let name = urdf
-            .file_stem()
-            .map_or_else(|| robot.name.clone(), |s| s.to_string_lossy().into_owned());
-        let motions = match trajectory {
-            Some(t) => Some(load_motions(t, &robot)?),
-            None => None,
-        };
-        Self::from_robot(name, robot, motions, dt, integrator)
+        let read = |p: &Path, limit| Source::read(p, limit).map_err(RobotError::from);
+        let urdf = read(urdf, crate::robot::MAX_URDF_BYTES)?;
+        let drives = drives
+            .map(|d| read(d, crate::robot::drives::MAX_DRIVE_BYTES))
+            .transpose()?;
+        let trajectory = trajectory
+            .map(|t| read(t, super::trajectory::MAX_TRAJECTORY_BYTES))
+            .transpose()?;
+        Self::from_sources(
+            &urdf,
+            drives.as_ref(),
+            trajectory.as_ref(),
+            dt,
+            integrator,
+            ctx,
+        )
+    }
+
+    /// [`Scenario::from_files`] without a trajectory file: the default
+    /// sweeps.
+    pub fn from_urdf(
+        urdf: &Path,
+        drives: Option<&Path>,
+        dt: Option<f64>,
+        integrator: Integrator,
+        ctx: &RunContext,
+    ) -> Result<Scenario, ScenarioError> {
+        Self::from_files(urdf, drives, None, dt, integrator, ctx)
     }
 
     /// A scenario for a robot already read: `motions` (or the default
@@ -220,14 +411,12 @@ impl Scenario {
         motions: Option<Vec<(String, Trajectory)>>,
         dt: Option<f64>,
         integrator: Integrator,
+        ctx: &RunContext,
     ) -> Result<Scenario, ScenarioError> {
         if let (Integrator::Euler, Some(j)) =
             (integrator, robot.joints.iter().find(|j| j.damping > 0.0))
         {
-            return Err(ScenarioError::Invalid(format!(
-                "joint `{}` has damping and the integrator is Euler: MuJoCo 2.2's Euler integrates damping implicitly, the bond graph's semi-implicit Euler explicitly, so the matched comparison would differ by design; use RK4",
-                j.name
-            )));
+            return Err(ScenarioError::EulerWithDamping(j.name.clone()));
         }
         let motions = motions.unwrap_or_else(|| default_sweeps(&robot));
         let q0 = motions[0].1.start();
@@ -238,22 +427,17 @@ impl Scenario {
             integrator,
             gravity: STANDARD_GRAVITY,
         };
-        Scenario::new(name, robot.clone(), robot, options, controller, motions)
-    }
-
-    /// The MJCF of the trusted robot.
-    pub fn mjcf(&self) -> String {
-        crate::robot::mjcf::write(&self.trusted, &self.options)
-    }
-
-    /// The trusted robot in MuJoCo.
-    pub fn mujoco_model(&self) -> Result<Model, MujocoError> {
-        Model::from_xml_str(&self.mjcf(), &format!("{}.xml", self.options.model_name))
-    }
-
-    /// The candidate robot's bond graph.
-    pub fn bond_graph(&self) -> Result<RobotGraph, RobotGraphError> {
-        RobotGraph::build(self.candidate.clone(), self.options.gravity)
+        Scenario::new(
+            Setup {
+                name,
+                trusted: robot.clone(),
+                candidate: robot,
+                options,
+                controller,
+                motions,
+            },
+            ctx,
+        )
     }
 
     /// Where a finite, valid model makes no physical sense for its motions,
@@ -267,20 +451,21 @@ impl Scenario {
     /// for the stroke. Checked on both robots when they differ.
     pub fn implausibilities(&self) -> Vec<String> {
         let mut out = Vec::new();
-        let robots: &[(&Robot, &str)] = if self.trusted == self.candidate {
-            &[(&self.trusted, "")]
+        let s = &self.setup;
+        let robots: &[(&Robot, &str)] = if s.trusted == s.candidate {
+            &[(&s.trusted, "")]
         } else {
             &[
-                (&self.trusted, " (MuJoCo's robot)"),
-                (&self.candidate, " (the bond graph's robot)"),
+                (&s.trusted, " (MuJoCo's robot)"),
+                (&s.candidate, " (the bond graph's robot)"),
             ]
         };
         for (robot, which) in robots {
-            for (name, traj) in &self.motions {
-                if let Some(w) = effort_shortfall(robot, self.options.gravity, traj) {
+            for (name, traj) in &s.motions {
+                if let Some(w) = effort_shortfall(robot, s.options.gravity, traj) {
                     out.push(format!(
                         "scenario `{}`{which}, motion `{name}`: {w}",
-                        self.name
+                        s.name
                     ));
                 }
             }
@@ -290,12 +475,62 @@ impl Scenario {
 
     /// A motion by name.
     pub fn motion(&self, name: &str) -> Option<&Trajectory> {
-        self.motions.iter().find(|(n, _)| n == name).map(|x| &x.1)
+        self.setup
+            .motions
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|x| &x.1)
     }
 
     /// Number of steps of a motion.
     pub fn steps(&self, trajectory: &Trajectory) -> usize {
-        (trajectory.duration() / self.options.timestep).round() as usize
+        (trajectory.duration() / self.setup.options.timestep).round() as usize
+    }
+}
+
+impl Setup {
+    /// The checks of [`Scenario::new`] that need no model.
+    fn check(&self) -> Result<(), ScenarioError> {
+        let options = &self.options;
+        if !(options.timestep.is_finite() && options.timestep > 0.0) {
+            return Err(ScenarioError::Step(options.timestep));
+        }
+        if !options.gravity.is_finite() {
+            return Err(ScenarioError::Gravity(options.gravity));
+        }
+        if self.trusted.joint_names() != self.candidate.joint_names() {
+            return Err(ScenarioError::Joints {
+                trusted: self.trusted.joint_names(),
+                candidate: self.candidate.joint_names(),
+            });
+        }
+        if self.controller.joints.len() != self.trusted.joints.len() {
+            return Err(ScenarioError::Loops {
+                loops: self.controller.joints.len(),
+                joints: self.trusted.joints.len(),
+            });
+        }
+        let mut seen = std::collections::HashSet::new();
+        for (m, t) in &self.motions {
+            // A case is named by its motion: two motions of one name would
+            // report one motion's results twice and never run the other.
+            if !seen.insert(m.as_str()) {
+                return Err(ScenarioError::DuplicateMotion(m.clone()));
+            }
+            if t.duration().is_nan() || t.duration() < options.timestep {
+                return Err(ScenarioError::ShortMotion {
+                    motion: m.clone(),
+                    duration: t.duration(),
+                    step: options.timestep,
+                });
+            }
+            t.check_limits(&self.trusted)
+                .map_err(|source| ScenarioError::Motion {
+                    motion: m.clone(),
+                    source,
+                })?;
+        }
+        Ok(())
     }
 }
 

@@ -1,57 +1,12 @@
-//! The paper's constant-speed motions with a short raised-cosine start-up
-//! (and stop) ramp: velocity rises smoothly from 0 to a constant speed, holds
-//! it, and falls back to 0 at the end, so the joint turns exactly its stroke.
+//! Reference motions: per joint a constant-speed move with a short
+//! raised-cosine start-up (and stop) ramp: velocity rises smoothly from 0 to
+//! a constant speed, holds it, and falls back to 0 at the end, so the joint
+//! turns exactly its stroke. The default sweeps of any robot, and motions
+//! read from a trajectory file.
 
 use std::f64::consts::PI;
-use std::fmt;
 
-use crate::arm::params::ArmParams;
 use crate::robot::Robot;
-
-/// Which joints move (the others hold their start angle).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub enum Motion {
-    /// Joint V turns its stroke (180 deg); joint VI holds.
-    V,
-    /// Joint VI turns its stroke (360 deg); joint V holds.
-    Vi,
-    /// Both joints turn together.
-    Both,
-}
-
-impl Motion {
-    /// All motions.
-    pub const ALL: [Motion; 3] = [Motion::V, Motion::Vi, Motion::Both];
-
-    /// Lower-case name for files and the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            Motion::V => "v",
-            Motion::Vi => "vi",
-            Motion::Both => "both",
-        }
-    }
-
-    /// Whether joint `k` (0: V, 1: VI) moves.
-    pub fn moves(self, k: usize) -> bool {
-        matches!(
-            (self, k),
-            (Motion::Both, _) | (Motion::V, 0) | (Motion::Vi, 1)
-        )
-    }
-}
-
-impl serde::Serialize for Motion {
-    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        s.serialize_str(self.name())
-    }
-}
-
-impl fmt::Display for Motion {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
 
 /// Reference angle, speed and acceleration of one joint.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -135,22 +90,6 @@ pub struct Trajectory {
 }
 
 impl Trajectory {
-    /// The paper's motion for the arm in the parameter file.
-    pub fn paper(params: &ArmParams, motion: Motion) -> Trajectory {
-        let mk = |k: usize, start: f64, stroke: f64| RampedMove {
-            start,
-            stroke: if motion.moves(k) { stroke } else { 0.0 },
-            duration: params.motion.duration,
-            ramp: params.motion.ramp,
-        };
-        Trajectory {
-            joints: vec![
-                mk(0, params.joint5.start, params.joint5.stroke),
-                mk(1, params.joint6.start, params.joint6.stroke),
-            ],
-        }
-    }
-
     /// The start coordinates.
     pub fn start(&self) -> Vec<f64> {
         self.joints.iter().map(|j| j.start).collect()
@@ -173,17 +112,32 @@ impl Trajectory {
 
     /// Checks the reference against the robot's joint limits. Each move is
     /// monotone, so its two ends bound it.
-    pub fn check_limits(&self, robot: &Robot) -> Result<(), String> {
+    pub fn check_limits(&self, robot: &Robot) -> Result<(), MotionError> {
         if self.joints.len() != robot.joints.len() {
-            return Err(format!(
-                "the trajectory has {} joints, the robot {}",
-                self.joints.len(),
-                robot.joints.len()
-            ));
+            return Err(MotionError::Joints {
+                trajectory: self.joints.len(),
+                robot: robot.joints.len(),
+            });
         }
         robot.check_limits(&self.start(), "the trajectory's start")?;
-        robot.check_limits(&self.end(), "the trajectory's end")
+        Ok(robot.check_limits(&self.end(), "the trajectory's end")?)
     }
+}
+
+/// A trajectory that does not fit its robot.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MotionError {
+    /// A move per joint is needed.
+    #[error("the trajectory has {trajectory} joints, the robot {robot}")]
+    Joints {
+        /// Moves in the trajectory.
+        trajectory: usize,
+        /// Joints of the robot.
+        robot: usize,
+    },
+    /// A move leaves a joint's limits.
+    #[error(transparent)]
+    Limits(#[from] crate::robot::OutOfLimits),
 }
 
 /// Timing of the default sweeps: 3 s with 0.75 s raised-cosine ramps.
@@ -328,7 +282,8 @@ enum Unit {
 /// Largest trajectory file read, bytes.
 pub const MAX_TRAJECTORY_BYTES: u64 = 1 << 20;
 
-/// Reads motions for `robot` from a TOML file:
+/// Reads motions for `robot` from the text of a TOML file (`path` names it
+/// in errors):
 ///
 /// ```toml
 /// [[motion]]
@@ -346,6 +301,7 @@ pub const MAX_TRAJECTORY_BYTES: u64 = 1 << 20;
 /// the duration, a cruise speed above the URDF's velocity limit. The
 /// scenario then checks every move against the joint limits.
 pub fn load_motions(
+    text: &str,
     path: &std::path::Path,
     robot: &Robot,
 ) -> Result<Vec<(String, Trajectory)>, TrajectoryError> {
@@ -353,9 +309,7 @@ pub fn load_motions(
         path: path.to_owned(),
         message,
     };
-    let text =
-        crate::robot::read_limited(path, MAX_TRAJECTORY_BYTES).map_err(|e| err(e.to_string()))?;
-    let raw: RawMotions = toml::from_str(&text).map_err(|e| err(e.to_string()))?;
+    let raw: RawMotions = toml::from_str(text).map_err(|e| err(e.to_string()))?;
     if raw.motion.is_empty() {
         return Err(err("has no [[motion]]".into()));
     }
@@ -363,7 +317,9 @@ pub fn load_motions(
     for m in raw.motion {
         let at = |what: &str| format!("motion `{}`: {what}", m.name);
         if out.iter().any(|(n, _)| *n == m.name) {
-            return Err(err(at("is the name of an earlier [[motion]] too: give each its own")));
+            return Err(err(at(
+                "is the name of an earlier [[motion]] too: give each its own",
+            )));
         }
         let seconds = |v: RawValue, what: &str| -> Result<f64, TrajectoryError> {
             if v.unit != Unit::S || !v.value.is_finite() || v.value < 0.0 {

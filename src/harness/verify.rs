@@ -5,15 +5,15 @@ use std::fmt;
 
 use serde::Serialize;
 
-use super::bondgraph_engine::{BondGraphEngine, Scheme};
+use super::bondgraph_engine::Scheme;
 use super::compare::{
     GROWTH_FACTOR, GROWTH_SEED, GROWTH_STEP_SEED, SignalReport, Tolerances, classify_growth,
     compare, signals,
 };
 use super::engine::{self, Drive, EngineError, Sample};
-use super::mujoco_engine::MujocoEngine;
 use super::scenario::Scenario;
 use crate::robot::bondgraph::{RobotEnergy, RobotGraphError};
+use crate::run::RunContext;
 
 /// How the voltages are made.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
@@ -66,10 +66,10 @@ impl fmt::Display for Case {
 pub fn matrix(scenario: &Scenario, comparisons: &[Comparison]) -> Vec<Case> {
     let mut v = Vec::new();
     for &comparison in comparisons {
-        for (motion, _) in &scenario.motions {
+        for (motion, _) in scenario.motions() {
             for drive in [DriveKind::Closed, DriveKind::Open] {
                 v.push(Case {
-                    model: scenario.name.clone(),
+                    model: scenario.name().to_owned(),
                     motion: motion.clone(),
                     drive,
                     comparison,
@@ -89,6 +89,19 @@ pub enum VerifyError {
     /// The bond graph could not be built.
     #[error(transparent)]
     Graph(#[from] RobotGraphError),
+    /// A scenario could not be made (a study's variant of one).
+    #[error(transparent)]
+    Scenario(#[from] super::scenario::ScenarioError),
+    /// A study's setting outside its range.
+    #[error("{what} must be in {range}, got {value}")]
+    OutOfRange {
+        /// The setting.
+        what: &'static str,
+        /// Its value.
+        value: f64,
+        /// The range allowed.
+        range: &'static str,
+    },
     /// The case names a motion the scenario does not have.
     #[error("scenario `{scenario}` has no motion `{motion}`")]
     NoMotion {
@@ -128,11 +141,15 @@ pub struct CaseResult {
     /// from run to run).
     #[serde(skip)]
     pub phases: Phases,
-    /// MuJoCo's samples (every step).
-    #[serde(skip)]
+}
+
+/// Both engines' samples of a case, every step: returned beside its
+/// [`CaseResult`] for the caller to record, plot or drop.
+#[derive(Debug, Clone, Default)]
+pub struct Traces {
+    /// MuJoCo's samples.
     pub mujoco: Vec<Sample>,
-    /// The bond graph's samples (every step).
-    #[serde(skip)]
+    /// The bond graph's samples (fewer when an open-loop replay stopped).
     pub bondgraph: Vec<Sample>,
 }
 
@@ -173,11 +190,11 @@ impl CaseResult {
 /// Wall-clock seconds of a case's phases.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct Phases {
-    /// MuJoCo's runs (loading the model, the case, an open-loop case's
-    /// perturbed replay).
+    /// MuJoCo's runs (making its data, the case, an open-loop case's
+    /// perturbed replay); the model is compiled once per scenario, before.
     pub mujoco_s: f64,
-    /// The bond graph's run (building and compiling the graph, the case,
-    /// the ledger).
+    /// The bond graph's run (making its workspace, the case, the ledger);
+    /// the graph is compiled once per scenario, before.
     pub bondgraph_s: f64,
     /// Comparing the runs, classifying round-off growth, checking limits.
     pub compare_s: f64,
@@ -185,39 +202,39 @@ pub struct Phases {
 
 /// Runs one case: MuJoCo on the scenario's trusted robot, the bond graph on
 /// its candidate, both under the scenario's controller (closed loop) or the
-/// bond graph under MuJoCo's commands (open loop).
+/// bond graph under MuJoCo's commands (open loop). Both engines are data
+/// on the scenario's compiled models. Returns the verdict and both traces.
 pub fn run_case(
     scenario: &Scenario,
     case: &Case,
     tolerances: &Tolerances,
-) -> Result<CaseResult, VerifyError> {
+    ctx: &RunContext,
+) -> Result<(CaseResult, Traces), VerifyError> {
     let trajectory = scenario
         .motion(&case.motion)
         .ok_or_else(|| VerifyError::NoMotion {
-            scenario: scenario.name.clone(),
+            scenario: scenario.name().to_owned(),
             motion: case.motion.clone(),
         })?;
-    let dt = scenario.options.timestep;
     let steps = scenario.steps(trajectory);
     let clock = std::time::Instant::now();
-    let model = scenario.mujoco_model().map_err(EngineError::from)?;
-    let mut mj = MujocoEngine::new(&model, &scenario.trusted)?;
+    let mut mj = scenario.mujoco_engine()?;
     let closed = Drive::Closed {
         trajectory,
-        controller: &scenario.controller,
+        controller: scenario.controller(),
     };
-    let mujoco = engine::run_drive(&mut mj, &closed, steps, 1, |_| {})?;
+    let mujoco = engine::run_drive(&mut mj, &closed, steps, 1, ctx)?;
     let mut phases = Phases {
         mujoco_s: clock.elapsed().as_secs_f64(),
         ..Phases::default()
     };
     let clock = std::time::Instant::now();
-    let graph = scenario.bond_graph()?;
+    let graph = scenario.bond_graph();
     let scheme = match case.comparison {
-        Comparison::Matched => Scheme::Fixed(scenario.options.integrator),
+        Comparison::Matched => Scheme::Fixed(scenario.options().integrator),
         Comparison::Reference => Scheme::Adaptive(1e-10),
     };
-    let mut bg = BondGraphEngine::new(&graph, scheme, dt)?;
+    let mut bg = scenario.bondgraph_engine(scheme)?;
     let commands: Vec<Vec<f64>> = mujoco.iter().map(|s| s.u.clone()).collect();
     let start = trajectory.start();
     let drive = match case.drive {
@@ -228,7 +245,7 @@ pub fn run_case(
         },
     };
     let mut bondgraph = Vec::new();
-    let replay = engine::run_drive_into(&mut bg, &drive, steps, 1, |_| {}, &mut bondgraph);
+    let replay = engine::run_drive_into(&mut bg, &drive, steps, 1, ctx, &mut bondgraph);
     // An open-loop replay of an unstable motion may diverge once round-off
     // has grown past the tolerance: judged below against the horizon. Any
     // other failure is an error.
@@ -250,7 +267,7 @@ pub fn run_case(
         Comparison::Matched => &tolerances.matched,
         Comparison::Reference => &tolerances.reference,
     };
-    let specs = signals(&scenario.trusted);
+    let specs = signals(scenario.trusted());
     let mut signals = compare(&mujoco[..n], &bondgraph, &specs, table);
     let mut horizon = None;
     if case.drive == DriveKind::Open && (diverged.is_some() || signals.iter().any(|s| !s.pass)) {
@@ -274,7 +291,7 @@ pub fn run_case(
             },
             steps,
             1,
-            |_| {},
+            ctx,
         )?;
         // MuJoCo's second run counts as MuJoCo's time, not the comparison's.
         phases.mujoco_s += replay.elapsed().as_secs_f64();
@@ -289,13 +306,14 @@ pub fn run_case(
         .find_map(|(engine, run)| {
             run.iter().find_map(|s| {
                 scenario
-                    .trusted
+                    .trusted()
                     .check_limits_with(&s.q, || format!("{engine} at t = {} s", s.t))
                     .err()
+                    .map(|e| e.to_string())
             })
         });
     phases.compare_s += clock.elapsed().as_secs_f64();
-    Ok(CaseResult {
+    let result = CaseResult {
         phases,
         name: case.to_string(),
         case: case.clone(),
@@ -308,9 +326,8 @@ pub fn run_case(
         energy,
         limit_violation,
         horizon,
-        mujoco,
-        bondgraph,
-    })
+    };
+    Ok((result, Traces { mujoco, bondgraph }))
 }
 
 /// The commands with a round-off-sized nudge on each,
@@ -441,25 +458,25 @@ pub fn report_json(
     scenarios: &[Scenario],
     tolerances: &Tolerances,
     results: &[CaseResult],
-    provenance: &super::provenance::Provenance,
+    provenance: &crate::run::provenance::Provenance,
 ) -> serde_json::Value {
     let models: Vec<serde_json::Value> = scenarios
         .iter()
         .map(|sc| {
             serde_json::json!({
-                "name": sc.name,
-                "source": sc.trusted.source.display().to_string(),
-                "joints": sc.trusted.joint_names(),
-                "timestep": sc.options.timestep,
-                "integrator": sc.options.integrator.mjcf_name(),
+                "name": sc.name(),
+                "source": sc.trusted().source.display().to_string(),
+                "joints": sc.trusted().joint_names(),
+                "timestep": sc.options().timestep,
+                "integrator": sc.options().integrator.name(),
             })
         })
         .collect();
     serde_json::json!({
         "pass": results.iter().all(|r| r.pass),
         "provenance": provenance,
-        "timestep": scenarios.first().map(|s| s.options.timestep),
-        "integrator": scenarios.first().map(|s| s.options.integrator.mjcf_name()),
+        "timestep": scenarios.first().map(|s| s.options().timestep),
+        "integrator": scenarios.first().map(|s| s.options().integrator.name()),
         "models": models,
         "tolerances": tolerances,
         "cases": results,

@@ -60,9 +60,6 @@ pub enum MujocoError {
         /// MuJoCo's warning text.
         message: String,
     },
-    /// A bad argument to the wrapper (e.g. a non-positive time step).
-    #[error("{0}")]
-    Invalid(String),
 }
 
 /// The version of the MuJoCo library loaded, as `mj_version()` gives it
@@ -152,7 +149,7 @@ impl Model {
         }
         let c_path = CString::new(path.as_os_str().as_encoded_bytes())
             .map_err(|_| load_err("the path contains a NUL byte".into()))?;
-        Self::load(&c_path, None).map_err(load_err)
+        Self::load(&c_path, None, path)
     }
 
     /// Loads an MJCF (or URDF) document held in memory; `name` names it in errors
@@ -185,13 +182,14 @@ impl Model {
         unsafe {
             std::ptr::copy_nonoverlapping(bytes.as_ptr(), vfs.filedata[n] as *mut u8, bytes.len())
         };
-        let result = Self::load(&c_name, Some(vfs.as_ref()));
+        let result = Self::load(&c_name, Some(vfs.as_ref()), Path::new(name));
         // SAFETY: frees what mj_makeEmptyFileVFS allocated.
         unsafe { ffi::mj_deleteVFS(vfs.as_mut()) };
-        result.map_err(load_err)
+        result
     }
 
-    fn load(c_path: &CStr, vfs: Option<&ffi::mjVFS>) -> Result<Model, String> {
+    /// `mj_loadXML`; an error carries MuJoCo's own text and names `path`.
+    fn load(c_path: &CStr, vfs: Option<&ffi::mjVFS>, path: &Path) -> Result<Model, MujocoError> {
         let mut err = vec![0 as c_char; 1000];
         let vfs_ptr = vfs.map_or(std::ptr::null(), |v| v as *const ffi::mjVFS);
         // SAFETY: valid C string, optional VFS, error buffer of the size given.
@@ -206,10 +204,13 @@ impl Model {
                     .to_string_lossy()
                     .trim()
                     .to_owned();
-                Err(if msg.is_empty() {
-                    "unknown error".into()
-                } else {
-                    msg
+                Err(MujocoError::Load {
+                    path: path.to_owned(),
+                    message: if msg.is_empty() {
+                        "unknown error".into()
+                    } else {
+                        msg
+                    },
                 })
             }
         }

@@ -61,9 +61,31 @@ pub enum RobotGraphError {
     /// The graph could not be compiled.
     #[error("compiling the bond graph: {0}")]
     Compile(#[from] CompileError),
-    /// Something the generator does not support, naming the joint.
-    #[error("{0}")]
-    Unsupported(String),
+    /// A drive whose motor the graph's gyrator cannot carry.
+    #[error(
+        "joint `{joint}`: the bond graph's motor is a power-conserving gyrator, so the back-EMF constant ({back_emf} V s/rad) must equal the torque constant ({torque} N m/A)"
+    )]
+    MotorConstants {
+        /// The joint.
+        joint: String,
+        /// Back-EMF constant, V s/rad.
+        back_emf: f64,
+        /// Torque constant, N m/A.
+        torque: f64,
+    },
+    /// The storage chosen for a joint's speed is in derivative causality.
+    #[error(
+        "joint `{joint}`: the storage chosen to carry its speed ({storage:?}) did not get integral causality"
+    )]
+    SpeedStorage {
+        /// The joint.
+        joint: String,
+        /// The rule that chose it.
+        storage: JointStorage,
+    },
+    /// A joint's winding is in derivative causality.
+    #[error("joint `{0}`: its winding did not get integral causality")]
+    Winding(String),
 }
 
 /// How the body velocities are built from the joint speeds.
@@ -252,11 +274,11 @@ impl RobotGraph {
             if let Some(d) = &j.drive {
                 let m = &d.motor;
                 if (m.torque_constant - m.back_emf_constant).abs() > 1e-12 * m.torque_constant {
-                    return Err(RobotGraphError::Unsupported(format!(
-                        "joint `{}`: the bond graph's motor is a power-conserving gyrator, so the back-EMF \
-                         constant ({} V s/rad) must equal the torque constant ({} N m/A)",
-                        j.name, m.back_emf_constant, m.torque_constant
-                    )));
+                    return Err(RobotGraphError::MotorConstants {
+                        joint: j.name.clone(),
+                        back_emf: m.back_emf_constant,
+                        torque: m.torque_constant,
+                    });
                 }
             }
         }
@@ -857,12 +879,11 @@ impl Generator {
         let state_of = |e: ElementId| model.states().iter().position(|s| s.element == Some(e));
         let mut joints = Vec::with_capacity(nj);
         for (k, j) in robot.joints.iter().enumerate() {
-            let momentum_state = state_of(designated_el[k]).ok_or_else(|| {
-                RobotGraphError::Unsupported(format!(
-                    "joint `{}`: the storage chosen to carry its speed ({:?}) did not get integral causality",
-                    j.name, storage[k]
-                ))
-            })?;
+            let momentum_state =
+                state_of(designated_el[k]).ok_or_else(|| RobotGraphError::SpeedStorage {
+                    joint: j.name.clone(),
+                    storage: storage[k],
+                })?;
             let momentum_factor = match storage[k] {
                 JointStorage::Body => 1.0 / comp_value(&robot, designated[k].expect("rule 1")),
                 JointStorage::Rotor => {
@@ -872,12 +893,9 @@ impl Generator {
                 JointStorage::UnitPair => 1.0,
             };
             let current_state = match windings[k] {
-                Some(w) => Some(state_of(w).ok_or_else(|| {
-                    RobotGraphError::Unsupported(format!(
-                        "joint `{}`: its winding did not get integral causality",
-                        j.name
-                    ))
-                })?),
+                Some(w) => {
+                    Some(state_of(w).ok_or_else(|| RobotGraphError::Winding(j.name.clone()))?)
+                }
                 None => None,
             };
             joints.push(JointHandles {

@@ -98,7 +98,7 @@ pub const MAX_DRIVE_BYTES: u64 = 1 << 20;
 impl DriveFile {
     /// Reads and validates a drive file.
     pub fn load(path: &Path) -> Result<DriveFile, RobotError> {
-        let text = super::read_limited(path, MAX_DRIVE_BYTES)?;
+        let text = crate::input::Source::read(path, MAX_DRIVE_BYTES)?.text;
         Self::from_toml_str(&text, path)
     }
 

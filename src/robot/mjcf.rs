@@ -59,7 +59,7 @@ pub fn write(robot: &Robot, o: &SimOptions) -> String {
     <flag energy="enable"/>
   </option>"#,
         o.timestep,
-        o.integrator.mjcf_name(),
+        o.integrator.name(),
         -o.gravity
     );
     let _ = writeln!(s, "  <worldbody>");

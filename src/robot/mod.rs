@@ -47,13 +47,8 @@ pub const MAX_URDF_BYTES: u64 = 16 << 20;
 #[derive(Debug, thiserror::Error)]
 pub enum RobotError {
     /// The file could not be read.
-    #[error("cannot read {path}: {message}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The operating-system error or the size limit.
-        message: String,
-    },
+    #[error(transparent)]
+    Io(#[from] crate::input::InputError),
     /// urdf-rs could not parse the file.
     #[error("URDF {path}: {message}")]
     Parse {
@@ -196,8 +191,8 @@ pub const MAX_TREE_DEPTH: usize = 1000;
 impl Robot {
     /// Reads a URDF file and an optional drive file.
     pub fn from_urdf_file(path: &Path, drives: Option<&DriveFile>) -> Result<Robot, RobotError> {
-        let text = read_limited(path, MAX_URDF_BYTES)?;
-        Self::from_urdf_str(&text, path, drives)
+        let source = crate::input::Source::read(path, MAX_URDF_BYTES)?;
+        Self::from_urdf_str(&source.text, path, drives)
     }
 
     /// Reads URDF text; `path` names it in errors.
@@ -247,7 +242,7 @@ impl Robot {
 
     /// Checks that angles `q` lie within every joint's limits; the error names
     /// the joint, the value and the limits. `what` says what `q` is.
-    pub fn check_limits(&self, q: &[f64], what: &str) -> Result<(), String> {
+    pub fn check_limits(&self, q: &[f64], what: &str) -> Result<(), OutOfLimits> {
         self.check_limits_with(q, || what.to_owned())
     }
 
@@ -257,17 +252,19 @@ impl Robot {
         &self,
         q: &[f64],
         what: impl FnOnce() -> String,
-    ) -> Result<(), String> {
+    ) -> Result<(), OutOfLimits> {
         for (j, &x) in self.joints.iter().zip(q) {
             if let Some((lo, hi)) = j.limits {
                 let slack = 1e-9 * (hi - lo).abs().max(1.0);
                 if !(x >= lo - slack && x <= hi + slack) {
-                    return Err(format!(
-                        "{}: joint `{}` at {x} {} is outside its limits [{lo}, {hi}] (limits are checked, not enforced, in both engines)",
-                        what(),
-                        j.name,
-                        j.kind.unit()
-                    ));
+                    return Err(OutOfLimits {
+                        what: what(),
+                        joint: j.name.clone(),
+                        value: x,
+                        unit: j.kind.unit(),
+                        lower: lo,
+                        upper: hi,
+                    });
                 }
             }
         }
@@ -275,12 +272,24 @@ impl Robot {
     }
 }
 
-/// Reads a file of at most `limit` bytes ([`crate::input::read_limited`]).
-pub fn read_limited(path: &Path, limit: u64) -> Result<String, RobotError> {
-    crate::input::read_limited(path, limit).map_err(|e| RobotError::Io {
-        path: path.to_owned(),
-        message: e.to_string(),
-    })
+/// A joint coordinate outside the joint's limits.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error(
+    "{what}: joint `{joint}` at {value} {unit} is outside its limits [{lower}, {upper}] (limits are checked, not enforced, in both engines)"
+)]
+pub struct OutOfLimits {
+    /// Which configuration, e.g. "the trajectory's end" or "mujoco at t = 1 s".
+    pub what: String,
+    /// The joint.
+    pub joint: String,
+    /// Its coordinate, rad or m.
+    pub value: f64,
+    /// The coordinate's unit.
+    pub unit: &'static str,
+    /// Lower limit.
+    pub lower: f64,
+    /// Upper limit.
+    pub upper: f64,
 }
 
 fn rpy_matrix(rpy: [f64; 3]) -> Matrix3<f64> {
@@ -713,30 +722,10 @@ impl Reader<'_> {
     }
 }
 
-/// Fixed-step integrator, named as MuJoCo names them.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Integrator {
-    /// MuJoCo's semi-implicit Euler.
-    Euler,
-    /// Classic fourth-order Runge-Kutta.
-    Rk4,
-}
-
-impl Integrator {
-    /// The name MuJoCo's MJCF uses.
-    pub fn mjcf_name(self) -> &'static str {
-        match self {
-            Integrator::Euler => "Euler",
-            Integrator::Rk4 => "RK4",
-        }
-    }
-}
-
-impl std::fmt::Display for Integrator {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.mjcf_name())
-    }
-}
+/// The fixed-step scheme both engines use: the bond-graph engine's
+/// [`FixedScheme`](crate::bondgraph::integrate::FixedScheme), named as
+/// MuJoCo names its integrators.
+pub use crate::bondgraph::integrate::FixedScheme as Integrator;
 
 /// What a simulation of a robot needs beyond the robot: the same for both
 /// engines.

@@ -66,3 +66,74 @@ pub fn set_value(text: &str, key: &str, after: &str, value: &str) -> String {
     let v1 = v0 + text[v0..].find(',').unwrap();
     format!("{}{value}{}", &text[..v0], &text[v1..])
 }
+
+/// A sink that keeps every message (with its level) and every compilation
+/// a run reports, for tests that run a command in this process.
+#[derive(Default)]
+pub struct Capture {
+    /// The messages, in order.
+    pub messages: std::sync::Mutex<Vec<(armbond::run::Level, String)>>,
+    /// What was compiled, in order.
+    pub compiled: std::sync::Mutex<Vec<String>>,
+}
+
+impl armbond::run::Sink for Capture {
+    fn message(&self, level: armbond::run::Level, text: &str) {
+        self.messages.lock().unwrap().push((level, text.to_owned()));
+    }
+    fn compiled(&self, what: &str) {
+        self.compiled.lock().unwrap().push(what.to_owned());
+    }
+}
+
+impl Capture {
+    /// Every message of these levels, one per line.
+    pub fn text(&self, levels: &[armbond::run::Level]) -> String {
+        self.messages
+            .lock()
+            .unwrap()
+            .iter()
+            .filter(|(l, _)| levels.contains(l))
+            .map(|(_, t)| format!("{t}\n"))
+            .collect()
+    }
+
+    /// What standard output would carry.
+    pub fn stdout(&self) -> String {
+        self.text(&[armbond::run::Level::Out])
+    }
+
+    /// What standard error would carry (without the `warning: ` and
+    /// `note: ` prefixes the terminal adds).
+    pub fn stderr(&self) -> String {
+        use armbond::run::Level;
+        self.text(&[Level::Info, Level::Warning, Level::Note, Level::Verbose])
+    }
+}
+
+/// Runs `armbond ARGS` in this process (paths should be absolute: the
+/// working directory is the test's), reporting to a new [`Capture`]: the
+/// exit code and what was reported.
+pub fn armbond_in_process(args: &[&str]) -> (u8, std::sync::Arc<Capture>) {
+    let capture = std::sync::Arc::new(Capture::default());
+    let argv = std::iter::once("armbond")
+        .chain(args.iter().copied())
+        .map(std::ffi::OsString::from)
+        .collect();
+    let code = armbond::cli::run(argv, capture.clone());
+    (code, capture)
+}
+
+/// [`armbond_in_process`] with every argument that starts with `@` taken
+/// as a path relative to `dir` (made absolute), as if run in `dir`.
+pub fn in_dir(dir: &Path, args: &[&str]) -> (u8, std::sync::Arc<Capture>) {
+    let owned: Vec<String> = args
+        .iter()
+        .map(|a| match a.strip_prefix('@') {
+            Some(rel) => dir.join(rel).display().to_string(),
+            None => (*a).to_owned(),
+        })
+        .collect();
+    let refs: Vec<&str> = owned.iter().map(String::as_str).collect();
+    armbond_in_process(&refs)
+}

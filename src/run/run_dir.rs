@@ -17,9 +17,7 @@ use super::provenance::Provenance;
 #[derive(Debug, thiserror::Error)]
 pub enum RunDirError {
     /// The directory already holds files.
-    #[error(
-        "run directory {0} already holds files: give another --out, or --force to write into it"
-    )]
+    #[error("run directory {0} already holds files: give another, or allow writing into it")]
     NotEmpty(PathBuf),
     /// The directory is a file, or cannot be made or read.
     #[error("run directory {path}: {source}")]
@@ -41,7 +39,7 @@ pub struct RunDir {
     /// `results/` did not exist before this run made it.
     made_parent: bool,
     /// Removes the directory, if still empty, when the run is interrupted.
-    guard: Option<crate::output::DirGuard>,
+    guard: Option<crate::output::Held>,
 }
 
 impl Drop for RunDir {
@@ -117,7 +115,7 @@ pub struct Manifest<'a> {
     pub provenance: &'a Provenance,
     /// The tolerances used, when the command compares.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub tolerances: Option<&'a super::compare::Tolerances>,
+    pub tolerances: Option<serde_json::Value>,
     /// The machine.
     pub machine: Machine,
     /// The files the run wrote, relative to the run directory where inside it.
@@ -130,8 +128,14 @@ pub struct Manifest<'a> {
 impl RunDir {
     /// The directory `out` (refused when it holds files, unless `force`),
     /// or a new `results/<command>-<UTC time>` (with `-2`, `-3`, ... when a
-    /// run of the same second has it). Created here.
-    pub fn create(out: Option<&Path>, command: &str, force: bool) -> Result<RunDir, RunDirError> {
+    /// run of the same second has it). Created here, and registered with
+    /// `cleanup` so an interrupt removes it while nothing was published.
+    pub fn create(
+        out: Option<&Path>,
+        command: &str,
+        force: bool,
+        cleanup: &crate::output::Cleanup,
+    ) -> Result<RunDir, RunDirError> {
         let started = utc_now();
         let io = |path: &Path| {
             let path = path.to_owned();
@@ -177,7 +181,7 @@ impl RunDir {
             }
         };
         Ok(RunDir {
-            guard: Some(crate::output::DirGuard::new(&dir, made_parent)),
+            guard: Some(cleanup.hold_empty_dir(&dir, made_parent)),
             dir,
             started,
             kept: false,
@@ -203,16 +207,22 @@ impl RunDir {
         self.dir.join(name)
     }
 
-    /// The manifest of this run, finished now.
+    /// The manifest of this run, finished now: `command_line` as the
+    /// operating system gave it (an argument that is not UTF-8 is written
+    /// with its invalid bytes replaced, never a panic).
     pub fn manifest<'a>(
         &self,
+        command_line: &[std::ffi::OsString],
         provenance: &'a Provenance,
-        tolerances: Option<&'a super::compare::Tolerances>,
+        tolerances: Option<serde_json::Value>,
         outputs: &[PathBuf],
         pass: Option<bool>,
     ) -> Manifest<'a> {
         Manifest {
-            command_line: std::env::args().collect(),
+            command_line: command_line
+                .iter()
+                .map(|a| a.to_string_lossy().into_owned())
+                .collect(),
             working_directory: std::env::current_dir()
                 .map(|d| d.display().to_string())
                 .unwrap_or_default(),

@@ -5,11 +5,13 @@
 
 use serde::Serialize;
 
-use super::bondgraph_engine::{BondGraphEngine, Scheme};
-use super::engine;
-use super::trajectory::{Motion, Trajectory};
-use super::verify::VerifyError;
-use crate::arm::params::{ArmParams, LoadMode};
+use super::motions::Motion;
+use super::params::{ArmParams, LoadMode};
+use crate::harness::bondgraph_engine::{BondGraphEngine, Scheme};
+use crate::harness::engine;
+use crate::harness::plot::PlotError;
+use crate::harness::verify::VerifyError;
+use crate::run::RunContext;
 
 /// A swept parameter: name, unit, range and how to set it.
 pub struct Axis {
@@ -79,18 +81,27 @@ pub struct Point {
     pub peak_current: [f64; 2],
 }
 
-/// Runs one point: harvest mode, both joints moving, the bond graph.
-pub fn point(base: &ArmParams, axis: &Axis, value: f64) -> Result<Point, VerifyError> {
+/// Runs one point: harvest mode, both joints moving, the bond graph. The
+/// swept value changes the robot (a mass, an offset, a gear ratio), so the
+/// point's graph is built for it: the one model the point runs; MuJoCo's
+/// is not compiled at all.
+pub fn point(
+    base: &ArmParams,
+    axis: &Axis,
+    value: f64,
+    ctx: &RunContext,
+) -> Result<Point, VerifyError> {
     let mut p = base.clone();
     (axis.set)(&mut p, value);
-    let arm = crate::arm::bondgraph::for_mode(&p, LoadMode::Harvest)?;
+    let arm = super::bondgraph::for_mode(&p, LoadMode::Harvest)?;
+    ctx.compiled(&format!("bond graph {} = {value}", axis.name));
     let mut bg = BondGraphEngine::new(
         &arm,
         Scheme::Fixed(p.simulation.integrator),
         p.simulation.timestep,
     )?;
-    let traj = Trajectory::paper(&p, Motion::Both);
-    let run = engine::run(&mut bg, &traj, &crate::arm::controller(&p), 1, |_| {})?;
+    let traj = Motion::Both.trajectory(&p);
+    let run = engine::run(&mut bg, &traj, &super::controller(&p), 1, ctx)?;
     let e = arm.summarize(&bg.ledger()?);
     let peak =
         |f: &dyn Fn(&engine::Sample) -> f64| run.iter().map(|s| f(s).abs()).fold(0.0, f64::max);
@@ -134,8 +145,8 @@ pub fn to_csv(points: &[Point]) -> String {
 }
 
 /// One panel per axis: energy per joint and in total against the value.
-pub fn plot(path: &std::path::Path, points: &[Point]) -> Result<(), super::plot::PlotError> {
-    use super::plot::{Panel, Series, Style, draw};
+pub fn plot(path: &std::path::Path, points: &[Point]) -> Result<(), PlotError> {
+    use crate::harness::plot::{Panel, Series, Style, draw};
     use plotters::style::RGBColor;
     let panels: Vec<Panel> = axes()
         .iter()

@@ -16,11 +16,12 @@
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::paper_report::mean_in;
-use super::trajectory::Motion;
-use super::verify::VerifyError;
-use crate::arm::paper::{EFFICIENCY, MEASURED, relative_error, steady_window};
-use crate::arm::params::{ArmParams, Integrator, LoadMode};
+use super::motions::Motion;
+use super::paper::{EFFICIENCY, MEASURED, relative_error, steady_window};
+use super::params::{ArmParams, Integrator, LoadMode};
+use super::report::mean_in;
+use crate::harness::verify::VerifyError;
+use crate::run::RunContext;
 
 /// Section 3.5's ranges over the measurement groups (min, max), W: standby
 /// per mode; working power per mode and joint.
@@ -46,9 +47,14 @@ pub fn measured_pea(mode: usize, joint: usize) -> (f64, f64, f64) {
 }
 
 /// Mean output power of `joint` moving alone, and mean `qdot^2`, over the steady window.
-fn steady_power(p: &ArmParams, mode: LoadMode, joint: usize) -> Result<(f64, f64), VerifyError> {
+fn steady_power(
+    p: &ArmParams,
+    mode: LoadMode,
+    joint: usize,
+    ctx: &RunContext,
+) -> Result<(f64, f64), VerifyError> {
     let motion = if joint == 0 { Motion::V } else { Motion::Vi };
-    let r = super::paper_report::run(p, mode, motion, false)?;
+    let r = super::report::run(p, mode, motion, ctx)?;
     let w = steady_window(p);
     Ok((
         mean_in(&r.bondgraph, w, |s| s.p[joint]),
@@ -106,6 +112,7 @@ fn fit(
     p: &ArmParams,
     modes: [usize; 2],
     pea: &dyn Fn(usize, usize) -> f64,
+    ctx: &RunContext,
 ) -> Result<Fit, VerifyError> {
     let base = fast(p);
     let lm = |m: usize| LoadMode::ALL[m];
@@ -117,7 +124,7 @@ fn fit(
         q.joint5.damping = 0.0;
         let r: Vec<(f64, f64)> = modes
             .par_iter()
-            .map(|&m| steady_power(&q, lm(m), 0))
+            .map(|&m| steady_power(&q, lm(m), 0, ctx))
             .collect::<Result<_, _>>()?;
         Ok((
             (r[1].0 - r[0].0) - (pea(modes[1], 0) - pea(modes[0], 0)),
@@ -151,7 +158,7 @@ fn fit(
     // Joint VI: least squares of P0 + b6 <qd^2> over the two modes.
     let r6: Vec<(f64, f64)> = modes
         .par_iter()
-        .map(|&m| steady_power(&base, lm(m), 1))
+        .map(|&m| steady_power(&base, lm(m), 1, ctx))
         .collect::<Result<_, _>>()?;
     let (num, den) = modes
         .iter()
@@ -167,20 +174,29 @@ fn fit(
 }
 
 /// Fits on `fit_modes`, tests on the remaining mode.
-pub fn identify(p: &ArmParams, fit_modes: [usize; 2]) -> Result<Identification, VerifyError> {
+pub fn identify(
+    p: &ArmParams,
+    fit_modes: [usize; 2],
+    ctx: &RunContext,
+) -> Result<Identification, VerifyError> {
     let test = (0..3)
         .find(|m| !fit_modes.contains(m))
         .expect("three modes");
-    let central = fit(p, fit_modes, &|m, j| measured_pea(m, j).0)?;
+    let central = fit(p, fit_modes, &|m, j| measured_pea(m, j).0, ctx)?;
     // Uncertainty: the fit at the corners of the measurement ranges.
     let corners: Vec<Fit> = [(1, 1), (1, 2), (2, 1), (2, 2)]
         .iter()
         .map(|&(a, b)| {
-            fit(p, fit_modes, &|m, j| {
-                let r = measured_pea(m, j);
-                let pick = if m == fit_modes[0] { a } else { b };
-                if pick == 1 { r.1 } else { r.2 }
-            })
+            fit(
+                p,
+                fit_modes,
+                &|m, j| {
+                    let r = measured_pea(m, j);
+                    let pick = if m == fit_modes[0] { a } else { b };
+                    if pick == 1 { r.1 } else { r.2 }
+                },
+                ctx,
+            )
         })
         .collect::<Result<_, _>>()?;
     let min = |f: fn(&Fit) -> f64| corners.iter().map(f).fold(f64::INFINITY, f64::min);
@@ -201,7 +217,7 @@ pub fn identify(p: &ArmParams, fit_modes: [usize; 2]) -> Result<Identification, 
     let paper_errors = [[1.126, 0.331], [1.258, 0.861], [2.002, 2.218]];
     let mut held_out = Vec::new();
     for j in 0..2 {
-        let (pred, _) = steady_power(&fitted, LoadMode::ALL[test], j)?;
+        let (pred, _) = steady_power(&fitted, LoadMode::ALL[test], j, ctx)?;
         let meas = measured_pea(test, j).0;
         held_out.push((
             ["V", "VI"][j].to_owned(),
@@ -214,7 +230,7 @@ pub fn identify(p: &ArmParams, fit_modes: [usize; 2]) -> Result<Identification, 
     let mut residuals = Vec::new();
     for &m in &fit_modes {
         for j in 0..2 {
-            let (pred, _) = steady_power(&fitted, LoadMode::ALL[m], j)?;
+            let (pred, _) = steady_power(&fitted, LoadMode::ALL[m], j, ctx)?;
             residuals.push((
                 LoadMode::ALL[m].name().to_owned(),
                 ["V", "VI"][j].to_owned(),

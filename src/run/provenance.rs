@@ -1,11 +1,14 @@
 //! Where a result came from, written into every JSON report: armbond's
 //! version, the MuJoCo library's, and every input file by path and SHA-256
-//! (a built-in copy by its name and the hash of its text), so two reports
+//! (a built-in copy by its name and the hash of its text; each the hash of
+//! the text the run used, read once as a [`Source`]), so two reports
 //! can be told apart by their inputs and an edited parameter file is seen.
 //! Nothing here depends on the clock, the machine or the command line, so a
 //! report stays identical bit for bit across runs.
 
 use std::path::Path;
+
+use crate::input::{InputError, Source};
 
 use serde::Serialize;
 
@@ -48,44 +51,28 @@ impl Provenance {
         }
     }
 
-    /// Adds a file read from disk (read again here, at most 16 MiB).
-    pub fn file(&mut self, role: &str, path: &Path) -> std::io::Result<()> {
-        let text = crate::input::read_limited(path, 16 << 20)?;
+    /// Adds an input as it was read ([`Source`]): its path (or built-in
+    /// name) and the hash of the text the run used.
+    pub fn source(&mut self, role: &str, source: &Source) {
         self.inputs.push(Input {
             role: role.to_owned(),
-            path: path.display().to_string(),
-            sha256: sha256_hex(text.as_bytes()),
-        });
-        Ok(())
-    }
-
-    /// Adds a compiled-in copy of the file `name`.
-    pub fn builtin(&mut self, role: &str, name: &str, text: &str) {
-        self.inputs.push(Input {
-            role: role.to_owned(),
-            path: format!("built-in {name}"),
-            sha256: sha256_hex(text.as_bytes()),
+            path: source.label(),
+            sha256: source.sha256.clone(),
         });
     }
 
-    /// Adds `given` if set, else the file `default` in the working
-    /// directory if it exists, else the built-in copy `text`: the order in
-    /// which the commands choose a parameter or tolerance file.
-    pub fn file_or_default(
+    /// Adds a file that a library outside armbond reads itself (an MJCF,
+    /// which MuJoCo opens), hashed from the bytes of a separate read of at
+    /// most `limit` bytes.
+    pub fn file_read_elsewhere(
         &mut self,
         role: &str,
-        given: Option<&Path>,
-        default: &str,
-        text: &str,
-    ) -> std::io::Result<()> {
-        match given {
-            Some(p) => self.file(role, p),
-            None if Path::new(default).is_file() => self.file(role, Path::new(default)),
-            None => {
-                self.builtin(role, default, text);
-                Ok(())
-            }
-        }
+        path: &Path,
+        limit: u64,
+    ) -> Result<(), InputError> {
+        let s = Source::read(path, limit)?;
+        self.source(role, &s);
+        Ok(())
     }
 }
 

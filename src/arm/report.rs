@@ -5,14 +5,17 @@
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::bondgraph_engine::{BondGraphEngine, Scheme};
-use super::engine::{self, EngineError, Sample};
-use super::mujoco_engine::MujocoEngine;
-use super::trajectory::{Motion, Trajectory};
-use super::verify::VerifyError;
-use crate::arm::paper::{self, NE_RPM, TABLE6, relative_error, steady_window};
-use crate::arm::params::{ArmParams, LoadMode};
+use super::motions::Motion;
+use super::paper::{self, NE_RPM, TABLE6, relative_error, steady_window};
+use super::params::{ArmParams, LoadMode};
+use crate::harness::bondgraph_engine::{BondGraphEngine, Scheme};
+use crate::harness::engine::{self, Sample};
+use crate::harness::plot::PlotError;
+use crate::harness::scenario::Scenario;
+use crate::harness::verify::VerifyError;
 use crate::robot::bondgraph::RobotEnergy;
+use crate::run::RunContext;
+use crate::run::provenance::Provenance;
 
 /// A run of one motion in one mode on both engines.
 pub struct Run {
@@ -28,37 +31,49 @@ pub struct Run {
     pub energy: RobotEnergy,
 }
 
-/// Runs `motion` in `mode` on both engines (matched integration).
+/// Runs `motion` on the bond graph of the arm in `mode` (matched
+/// integration: the parameter file's scheme and step), without MuJoCo; the
+/// graph is built here, once.
 pub fn run(
     params: &ArmParams,
     mode: LoadMode,
     motion: Motion,
-    with_mujoco: bool,
+    ctx: &RunContext,
 ) -> Result<Run, VerifyError> {
-    let traj = Trajectory::paper(params, motion);
-    let scenario = crate::arm::scenario(params, params, mode)
-        .map_err(|e| EngineError::Invalid(e.to_string()))?;
-    let c = &scenario.controller;
-    let arm = scenario.bond_graph()?;
+    let graph = super::bondgraph::for_mode(params, mode)?;
+    ctx.compiled(&format!("bond graph {mode}"));
     let mut bg = BondGraphEngine::new(
-        &arm,
+        &graph,
         Scheme::Fixed(params.simulation.integrator),
         params.simulation.timestep,
     )?;
-    let bondgraph = engine::run(&mut bg, &traj, c, 1, |_| {})?;
-    let energy = arm.summarize(&bg.ledger()?);
-    let mujoco = if with_mujoco {
-        let model = scenario.mujoco_model().map_err(EngineError::from)?;
-        engine::run(
-            &mut MujocoEngine::new(&model, &scenario.trusted)?,
-            &traj,
-            c,
-            1,
-            |_| {},
-        )?
-    } else {
-        Vec::new()
-    };
+    let traj = motion.trajectory(params);
+    let bondgraph = engine::run(&mut bg, &traj, &super::controller(params), 1, ctx)?;
+    let energy = graph.summarize(&bg.ledger()?);
+    Ok(Run {
+        mode,
+        motion,
+        bondgraph,
+        mujoco: Vec::new(),
+        energy,
+    })
+}
+
+/// Runs `motion` on both engines of the arm's `scenario` in `mode`
+/// (matched integration), on its compiled models.
+pub fn run_both(
+    scenario: &Scenario,
+    params: &ArmParams,
+    mode: LoadMode,
+    motion: Motion,
+    ctx: &RunContext,
+) -> Result<Run, VerifyError> {
+    let traj = motion.trajectory(params);
+    let c = scenario.controller();
+    let mut bg = scenario.bondgraph_engine(Scheme::Fixed(params.simulation.integrator))?;
+    let bondgraph = engine::run(&mut bg, &traj, c, 1, ctx)?;
+    let energy = scenario.bond_graph().summarize(&bg.ledger()?);
+    let mujoco = engine::run(&mut scenario.mujoco_engine()?, &traj, c, 1, ctx)?;
     Ok(Run {
         mode,
         motion,
@@ -215,7 +230,11 @@ pub struct Sensitivity {
 }
 
 /// Sensitivity of the harvest-mode steady numbers to each assumed value, +-`delta`.
-pub fn sensitivity(params: &ArmParams, delta: f64) -> Result<Vec<Sensitivity>, VerifyError> {
+pub fn sensitivity(
+    params: &ArmParams,
+    delta: f64,
+    ctx: &RunContext,
+) -> Result<Vec<Sensitivity>, VerifyError> {
     type Tweak = fn(&mut ArmParams, f64);
     let tweaks: [(&str, Tweak); 5] = [
         ("rod5.com_distance (Ls5)", |p, f| p.rod5.com_distance *= f),
@@ -232,7 +251,7 @@ pub fn sensitivity(params: &ArmParams, delta: f64) -> Result<Vec<Sensitivity>, V
     let window = steady_window(params);
     let steady = |p: &ArmParams, k: usize| -> Result<[f64; 3], VerifyError> {
         let motion = if k == 0 { Motion::V } else { Motion::Vi };
-        let r = run(p, LoadMode::Harvest, motion, false)?;
+        let r = run(p, LoadMode::Harvest, motion, ctx)?;
         Ok([
             mean_in(&r.bondgraph, window, |s| s.tau[k]),
             mean_in(&r.bondgraph, window, |s| s.p[k]),
@@ -270,8 +289,8 @@ pub fn sensitivity(params: &ArmParams, delta: f64) -> Result<Vec<Sensitivity>, V
 
 /// Draws the paper's Figure 6 from our model: output torque and power of
 /// both joints in all three modes (each joint moving alone).
-pub fn figure6(path: &std::path::Path, runs: &[Run]) -> Result<(), super::plot::PlotError> {
-    use super::plot::{Panel, Series, draw};
+pub fn figure6(path: &std::path::Path, runs: &[Run]) -> Result<(), PlotError> {
+    use crate::harness::plot::{Panel, Series, draw};
     use plotters::style::RGBColor;
     // A hue per joint (V blue, VI orange), a shade per load mode (idle
     // light, unload middle, harvest dark).
@@ -359,33 +378,48 @@ pub struct Report {
 }
 
 impl Report {
-    /// Runs every mode and motion (in parallel) and computes the tables.
+    /// Runs every mode and motion (in parallel) and computes the tables:
+    /// each mode's scenario compiled once for its three motions (both
+    /// engines where a joint moves alone, Table 6's runs; the bond graph
+    /// alone for both joints together).
     pub fn compute(
         params: &ArmParams,
         delta: f64,
         figure: &std::path::Path,
+        ctx: &RunContext,
     ) -> Result<Report, VerifyError> {
         // The study scales assumed values by 1 - delta: they must stay positive.
         if !(delta.is_finite() && (0.0..1.0).contains(&delta)) {
-            return Err(EngineError::Invalid(format!(
-                "the sensitivity change must be in [0, 1) (it scales the gear ratio and lengths by 1 - delta), got {delta}"
-            ))
-            .into());
+            return Err(VerifyError::OutOfRange {
+                what: "the sensitivity change (it scales the gear ratio and lengths by 1 - delta)",
+                value: delta,
+                range: "[0, 1)",
+            });
         }
-        let jobs: Vec<(LoadMode, Motion)> = LoadMode::ALL
-            .iter()
-            .flat_map(|m| [Motion::V, Motion::Vi, Motion::Both].map(|mo| (*m, mo)))
+        let scenarios: Vec<Scenario> = LoadMode::ALL
+            .par_iter()
+            .map(|&m| super::scenario(params, params, m, ctx))
+            .collect::<Result<_, _>>()?;
+        let jobs: Vec<(usize, Motion)> = (0..LoadMode::ALL.len())
+            .flat_map(|m| [Motion::V, Motion::Vi, Motion::Both].map(|mo| (m, mo)))
             .collect();
         let runs: Vec<Run> = jobs
             .par_iter()
-            .map(|&(m, mo)| run(params, m, mo, mo != Motion::Both))
+            .map(|&(k, mo)| {
+                let mode = LoadMode::ALL[k];
+                if mo == Motion::Both {
+                    run(params, mode, mo, ctx)
+                } else {
+                    run_both(&scenarios[k], params, mode, mo, ctx)
+                }
+            })
             .collect::<Result<_, _>>()?;
         Ok(Report {
             table5: paper::table5(),
             table6: table6(params, &runs),
             cycle: energy_per_cycle(params, &runs),
             sensitivity: if delta > 0.0 {
-                sensitivity(params, delta)?
+                sensitivity(params, delta, ctx)?
             } else {
                 vec![]
             },
@@ -398,12 +432,12 @@ impl Report {
 
     /// Draws Figure 6 from our runs at `path` (the report names
     /// [`Report::figure`]; a command stages the file elsewhere first).
-    pub fn figure6_at(&self, path: &std::path::Path) -> Result<(), super::plot::PlotError> {
+    pub fn figure6_at(&self, path: &std::path::Path) -> Result<(), PlotError> {
         figure6(path, &self.runs)
     }
 
     /// The JSON report.
-    pub fn json(&self, provenance: &super::provenance::Provenance) -> serde_json::Value {
+    pub fn json(&self, provenance: &Provenance) -> serde_json::Value {
         serde_json::json!({
             "provenance": provenance,
             "table5": self.table5,
@@ -470,7 +504,7 @@ impl Report {
 
     /// The Markdown report; its head names the parameter file it was
     /// computed from, by path and SHA-256 (`provenance`'s first input).
-    pub fn markdown(&self, provenance: &super::provenance::Provenance) -> String {
+    pub fn markdown(&self, provenance: &Provenance) -> String {
         use std::fmt::Write as _;
         let p = &self.params;
         let mut md = String::new();

@@ -1,0 +1,359 @@
+//! What several commands share: the run-directory arguments, the value
+//! enums of the flags, reading the arm's parameter and tolerance files
+//! through the run context, the robot a command works on ([`Target`]),
+//! checking output paths before any work, and publishing a run.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context as _, bail};
+use clap::ValueEnum;
+
+use crate::arm::params::{ArmParams, LoadMode};
+use crate::arm::{self, six_dof};
+use crate::harness::compare::Tolerances;
+use crate::harness::scenario::Scenario;
+use crate::input::MAX_TOML_BYTES;
+use crate::output::Staging;
+use crate::robot::Integrator;
+use crate::run::RunContext;
+use crate::run::run_dir::RunDir;
+
+/// Where a run's results go.
+#[derive(clap::Args, Debug, Clone)]
+pub struct RunOut {
+    /// The run directory (default: a new `results/<command>-<UTC time>/`).
+    #[arg(
+        long,
+        help = "The run directory: report, plots, recordings and run.json (what made them: command line, versions, git revision, input files with SHA-256, machine). Default: a new results/<command>-<UTC time>/, and results/latest points at it"
+    )]
+    pub out: Option<PathBuf>,
+    /// Write into an --out directory that already holds files.
+    #[arg(long)]
+    pub force: bool,
+}
+
+impl RunOut {
+    /// The run directory of `command`, made now.
+    pub fn create(&self, command: &str, ctx: &RunContext) -> anyhow::Result<RunDir> {
+        use crate::run::run_dir::RunDirError;
+        RunDir::create(self.out.as_deref(), command, self.force, &ctx.cleanup).map_err(|e| match e {
+            RunDirError::NotEmpty(d) => anyhow::anyhow!(
+                "run directory {} already holds files: give another --out, or --force to write into it",
+                d.display()
+            ),
+            other => other.into(),
+        })
+    }
+}
+
+/// A fixed-step integrator on the command line.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum FixedArg {
+    /// Classic RK4.
+    Rk4,
+    /// MuJoCo's semi-implicit Euler.
+    Euler,
+}
+
+impl FixedArg {
+    /// The scheme.
+    pub fn integrator(self) -> Integrator {
+        match self {
+            FixedArg::Rk4 => Integrator::Rk4,
+            FixedArg::Euler => Integrator::Euler,
+        }
+    }
+}
+
+/// One load mode or all three.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum ModeArg {
+    /// No load.
+    Idle,
+    /// The end-effector.
+    Unload,
+    /// The end-effector and a citrus.
+    Harvest,
+    /// All three.
+    All,
+}
+
+impl ModeArg {
+    /// The modes selected.
+    pub fn modes(self) -> Vec<LoadMode> {
+        match self {
+            ModeArg::Idle => vec![LoadMode::Idle],
+            ModeArg::Unload => vec![LoadMode::Unload],
+            ModeArg::Harvest => vec![LoadMode::Harvest],
+            ModeArg::All => LoadMode::ALL.to_vec(),
+        }
+    }
+}
+
+/// Reads the arm's parameter file once: `given`, else
+/// `urdf/picking_arm.toml` in the working directory, else the built-in copy
+/// (with a note); its warnings are given once.
+pub fn params(ctx: &RunContext, given: Option<&Path>) -> anyhow::Result<ArmParams> {
+    params_as(ctx, "parameters", given)
+}
+
+/// [`params`] under another role (the bond graph's parameter file).
+pub fn params_as(ctx: &RunContext, role: &str, given: Option<&Path>) -> anyhow::Result<ArmParams> {
+    use crate::arm::params::{BUILTIN_PATH, BUILTIN_TOML};
+    let s = ctx.input(role, given, BUILTIN_PATH, BUILTIN_TOML, MAX_TOML_BYTES)?;
+    let p = ArmParams::from_toml_str(&s.text, s.path())?;
+    for w in &p.warnings {
+        ctx.warn(w);
+    }
+    Ok(p)
+}
+
+/// Reads the 6-DOF arm's joints I to IV once (`given`, else the working
+/// directory's `urdf/picking_arm_6dof.toml`, else the built-in copy).
+pub fn six_dof_params(
+    ctx: &RunContext,
+    given: Option<&Path>,
+) -> anyhow::Result<six_dof::SixDofParams> {
+    let s = ctx.input(
+        "6-DOF parameters",
+        given,
+        six_dof::BUILTIN_PATH,
+        six_dof::BUILTIN_TOML,
+        MAX_TOML_BYTES,
+    )?;
+    Ok(six_dof::SixDofParams::from_toml_str(&s.text, s.path())?)
+}
+
+/// Reads the tolerance file once (`given`, else the working directory's
+/// `tolerances.toml`, else the built-in copy).
+pub fn tolerances(ctx: &RunContext, given: Option<&Path>) -> anyhow::Result<Tolerances> {
+    let s = ctx.input(
+        "tolerances",
+        given,
+        "tolerances.toml",
+        crate::harness::compare::BUILTIN_TOLERANCES,
+        MAX_TOML_BYTES,
+    )?;
+    Ok(Tolerances::from_toml_str(&s.text, s.path())?)
+}
+
+/// The robot a command works on: any URDF (with an optional drive file),
+/// or the built-in arm from its parameter file, or the whole 6-DOF arm.
+#[derive(Debug, Clone)]
+pub enum Target {
+    /// A URDF.
+    Urdf {
+        /// The URDF.
+        urdf: PathBuf,
+        /// Its drive file.
+        drives: Option<PathBuf>,
+        /// Its motions.
+        trajectory: Option<PathBuf>,
+        /// The time step, s (default: the robot's).
+        dt: Option<f64>,
+        /// The scheme.
+        integrator: Integrator,
+    },
+    /// The two-joint arm.
+    Arm {
+        /// Its parameter file (MuJoCo, the motions and the controller).
+        params: Option<PathBuf>,
+        /// The bond graph's parameter file (default: the same).
+        bondgraph_params: Option<PathBuf>,
+        /// The load modes.
+        modes: Vec<LoadMode>,
+    },
+    /// The whole 6-DOF arm.
+    SixDof {
+        /// The parameter file of joints V and VI.
+        params: Option<PathBuf>,
+        /// Joints I to IV (default: the built-in file).
+        six_dof: Option<PathBuf>,
+        /// The load modes.
+        modes: Vec<LoadMode>,
+    },
+}
+
+impl Target {
+    /// The motion a command takes when none is named.
+    pub fn default_motion(&self) -> &'static str {
+        match self {
+            Target::Urdf { .. } => "all_joints",
+            Target::Arm { .. } => "both",
+            Target::SixDof { .. } => "all",
+        }
+    }
+
+    /// The scenarios, each compiled once, their inputs read once through
+    /// `ctx` (for the provenance), with a warning for each that cannot
+    /// follow its motions.
+    pub fn scenarios(&self, ctx: &RunContext) -> anyhow::Result<Vec<Scenario>> {
+        let s = self.build(ctx)?;
+        for sc in &s {
+            describe(sc, ctx);
+        }
+        Ok(s)
+    }
+
+    fn build(&self, ctx: &RunContext) -> anyhow::Result<Vec<Scenario>> {
+        use crate::robot::{MAX_URDF_BYTES, drives::MAX_DRIVE_BYTES};
+        Ok(match self {
+            Target::Urdf {
+                urdf,
+                drives,
+                trajectory,
+                dt,
+                integrator,
+            } => {
+                let urdf = ctx.read("urdf", urdf, MAX_URDF_BYTES)?;
+                let drives = drives
+                    .as_deref()
+                    .map(|d| ctx.read("drives", d, MAX_DRIVE_BYTES))
+                    .transpose()?;
+                let trajectory = trajectory
+                    .as_deref()
+                    .map(|t| {
+                        ctx.read(
+                            "trajectory",
+                            t,
+                            crate::harness::trajectory::MAX_TRAJECTORY_BYTES,
+                        )
+                    })
+                    .transpose()?;
+                vec![Scenario::from_sources(
+                    &urdf,
+                    drives.as_deref(),
+                    trajectory.as_deref(),
+                    *dt,
+                    *integrator,
+                    ctx,
+                )?]
+            }
+            Target::Arm {
+                params,
+                bondgraph_params,
+                modes,
+            } => {
+                let trusted = self::params(ctx, params.as_deref())?;
+                let candidate = match bondgraph_params {
+                    Some(p) => params_as(ctx, "bond-graph parameters", Some(p))?,
+                    None => trusted.clone(),
+                };
+                modes
+                    .iter()
+                    .map(|&m| arm::scenario(&trusted, &candidate, m, ctx))
+                    .collect::<Result<_, _>>()?
+            }
+            Target::SixDof {
+                params,
+                six_dof,
+                modes,
+            } => {
+                let p = self::params(ctx, params.as_deref())?;
+                let six = six_dof_params(ctx, six_dof.as_deref())?;
+                modes
+                    .iter()
+                    .map(|&m| six_dof::scenario(&p, &six, m, ctx))
+                    .collect::<Result<_, _>>()?
+            }
+        })
+    }
+}
+
+/// Says how a scenario is set up (when verbose) and warns where its model
+/// cannot follow its motions ([`Scenario::implausibilities`]).
+pub fn describe(sc: &Scenario, ctx: &RunContext) {
+    ctx.verbose(&format!(
+        "scenario `{}`: {} joints from {}, step {} s, {}, {} motion(s); the step passed the stability check",
+        sc.name(),
+        sc.trusted().joints.len(),
+        sc.trusted().source.display(),
+        sc.options().timestep,
+        sc.options().integrator.name(),
+        sc.motions().len()
+    ));
+    for w in sc.implausibilities() {
+        ctx.warn(&w);
+    }
+}
+
+/// A text report's file: the path given, else `default`; `None` for `-`,
+/// which sends the report to standard output (and the human text to
+/// standard error, see [`RunContext::human`]).
+pub fn report_file(given: Option<&Path>, default: impl FnOnce() -> PathBuf) -> Option<PathBuf> {
+    (!is_stdout(given)).then(|| given.map_or_else(default, Path::to_owned))
+}
+
+/// Whether an output path is `-`, standard output.
+pub fn is_stdout(given: Option<&Path>) -> bool {
+    given == Some(Path::new("-"))
+}
+
+/// Fails early when an output file cannot be written where asked: the path
+/// is a directory, or an ancestor that exists is not a directory.
+pub fn check_output_path(path: &Path) -> anyhow::Result<()> {
+    if path.starts_with("-") {
+        bail!(
+            "`{}`: `-` (standard output) is taken only for text reports (verify --json, paper --markdown and --json, sweep --csv, graph --csv); give a file name here",
+            path.display()
+        );
+    }
+    if path.is_dir() {
+        bail!("{} is a directory, not a file", path.display());
+    }
+    let mut ancestor = path.parent();
+    while let Some(a) = ancestor.filter(|a| !a.as_os_str().is_empty()) {
+        if a.exists() {
+            if !a.is_dir() {
+                bail!(
+                    "cannot write {}: {} is not a directory",
+                    path.display(),
+                    a.display()
+                );
+            }
+            break;
+        }
+        ancestor = a.parent();
+    }
+    Ok(())
+}
+
+/// Publishes a run's staged files with its `run.json` (listing them, the
+/// inputs the context read, and the tolerances of a command that compares)
+/// and keeps its directory; returns the directory for the closing message.
+pub fn publish_run(
+    run: RunDir,
+    mut out: Staging,
+    ctx: &RunContext,
+    tolerances: Option<&Tolerances>,
+    pass: Option<bool>,
+) -> anyhow::Result<PathBuf> {
+    let mut written: Vec<PathBuf> = out.finals().map(Path::to_owned).collect();
+    let manifest_path = run.join("run.json");
+    written.push(manifest_path.clone());
+    let provenance = ctx.provenance();
+    let tolerances = tolerances
+        .map(serde_json::to_value)
+        .transpose()
+        .context("the tolerances as JSON")?;
+    let manifest = run.manifest(&ctx.command_line, &provenance, tolerances, &written, pass);
+    out.write(
+        &manifest_path,
+        serde_json::to_string_pretty(&manifest)?.as_bytes(),
+    )?;
+    out.publish()?;
+    let dir = run.dir().to_owned();
+    run.keep();
+    Ok(dir)
+}
+
+/// Publishes a set of files written outside a run directory and says
+/// `wrote <path>` for each.
+pub fn publish(out: Staging, ctx: &RunContext) -> anyhow::Result<()> {
+    let written: Vec<PathBuf> = out.finals().map(Path::to_owned).collect();
+    out.publish()?;
+    for path in written {
+        ctx.out(&format!("wrote {}", path.display()));
+    }
+    Ok(())
+}

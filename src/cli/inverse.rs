@@ -1,0 +1,124 @@
+//! `armbond inverse`: the joint torques a motion needs, from the bond graph
+//! and from `mj_inverse`, as CSV; passes when they agree within the
+//! tolerance file's `[inverse]` bound.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context as _, bail};
+
+use super::Outcome;
+use super::common::{Target, check_output_path, tolerances};
+use crate::arm::params::LoadMode;
+use crate::harness::analysis;
+use crate::output::Staging;
+use crate::robot::Integrator;
+use crate::run::RunContext;
+
+/// The arguments.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Any fixed-base URDF instead of the built-in arm.
+    #[arg(long, conflicts_with = "params")]
+    pub urdf: Option<PathBuf>,
+    /// Drive file for `--urdf`.
+    #[arg(long, requires = "urdf")]
+    pub drives: Option<PathBuf>,
+    /// Parameter file (default: urdf/picking_arm.toml in the working directory, else the built-in copy).
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    /// Tolerance file, for the pass criterion (default: tolerances.toml in the working directory, else the built-in copy).
+    #[arg(long)]
+    pub tolerances: Option<PathBuf>,
+    /// Load mode of the built-in arm.
+    #[arg(long, value_enum, default_value_t = LoadMode::Harvest)]
+    pub mode: LoadMode,
+    /// The motion by name (default: `both` for the arm, `all_joints` for a URDF).
+    #[arg(long)]
+    pub motion: Option<String>,
+    /// Output CSV (default: `results/inverse_<model>_<motion>.csv`).
+    #[arg(
+        long,
+        help = "Output CSV (default: results/inverse_<model>_<motion>.csv)"
+    )]
+    pub out: Option<PathBuf>,
+    /// Write every N-th step.
+    #[arg(long, default_value_t = 10)]
+    pub every: usize,
+}
+
+/// The validated options.
+#[derive(Debug)]
+pub struct Options {
+    /// The robot.
+    pub target: Target,
+    /// The tolerance file.
+    pub tolerances: Option<PathBuf>,
+    /// The motion (default: the target's).
+    pub motion: Option<String>,
+    /// The CSV.
+    pub out: Option<PathBuf>,
+    /// Every how many steps a row is written.
+    pub every: usize,
+}
+
+impl Args {
+    /// The validated options.
+    pub fn options(&self) -> anyhow::Result<Options> {
+        if self.every == 0 {
+            bail!("--every must be at least 1");
+        }
+        let target = match &self.urdf {
+            Some(u) => Target::Urdf {
+                urdf: u.clone(),
+                drives: self.drives.clone(),
+                trajectory: None,
+                dt: None,
+                integrator: Integrator::Rk4,
+            },
+            None => Target::Arm {
+                params: self.params.clone(),
+                bondgraph_params: None,
+                modes: vec![self.mode],
+            },
+        };
+        Ok(Options {
+            target,
+            tolerances: self.tolerances.clone(),
+            motion: self.motion.clone(),
+            out: self.out.clone(),
+            every: self.every,
+        })
+    }
+}
+
+/// Computes and writes the torques; the verdict.
+pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
+    let scenario = o
+        .target
+        .scenarios(ctx)?
+        .into_iter()
+        .next()
+        .context("no scenario")?;
+    let criterion = tolerances(ctx, o.tolerances.as_deref())?.inverse;
+    let motion = o.motion.as_deref().unwrap_or(o.target.default_motion());
+    let path = o.out.clone().unwrap_or_else(|| {
+        Path::new("results").join(crate::names::file_name(
+            &format!("inverse_{}_{motion}", scenario.name()),
+            "csv",
+        ))
+    });
+    check_output_path(&path)?;
+    let rows = analysis::inverse_dynamics(&scenario, motion, o.every, ctx)?;
+    let joints = scenario.trusted().joint_names();
+    let mut out = Staging::new(&ctx.cleanup);
+    out.write(&path, analysis::inverse_csv(&rows, &joints).as_bytes())?;
+    out.publish()?;
+    let rel = analysis::inverse_max_relative(&rows);
+    ctx.out(&format!(
+        "wrote {} ({} rows); max |tau_bondgraph - tau_mujoco| = {rel:.3e} of the largest torque (at most {:e})",
+        path.display(),
+        rows.len(),
+        criterion.relative.max
+    ));
+    Ok(Outcome::of(rel <= criterion.relative.max))
+}

@@ -1,0 +1,337 @@
+//! `armbond verify`: the case matrix through MuJoCo and the bond graph,
+//! every signal compared at every step; the report, recordings and plots
+//! published together into the run directory. Exit 0 when every case
+//! passes, 1 when any fails.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context as _, bail};
+use clap::ValueEnum;
+use rayon::prelude::*;
+
+use super::Outcome;
+use super::common::{
+    FixedArg, ModeArg, RunOut, Target, check_output_path, publish_run, report_file, tolerances,
+};
+use crate::harness::record::{self, RateError};
+use crate::harness::scenario::Scenario;
+use crate::harness::verify::{self, CaseResult, Comparison, DriveKind};
+use crate::output::Staging;
+use crate::run::RunContext;
+
+/// Which drives to run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum DriveArg {
+    /// The shared controller on each engine's own state.
+    Closed,
+    /// MuJoCo's voltages replayed into the bond graph.
+    Open,
+    /// Both.
+    All,
+}
+
+/// The arguments.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Verify any fixed-base URDF instead of the built-in arm: its default
+    /// sweeps (each joint alone, then `all_joints`) under the default controller.
+    #[arg(long, conflicts_with_all = ["params", "bondgraph_params", "six_dof"])]
+    pub urdf: Option<PathBuf>,
+    /// Drive file for `--urdf` (default: torque sources on every joint).
+    #[arg(long, requires = "urdf")]
+    pub drives: Option<PathBuf>,
+    /// Motions for `--urdf` from a TOML file (default: the sweeps; format in
+    /// the docs of `harness::trajectory::load_motions`).
+    #[arg(long, requires = "urdf")]
+    pub trajectory: Option<PathBuf>,
+    /// Time step for `--urdf`, s (default: 1 ms, or finer for fast drive modes).
+    #[arg(long, requires = "urdf")]
+    pub dt: Option<f64>,
+    /// Integrator for `--urdf`.
+    #[arg(long, value_enum, default_value_t = FixedArg::Rk4, requires = "urdf")]
+    pub integrator: FixedArg,
+    /// Parameter file (default: urdf/picking_arm.toml in the working directory, else the built-in copy); MuJoCo, the motion and the controller use it.
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    /// A different parameter file for the bond-graph side (to check a modified model
+    /// against the trusted one; default: the same as --params).
+    #[arg(long)]
+    pub bondgraph_params: Option<PathBuf>,
+    /// Tolerance file (default: tolerances.toml in the working directory, else the built-in copy).
+    #[arg(long)]
+    pub tolerances: Option<PathBuf>,
+    /// Verify the whole 6-DOF arm (joints I to IV from this file, or the
+    /// built-in urdf/picking_arm_6dof.toml with `--six-dof default`) in front of
+    /// the parameter file's V and VI; motions v, vi, both and all.
+    #[arg(long, conflicts_with = "bondgraph_params")]
+    pub six_dof: Option<String>,
+    /// Load mode(s) of the built-in arm.
+    #[arg(long, value_enum, default_value_t = ModeArg::All)]
+    pub mode: ModeArg,
+    /// Motion: `all`, or one by name (the arm: v, vi, both; a URDF: a
+    /// joint's name or all_joints).
+    #[arg(long, default_value = "all")]
+    pub motion: String,
+    /// Drive(s): closed loop, open loop (MuJoCo's voltages replayed), or both.
+    #[arg(long, value_enum, default_value_t = DriveArg::All)]
+    pub drive: DriveArg,
+    /// Also run the reference comparison (bond graph with the adaptive solver).
+    #[arg(long)]
+    pub reference: bool,
+    /// Write the report as JSON here (default: report.json in the run directory; `-`: standard output).
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Directory for one rerun recording per case (default: rrd/ in the run directory).
+    #[arg(long)]
+    pub rrd_dir: Option<PathBuf>,
+    /// Do not write rerun recordings.
+    #[arg(long)]
+    pub no_rrd: bool,
+    /// Logging rate of the recordings, Hz of simulated time.
+    #[arg(long, default_value_t = 50.0)]
+    pub log_hz: f64,
+    /// Directory for the per-case PNG plots (default: plots/ in the run directory).
+    #[arg(long)]
+    pub plots_dir: Option<PathBuf>,
+    /// Do not write plots.
+    #[arg(long)]
+    pub no_plots: bool,
+    #[command(flatten)]
+    #[allow(missing_docs)]
+    pub run: RunOut,
+}
+
+/// The validated options.
+#[derive(Debug)]
+pub struct Options {
+    /// The robot.
+    pub target: Target,
+    /// The tolerance file.
+    pub tolerances: Option<PathBuf>,
+    /// `all`, or one motion by name.
+    pub motion: String,
+    /// Which drives.
+    pub drive: DriveArg,
+    /// Matched, and reference too when asked.
+    pub comparisons: Vec<Comparison>,
+    /// The JSON report (default: the run directory's; `-`: standard output).
+    pub json: Option<PathBuf>,
+    /// Recordings: none, or the directory (default: the run directory's).
+    pub rrd_dir: Option<Option<PathBuf>>,
+    /// The recordings' rate, Hz.
+    pub log_hz: f64,
+    /// Plots: none, or the directory (default: the run directory's).
+    pub plots_dir: Option<Option<PathBuf>>,
+    /// The run directory.
+    pub run: RunOut,
+}
+
+impl Args {
+    /// The validated options.
+    pub fn options(&self) -> anyhow::Result<Options> {
+        if !(self.log_hz.is_finite() && self.log_hz > 0.0) {
+            bail!("--log-hz must be positive, got {}", self.log_hz);
+        }
+        if let Some(dt) = self.dt
+            && !(dt.is_finite() && dt > 0.0)
+        {
+            bail!("--dt must be a positive number of seconds, got {dt}");
+        }
+        let target = match (&self.urdf, &self.six_dof) {
+            (Some(u), _) => Target::Urdf {
+                urdf: u.clone(),
+                drives: self.drives.clone(),
+                trajectory: self.trajectory.clone(),
+                dt: self.dt,
+                integrator: self.integrator.integrator(),
+            },
+            (None, Some(f)) => Target::SixDof {
+                params: self.params.clone(),
+                six_dof: (f != "default").then(|| PathBuf::from(f)),
+                modes: self.mode.modes(),
+            },
+            (None, None) => Target::Arm {
+                params: self.params.clone(),
+                bondgraph_params: self.bondgraph_params.clone(),
+                modes: self.mode.modes(),
+            },
+        };
+        Ok(Options {
+            target,
+            tolerances: self.tolerances.clone(),
+            motion: self.motion.clone(),
+            drive: self.drive,
+            comparisons: if self.reference {
+                vec![Comparison::Matched, Comparison::Reference]
+            } else {
+                vec![Comparison::Matched]
+            },
+            json: self.json.clone(),
+            rrd_dir: (!self.no_rrd).then(|| self.rrd_dir.clone()),
+            log_hz: self.log_hz,
+            plots_dir: (!self.no_plots).then(|| self.plots_dir.clone()),
+            run: self.run.clone(),
+        })
+    }
+}
+
+/// The cases of `scenarios` that `o` selects, each with its scenario's
+/// index; an unknown motion is an error naming the motions there are.
+pub fn cases(o: &Options, scenarios: &[Scenario]) -> anyhow::Result<Vec<(usize, verify::Case)>> {
+    let mut cases = Vec::new();
+    for (k, sc) in scenarios.iter().enumerate() {
+        if o.motion != "all" && sc.motion(&o.motion).is_none() {
+            let names: Vec<&str> = sc.motions().iter().map(|m| m.0.as_str()).collect();
+            bail!(
+                "--motion {}: scenario `{}` has the motions {}",
+                o.motion,
+                sc.name(),
+                names.join(", ")
+            );
+        }
+        for c in verify::matrix(sc, &o.comparisons) {
+            let drive_ok = match o.drive {
+                DriveArg::Closed => c.drive == DriveKind::Closed,
+                DriveArg::Open => c.drive == DriveKind::Open,
+                DriveArg::All => true,
+            };
+            if drive_ok && (o.motion == "all" || c.motion == o.motion) {
+                cases.push((k, c));
+            }
+        }
+    }
+    Ok(cases)
+}
+
+/// The message of a recording rate the scenario cannot take, with the
+/// flags that change it.
+fn rate_error(e: RateError, log_hz: f64) -> anyhow::Error {
+    match e {
+        RateError::NotPositive(_) => anyhow::anyhow!("--log-hz must be positive, got {log_hz}"),
+        RateError::AboveSimulation { rate, .. } => anyhow::anyhow!(
+            "--log-hz {log_hz} is above the simulation rate of {rate} Hz (one sample per step is the most a recording holds)"
+        ),
+        RateError::Budget(b) => anyhow::Error::new(b).context(format!(
+            "--log-hz {log_hz}: lower --log-hz or pass --no-rrd"
+        )),
+    }
+}
+
+/// Runs the cases in parallel, each writing its recording and plot as it
+/// finishes, then the table and the report; publishes the run.
+pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
+    // Fail early on an unwritable report path, before minutes of simulation.
+    let run = o.run.create("verify", ctx)?;
+    let json_path = report_file(o.json.as_deref(), || run.join("report.json"));
+    let json_stdout = json_path.is_none();
+    let json = json_path.as_deref();
+    let rrd_path = o
+        .rrd_dir
+        .as_ref()
+        .map(|d| d.clone().unwrap_or_else(|| run.join("rrd")));
+    let plots_path = o
+        .plots_dir
+        .as_ref()
+        .map(|d| d.clone().unwrap_or_else(|| run.join("plots")));
+    let (rrd_dir, plots_dir) = (rrd_path.as_deref(), plots_path.as_deref());
+    if let Some(j) = json {
+        check_output_path(j).context("--json")?;
+    }
+    for (flag, dir) in [("--rrd-dir", rrd_dir), ("--plots-dir", plots_dir)] {
+        if let Some(d) = dir {
+            check_output_path(&d.join("case")).context(flag)?;
+        }
+    }
+    let scenarios = o.target.scenarios(ctx)?;
+    let tol = tolerances(ctx, o.tolerances.as_deref())?;
+    if rrd_dir.is_some() {
+        for sc in &scenarios {
+            record::check_rate(sc, o.log_hz, &ctx.budget).map_err(|e| rate_error(e, o.log_hz))?;
+        }
+    }
+    let cases = cases(o, &scenarios)?;
+    // Each case's files staged up front, so the cases write them in
+    // parallel as they finish (and drop their samples), and publish
+    // together. A case's name holds joint and motion names from the input
+    // files: data, never a path (crate::names).
+    let mut out = Staging::new(&ctx.cleanup);
+    let mut names = crate::names::FileNames::new();
+    let staged: Vec<(Option<PathBuf>, Option<PathBuf>)> = cases
+        .iter()
+        .map(|(_, case)| -> anyhow::Result<_> {
+            let case = case.to_string();
+            let mut at = |dir: Option<&Path>, ext: &str| {
+                dir.map(|d| out.path(&d.join(names.file_name(&case, ext))))
+                    .transpose()
+            };
+            Ok((at(rrd_dir, "rrd")?, at(plots_dir, "png")?))
+        })
+        .collect::<anyhow::Result<_>>()?;
+    let work = ctx.begin("verify: cases", Some(cases.len() as u64));
+    let results: Vec<CaseResult> = cases
+        .par_iter()
+        .zip(&staged)
+        .map(|((k, case), (rrd, png))| -> anyhow::Result<_> {
+            let (r, traces) = verify::run_case(&scenarios[*k], case, &tol, ctx)
+                .with_context(|| format!("case {case}"))?;
+            record::write_case_files(
+                &scenarios[*k],
+                &r,
+                &traces,
+                rrd.as_deref(),
+                png.as_deref(),
+                o.log_hz,
+            )
+            .with_context(|| format!("case {case}"))?;
+            ctx.item_done();
+            Ok(r)
+        })
+        .collect::<anyhow::Result<_>>()?;
+    drop(work);
+    // With `--json -` standard output carries the JSON alone; the table goes
+    // to standard error.
+    let say = |line: &str| ctx.human(json_stdout, line);
+    say(verify::table(&results).trim_end());
+    let failed: Vec<&CaseResult> = results.iter().filter(|r| !r.pass).collect();
+    for r in &failed {
+        for line in verify::failure_lines(r) {
+            say(&line);
+        }
+    }
+    for r in &results {
+        if let Some(v) = &r.limit_violation {
+            say(&format!("note {}: {v}", r.name));
+        }
+        if let Some(v) = &r.diverged {
+            let h = r.horizon.map_or("none".to_owned(), |h| format!("{h} s"));
+            say(&format!(
+                "note {}: the bond graph's open-loop replay stopped: {v} (predictability horizon {h})",
+                r.name
+            ));
+        }
+    }
+    say(&format!(
+        "{} of {} cases pass",
+        results.len() - failed.len(),
+        results.len()
+    ));
+    let provenance = ctx.provenance();
+    let report = verify::report_json(&scenarios, &tol, &results, &provenance);
+    let report = serde_json::to_string_pretty(&report)?;
+    if let Some(j) = json {
+        out.write(j, report.as_bytes())?;
+    }
+    let pass = failed.is_empty();
+    let dir = publish_run(run, out, ctx, Some(&tol), Some(pass))?;
+    if let Some(j) = json {
+        say(&format!("wrote {}", j.display()));
+    }
+    say(&format!(
+        "run directory {} (run.json: what made these results)",
+        dir.display()
+    ));
+    if json_stdout {
+        ctx.out(&report);
+    }
+    Ok(Outcome::of(pass))
+}
