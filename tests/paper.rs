@@ -1,6 +1,8 @@
 //! The paper's Table 5, recomputed from the measured averages of its
 //! Section 3.5.
 
+mod common;
+
 use armbond::arm::paper::{TABLE5_PEA, TABLE5_TEA, table5, tea};
 
 #[test]
@@ -121,4 +123,40 @@ fn sweep_energy_and_peak_torque_grow_with_the_end_effector_mass() {
     );
     let csv = to_csv(&[light, heavy]);
     assert!(csv.starts_with(CSV_HEADER) && csv.lines().count() == 3);
+}
+
+#[test]
+fn identify_without_params_writes_the_fit_into_the_working_file_it_read_keeping_its_edits() {
+    // Run where urdf/picking_arm.toml exists and differs from the built-in
+    // copy, `identify` fitted on the working file but wrote the fitted
+    // values into the built-in copy's text: the user's edits were dropped
+    // from the fitted file.
+    let dir = common::temp_dir("identify-working-file");
+    std::fs::create_dir_all(dir.join("urdf")).unwrap();
+    let builtin = armbond::arm::params::BUILTIN_TOML;
+    let edited = common::set_value(
+        &format!("# a note of the user's own\n{builtin}"),
+        "mass",
+        "[citrus]",
+        "0.3",
+    );
+    assert_ne!(edited, builtin);
+    std::fs::write(dir.join("urdf/picking_arm.toml"), &edited).unwrap();
+    let out = common::armbond(&["identify", "--quiet"], &dir);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let fitted = std::fs::read_to_string(dir.join("results/identified.toml")).unwrap();
+    assert!(
+        fitted.starts_with("# a note of the user's own\n"),
+        "{fitted}"
+    );
+    let p = armbond::arm::params::ArmParams::from_toml_str(
+        &fitted,
+        std::path::Path::new("identified.toml"),
+    )
+    .unwrap();
+    assert_eq!(p.citrus.mass, 0.3);
 }
