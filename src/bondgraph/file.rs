@@ -53,7 +53,11 @@ use serde::Deserialize;
 use toml::Spanned;
 
 use super::compile::{CompileError, Model};
-use super::graph::{BondGraph, GraphError, Kind, Law, Modulus, ModulusFn, Source};
+use super::dual::Dual;
+use super::expr::{self, Allowed, Expr, ExprError, Names, Symbol};
+use super::graph::{
+    BondGraph, GraphError, Kind, Law, Modulus, ModulusFn, Signal, Source, Variable,
+};
 use super::simulate::{Domain, System};
 use super::waveform::Waveform;
 
@@ -94,7 +98,7 @@ pub enum FileError {
 #[serde(deny_unknown_fields)]
 struct RawFile {
     #[serde(default)]
-    parameters: HashMap<String, f64>,
+    parameters: HashMap<Spanned<String>, Spanned<Value>>,
     #[serde(default)]
     input: Vec<RawInput>,
     #[serde(default)]
@@ -105,6 +109,73 @@ struct RawFile {
     displacement: Vec<RawDisplacement>,
     #[serde(default)]
     initial: HashMap<Spanned<String>, Spanned<RawInitial>>,
+    robot: Option<Spanned<RawRobot>>,
+    tolerance: Option<toml::Table>,
+}
+
+/// The `[robot]` section: how the model attaches to a robot.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRobot {
+    gravity: Option<Spanned<String>>,
+    #[serde(default)]
+    joints: std::collections::BTreeMap<Spanned<String>, Spanned<RawJointMap>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawJointMap {
+    angle: Spanned<String>,
+    speed: Spanned<String>,
+    command: Spanned<String>,
+    current: Option<Spanned<String>>,
+}
+
+/// A name in a model file with where it stands, for messages that check it
+/// against something the file does not know (a robot).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Located {
+    /// The name.
+    pub name: String,
+    /// Line, from 1.
+    pub line: usize,
+    /// Column, from 1.
+    pub column: usize,
+}
+
+impl std::fmt::Display for Located {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}:{}: `{}`", self.line, self.column, self.name)
+    }
+}
+
+/// How a model's variables stand for one joint of a robot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointMap {
+    /// The robot's joint (a URDF joint name).
+    pub joint: Located,
+    /// The displacement that is the joint's angle (or position).
+    pub angle: Located,
+    /// The bond whose flow is the joint's speed and whose effort is the
+    /// torque (force) on the link.
+    pub speed: Located,
+    /// The input that carries the joint's command: a torque (force), or a
+    /// supply voltage for a joint with a drive.
+    pub command: Located,
+    /// For a joint with a drive: the bond whose flow is the motor current.
+    pub current: Option<Located>,
+}
+
+/// The `[robot]` section: per joint its [`JointMap`], and the parameter
+/// that is gravity (bound to the scenario's gravity).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct RobotMap {
+    /// Where the section starts.
+    pub line: usize,
+    /// The parameter that is the magnitude of gravity, m/s^2.
+    pub gravity: Option<Located>,
+    /// The joints, in the order of the file.
+    pub joints: Vec<JointMap>,
 }
 
 /// An initial value: the state itself, or for a linear storage element the
@@ -146,19 +217,20 @@ struct RawInput {
     name: Spanned<String>,
 }
 
+/// A number, or an expression in a string (a name is an expression).
 #[derive(Deserialize)]
 #[serde(untagged)]
 enum Value {
     Number(f64),
-    Name(String),
+    Expr(String),
 }
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawModulus {
     #[serde(rename = "fn")]
-    function: Spanned<String>,
-    of: Option<Spanned<String>>,
+    function: String,
+    of: Option<String>,
     #[serde(default = "one")]
     gain: f64,
     #[serde(default)]
@@ -177,7 +249,8 @@ struct RawElement {
     value: Option<Spanned<Value>>,
     input: Option<Spanned<String>>,
     signal: Option<Spanned<RawSignal>>,
-    modulus: Option<Spanned<RawModulus>>,
+    /// An expression (a string), or the table form `{ fn, of, gain, phase }`.
+    modulus: Option<Spanned<toml::Value>>,
     law: Option<Spanned<RawLaw>>,
 }
 
@@ -264,8 +337,20 @@ struct RawDisplacement {
 /// A model read from a file: the compiled model, its initial state, the
 /// waveforms of its time-varying sources and the domains of its bonds.
 pub struct ModelFile {
+    /// The file (as given), for messages.
+    pub path: PathBuf,
     /// The compiled model.
     pub model: Model,
+    /// The parameters with their values (after overrides), in name order.
+    pub parameters: Vec<(String, f64)>,
+    /// The moduli written as expressions: the element's name and the
+    /// expression, for naming the one that fails during a run.
+    pub expressions: Vec<(String, Expr)>,
+    /// The `[robot]` section, if the file has one.
+    pub robot: Option<RobotMap>,
+    /// The `[tolerance]` section as it stands, if any (read by the
+    /// harness, which knows what a tolerance is).
+    pub tolerance: Option<toml::Table>,
     /// Initial state, in the model's state order.
     pub initial: Vec<f64>,
     /// Waveform-driven inputs: (input index, waveform). Each source with a
@@ -308,6 +393,50 @@ impl Ctx<'_> {
     fn graph(&self, span: std::ops::Range<usize>, e: GraphError) -> FileError {
         self.at(span, e.to_string())
     }
+    /// An expression's error at its place in the file: the string's span
+    /// plus the offset in its text (past the opening quotes).
+    fn expr_at(&self, span: std::ops::Range<usize>, e: &ExprError) -> FileError {
+        let rest = &self.text[span.start.min(self.text.len())..];
+        let quote = if rest.starts_with(r#"""""#) || rest.starts_with("'''") {
+            3
+        } else {
+            1
+        };
+        let at = (span.start + quote + e.offset).min(span.end.max(span.start));
+        self.at(at..at, e.message.clone())
+    }
+    /// A name with its place.
+    fn located(&self, s: &Spanned<String>) -> Located {
+        let before = &self.text[..s.span().start.min(self.text.len())];
+        Located {
+            name: s.get_ref().clone(),
+            line: before.matches('\n').count() + 1,
+            column: before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1,
+        }
+    }
+    /// The `[robot]` section with every name's place.
+    fn robot_map(&self, r: &Spanned<RawRobot>) -> RobotMap {
+        let before = &self.text[..r.span().start.min(self.text.len())];
+        RobotMap {
+            line: before.matches('\n').count() + 1,
+            gravity: r.get_ref().gravity.as_ref().map(|g| self.located(g)),
+            joints: r
+                .get_ref()
+                .joints
+                .iter()
+                .map(|(name, m)| {
+                    let m = m.get_ref();
+                    JointMap {
+                        joint: self.located(name),
+                        angle: self.located(&m.angle),
+                        speed: self.located(&m.speed),
+                        command: self.located(&m.command),
+                        current: m.current.as_ref().map(|c| self.located(c)),
+                    }
+                })
+                .collect(),
+        }
+    }
 }
 
 /// Largest model file read, bytes: a model file is kilobytes; the bound
@@ -335,6 +464,18 @@ pub fn load(path: &Path) -> Result<ModelFile, FileError> {
 
 /// Parses and compiles model text; `path` names it in errors.
 pub fn parse(text: &str, path: &Path) -> Result<ModelFile, FileError> {
+    parse_with(text, path, &[])
+}
+
+/// [`parse`] with some parameters set to other values before anything that
+/// depends on them is evaluated (`overrides`: name and value; each name must
+/// be a parameter of the file): how a harness binds the file's gravity to
+/// its own, or a fit tries parameter values.
+pub fn parse_with(
+    text: &str,
+    path: &Path,
+    overrides: &[(&str, f64)],
+) -> Result<ModelFile, FileError> {
     let cx = Ctx { path, text };
     let raw: RawFile = toml::from_str(text).map_err(|e| {
         let span = e.span().unwrap_or(0..0);
@@ -345,15 +486,55 @@ pub fn parse(text: &str, path: &Path) -> Result<ModelFile, FileError> {
         g.add_input(i.name.get_ref())
             .map_err(|e| cx.graph(i.name.span(), e))?;
     }
-    // Displacements are declared after bonds, but moduli name them: number
-    // them by their order in the file.
-    let disp_index: HashMap<&str, usize> = raw
-        .displacement
-        .iter()
-        .enumerate()
-        .map(|(k, d)| (d.name.get_ref().as_str(), k))
-        .collect();
+    // Displacements and bonds are declared after the elements, but moduli
+    // name them: number them by their order in the file (the order the
+    // graph gives them ids in).
+    let names = FileNames {
+        parameters: raw
+            .parameters
+            .keys()
+            .enumerate()
+            .map(|(k, n)| (n.get_ref().clone(), k))
+            .collect(),
+        displacements: raw
+            .displacement
+            .iter()
+            .enumerate()
+            .map(|(k, d)| (d.name.get_ref().clone(), k))
+            .collect(),
+        bonds: raw
+            .bond
+            .iter()
+            .enumerate()
+            .map(|(k, b)| (b.name.get_ref().clone(), k))
+            .collect(),
+    };
+    let params = parameter_values(&cx, &raw, &names, overrides)?;
+    // A constant expression: parameters only, evaluated now.
+    let constant = |v: &Spanned<Value>, what: &str| -> Result<f64, FileError> {
+        let x = match v.get_ref() {
+            Value::Number(x) => *x,
+            Value::Expr(text) => {
+                let e = expr::parse(text, &names, Allowed::Constant)
+                    .map_err(|e| cx.expr_at(v.span(), &e))?;
+                e.eval_checked(&|s| match s {
+                    Symbol::Parameter(k) => params[k],
+                    _ => f64::NAN,
+                })
+                .map_err(|d| cx.at(v.span(), format!("{what}: {d}")))?
+            }
+        };
+        if x.is_finite() {
+            Ok(x)
+        } else {
+            Err(cx.at(
+                v.span(),
+                format!("{what}: value {x} is not a finite number"),
+            ))
+        }
+    };
     let mut signals = Vec::new();
+    let mut expressions = Vec::new();
     for el in &raw.element {
         let name = el.name.get_ref();
         if el.signal.is_some() && !matches!(el.kind.get_ref().as_str(), "Se" | "Sf") {
@@ -366,22 +547,7 @@ pub fn parse(text: &str, path: &Path) -> Result<ModelFile, FileError> {
             let v = el.value.as_ref().ok_or_else(|| {
                 cx.at(el.name.span(), format!("element `{name}` needs a `value`"))
             })?;
-            let x = match v.get_ref() {
-                Value::Number(x) => *x,
-                Value::Name(p) => raw
-                    .parameters
-                    .get(p)
-                    .copied()
-                    .ok_or_else(|| cx.at(v.span(), format!("unknown parameter `{p}`")))?,
-            };
-            if x.is_finite() {
-                Ok(x)
-            } else {
-                Err(cx.at(
-                    v.span(),
-                    format!("element `{name}`: value {x} is not a finite number"),
-                ))
-            }
+            constant(v, &format!("element `{name}`"))
         };
         let mut source = |g: &mut BondGraph| -> Result<Source, FileError> {
             match (&el.input, &el.value, &el.signal) {
@@ -406,14 +572,37 @@ pub fn parse(text: &str, path: &Path) -> Result<ModelFile, FileError> {
                 )),
             }
         };
-        let modulus = || -> Result<Modulus, FileError> {
+        let mut modulus = || -> Result<Modulus, FileError> {
             let m = el
                 .modulus
                 .as_ref()
                 .ok_or_else(|| cx.at(el.name.span(), format!("`{name}` needs a `modulus`")))?;
-            let raw_m = m.get_ref();
-            let f = raw_m.function.get_ref().as_str();
+            let raw_m: RawModulus = match m.get_ref() {
+                toml::Value::String(text) => {
+                    let e = expr::parse(text, &names, Allowed::Modulus)
+                        .map_err(|e| cx.expr_at(m.span(), &e))?;
+                    let modulus = expression_modulus(&e, &params);
+                    expressions.push((name.clone(), e));
+                    return Ok(modulus);
+                }
+                toml::Value::Table(t) => t.clone().try_into().map_err(|e: toml::de::Error| {
+                    cx.at(m.span(), format!("`{name}`: modulus: {}", e.message()))
+                })?,
+                _ => {
+                    return Err(cx.at(
+                        m.span(),
+                        format!("`{name}`: a modulus is an expression in a string, or a table {{ fn, of, gain, phase }}"),
+                    ));
+                }
+            };
+            let f = raw_m.function.as_str();
             let (gain, phase) = (raw_m.gain, raw_m.phase);
+            if !(gain.is_finite() && phase.is_finite()) {
+                return Err(cx.at(
+                    m.span(),
+                    format!("`{name}`: the modulus's `gain` ({gain}) and `phase` ({phase}) must be finite numbers"),
+                ));
+            }
             if f == "const" {
                 return Ok(Modulus::Constant(gain));
             }
@@ -423,19 +612,16 @@ pub fn parse(text: &str, path: &Path) -> Result<ModelFile, FileError> {
                     "a `sin` or `cos` modulus needs `of = \"<displacement>\"`",
                 )
             })?;
-            let d = *disp_index.get(of.get_ref().as_str()).ok_or_else(|| {
-                cx.at(
-                    of.span(),
-                    format!("unknown displacement `{}`", of.get_ref()),
-                )
-            })?;
+            let d = names
+                .displacement(of)
+                .ok_or_else(|| cx.at(m.span(), format!("unknown displacement `{of}`")))?;
             let func: ModulusFn = match f {
                 "sin" => Arc::new(move |i| (i.displacements[0] + phase).sin() * gain),
                 "cos" => Arc::new(move |i| (i.displacements[0] + phase).cos() * gain),
                 other => {
                     return Err(cx.at(
-                        raw_m.function.span(),
-                        format!("unknown modulus function `{other}` (const, sin, cos)"),
+                        m.span(),
+                        format!("unknown modulus function `{other}` (const, sin, cos; or write an expression)"),
                     ));
                 }
             };
@@ -549,7 +735,8 @@ pub fn parse(text: &str, path: &Path) -> Result<ModelFile, FileError> {
     if g.elements().is_empty() {
         return Err(FileError::Model {
             path: path.to_owned(),
-            message: "the model has no elements: add [[element]] tables (see docs in src/bondgraph/file.rs)".into(),
+            message: "the model has no elements: add [[element]] tables (see docs/model-file.md)"
+                .into(),
         });
     }
     let model = Model::compile(g).map_err(|e: CompileError| FileError::Model {
@@ -581,12 +768,246 @@ pub fn parse(text: &str, path: &Path) -> Result<ModelFile, FileError> {
         })?;
         initial[k] = state;
     }
+    let robot = raw.robot.as_ref().map(|r| cx.robot_map(r));
+    let mut parameters: Vec<(String, f64)> = names
+        .parameters
+        .iter()
+        .map(|(n, &k)| (n.clone(), params[k]))
+        .collect();
+    parameters.sort_by(|a, b| a.0.cmp(&b.0));
     Ok(ModelFile {
+        path: path.to_owned(),
         model,
+        parameters,
+        expressions,
+        robot,
+        tolerance: raw.tolerance,
         initial,
         signals,
         domains,
     })
+}
+
+/// The names a model file's expressions may use.
+struct FileNames {
+    parameters: HashMap<String, usize>,
+    displacements: HashMap<String, usize>,
+    bonds: HashMap<String, usize>,
+}
+
+impl Names for FileNames {
+    fn parameter(&self, name: &str) -> Option<usize> {
+        self.parameters.get(name).copied()
+    }
+    fn displacement(&self, name: &str) -> Option<usize> {
+        self.displacements.get(name).copied()
+    }
+    fn bond(&self, name: &str) -> Option<usize> {
+        self.bonds.get(name).copied()
+    }
+}
+
+/// The values of the parameters (by the index of `names`): a number, or an
+/// expression of other parameters, evaluated in the order they depend on
+/// one another (a cycle is an error naming it); `overrides` replace values
+/// first (an override of a name the file does not have is an error).
+/// Linear in the parameters and their expressions.
+fn parameter_values(
+    cx: &Ctx<'_>,
+    raw: &RawFile,
+    names: &FileNames,
+    overrides: &[(&str, f64)],
+) -> Result<Vec<f64>, FileError> {
+    let n = names.parameters.len();
+    let mut by_index: Vec<Option<(&Spanned<String>, &Spanned<Value>)>> = vec![None; n];
+    for (k, v) in &raw.parameters {
+        by_index[names.parameters[k.get_ref()]] = Some((k, v));
+    }
+    let by_index: Vec<(&Spanned<String>, &Spanned<Value>)> = by_index
+        .into_iter()
+        .map(|x| x.expect("every name indexed"))
+        .collect();
+    let mut fixed: Vec<Option<f64>> = vec![None; n];
+    for (name, v) in overrides {
+        let k = names
+            .parameters
+            .get(*name)
+            .ok_or_else(|| FileError::Model {
+                path: cx.path.to_owned(),
+                message: format!("the model has no parameter `{name}` to set"),
+            })?;
+        fixed[*k] = Some(*v);
+    }
+    // Parse every expression once, then evaluate depth first.
+    let mut parsed: Vec<Option<Expr>> = Vec::with_capacity(n);
+    for (k, (_, v)) in by_index.iter().enumerate() {
+        parsed.push(match (v.get_ref(), fixed[k]) {
+            (Value::Expr(text), None) => Some(
+                expr::parse(text, names, Allowed::Constant)
+                    .map_err(|e| cx.expr_at(v.span(), &e))?,
+            ),
+            _ => None,
+        });
+    }
+    #[derive(Clone, Copy, PartialEq)]
+    enum Mark {
+        New,
+        Open,
+        Done(f64),
+    }
+    let mut marks = vec![Mark::New; n];
+    for start in 0..n {
+        // An explicit stack: a chain of a thousand parameters each naming
+        // the last must not overflow the program's.
+        let mut stack = vec![start];
+        while let Some(&k) = stack.last() {
+            match marks[k] {
+                Mark::Done(_) => {
+                    stack.pop();
+                    continue;
+                }
+                Mark::New => marks[k] = Mark::Open,
+                Mark::Open => {}
+            }
+            let (name, v) = by_index[k];
+            let value = match (&parsed[k], fixed[k], v.get_ref()) {
+                (_, Some(x), _) => Some(x),
+                (None, None, Value::Number(x)) => Some(*x),
+                (Some(e), None, _) => {
+                    let mut deps = Vec::new();
+                    e.symbols(&mut deps);
+                    let mut pending = None;
+                    for d in deps {
+                        if let Symbol::Parameter(j) = d {
+                            match marks[j] {
+                                Mark::Done(_) => {}
+                                Mark::Open => {
+                                    return Err(cx.at(
+                                        name.span(),
+                                        format!(
+                                            "parameter `{}` depends on itself through `{}`",
+                                            name.get_ref(),
+                                            by_index[j].0.get_ref()
+                                        ),
+                                    ));
+                                }
+                                Mark::New => {
+                                    pending = Some(j);
+                                    break;
+                                }
+                            }
+                        }
+                    }
+                    match pending {
+                        Some(j) => {
+                            stack.push(j);
+                            None
+                        }
+                        None => Some(
+                            e.eval_checked(&|s| match s {
+                                Symbol::Parameter(j) => match marks[j] {
+                                    Mark::Done(x) => x,
+                                    _ => f64::NAN,
+                                },
+                                _ => f64::NAN,
+                            })
+                            .map_err(|d| {
+                                cx.at(v.span(), format!("parameter `{}`: {d}", name.get_ref()))
+                            })?,
+                        ),
+                    }
+                }
+                (None, None, Value::Expr(_)) => unreachable!("parsed above"),
+            };
+            if let Some(x) = value {
+                if !x.is_finite() {
+                    return Err(cx.at(
+                        v.span(),
+                        format!("parameter `{}` is {x}, not a finite number", name.get_ref()),
+                    ));
+                }
+                marks[k] = Mark::Done(x);
+                stack.pop();
+            }
+        }
+    }
+    Ok(marks
+        .into_iter()
+        .map(|m| match m {
+            Mark::Done(x) => x,
+            _ => unreachable!("every parameter evaluated"),
+        })
+        .collect())
+}
+
+/// The modulus of an expression: a constant when it reads nothing that
+/// varies, else a modulated modulus reading the displacements and bond
+/// signals it names, evaluated over dual numbers so its rate is exact.
+fn expression_modulus(e: &Expr, params: &[f64]) -> Modulus {
+    let mut syms = Vec::new();
+    e.symbols(&mut syms);
+    let mut displacements: Vec<usize> = Vec::new();
+    let mut bond_signals: Vec<(usize, Variable)> = Vec::new();
+    for s in &syms {
+        match *s {
+            Symbol::Displacement(d) if !displacements.contains(&d) => displacements.push(d),
+            Symbol::Flow(b) if !bond_signals.contains(&(b, Variable::Flow)) => {
+                bond_signals.push((b, Variable::Flow))
+            }
+            Symbol::Effort(b) if !bond_signals.contains(&(b, Variable::Effort)) => {
+                bond_signals.push((b, Variable::Effort))
+            }
+            _ => {}
+        }
+    }
+    let varies = !displacements.is_empty()
+        || !bond_signals.is_empty()
+        || syms.iter().any(|s| *s == Symbol::Time);
+    if !varies {
+        return Modulus::Constant(e.eval(&|s| match s {
+            Symbol::Parameter(k) => params[k],
+            _ => f64::NAN,
+        }));
+    }
+    let params = params.to_vec();
+    let (ds, bs) = (displacements.clone(), bond_signals.clone());
+    let expr = e.clone();
+    let f: ModulusFn = Arc::new(move |input| {
+        expr.eval(&|s| match s {
+            Symbol::Parameter(k) => Dual::constant(params[k]),
+            Symbol::Time => input.time,
+            Symbol::Displacement(d) => {
+                input.displacements[ds.iter().position(|x| *x == d).expect("declared")]
+            }
+            Symbol::Flow(b) => Dual::constant(
+                input.signals[bs
+                    .iter()
+                    .position(|x| *x == (b, Variable::Flow))
+                    .expect("declared")],
+            ),
+            Symbol::Effort(b) => Dual::constant(
+                input.signals[bs
+                    .iter()
+                    .position(|x| *x == (b, Variable::Effort))
+                    .expect("declared")],
+            ),
+        })
+    });
+    Modulus::Modulated {
+        f,
+        displacements: displacements
+            .iter()
+            .map(|&d| super::graph::DisplacementId(d as u32))
+            .collect(),
+        signals: bond_signals
+            .iter()
+            .map(|&(b, var)| Signal {
+                bond: super::graph::BondId(b as u32),
+                var,
+            })
+            .collect(),
+        traced: None,
+    }
 }
 
 /// The state value of an initial value: as given, or an I element's

@@ -15,6 +15,7 @@ pub mod causality;
 pub mod compile;
 pub mod dot;
 pub mod dual;
+pub mod expr;
 pub mod file;
 pub mod graph;
 pub mod integrate;

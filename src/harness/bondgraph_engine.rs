@@ -1,14 +1,54 @@
-//! The bond-graph side of the harness: a robot's generated bond graph on
-//! the engine, stepped with the integrator the options name (RK4 or MuJoCo's
-//! semi-implicit Euler) or with the adaptive reference solver, behind the
-//! [`Engine`] trait.
+//! The bond-graph side of the harness: a bond graph attached to a robot's
+//! joints ([`JointPorts`]) on the engine, stepped with the integrator the
+//! options name (RK4 or MuJoCo's semi-implicit Euler) or with the adaptive
+//! reference solver, behind the [`Engine`] trait. The graph is a robot's
+//! generated one, or a user's model file attached to the robot
+//! ([`super::user_model`]).
 
 use super::engine::{Engine, EngineError, JointState, Sample};
+use crate::bondgraph::graph::{BondId, InputId};
 use crate::bondgraph::integrate::{Dopri5, Integrator, OdeSystem};
 use crate::bondgraph::ledger::Ledger;
 use crate::bondgraph::simulate::System;
 use crate::robot::Integrator as IntegratorKind;
 use crate::robot::bondgraph::RobotGraph;
+
+/// Where the harness reads and drives one joint of a bond graph: every
+/// joint signal a state read (no evaluation), as matched integration needs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointPorts {
+    /// The input that carries the joint's command (a supply voltage with a
+    /// drive, else a torque or force).
+    pub command: InputId,
+    /// State index of the joint coordinate (a displacement).
+    pub angle_state: usize,
+    /// State index of the momentum that carries the joint speed.
+    pub speed_state: usize,
+    /// `qd = x[speed_state] * speed_factor`, `qdd = its rate * speed_factor`.
+    pub speed_factor: f64,
+    /// State index of the winding's flux linkage, with a drive.
+    pub current_state: Option<usize>,
+    /// The winding's inductance, H: `i = x[current_state] / inductance`.
+    pub inductance: f64,
+    /// The bond whose effort is the torque (force) on the link.
+    pub effort_bond: BondId,
+}
+
+/// The ports of a generated graph's joints.
+pub fn robot_ports(g: &RobotGraph) -> Vec<JointPorts> {
+    g.joints
+        .iter()
+        .map(|j| JointPorts {
+            command: j.voltage.unwrap_or(j.torque),
+            angle_state: j.angle_state,
+            speed_state: j.momentum_state,
+            speed_factor: j.momentum_factor,
+            current_state: j.current_state,
+            inductance: j.inductance,
+            effort_bond: j.effort_bond,
+        })
+        .collect()
+}
 
 /// How the bond graph is integrated.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -19,9 +59,11 @@ pub enum Scheme {
     Adaptive(f64),
 }
 
-/// A robot's bond graph and its state.
+/// A bond graph attached to a robot's joints, and its state.
 pub struct BondGraphEngine<'a> {
-    arm: &'a RobotGraph,
+    ports: Vec<JointPorts>,
+    /// The state at rest, joint coordinates aside.
+    rest: Vec<f64>,
     inputs: Vec<f64>,
     system: System<'a>,
     integrator: Box<dyn Integrator>,
@@ -38,17 +80,37 @@ pub struct BondGraphEngine<'a> {
 }
 
 impl<'a> BondGraphEngine<'a> {
-    /// An engine stepping `arm` by `dt` with `scheme`.
+    /// An engine stepping a robot's generated graph `arm` by `dt` with `scheme`.
     pub fn new(arm: &'a RobotGraph, scheme: Scheme, dt: f64) -> Result<Self, EngineError> {
+        BondGraphEngine::on(
+            System::new(&arm.model),
+            robot_ports(arm),
+            vec![0.0; arm.model.n_states()],
+            scheme,
+            dt,
+        )
+    }
+
+    /// An engine stepping `system` by `dt` with `scheme`, its joints at
+    /// `ports`, at rest in `rest` (the model's state, joint coordinates
+    /// aside; they are set at each reset).
+    pub fn on(
+        system: System<'a>,
+        ports: Vec<JointPorts>,
+        rest: Vec<f64>,
+        scheme: Scheme,
+        dt: f64,
+    ) -> Result<Self, EngineError> {
         let integrator: Box<dyn Integrator> = match scheme {
             Scheme::Fixed(kind) => kind.integrator(dt)?,
             Scheme::Adaptive(rtol) => Box::new(Dopri5::new(rtol, rtol * 1e-3)?),
         };
-        let system = System::new(&arm.model);
         let n = system.dim();
+        let inputs = system.inputs().to_vec();
         Ok(BondGraphEngine {
-            arm,
-            inputs: vec![0.0; arm.model.n_inputs()],
+            ports,
+            rest,
+            inputs,
             system,
             integrator,
             x: vec![0.0; n],
@@ -69,13 +131,15 @@ impl<'a> BondGraphEngine<'a> {
             .map_err(EngineError::from)
     }
 
-    /// The robot's graph.
-    pub fn graph(&self) -> &'a RobotGraph {
-        self.arm
+    /// The joints' ports.
+    pub fn ports(&self) -> &[JointPorts] {
+        &self.ports
     }
 
     fn set_u(&mut self, u: &[f64]) {
-        self.arm.inputs_into(u, &[], &mut self.inputs);
+        for (p, v) in self.ports.iter().zip(u) {
+            self.inputs[p.command.index()] = *v;
+        }
         if self.inputs != self.system.inputs() {
             self.dx_current = false;
         }
@@ -89,11 +153,15 @@ impl Engine for BondGraphEngine<'_> {
     }
 
     fn n_joints(&self) -> usize {
-        self.arm.joints.len()
+        self.ports.len()
     }
 
     fn reset(&mut self, q: &[f64]) -> Result<(), EngineError> {
-        self.x = self.system.initial_state(&self.arm.rest_state(q));
+        let mut x0 = self.rest.clone();
+        for (p, v) in self.ports.iter().zip(q) {
+            x0[p.angle_state] = *v;
+        }
+        self.x = self.system.initial_state(&x0);
         self.x_start = self.x.clone();
         self.t = 0.0;
         self.steps = 0;
@@ -102,13 +170,13 @@ impl Engine for BondGraphEngine<'_> {
     }
 
     fn state(&self) -> JointState {
-        let j = &self.arm.joints;
+        let j = &self.ports;
         JointState {
             t: self.t,
             q: j.iter().map(|h| self.x[h.angle_state]).collect(),
             qd: j
                 .iter()
-                .map(|h| self.x[h.momentum_state] * h.momentum_factor)
+                .map(|h| self.x[h.speed_state] * h.speed_factor)
                 .collect(),
             i: j.iter()
                 .map(|h| h.current_state.map_or(0.0, |s| self.x[s] / h.inductance))
@@ -121,12 +189,16 @@ impl Engine for BondGraphEngine<'_> {
         self.system.rhs_all(self.t, &self.x, &mut self.dx)?;
         self.dx_current = true;
         let s = self.state();
-        let j = &self.arm.joints;
         let ws = self.system.workspace();
-        let tau = j.iter().map(|h| ws.effort(h.effort_bond)).collect();
-        let qdd = j
+        let tau = self
+            .ports
             .iter()
-            .map(|h| self.dx[h.momentum_state] * h.momentum_factor)
+            .map(|h| ws.effort(h.effort_bond))
+            .collect();
+        let qdd = self
+            .ports
+            .iter()
+            .map(|h| self.dx[h.speed_state] * h.speed_factor)
             .collect();
         Ok(Sample::new(s, qdd, u, tau))
     }
@@ -148,7 +220,7 @@ impl Engine for BondGraphEngine<'_> {
         // moduli turn NaN) or a non-finite state: name it as instability.
         let bad_state = self.x.iter().position(|v| !v.is_finite());
         if result.is_err() || bad_state.is_some() {
-            let states = self.arm.model.states();
+            let states = self.system.model().states();
             let what = match (bad_state, &result) {
                 // The augmented state: the model's states, then the energy
                 // ledger's accounts.
