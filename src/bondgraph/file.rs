@@ -962,7 +962,7 @@ fn expression_modulus(e: &Expr, params: &[f64]) -> Modulus {
     }
     let varies = !displacements.is_empty()
         || !bond_signals.is_empty()
-        || syms.iter().any(|s| *s == Symbol::Time);
+        || syms.contains(&Symbol::Time);
     if !varies {
         return Modulus::Constant(e.eval(&|s| match s {
             Symbol::Parameter(k) => params[k],
