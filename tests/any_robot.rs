@@ -8,7 +8,7 @@
 use std::path::{Path, PathBuf};
 
 use armbond::harness::compare::Tolerances;
-use armbond::harness::scenario::{Scenario, Setup};
+use armbond::harness::scenario::{Scenario, Setup, UrdfSettings};
 use armbond::harness::trajectory::{RampedMove, Trajectory};
 use armbond::harness::verify::{self, Comparison};
 use armbond::mujoco::{Data, Model};
@@ -238,8 +238,7 @@ fn matched_verification_passes_on_each_robot_with_rk4() {
         let s = Scenario::from_urdf(
             &path(&format!("{name}.urdf")),
             None,
-            None,
-            Integrator::Rk4,
+            &UrdfSettings::default(),
             &Default::default(),
         )
         .unwrap();
@@ -255,8 +254,10 @@ fn matched_verification_passes_with_euler_where_there_is_no_damping() {
         let s = Scenario::from_urdf(
             &path(&format!("{name}.urdf")),
             None,
-            None,
-            Integrator::Euler,
+            &UrdfSettings {
+                integrator: Integrator::Euler,
+                ..Default::default()
+            },
             &Default::default(),
         )
         .unwrap();
@@ -269,8 +270,7 @@ fn a_drive_file_puts_a_dc_motor_on_one_joint_and_a_torque_source_on_the_other() 
     let s = Scenario::from_urdf(
         &path("rpy_origin.urdf"),
         Some(&path("drives.toml")),
-        None,
-        Integrator::Rk4,
+        &UrdfSettings::default(),
         &Default::default(),
     )
     .unwrap();
@@ -326,8 +326,7 @@ fn default_sweeps_stay_inside_the_limits_and_a_trajectory_outside_is_refused() {
     let s = Scenario::from_urdf(
         &path("limits.urdf"),
         None,
-        None,
-        Integrator::Rk4,
+        &UrdfSettings::default(),
         &Default::default(),
     )
     .unwrap();
@@ -375,8 +374,7 @@ fn a_one_percent_mass_error_fails_open_loop_beyond_round_off_growth() {
     let s = Scenario::from_urdf(
         &path("fixed_links.urdf"),
         None,
-        None,
-        Integrator::Rk4,
+        &UrdfSettings::default(),
         &Default::default(),
     )
     .unwrap();
@@ -500,8 +498,7 @@ fn a_trajectory_file_gives_the_motions_and_bad_ones_name_the_joint() {
         &path("tree.urdf"),
         None,
         Some(&path("tree_motions.toml")),
-        None,
-        Integrator::Rk4,
+        &UrdfSettings::default(),
         &Default::default(),
     )
     .unwrap();
@@ -545,8 +542,7 @@ fn a_trajectory_file_gives_the_motions_and_bad_ones_name_the_joint() {
             &path("tree.urdf"),
             None,
             Some(&f),
-            None,
-            Integrator::Rk4,
+            &UrdfSettings::default(),
             &Default::default(),
         )
         .unwrap_err()
@@ -561,8 +557,10 @@ fn euler_with_damping_is_refused_with_the_reason() {
     let err = Scenario::from_urdf(
         &path("damping.urdf"),
         None,
-        None,
-        Integrator::Euler,
+        &UrdfSettings {
+            integrator: Integrator::Euler,
+            ..Default::default()
+        },
         &Default::default(),
     )
     .unwrap_err()

@@ -8,9 +8,8 @@ use std::path::PathBuf;
 
 use armbond::harness::analysis::{inverse_dynamics, inverse_max_relative};
 use armbond::harness::compare::Tolerances;
-use armbond::harness::scenario::Scenario;
+use armbond::harness::scenario::{Scenario, UrdfSettings};
 use armbond::harness::verify::{self, Comparison};
-use armbond::robot::Integrator;
 
 fn robots_dir() -> PathBuf {
     if let Some(d) = std::env::var_os("ARMBOND_ROBOTS_DIR") {
@@ -41,8 +40,7 @@ fn check(rel: &str, joints: usize) {
     let s = Scenario::from_urdf(
         &published(rel),
         None,
-        None,
-        Integrator::Rk4,
+        &UrdfSettings::default(),
         &Default::default(),
     )
     .unwrap();
@@ -90,8 +88,7 @@ fn panda_is_refused_for_its_mimic_finger_joint() {
     let err = Scenario::from_urdf(
         &published("panda_description/urdf/panda.urdf"),
         None,
-        None,
-        Integrator::Rk4,
+        &UrdfSettings::default(),
         &Default::default(),
     )
     .unwrap_err()

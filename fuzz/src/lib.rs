@@ -20,7 +20,7 @@ use armbond::bondgraph::{dot, file};
 use armbond::harness::bondgraph_engine::Scheme;
 use armbond::harness::engine::Engine;
 use armbond::harness::mujoco_engine::MujocoEngine;
-use armbond::harness::scenario::Scenario;
+use armbond::harness::scenario::{Scenario, UrdfSettings};
 use armbond::mujoco::Model;
 use armbond::robot::{Integrator, Robot};
 
@@ -117,14 +117,7 @@ pub fn urdf(data: &[u8]) {
     let Ok(robot) = Robot::from_urdf_str(text, Path::new("fuzz.urdf"), None) else {
         return;
     };
-    if let Ok(sc) = Scenario::from_robot(
-        "fuzz".into(),
-        robot,
-        None,
-        None,
-        Integrator::Rk4,
-        &Default::default(),
-    ) {
+    if let Ok(sc) = Scenario::from_robot("fuzz".into(), robot, None, &UrdfSettings::default(), &Default::default()) {
         run_scenario(&sc);
     }
 }

@@ -7,10 +7,9 @@ use std::time::Instant;
 use super::params::{ArmParams, LoadMode};
 use super::six_dof::SixDofParams;
 use crate::harness::bench::{BenchError, Subject, SweepTiming};
-use crate::harness::scenario::{Scenario, ScenarioError};
+use crate::harness::scenario::{Scenario, ScenarioError, UrdfSettings};
 use crate::harness::verify::VerifyError;
 use crate::input::Source;
-use crate::robot::Integrator;
 use crate::run::RunContext;
 
 /// The robots `armbond bench` times: the two-joint arm and the whole 6-DOF
@@ -40,7 +39,7 @@ pub fn standard_subjects(
         subject("6-DOF arm".into(), &whole),
     ];
     for u in urdfs {
-        let s = Scenario::from_sources(u, None, None, None, Integrator::Rk4, ctx)
+        let s = Scenario::from_sources(u, None, None, &UrdfSettings::default(), ctx)
             .map_err(|e| build(&u.path().display().to_string(), e))?;
         subjects.push(subject(s.name().to_owned(), &s));
     }

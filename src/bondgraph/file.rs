@@ -343,6 +343,8 @@ pub struct ModelFile {
     pub model: Model,
     /// The parameters with their values (after overrides), in name order.
     pub parameters: Vec<(String, f64)>,
+    /// The parameter values by the index the expressions use.
+    pub parameter_values: Vec<f64>,
     /// The moduli written as expressions: the element's name and the
     /// expression, for naming the one that fails during a run.
     pub expressions: Vec<(String, Expr)>,
@@ -464,18 +466,21 @@ pub fn load(path: &Path) -> Result<ModelFile, FileError> {
 
 /// Parses and compiles model text; `path` names it in errors.
 pub fn parse(text: &str, path: &Path) -> Result<ModelFile, FileError> {
-    parse_with(text, path, &[])
+    parse_with(text, path, &Options::default())
 }
 
-/// [`parse`] with some parameters set to other values before anything that
-/// depends on them is evaluated (`overrides`: name and value; each name must
-/// be a parameter of the file): how a harness binds the file's gravity to
-/// its own, or a fit tries parameter values.
-pub fn parse_with(
-    text: &str,
-    path: &Path,
-    overrides: &[(&str, f64)],
-) -> Result<ModelFile, FileError> {
+/// What [`parse_with`] changes in the model as the file gives it.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Options<'a> {
+    /// Parameters set to these values before anything that depends on
+    /// them is evaluated (each name must be a parameter of the file): how a
+    /// harness binds the file's gravity to its own, or a fit tries values.
+    pub overrides: &'a [(&'a str, f64)],
+}
+
+/// [`parse`] with the model changed as `options` says.
+pub fn parse_with(text: &str, path: &Path, options: &Options<'_>) -> Result<ModelFile, FileError> {
+    let overrides = options.overrides;
     let cx = Ctx { path, text };
     let raw: RawFile = toml::from_str(text).map_err(|e| {
         let span = e.span().unwrap_or(0..0);
@@ -779,6 +784,7 @@ pub fn parse_with(
         path: path.to_owned(),
         model,
         parameters,
+        parameter_values: params,
         expressions,
         robot,
         tolerance: raw.tolerance,
@@ -960,9 +966,8 @@ fn expression_modulus(e: &Expr, params: &[f64]) -> Modulus {
             _ => {}
         }
     }
-    let varies = !displacements.is_empty()
-        || !bond_signals.is_empty()
-        || syms.contains(&Symbol::Time);
+    let varies =
+        !displacements.is_empty() || !bond_signals.is_empty() || syms.contains(&Symbol::Time);
     if !varies {
         return Modulus::Constant(e.eval(&|s| match s {
             Symbol::Parameter(k) => params[k],

@@ -11,7 +11,7 @@ use clap::ValueEnum;
 use crate::arm::params::{ArmParams, LoadMode};
 use crate::arm::{self, six_dof};
 use crate::harness::compare::Tolerances;
-use crate::harness::scenario::Scenario;
+use crate::harness::scenario::{Scenario, UrdfSettings};
 use crate::input::MAX_TOML_BYTES;
 use crate::output::Staging;
 use crate::robot::Integrator;
@@ -63,6 +63,15 @@ impl FixedArg {
             FixedArg::Euler => Integrator::Euler,
         }
     }
+}
+
+/// Gravity on the command line: a finite number, m/s^2.
+pub fn parse_gravity(s: &str) -> Result<f64, String> {
+    let g: f64 = s.trim().parse().map_err(|e| format!("{e}"))?;
+    if !g.is_finite() {
+        return Err(format!("gravity must be a finite number of m/s^2, got {g}"));
+    }
+    Ok(g)
 }
 
 /// One load mode or all three.
@@ -149,10 +158,11 @@ pub enum Target {
         drives: Option<PathBuf>,
         /// Its motions.
         trajectory: Option<PathBuf>,
-        /// The time step, s (default: the robot's).
-        dt: Option<f64>,
-        /// The scheme.
-        integrator: Integrator,
+        /// The user's bond-graph model of the robot, in place of the
+        /// generated graph.
+        model: Option<PathBuf>,
+        /// Step, scheme, gravity.
+        settings: UrdfSettings,
     },
     /// The two-joint arm.
     Arm {
@@ -202,8 +212,8 @@ impl Target {
                 urdf,
                 drives,
                 trajectory,
-                dt,
-                integrator,
+                model,
+                settings,
             } => {
                 let urdf = ctx.read("urdf", urdf, MAX_URDF_BYTES)?;
                 let drives = drives
@@ -220,14 +230,26 @@ impl Target {
                         )
                     })
                     .transpose()?;
-                vec![Scenario::from_sources(
+                let s = Scenario::from_sources(
                     &urdf,
                     drives.as_deref(),
                     trajectory.as_deref(),
-                    *dt,
-                    *integrator,
+                    settings,
                     ctx,
-                )?]
+                )?;
+                vec![match model {
+                    Some(m) => {
+                        let m = ctx.read("model", m, crate::bondgraph::file::MAX_FILE_BYTES)?;
+                        let s = s.with_model(&m, ctx)?;
+                        if let Some(u) = s.user_model() {
+                            for line in u.describe().lines() {
+                                ctx.note(line);
+                            }
+                        }
+                        s
+                    }
+                    None => s,
+                }]
             }
             Target::Arm {
                 params,
@@ -318,6 +340,36 @@ pub fn check_output_path(path: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// What a run's `run.json` says beyond its inputs and outputs.
+#[derive(Default)]
+pub struct Checks<'a> {
+    /// The tolerances, for a command that compares.
+    pub tolerances: Option<&'a Tolerances>,
+    /// What the run simulated with, per scenario.
+    pub settings: Option<serde_json::Value>,
+    /// Whether its checks passed, for a command that checks.
+    pub pass: Option<bool>,
+}
+
+/// The settings of scenarios for `run.json`: per scenario its time step,
+/// integrator and gravity, and the model file under test where there is one.
+pub fn settings(scenarios: &[Scenario]) -> serde_json::Value {
+    serde_json::Value::Array(
+        scenarios
+            .iter()
+            .map(|s| {
+                serde_json::json!({
+                    "scenario": s.name(),
+                    "timestep": s.options().timestep,
+                    "integrator": s.options().integrator.name(),
+                    "gravity": s.options().gravity,
+                    "model_file": s.user_model().map(|u| u.file.path.display().to_string()),
+                })
+            })
+            .collect(),
+    )
+}
+
 /// Publishes a run's staged files with its `run.json` (listing them, the
 /// inputs the context read, and the tolerances of a command that compares)
 /// and keeps its directory; returns the directory for the closing message.
@@ -325,9 +377,13 @@ pub fn publish_run(
     run: RunDir,
     mut out: Staging,
     ctx: &RunContext,
-    tolerances: Option<&Tolerances>,
-    pass: Option<bool>,
+    checks: Checks<'_>,
 ) -> anyhow::Result<PathBuf> {
+    let Checks {
+        tolerances,
+        settings,
+        pass,
+    } = checks;
     let mut written: Vec<PathBuf> = out.finals().map(Path::to_owned).collect();
     let manifest_path = run.join("run.json");
     written.push(manifest_path.clone());
@@ -336,7 +392,14 @@ pub fn publish_run(
         .map(serde_json::to_value)
         .transpose()
         .context("the tolerances as JSON")?;
-    let manifest = run.manifest(&ctx.command_line, &provenance, tolerances, &written, pass);
+    let manifest = run.manifest(
+        &ctx.command_line,
+        &provenance,
+        tolerances,
+        settings,
+        &written,
+        pass,
+    );
     out.write(
         &manifest_path,
         serde_json::to_string_pretty(&manifest)?.as_bytes(),

@@ -15,7 +15,7 @@ use super::common::{is_stdout, params};
 use crate::arm::params::LoadMode;
 use crate::bondgraph::run::{self as graph_run, GraphRunError, Request, Stepping};
 use crate::bondgraph::{dot, file as model_file, simulate::System};
-use crate::harness::scenario::Scenario;
+use crate::harness::scenario::{Scenario, UrdfSettings};
 use crate::output::Staging;
 use crate::robot::Integrator;
 use crate::robot::bondgraph::RobotGraph;
@@ -214,51 +214,55 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
     let robot_graph: RobotGraph;
     let scenario: Scenario;
     let mf;
-    let (model, initial, label, domains): (&crate::bondgraph::Model, Vec<f64>, String, _) = match &o
-        .subject
-    {
-        Subject::File(f) => {
-            let s = ctx.read("model", f, model_file::MAX_FILE_BYTES)?;
-            mf = model_file::parse(&s.text, s.path())?;
-            (
-                &mf.model,
-                mf.initial.clone(),
-                f.display().to_string(),
-                Some(&mf),
-            )
-        }
-        Subject::Arm(mode, params_path) => {
-            let p = params(ctx, params_path.as_deref())?;
-            robot_graph = crate::arm::bondgraph::for_mode(&p, *mode)?;
-            let x0 = robot_graph.rest_state(&[p.joint5.start, p.joint6.start]);
-            info(&robot_graph.describe());
-            (
-                &robot_graph.model,
-                x0,
-                format!("arm {} ({mode})", p.name),
-                None,
-            )
-        }
-        Subject::Urdf(u, drives) => {
-            let urdf = ctx.read("urdf", u, crate::robot::MAX_URDF_BYTES)?;
-            let drives = drives
-                .as_deref()
-                .map(|d| ctx.read("drives", d, crate::robot::drives::MAX_DRIVE_BYTES))
-                .transpose()?;
-            let sc =
-                Scenario::from_sources(&urdf, drives.as_deref(), None, None, Integrator::Rk4, ctx)?;
-            let x0 = sc.motions()[0].1.start();
-            scenario = sc;
-            let g = scenario.bond_graph();
-            info(&g.describe());
-            (
-                &g.model,
-                g.rest_state(&x0),
-                format!("robot {}", u.display()),
-                None,
-            )
-        }
-    };
+    let (model, initial, label, domains): (&crate::bondgraph::Model, Vec<f64>, String, _) =
+        match &o.subject {
+            Subject::File(f) => {
+                let s = ctx.read("model", f, model_file::MAX_FILE_BYTES)?;
+                mf = model_file::parse(&s.text, s.path())?;
+                (
+                    &mf.model,
+                    mf.initial.clone(),
+                    f.display().to_string(),
+                    Some(&mf),
+                )
+            }
+            Subject::Arm(mode, params_path) => {
+                let p = params(ctx, params_path.as_deref())?;
+                robot_graph = crate::arm::bondgraph::for_mode(&p, *mode)?;
+                let x0 = robot_graph.rest_state(&[p.joint5.start, p.joint6.start]);
+                info(&robot_graph.describe());
+                (
+                    &robot_graph.model,
+                    x0,
+                    format!("arm {} ({mode})", p.name),
+                    None,
+                )
+            }
+            Subject::Urdf(u, drives) => {
+                let urdf = ctx.read("urdf", u, crate::robot::MAX_URDF_BYTES)?;
+                let drives = drives
+                    .as_deref()
+                    .map(|d| ctx.read("drives", d, crate::robot::drives::MAX_DRIVE_BYTES))
+                    .transpose()?;
+                let sc = Scenario::from_sources(
+                    &urdf,
+                    drives.as_deref(),
+                    None,
+                    &UrdfSettings::default(),
+                    ctx,
+                )?;
+                let x0 = sc.motions()[0].1.start();
+                scenario = sc;
+                let g = scenario.bond_graph();
+                info(&g.describe());
+                (
+                    &g.model,
+                    g.rest_state(&x0),
+                    format!("robot {}", u.display()),
+                    None,
+                )
+            }
+        };
     info(&graph_run::describe(model, &label, &initial));
     let dot_path = match &o.dot {
         Some(p) => p.to_owned(),

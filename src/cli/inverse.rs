@@ -10,8 +10,8 @@ use super::Outcome;
 use super::common::{Target, check_output_path, tolerances};
 use crate::arm::params::LoadMode;
 use crate::harness::analysis;
+use crate::harness::scenario::{STANDARD_GRAVITY, UrdfSettings};
 use crate::output::Staging;
-use crate::robot::Integrator;
 use crate::run::RunContext;
 
 /// The arguments.
@@ -23,6 +23,9 @@ pub struct Args {
     /// Drive file for `--urdf`.
     #[arg(long, requires = "urdf")]
     pub drives: Option<PathBuf>,
+    /// Gravity for `--urdf`, m/s^2 (default: standard gravity, 9.80665).
+    #[arg(long, requires = "urdf", value_parser = super::common::parse_gravity)]
+    pub gravity: Option<f64>,
     /// Parameter file (default: urdf/picking_arm.toml in the working directory, else the built-in copy).
     #[arg(long)]
     pub params: Option<PathBuf>,
@@ -72,8 +75,11 @@ impl Args {
                 urdf: u.clone(),
                 drives: self.drives.clone(),
                 trajectory: None,
-                dt: None,
-                integrator: Integrator::Rk4,
+                model: None,
+                settings: UrdfSettings {
+                    gravity: self.gravity.unwrap_or(STANDARD_GRAVITY),
+                    ..Default::default()
+                },
             },
             None => Target::Arm {
                 params: self.params.clone(),

@@ -80,7 +80,7 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
         out.write(path, js.as_bytes())?;
     }
     let written: Vec<String> = out.finals().map(|p| p.display().to_string()).collect();
-    let dir = publish_run(run, out, ctx, None, None)?;
+    let dir = publish_run(run, out, ctx, Default::default())?;
     let summary = format!(
         "{}wrote {}; run directory {}",
         report.summary(),

@@ -210,7 +210,7 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
     }
     drop(work);
     let n = out.finals().count();
-    let dir = publish_run(run, out, ctx, None, None)?;
+    let dir = publish_run(run, out, ctx, Default::default())?;
     ctx.out(&format!(
         "wrote {n} CSV file(s) into {}; run directory {}",
         out_dir.display(),

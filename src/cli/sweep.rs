@@ -110,7 +110,7 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
     }
     sweep::plot(&files.path(&png)?, &out)?;
     let written: Vec<String> = files.finals().map(|p| p.display().to_string()).collect();
-    let dir = publish_run(run, files, ctx, None, None)?;
+    let dir = publish_run(run, files, ctx, Default::default())?;
     say(&format!(
         "wrote {}; run directory {}",
         written.join(" and "),

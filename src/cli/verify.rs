@@ -11,10 +11,11 @@ use rayon::prelude::*;
 
 use super::Outcome;
 use super::common::{
-    FixedArg, ModeArg, RunOut, Target, check_output_path, publish_run, report_file, tolerances,
+    Checks, FixedArg, ModeArg, RunOut, Target, check_output_path, publish_run, report_file,
+    tolerances,
 };
 use crate::harness::record::{self, RateError};
-use crate::harness::scenario::Scenario;
+use crate::harness::scenario::{STANDARD_GRAVITY, Scenario, UrdfSettings};
 use crate::harness::verify::{self, CaseResult, Comparison, DriveKind};
 use crate::output::Staging;
 use crate::run::RunContext;
@@ -50,6 +51,14 @@ pub struct Args {
     /// Integrator for `--urdf`.
     #[arg(long, value_enum, default_value_t = FixedArg::Rk4, requires = "urdf")]
     pub integrator: FixedArg,
+    /// Your bond-graph model of the `--urdf` robot (a model file with a
+    /// `[robot]` section), verified in place of the generated graph.
+    #[arg(long, requires = "urdf")]
+    pub model: Option<PathBuf>,
+    /// Gravity for `--urdf`, m/s^2 along world -z (default: standard
+    /// gravity, 9.80665, ISO 80000-3; Pinocchio's default is 9.81).
+    #[arg(long, requires = "urdf", value_parser = super::common::parse_gravity)]
+    pub gravity: Option<f64>,
     /// Parameter file (default: urdf/picking_arm.toml in the working directory, else the built-in copy); MuJoCo, the motion and the controller use it.
     #[arg(long)]
     pub params: Option<PathBuf>,
@@ -142,8 +151,12 @@ impl Args {
                 urdf: u.clone(),
                 drives: self.drives.clone(),
                 trajectory: self.trajectory.clone(),
-                dt: self.dt,
-                integrator: self.integrator.integrator(),
+                model: self.model.clone(),
+                settings: UrdfSettings {
+                    dt: self.dt,
+                    integrator: self.integrator.integrator(),
+                    gravity: self.gravity.unwrap_or(STANDARD_GRAVITY),
+                },
             },
             (None, Some(f)) => Target::SixDof {
                 params: self.params.clone(),
@@ -243,7 +256,20 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
         }
     }
     let scenarios = o.target.scenarios(ctx)?;
-    let tol = tolerances(ctx, o.tolerances.as_deref())?;
+    let mut tol = tolerances(ctx, o.tolerances.as_deref())?;
+    // A user's model may say how far it may depart.
+    for sc in &scenarios {
+        if let Some(u) = sc.user_model()
+            && let Some(table) = &u.file.tolerance
+        {
+            tol = tol.with_table(table, &u.file.path)?;
+            ctx.note(&format!(
+                "tolerances of {} from its [tolerance] section: {}",
+                u.file.path.display(),
+                table.keys().cloned().collect::<Vec<_>>().join(", ")
+            ));
+        }
+    }
     if rrd_dir.is_some() {
         for sc in &scenarios {
             record::check_rate(sc, o.log_hz, &ctx.budget).map_err(|e| rate_error(e, o.log_hz))?;
@@ -322,7 +348,16 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
         out.write(j, report.as_bytes())?;
     }
     let pass = failed.is_empty();
-    let dir = publish_run(run, out, ctx, Some(&tol), Some(pass))?;
+    let dir = publish_run(
+        run,
+        out,
+        ctx,
+        Checks {
+            tolerances: Some(&tol),
+            settings: Some(super::common::settings(&scenarios)),
+            pass: Some(pass),
+        },
+    )?;
     if let Some(j) = json {
         say(&format!("wrote {}", j.display()));
     }

@@ -22,16 +22,25 @@ pub struct JointPorts {
     pub command: InputId,
     /// State index of the joint coordinate (a displacement).
     pub angle_state: usize,
-    /// State index of the momentum that carries the joint speed.
-    pub speed_state: usize,
-    /// `qd = x[speed_state] * speed_factor`, `qdd = its rate * speed_factor`.
-    pub speed_factor: f64,
+    /// The joint speed as a constant combination of momentum states:
+    /// `qd = sum of x[k] * c` over `(k, c)`, `qdd` the same of their rates.
+    /// One term for the generated graph (the storage rule's state).
+    pub speed: Vec<(usize, f64)>,
     /// State index of the winding's flux linkage, with a drive.
     pub current_state: Option<usize>,
     /// The winding's inductance, H: `i = x[current_state] / inductance`.
     pub inductance: f64,
     /// The bond whose effort is the torque (force) on the link.
     pub effort_bond: BondId,
+}
+
+/// `sum of x[k] * c` over `terms`, in order (one term: `x[k] * c`, exactly).
+pub fn combine(terms: &[(usize, f64)], x: &[f64]) -> f64 {
+    terms
+        .iter()
+        .map(|&(k, c)| x[k] * c)
+        .reduce(|a, b| a + b)
+        .unwrap_or(0.0)
 }
 
 /// The ports of a generated graph's joints.
@@ -41,8 +50,7 @@ pub fn robot_ports(g: &RobotGraph) -> Vec<JointPorts> {
         .map(|j| JointPorts {
             command: j.voltage.unwrap_or(j.torque),
             angle_state: j.angle_state,
-            speed_state: j.momentum_state,
-            speed_factor: j.momentum_factor,
+            speed: vec![(j.momentum_state, j.momentum_factor)],
             current_state: j.current_state,
             inductance: j.inductance,
             effort_bond: j.effort_bond,
@@ -59,9 +67,18 @@ pub enum Scheme {
     Adaptive(f64),
 }
 
+/// Names what went out of its domain when a run stops: given the time and
+/// the last two finite states (the latest first) and the inputs, a sentence
+/// (e.g. "`arm`'s modulus: log of -0.2 at t = 0.31 s"), or `None`.
+pub type Explain<'a> = Box<dyn Fn(f64, &[f64], &[f64], &[f64]) -> Option<String> + 'a>;
+
 /// A bond graph attached to a robot's joints, and its state.
 pub struct BondGraphEngine<'a> {
     ports: Vec<JointPorts>,
+    /// Names a domain error when the run stops (a user's expressions).
+    explain: Option<Explain<'a>>,
+    /// The last two states before the current one, for `explain`.
+    history: [Vec<f64>; 2],
     /// The state at rest, joint coordinates aside.
     rest: Vec<f64>,
     inputs: Vec<f64>,
@@ -108,6 +125,8 @@ impl<'a> BondGraphEngine<'a> {
         let n = system.dim();
         let inputs = system.inputs().to_vec();
         Ok(BondGraphEngine {
+            explain: None,
+            history: [vec![0.0; n], vec![0.0; n]],
             ports,
             rest,
             inputs,
@@ -129,6 +148,12 @@ impl<'a> BondGraphEngine<'a> {
         self.system
             .ledger(0.0, &self.x_start, self.t, &self.x)
             .map_err(EngineError::from)
+    }
+
+    /// Has `explain` name what went out of its domain when a run stops.
+    pub fn explaining(mut self, explain: Explain<'a>) -> Self {
+        self.explain = Some(explain);
+        self
     }
 
     /// The joints' ports.
@@ -174,10 +199,7 @@ impl Engine for BondGraphEngine<'_> {
         JointState {
             t: self.t,
             q: j.iter().map(|h| self.x[h.angle_state]).collect(),
-            qd: j
-                .iter()
-                .map(|h| self.x[h.speed_state] * h.speed_factor)
-                .collect(),
+            qd: j.iter().map(|h| combine(&h.speed, &self.x)).collect(),
             i: j.iter()
                 .map(|h| h.current_state.map_or(0.0, |s| self.x[s] / h.inductance))
                 .collect(),
@@ -198,13 +220,17 @@ impl Engine for BondGraphEngine<'_> {
         let qdd = self
             .ports
             .iter()
-            .map(|h| self.dx[h.speed_state] * h.speed_factor)
+            .map(|h| combine(&h.speed, &self.dx))
             .collect();
         Ok(Sample::new(s, qdd, u, tau))
     }
 
     fn step(&mut self, u: &[f64]) -> Result<(), EngineError> {
         self.set_u(u);
+        if self.explain.is_some() {
+            self.history.swap(0, 1);
+            self.history[0].copy_from_slice(&self.x);
+        }
         let t_end = self.t + self.dt;
         let mut t = self.t;
         let result = if self.dx_current {
@@ -235,6 +261,17 @@ impl Engine for BondGraphEngine<'_> {
                 (None, Err(e)) => e.to_string(),
                 (None, Ok(())) => unreachable!("checked above"),
             };
+            let domain = self
+                .explain
+                .as_ref()
+                .and_then(|f| f(self.t, &self.history[0], &self.history[1], &self.inputs));
+            if let Some(d) = domain {
+                return Err(EngineError::Diverged {
+                    t: self.t,
+                    what: format!("{what}: {d}"),
+                    hint: "the model's expression is outside its domain there".into(),
+                });
+            }
             let hint = match self.scheme {
                 Scheme::Fixed(_) => format!(
                     "the run is unstable: the step {} s is probably above the scheme's stability limit for the fastest mode (an electromechanical or stiff one); try a step four times smaller",

@@ -285,6 +285,52 @@ impl Tolerances {
         }
     }
 
+    /// These tolerances with some signal kinds' replaced by a model file's
+    /// `[tolerance]` table (`kind = { abs, rel, why }`, for matched and
+    /// reference comparisons alike): a user's model is a model, and how far
+    /// it may depart is the modeller's call. `path` names the file in errors.
+    pub fn with_table(
+        &self,
+        table: &toml::Table,
+        path: &Path,
+    ) -> Result<Tolerances, ToleranceError> {
+        let err = |message: String| ToleranceError {
+            path: path.to_owned(),
+            message: format!("[tolerance] {message}"),
+        };
+        let mut t = self.clone();
+        for (kind, v) in table {
+            if !KINDS.contains(&kind.as_str()) {
+                return Err(err(format!(
+                    "has an unknown signal kind `{kind}` (kinds: {})",
+                    KINDS.join(", ")
+                )));
+            }
+            let tol: Tolerance = v
+                .clone()
+                .try_into()
+                .map_err(|e: toml::de::Error| err(format!("{kind}: {}", e.message())))?;
+            if !(tol.abs.is_finite() && tol.abs > 0.0) {
+                return Err(err(format!(
+                    "{kind}: abs must be positive, got {}",
+                    tol.abs
+                )));
+            }
+            if !(tol.rel.is_finite() && (0.0..1.0).contains(&tol.rel)) {
+                return Err(err(format!(
+                    "{kind}: rel must be at least 0 and below 1, got {}",
+                    tol.rel
+                )));
+            }
+            if tol.why.trim().is_empty() {
+                return Err(err(format!("{kind}: say why (`why`)")));
+            }
+            t.matched.insert(kind.clone(), tol.clone());
+            t.reference.insert(kind.clone(), tol);
+        }
+        Ok(t)
+    }
+
     /// The checked-in tolerances.
     pub fn builtin() -> Tolerances {
         Self::from_toml_str(BUILTIN_TOLERANCES, Path::new("tolerances.toml"))

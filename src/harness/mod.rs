@@ -18,4 +18,5 @@ pub mod plot;
 pub mod record;
 pub mod scenario;
 pub mod trajectory;
+pub mod user_model;
 pub mod verify;

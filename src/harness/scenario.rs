@@ -13,13 +13,16 @@ use super::controller::Controller;
 use super::engine::EngineError;
 use super::mujoco_engine::MujocoEngine;
 use super::trajectory::{Trajectory, TrajectoryError, default_sweeps, load_motions};
+use super::user_model::{AttachError, UserModel};
 use crate::input::Source;
 use crate::mujoco::{Model, MujocoError};
 use crate::robot::bondgraph::{RobotGraph, RobotGraphError};
 use crate::robot::{DriveFile, Integrator, Robot, RobotError, SimOptions};
 use crate::run::RunContext;
 
-/// Standard gravity, m/s^2 (ISO 80000-3), for robots read from a URDF.
+/// Standard gravity, m/s^2 (ISO 80000-3): the default for robots read from
+/// a URDF (a URDF gives none; Pinocchio's default is 9.81, which differs by
+/// 3e-4 of every gravity torque).
 pub const STANDARD_GRAVITY: f64 = 9.80665;
 
 /// The largest default time step for a robot from a URDF, s: 1 ms, a
@@ -47,6 +50,9 @@ pub enum ScenarioError {
     /// The bond graph of the robot cannot be built.
     #[error(transparent)]
     Graph(#[from] RobotGraphError),
+    /// The user's model does not attach to the robot.
+    #[error(transparent)]
+    Attach(#[from] AttachError),
     /// The time step is above the scheme's stability limit.
     #[error(
         "{explanation} (robot `{name}` at rest at the start of its first motion, commands zero)"
@@ -118,6 +124,29 @@ pub enum ScenarioError {
     EulerWithDamping(String),
 }
 
+/// How a robot read from a URDF is simulated: the time step (default:
+/// [`default_timestep`]), the scheme and gravity.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct UrdfSettings {
+    /// The time step, s (`None`: the robot's default).
+    pub dt: Option<f64>,
+    /// The fixed-step scheme.
+    pub integrator: Integrator,
+    /// The magnitude of gravity along world -z, m/s^2.
+    pub gravity: f64,
+}
+
+impl Default for UrdfSettings {
+    /// The robot's default step, RK4, standard gravity.
+    fn default() -> Self {
+        UrdfSettings {
+            dt: None,
+            integrator: Integrator::Rk4,
+            gravity: STANDARD_GRAVITY,
+        }
+    }
+}
+
 /// What a scenario is made of: robots, options, controller and motions.
 #[derive(Debug, Clone)]
 pub struct Setup {
@@ -135,6 +164,49 @@ pub struct Setup {
     pub motions: Vec<(String, Trajectory)>,
 }
 
+/// The energy of a bond-graph run.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[serde(untagged)]
+pub enum CaseEnergy {
+    /// The generated graph's, by joint and body.
+    Robot(crate::robot::bondgraph::RobotEnergy),
+    /// A user's model's, per element.
+    Model(ModelEnergy),
+}
+
+/// A user's model's energy over a run, per element, J.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ModelEnergy {
+    /// Energy each source delivered.
+    pub supplied: Vec<(String, f64)>,
+    /// Energy each resistor dissipated.
+    pub dissipated: Vec<(String, f64)>,
+    /// Change of the energy each storage element holds.
+    pub stored_change: Vec<(String, f64)>,
+    /// `supplied - dissipated - change in stored`.
+    pub residual: f64,
+    /// The residual relative to the largest flow of energy.
+    pub relative_residual: f64,
+}
+
+impl ModelEnergy {
+    /// The ledger's totals per element.
+    pub fn of(l: &crate::bondgraph::ledger::Ledger) -> ModelEnergy {
+        ModelEnergy {
+            supplied: l.supplied.clone(),
+            dissipated: l.dissipated.clone(),
+            stored_change: l
+                .stored_start
+                .iter()
+                .zip(&l.stored_end)
+                .map(|((n, a), (_, b))| (n.clone(), b - a))
+                .collect(),
+            residual: l.residual(),
+            relative_residual: l.residual() / l.scale().max(f64::MIN_POSITIVE),
+        }
+    }
+}
+
 /// Robots, options, controller and motions of one verification, with the
 /// models compiled from them. Immutable once made: what changes a model
 /// makes a new scenario ([`Scenario::with_timestep`]). Cloning shares the
@@ -145,6 +217,9 @@ pub struct Scenario {
     mjcf: Arc<str>,
     mujoco: Arc<Model>,
     graph: Arc<RobotGraph>,
+    /// The model under test, when the user brings one: it takes the
+    /// generated graph's place on the bond-graph side.
+    user: Option<Arc<UserModel>>,
 }
 
 impl std::fmt::Debug for Scenario {
@@ -179,9 +254,58 @@ impl Scenario {
             mjcf,
             mujoco: Arc::new(mujoco),
             graph: Arc::new(graph),
+            user: None,
         };
         scenario.check_timestep(ctx)?;
         Ok(scenario)
+    }
+
+    /// The same scenario with the user's model file `source` on the
+    /// bond-graph side, attached to the candidate robot
+    /// ([`UserModel::attach`], gravity bound to the scenario's), compiled
+    /// once (reported to `ctx`) and its step checked like the robot's.
+    pub fn with_model(&self, source: &Source, ctx: &RunContext) -> Result<Scenario, ScenarioError> {
+        let q0 = self.setup.motions.first().map_or_else(
+            || vec![0.0; self.setup.trusted.joints.len()],
+            |m| m.1.start(),
+        );
+        let user = UserModel::attach(
+            source,
+            &self.setup.candidate,
+            self.setup.options.gravity,
+            &q0,
+        )?;
+        ctx.compiled(&format!("user model {}", source.path().display()));
+        let (kind, dt) = (self.setup.options.integrator, self.setup.options.timestep);
+        let make = |h: f64| kind.integrator(h);
+        let mut system = user.file.system();
+        let check = crate::bondgraph::stability::check_step(
+            &mut system,
+            &make,
+            0.0,
+            &user.rest_state(&q0),
+            dt,
+        )
+        .map_err(ScenarioError::StepCheck)?;
+        if !check.is_stable() {
+            return Err(ScenarioError::UnstableStep {
+                name: format!(
+                    "{} (the model {})",
+                    self.setup.name,
+                    source.path().display()
+                ),
+                explanation: check.explain(kind.name()),
+            });
+        }
+        Ok(Scenario {
+            user: Some(Arc::new(user)),
+            ..self.clone()
+        })
+    }
+
+    /// The model under test, when the user brought one.
+    pub fn user_model(&self) -> Option<&UserModel> {
+        self.user.as_deref()
     }
 
     /// The same scenario at another time step: the MJCF and the MuJoCo
@@ -203,6 +327,7 @@ impl Scenario {
             mjcf,
             mujoco: Arc::new(mujoco),
             graph: self.graph.clone(),
+            user: self.user.clone(),
         })
     }
 
@@ -262,9 +387,32 @@ impl Scenario {
     }
 
     /// A bond-graph engine (new workspace and state) on the scenario's
-    /// graph, stepping by the scenario's time step with `scheme`.
+    /// bond graph (the user's model when there is one, else the generated
+    /// graph), stepping by the scenario's time step with `scheme`.
     pub fn bondgraph_engine(&self, scheme: Scheme) -> Result<BondGraphEngine<'_>, EngineError> {
-        BondGraphEngine::new(&self.graph, scheme, self.setup.options.timestep)
+        let dt = self.setup.options.timestep;
+        match &self.user {
+            Some(u) => Ok(BondGraphEngine::on(
+                u.file.system(),
+                u.ports.clone(),
+                u.rest.clone(),
+                scheme,
+                dt,
+            )?
+            .explaining(Box::new(move |t, x1, x2, inputs| {
+                u.explain_nonfinite(t, dt, x1, x2, inputs)
+            }))),
+            None => BondGraphEngine::new(&self.graph, scheme, dt),
+        }
+    }
+
+    /// The energy of a bond-graph run, grouped: by joint and body for the
+    /// generated graph, per element for a user's model.
+    pub fn summarize(&self, ledger: &crate::bondgraph::ledger::Ledger) -> CaseEnergy {
+        match &self.user {
+            Some(_) => CaseEnergy::Model(ModelEnergy::of(ledger)),
+            None => CaseEnergy::Robot(self.graph.summarize(ledger)),
+        }
     }
 
     /// The step check of [`Scenario::new`] at the time step and integrator of a
@@ -336,14 +484,12 @@ impl Scenario {
 
     /// A robot from a URDF (and an optional drive file and trajectory
     /// file), each read once as a [`Source`], with the default sweeps (or
-    /// the file's motions) and controller, `integrator`, standard gravity,
-    /// and the time step `dt` or the default of [`default_timestep`].
+    /// the file's motions) and controller, simulated as `settings` say.
     pub fn from_sources(
         urdf: &Source,
         drives: Option<&Source>,
         trajectory: Option<&Source>,
-        dt: Option<f64>,
-        integrator: Integrator,
+        settings: &UrdfSettings,
         ctx: &RunContext,
     ) -> Result<Scenario, ScenarioError> {
         let drives = drives
@@ -358,7 +504,7 @@ impl Scenario {
             Some(t) => Some(load_motions(&t.text, t.path(), &robot)?),
             None => None,
         };
-        Self::from_robot(name, robot, motions, dt, integrator, ctx)
+        Self::from_robot(name, robot, motions, settings, ctx)
     }
 
     /// [`Scenario::from_sources`] from paths: the URDF and the optional
@@ -367,8 +513,7 @@ impl Scenario {
         urdf: &Path,
         drives: Option<&Path>,
         trajectory: Option<&Path>,
-        dt: Option<f64>,
-        integrator: Integrator,
+        settings: &UrdfSettings,
         ctx: &RunContext,
     ) -> Result<Scenario, ScenarioError> {
         let read = |p: &Path, limit| Source::read(p, limit).map_err(RobotError::from);
@@ -379,14 +524,7 @@ impl Scenario {
         let trajectory = trajectory
             .map(|t| read(t, super::trajectory::MAX_TRAJECTORY_BYTES))
             .transpose()?;
-        Self::from_sources(
-            &urdf,
-            drives.as_ref(),
-            trajectory.as_ref(),
-            dt,
-            integrator,
-            ctx,
-        )
+        Self::from_sources(&urdf, drives.as_ref(), trajectory.as_ref(), settings, ctx)
     }
 
     /// [`Scenario::from_files`] without a trajectory file: the default
@@ -394,25 +532,24 @@ impl Scenario {
     pub fn from_urdf(
         urdf: &Path,
         drives: Option<&Path>,
-        dt: Option<f64>,
-        integrator: Integrator,
+        settings: &UrdfSettings,
         ctx: &RunContext,
     ) -> Result<Scenario, ScenarioError> {
-        Self::from_files(urdf, drives, None, dt, integrator, ctx)
+        Self::from_files(urdf, drives, None, settings, ctx)
     }
 
     /// A scenario for a robot already read: `motions` (or the default
-    /// sweeps), the default controller, RK4 or Euler, standard gravity, and
-    /// the time step `dt` or the default of [`default_timestep`]. Every way
-    /// a URDF robot enters (`--urdf`, the fuzz targets) goes through here.
+    /// sweeps), the default controller (its gravity compensation at the
+    /// settings' gravity), simulated as `settings` say. Every way a URDF
+    /// robot enters (`--urdf`, the fuzz targets) goes through here.
     pub fn from_robot(
         name: String,
         robot: Robot,
         motions: Option<Vec<(String, Trajectory)>>,
-        dt: Option<f64>,
-        integrator: Integrator,
+        settings: &UrdfSettings,
         ctx: &RunContext,
     ) -> Result<Scenario, ScenarioError> {
+        let (dt, integrator, gravity) = (settings.dt, settings.integrator, settings.gravity);
         if let (Integrator::Euler, Some(j)) =
             (integrator, robot.joints.iter().find(|j| j.damping > 0.0))
         {
@@ -420,12 +557,12 @@ impl Scenario {
         }
         let motions = motions.unwrap_or_else(|| default_sweeps(&robot));
         let q0 = motions[0].1.start();
-        let controller = Controller::default_for(&robot, &q0, STANDARD_GRAVITY);
+        let controller = Controller::default_for(&robot, &q0, gravity);
         let options = SimOptions {
             model_name: name.clone(),
             timestep: dt.unwrap_or_else(|| default_timestep(&robot, &q0)),
             integrator,
-            gravity: STANDARD_GRAVITY,
+            gravity,
         };
         Scenario::new(
             Setup {

@@ -12,7 +12,7 @@ use super::compare::{
 };
 use super::engine::{self, Drive, EngineError, Sample};
 use super::scenario::Scenario;
-use crate::robot::bondgraph::{RobotEnergy, RobotGraphError};
+use crate::robot::bondgraph::RobotGraphError;
 use crate::run::RunContext;
 
 /// How the voltages are made.
@@ -125,7 +125,7 @@ pub struct CaseResult {
     /// Per signal.
     pub signals: Vec<SignalReport>,
     /// The bond graph's energy ledger for the run.
-    pub energy: RobotEnergy,
+    pub energy: super::scenario::CaseEnergy,
     /// Samples of either engine outside a joint's limits (limits are
     /// checked, not enforced): the first such, as a message.
     pub limit_violation: Option<String>,
@@ -229,7 +229,6 @@ pub fn run_case(
         ..Phases::default()
     };
     let clock = std::time::Instant::now();
-    let graph = scenario.bond_graph();
     let scheme = match case.comparison {
         Comparison::Matched => Scheme::Fixed(scenario.options().integrator),
         Comparison::Reference => Scheme::Adaptive(1e-10),
@@ -255,10 +254,10 @@ pub fn run_case(
         Err(e) => return Err(e.into()),
     };
     let energy = match &diverged {
-        None => graph.summarize(&bg.ledger()?),
+        None => scenario.summarize(&bg.ledger()?),
         // The diverged state has no meaningful ledger: what it gives (NaN
         // where the state is gone, written as null in JSON), or none.
-        Some(_) => graph.summarize(&bg.ledger().unwrap_or_default()),
+        Some(_) => scenario.summarize(&bg.ledger().unwrap_or_default()),
     };
     let n = bondgraph.len();
     phases.bondgraph_s = clock.elapsed().as_secs_f64();
@@ -463,13 +462,26 @@ pub fn report_json(
     let models: Vec<serde_json::Value> = scenarios
         .iter()
         .map(|sc| {
-            serde_json::json!({
+            let mut m = serde_json::json!({
                 "name": sc.name(),
                 "source": sc.trusted().source.display().to_string(),
                 "joints": sc.trusted().joint_names(),
                 "timestep": sc.options().timestep,
                 "integrator": sc.options().integrator.name(),
-            })
+                "gravity": sc.options().gravity,
+            });
+            if let Some(u) = sc.user_model() {
+                m["bond_graph"] = serde_json::json!({
+                    "model_file": u.file.path.display().to_string(),
+                    "joints": u.choices,
+                    "gravity": u.gravity.as_ref().map(|g| serde_json::json!({
+                        "parameter": g.parameter,
+                        "file_value": g.file_value,
+                        "bound": g.bound,
+                    })),
+                });
+            }
+            m
         })
         .collect();
     serde_json::json!({

@@ -116,6 +116,10 @@ pub struct Manifest<'a> {
     /// The tolerances used, when the command compares.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tolerances: Option<serde_json::Value>,
+    /// The settings the run simulated with (per scenario: time step,
+    /// integrator, gravity), when the command simulates robots.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub settings: Option<serde_json::Value>,
     /// The machine.
     pub machine: Machine,
     /// The files the run wrote, relative to the run directory where inside it.
@@ -215,6 +219,7 @@ impl RunDir {
         command_line: &[std::ffi::OsString],
         provenance: &'a Provenance,
         tolerances: Option<serde_json::Value>,
+        settings: Option<serde_json::Value>,
         outputs: &[PathBuf],
         pass: Option<bool>,
     ) -> Manifest<'a> {
@@ -231,6 +236,7 @@ impl RunDir {
             git_revision: git_revision(),
             provenance,
             tolerances,
+            settings,
             machine: Machine::this(),
             outputs: outputs
                 .iter()
