@@ -291,3 +291,52 @@ fn a_log_of_a_negative_number_during_a_run_is_named_with_the_element_and_the_tim
         "{stderr}"
     );
 }
+
+#[test]
+fn the_paper_s_joints_v_and_vi_written_by_hand_agree_with_mujoco_to_round_off() {
+    // Figure 3 as a model file: two DC motors with gearboxes, rod 5, and
+    // rod 6 with the end-effector and citrus as one body (its principal
+    // inertias computed by parameter expressions, the Euler ring on its
+    // body-frame angular velocity), against the arm's URDF and drives.
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = temp_dir("user-model-paper");
+    let out = dir.join("run");
+    let (code, capture) = armbond_in_process(&[
+        "verify",
+        "--urdf",
+        root.join("urdf/picking_arm_harvest.urdf").to_str().unwrap(),
+        "--drives",
+        root.join("urdf/picking_arm_drives.toml").to_str().unwrap(),
+        "--model",
+        models()
+            .join("picking_arm_joints_5_6.toml")
+            .to_str()
+            .unwrap(),
+        "--no-rrd",
+        "--no-plots",
+        "--json",
+        "-",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{}", capture.stderr());
+    let report: serde_json::Value = serde_json::from_str(&capture.stdout()).unwrap();
+    assert!(worst(&report, "q") < 1e-12, "{}", worst(&report, "q"));
+    assert!(worst(&report, "i") < 1e-12, "{}", worst(&report, "i"));
+    assert!(worst(&report, "tau") < 1e-10, "{}", worst(&report, "tau"));
+    // The paper's states: p1 = I5zz q5', p5 = I6zz q6', the windings' L i.
+    let joints = &report["models"][0]["bond_graph"]["joints"];
+    let j5 = joints[0].as_str().unwrap();
+    let j6 = joints[1].as_str().unwrap();
+    assert!(j5.contains("p(`rod5.I`)") && j5.contains("`L5`"), "{j5}");
+    assert!(j6.contains("p(`body6.I3`)") && j6.contains("`L6`"), "{j6}");
+    // The model's own ledger, per element, closes to RK4's discretization
+    // of the power integrals at this step (the generated graph's residual on
+    // this sweep is the same, -1.5e-8 of the largest flow of energy).
+    let energy = &report["cases"][0]["energy"];
+    assert!(
+        energy["relative_residual"].as_f64().unwrap().abs() < 1e-7,
+        "{energy}"
+    );
+    assert!(energy["dissipated"].as_array().unwrap().len() == 2);
+}
