@@ -9,6 +9,7 @@
 pub mod bench;
 pub mod common;
 pub mod converge;
+pub mod diagnose;
 pub mod graph;
 pub mod identify;
 pub mod inverse;
@@ -65,6 +66,10 @@ pub enum Command {
     /// Run the case matrix through MuJoCo and the bond graph and compare every
     /// signal at every step. Exit 0 when every case passes, 1 when any fails, 2 on error.
     Verify(verify::Args),
+    /// Which term of which joint departs: along MuJoCo's motion, the link
+    /// torques the bond graph needs, split into inertial, velocity-product,
+    /// gravity and dissipative parts against MuJoCo's, with both energies.
+    Diagnose(diagnose::Args),
     /// MuJoCo's error against the bond graph's adaptive reference for dt, dt/2,
     /// dt/4, dt/8, with the observed order of convergence.
     Converge(converge::Args),
@@ -149,6 +154,7 @@ pub fn exec(command: &Command, ctx: &RunContext) -> anyhow::Result<Outcome> {
         Command::Simulate(a) => simulate::exec(&a.options()?, ctx),
         Command::Verify(a) => verify::exec(&a.options()?, ctx),
         Command::Converge(a) => converge::exec(a.options()?, ctx),
+        Command::Diagnose(a) => diagnose::exec(&a.options()?, ctx),
         Command::Inverse(a) => inverse::exec(&a.options()?, ctx),
         Command::Paper(a) => paper::exec(a.options()?, ctx),
         Command::Identify(a) => identify::exec(a.options()?, ctx),

@@ -341,6 +341,29 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
         results.len() - failed.len(),
         results.len()
     ));
+    // A user's model that fails: which term of which joint departs, along
+    // the motion of the first failing case.
+    if let Some(r) = failed.first() {
+        let (k, _) = cases
+            .iter()
+            .find(|(_, c)| c.to_string() == r.name)
+            .expect("a failed case ran");
+        let sc = &scenarios[*k];
+        if sc.user_model().is_some() {
+            match crate::harness::diagnose::diagnose(sc, &r.case.motion, 10, ctx) {
+                Ok(d) => {
+                    say(&format!(
+                        "diagnosis along motion `{}` (armbond diagnose prints the parts and energies):",
+                        r.case.motion
+                    ));
+                    for line in &d.summary {
+                        say(&format!("  {line}"));
+                    }
+                }
+                Err(e) => say(&format!("no diagnosis: {e}")),
+            }
+        }
+    }
     let provenance = ctx.provenance();
     let report = verify::report_json(&scenarios, &tol, &results, &provenance);
     let report = serde_json::to_string_pretty(&report)?;

@@ -11,6 +11,7 @@ pub mod bench;
 pub mod bondgraph_engine;
 pub mod compare;
 pub mod controller;
+pub mod diagnose;
 pub mod engine;
 pub mod mujoco_engine;
 pub mod plot;
