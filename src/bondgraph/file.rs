@@ -345,6 +345,8 @@ pub struct ModelFile {
     pub parameters: Vec<(String, f64)>,
     /// The parameter values by the index the expressions use.
     pub parameter_values: Vec<f64>,
+    /// The parameters the file gives as numbers (not expressions).
+    pub number_parameters: Vec<String>,
     /// The moduli written as expressions: the element's name and the
     /// expression, for naming the one that fails during a run.
     pub expressions: Vec<(String, Expr)>,
@@ -780,11 +782,18 @@ pub fn parse_with(text: &str, path: &Path, options: &Options<'_>) -> Result<Mode
         .map(|(n, &k)| (n.clone(), params[k]))
         .collect();
     parameters.sort_by(|a, b| a.0.cmp(&b.0));
+    let number_parameters = raw
+        .parameters
+        .iter()
+        .filter(|(_, v)| matches!(v.get_ref(), Value::Number(_)))
+        .map(|(k, _)| k.get_ref().clone())
+        .collect();
     Ok(ModelFile {
         path: path.to_owned(),
         model,
         parameters,
         parameter_values: params,
+        number_parameters,
         expressions,
         robot,
         tolerance: raw.tolerance,

@@ -10,6 +10,7 @@ pub mod bench;
 pub mod common;
 pub mod converge;
 pub mod diagnose;
+pub mod fit;
 pub mod graph;
 pub mod identify;
 pub mod inverse;
@@ -70,6 +71,10 @@ pub enum Command {
     /// torques the bond graph needs, split into inertial, velocity-product,
     /// gravity and dissipative parts against MuJoCo's, with both energies.
     Diagnose(diagnose::Args),
+    /// Fit named parameters of your model to the rigid-body truth: least
+    /// squares against MuJoCo's inverse dynamics (or a measured CSV), with
+    /// standard errors, indistinguishable pairs and the fitted model file.
+    Fit(fit::Args),
     /// MuJoCo's error against the bond graph's adaptive reference for dt, dt/2,
     /// dt/4, dt/8, with the observed order of convergence.
     Converge(converge::Args),
@@ -155,6 +160,7 @@ pub fn exec(command: &Command, ctx: &RunContext) -> anyhow::Result<Outcome> {
         Command::Verify(a) => verify::exec(&a.options()?, ctx),
         Command::Converge(a) => converge::exec(a.options()?, ctx),
         Command::Diagnose(a) => diagnose::exec(&a.options()?, ctx),
+        Command::Fit(a) => fit::exec(a.options()?, ctx),
         Command::Inverse(a) => inverse::exec(&a.options()?, ctx),
         Command::Paper(a) => paper::exec(a.options()?, ctx),
         Command::Identify(a) => identify::exec(a.options()?, ctx),

@@ -149,7 +149,7 @@ pub struct Diagnosis {
 pub const AGREE: f64 = 1e-9;
 
 /// The bond graph's inverse dynamics: link torques for `(q, qd, qdd)`.
-struct Inverse<'a> {
+pub(crate) struct Inverse<'a> {
     model: &'a Model,
     ports: &'a [JointPorts],
     rest: Vec<f64>,
@@ -163,7 +163,11 @@ struct Inverse<'a> {
 }
 
 impl<'a> Inverse<'a> {
-    fn new(model: &'a Model, ports: &'a [JointPorts], rest: Vec<f64>) -> Result<Self, String> {
+    pub(crate) fn new(
+        model: &'a Model,
+        ports: &'a [JointPorts],
+        rest: Vec<f64>,
+    ) -> Result<Self, String> {
         let mut momenta: Vec<usize> = Vec::new();
         for p in ports {
             for &(k, _) in &p.speed {
@@ -236,7 +240,12 @@ impl<'a> Inverse<'a> {
     }
 
     /// The link torques that give accelerations `qdd` at `(q, qd)`.
-    fn tau(&mut self, q: &[f64], qd: &[f64], qdd: &[f64]) -> Result<Vec<f64>, EngineError> {
+    pub(crate) fn tau(
+        &mut self,
+        q: &[f64],
+        qd: &[f64],
+        qdd: &[f64],
+    ) -> Result<Vec<f64>, EngineError> {
         let n = self.ports.len();
         let mut tau = vec![0.0; n];
         let zero = vec![0.0; n];

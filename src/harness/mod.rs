@@ -13,6 +13,7 @@ pub mod compare;
 pub mod controller;
 pub mod diagnose;
 pub mod engine;
+pub mod fit;
 pub mod mujoco_engine;
 pub mod plot;
 #[cfg(feature = "record")]

@@ -314,8 +314,20 @@ impl UserModel {
         gravity: f64,
         start: &[f64],
     ) -> Result<UserModel, AttachError> {
+        UserModel::attach_with(source, robot, gravity, start, &[])
+    }
+
+    /// [`UserModel::attach`] with some of the model's parameters set to
+    /// other values (`overrides`: name and value), as a fit tries them.
+    pub fn attach_with(
+        source: &Source,
+        robot: &Robot,
+        gravity: f64,
+        start: &[f64],
+        overrides: &[(&str, f64)],
+    ) -> Result<UserModel, AttachError> {
         let path = source.path().to_owned();
-        let first = file::parse(&source.text, &path)?;
+        let first = file::parse_with(&source.text, &path, &Options { overrides })?;
         let map = first
             .robot
             .clone()
@@ -499,13 +511,12 @@ impl UserModel {
         // Compile again where gravity is bound.
         let model_file = match &gravity_binding {
             None => first,
-            Some(b) => file::parse_with(
-                &source.text,
-                &path,
-                &Options {
-                    overrides: &[(b.parameter.as_str(), b.bound)],
-                },
-            )?,
+            Some(b) => {
+                let mut all = overrides.to_vec();
+                all.retain(|(n, _)| *n != b.parameter);
+                all.push((b.parameter.as_str(), b.bound));
+                file::parse_with(&source.text, &path, &Options { overrides: &all })?
+            }
         };
         let model = &model_file.model;
         let g = model.graph();

@@ -124,6 +124,17 @@ impl RunContext {
         }
     }
 
+    /// The input last read as `role`, if any.
+    pub fn source_of(&self, role: &str) -> Option<Arc<Source>> {
+        self.inputs
+            .lock()
+            .ok()?
+            .iter()
+            .rev()
+            .find(|(r, _)| r == role)
+            .map(|(_, s)| Arc::clone(s))
+    }
+
     /// The versions and every input recorded so far, in the order read.
     pub fn provenance(&self) -> Provenance {
         let mut p = Provenance::new();
