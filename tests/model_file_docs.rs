@@ -47,9 +47,9 @@ fn adaptive(mf: &ModelFile, t_end: f64, samples: usize) -> armbond::bondgraph::r
 }
 
 #[test]
-fn the_page_has_six_examples_and_each_compiles_and_together_they_use_every_kind() {
+fn the_page_has_seven_examples_and_each_compiles_and_together_they_use_every_kind() {
     let ex = examples();
-    assert_eq!(ex.len(), 6, "examples on the page");
+    assert_eq!(ex.len(), 7, "examples on the page");
     let mut kinds = std::collections::BTreeSet::new();
     for e in &ex {
         let mf = parse(e);
@@ -151,6 +151,68 @@ fn the_spring_example_stores_what_the_page_says_and_its_ledger_closes_with_drag(
     assert!(dissipated > 0.01 * e0, "the drag took {dissipated} J");
     assert!(
         out.ledger.residual().abs() < 1e-9 * e0,
+        "residual {} J",
+        out.ledger.residual()
+    );
+}
+
+#[test]
+fn the_expression_pendulum_swings_without_loss_at_the_energy_the_page_names() {
+    let mf = parse(&examples()[6]);
+    let names: Vec<&str> = mf.model.states().iter().map(|s| s.name.as_str()).collect();
+    assert_eq!(
+        names,
+        ["rod", "theta"],
+        "the masses in derivative causality"
+    );
+    assert_eq!(mf.initial, [0.0, 0.5]);
+    let (m, l, g): (f64, f64, f64) = (0.5, 0.4, 9.80665);
+    let out = adaptive(&mf, 2.0, 2000);
+    // Released at rest from theta = 0.5: the lowest point is m g (l/2)
+    // (1 - cos 0.5) below, and the swing must reach it as kinetic energy.
+    let drop = m * g * l / 2.0 * (1.0 - 0.5f64.cos());
+    let k = out.series.column("state.theta").expect("a theta column");
+    let theta: Vec<f64> = out.series.rows.iter().map(|r| r[k]).collect();
+    let min = theta.iter().cloned().fold(f64::INFINITY, f64::min);
+    assert!(
+        (min + 0.5).abs() < 1e-3,
+        "it swings to -0.5 rad and no further: {min}"
+    );
+    // The rod's inertia about the hinge is m l^2 / 3 (its own about the
+    // centre plus the mass at l/2 through the MTFs): the quarter period at
+    // amplitude a is sqrt(I / (m g l/2)) K(sin(a/2)), with K by the AGM.
+    let k_of = |k: f64| {
+        let (mut a, mut b) = (1.0f64, (1.0 - k * k).sqrt());
+        for _ in 0..20 {
+            (a, b) = ((a + b) / 2.0, (a * b).sqrt());
+        }
+        std::f64::consts::PI / (2.0 * a)
+    };
+    let quarter = (l * l / 3.0 / (g * l / 2.0)).sqrt() * k_of(0.25f64.sin());
+    let t = out.series.column("t").unwrap();
+    let cross = out
+        .series
+        .rows
+        .windows(2)
+        .find(|w| w[0][k] > 0.0 && w[1][k] <= 0.0)
+        .map(|w| w[0][t] + (w[1][t] - w[0][t]) * w[0][k] / (w[0][k] - w[1][k]))
+        .expect("it swings through the bottom");
+    assert!(
+        (cross - quarter).abs() < 1e-5,
+        "first through the bottom at {cross} s, a quarter period is {quarter} s"
+    );
+    let dissipated: f64 = out.ledger.dissipated.iter().map(|x| x.1).sum();
+    assert_eq!(dissipated, 0.0, "nothing dissipates");
+    let supplied: f64 = out.ledger.supplied.iter().map(|x| x.1).sum();
+    // The weight's work from the start to the end is the potential lost.
+    let theta_end = *theta.last().unwrap();
+    let lost = m * g * l / 2.0 * (theta_end.cos() - 0.5f64.cos());
+    assert!(
+        (supplied - lost).abs() < 1e-8 * drop,
+        "the weight did {supplied} J, the drop to {theta_end} rad is {lost} J"
+    );
+    assert!(
+        out.ledger.residual().abs() < 1e-9 * drop,
         "residual {} J",
         out.ledger.residual()
     );
