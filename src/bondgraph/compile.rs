@@ -59,6 +59,29 @@ pub enum CompileError {
     },
 }
 
+/// Every displacement a modulus or a modulus group reads exists.
+fn check_displacements(g: &BondGraph) -> Result<(), CompileError> {
+    let n = g.displacements().len();
+    let missing = |element: &str| CompileError::Unsupported {
+        element: element.to_owned(),
+        message: "its modulus reads a displacement that does not exist".into(),
+    };
+    for grp in g.groups() {
+        if grp.displacements.iter().any(|d| d.index() >= n) {
+            return Err(missing(&grp.name));
+        }
+    }
+    for el in g.elements() {
+        if let Kind::Tf(Modulus::Modulated { displacements, .. })
+        | Kind::Gy(Modulus::Modulated { displacements, .. }) = &el.kind
+            && displacements.iter().any(|d| d.index() >= n)
+        {
+            return Err(missing(&el.name));
+        }
+    }
+    Ok(())
+}
+
 /// What kind of state a state variable is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum StateKind {
@@ -282,6 +305,7 @@ impl Model {
     }
 
     fn compile_with(graph: BondGraph, trace: bool, schedule: bool) -> Result<Model, CompileError> {
+        check_displacements(&graph)?;
         let causality = causality::assign(&graph)?;
         let mut b = Builder::new(graph, causality, trace);
         b.schedule = schedule;

@@ -41,8 +41,11 @@ pub const MAX_DEPTH: usize = 64;
 /// Longest expression accepted, bytes.
 pub const MAX_LEN: usize = 64 << 10;
 
-/// A number type an expression is evaluated over.
-pub trait Scalar:
+/// The operations the compiler can trace into its program (and a symbolic
+/// number can write out): arithmetic, sine and cosine. An expression that
+/// uses only these ([`Expr::traceable`]) is evaluated over any such number
+/// by [`Expr::eval_traced`].
+pub trait Traceable:
     Copy
     + From<f64>
     + Add<Output = Self>
@@ -51,12 +54,16 @@ pub trait Scalar:
     + Div<Output = Self>
     + Neg<Output = Self>
 {
-    /// The value part (for a dual number, without its derivative).
-    fn value(self) -> f64;
     /// Sine.
     fn sin(self) -> Self;
     /// Cosine.
     fn cos(self) -> Self;
+}
+
+/// A number type every expression is evaluated over.
+pub trait Scalar: Traceable {
+    /// The value part (for a dual number, without its derivative).
+    fn value(self) -> f64;
     /// Tangent.
     fn tan(self) -> Self;
     /// Exponential.
@@ -74,15 +81,36 @@ pub trait Scalar:
     fn pow(self, e: Self) -> Self;
 }
 
-impl Scalar for f64 {
-    fn value(self) -> f64 {
-        self
-    }
+impl Traceable for f64 {
     fn sin(self) -> f64 {
         f64::sin(self)
     }
     fn cos(self) -> f64 {
         f64::cos(self)
+    }
+}
+
+impl Traceable for Dual {
+    fn sin(self) -> Dual {
+        Dual::sin(self)
+    }
+    fn cos(self) -> Dual {
+        Dual::cos(self)
+    }
+}
+
+impl Traceable for super::trace::Sym {
+    fn sin(self) -> Self {
+        super::trace::Sym::sin(self)
+    }
+    fn cos(self) -> Self {
+        super::trace::Sym::cos(self)
+    }
+}
+
+impl Scalar for f64 {
+    fn value(self) -> f64 {
+        self
     }
     fn tan(self) -> f64 {
         f64::tan(self)
@@ -110,6 +138,23 @@ impl Scalar for f64 {
     }
 }
 
+/// Largest integer exponent traced as a product of factors.
+pub const MAX_TRACED_POWER: i32 = 8;
+
+/// The exponent of a power the compiler traces: a written integer (or its
+/// negation) of at most [`MAX_TRACED_POWER`] in size.
+fn traced_power(e: &Expr) -> Option<i32> {
+    let v = match e {
+        Expr::Num(v) => *v,
+        Expr::Neg(a) => match **a {
+            Expr::Num(v) => -v,
+            _ => return None,
+        },
+        _ => return None,
+    };
+    integer(v).filter(|n| n.abs() <= MAX_TRACED_POWER)
+}
+
 /// `e` as an `i32` when it is one exactly.
 fn integer(e: f64) -> Option<i32> {
     (e.fract() == 0.0 && e.abs() <= 1e6).then_some(e as i32)
@@ -118,12 +163,6 @@ fn integer(e: f64) -> Option<i32> {
 impl Scalar for Dual {
     fn value(self) -> f64 {
         self.v
-    }
-    fn sin(self) -> Dual {
-        Dual::sin(self)
-    }
-    fn cos(self) -> Dual {
-        Dual::cos(self)
     }
     fn tan(self) -> Dual {
         let t = self.v.tan();
@@ -159,6 +198,12 @@ impl Scalar for Dual {
             None => Scalar::exp(e * Scalar::ln(self)),
         }
     }
+}
+
+/// Whether `name` is a function of the expression language (a function's
+/// name cannot be a definition's).
+pub fn is_function(name: &str) -> bool {
+    Func::ALL.iter().any(|(f, _)| *f == name) || name == "flow" || name == "effort"
 }
 
 /// A function of an expression.
@@ -229,6 +274,9 @@ pub enum Symbol {
     Flow(usize),
     /// The effort of bond `k` (value only).
     Effort(usize),
+    /// Definition `k` of the model (a named expression over time and
+    /// displacements: value and rate).
+    Definition(usize),
 }
 
 /// A binary operator.
@@ -276,8 +324,13 @@ pub struct ExprError {
 pub enum Allowed {
     /// A constant: parameters only (element values, parameters).
     Constant,
-    /// A modulus: parameters, time, displacements, bond signals.
+    /// A modulus: parameters, time, displacements, definitions, bond
+    /// signals.
     Modulus,
+    /// A definition: parameters, time, displacements and other definitions
+    /// (no bond signals: a definition is shared by the moduli that read it,
+    /// computed once per evaluation before any bond signal is known).
+    Definition,
 }
 
 /// Looks up names while an expression is resolved.
@@ -288,6 +341,10 @@ pub trait Names {
     fn displacement(&self, name: &str) -> Option<usize>;
     /// A bond by name.
     fn bond(&self, name: &str) -> Option<usize>;
+    /// A definition by name.
+    fn definition(&self, _name: &str) -> Option<usize> {
+        None
+    }
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -504,6 +561,12 @@ impl Parser<'_> {
                     format!("`{f}({bond})` reads a bond signal: a value here is a constant (parameters only)"),
                 );
             }
+            if self.allowed == Allowed::Definition {
+                return self.err(
+                    at,
+                    format!("`{f}({bond})` reads a bond signal: a definition may read parameters, `t`, displacements and other definitions (a modulus may read bond signals)"),
+                );
+            }
             let k = self
                 .names
                 .bond(&bond)
@@ -566,6 +629,16 @@ impl Parser<'_> {
                 Ok(Symbol::Displacement(k))
             };
         }
+        if let Some(k) = self.names.definition(n) {
+            return if constant {
+                self.err(
+                    at,
+                    format!("`{n}` is a definition: a value here is a constant (parameters only); a modulus may read it"),
+                )
+            } else {
+                Ok(Symbol::Definition(k))
+            };
+        }
         if self.names.bond(n).is_some() {
             return self.err(
                 at,
@@ -577,10 +650,16 @@ impl Parser<'_> {
         }
         self.err(
             at,
-            if constant {
-                format!("unknown parameter `{n}` (a value here may use parameters only)")
-            } else {
-                format!("unknown name `{n}` (a modulus may use parameters, `t`, displacements and `flow(bond)`, `effort(bond)`)")
+            match self.allowed {
+                Allowed::Constant => {
+                    format!("unknown parameter `{n}` (a value here may use parameters only)")
+                }
+                Allowed::Definition => format!(
+                    "unknown name `{n}` (a definition may use parameters, `t`, displacements and definitions)"
+                ),
+                Allowed::Modulus => format!(
+                    "unknown name `{n}` (a modulus may use parameters, `t`, displacements, definitions and `flow(bond)`, `effort(bond)`)"
+                ),
             },
         )
     }
@@ -658,6 +737,54 @@ impl Expr {
                 }
             }
         }
+    }
+
+    /// Whether the expression uses only what [`Traceable`] numbers have:
+    /// numbers, names, `+ - * /`, unary minus, `sin`, `cos`, and `^` with
+    /// a constant integer exponent of at most [`MAX_TRACED_POWER`].
+    pub fn traceable(&self) -> bool {
+        match self {
+            Expr::Num(_) | Expr::Sym(_) => true,
+            Expr::Neg(a) => a.traceable(),
+            Expr::Bin(BinOp::Pow, a, b) => a.traceable() && traced_power(b).is_some(),
+            Expr::Bin(_, a, b) => a.traceable() && b.traceable(),
+            Expr::Call(Func::Sin | Func::Cos, args) => args[0].traceable(),
+            Expr::Call(..) => false,
+        }
+    }
+
+    /// The value over a [`Traceable`] number (a traced one, for the
+    /// compiler), or `None` where the expression uses more
+    /// ([`Expr::traceable`] is false). An integer power is a product of
+    /// factors, so it agrees with [`Expr::eval`]'s to round-off, not bits.
+    pub fn eval_traced<T: Traceable>(&self, env: &dyn Fn(Symbol) -> T) -> Option<T> {
+        Some(match self {
+            Expr::Num(v) => T::from(*v),
+            Expr::Sym(s) => env(*s),
+            Expr::Neg(a) => -a.eval_traced(env)?,
+            Expr::Bin(BinOp::Pow, a, b) => {
+                let n = traced_power(b)?;
+                let x = a.eval_traced(env)?;
+                let mut p = T::from(1.0);
+                for _ in 0..n.unsigned_abs() {
+                    p = p * x;
+                }
+                if n < 0 { T::from(1.0) / p } else { p }
+            }
+            Expr::Bin(op, a, b) => {
+                let (a, b) = (a.eval_traced(env)?, b.eval_traced(env)?);
+                match op {
+                    BinOp::Add => a + b,
+                    BinOp::Sub => a - b,
+                    BinOp::Mul => a * b,
+                    BinOp::Div => a / b,
+                    BinOp::Pow => unreachable!("handled above"),
+                }
+            }
+            Expr::Call(Func::Sin, args) => args[0].eval_traced(env)?.sin(),
+            Expr::Call(Func::Cos, args) => args[0].eval_traced(env)?.cos(),
+            Expr::Call(..) => return None,
+        })
     }
 
     /// The value in f64, or the first operation whose result is not finite
@@ -762,6 +889,7 @@ mod tests {
             Symbol::Time => 0.5,
             Symbol::Displacement(k) => [0.3, -0.2][k],
             Symbol::Flow(k) | Symbol::Effort(k) => [10.0, 20.0][k],
+            Symbol::Definition(_) => f64::NAN,
         })
     }
 

@@ -22,10 +22,13 @@
 //!                         # nonlinear law: law = { poly = [k, 0, a] } is
 //!                         # k x + a x^3, `odd = true` uses x |x|^n
 //!
-//! [[element]]             # MTF/MGY modulus: gain * f(displacement + phase)
-//! name = "arm"
+//! [[element]]             # MTF/MGY modulus: an expression over parameters, t,
+//! name = "arm"            # displacements, definitions, flow(bond), effort(bond)
 //! kind = "MTF"
-//! modulus = { fn = "cos", of = "theta", gain = 0.5, phase = 0.0 }   # fn: const sin cos
+//! modulus = "0.5 * cos(theta)"   # or the table { fn = "cos", of = "theta", gain = 0.5 }
+//!
+//! [definitions]           # optional: named expressions over parameters, t,
+//! c = "cos(theta)"        # displacements and each other, shared by the moduli
 //!
 //! [[bond]]                # power is positive from `from` to `to`
 //! name = "b1"
@@ -59,6 +62,7 @@ use super::graph::{
     BondGraph, GraphError, Kind, Law, Modulus, ModulusFn, Signal, Source, Variable,
 };
 use super::simulate::{Domain, System};
+use super::trace::Sym;
 use super::waveform::Waveform;
 
 /// An error in a model file, with its position where known.
@@ -109,6 +113,8 @@ struct RawFile {
     displacement: Vec<RawDisplacement>,
     #[serde(default)]
     initial: HashMap<Spanned<String>, Spanned<RawInitial>>,
+    #[serde(default)]
+    definitions: HashMap<Spanned<String>, Spanned<String>>,
     robot: Option<Spanned<RawRobot>>,
     tolerance: Option<toml::Table>,
 }
@@ -350,6 +356,11 @@ pub struct ModelFile {
     /// The moduli written as expressions: the element's name and the
     /// expression, for naming the one that fails during a run.
     pub expressions: Vec<(String, Expr)>,
+    /// The `[definitions]`, by the index the expressions use: name and
+    /// expression.
+    pub definitions: Vec<(String, Expr)>,
+    /// The definitions in an order where each reads only those before it.
+    pub definition_order: Vec<usize>,
     /// The `[robot]` section, if the file has one.
     pub robot: Option<RobotMap>,
     /// The `[tolerance]` section as it stands, if any (read by the
@@ -366,6 +377,34 @@ pub struct ModelFile {
 }
 
 impl ModelFile {
+    /// The first expression, definitions first, whose evaluation meets a
+    /// division by zero, a log or square root of a negative number or an
+    /// overflow, with each name's value from `env` (a definition's from its
+    /// own evaluation): what it is (`the definition `c``, `the modulus of
+    /// `arm``) and what went wrong. For messages after a run goes wrong.
+    pub fn domain_error(&self, env: &dyn Fn(Symbol) -> f64) -> Option<(String, expr::DomainError)> {
+        let mut defs = vec![f64::NAN; self.definitions.len()];
+        for &k in &self.definition_order {
+            let (name, e) = &self.definitions[k];
+            let env = |s: Symbol| match s {
+                Symbol::Definition(j) => defs[j],
+                other => env(other),
+            };
+            match e.eval_checked(&env) {
+                Ok(v) => defs[k] = v,
+                Err(d) => return Some((format!("the definition `{name}`"), d)),
+            }
+        }
+        self.expressions.iter().find_map(|(element, e)| {
+            e.eval_checked(&|s| match s {
+                Symbol::Definition(j) => defs[j],
+                other => env(other),
+            })
+            .err()
+            .map(|d| (format!("the modulus of `{element}`"), d))
+        })
+    }
+
     /// The model as an ODE system with its waveforms attached (every other
     /// input zero until set).
     pub fn system(&self) -> System<'_> {
@@ -515,8 +554,57 @@ pub fn parse_with(text: &str, path: &Path, options: &Options<'_>) -> Result<Mode
             .enumerate()
             .map(|(k, b)| (b.name.get_ref().clone(), k))
             .collect(),
+        definitions: HashMap::new(),
     };
     let params = parameter_values(&cx, &raw, &names, overrides)?;
+    let mut names = names;
+    let defs = definitions(&cx, &raw, &mut names)?;
+    let names = names;
+    // Every modulus written as an expression, parsed before the elements
+    // are built: those that read a definition share one modulus group.
+    let mut parsed_moduli: Vec<Option<Expr>> = Vec::with_capacity(raw.element.len());
+    for el in &raw.element {
+        parsed_moduli.push(match &el.modulus {
+            Some(m) if matches!(el.kind.get_ref().as_str(), "MTF" | "MGY") => match m.get_ref() {
+                toml::Value::String(text) => Some(
+                    expr::parse(text, &names, Allowed::Modulus)
+                        .map_err(|e| cx.expr_at(m.span(), &e))?,
+                ),
+                _ => None,
+            },
+            _ => None,
+        });
+    }
+    let mut group_slot: Vec<Option<usize>> = vec![None; raw.element.len()];
+    let mut grouped: Vec<Expr> = Vec::new();
+    for (k, e) in parsed_moduli.iter().enumerate() {
+        let Some(e) = e else { continue };
+        if !e.reads(&|s| matches!(s, Symbol::Definition(_))) {
+            continue;
+        }
+        if e.reads(&|s| matches!(s, Symbol::Flow(_) | Symbol::Effort(_))) {
+            let el = &raw.element[k];
+            return Err(cx.at(
+                el.modulus.as_ref().map_or(el.name.span(), |m| m.span()),
+                format!(
+                    "`{}`: a modulus that reads a bond signal cannot read a definition (definitions are computed before any bond signal is known); write the definition out",
+                    el.name.get_ref()
+                ),
+            ));
+        }
+        group_slot[k] = Some(grouped.len());
+        grouped.push(e.clone());
+    }
+    let group = if grouped.is_empty() {
+        None
+    } else {
+        Some(
+            definitions_group(&mut g, &defs, grouped, &params).map_err(|e| FileError::Model {
+                path: path.to_owned(),
+                message: e.to_string(),
+            })?,
+        )
+    };
     // A constant expression: parameters only, evaluated now.
     let constant = |v: &Spanned<Value>, what: &str| -> Result<f64, FileError> {
         let x = match v.get_ref() {
@@ -542,7 +630,7 @@ pub fn parse_with(text: &str, path: &Path, options: &Options<'_>) -> Result<Mode
     };
     let mut signals = Vec::new();
     let mut expressions = Vec::new();
-    for el in &raw.element {
+    for (index, el) in raw.element.iter().enumerate() {
         let name = el.name.get_ref();
         if el.signal.is_some() && !matches!(el.kind.get_ref().as_str(), "Se" | "Sf") {
             return Err(cx.at(
@@ -585,10 +673,12 @@ pub fn parse_with(text: &str, path: &Path, options: &Options<'_>) -> Result<Mode
                 .as_ref()
                 .ok_or_else(|| cx.at(el.name.span(), format!("`{name}` needs a `modulus`")))?;
             let raw_m: RawModulus = match m.get_ref() {
-                toml::Value::String(text) => {
-                    let e = expr::parse(text, &names, Allowed::Modulus)
-                        .map_err(|e| cx.expr_at(m.span(), &e))?;
-                    let modulus = expression_modulus(&e, &params);
+                toml::Value::String(_) => {
+                    let e = parsed_moduli[index].clone().expect("parsed above");
+                    let modulus = match (group, group_slot[index]) {
+                        (Some(group), Some(index)) => Modulus::Group { group, index },
+                        _ => expression_modulus(&e, &params),
+                    };
                     expressions.push((name.clone(), e));
                     return Ok(modulus);
                 }
@@ -795,6 +885,13 @@ pub fn parse_with(text: &str, path: &Path, options: &Options<'_>) -> Result<Mode
         parameter_values: params,
         number_parameters,
         expressions,
+        definitions: defs
+            .exprs
+            .into_iter()
+            .zip(defs.names)
+            .map(|(e, n)| (n, e))
+            .collect(),
+        definition_order: defs.order,
         robot,
         tolerance: raw.tolerance,
         initial,
@@ -808,6 +905,7 @@ struct FileNames {
     parameters: HashMap<String, usize>,
     displacements: HashMap<String, usize>,
     bonds: HashMap<String, usize>,
+    definitions: HashMap<String, usize>,
 }
 
 impl Names for FileNames {
@@ -819,6 +917,9 @@ impl Names for FileNames {
     }
     fn bond(&self, name: &str) -> Option<usize> {
         self.bonds.get(name).copied()
+    }
+    fn definition(&self, name: &str) -> Option<usize> {
+        self.definitions.get(name).copied()
     }
 }
 
@@ -955,6 +1056,240 @@ fn parameter_values(
         .collect())
 }
 
+/// The `[definitions]` of a file, parsed: by index (file order), and an
+/// order where each reads only those before it.
+struct Definitions {
+    names: Vec<String>,
+    exprs: Vec<Expr>,
+    order: Vec<usize>,
+}
+
+/// Parses the `[definitions]` (adding their names to `names` first, so
+/// they may read one another in any order) and orders them by what each
+/// reads; a cycle, or a name that is already a parameter or a displacement,
+/// is an error naming it. Linear in the definitions and their expressions.
+fn definitions(
+    cx: &Ctx<'_>,
+    raw: &RawFile,
+    names: &mut FileNames,
+) -> Result<Definitions, FileError> {
+    let mut entries: Vec<(&Spanned<String>, &Spanned<String>)> = raw.definitions.iter().collect();
+    entries.sort_by_key(|(k, _)| k.span().start);
+    for (k, (name, _)) in entries.iter().enumerate() {
+        let n = name.get_ref();
+        let clash = if names.parameters.contains_key(n) {
+            Some("a parameter")
+        } else if names.displacements.contains_key(n) {
+            Some("a displacement")
+        } else if n == "t" {
+            Some("time")
+        } else if expr::is_function(n) {
+            Some("a function")
+        } else {
+            None
+        };
+        if let Some(what) = clash {
+            return Err(cx.at(
+                name.span(),
+                format!("definition `{n}`: the name is {what}'s; give the definition another"),
+            ));
+        }
+        names.definitions.insert(n.clone(), k);
+    }
+    let mut exprs = Vec::with_capacity(entries.len());
+    for (_, text) in &entries {
+        exprs.push(
+            expr::parse(text.get_ref(), &*names, Allowed::Definition)
+                .map_err(|e| cx.expr_at(text.span(), &e))?,
+        );
+    }
+    // Depth first with an explicit stack (a chain of thousands must not
+    // overflow the program's), marking each definition open while its
+    // dependencies are visited.
+    #[derive(Clone, Copy, PartialEq)]
+    enum Mark {
+        New,
+        Open,
+        Done,
+    }
+    let n = entries.len();
+    let deps: Vec<Vec<usize>> = exprs
+        .iter()
+        .map(|e| {
+            let mut syms = Vec::new();
+            e.symbols(&mut syms);
+            syms.into_iter()
+                .filter_map(|s| match s {
+                    Symbol::Definition(j) => Some(j),
+                    _ => None,
+                })
+                .collect()
+        })
+        .collect();
+    let mut marks = vec![Mark::New; n];
+    let mut order = Vec::with_capacity(n);
+    for start in 0..n {
+        let mut stack = vec![(start, 0usize)];
+        while let Some(&mut (k, ref mut next)) = stack.last_mut() {
+            if marks[k] == Mark::Done {
+                stack.pop();
+                continue;
+            }
+            marks[k] = Mark::Open;
+            if let Some(&j) = deps[k].get(*next) {
+                *next += 1;
+                match marks[j] {
+                    Mark::Done => {}
+                    Mark::Open => {
+                        return Err(cx.at(
+                            entries[k].0.span(),
+                            format!(
+                                "definition `{}` depends on itself through `{}`",
+                                entries[k].0.get_ref(),
+                                entries[j].0.get_ref()
+                            ),
+                        ));
+                    }
+                    Mark::New => stack.push((j, 0)),
+                }
+            } else {
+                marks[k] = Mark::Done;
+                order.push(k);
+                stack.pop();
+            }
+        }
+    }
+    Ok(Definitions {
+        names: entries.iter().map(|(k, _)| k.get_ref().clone()).collect(),
+        exprs,
+        order,
+    })
+}
+
+thread_local! {
+    /// The definitions' values during one evaluation of a file's modulus
+    /// group (grown once, then reused: an evaluation allocates nothing).
+    static DEFINITION_VALUES: std::cell::RefCell<Vec<Dual>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// The one modulus group of a file's moduli that read definitions: its
+/// outputs are `moduli` in order; at each evaluation it computes the
+/// definitions they need (once each, in dependency order), then the
+/// moduli. Traced into the compiled program when every expression it
+/// evaluates is [traceable](Expr::traceable), else called over dual numbers.
+/// Cost per evaluation: linear in the nodes of those expressions.
+fn definitions_group(
+    g: &mut BondGraph,
+    defs: &Definitions,
+    moduli: Vec<Expr>,
+    params: &[f64],
+) -> Result<super::graph::GroupId, GraphError> {
+    // The definitions needed, in dependency order.
+    let mut needed = vec![false; defs.exprs.len()];
+    let mut syms = Vec::new();
+    for e in &moduli {
+        e.symbols(&mut syms);
+    }
+    let mut stack: Vec<usize> = syms
+        .iter()
+        .filter_map(|s| match s {
+            Symbol::Definition(j) => Some(*j),
+            _ => None,
+        })
+        .collect();
+    while let Some(k) = stack.pop() {
+        if std::mem::replace(&mut needed[k], true) {
+            continue;
+        }
+        let mut inner = Vec::new();
+        defs.exprs[k].symbols(&mut inner);
+        syms.extend(inner.iter().copied());
+        stack.extend(inner.into_iter().filter_map(|s| match s {
+            Symbol::Definition(j) => Some(j),
+            _ => None,
+        }));
+    }
+    let order: Vec<usize> = defs.order.iter().copied().filter(|&k| needed[k]).collect();
+    let mut displacements: Vec<usize> = Vec::new();
+    for s in &syms {
+        if let Symbol::Displacement(d) = *s
+            && !displacements.contains(&d)
+        {
+            displacements.push(d);
+        }
+    }
+    let slot = |d: usize| displacements.iter().position(|x| *x == d);
+    let disp_slot: Vec<Option<usize>> = (0..displacements.iter().max().map_or(0, |m| m + 1))
+        .map(slot)
+        .collect();
+    let traceable =
+        moduli.iter().all(Expr::traceable) && order.iter().all(|&k| defs.exprs[k].traceable());
+    let exprs: Arc<Vec<Expr>> = Arc::new(defs.exprs.clone());
+    let moduli = Arc::new(moduli);
+    let params: Arc<Vec<f64>> = Arc::new(params.to_vec());
+    let order = Arc::new(order);
+    let disp_slot = Arc::new(disp_slot);
+    let n_defs = defs.exprs.len();
+    let outputs = moduli.len();
+    let f: super::graph::GroupFn = {
+        let (exprs, moduli, params, order, disp_slot) = (
+            Arc::clone(&exprs),
+            Arc::clone(&moduli),
+            Arc::clone(&params),
+            Arc::clone(&order),
+            Arc::clone(&disp_slot),
+        );
+        Arc::new(move |q: &[Dual], t: Dual, out: &mut [Dual]| {
+            DEFINITION_VALUES.with(|v| {
+                let mut v = v.borrow_mut();
+                v.resize(n_defs, Dual::constant(0.0));
+                let leaf = |s: Symbol, v: &[Dual]| match s {
+                    Symbol::Parameter(k) => Dual::constant(params[k]),
+                    Symbol::Time => t,
+                    Symbol::Displacement(d) => {
+                        disp_slot[d].map_or(Dual::constant(f64::NAN), |k| q[k])
+                    }
+                    Symbol::Definition(j) => v[j],
+                    Symbol::Flow(_) | Symbol::Effort(_) => Dual::constant(f64::NAN),
+                };
+                for &k in order.iter() {
+                    let x = exprs[k].eval(&|s| leaf(s, &v));
+                    v[k] = x;
+                }
+                for (o, e) in out.iter_mut().zip(moduli.iter()) {
+                    *o = e.eval(&|s| leaf(s, &v));
+                }
+            })
+        })
+    };
+    let ids: Vec<super::graph::DisplacementId> = displacements
+        .iter()
+        .map(|&d| super::graph::DisplacementId(d as u32))
+        .collect();
+    if !traceable {
+        return g.add_modulus_group("definitions", ids, outputs, f);
+    }
+    let traced: super::trace::TracedGroupFn =
+        Arc::new(move |q: &[Sym], t: Sym, out: &mut [Sym]| {
+            let nan = || Sym::from(f64::NAN);
+            let mut v: Vec<Option<Sym>> = vec![None; n_defs];
+            let leaf = |s: Symbol, v: &[Option<Sym>]| match s {
+                Symbol::Parameter(k) => Sym::from(params[k]),
+                Symbol::Time => t,
+                Symbol::Displacement(d) => disp_slot[d].map_or_else(nan, |k| q[k]),
+                Symbol::Definition(j) => v[j].unwrap_or_else(nan),
+                Symbol::Flow(_) | Symbol::Effort(_) => nan(),
+            };
+            for &k in order.iter() {
+                v[k] = exprs[k].eval_traced(&|s| leaf(s, &v));
+            }
+            for (o, e) in out.iter_mut().zip(moduli.iter()) {
+                *o = e.eval_traced(&|s| leaf(s, &v)).unwrap_or_else(nan);
+            }
+        });
+    g.add_traced_modulus_group("definitions", ids, outputs, f, traced)
+}
+
 /// The modulus of an expression: a constant when it reads nothing that
 /// varies, else a modulated modulus reading the displacements and bond
 /// signals it names, evaluated over dual numbers so its rate is exact.
@@ -986,7 +1321,9 @@ fn expression_modulus(e: &Expr, params: &[f64]) -> Modulus {
     let params = params.to_vec();
     let (ds, bs) = (displacements.clone(), bond_signals.clone());
     let expr = e.clone();
+    let closure_params = params.clone();
     let f: ModulusFn = Arc::new(move |input| {
+        let params = &closure_params;
         expr.eval(&|s| match s {
             Symbol::Parameter(k) => Dual::constant(params[k]),
             Symbol::Time => input.time,
@@ -1005,7 +1342,35 @@ fn expression_modulus(e: &Expr, params: &[f64]) -> Modulus {
                     .position(|x| *x == (b, Variable::Effort))
                     .expect("declared")],
             ),
+            Symbol::Definition(_) => Dual::constant(f64::NAN),
         })
+    });
+    let traced: Option<super::trace::TracedModulusFn> = e.traceable().then(|| {
+        let expr = e.clone();
+        let params = params.clone();
+        let (ds, bs) = (displacements.clone(), bond_signals.clone());
+        let f: super::trace::TracedModulusFn = Arc::new(move |input| {
+            let nan = || Sym::from(f64::NAN);
+            expr.eval_traced(&|s| match s {
+                Symbol::Parameter(k) => Sym::from(params[k]),
+                Symbol::Time => input.time,
+                Symbol::Displacement(d) => ds
+                    .iter()
+                    .position(|x| *x == d)
+                    .map_or_else(nan, |k| input.displacements[k]),
+                Symbol::Flow(b) => bs
+                    .iter()
+                    .position(|x| *x == (b, Variable::Flow))
+                    .map_or_else(nan, |k| input.signals[k]),
+                Symbol::Effort(b) => bs
+                    .iter()
+                    .position(|x| *x == (b, Variable::Effort))
+                    .map_or_else(nan, |k| input.signals[k]),
+                Symbol::Definition(_) => nan(),
+            })
+            .unwrap_or_else(nan)
+        });
+        f
     });
     Modulus::Modulated {
         f,
@@ -1020,7 +1385,7 @@ fn expression_modulus(e: &Expr, params: &[f64]) -> Modulus {
                 var,
             })
             .collect(),
-        traced: None,
+        traced,
     }
 }
 

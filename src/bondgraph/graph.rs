@@ -558,15 +558,9 @@ impl BondGraph {
         f: GroupFn,
         traced: Option<TracedGroupFn>,
     ) -> Result<GroupId, GraphError> {
-        if displacements
-            .iter()
-            .any(|d| d.index() >= self.displacements.len())
-        {
-            return Err(GraphError::BadParameter {
-                element: name.to_owned(),
-                message: "reads a displacement that does not exist".into(),
-            });
-        }
+        // The displacements may be declared later (a model file declares
+        // them after the elements that use the group): the compiler checks
+        // that each exists.
         self.groups.push(ModulusGroup {
             name: name.to_owned(),
             displacements,

@@ -8,7 +8,8 @@
 //! [`program`] (the order lowered to a flat program over f64 registers) ->
 //! [`integrate`] (RK4, semi-implicit Euler, adaptive DOPRI5) ->
 //! [`ledger`] (energy supplied, dissipated, stored, and the residual).
-//! [`mod@file`] reads a model file, [`run`] runs one on its own, [`dot`]
+//! [`mod@file`] reads a model file (and writes a graph as one, with
+//! [`symbolic`] numbers for its moduli), [`run`] runs one on its own, [`dot`]
 //! draws the graph.
 
 pub mod causality;
@@ -26,6 +27,7 @@ pub mod reference;
 pub mod run;
 pub mod simulate;
 pub mod stability;
+pub mod symbolic;
 pub mod trace;
 pub mod waveform;
 

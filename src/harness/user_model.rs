@@ -641,21 +641,19 @@ impl UserModel {
             }
             let tt = t - dt + theta * dt;
             let signals = model.evaluate(&mut ws, tt, &x, inputs, &mut dx).is_ok();
-            for (element, e) in &self.file.expressions {
-                let r = e.eval_checked(&|s| match s {
-                    Symbol::Parameter(k) => self.file.parameter_values[k],
-                    Symbol::Time => tt,
-                    Symbol::Displacement(d) => disp_state[d].map_or(f64::NAN, |k| x[k]),
-                    Symbol::Flow(b) if signals => ws.flow(crate::bondgraph::BondId(b as u32)),
-                    Symbol::Effort(b) if signals => ws.effort(crate::bondgraph::BondId(b as u32)),
-                    _ => f64::NAN,
-                });
-                if let Err(d) = r {
-                    return Some(format!(
-                        "the modulus of `{element}` in {}: {d}, at about t = {tt:.6} s",
-                        self.file.path.display()
-                    ));
-                }
+            let found = self.file.domain_error(&|s| match s {
+                Symbol::Parameter(k) => self.file.parameter_values[k],
+                Symbol::Time => tt,
+                Symbol::Displacement(d) => disp_state[d].map_or(f64::NAN, |k| x[k]),
+                Symbol::Flow(b) if signals => ws.flow(crate::bondgraph::BondId(b as u32)),
+                Symbol::Effort(b) if signals => ws.effort(crate::bondgraph::BondId(b as u32)),
+                _ => f64::NAN,
+            });
+            if let Some((what, d)) = found {
+                return Some(format!(
+                    "{what} in {}: {d}, at about t = {tt:.6} s",
+                    self.file.path.display()
+                ));
             }
         }
         None

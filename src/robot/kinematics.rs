@@ -8,49 +8,15 @@
 //! A revolute joint with world axis `a` at world point `o` contributes
 //! `Jv = a x (c - o)`, `Jw = R_p^T a`; a prismatic one `Jv = a`, `Jw = 0`.
 
-use std::ops::{Add, Mul, Neg, Sub};
-
 use nalgebra::{Matrix3, Vector3};
 
 use super::{JointKind, Robot};
-use crate::bondgraph::{Dual, Sym};
 
-/// What the kinematics needs of a number.
-pub trait Scalar:
-    Copy + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> + Neg<Output = Self> + From<f64>
-{
-    /// Sine.
-    fn sin(self) -> Self;
-    /// Cosine.
-    fn cos(self) -> Self;
-}
-
-impl Scalar for Sym {
-    fn sin(self) -> Sym {
-        Sym::sin(self)
-    }
-    fn cos(self) -> Sym {
-        Sym::cos(self)
-    }
-}
-
-impl Scalar for f64 {
-    fn sin(self) -> f64 {
-        f64::sin(self)
-    }
-    fn cos(self) -> f64 {
-        f64::cos(self)
-    }
-}
-
-impl Scalar for Dual {
-    fn sin(self) -> Dual {
-        Dual::sin(self)
-    }
-    fn cos(self) -> Dual {
-        Dual::cos(self)
-    }
-}
+/// What the kinematics needs of a number: the engine's traceable
+/// operations (arithmetic, sine, cosine), so the same code runs over `f64`,
+/// [`Dual`](crate::bondgraph::Dual), the compiler's traced numbers and
+/// symbolic terms.
+pub use crate::bondgraph::expr::Traceable as Scalar;
 
 type V3<S> = [S; 3];
 type M3<S> = [[S; 3]; 3];
