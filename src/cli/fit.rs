@@ -161,8 +161,19 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
                 .map_or("undetermined".into(), |s| format!("{s:.3e}"))
         ));
     }
+    for name in &report.without_effect {
+        ctx.out(&format!(
+            "  the torques do not depend on `{name}`: the data cannot determine it; kept at its value"
+        ));
+    }
     for (a, b, why) in &report.indistinguishable {
         ctx.out(&format!("  cannot tell `{a}` and `{b}` apart: {why}"));
+    }
+    if let Some(first) = &report.rejected_first {
+        ctx.out(&format!(
+            "  {} trial step(s) left the model's domain and were rejected; the first {first}",
+            report.rejected_steps
+        ));
     }
     ctx.out(&format!(
         "  torque residual (RMS over joints and samples): {:.6e} before, {:.6e} after",

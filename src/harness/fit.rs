@@ -198,6 +198,10 @@ pub struct Fitted {
     pub after: f64,
     /// Its standard error (`None` where the data do not determine it).
     pub standard_error: Option<f64>,
+    /// How much the torques depend on it at the fitted values: the RMS
+    /// change of the residual, each joint's scaled by its largest torque,
+    /// per relative change of the parameter (1), by a secant of 1 %.
+    pub sensitivity: f64,
 }
 
 /// What a fit found.
@@ -209,6 +213,10 @@ pub struct FitReport {
     pub correlation: Vec<Vec<f64>>,
     /// Pairs the data cannot tell apart, with the reason.
     pub indistinguishable: Vec<(String, String, String)>,
+    /// Parameters the torques do not depend on (a rotor's inertia, say,
+    /// which the link torques exclude): the data cannot determine them, and
+    /// they keep their values.
+    pub without_effect: Vec<String>,
     /// RMS of the torque error before, N m or N (all joints together).
     pub rms_before: f64,
     /// RMS of the torque error after.
@@ -219,7 +227,25 @@ pub struct FitReport {
     pub termination: String,
     /// Residual evaluations the solver made.
     pub evaluations: usize,
+    /// Trial steps the solver took outside the model's domain (where it
+    /// does not compile or has no inverse dynamics), each rejected.
+    pub rejected_steps: usize,
+    /// The first of them: the parameter values and why.
+    pub rejected_first: Option<String>,
 }
+
+/// The residual entry of a trial step outside the model's domain: its norm
+/// (times the square root of the sample count, finite up to 1e100 samples)
+/// exceeds any real residual's, so the step is rejected.
+const REJECTED_RESIDUAL: f64 = 1e100;
+
+/// The sensitivity below which a parameter has no effect on the torques:
+/// the RMS change of the scaled residual (torque over its joint's largest)
+/// per relative change of the parameter. Round-off leaves about 1e-12 (a
+/// rotor's inertia, which the link torques exclude, on the UR5: 5e-12); a
+/// parameter that matters leaves orders more (a link mass there about
+/// 1e-1).
+const WITHOUT_EFFECT: f64 = 1e-9;
 
 struct Problem<'a> {
     source: &'a Source,
@@ -231,6 +257,9 @@ struct Problem<'a> {
     p: DVector<f64>,
     /// The first error met (the solver sees only `None`).
     error: std::cell::RefCell<Option<FitError>>,
+    /// Trial steps that left the model's domain: how many, and the first
+    /// one's values and reason.
+    rejected: std::cell::RefCell<(usize, Option<String>)>,
 }
 
 impl Problem<'_> {
@@ -280,20 +309,61 @@ impl Problem<'_> {
         }
     }
 
-    /// The Jacobian by central differences, step `1e-6 max(|p|, 1e-6)`.
+    /// How much the residual `r` at `p` depends on parameter `k`: the RMS
+    /// change of the scaled residual per relative change of the parameter,
+    /// by a secant of 1 % (where the central differences' step of 1e-6
+    /// leaves round-off of order 1e-8 in a column of a parameter without
+    /// effect, this one leaves about 1e-12). The step is taken up, or down
+    /// where up leaves the model's domain.
+    fn sensitivity(&self, p: &DVector<f64>, r: &DVector<f64>, k: usize) -> Result<f64, FitError> {
+        let scale = p[k].abs().max(1e-6);
+        let mut q = p.clone();
+        q[k] = p[k] + 1e-2 * scale;
+        let moved = match self.residual_vector(&q) {
+            Ok(v) => v,
+            Err(_) => {
+                q[k] = p[k] - 1e-2 * scale;
+                self.residual_vector(&q)?
+            }
+        };
+        Ok((moved - r).norm() / (r.len() as f64).sqrt() / 1e-2)
+    }
+
+    /// The Jacobian by central differences, step `1e-6 max(|p|, 1e-6)`;
+    /// one-sided where one side leaves the model's domain (a parameter at
+    /// the edge of it, where the data pushed it).
     fn jacobian_at(&self, p: &DVector<f64>) -> Result<DMatrix<f64>, FitError> {
         let m = self.truth.len() * self.scale.len();
         let mut jac = DMatrix::zeros(m, p.len());
+        let mut centre = None;
         for k in 0..p.len() {
             let h = 1e-6 * p[k].abs().max(1e-6);
             let (mut a, mut b) = (p.clone(), p.clone());
             a[k] += h;
             b[k] -= h;
-            let d = (self.residual_vector(&a)? - self.residual_vector(&b)?) / (2.0 * h);
+            let (one_sided, sign) = match (self.residual_vector(&a), self.residual_vector(&b)) {
+                (Ok(ra), Ok(rb)) => {
+                    jac.set_column(k, &((ra - rb) / (2.0 * h)));
+                    continue;
+                }
+                (Ok(ra), Err(e)) if is_domain(&e) => (ra, 1.0),
+                (Err(e), Ok(rb)) if is_domain(&e) => (rb, -1.0),
+                (Err(e), _) | (_, Err(e)) => return Err(e),
+            };
+            if centre.is_none() {
+                centre = Some(self.residual_vector(p)?);
+            }
+            let d = (one_sided - centre.as_ref().expect("just set")) * (sign / h);
             jac.set_column(k, &d);
         }
         Ok(jac)
     }
+}
+
+/// Whether `e` says the model is outside its domain at those values (does
+/// not compile, or has no inverse dynamics) rather than that a run failed.
+fn is_domain(e: &FitError) -> bool {
+    matches!(e, FitError::Attach(_) | FitError::Inverse(_))
 }
 
 impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
@@ -308,7 +378,31 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
         self.p.clone()
     }
     fn residuals(&self) -> Option<DVector<f64>> {
-        self.keep(self.residual_vector(&self.p))
+        match self.residual_vector(&self.p) {
+            // A trial step at which the model does not compile (a storage
+            // parameter gone negative, say) or has no inverse dynamics is
+            // outside the model's domain: a residual far above any the
+            // solver has seen makes it reject the step and shrink its trust
+            // region, as it does for a step that fails to reduce the error.
+            Err(e) if is_domain(&e) => {
+                let mut r = self.rejected.borrow_mut();
+                r.0 += 1;
+                if r.1.is_none() {
+                    let at: Vec<String> = self
+                        .names
+                        .iter()
+                        .zip(self.p.iter())
+                        .map(|(n, v)| format!("{n} = {v:e}"))
+                        .collect();
+                    r.1 = Some(format!("at {}: {e}", at.join(", ")));
+                }
+                Some(DVector::from_element(
+                    self.truth.len() * self.scale.len(),
+                    REJECTED_RESIDUAL,
+                ))
+            }
+            r => self.keep(r),
+        }
     }
     fn jacobian(&self) -> Option<DMatrix<f64>> {
         self.keep(self.jacobian_at(&self.p))
@@ -371,6 +465,7 @@ pub fn fit(
         scale: scale.clone(),
         p: DVector::from_vec(p0.clone()),
         error: std::cell::RefCell::new(None),
+        rejected: std::cell::RefCell::new((0, None)),
     };
     let rms = |r: &DVector<f64>| -> f64 {
         let mut sum = 0.0;
@@ -390,10 +485,25 @@ pub fn fit(
     if report.termination.was_usage_issue() {
         return Err(FitError::Solver(format!("{:?}", report.termination)));
     }
-    let p = problem.p.clone();
+    let (rejected_steps, rejected_first) = problem.rejected.borrow().clone();
+    let mut p = problem.p.clone();
+    let k = p.len();
+    // A parameter the torques do not depend on (its sensitivity below what
+    // round-off leaves): the solver's moves of it are noise, so it keeps
+    // its value in the file.
+    let r = problem.residual_vector(&p)?;
+    let sensitivity = (0..k)
+        .map(|i| problem.sensitivity(&p, &r, i))
+        .collect::<Result<Vec<f64>, FitError>>()?;
+    let without_effect: Vec<String> = (0..k)
+        .filter(|&i| sensitivity[i] < WITHOUT_EFFECT)
+        .map(|i| free[i].clone())
+        .collect();
+    for i in (0..k).filter(|&i| sensitivity[i] < WITHOUT_EFFECT) {
+        p[i] = p0[i];
+    }
     let r = problem.residual_vector(&p)?;
     let jac = problem.jacobian_at(&p)?;
-    let k = p.len();
     let dof = (r.len() as f64 - k as f64).max(1.0);
     let s2 = r.norm_squared() / dof;
     let jtj = jac.transpose() * &jac;
@@ -409,7 +519,7 @@ pub fn fit(
         .symmetric_eigenvalues()
         .iter()
         .fold(f64::INFINITY, |m, v| m.min(*v));
-    let determined = smallest > 1e-9 && norms.iter().all(|n| *n > 0.0);
+    let determined = smallest > 1e-9 && without_effect.is_empty();
     let cov = if determined {
         jtj.clone().try_inverse().map(|inv| inv * s2)
     } else {
@@ -431,6 +541,9 @@ pub fn fit(
     let mut indistinguishable = Vec::new();
     for i in 0..k {
         for j in i + 1..k {
+            if without_effect.contains(&free[i]) || without_effect.contains(&free[j]) {
+                continue;
+            }
             let cos = cosines[(i, j)];
             let rho = correlation[i][j];
             if cos.abs() > 1.0 - 1e-9 {
@@ -457,15 +570,19 @@ pub fn fit(
                 before: p0[i],
                 after: p[i],
                 standard_error: se[i],
+                sensitivity: sensitivity[i],
             })
             .collect(),
         correlation,
         indistinguishable,
+        without_effect,
         rms_before: rms(&r0),
         rms_after: rms(&r),
         samples: truth.len(),
         termination: format!("{:?}", report.termination),
         evaluations: report.number_of_evaluations,
+        rejected_steps,
+        rejected_first,
     })
 }
 
