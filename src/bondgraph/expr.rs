@@ -58,6 +58,12 @@ pub trait Traceable:
     fn sin(self) -> Self;
     /// Cosine.
     fn cos(self) -> Self;
+    /// The name to write this value under, for a number that writes itself
+    /// out ([`Term`](super::symbolic::Term)); every other number ignores it
+    /// (and never calls `name`).
+    fn label(self, _name: impl FnOnce() -> String) -> Self {
+        self
+    }
 }
 
 /// A number type every expression is evaluated over.

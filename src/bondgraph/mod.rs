@@ -8,7 +8,7 @@
 //! [`program`] (the order lowered to a flat program over f64 registers) ->
 //! [`integrate`] (RK4, semi-implicit Euler, adaptive DOPRI5) ->
 //! [`ledger`] (energy supplied, dissipated, stored, and the residual).
-//! [`mod@file`] reads a model file (and writes a graph as one, with
+//! [`mod@file`] reads a model file ([`mod@write`] writes a graph as one, with
 //! [`symbolic`] numbers for its moduli), [`run`] runs one on its own, [`dot`]
 //! draws the graph.
 
@@ -30,6 +30,7 @@ pub mod stability;
 pub mod symbolic;
 pub mod trace;
 pub mod waveform;
+pub mod write;
 
 pub use compile::{Model, Workspace};
 pub use dual::Dual;

@@ -237,6 +237,9 @@ impl Traceable for Term {
             })
         })
     }
+    fn label(self, name: impl FnOnce() -> String) -> Term {
+        Term::label(self, name)
+    }
 }
 
 /// Outputs written as text: the definitions they share, in an order where

@@ -52,6 +52,9 @@ pub struct Args {
     /// Where to write the DOT (default: `results/<file stem>.dot`).
     #[arg(long)]
     pub dot: Option<PathBuf>,
+    /// Write the generated graph (--urdf or --arm) as an editable model file with its `[robot]` map: verify it with `verify --urdf R --model FILE`.
+    #[arg(long)]
+    pub export: Option<PathBuf>,
     /// Simulate from the file's initial state for this many seconds.
     #[arg(long)]
     pub simulate: Option<f64>,
@@ -111,6 +114,8 @@ pub struct Options {
     pub subject: Subject,
     /// The DOT (default: under `results/`).
     pub dot: Option<PathBuf>,
+    /// The generated graph as a model file.
+    pub export: Option<PathBuf>,
     /// The run, when asked (its limits filled in by [`exec`]).
     pub request: Option<Request>,
     /// Constant inputs, each named once.
@@ -130,6 +135,11 @@ impl Args {
             (None, None, Some(u)) => Subject::Urdf(u.clone(), self.drives.clone()),
             _ => bail!("give a model file, --arm MODE or --urdf FILE"),
         };
+        if self.export.is_some() && matches!(subject, Subject::File(_)) {
+            bail!(
+                "--export writes a generated graph (--urdf FILE or --arm MODE); a model file is one already"
+            );
+        }
         if self.simulate.is_none() && (self.csv.is_some() || self.rrd.is_some()) {
             bail!("--csv and --rrd write the run of --simulate: give --simulate SECONDS too");
         }
@@ -157,6 +167,7 @@ impl Args {
         Ok(Options {
             subject,
             dot: self.dot.clone(),
+            export: self.export.clone(),
             request,
             inputs: self.inputs.clone(),
             csv: self.csv.clone(),
@@ -199,6 +210,36 @@ fn run_error(e: GraphRunError) -> anyhow::Error {
     }
 }
 
+/// The comment at the top of an exported model file: what wrote it and how
+/// to verify it.
+fn export_header(o: &Options, ctx: &RunContext) -> Vec<String> {
+    let verify = match &o.subject {
+        Subject::Urdf(u, d) => format!(
+            "armbond verify --urdf {}{} --model <this file>",
+            u.display(),
+            d.as_ref()
+                .map_or(String::new(), |d| format!(" --drives {}", d.display()))
+        ),
+        Subject::Arm(mode, _) => format!(
+            "armbond verify --urdf urdf/picking_arm_{mode}.urdf --drives urdf/picking_arm_drives.toml --model <this file>"
+        ),
+        Subject::File(_) => String::new(),
+    };
+    vec![
+        format!(
+            "The bond graph armbond {} generates for this robot, written as a model file",
+            env!("CARGO_PKG_VERSION")
+        ),
+        format!("by: {}", ctx.command_line_text()),
+        "Elements, bonds and displacements are the generated graph's, in its order; the numbers".into(),
+        "are named parameters (masses, principal moments, motor constants, gear ratios, damping, g);".into(),
+        "the kinematic moduli are the joint angles' expressions with the geometry as numbers,".into(),
+        "each body's world rotation a definition R_<body>_<row><column>, other shared terms k<n>.".into(),
+        "Docs: docs/model-file.md. Verify it (it agrees to round-off as written):".into(),
+        format!("  {verify}"),
+    ]
+}
+
 /// Shows the graph, writes its DOT, and runs it when asked.
 pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
     // `--csv -` sends the series to standard output and everything else
@@ -211,59 +252,72 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
         _ => None,
     };
     let rrd_path = o.rrd.as_deref().map(|p| out.path(p)).transpose()?;
+    let export_path = o.export.as_deref().map(|p| out.path(p)).transpose()?;
     let robot_graph: RobotGraph;
     let scenario: Scenario;
     let mf;
-    let (model, initial, label, domains): (&crate::bondgraph::Model, Vec<f64>, String, _) =
-        match &o.subject {
-            Subject::File(f) => {
-                let s = ctx.read("model", f, model_file::MAX_FILE_BYTES)?;
-                mf = model_file::parse(&s.text, s.path())?;
-                (
-                    &mf.model,
-                    mf.initial.clone(),
-                    f.display().to_string(),
-                    Some(&mf),
-                )
-            }
-            Subject::Arm(mode, params_path) => {
-                let p = params(ctx, params_path.as_deref())?;
-                robot_graph = crate::arm::bondgraph::for_mode(&p, *mode)?;
-                let x0 = robot_graph.rest_state(&[p.joint5.start, p.joint6.start]);
-                info(&robot_graph.describe());
-                (
-                    &robot_graph.model,
-                    x0,
-                    format!("arm {} ({mode})", p.name),
-                    None,
-                )
-            }
-            Subject::Urdf(u, drives) => {
-                let urdf = ctx.read("urdf", u, crate::robot::MAX_URDF_BYTES)?;
-                let drives = drives
-                    .as_deref()
-                    .map(|d| ctx.read("drives", d, crate::robot::drives::MAX_DRIVE_BYTES))
-                    .transpose()?;
-                let sc = Scenario::from_sources(
-                    &urdf,
-                    drives.as_deref(),
-                    None,
-                    &UrdfSettings::default(),
-                    ctx,
-                )?;
-                let x0 = sc.motions()[0].1.start();
-                scenario = sc;
-                let g = scenario.bond_graph();
-                info(&g.describe());
-                (
-                    &g.model,
-                    g.rest_state(&x0),
-                    format!("robot {}", u.display()),
-                    None,
-                )
-            }
-        };
+    let (model, initial, label, domains, generated): (
+        &crate::bondgraph::Model,
+        Vec<f64>,
+        String,
+        _,
+        Option<&RobotGraph>,
+    ) = match &o.subject {
+        Subject::File(f) => {
+            let s = ctx.read("model", f, model_file::MAX_FILE_BYTES)?;
+            mf = model_file::parse(&s.text, s.path())?;
+            (
+                &mf.model,
+                mf.initial.clone(),
+                f.display().to_string(),
+                Some(&mf),
+                None,
+            )
+        }
+        Subject::Arm(mode, params_path) => {
+            let p = params(ctx, params_path.as_deref())?;
+            robot_graph = crate::arm::bondgraph::for_mode(&p, *mode)?;
+            let x0 = robot_graph.rest_state(&[p.joint5.start, p.joint6.start]);
+            info(&robot_graph.describe());
+            (
+                &robot_graph.model,
+                x0,
+                format!("arm {} ({mode})", p.name),
+                None,
+                Some(&robot_graph),
+            )
+        }
+        Subject::Urdf(u, drives) => {
+            let urdf = ctx.read("urdf", u, crate::robot::MAX_URDF_BYTES)?;
+            let drives = drives
+                .as_deref()
+                .map(|d| ctx.read("drives", d, crate::robot::drives::MAX_DRIVE_BYTES))
+                .transpose()?;
+            let sc = Scenario::from_sources(
+                &urdf,
+                drives.as_deref(),
+                None,
+                &UrdfSettings::default(),
+                ctx,
+            )?;
+            let x0 = sc.motions()[0].1.start();
+            scenario = sc;
+            let g = scenario.bond_graph();
+            info(&g.describe());
+            (
+                &g.model,
+                g.rest_state(&x0),
+                format!("robot {}", u.display()),
+                None,
+                Some(g),
+            )
+        }
+    };
     info(&graph_run::describe(model, &label, &initial));
+    if let (Some(p), Some(generated)) = (&export_path, generated) {
+        let text = crate::robot::export::export(generated, &export_header(o, ctx))?;
+        crate::output::write_atomic(p, text.as_bytes())?;
+    }
     let dot_path = match &o.dot {
         Some(p) => p.to_owned(),
         None => Path::new("results").join(match &o.subject {

@@ -148,19 +148,31 @@ pub struct JointHandles {
     pub effort_bond: BondId,
 }
 
-/// What an element is for, in the energy ledger.
+/// What an element is for: its account in the energy ledger, and what its
+/// number is when the graph is written as a model file. Joints and bodies
+/// by index; a body component as `body * 6 + component` (0..3 the centre of
+/// mass's velocity, 3..6 the principal angular velocity).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Role {
+pub(super) enum Role {
     Supply(usize),
     Copper(usize),
     Winding(usize),
     Rotor(usize),
+    Emf(usize),
+    Gearbox(usize),
     Friction(usize),
     Torque(usize),
     External(usize),
     Pair(usize),
-    Body(usize),
-    Gravity,
+    Component(usize),
+    Gravity(usize),
+    /// A gyroscopic ring's MGY of a body about principal axis `axis`:
+    /// Euler's (`I_k w_k`) or, `transport`, the `w x (m v)` one (`-m w_k`).
+    Ring {
+        body: usize,
+        axis: usize,
+        transport: bool,
+    },
 }
 
 /// The compiled bond graph of a robot and where to find things in it.
@@ -171,7 +183,11 @@ pub struct RobotGraph {
     pub joints: Vec<JointHandles>,
     /// The robot it was generated from.
     pub robot: Robot,
-    roles: HashMap<String, Role>,
+    /// The gravity it was generated under, m/s^2 along world -z.
+    pub gravity: f64,
+    /// How it was built.
+    pub form: GraphForm,
+    pub(super) roles: HashMap<String, Role>,
 }
 
 /// A body component: which element gets an I and how the joints reach it.
@@ -347,7 +363,7 @@ impl RobotGraph {
                 Some(Role::Supply(k)) => joints[*k].electrical_in += e,
                 Some(Role::Torque(k)) => joints[*k].torque_work += e,
                 Some(Role::External(k)) => joints[*k].external_work += e,
-                Some(Role::Gravity) => gravity_work -= e,
+                Some(Role::Gravity(_)) => gravity_work -= e,
                 _ => {}
             }
         }
@@ -364,7 +380,7 @@ impl RobotGraph {
                 Some(Role::Winding(k)) => joints[*k].magnetic += d,
                 Some(Role::Rotor(k)) => joints[*k].rotor_kinetic += d,
                 Some(Role::Pair(k)) => joints[*k].unit_pair += d,
-                Some(Role::Body(bi)) => bodies[*bi].kinetic += d,
+                Some(Role::Component(idx)) => bodies[*idx / 6].kinetic += d,
                 _ => {}
             }
         }
@@ -629,7 +645,7 @@ impl Generator {
                         &mut g,
                         comp_name(idx),
                         Kind::I(Law::Linear(comp_value(&robot, idx))),
-                        Some(Role::Body(idx / 6)),
+                        Some(Role::Component(idx)),
                     )?;
                     comp_i[idx] = Some(e);
                     e
@@ -674,7 +690,7 @@ impl Generator {
                     &mut g,
                     comp_name(idx),
                     Kind::I(Law::Linear(comp_value(&robot, idx))),
-                    Some(Role::Body(idx / 6)),
+                    Some(Role::Component(idx)),
                 )?);
             }
         }
@@ -712,14 +728,18 @@ impl Generator {
                         Kind::R(Law::Linear(d.motor.resistance)),
                         Some(Role::Copper(k)),
                     )?;
-                    let emf = g.add(
-                        &format!("{n}.emf"),
+                    let emf = add(
+                        &mut g,
+                        format!("{n}.emf"),
                         Kind::Gy(Modulus::Constant(d.motor.torque_constant)),
+                        Some(Role::Emf(k)),
                     )?;
                     let motor = g.add(&format!("{n}.motor_speed"), Kind::One)?;
-                    let gearbox = g.add(
-                        &format!("{n}.gearbox"),
+                    let gearbox = add(
+                        &mut g,
+                        format!("{n}.gearbox"),
                         Kind::Tf(Modulus::Constant(1.0 / d.gear_ratio)),
+                        Some(Role::Gearbox(k)),
                     )?;
                     let winding = windings[k].expect("driven");
                     let rotor = rotors[k].expect("driven");
@@ -814,7 +834,7 @@ impl Generator {
                             &mut g,
                             format!("{}.gravity", body.name),
                             Kind::Se(Source::Constant(-body.mass * gravity)),
-                            Some(Role::Gravity),
+                            Some(Role::Gravity(b)),
                         )?;
                         g.bond(
                             &format!("{}.b_gravity", body.name),
@@ -868,6 +888,14 @@ impl Generator {
                         }],
                     };
                     let name = format!("{}.{ring}{}", body.name, k + 1);
+                    roles.insert(
+                        name.clone(),
+                        Role::Ring {
+                            body: b,
+                            axis: k,
+                            transport: ring == "transport",
+                        },
+                    );
                     let mgy = g.add(&name, Kind::Gy(modulus))?;
                     g.bond(&format!("{name}.b_in"), ja.port(), mgy.p1())?;
                     g.bond(&format!("{name}.b_out"), mgy.p2(), jb.port())?;
@@ -918,6 +946,8 @@ impl Generator {
             model,
             joints,
             robot,
+            gravity,
+            form,
             roles,
         })
     }
@@ -1016,7 +1046,7 @@ impl BodyCtx<'_> {
                     flow_sum(self.g, &format!("{}.height", body.name), &inputs, group)?
                 {
                     let name = format!("{}.gravity", body.name);
-                    self.roles.insert(name.clone(), Role::Gravity);
+                    self.roles.insert(name.clone(), Role::Gravity(b));
                     let se = self
                         .g
                         .add(&name, Kind::Se(Source::Constant(-body.mass * gravity)))?;

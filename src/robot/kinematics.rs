@@ -1,6 +1,8 @@
 //! Forward kinematics of a [`Robot`], one code path generic over the scalar:
-//! `f64` for poses (the recorder, checks) and [`Dual`] for the bond graph's
-//! moduli, whose rates along the motion then come out exact.
+//! `f64` for poses (the recorder, checks), [`Dual`](crate::bondgraph::Dual)
+//! for the bond graph's moduli, whose rates along the motion then come out
+//! exact, and [`Term`](crate::bondgraph::symbolic::Term) for the
+//! expressions `graph --export` writes.
 //!
 //! The Jacobian entries are, for each body, the world-frame velocity of its
 //! centre of mass and its angular velocity in its principal axes, as linear
@@ -303,10 +305,17 @@ impl Robot {
             };
             let a_i = cm::<S>(&b.principal_axes);
             let c_i = cv::<S>(&b.com);
-            let w = match b.parent {
+            let mut w = match b.parent {
                 Some(p) => mm(&world[p], &rot),
                 None => rot,
             };
+            // Named when written out: each body's world rotation, which its
+            // children and its gravity row read.
+            for (r, row) in w.iter_mut().enumerate() {
+                for (c, x) in row.iter_mut().enumerate() {
+                    *x = x.label(|| format!("R_{}_{}{}", b.name, r + 1, c + 1));
+                }
+            }
             // Gravity row: z^T R_world A_i.
             let wa = mm(&w, &a_i);
             for k in 0..3 {

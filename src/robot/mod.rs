@@ -29,6 +29,7 @@
 
 pub mod bondgraph;
 pub mod drives;
+pub mod export;
 pub mod kinematics;
 pub mod mjcf;
 

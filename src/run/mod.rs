@@ -84,6 +84,20 @@ impl RunContext {
         }
     }
 
+    /// The command line as text, for a human (an argument that is not
+    /// UTF-8 shown with replacement characters; `armbond` when none was
+    /// given).
+    pub fn command_line_text(&self) -> String {
+        if self.command_line.is_empty() {
+            return "armbond".into();
+        }
+        self.command_line
+            .iter()
+            .map(|a| a.to_string_lossy())
+            .collect::<Vec<_>>()
+            .join(" ")
+    }
+
     /// Reads the input `path` (at most `limit` bytes) once, as `role`, and
     /// records it for the provenance.
     pub fn read(&self, role: &str, path: &Path, limit: u64) -> Result<Arc<Source>, InputError> {
