@@ -42,6 +42,16 @@ pub enum ExportError {
     /// reported rather than written).
     #[error("the exported model file does not reproduce the generated graph: {0}")]
     Mismatch(String),
+    /// The file would exceed what armbond reads as a model file.
+    #[error(
+        "the exported model file would be {bytes} bytes, above the {limit} a model file may have: the robot is too large to export"
+    )]
+    TooLarge {
+        /// Its size.
+        bytes: usize,
+        /// The limit ([`file::MAX_FILE_BYTES`]).
+        limit: u64,
+    },
 }
 
 /// The model file of `rg`, with `header` lines at its top (what made it).
@@ -279,6 +289,12 @@ pub fn export(rg: &RobotGraph, header: &[String]) -> Result<String, ExportError>
         .collect();
     a.robot = Some((Some(gravity), joints));
     let text = write::write(g, &naming, &a)?;
+    if text.len() as u64 > file::MAX_FILE_BYTES {
+        return Err(ExportError::TooLarge {
+            bytes: text.len(),
+            limit: file::MAX_FILE_BYTES,
+        });
+    }
     check(rg, &text)?;
     Ok(text)
 }
