@@ -1019,3 +1019,69 @@ fn a_1e_12_s_step_or_a_1e9_s_motion_is_refused_by_the_step_budget_not_an_allocat
         );
     }
 }
+
+#[test]
+fn xml_nested_20000_deep_is_refused_by_every_command_not_a_stack_overflow() {
+    // 20,000 nested elements inside one link (about 140 KB): the recursive
+    // parser overflowed its stack and aborted mjcf, graph and verify, and
+    // verify left an empty run directory. A process of its own, as an
+    // abort would take the test binary with it.
+    let dir = temp_dir("xml-nest");
+    let urdf = format!(
+        r#"<robot name="r"><link name="base"><visual>{}{}</visual></link></robot>"#,
+        "<a>".repeat(20_000),
+        "</a>".repeat(20_000)
+    );
+    std::fs::write(dir.join("nest.urdf"), &urdf).unwrap();
+    for args in [
+        &["mjcf", "--urdf", "nest.urdf", "--out-dir", "out"][..],
+        &["graph", "--urdf", "nest.urdf", "--dot", "out/g.dot"],
+        &[
+            "verify",
+            "--urdf",
+            "nest.urdf",
+            "--out",
+            "run",
+            "--no-rrd",
+            "--no-plots",
+        ],
+    ] {
+        let out = armbond(args, &dir);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(
+            stderr.contains("nest.urdf")
+                && stderr.contains("line 1: elements nested deeper than 64"),
+            "{args:?}: {stderr}"
+        );
+        assert!(
+            !dir.join("out").exists() && !dir.join("run").exists(),
+            "{args:?}"
+        );
+    }
+    // At the limit the outline lets it through to the parser.
+    let at = format!(
+        r#"<robot name="r"><link name="base"><visual>{}{}</visual></link></robot>"#,
+        "<a>".repeat(armbond::robot::xml_outline::MAX_XML_DEPTH - 3),
+        "</a>".repeat(armbond::robot::xml_outline::MAX_XML_DEPTH - 3)
+    );
+    let err = read(&at).unwrap_err().to_string();
+    assert!(!err.contains("nested deeper"), "{err}");
+}
+
+#[test]
+fn an_empty_robot_and_an_mjcf_file_say_what_they_are() {
+    // Both were "the joints form a loop: no root link".
+    let (element, message) = element_error(r#"<robot name="empty"/>"#);
+    assert_eq!(element, "robot");
+    assert!(message.contains("has no <link>"), "{message}");
+    let err = read(
+        "<?xml version=\"1.0\"?>\n<!-- a model -->\n<mujoco model=\"m\"><worldbody/></mujoco>",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("bad.urdf") && err.contains("MJCF file, not a URDF"),
+        "{err}"
+    );
+}

@@ -32,6 +32,7 @@ pub mod drives;
 pub mod export;
 pub mod kinematics;
 pub mod mjcf;
+pub mod xml_outline;
 
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
@@ -202,6 +203,12 @@ impl Robot {
         path: &Path,
         drives: Option<&DriveFile>,
     ) -> Result<Robot, RobotError> {
+        if let Some(message) = xml_outline::refuse(text) {
+            return Err(RobotError::Parse {
+                path: path.to_owned(),
+                message,
+            });
+        }
         let urdf = urdf_rs::read_from_string(text).map_err(|e| RobotError::Parse {
             path: path.to_owned(),
             message: e.to_string(),
@@ -412,6 +419,12 @@ impl Reader<'_> {
             .collect();
         let root = match roots.as_slice() {
             [root] => *root,
+            [] if urdf.links.is_empty() => {
+                return Err(self.err(
+                    "robot".into(),
+                    "has no <link>: a URDF robot needs at least one link, and a moving joint to verify",
+                ));
+            }
             [] => return Err(self.err("robot".into(), "the joints form a loop: no root link")),
             many => {
                 let shown: Vec<&str> = many.iter().take(5).copied().collect();
