@@ -11,35 +11,10 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
-use common::{armbond_in_process, temp_dir};
+use common::{armbond_in_process, published, temp_dir};
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).to_owned()
-}
-
-fn robots_dir() -> PathBuf {
-    if let Some(d) = std::env::var_os("ARMBOND_ROBOTS_DIR") {
-        return d.into();
-    }
-    let out = std::process::Command::new("python3")
-        .args([
-            "-c",
-            "import sysconfig; print(sysconfig.get_paths()['purelib'])",
-        ])
-        .output()
-        .expect("python3 runs");
-    let purelib = String::from_utf8(out.stdout).unwrap();
-    PathBuf::from(purelib.trim()).join("cmeel.prefix/share/example-robot-data/robots")
-}
-
-fn published(rel: &str) -> PathBuf {
-    let p = robots_dir().join(rel);
-    assert!(
-        p.is_file(),
-        "{} is missing: run scripts/setup.sh (pip install --no-deps example-robot-data==6.0.0)",
-        p.display()
-    );
-    p
 }
 
 fn s(p: &Path) -> &str {

@@ -4,37 +4,13 @@
 //! verification passes on every default motion, closed and open loop, and
 //! the bond graph's inverse dynamics equal `mj_inverse` to 1e-9 relative.
 
-use std::path::PathBuf;
-
 use armbond::harness::analysis::{inverse_dynamics, inverse_max_relative};
 use armbond::harness::compare::Tolerances;
 use armbond::harness::scenario::{Scenario, UrdfSettings};
 use armbond::harness::verify::{self, Comparison};
 
-fn robots_dir() -> PathBuf {
-    if let Some(d) = std::env::var_os("ARMBOND_ROBOTS_DIR") {
-        return d.into();
-    }
-    let out = std::process::Command::new("python3")
-        .args([
-            "-c",
-            "import sysconfig; print(sysconfig.get_paths()['purelib'])",
-        ])
-        .output()
-        .expect("python3 runs");
-    let purelib = String::from_utf8(out.stdout).unwrap();
-    PathBuf::from(purelib.trim()).join("cmeel.prefix/share/example-robot-data/robots")
-}
-
-fn published(rel: &str) -> PathBuf {
-    let p = robots_dir().join(rel);
-    assert!(
-        p.is_file(),
-        "{} is missing: run scripts/setup.sh (pip install --no-deps example-robot-data==6.0.0)",
-        p.display()
-    );
-    p
-}
+mod common;
+use common::published;
 
 fn check(rel: &str, joints: usize) {
     let s = Scenario::from_urdf(

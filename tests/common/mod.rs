@@ -137,3 +137,33 @@ pub fn in_dir(dir: &Path, args: &[&str]) -> (u8, std::sync::Arc<Capture>) {
     let refs: Vec<&str> = owned.iter().map(String::as_str).collect();
     armbond_in_process(&refs)
 }
+
+/// Where example-robot-data's robots are: `ARMBOND_ROBOTS_DIR`, or the
+/// package's directory under this Python's site-packages (where
+/// `scripts/setup.sh` installs it).
+pub fn robots_dir() -> PathBuf {
+    if let Some(d) = std::env::var_os("ARMBOND_ROBOTS_DIR") {
+        return d.into();
+    }
+    let out = std::process::Command::new("python3")
+        .args([
+            "-c",
+            "import sysconfig; print(sysconfig.get_paths()['purelib'])",
+        ])
+        .output()
+        .expect("python3 runs");
+    let purelib = String::from_utf8(out.stdout).unwrap();
+    PathBuf::from(purelib.trim()).join("cmeel.prefix/share/example-robot-data/robots")
+}
+
+/// A published robot's file, `rel` under [`robots_dir`]; missing is a
+/// failure that says how to install it.
+pub fn published(rel: &str) -> PathBuf {
+    let p = robots_dir().join(rel);
+    assert!(
+        p.is_file(),
+        "{} is missing: run scripts/setup.sh (pip install --no-deps example-robot-data==6.0.0)",
+        p.display()
+    );
+    p
+}
