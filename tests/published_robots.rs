@@ -59,6 +59,29 @@ fn kinova_passes_verify_and_inverse_dynamics() {
     check("kinova_description/robots/kinova.urdf", 6);
 }
 
+/// Robots that were refused for a link welded to a moving body with mass
+/// properties no rigid body has (a foot or contact frame with zero or
+/// point-mass inertia, a gripper frame): the link is merged into the body
+/// it is welded to, with a note, and the robot verifies. (The legged ones
+/// with their base fixed, as Pinocchio's fixed-base model.)
+#[test]
+fn robots_with_degenerate_welded_links_verify_with_them_merged() {
+    for (rel, joints) in [
+        ("so_arm_description/urdf/so101.urdf", 6),
+        ("bolt_description/robots/bolt.urdf", 6),
+        ("quadruped_description/urdf/quadruped.urdf", 8),
+        ("hyq_description/robots/hyq_no_sensors.urdf", 12),
+    ] {
+        let robot = armbond::robot::Robot::from_urdf_file(&published(rel), None).unwrap();
+        assert!(
+            robot.notes.iter().any(|n| n.contains("no rigid body has")),
+            "{rel}: {:?}",
+            robot.notes
+        );
+        check(rel, joints);
+    }
+}
+
 #[test]
 fn panda_is_refused_for_its_mimic_finger_joint() {
     let err = Scenario::from_urdf(

@@ -73,6 +73,9 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
                 .transpose()?;
             let s = ctx.read("urdf", f, MAX_URDF_BYTES)?;
             let robot = Robot::from_urdf_str(&s.text, s.path(), drives.as_ref())?;
+            for n in &robot.notes {
+                ctx.note(&format!("{}: {n}", s.path().display()));
+            }
             let stem = f
                 .file_stem()
                 .map_or_else(|| robot.name.clone(), |s| s.to_string_lossy().into_owned());

@@ -496,6 +496,9 @@ impl Scenario {
             .map(|d| DriveFile::from_toml_str(&d.text, d.path()))
             .transpose()?;
         let robot = Robot::from_urdf_str(&urdf.text, urdf.path(), drives.as_ref())?;
+        for n in &robot.notes {
+            ctx.note(&format!("{}: {n}", urdf.path().display()));
+        }
         let name = urdf
             .path()
             .file_stem()

@@ -18,9 +18,12 @@
 //! the command clamp. Refused with an error naming the joint or link:
 //! floating and planar joints, `<mimic>`, Coulomb friction (`<dynamics
 //! friction>` other than 0: MuJoCo's `frictionloss` is a soft constraint the
-//! bond graph cannot match step for step), a moving link with no mass,
-//! inertias that are not positive definite or break the triangle inequality,
-//! non-finite numbers, inconsistent limits, zero axes, loops, several roots.
+//! bond graph cannot match step for step), a moving link with no mass, a
+//! moving link's inertia that is not positive definite or breaks the
+//! triangle inequality, non-finite numbers, inconsistent limits, zero axes,
+//! loops, several roots. A welded link whose inertia is not a rigid body's,
+//! or is below what MuJoCo accepts, is merged into the body it is welded to
+//! (with a note in [`Robot::notes`]); the merged body is then checked.
 //!
 //! Joint limits are *checked, not enforced*, in both engines alike: the MJCF
 //! declares every joint unlimited, the bond graph has no limit element, and
@@ -184,6 +187,10 @@ pub struct Robot {
     pub bodies: Vec<Body>,
     /// Moving joints, in the order their bodies appear (depth first).
     pub joints: Vec<Joint>,
+    /// What reading changed from the file, one sentence each (a welded
+    /// link whose inertia is not a rigid body's merged into its parent);
+    /// the commands print them as notes.
+    pub notes: Vec<String>,
 }
 
 /// Largest depth of the kinematic tree: deeper trees are refused rather
@@ -325,6 +332,23 @@ pub fn principal_of(tensor: &Matrix3<f64>) -> ([f64; 3], Matrix3<f64>) {
     )
 }
 
+/// A link's mass properties as the file gives them.
+struct RawInertial {
+    mass: f64,
+    /// Centre of mass in the link frame, m.
+    com: Vector3<f64>,
+    /// Tensor about the centre of mass in the link frame, kg m^2.
+    inertia: Matrix3<f64>,
+    /// The moments and axes where the file's tensor is diagonal in its
+    /// inertial frame (kept exactly).
+    diagonal_in: Option<([f64; 3], Matrix3<f64>)>,
+}
+
+/// The smallest mass (kg) and principal moment (kg m^2) of a body: MuJoCo's
+/// compiler refuses a moving body below `mjMINVAL` (1e-15), so a welded
+/// link below it is merged into its parent instead.
+const MIN_BODY: f64 = 1e-15;
+
 struct Inertial {
     mass: f64,
     com: Vector3<f64>,
@@ -444,6 +468,7 @@ impl Reader<'_> {
             source: self.path.to_owned(),
             bodies: vec![],
             joints: vec![],
+            notes: vec![],
         };
         // Depth first from the root, iteratively (no recursion on user input).
         // Each entry: the joint, the body index it hangs from (None: the
@@ -478,22 +503,58 @@ impl Reader<'_> {
             let lel = format!("link \"{}\"", link.name);
             let r_j = off_r * rpy_matrix(j.origin.rpy.0);
             let p_j = off_p + off_r * Vector3::from(j.origin.xyz.0);
+            let fixed = j.joint_type == urdf_rs::JointType::Fixed;
+            let raw = self.raw_inertial(&lel, link)?;
+            let checked = self.validated(&lel, &raw);
+            // A welded link is folded into the body it hangs from (its
+            // children then hang from that body, offset by its pose): a
+            // link welded to the world, or without mass, as a frame; one
+            // whose inertia is not a rigid body's (a camera or a foot frame
+            // published with zero, tiny or inconsistent values), or below
+            // what MuJoCo accepts, with its mass and inertia added to that
+            // body's, as MuJoCo's fusestatic and Pinocchio do, and a note.
+            let fold = fixed
+                && match (parent, &checked) {
+                    (None, _) => true,
+                    (Some(_), _) if raw.mass == 0.0 && raw.inertia == Matrix3::zeros() => true,
+                    (Some(b), Err(why)) => {
+                        self.merge(&mut robot, b, &raw, r_j, p_j, &lel)?;
+                        robot.notes.push(format!(
+                            "{lel}, welded to \"{}\", has mass properties no rigid body has ({}): its mass ({:e} kg) and inertia are added to that link's",
+                            robot.bodies[b].name,
+                            match why {
+                                RobotError::Element { message, .. } => message.clone(),
+                                other => other.to_string(),
+                            },
+                            raw.mass
+                        ));
+                        true
+                    }
+                    (Some(b), Ok(i))
+                        if i.mass < MIN_BODY || i.principal.iter().any(|v| *v < MIN_BODY) =>
+                    {
+                        self.merge(&mut robot, b, &raw, r_j, p_j, &lel)?;
+                        robot.notes.push(format!(
+                            "{lel}, welded to \"{}\", has mass {:e} kg and principal moments {:?} kg m^2, below the {MIN_BODY:e} MuJoCo accepts for a body: they are added to that link's",
+                            robot.bodies[b].name, i.mass, i.principal
+                        ));
+                        true
+                    }
+                    (Some(_), Ok(_)) => false,
+                };
+            if fold {
+                for c in children.get(link.name.as_str()).into_iter().flatten().rev() {
+                    stack.push((*c, parent, r_j, p_j, depth + 1));
+                }
+                continue;
+            }
             let Inertial {
                 mass,
                 com,
                 inertia,
                 principal,
                 axes,
-            } = self.inertial(&lel, link)?;
-            let fixed = j.joint_type == urdf_rs::JointType::Fixed;
-            // A welded link without mass, or anything welded to the world,
-            // is a frame: fold it into the offset of its children.
-            if fixed && (parent.is_none() || mass == 0.0) {
-                for c in children.get(link.name.as_str()).into_iter().flatten().rev() {
-                    stack.push((*c, parent, r_j, p_j, depth + 1));
-                }
-                continue;
-            }
+            } = checked?;
             let joint = if fixed {
                 None
             } else {
@@ -590,8 +651,10 @@ impl Reader<'_> {
         false
     }
 
-    /// Mass, centre of mass and inertia (body frame) of a link, validated.
-    fn inertial(&self, el: &str, link: &urdf_rs::Link) -> Result<Inertial, RobotError> {
+    /// Mass, centre of mass and inertia tensor (link frame, about the
+    /// centre of mass) of a link as the file gives them: finite, mass not
+    /// negative; nothing else checked.
+    fn raw_inertial(&self, el: &str, link: &urdf_rs::Link) -> Result<RawInertial, RobotError> {
         let inertial = &link.inertial;
         let mass = inertial.mass.value;
         let i = &inertial.inertia;
@@ -606,17 +669,27 @@ impl Reader<'_> {
             i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz,
         );
         let r = rpy_matrix(inertial.origin.rpy.0);
-        let body = if inertial.origin.rpy.0 == [0.0; 3] {
+        let inertia = if inertial.origin.rpy.0 == [0.0; 3] {
             tensor
         } else {
             r * tensor * r.transpose()
         };
-        if mass == 0.0 {
-            if tensor.iter().any(|x| *x != 0.0) {
-                return Err(self.err(
-                    el.to_owned(),
-                    "has rotational inertia but no mass: give it a mass",
-                ));
+        Ok(RawInertial {
+            mass,
+            com: Vector3::from(inertial.origin.xyz.0),
+            inertia,
+            diagonal_in: (i.ixy == 0.0 && i.ixz == 0.0 && i.iyz == 0.0)
+                .then_some(([i.ixx, i.iyy, i.izz], r)),
+        })
+    }
+
+    /// A link's mass properties checked as a rigid body's: no rotational
+    /// inertia without mass, the tensor positive definite and its
+    /// principal moments obeying the triangle inequality.
+    fn validated(&self, el: &str, raw: &RawInertial) -> Result<Inertial, RobotError> {
+        if raw.mass == 0.0 {
+            if raw.inertia.iter().any(|x| *x != 0.0) {
+                return Err(self.err(el.to_owned(), "has rotational inertia but no mass"));
             }
             return Ok(Inertial {
                 mass: 0.0,
@@ -628,12 +701,22 @@ impl Reader<'_> {
         }
         // A tensor diagonal in its inertial frame keeps its values and that
         // frame as principal axes exactly; otherwise diagonalise.
-        let (principal, axes) = if i.ixy == 0.0 && i.ixz == 0.0 && i.iyz == 0.0 {
-            ([i.ixx, i.iyy, i.izz], r)
-        } else {
-            let (p, v) = principal_of(&body);
-            (p, v)
-        };
+        let (principal, axes) = raw
+            .diagonal_in
+            .unwrap_or_else(|| principal_of(&raw.inertia));
+        self.rigid(el, principal)?;
+        Ok(Inertial {
+            mass: raw.mass,
+            com: raw.com,
+            inertia: raw.inertia,
+            principal,
+            axes,
+        })
+    }
+
+    /// Principal moments a rigid body can have: positive, and each at most
+    /// the sum of the other two.
+    fn rigid(&self, el: &str, principal: [f64; 3]) -> Result<(), RobotError> {
         let mut ev = principal;
         ev.sort_by(f64::total_cmp);
         if ev[0] <= 0.0 {
@@ -650,13 +733,40 @@ impl Reader<'_> {
                 ),
             ));
         }
-        Ok(Inertial {
-            mass,
-            com: Vector3::from(inertial.origin.xyz.0),
-            inertia: body,
-            principal,
-            axes,
-        })
+        Ok(())
+    }
+
+    /// Adds a welded link's mass properties `raw` (its frame at rotation
+    /// `r` and position `p` in body `b`'s frame) to body `b`: masses add,
+    /// centres of mass average, tensors move to the new centre by the
+    /// parallel-axis theorem and add. The sum is checked as a rigid body's,
+    /// naming both links where it is not one. O(1).
+    fn merge(
+        &self,
+        robot: &mut Robot,
+        b: usize,
+        raw: &RawInertial,
+        r: Matrix3<f64>,
+        p: Vector3<f64>,
+        el: &str,
+    ) -> Result<(), RobotError> {
+        let body = &mut robot.bodies[b];
+        let (m1, c1) = (body.mass, body.com);
+        let (m2, c2) = (raw.mass, p + r * raw.com);
+        let i2 = r * raw.inertia * r.transpose();
+        let m = m1 + m2;
+        let c = if m > 0.0 { (c1 * m1 + c2 * m2) / m } else { c1 };
+        let shift = |d: Vector3<f64>| Matrix3::identity() * d.norm_squared() - d * d.transpose();
+        let inertia = body.inertia + shift(c1 - c) * m1 + i2 + shift(c2 - c) * m2;
+        let (principal, axes) = principal_of(&inertia);
+        let name = format!("link \"{}\" with {el} welded to it", body.name);
+        self.rigid(&name, principal)?;
+        body.mass = m;
+        body.com = c;
+        body.inertia = inertia;
+        body.principal = principal;
+        body.principal_axes = axes;
+        Ok(())
     }
 
     fn joint(&self, j: &urdf_rs::Joint, body: usize) -> Result<Joint, RobotError> {

@@ -1,0 +1,181 @@
+//! Links as robots are published: a link welded to a moving body with a
+//! mass, a centre and an inertia no rigid body has alone (a point-mass
+//! foot, a frame with rotational inertia but no mass, a camera of 1e-20
+//! kg) is merged into the body it is welded to, with a note, instead of
+//! refusing the robot. The merge is checked against MuJoCo's own
+//! composition of welded bodies: the tool of `tests/robots/fixed_links.urdf`
+//! split into a point mass at its centre and a massless rotational inertia
+//! (together exactly the tool) gives MuJoCo's inverse dynamics of the
+//! original, where the tool is a body of its own, to round-off.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use armbond::harness::analysis::inverse_dynamics;
+use armbond::harness::compare::Tolerances;
+use armbond::harness::scenario::{Scenario, UrdfSettings};
+use armbond::harness::verify::{self, Comparison};
+use armbond::robot::Robot;
+use common::temp_dir;
+
+fn fixed_links() -> String {
+    std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/robots/fixed_links.urdf"),
+    )
+    .unwrap()
+}
+
+/// `fixed_links.urdf` with its tool as two welded links: `tool` keeps the
+/// mass at the centre with no rotational inertia, `tool_spin` the
+/// rotational inertia with no mass, in the same frame. `extra` adds links
+/// and joints before `</robot>`.
+fn split_tool(extra: &str) -> String {
+    let text = fixed_links();
+    let tool_inertial = r#"<inertial><origin xyz="0.03 0.01 0" rpy="0 0 0.4"/><mass value="0.4"/>
+      <inertia ixx="0.0003" ixy="0" ixz="0" iyy="0.0004" iyz="0" izz="0.0005"/></inertial>"#;
+    assert!(text.contains(tool_inertial));
+    let text = text.replace(
+        tool_inertial,
+        r#"<inertial><origin xyz="0.03 0.01 0" rpy="0 0 0.4"/><mass value="0.4"/>
+      <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>"#,
+    );
+    text.replace(
+        "</robot>",
+        &format!(
+            r#"  <link name="tool_spin">
+    <inertial><origin xyz="0.03 0.01 0" rpy="0 0 0.4"/><mass value="0"/>
+      <inertia ixx="0.0003" ixy="0" ixz="0" iyy="0.0004" iyz="0" izz="0.0005"/></inertial>
+  </link>
+  <joint name="tool_spin_fixed" type="fixed">
+    <parent link="tool"/><child link="tool_spin"/>
+  </joint>
+{extra}</robot>"#
+        ),
+    )
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn scenario(path: &Path) -> Scenario {
+    Scenario::from_urdf(path, None, &UrdfSettings::default(), &Default::default())
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+#[test]
+fn a_welded_point_mass_and_a_massless_inertia_merge_as_mujoco_composes_the_body() {
+    let dir = temp_dir("links-published");
+    let original = write(&dir, "original.urdf", &fixed_links());
+    let split = write(&dir, "split.urdf", &split_tool(""));
+
+    let robot = Robot::from_urdf_file(&split, None).unwrap();
+    assert_eq!(robot.notes.len(), 2, "{:?}", robot.notes);
+    assert!(
+        robot.notes[0].starts_with("link \"tool\", welded to \"l2\", has mass properties no rigid body has (inertia is not positive definite"),
+        "{}",
+        robot.notes[0]
+    );
+    assert!(
+        robot.notes[1].contains("link \"tool_spin\", welded to \"l2\"")
+            && robot.notes[1].contains("rotational inertia but no mass"),
+        "{}",
+        robot.notes[1]
+    );
+    let kept = Robot::from_urdf_file(&original, None).unwrap();
+    assert!(kept.notes.is_empty());
+    // The original keeps the tool as a welded body; the split one has it
+    // in l2.
+    assert_eq!(kept.bodies.len(), robot.bodies.len() + 1);
+    let l2 = robot.bodies.iter().find(|b| b.name == "l2").unwrap();
+    assert!((l2.mass - 1.0).abs() < 1e-15, "{}", l2.mass);
+
+    // MuJoCo's inverse dynamics along the default motion: its composition
+    // of the welded tool against the merged body.
+    let (a, b) = (scenario(&original), scenario(&split));
+    let motion = a.motions()[0].0.clone();
+    let ra = inverse_dynamics(&a, &motion, 20, &Default::default()).unwrap();
+    let rb = inverse_dynamics(&b, &motion, 20, &Default::default()).unwrap();
+    assert_eq!(ra.len(), rb.len());
+    let scale = ra
+        .iter()
+        .flat_map(|r| r.tau_mujoco.iter())
+        .fold(0.0f64, |m, v| m.max(v.abs()));
+    let worst = ra
+        .iter()
+        .zip(&rb)
+        .flat_map(|(x, y)| {
+            x.tau_mujoco
+                .iter()
+                .zip(&y.tau_mujoco)
+                .map(|(p, q)| (p - q).abs())
+        })
+        .fold(0.0f64, f64::max);
+    eprintln!("merged tool: MuJoCo's torques differ by {worst:.2e} N m of {scale:.3} N m");
+    assert!(worst < 1e-12 * scale, "{worst:e} of {scale:e}");
+
+    // And the split robot verifies to round-off, both engines on the merge.
+    let tol = Tolerances::builtin();
+    for case in verify::matrix(&b, &[Comparison::Matched]) {
+        let (r, _) = verify::run_case(&b, &case, &tol, &Default::default()).unwrap();
+        assert!(r.pass, "{}", verify::table(std::slice::from_ref(&r)));
+    }
+}
+
+#[test]
+fn a_welded_link_below_what_mujoco_accepts_is_merged_at_the_limit() {
+    let dir = temp_dir("links-tiny");
+    let camera = |mass: &str, moment: &str| {
+        format!(
+            r#"  <link name="camera"><inertial><origin xyz="0.05 0 0"/><mass value="{mass}"/>
+    <inertia ixx="{moment}" ixy="0" ixz="0" iyy="{moment}" iyz="0" izz="{moment}"/></inertial></link>
+  <joint name="camera_fixed" type="fixed"><parent link="l1"/><child link="camera"/></joint>
+"#
+        )
+    };
+    let read =
+        |name: &str, text: String| Robot::from_urdf_file(&write(&dir, name, &text), None).unwrap();
+    // Below 1e-15 (MuJoCo's mjMINVAL): merged, said.
+    let tiny = read(
+        "tiny.urdf",
+        fixed_links().replace("</robot>", &format!("{}</robot>", camera("1e-20", "1e-22"))),
+    );
+    assert_eq!(tiny.notes.len(), 1, "{:?}", tiny.notes);
+    assert!(
+        tiny.notes[0].contains("below the 1e-15 MuJoCo accepts"),
+        "{}",
+        tiny.notes[0]
+    );
+    assert!(tiny.bodies.iter().all(|b| b.name != "camera"));
+    // At it: kept as a body of its own, and MuJoCo loads it.
+    let at = fixed_links().replace("</robot>", &format!("{}</robot>", camera("1e-15", "1e-15")));
+    let robot = read("at.urdf", at);
+    assert!(robot.notes.is_empty(), "{:?}", robot.notes);
+    assert!(robot.bodies.iter().any(|b| b.name == "camera"));
+    scenario(&dir.join("at.urdf"));
+}
+
+#[test]
+fn a_merge_that_leaves_no_rigid_body_names_both_links() {
+    // A negative moment welded on: the sum is not positive definite.
+    let dir = temp_dir("links-bad-merge");
+    let text = fixed_links().replace(
+        "</robot>",
+        r#"  <link name="bad"><inertial><mass value="0.1"/>
+    <inertia ixx="-1" ixy="0" ixz="0" iyy="0.001" iyz="0" izz="0.001"/></inertial></link>
+  <joint name="bad_fixed" type="fixed"><parent link="l1"/><child link="bad"/></joint>
+</robot>"#,
+    );
+    let err = Robot::from_urdf_file(&write(&dir, "bad.urdf", &text), None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains(
+            "link \"l1\" with link \"bad\" welded to it: inertia is not positive definite"
+        ),
+        "{err}"
+    );
+}
