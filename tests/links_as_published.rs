@@ -6,7 +6,9 @@
 //! composition of welded bodies: the tool of `tests/robots/fixed_links.urdf`
 //! split into a point mass at its centre and a massless rotational inertia
 //! (together exactly the tool) gives MuJoCo's inverse dynamics of the
-//! original, where the tool is a body of its own, to round-off.
+//! original, where the tool is a body of its own, to round-off. A
+//! material's `<texture />` without a filename (visual only) is ignored
+//! with a note.
 
 mod common;
 
@@ -178,4 +180,22 @@ fn a_merge_that_leaves_no_rigid_body_names_both_links() {
         ),
         "{err}"
     );
+}
+
+#[test]
+fn a_material_texture_without_a_filename_is_ignored_with_a_note() {
+    // iCub's and Romeo's files carry `<texture />` in their materials; it
+    // was "custom: missing field `filename`" with no line and no element.
+    let dir = temp_dir("links-texture");
+    let text = fixed_links().replace(
+        "<link name=\"l1\">",
+        "<link name=\"l1\">\n    <visual><geometry><box size=\"0.2 0.02 0.02\"/></geometry>\n      <material name=\"grey\"><color rgba=\"0.5 0.5 0.5 1\"/><texture /></material></visual>",
+    );
+    let robot = Robot::from_urdf_file(&write(&dir, "texture.urdf", &text), None).unwrap();
+    assert_eq!(
+        robot.notes,
+        ["1 <texture> element(s) without a filename (a material's, visual only) ignored"]
+    );
+    let plain = Robot::from_urdf_file(&write(&dir, "plain.urdf", &fixed_links()), None).unwrap();
+    assert_eq!(robot.joints, plain.joints);
 }

@@ -210,17 +210,31 @@ impl Robot {
         path: &Path,
         drives: Option<&DriveFile>,
     ) -> Result<Robot, RobotError> {
-        if let Some(message) = xml_outline::refuse(text) {
+        let outline = xml_outline::outline(text);
+        if let Some(message) = xml_outline::refusal(&outline) {
             return Err(RobotError::Parse {
                 path: path.to_owned(),
                 message,
             });
         }
+        let cleaned;
+        let text = if outline.bare_textures.is_empty() {
+            text
+        } else {
+            cleaned = xml_outline::without(text, &outline.bare_textures);
+            &cleaned
+        };
         let urdf = urdf_rs::read_from_string(text).map_err(|e| RobotError::Parse {
             path: path.to_owned(),
             message: e.to_string(),
         })?;
         let mut robot = Reader { path }.read(&urdf)?;
+        if !outline.bare_textures.is_empty() {
+            robot.notes.push(format!(
+                "{} <texture> element(s) without a filename (a material's, visual only) ignored",
+                outline.bare_textures.len()
+            ));
+        }
         if let Some(d) = drives {
             d.attach(&mut robot)?;
         }

@@ -4,7 +4,10 @@
 //! urdf-rs recurses once per nested element, so a file nested tens of
 //! thousands deep overflowed the stack; it is refused here, as is a file
 //! whose root is not `<robot>` (an MJCF file given to `--urdf`, say), with a
-//! message that says what it is.
+//! message that says what it is. It also finds the self-closing `<texture/>`
+//! elements without a filename that some exporters write into materials
+//! (visual only; urdf-rs refuses them for the missing field), so the reader
+//! can blank them out.
 //!
 //! The scan understands comments, processing instructions, CDATA sections,
 //! declarations (`<!DOCTYPE ...>`) and quoted attribute values; on text that
@@ -26,6 +29,10 @@ pub struct Outline {
     pub depth: usize,
     /// The line of the first element deeper than [`MAX_XML_DEPTH`].
     pub too_deep_at: Option<usize>,
+    /// Byte ranges of self-closing `<texture>` elements without a
+    /// `filename` (a material's, visual only, written by some exporters as
+    /// `<texture />`), which urdf-rs refuses for the missing field.
+    pub bare_textures: Vec<std::ops::Range<usize>>,
 }
 
 /// Scans `text`.
@@ -41,6 +48,7 @@ pub fn outline(text: &str) -> Outline {
         root: None,
         depth: 0,
         too_deep_at: None,
+        bare_textures: Vec::new(),
     };
     let (mut i, mut depth) = (0usize, 0usize);
     while let Some(lt) = b.get(i..).and_then(|r| r.iter().position(|&c| c == b'<')) {
@@ -83,8 +91,15 @@ pub fn outline(text: &str) -> Outline {
                 k += 1;
             }
             let Some(self_closing) = closed else { break };
+            let name = &rest[1..1 + name_len];
             if out.root.is_none() {
-                out.root = Some(String::from_utf8_lossy(&rest[1..1 + name_len]).into_owned());
+                out.root = Some(String::from_utf8_lossy(name).into_owned());
+            }
+            if self_closing
+                && name == b"texture"
+                && find_in(&rest[1 + name_len..k], b"filename").is_none()
+            {
+                out.bare_textures.push(i..i + k + 1);
             }
             if !self_closing {
                 depth += 1;
@@ -104,9 +119,37 @@ pub fn outline(text: &str) -> Outline {
     out
 }
 
+fn find_in(hay: &[u8], pat: &[u8]) -> Option<usize> {
+    hay.windows(pat.len()).position(|w| w == pat)
+}
+
+/// `text` without the ranges `cut` (sorted, disjoint, on character
+/// boundaries): each replaced by spaces and the newlines it held, so lines
+/// and byte columns stay where they were for the parser's messages. O(n).
+pub fn without(text: &str, cut: &[std::ops::Range<usize>]) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut at = 0;
+    for r in cut {
+        out.push_str(&text[at..r.start]);
+        for c in text[r.clone()].chars() {
+            match c {
+                '\n' => out.push('\n'),
+                c => out.extend(std::iter::repeat_n(' ', c.len_utf8())),
+            }
+        }
+        at = r.end;
+    }
+    out.push_str(&text[at..]);
+    out
+}
+
 /// Why `text` cannot be a URDF for the recursive parser, if it cannot.
 pub fn refuse(text: &str) -> Option<String> {
-    let o = outline(text);
+    refusal(&outline(text))
+}
+
+/// Why a text of outline `o` cannot be a URDF, if it cannot.
+pub fn refusal(o: &Outline) -> Option<String> {
     if let Some(line) = o.too_deep_at {
         return Some(format!(
             "line {line}: elements nested deeper than {MAX_XML_DEPTH} levels (a URDF needs about 5): not read"
@@ -161,6 +204,18 @@ mod tests {
         assert!(m.contains("MJCF"), "{m}");
         let s = refuse("<sdf version='1.6'/>").unwrap();
         assert!(s.contains("<sdf>"), "{s}");
+    }
+
+    #[test]
+    fn bare_textures_are_found_and_cut_keeping_lines() {
+        let text = "<robot>\n<material name=\"m\"><texture />\n<texture\n/></material>\n<material name=\"n\"><texture filename=\"a.png\"/></material></robot>";
+        let o = outline(text);
+        assert_eq!(o.bare_textures.len(), 2);
+        let cut = without(text, &o.bare_textures);
+        assert_eq!(cut.len(), text.len());
+        assert_eq!(cut.lines().count(), text.lines().count());
+        assert!(!cut.contains("<texture />") && cut.contains("<texture filename"));
+        assert!(outline(&cut).bare_textures.is_empty());
     }
 
     #[test]
