@@ -18,7 +18,7 @@ grep -q '#define mjVERSION_HEADER 222' "$header" || {
   echo
   bindgen "$header" \
     --allowlist-function 'mj_(defaultVFS|makeEmptyFileVFS|deleteVFS|version|loadXML|deleteModel|makeData|deleteData|resetData|step|step1|step2|forward|inverse|fullM|name2id|id2name|saveLastXML|energyPos|energyVel)' \
-    --allowlist-var 'mjcb_act_dyn|mju_user_warning|mjVERSION_HEADER|mjNDYN|mjNGAIN|mjNBIAS|mjNWARNING' \
+    --allowlist-var 'mjcb_act_dyn|mjcb_passive|mju_user_warning|mjVERSION_HEADER|mjNDYN|mjNGAIN|mjNBIAS|mjNWARNING' \
     --allowlist-type 'mjModel|mjData|mjtObj|mjtWarning|mjtIntegrator|mjtDyn|mjtGain|mjtBias|mjtTrn|mjtJoint|mjVFS' \
     --no-doc-comments --use-core --default-enum-style consts \
     -- -I/usr/include

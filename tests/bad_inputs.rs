@@ -73,13 +73,17 @@ fn mimic_joints_are_refused_naming_the_joint() {
 }
 
 #[test]
-fn coulomb_friction_is_refused_rather_than_ignored() {
-    let (element, message) = element_error(&joint_urdf(
+fn coulomb_friction_is_read_not_ignored() {
+    // It was refused; it is modelled now (tests/friction.rs), and a value
+    // no friction can have is refused there.
+    let robot = read(&joint_urdf(
         "continuous",
         r#"<dynamics damping="0.1" friction="0.5"/>"#,
-    ));
-    assert_eq!(element, "joint \"j\"");
-    assert!(message.contains("Coulomb"), "{message}");
+    ))
+    .unwrap();
+    let f = robot.joints[0].friction.expect("friction read");
+    assert_eq!(f.force, 0.5);
+    assert_eq!(robot.joints[0].damping, 0.1);
 }
 
 #[test]

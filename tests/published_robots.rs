@@ -82,6 +82,19 @@ fn robots_with_degenerate_welded_links_verify_with_them_merged() {
     }
 }
 
+/// A robot published with Coulomb friction on every joint (Unitree Go1,
+/// its base fixed): smoothed in both engines, it verifies at the default
+/// step. (The xArm7 and the Z1 need the smaller step the step check names,
+/// for their damping as much as their friction: 16 of 16 cases each at
+/// `--dt 1e-5` and `2e-5`, in the note.)
+#[test]
+fn go1_with_coulomb_friction_verifies() {
+    let rel = "go1_description/urdf/go1.urdf";
+    let robot = armbond::robot::Robot::from_urdf_file(&published(rel), None).unwrap();
+    assert!(robot.joints.iter().all(|j| j.friction.is_some()));
+    check(rel, 12);
+}
+
 #[test]
 fn panda_is_refused_for_its_mimic_finger_joint() {
     let err = Scenario::from_urdf(

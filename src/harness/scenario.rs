@@ -716,7 +716,8 @@ fn effort_shortfall(robot: &Robot, gravity: f64, traj: &Trajectory) -> Option<St
         robot.gravity_torques(&q, gravity, &mut g);
         for (k, j) in robot.joints.iter().enumerate() {
             let inertial: f64 = (0..n).map(|c| m[(k, c)] * r[c].qdd).sum();
-            let needed = (inertial + j.damping * r[k].qd + g[k]).abs();
+            let coulomb = j.friction.map_or(0.0, |f| -f.torque(r[k].qd));
+            let needed = (inertial + j.damping * r[k].qd + coulomb + g[k]).abs();
             let available = match (&j.drive, j.effort) {
                 (Some(d), _) => {
                     let mo = &d.motor;

@@ -1884,12 +1884,17 @@ const _: () = {
     ["Offset of field: mjData_::cfrc_ext"][::core::mem::offset_of!(mjData_, cfrc_ext) - 41168usize];
 };
 pub type mjData = mjData_;
+pub type mjfGeneric =
+    ::core::option::Option<unsafe extern "C" fn(m: *const mjModel, d: *mut mjData)>;
 pub type mjfAct = ::core::option::Option<
     unsafe extern "C" fn(m: *const mjModel, d: *const mjData, id: ::core::ffi::c_int) -> mjtNum,
 >;
 unsafe extern "C" {
     pub static mut mju_user_warning:
         ::core::option::Option<unsafe extern "C" fn(arg1: *const ::core::ffi::c_char)>;
+}
+unsafe extern "C" {
+    pub static mut mjcb_passive: mjfGeneric;
 }
 unsafe extern "C" {
     pub static mut mjcb_act_dyn: mjfAct;

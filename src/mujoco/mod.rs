@@ -14,6 +14,7 @@
 pub mod dc_motor;
 #[allow(unsafe_op_in_unsafe_fn, unnecessary_transmutes)]
 pub mod ffi;
+pub mod friction;
 
 use std::cell::RefCell;
 use std::ffi::{CStr, CString, c_char};
@@ -93,7 +94,8 @@ unsafe extern "C" fn record_warning(msg: *const c_char) {
     LAST_WARNING.with(|w| *w.borrow_mut() = Some(text));
 }
 
-/// Installs the process-wide hooks (warning handler, DC-motor dynamics) once.
+/// Installs the process-wide hooks (warning handler, DC-motor dynamics,
+/// joint friction) once.
 fn install_hooks() {
     static INSTALLED: OnceLock<()> = OnceLock::new();
     INSTALLED.get_or_init(|| {
@@ -102,6 +104,7 @@ fn install_hooks() {
         unsafe {
             ffi::mju_user_warning = Some(record_warning);
             ffi::mjcb_act_dyn = Some(dc_motor::act_dyn);
+            ffi::mjcb_passive = Some(friction::passive);
         }
     });
 }
@@ -506,7 +509,8 @@ impl<'m> Data<'m> {
         qfrc_actuator, qfrc_actuator_mut, qfrc_actuator, |m: &Model| m.nv();
         /// Bias forces c(q, qdot) + g(q), from the last forward pass.
         qfrc_bias, qfrc_bias_mut, qfrc_bias, |m: &Model| m.nv();
-        /// Passive forces (joint damping), from the last forward pass.
+        /// Passive forces (joint damping, and Coulomb friction through
+        /// [`friction`]), from the last forward pass.
         qfrc_passive, qfrc_passive_mut, qfrc_passive, |m: &Model| m.nv();
         /// Applied generalized forces (user input).
         qfrc_applied, qfrc_applied_mut, qfrc_applied, |m: &Model| m.nv();

@@ -161,6 +161,8 @@ pub(super) enum Role {
     Emf(usize),
     Gearbox(usize),
     Friction(usize),
+    /// A joint's smoothed Coulomb friction (a nonlinear R).
+    Coulomb(usize),
     Torque(usize),
     External(usize),
     Pair(usize),
@@ -173,6 +175,28 @@ pub(super) enum Role {
         axis: usize,
         transport: bool,
     },
+}
+
+/// A joint's smoothed Coulomb friction as an R law, `e = F tanh(f / v_s)`
+/// (the effort it takes from the joint's 1-junction; the torque on the
+/// link is its negative, [`super::Friction::torque`]).
+struct CoulombLaw(super::Friction);
+
+impl crate::bondgraph::graph::NonlinearLaw for CoulombLaw {
+    fn value(&self, f: f64) -> f64 {
+        -self.0.torque(f)
+    }
+    fn derivative(&self, f: f64) -> f64 {
+        let t = (f / self.0.speed).tanh();
+        self.0.force / self.0.speed * (1.0 - t * t)
+    }
+    fn energy(&self, _: f64) -> f64 {
+        0.0
+    }
+    fn inverse(&self, e: f64) -> Option<f64> {
+        let r = e / self.0.force;
+        (r.abs() < 1.0).then(|| self.0.speed * r.atanh())
+    }
 }
 
 /// The compiled bond graph of a robot and where to find things in it.
@@ -370,7 +394,7 @@ impl RobotGraph {
         for (name, e) in &ledger.dissipated {
             match self.roles.get(name) {
                 Some(Role::Copper(k)) => joints[*k].copper_loss += e,
-                Some(Role::Friction(k)) => joints[*k].friction_loss += e,
+                Some(Role::Friction(k) | Role::Coulomb(k)) => joints[*k].friction_loss += e,
                 _ => {}
             }
         }
@@ -783,6 +807,15 @@ impl Generator {
                     Some(Role::Friction(k)),
                 )?;
                 g.bond(&format!("{n}.b_friction"), joint.port(), friction.port())?;
+            }
+            if let Some(f) = j.friction {
+                let coulomb = add(
+                    &mut g,
+                    format!("{n}.coulomb"),
+                    Kind::R(Law::Nonlinear(Arc::new(CoulombLaw(f)))),
+                    Some(Role::Coulomb(k)),
+                )?;
+                g.bond(&format!("{n}.b_coulomb"), joint.port(), coulomb.port())?;
             }
             angles.push(g.add_displacement(&format!("q_{n}"), effort_bond)?);
             speed.push(joint);

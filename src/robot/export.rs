@@ -42,6 +42,11 @@ pub enum ExportError {
     /// reported rather than written).
     #[error("the exported model file does not reproduce the generated graph: {0}")]
     Mismatch(String),
+    /// A joint has Coulomb friction, whose law a model file cannot write.
+    #[error(
+        "joint `{0}` has Coulomb friction, whose law (-F tanh(qd / v_s)) a model file cannot write: its nonlinear laws are polynomials"
+    )]
+    Coulomb(String),
     /// The file would exceed what armbond reads as a model file.
     #[error(
         "the exported model file would be {bytes} bytes, above the {limit} a model file may have: the robot is too large to export"
@@ -58,6 +63,9 @@ pub enum ExportError {
 pub fn export(rg: &RobotGraph, header: &[String]) -> Result<String, ExportError> {
     if rg.gravity == 0.0 {
         return Err(ExportError::NoGravity);
+    }
+    if let Some(j) = rg.robot.joints.iter().find(|j| j.friction.is_some()) {
+        return Err(ExportError::Coulomb(j.name.clone()));
     }
     let g = rg.model.graph();
     let robot = &rg.robot;
@@ -221,7 +229,11 @@ pub fn export(rg: &RobotGraph, header: &[String]) -> Result<String, ExportError>
                 a.moduli.insert(id, format!("{m} * flow({bond})"));
                 None
             }
-            Role::Supply(_) | Role::Torque(_) | Role::External(_) | Role::Pair(_) => None,
+            Role::Supply(_)
+            | Role::Torque(_)
+            | Role::External(_)
+            | Role::Pair(_)
+            | Role::Coulomb(_) => None,
         };
         if let Some(t) = text {
             a.values.insert(id, t);

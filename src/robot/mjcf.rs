@@ -8,6 +8,13 @@
 //!
 //! Every joint is written `limited="false"`: limits are checked by the
 //! harness, not enforced by either engine (see [`super`]).
+//!
+//! A joint with Coulomb friction carries its force and smoothing speed in
+//! its `user` numbers (`<size nuser_jnt="2"/>`, `user="F v_s"`), and the
+//! model says so with `<custom><numeric name="armbond_coulomb_friction"
+//! data="0"/>` (the offset of `F` in `user`); MuJoCo's passive-force
+//! callback ([`crate::mujoco::friction`]) applies `-F tanh(qd / v_s)` from
+//! them, so the MJCF file is self-contained.
 
 use std::fmt::Write as _;
 
@@ -36,6 +43,11 @@ fn quat_rpy(rpy: [f64; 3]) -> String {
     format!("{} {} {} {}", q.w, q.i, q.j, q.k)
 }
 
+/// The name of the custom numeric that marks a model whose joints carry
+/// Coulomb friction in their `user` numbers; its one value is the offset of
+/// the force in them (the smoothing speed follows).
+pub const FRICTION_NUMERIC: &str = "armbond_coulomb_friction";
+
 /// The MJCF text of a robot with the given options. The robot is valid by
 /// construction; the options are checked by their maker.
 pub fn write(robot: &Robot, o: &SimOptions) -> String {
@@ -62,6 +74,14 @@ pub fn write(robot: &Robot, o: &SimOptions) -> String {
         o.integrator.name(),
         -o.gravity
     );
+    let friction = robot.joints.iter().any(|j| j.friction.is_some());
+    if friction {
+        let _ = writeln!(s, r#"  <size nuser_jnt="2"/>"#);
+        let _ = writeln!(
+            s,
+            r#"  <custom><numeric name="{FRICTION_NUMERIC}" data="0"/></custom>"#
+        );
+    }
     let _ = writeln!(s, "  <worldbody>");
     let mut children: Vec<Vec<usize>> = vec![Vec::new(); robot.bodies.len()];
     let mut roots = Vec::new();
@@ -152,9 +172,12 @@ fn body(s: &mut String, robot: &Robot, i: usize, depth: usize) {
             JointKind::Prismatic => "slide",
             _ => "hinge",
         };
+        let user = j.friction.map_or(String::new(), |f| {
+            format!(r#" user="{} {}""#, f.force, f.speed)
+        });
         let _ = writeln!(
             s,
-            r#"{pad}  <joint name="{}" type="{ty}" pos="0 0 0" axis="{}" limited="false" armature="{}" damping="{}"/>"#,
+            r#"{pad}  <joint name="{}" type="{ty}" pos="0 0 0" axis="{}" limited="false" armature="{}" damping="{}"{user}/>"#,
             esc(&j.name),
             fmt3(j.axis.as_slice()),
             robot.reflected_rotor_inertia(k),

@@ -16,9 +16,7 @@
 //! Ignored for dynamics, without failing: meshes (and `package://` paths),
 //! collisions, transmissions, gazebo tags, materials, joint `effort` beyond
 //! the command clamp. Refused with an error naming the joint or link:
-//! floating and planar joints, `<mimic>`, Coulomb friction (`<dynamics
-//! friction>` other than 0: MuJoCo's `frictionloss` is a soft constraint the
-//! bond graph cannot match step for step), a moving link with no mass, a
+//! floating and planar joints, `<mimic>`, a moving link with no mass, a
 //! moving link's inertia that is not positive definite or breaks the
 //! triangle inequality, non-finite numbers, inconsistent limits, zero axes,
 //! loops, several roots. A welded link whose inertia is not a rigid body's,
@@ -115,6 +113,9 @@ pub struct Joint {
     pub body: usize,
     /// Viscous friction (URDF `<dynamics damping>`), N m s/rad or N s/m.
     pub damping: f64,
+    /// Coulomb friction (URDF `<dynamics friction>`), smoothed: both engines
+    /// apply `-friction.force * tanh(qd / friction.speed)`.
+    pub friction: Option<Friction>,
     /// Position limits `(lower, upper)`, rad or m (revolute and prismatic).
     pub limits: Option<(f64, f64)>,
     /// Effort limit from the URDF, N m or N (clamps the torque command).
@@ -124,6 +125,37 @@ pub struct Joint {
     /// The drive train, when the drive file gives one.
     pub drive: Option<Drive>,
 }
+
+/// A joint's Coulomb friction, smoothed so both engines can apply the same
+/// law at every stage of a step: `tau = -force * tanh(qd / speed)`, the
+/// Coulomb force at speeds well above `speed`, viscous with slope
+/// `force / speed` below it. (MuJoCo's own `frictionloss` is a soft
+/// constraint whose force depends on its solver's settings; the bond graph
+/// cannot follow it step for step.)
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Friction {
+    /// The Coulomb force (torque), N or N m.
+    pub force: f64,
+    /// The smoothing speed, m/s or rad/s.
+    pub speed: f64,
+}
+
+impl Friction {
+    /// The friction torque (force) at joint speed `qd`.
+    #[inline]
+    pub fn torque(&self, qd: f64) -> f64 {
+        -self.force * (qd / self.speed).tanh()
+    }
+}
+
+/// The smoothing speed of Coulomb friction, rad/s (m/s on a prismatic
+/// joint). An assumption: a URDF gives the Coulomb force only. 0.1 keeps
+/// the law's slope at rest, `force / speed`, within an order of magnitude
+/// of the damping published beside it (xArm7: friction 1 N m, damping 10 N m
+/// s/rad; Unitree Z1: 1 to 2 N m, damping 1 to 2), so the default step
+/// resolves it, while the default sweeps (peak speeds near 1 rad/s) spend
+/// most of their time in the Coulomb regime.
+pub const FRICTION_SMOOTHING_SPEED: f64 = 0.1;
 
 /// A rigid body.
 #[derive(Debug, Clone, PartialEq)]
@@ -807,14 +839,16 @@ impl Reader<'_> {
                 format!("damping must be finite and >= 0, got {damping}"),
             ));
         }
-        if friction != 0.0 {
+        if !(friction.is_finite() && friction >= 0.0) {
             return Err(self.err(
                 el,
-                format!(
-                    "Coulomb friction (<dynamics friction=\"{friction}\">) is not modelled: MuJoCo's frictionloss is a soft constraint the bond graph cannot match step for step; use damping"
-                ),
+                format!("friction must be finite and >= 0, got {friction}"),
             ));
         }
+        let friction = (friction > 0.0).then_some(Friction {
+            force: friction,
+            speed: FRICTION_SMOOTHING_SPEED,
+        });
         let l = &j.limit;
         let limits = match kind {
             JointKind::Continuous => None,
@@ -852,6 +886,7 @@ impl Reader<'_> {
             axis: a / n,
             body,
             damping,
+            friction,
             limits,
             effort: positive(l.effort, "effort")?,
             velocity: positive(l.velocity, "velocity")?,
