@@ -83,8 +83,8 @@ fn robots_with_degenerate_welded_links_verify_with_them_merged() {
 }
 
 /// A robot published with Coulomb friction on every joint (Unitree Go1,
-/// its base fixed): smoothed in both engines, it verifies at the default
-/// step. (The xArm7 and the Z1 need the smaller step the step check names,
+/// its base fixed, with a note that says so): smoothed in both engines, it
+/// verifies at the default step. (The xArm7 and the Z1 need the smaller step the step check names,
 /// for their damping as much as their friction: 16 of 16 cases each at
 /// `--dt 1e-5` and `2e-5`, in the note.)
 #[test]
@@ -92,6 +92,21 @@ fn go1_with_coulomb_friction_verifies() {
     let rel = "go1_description/urdf/go1.urdf";
     let robot = armbond::robot::Robot::from_urdf_file(&published(rel), None).unwrap();
     assert!(robot.joints.iter().all(|j| j.friction.is_some()));
+    // Its base is fixed, and said to be.
+    assert!(
+        robot
+            .notes
+            .iter()
+            .any(|n| n.starts_with("4 limbs hang from the root link \"base\": it is fixed")),
+        "{:?}",
+        robot.notes
+    );
+    let ur5 = armbond::robot::Robot::from_urdf_file(
+        &published("ur_description/urdf/ur5_robot.urdf"),
+        None,
+    )
+    .unwrap();
+    assert!(ur5.notes.is_empty(), "an arm: {:?}", ur5.notes);
     check(rel, 12);
 }
 

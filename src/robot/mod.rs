@@ -671,6 +671,19 @@ impl Reader<'_> {
                 "has no moving joint (revolute, continuous or prismatic) that moves a mass",
             ));
         }
+        // A URDF does not say whether its base floats. An arm hangs one
+        // chain from it; several limbs from one root are a legged robot's or
+        // a humanoid's (or a dual arm's): say that the base is fixed.
+        let limbs = robot
+            .bodies
+            .iter()
+            .filter(|b| b.parent.is_none() && b.joint.is_some())
+            .count();
+        if limbs > 1 {
+            robot.notes.push(format!(
+                "{limbs} limbs hang from the root link \"{root}\": it is fixed to the world (a URDF does not say whether a base floats), so a legged robot's or a humanoid's limbs are verified as Pinocchio's fixed-base model has them"
+            ));
+        }
         Ok(robot)
     }
 
