@@ -209,6 +209,12 @@ pub struct Staging {
     dirs: Vec<(PathBuf, PathBuf, Held)>,
     /// Staged path, final path (canonical directory) and the path as given.
     files: Vec<(PathBuf, PathBuf, PathBuf)>,
+    /// Destination directories this set created, outermost first: removed
+    /// again (where still empty) when the set is dropped unpublished, so a
+    /// refused command leaves no empty directory behind.
+    created: Vec<PathBuf>,
+    /// Whether [`Staging::publish`] finished.
+    published: bool,
 }
 
 impl Staging {
@@ -219,6 +225,8 @@ impl Staging {
             cleanup: cleanup.clone(),
             dirs: Vec::new(),
             files: Vec::new(),
+            created: Vec::new(),
+            published: false,
         }
     }
 
@@ -241,7 +249,13 @@ impl Staging {
             .parent()
             .filter(|p| !p.as_os_str().is_empty())
             .unwrap_or(Path::new("."));
+        let missing: Vec<PathBuf> = dir
+            .ancestors()
+            .take_while(|a| !a.as_os_str().is_empty() && !a.exists())
+            .map(Path::to_path_buf)
+            .collect();
         std::fs::create_dir_all(dir).map_err(fail)?;
+        self.created.extend(missing.into_iter().rev());
         // One directory however it is spelt (`viz`, `./viz`, a symlink): one
         // staging directory and one lock for it, one entry per file.
         let dir = std::fs::canonicalize(dir).map_err(fail)?;
@@ -280,7 +294,7 @@ impl Staging {
     /// Moves every staged file into place, under the lock of each
     /// destination directory. A file staged but never written is an error
     /// before anything moves.
-    pub fn publish(self) -> Result<(), WriteError> {
+    pub fn publish(mut self) -> Result<(), WriteError> {
         for (staged, _, given) in &self.files {
             if !staged.is_file() {
                 return Err(WriteError {
@@ -303,6 +317,7 @@ impl Staging {
                 source,
             })?;
         }
+        self.published = true;
         Ok(())
     }
 }
@@ -312,6 +327,13 @@ impl Drop for Staging {
         // Each registration goes with its directory.
         for (_, s, _) in self.dirs.drain(..) {
             let _ = std::fs::remove_dir_all(s);
+        }
+        if !self.published {
+            // Innermost first; `remove_dir` leaves a directory that holds
+            // anything (another run's files, the user's).
+            for d in self.created.drain(..).rev() {
+                let _ = std::fs::remove_dir(d);
+            }
         }
     }
 }

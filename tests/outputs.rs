@@ -126,3 +126,45 @@ fn one_directory_spelt_two_ways_is_staged_and_locked_once() {
         "a again"
     );
 }
+
+#[test]
+fn a_set_dropped_unpublished_removes_the_directories_it_created_and_only_those() {
+    // `graph --urdf BAD --export new/a/m.toml` left `new/a/` behind.
+    let dir = temp_dir("outputs-created");
+    let cleanup = Cleanup::new();
+    std::fs::create_dir_all(dir.join("mine")).unwrap();
+    std::fs::write(dir.join("mine/keep.txt"), b"the user's").unwrap();
+    {
+        let mut set = Staging::new(&cleanup);
+        set.write(&dir.join("new/a/b/x.csv"), b"1").unwrap();
+        set.write(&dir.join("mine/sub/y.csv"), b"2").unwrap();
+        // dropped: the command failed
+    }
+    assert!(!dir.join("new").exists(), "{:?}", listing(&dir));
+    assert_eq!(listing(&dir.join("mine")), ["keep.txt"]);
+    // Published, they stay.
+    let mut set = Staging::new(&cleanup);
+    set.write(&dir.join("new/a/b/x.csv"), b"1").unwrap();
+    set.publish().unwrap();
+    assert_eq!(listing(&dir.join("new/a/b")), ["x.csv"]);
+}
+
+#[test]
+fn a_refused_graph_command_leaves_no_directory() {
+    let dir = temp_dir("outputs-refused-graph");
+    std::fs::write(dir.join("bad.urdf"), "<robot name='x'><link name=").unwrap();
+    let (code, c) = common::in_dir(
+        &dir,
+        &[
+            "graph",
+            "--urdf",
+            "@bad.urdf",
+            "--export",
+            "@new/m.toml",
+            "--dot",
+            "@new/g.dot",
+        ],
+    );
+    assert_eq!(code, 2, "{}", c.stderr());
+    assert!(!dir.join("new").exists(), "{:?}", listing(&dir));
+}
