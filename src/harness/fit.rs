@@ -452,10 +452,7 @@ pub fn fit(
                 .max(1e-9)
         })
         .collect();
-    let start = scenario
-        .motions()
-        .first()
-        .map_or_else(|| vec![0.0; n], |m| m.1.start());
+    let start = scenario.setup().start();
     let problem = Problem {
         source,
         scenario,

@@ -240,12 +240,7 @@ impl Scenario {
     /// stability limit.
     pub fn new(setup: Setup, ctx: &RunContext) -> Result<Scenario, ScenarioError> {
         setup.check()?;
-        let mjcf: Arc<str> = crate::robot::mjcf::write(&setup.trusted, &setup.options).into();
-        let mujoco = Model::from_xml_str(&mjcf, &format!("{}.xml", setup.options.model_name))
-            .map_err(|source| ScenarioError::Mujoco {
-                name: setup.name.clone(),
-                source,
-            })?;
+        let (mjcf, mujoco) = setup.compile_mujoco()?;
         ctx.compiled(&format!("MuJoCo model {}", setup.name));
         let graph = RobotGraph::build(setup.candidate.clone(), setup.options.gravity)?;
         ctx.compiled(&format!("bond graph {}", setup.name));
@@ -265,10 +260,7 @@ impl Scenario {
     /// ([`UserModel::attach`], gravity bound to the scenario's), compiled
     /// once (reported to `ctx`) and its step checked like the robot's.
     pub fn with_model(&self, source: &Source, ctx: &RunContext) -> Result<Scenario, ScenarioError> {
-        let q0 = self.setup.motions.first().map_or_else(
-            || vec![0.0; self.setup.trusted.joints.len()],
-            |m| m.1.start(),
-        );
+        let q0 = self.setup.start();
         let user = UserModel::attach(
             source,
             &self.setup.candidate,
@@ -315,12 +307,7 @@ impl Scenario {
         let mut setup = self.setup.clone();
         setup.options.timestep = dt;
         setup.check()?;
-        let mjcf: Arc<str> = crate::robot::mjcf::write(&setup.trusted, &setup.options).into();
-        let mujoco = Model::from_xml_str(&mjcf, &format!("{}.xml", setup.options.model_name))
-            .map_err(|source| ScenarioError::Mujoco {
-                name: setup.name.clone(),
-                source,
-            })?;
+        let (mjcf, mujoco) = setup.compile_mujoco()?;
         ctx.compiled(&format!("MuJoCo model {} at {dt} s", setup.name));
         Ok(Scenario {
             setup,
@@ -459,10 +446,7 @@ impl Scenario {
         kind: Integrator,
         dt: f64,
     ) -> Result<(), ScenarioError> {
-        let q0 = self.setup.motions.first().map_or_else(
-            || vec![0.0; self.setup.trusted.joints.len()],
-            |m| m.1.start(),
-        );
+        let q0 = self.setup.start();
         let make = |h: f64| kind.integrator(h);
         let mut system = crate::bondgraph::simulate::System::new(&graph.model);
         let check = crate::bondgraph::stability::check_step(
@@ -629,6 +613,24 @@ impl Scenario {
 }
 
 impl Setup {
+    /// The trusted robot's MJCF and MuJoCo's compilation of it.
+    fn compile_mujoco(&self) -> Result<(Arc<str>, Model), ScenarioError> {
+        let mjcf: Arc<str> = crate::robot::mjcf::write(&self.trusted, &self.options).into();
+        let mujoco = Model::from_xml_str(&mjcf, &format!("{}.xml", self.options.model_name))
+            .map_err(|source| ScenarioError::Mujoco {
+                name: self.name.clone(),
+                source,
+            })?;
+        Ok((mjcf, mujoco))
+    }
+
+    /// The joints at the start of the first motion (all zero without one).
+    pub fn start(&self) -> Vec<f64> {
+        self.motions
+            .first()
+            .map_or_else(|| vec![0.0; self.trusted.joints.len()], |m| m.1.start())
+    }
+
     /// The checks of [`Scenario::new`] that need no model.
     fn check(&self) -> Result<(), ScenarioError> {
         let options = &self.options;
