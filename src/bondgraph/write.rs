@@ -12,7 +12,8 @@
 //! An element the file cannot express (a nonlinear law, a waveform source,
 //! a modulated modulus without an expression) is an error naming it.
 //!
-//! Cost: linear in the graph and the annotations.
+//! Cost: linear in the graph and the annotations (names that clean to one
+//! base included: their suffixes are counted, not searched).
 
 use std::collections::{HashMap, HashSet};
 
@@ -56,6 +57,9 @@ pub struct Naming {
     displacements: Vec<String>,
     inputs: Vec<String>,
     taken: HashSet<String>,
+    /// Per cleaned base, the suffix to try next, so names that clean to one
+    /// base cost O(1) each rather than a walk over the suffixes taken.
+    next: HashMap<String, usize>,
 }
 
 impl Naming {
@@ -67,6 +71,7 @@ impl Naming {
             displacements: Vec::new(),
             inputs: Vec::new(),
             taken: HashSet::new(),
+            next: HashMap::new(),
         };
         // The graph's own names first, so a clean name keeps itself and
         // only a cleaned one can meet a clash.
@@ -105,10 +110,10 @@ impl Naming {
     pub fn fresh(&mut self, base: &str) -> String {
         let base = identifier(base);
         let mut name = base.clone();
-        let mut k = 2;
+        let k = self.next.entry(base.clone()).or_insert(2);
         while self.taken.contains(&name) {
             name = format!("{base}_{k}");
-            k += 1;
+            *k += 1;
         }
         self.taken.insert(name.clone());
         name
@@ -342,5 +347,23 @@ mod tests {
         assert_eq!(n.element(ElementId(1)), "a_b", "a clean name keeps itself");
         assert_eq!(n.element(ElementId(0)), "a_b_2");
         assert_eq!(n.fresh("a_b"), "a_b_3");
+    }
+
+    #[test]
+    fn names_that_clean_to_one_base_are_numbered_in_order() {
+        // 20,000 names of one CJK character each all clean to `_` (the
+        // suffix search resumes where it stopped: O(1) a name).
+        let mut g = BondGraph::new();
+        let n = 20_000u32;
+        for k in 0..n {
+            let c = char::from_u32(0x4e00 + k).unwrap();
+            g.add(&c.to_string(), Kind::One).unwrap();
+        }
+        let naming = Naming::of(&g);
+        assert_eq!(naming.element(ElementId(0)), "_");
+        assert_eq!(naming.element(ElementId(1)), "__2");
+        assert_eq!(naming.element(ElementId(n - 1)), format!("__{n}"));
+        let all: HashSet<&str> = (0..n).map(|k| naming.element(ElementId(k))).collect();
+        assert_eq!(all.len(), n as usize);
     }
 }
