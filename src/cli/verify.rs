@@ -11,7 +11,7 @@ use rayon::prelude::*;
 
 use super::Outcome;
 use super::common::{
-    Checks, FixedArg, ModeArg, RunOut, Target, check_output_path, publish_run, report_file,
+    Checks, FixedArg, ModeArg, RunOut, Target, check_output_path, is_stdout, publish_run,
     tolerances,
 };
 use crate::harness::record::{self, RateError};
@@ -131,8 +131,10 @@ pub struct Options {
     pub log_hz: f64,
     /// Plots: none, or the directory (default: the run directory's).
     pub plots_dir: Option<Option<PathBuf>>,
-    /// The run directory.
-    pub run: RunOut,
+    /// The run directory: `None` writes nothing but the files named
+    /// explicitly (a library caller's choice; the command line always has
+    /// one).
+    pub run: Option<RunOut>,
 }
 
 impl Args {
@@ -183,7 +185,7 @@ impl Args {
             rrd_dir: (!self.no_rrd).then(|| self.rrd_dir.clone()),
             log_hz: self.log_hz,
             plots_dir: (!self.no_plots).then(|| self.plots_dir.clone()),
-            run: self.run.clone(),
+            run: Some(self.run.clone()),
         })
     }
 }
@@ -230,22 +232,62 @@ fn rate_error(e: RateError, log_hz: f64) -> anyhow::Error {
     }
 }
 
+/// A finished verify: the scenarios, the tolerances, every case with its
+/// result (and both engines' samples when kept), the report and where the
+/// run went.
+pub struct Verified {
+    /// The scenarios, each compiled once.
+    pub scenarios: Vec<Scenario>,
+    /// The tolerances the cases were judged by.
+    pub tolerances: crate::harness::compare::Tolerances,
+    /// The cases run, each with its scenario's index.
+    pub cases: Vec<(usize, verify::Case)>,
+    /// Their results, in case order.
+    pub results: Vec<CaseResult>,
+    /// Both engines' samples per case, in case order, when asked for
+    /// (empty otherwise: the command line drops them as each case ends).
+    pub traces: Vec<verify::Traces>,
+    /// The JSON report, as written to `report.json`.
+    pub report: String,
+    /// The published run directory, if there is one.
+    pub run_dir: Option<PathBuf>,
+    /// Pass, or a case failed.
+    pub outcome: Outcome,
+}
+
 /// Runs the cases in parallel, each writing its recording and plot as it
 /// finishes, then the table and the report; publishes the run.
 pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
+    run(o, ctx, false).map(|v| v.outcome)
+}
+
+/// [`exec`], returning everything it computed; `keep_traces` keeps both
+/// engines' samples of every case (memory: steps x signals x 2 per case).
+/// Stops with [`crate::run::Interrupted`] in its chain once `ctx`'s
+/// interrupt is set, removing what it had not published.
+pub fn run(o: &Options, ctx: &RunContext, keep_traces: bool) -> anyhow::Result<Verified> {
     // Fail early on an unwritable report path, before minutes of simulation.
-    let run = o.run.create("verify", ctx)?;
-    let json_path = report_file(o.json.as_deref(), || run.join("report.json"));
-    let json_stdout = json_path.is_none();
+    let run = o
+        .run
+        .as_ref()
+        .map(|r| r.create("verify", ctx))
+        .transpose()?;
+    let in_run = |name: &str| run.as_ref().map(|r| r.join(name));
+    let json_stdout = is_stdout(o.json.as_deref());
+    let json_path = match &o.json {
+        Some(_) if json_stdout => None,
+        Some(j) => Some(j.clone()),
+        None => in_run("report.json"),
+    };
     let json = json_path.as_deref();
     let rrd_path = o
         .rrd_dir
         .as_ref()
-        .map(|d| d.clone().unwrap_or_else(|| run.join("rrd")));
+        .and_then(|d| d.clone().or_else(|| in_run("rrd")));
     let plots_path = o
         .plots_dir
         .as_ref()
-        .map(|d| d.clone().unwrap_or_else(|| run.join("plots")));
+        .and_then(|d| d.clone().or_else(|| in_run("plots")));
     let (rrd_dir, plots_dir) = (rrd_path.as_deref(), plots_path.as_deref());
     if let Some(j) = json {
         check_output_path(j).context("--json")?;
@@ -294,10 +336,11 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
         })
         .collect::<anyhow::Result<_>>()?;
     let work = ctx.begin("verify: cases", Some(cases.len() as u64));
-    let results: Vec<CaseResult> = cases
+    let done: Vec<(CaseResult, Option<verify::Traces>)> = cases
         .par_iter()
         .zip(&staged)
         .map(|((k, case), (rrd, png))| -> anyhow::Result<_> {
+            ctx.check_interrupt()?;
             let (r, traces) = verify::run_case(&scenarios[*k], case, &tol, ctx)
                 .with_context(|| format!("case {case}"))?;
             record::write_case_files(
@@ -310,10 +353,13 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
             )
             .with_context(|| format!("case {case}"))?;
             ctx.item_done();
-            Ok(r)
+            Ok((r, keep_traces.then_some(traces)))
         })
         .collect::<anyhow::Result<_>>()?;
     drop(work);
+    let (results, traces): (Vec<CaseResult>, Vec<Option<verify::Traces>>) =
+        done.into_iter().unzip();
+    let traces: Vec<verify::Traces> = traces.into_iter().flatten().collect();
     // With `--json -` standard output carries the JSON alone; the table goes
     // to standard error.
     let say = |line: &str| ctx.human(json_stdout, line);
@@ -371,25 +417,45 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
         out.write(j, report.as_bytes())?;
     }
     let pass = failed.is_empty();
-    let dir = publish_run(
-        run,
-        out,
-        ctx,
-        Checks {
-            tolerances: Some(&tol),
-            settings: Some(super::common::settings(&scenarios)),
-            pass: Some(pass),
-        },
-    )?;
+    let run_dir = match run {
+        Some(run) => {
+            let dir = publish_run(
+                run,
+                out,
+                ctx,
+                Checks {
+                    tolerances: Some(&tol),
+                    settings: Some(super::common::settings(&scenarios)),
+                    pass: Some(pass),
+                },
+            )?;
+            Some(dir)
+        }
+        None => {
+            out.publish()?;
+            None
+        }
+    };
     if let Some(j) = json {
         say(&format!("wrote {}", j.display()));
     }
-    say(&format!(
-        "run directory {} (run.json: what made these results)",
-        dir.display()
-    ));
+    if let Some(dir) = &run_dir {
+        say(&format!(
+            "run directory {} (run.json: what made these results)",
+            dir.display()
+        ));
+    }
     if json_stdout {
         ctx.out(&report);
     }
-    Ok(Outcome::of(pass))
+    Ok(Verified {
+        scenarios,
+        tolerances: tol,
+        cases,
+        results,
+        traces,
+        report,
+        run_dir,
+        outcome: Outcome::of(pass),
+    })
 }

@@ -60,6 +60,9 @@ pub enum EngineError {
     /// The implicit system has no solution at a sample of an inverse-dynamics run.
     #[error(transparent)]
     Singular(#[from] crate::bondgraph::compile::SingularSystem),
+    /// The caller stopped the run.
+    #[error(transparent)]
+    Interrupted(#[from] crate::run::Interrupted),
     /// The time step is not a positive number.
     #[error("the time step must be positive and finite, got {0} s")]
     Step(f64),
@@ -336,6 +339,7 @@ pub fn run_drive_into(
         }
         if k < steps && (k + 1) % REPORT_EVERY == 0 {
             ctx.advance(REPORT_EVERY as f64 * dt);
+            ctx.check_interrupt()?;
         }
     }
     ctx.advance((steps % REPORT_EVERY) as f64 * dt);

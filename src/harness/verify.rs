@@ -250,7 +250,13 @@ pub fn run_case(
     // other failure is an error.
     let diverged = match replay {
         Ok(()) => None,
-        Err(e) if case.drive == DriveKind::Open && !bondgraph.is_empty() => Some(e.to_string()),
+        Err(e)
+            if case.drive == DriveKind::Open
+                && !bondgraph.is_empty()
+                && !matches!(e, EngineError::Interrupted(_)) =>
+        {
+            Some(e.to_string())
+        }
         Err(e) => return Err(e.into()),
     };
     let energy = match &diverged {

@@ -14,6 +14,7 @@ pub mod run_dir;
 use std::collections::HashSet;
 use std::ffi::OsString;
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
 pub use budget::Budget;
@@ -46,6 +47,12 @@ pub struct RunContext {
     /// The command line as given, program first (kept as the operating
     /// system gave it: an argument need not be UTF-8), for `run.json`.
     pub command_line: Vec<OsString>,
+    /// Set to stop the run: engines stop at their next progress report
+    /// ([`REPORT_EVERY`](progress::REPORT_EVERY) steps) with
+    /// [`Interrupted`], and no new case starts. The command line ends the
+    /// process on a signal instead; an embedding (the Python package) sets
+    /// this on `KeyboardInterrupt`.
+    pub interrupt: Arc<AtomicBool>,
     sink: Arc<dyn Sink>,
     /// Warnings and notes already given.
     said: Mutex<HashSet<String>>,
@@ -78,6 +85,7 @@ impl RunContext {
             verbosity: Verbosity::Normal,
             cleanup: Cleanup::new(),
             command_line: Vec::new(),
+            interrupt: Arc::new(AtomicBool::new(false)),
             sink,
             said: Mutex::new(HashSet::new()),
             inputs: Mutex::new(Vec::new()),
@@ -158,6 +166,15 @@ impl RunContext {
             }
         }
         p
+    }
+
+    /// [`Interrupted`] once [`RunContext::interrupt`] is set.
+    pub fn check_interrupt(&self) -> Result<(), Interrupted> {
+        if self.interrupt.load(Ordering::Relaxed) {
+            Err(Interrupted)
+        } else {
+            Ok(())
+        }
     }
 
     /// The sink.
@@ -244,6 +261,11 @@ impl RunContext {
         self.sink.compiled(what);
     }
 }
+
+/// The run was stopped by its caller ([`RunContext::interrupt`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("interrupted")]
+pub struct Interrupted;
 
 /// Work begun with [`RunContext::begin`]; ends it when dropped.
 #[must_use = "the work ends when this is dropped"]
