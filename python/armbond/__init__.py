@@ -337,6 +337,7 @@ def verify(
     rrd: bool = True,
     plots: bool = True,
     log_hz: float = 50.0,
+    signals: bool = True,
     progress: Progress = None,
 ) -> Report:
     """``armbond verify``: every case of the robot through MuJoCo and the
@@ -348,6 +349,10 @@ def verify(
     6-DOF arm). ``out`` names a run directory to write as the command line
     does (report.json, run.json and, unless ``rrd`` / ``plots`` is False,
     the recordings and plots); without it nothing is written.
+    ``signals``: keep both engines' signals of every case as arrays (16
+    bytes per signal and step of each case, both engines; about 5 n + 1
+    signals for n joints, more with drives); False keeps only the verdicts
+    and the report, and each case's ``mujoco`` and ``bondgraph`` are empty.
     ``progress``: True for a line per case on standard error, or a callable
     ``progress(what, done, total)``.
     """
@@ -373,6 +378,7 @@ def verify(
         rrd=bool(rrd),
         plots=bool(plots),
         log_hz=float(log_hz),
+        signals=bool(signals),
         progress=cb,
     )
     report = json.loads(d["report"])
@@ -382,6 +388,8 @@ def verify(
         names = c["signals"]
 
         def arrays(key: str) -> dict[str, np.ndarray]:
+            if not signals:
+                return {}
             a = np.frombuffer(c[key], dtype="<f8").reshape(c[f"{key}_rows"], len(names))
             return {s: a[:, k] for k, s in enumerate(names)}
 

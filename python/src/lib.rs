@@ -631,7 +631,7 @@ impl BondGraph {
 /// `armbond verify`: the same options, validated by the command's own
 /// code, and the same report; returns a dict the Python layer wraps.
 #[pyfunction]
-#[pyo3(signature = (*, urdf=None, model=None, drives=None, motions=None, dt=None, integrator="rk4", gravity=None, tolerances=None, params=None, bondgraph_params=None, six_dof=None, mode="all", motion="all", drive="all", reference=false, out=None, force=false, rrd=true, plots=true, log_hz=50.0, progress=None))]
+#[pyo3(signature = (*, urdf=None, model=None, drives=None, motions=None, dt=None, integrator="rk4", gravity=None, tolerances=None, params=None, bondgraph_params=None, six_dof=None, mode="all", motion="all", drive="all", reference=false, out=None, force=false, rrd=true, plots=true, log_hz=50.0, signals=true, progress=None))]
 #[allow(clippy::too_many_arguments)]
 fn verify<'py>(
     py: Python<'py>,
@@ -655,6 +655,7 @@ fn verify<'py>(
     rrd: bool,
     plots: bool,
     log_hz: f64,
+    signals: bool,
     progress: Option<Py<PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     if urdf.is_none() {
@@ -717,7 +718,7 @@ fn verify<'py>(
         options.plots_dir = None;
     }
     let (ctx, sink) = context(progress);
-    let v = run_detached(py, &ctx, || verify_cmd::run(&options, &ctx, true))?
+    let v = run_detached(py, &ctx, || verify_cmd::run(&options, &ctx, signals))?
         .map_err(|e| py_error(&e))?;
     let d = PyDict::new(py);
     d.set_item("passed", v.outcome == armbond::cli::Outcome::Pass)?;
@@ -726,8 +727,10 @@ fn verify<'py>(
     d.set_item("run_dir", v.run_dir.as_deref().map(Path::to_owned))?;
     d.set_item("messages", sink.messages())?;
     let cases = pyo3::types::PyList::empty(py);
-    for (((k, _), r), traces) in v.cases.iter().zip(&v.results).zip(&v.traces) {
-        let specs = armbond::harness::compare::signals(v.scenarios[*k].trusted());
+    let none = armbond::harness::verify::Traces::default();
+    for (k, ((c, _), r)) in v.cases.iter().zip(&v.results).enumerate() {
+        let (traces, k) = (v.traces.get(k).unwrap_or(&none), *c);
+        let specs = armbond::harness::compare::signals(v.scenarios[k].trusted());
         let c = PyDict::new(py);
         c.set_item("name", &r.name)?;
         c.set_item("passed", r.pass)?;

@@ -162,8 +162,9 @@ def test_verify_ur5_gives_the_command_lines_verdicts_and_figures(tmp_path):
     run = cli("verify", "--urdf", str(ur5()), "--json", str(cli_json), "--no-rrd", "--no-plots",
               "--out", str(tmp_path / "run"))
     assert run.returncode == 0, run.stderr
-    rep = armbond.verify(urdf=ur5(), rrd=False, plots=False)
+    rep = armbond.verify(urdf=ur5(), rrd=False, plots=False, signals=False)
     assert rep.to_json() == cli_json.read_text()
+    assert all(c.mujoco == {} and c.bondgraph == {} for c in rep.cases.values())
     assert rep.passed and all(c.passed for c in rep.cases.values())
 
 
