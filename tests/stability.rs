@@ -272,3 +272,157 @@ fn a_huge_gear_ratio_leaves_the_winding_rotor_oscillation_as_the_fastest_mode() 
         assert!(c.is_stable(), "N = {n:e}: {c:?}");
     }
 }
+
+/// A mass driven by a force input `u`, nothing else: a free mass, whose
+/// open model allows any step.
+const DRIVEN_MASS: &str = r#"
+[[input]]
+name = "u"
+[[element]]
+name = "drive"
+kind = "Se"
+input = "u"
+[[element]]
+name = "j"
+kind = "1"
+[[element]]
+name = "mass"
+kind = "I"
+value = 2.0
+[[bond]]
+name = "a"
+from = "drive"
+to = "j"
+[[bond]]
+name = "b"
+from = "j"
+to = "mass"
+"#;
+
+/// Under velocity feedback `u = -kd v` held over each step, one step maps
+/// the speed `v -> (1 - h kd / m) v` exactly, by RK4 and by the
+/// semi-implicit Euler alike (the force is constant over the step, so
+/// every stage agrees): stable up to `h = 2 m / kd`, where the open model
+/// has no limit, and below RK4's continuous-time limit of 2.785 m / kd,
+/// because the command is held, not re-evaluated at the stages.
+#[test]
+fn a_loop_closed_by_feedback_held_over_the_step_has_its_own_limit() {
+    use armbond::bondgraph::stability::check_step_with;
+    let mf = file::parse(DRIVEN_MASS, Path::new("driven_mass.toml")).unwrap();
+    let (m, kd) = (2.0, 4000.0);
+    let limit = 2.0 * m / kd;
+    let feedback = |x: &[f64], u: &mut [f64]| u[0] = -kd * x[0] / m;
+    for make in [&rk4 as &dyn Fn(f64) -> _, &euler] {
+        let mut sys = System::new(&mf.model);
+        let open = check_step(&mut sys, make, 0.0, &mf.initial, 10.0 * limit).unwrap();
+        assert!(open.is_stable(), "{open:?}");
+        let mut closed = |h| check_step_with(&mut sys, make, 0.0, &mf.initial, h, Some(&feedback));
+        let below = closed(0.9 * limit).unwrap();
+        assert!(below.is_stable(), "{below:?}");
+        let above = closed(5.0 * limit).unwrap();
+        assert!(!above.is_stable(), "{above:?}");
+        let found = above.limit.expect("a limit");
+        // Bisection to 1e-4 and the growth tolerance: the amplification
+        // h kd / m - 1 rises with slope 2 in h / limit past the limit.
+        assert!(
+            (found / limit - 1.0).abs() < 1e-3,
+            "limit {found} against 2 m / kd = {limit}"
+        );
+        assert_eq!(suggested_step(found), 5e-4);
+        assert_eq!(sys.inputs(), &[0.0], "the check leaves the inputs as found");
+    }
+}
+
+/// A planar chain of `n` links, 0.3 m and 1 kg each, on parallel
+/// horizontal axes (every joint lifts what is beyond it), effort limits
+/// out of the way.
+fn planar_chain(n: usize) -> String {
+    let mut s = format!("<robot name=\"chain{n}\">\n<link name=\"base\"/>\n");
+    for k in 0..n {
+        s += &format!(
+            "<link name=\"l{k}\"><inertial><origin xyz=\"0.15 0 0\"/><mass value=\"1\"/><inertia ixx=\"0.001\" iyy=\"0.0075\" izz=\"0.0075\" ixy=\"0\" ixz=\"0\" iyz=\"0\"/></inertial></link>\n"
+        );
+        let (parent, x) = if k == 0 {
+            ("base".to_owned(), 0.0)
+        } else {
+            (format!("l{}", k - 1), 0.3)
+        };
+        s += &format!(
+            "<joint name=\"j{k}\" type=\"revolute\"><parent link=\"{parent}\"/><child link=\"l{k}\"/><origin xyz=\"{x} 0 0\"/><axis xyz=\"0 1 0\"/><limit lower=\"-3\" upper=\"3\" effort=\"1e7\" velocity=\"10\"/></joint>\n"
+        );
+    }
+    s + "</robot>\n"
+}
+
+/// The default PD on a coupled chain: each joint's derivative gain is tuned
+/// on its own inertia (the mass matrix's diagonal) but acts on the far
+/// smaller one it sees with the joints beyond it free, a mode near
+/// 3.6e3 1/s that RK4 at 1 ms does not hold, though the open chain's modes
+/// are slow. The open-model check passed it; MuJoCo went to NaN at 30 ms
+/// (checked here with the loop run in MuJoCo alone), and with effort limits
+/// the cases failed "beyond round-off". The closed-loop check refuses a
+/// given 1 ms with the step to use, and without `--dt` that step is taken,
+/// with a note, and every case passes.
+#[test]
+fn the_step_check_closes_the_controllers_loop() {
+    use armbond::harness::controller::Controller;
+    use armbond::harness::engine;
+    use armbond::harness::mujoco_engine::MujocoEngine;
+    use armbond::harness::trajectory::default_sweeps;
+    use armbond::robot::{Integrator, Robot, SimOptions};
+    let dir = temp_dir("closed-loop-step");
+    let urdf = dir.join("chain4.urdf");
+    std::fs::write(&urdf, planar_chain(4)).unwrap();
+    let robot = Robot::from_urdf_file(&urdf, None).unwrap();
+    let motions = default_sweeps(&robot);
+    let q0 = motions[0].1.start();
+    let controller = Controller::default_for(&robot, &q0, 9.80665);
+    let ctx = armbond::run::RunContext::default();
+    let mujoco_run = |dt: f64| {
+        let options = SimOptions {
+            model_name: "chain4".into(),
+            timestep: dt,
+            integrator: Integrator::Rk4,
+            gravity: 9.80665,
+        };
+        let xml = armbond::robot::mjcf::write(&robot, &options);
+        let model = armbond::mujoco::Model::from_xml_str(&xml, "chain4").unwrap();
+        let mut mj = MujocoEngine::new(&model, &robot).unwrap();
+        engine::run(&mut mj, &motions[0].1, &controller, 100, &ctx).map(|_| ())
+    };
+    let diverged = mujoco_run(1e-3).expect_err("MuJoCo's own run at 1 ms diverges");
+    assert!(diverged.to_string().contains("unstable"), "{diverged}");
+    mujoco_run(2e-4).expect("MuJoCo at the step the check names");
+
+    let u = urdf.to_str().unwrap();
+    let out = armbond(
+        &[
+            "verify",
+            "--urdf",
+            u,
+            "--dt",
+            "1e-3",
+            "--no-rrd",
+            "--no-plots",
+        ],
+        &dir,
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("RK4 at a step of 1e-3 s is unstable")
+            && stderr.contains("under its controller")
+            && stderr.contains("use a step of at most 2e-4 s"),
+        "{stderr}"
+    );
+    let out = armbond(&["verify", "--urdf", u, "--no-rrd", "--no-plots"], &dir);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{stderr}{stdout}");
+    assert!(
+        stderr.contains("the default step of 1e-3 s is unstable for this robot")
+            && stderr.contains("using 2e-4 s"),
+        "{stderr}"
+    );
+    assert!(stdout.contains("10 of 10 cases pass"), "{stdout}");
+}

@@ -93,6 +93,12 @@ pub fn suggested_step(limit: f64) -> f64 {
     m * decade
 }
 
+/// Inputs as a function of the state: a controller's law, `feedback(x, u)`
+/// filling every input `u` from the state `x`. A step check with feedback
+/// evaluates it at the start of each step and holds it over the step
+/// (zero-order hold), as a sampled controller does.
+pub type Feedback<'a> = dyn Fn(&[f64], &mut [f64]) + 'a;
+
 /// Checks the step `h` of the fixed-step scheme that `make` builds, for
 /// `system` at time `t0` and model state `x0` (inputs as set on the
 /// system). When `h` is unstable, bisects for the largest stable step.
@@ -103,9 +109,35 @@ pub fn check_step(
     x0: &[f64],
     h: f64,
 ) -> Result<StepStability, IntegrateError> {
+    check_step_with(system, make, t0, x0, h, None)
+}
+
+/// [`check_step`] with the loop closed by `feedback` when given: the rates'
+/// Jacobian is the closed loop's (`f_x + f_u du/dx`), and each perturbed
+/// step runs under the inputs `feedback` gives at its start, so the
+/// amplification is the sampled closed loop's. A controller's gains can
+/// make a fast mode the open model does not have (a derivative gain on a
+/// joint whose effective inertia, with the joints beyond it free, is far
+/// below the inertia it was tuned for). The inputs are left as `feedback`
+/// gave them at `x0`.
+pub fn check_step_with(
+    system: &mut System<'_>,
+    make: &dyn Fn(f64) -> Result<Box<dyn Integrator>, IntegrateError>,
+    t0: f64,
+    x0: &[f64],
+    h: f64,
+    feedback: Option<&Feedback<'_>>,
+) -> Result<StepStability, IntegrateError> {
     let base = system.initial_state(x0);
     let delta: Vec<f64> = x0.iter().map(|v| 1e-6 * v.abs().max(1e-3)).collect();
-    let a = rate_jacobian(system, t0, &base, &delta)?;
+    let mut inputs = system.inputs().to_vec();
+    let mut close = |system: &mut System<'_>, x: &[f64]| {
+        if let Some(f) = feedback {
+            f(x, &mut inputs);
+            system.set_inputs(&inputs);
+        }
+    };
+    let a = rate_jacobian(system, t0, &base, &delta, &mut close)?;
     if a.iter().any(|v| !v.is_finite()) {
         return Err(IntegrateError::NonFiniteRates(t0));
     }
@@ -117,7 +149,9 @@ pub fn check_step(
     let allowed_at = |h: f64| spectral_radius(&(&a * h).exp()).max(1.0);
     let mut amplification_at = |h: f64| -> Result<f64, IntegrateError> {
         let mut integ = make(h)?;
-        step_amplification(system, integ.as_mut(), t0, &base, &delta, h)
+        let amp = step_amplification(system, integ.as_mut(), t0, &base, &delta, h, &mut close);
+        close(system, &base);
+        amp
     };
     let amplification = amplification_at(h)?;
     let mut out = StepStability {
@@ -160,12 +194,14 @@ pub fn check_step(
     Ok(out)
 }
 
-/// The rates' Jacobian over the model states, by central differences.
+/// The rates' Jacobian over the model states, by central differences,
+/// each evaluation under the inputs `close` sets for its state.
 fn rate_jacobian(
     system: &mut System<'_>,
     t0: f64,
     base: &[f64],
     delta: &[f64],
+    close: &mut dyn FnMut(&mut System<'_>, &[f64]),
 ) -> Result<DMatrix<f64>, IntegrateError> {
     let n = delta.len();
     let dim = base.len();
@@ -173,8 +209,10 @@ fn rate_jacobian(
     let (mut x, mut fp, mut fm) = (base.to_vec(), vec![0.0; dim], vec![0.0; dim]);
     for j in 0..n {
         x[j] = base[j] + delta[j];
+        close(system, &x);
         system.evaluate(t0, &x, &mut fp)?;
         x[j] = base[j] - delta[j];
+        close(system, &x);
         system.evaluate(t0, &x, &mut fm)?;
         x[j] = base[j];
         for i in 0..n {
@@ -193,6 +231,7 @@ fn step_amplification(
     base: &[f64],
     delta: &[f64],
     h: f64,
+    close: &mut dyn FnMut(&mut System<'_>, &[f64]),
 ) -> Result<f64, IntegrateError> {
     let n = delta.len();
     if n == 0 {
@@ -200,6 +239,7 @@ fn step_amplification(
     }
     let mut phi = DMatrix::zeros(n, n);
     let mut step = |x: &mut Vec<f64>| -> Result<(), IntegrateError> {
+        close(system, x);
         let mut t = t0;
         integ.advance(system as &mut dyn OdeSystem, &mut t, x, t0 + h)
     };

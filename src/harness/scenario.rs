@@ -55,13 +55,18 @@ pub enum ScenarioError {
     Attach(#[from] AttachError),
     /// The time step is above the scheme's stability limit.
     #[error(
-        "{explanation} (robot `{name}` at rest at the start of its first motion, commands zero)"
+        "{explanation} (robot `{name}` at rest at the start of its first motion, {conditions})"
     )]
     UnstableStep {
         /// The scenario.
         name: String,
         /// The limit and a step to use.
         explanation: String,
+        /// Under what inputs: zero commands (the open model, as an
+        /// open-loop replay runs it) or the controller's loop closed.
+        conditions: &'static str,
+        /// A step to use, when the limit was found.
+        suggested: Option<f64>,
     },
     /// A motion does not fit the robot.
     #[error("motion `{motion}`: {source}")]
@@ -268,27 +273,16 @@ impl Scenario {
             &q0,
         )?;
         ctx.compiled(&format!("user model {}", source.path().display()));
-        let (kind, dt) = (self.setup.options.integrator, self.setup.options.timestep);
-        let make = |h: f64| kind.integrator(h);
-        let mut system = user.file.system();
-        let check = crate::bondgraph::stability::check_step(
-            &mut system,
-            &make,
-            0.0,
+        self.check_step_both(
+            &mut user.file.system(),
+            &user.ports,
             &user.rest_state(&q0),
-            dt,
-        )
-        .map_err(ScenarioError::StepCheck)?;
-        if !check.is_stable() {
-            return Err(ScenarioError::UnstableStep {
-                name: format!(
-                    "{} (the model {})",
-                    self.setup.name,
-                    source.path().display()
-                ),
-                explanation: check.explain(kind.name()),
-            });
-        }
+            format!(
+                "{} (the model {})",
+                self.setup.name,
+                source.path().display()
+            ),
+        )?;
         Ok(Scenario {
             user: Some(Arc::new(user)),
             ..self.clone()
@@ -447,23 +441,85 @@ impl Scenario {
         dt: f64,
     ) -> Result<(), ScenarioError> {
         let q0 = self.setup.start();
-        let make = |h: f64| kind.integrator(h);
-        let mut system = crate::bondgraph::simulate::System::new(&graph.model);
-        let check = crate::bondgraph::stability::check_step(
-            &mut system,
-            &make,
-            0.0,
+        self.check_step_at(
+            &mut crate::bondgraph::simulate::System::new(&graph.model),
+            &super::bondgraph_engine::robot_ports(graph),
             &graph.rest_state(&q0),
+            self.setup.name.clone(),
+            kind,
             dt,
         )
-        .map_err(ScenarioError::StepCheck)?;
-        if check.is_stable() {
-            return Ok(());
+    }
+
+    /// [`Scenario::check_step_at`] at the scenario's own scheme and step.
+    fn check_step_both(
+        &self,
+        system: &mut crate::bondgraph::simulate::System<'_>,
+        ports: &[super::bondgraph_engine::JointPorts],
+        x0: &[f64],
+        name: String,
+    ) -> Result<(), ScenarioError> {
+        let (kind, dt) = (self.setup.options.integrator, self.setup.options.timestep);
+        self.check_step_at(system, ports, x0, name, kind, dt)
+    }
+
+    /// The step check of one bond graph (`system`, its joints at `ports`,
+    /// from state `x0`), twice: the open model under zero commands, which
+    /// an open-loop replay runs, then the loop closed by the scenario's
+    /// controller (sampled and held over each step) at the reference of the
+    /// first motion's start, which every closed-loop case runs. The second
+    /// catches a controller whose gains make a mode faster than the step
+    /// allows though the open model is slow (the default PD on a coupled
+    /// chain: each joint's derivative gain is tuned on its own inertia,
+    /// but acts on the far smaller inertia it sees with the joints beyond
+    /// it free).
+    fn check_step_at(
+        &self,
+        system: &mut crate::bondgraph::simulate::System<'_>,
+        ports: &[super::bondgraph_engine::JointPorts],
+        x0: &[f64],
+        name: String,
+        kind: Integrator,
+        dt: f64,
+    ) -> Result<(), ScenarioError> {
+        use super::bondgraph_engine::combine;
+        use crate::bondgraph::stability::{check_step_with, suggested_step};
+        let make = |h: f64| kind.integrator(h);
+        let references = self.setup.motions[0].1.at(0.0);
+        let controller = &self.setup.controller;
+        let base = system.inputs().to_vec();
+        let closed = |x: &[f64], u: &mut [f64]| {
+            u.copy_from_slice(&base);
+            let q: Vec<f64> = ports.iter().map(|p| x[p.angle_state]).collect();
+            let qd: Vec<f64> = ports.iter().map(|p| combine(&p.speed, x)).collect();
+            for (p, c) in ports.iter().zip(controller.command(&references, &q, &qd)) {
+                u[p.command.index()] = c;
+            }
+        };
+        let cases: [(
+            Option<&crate::bondgraph::stability::Feedback<'_>>,
+            &'static str,
+        ); 2] = [
+            (None, "commands zero"),
+            (
+                Some(&closed),
+                "under its controller: the PD loops and gravity compensation closed, each command held over a step",
+            ),
+        ];
+        for (feedback, conditions) in cases {
+            let check = check_step_with(system, &make, 0.0, x0, dt, feedback)
+                .map_err(ScenarioError::StepCheck)?;
+            system.set_inputs(&base);
+            if !check.is_stable() {
+                return Err(ScenarioError::UnstableStep {
+                    name,
+                    explanation: check.explain(kind.name()),
+                    conditions,
+                    suggested: check.limit.map(suggested_step),
+                });
+            }
         }
-        Err(ScenarioError::UnstableStep {
-            name: self.setup.name.clone(),
-            explanation: check.explain(kind.name()),
-        })
+        Ok(())
     }
 
     /// A robot from a URDF (and an optional drive file and trajectory
@@ -551,17 +607,35 @@ impl Scenario {
             integrator,
             gravity,
         };
-        Scenario::new(
-            Setup {
-                name,
-                trusted: robot.clone(),
-                candidate: robot,
-                options,
-                controller,
-                motions,
-            },
-            ctx,
-        )
+        let mut setup = Setup {
+            name,
+            trusted: robot.clone(),
+            candidate: robot,
+            options,
+            controller,
+            motions,
+        };
+        // The default step is a rule of thumb on the drives' modes; where
+        // the step check finds it unstable (a stiff damper, a fast loop),
+        // the step it names is taken, with a note. A step the user gave is
+        // never changed: it is refused with the step to use.
+        for _ in 0..MAX_STEP_CHOICES {
+            match Scenario::new(setup.clone(), ctx) {
+                Err(ScenarioError::UnstableStep {
+                    suggested: Some(h),
+                    conditions,
+                    ..
+                }) if dt.is_none() && h < setup.options.timestep => {
+                    ctx.note(&format!(
+                        "{}: the default step of {:e} s is unstable for this robot ({conditions}); using {h:e} s, the step the check names (pass --dt to choose one)",
+                        setup.name, setup.options.timestep
+                    ));
+                    setup.options.timestep = h;
+                }
+                other => return other,
+            }
+        }
+        Scenario::new(setup, ctx)
     }
 
     /// Where a finite, valid model makes no physical sense for its motions,
@@ -699,6 +773,13 @@ pub fn default_timestep(robot: &Robot, q0: &[f64]) -> f64 {
         MAX_DEFAULT_TIMESTEP
     }
 }
+
+/// How many times a scenario without a given step takes the step its
+/// check names before the check's verdict stands: the open model's
+/// limit, then the closed loop's, then one for luck (each is half the
+/// limit found, so a second refusal at the same point means the limit
+/// moved with the step, which a third try does not fix).
+pub const MAX_STEP_CHOICES: usize = 3;
 
 /// Samples per motion in [`Scenario::implausibilities`].
 pub const PLAUSIBILITY_SAMPLES: usize = 400;
