@@ -5,6 +5,8 @@ use std::path::Path;
 use std::process::Command;
 
 use armbond::bondgraph::file;
+
+mod common;
 use armbond::bondgraph::graph::{Signal, Variable};
 use armbond::bondgraph::linear::state_space;
 
@@ -155,4 +157,76 @@ fn cli_simulates_the_model_file_and_prints_a_balanced_ledger() {
     let dot_text = std::fs::read_to_string(&dot).unwrap();
     assert!(dot_text.starts_with("digraph bondgraph {") && dot_text.contains("tee"));
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// An RC ladder of `n` sections as a model file: a source, then per
+/// section a 1-junction with a resistor and a 0-junction with a capacitor.
+fn ladder(n: usize) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::from("[[element]]\nname = \"src\"\nkind = \"Se\"\nvalue = 1.0\n");
+    let mut prev = "src".to_owned();
+    for k in 0..n {
+        let _ = write!(
+            s,
+            "[[element]]\nname = \"j{k}\"\nkind = \"1\"\n[[element]]\nname = \"r{k}\"\nkind = \"R\"\nvalue = 1.0\n\
+             [[element]]\nname = \"n{k}\"\nkind = \"0\"\n[[element]]\nname = \"c{k}\"\nkind = \"C\"\nvalue = 1.0\n\
+             [[bond]]\nname = \"a{k}\"\nfrom = \"{prev}\"\nto = \"j{k}\"\n[[bond]]\nname = \"b{k}\"\nfrom = \"j{k}\"\nto = \"r{k}\"\n\
+             [[bond]]\nname = \"d{k}\"\nfrom = \"j{k}\"\nto = \"n{k}\"\n[[bond]]\nname = \"e{k}\"\nfrom = \"n{k}\"\nto = \"c{k}\"\n"
+        );
+        prev = format!("n{k}");
+    }
+    s
+}
+
+/// The largest ladder under the model-file size cap (4 MiB: 10,800
+/// sections, 43,201 elements and 43,200 bonds) reads and compiles. Names
+/// were checked by a linear scan over every name and a bond's ports by one
+/// over every bond: 62 s for this file. With hash maps and per-element
+/// bond lists it takes 0.9 s here (one run), so the bound below, half the
+/// quadratic's time, guards the complexity, not the speed. One section
+/// more is refused by the size cap, naming it.
+#[test]
+fn the_largest_model_file_under_the_size_cap_compiles_in_linear_time() {
+    let text = ladder(10_800);
+    assert!(text.len() as u64 <= file::MAX_FILE_BYTES, "{}", text.len());
+    let start = std::time::Instant::now();
+    let mf = file::parse(&text, Path::new("ladder.toml")).expect("the ladder compiles");
+    let took = start.elapsed().as_secs_f64();
+    assert_eq!(mf.model.graph().elements().len(), 43_201);
+    assert_eq!(mf.model.n_states(), 10_800);
+    assert!(took < 30.0, "{took} s");
+    let dir = common::temp_dir("ladder-cap");
+    let big = dir.join("ladder.toml");
+    std::fs::write(&big, ladder(11_300)).unwrap();
+    let out = common::armbond(&["graph", big.to_str().unwrap()], &dir);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        stderr.contains("ladder.toml") && stderr.contains("larger than the 4194304-byte limit"),
+        "{stderr}"
+    );
+}
+
+/// Names are data the graph keeps in a map: an empty one is refused as
+/// empty (it was called a duplicate), a duplicate across kinds (an element
+/// and a bond) as a duplicate, and a bond from an element to itself.
+#[test]
+fn empty_duplicate_and_self_bonds_are_refused_by_name() {
+    use armbond::bondgraph::graph::{BondGraph, GraphError, Kind};
+    let mut g = BondGraph::new();
+    assert_eq!(g.add("", Kind::One).unwrap_err(), GraphError::EmptyName);
+    let j = g.add("j", Kind::One).unwrap();
+    let k = g.add("k", Kind::Zero).unwrap();
+    assert_eq!(
+        g.bond("j", j.port(), k.port()).unwrap_err(),
+        GraphError::DuplicateName("j".into())
+    );
+    let b = g.bond("b", j.port(), k.port()).unwrap();
+    assert_eq!(g.bond_id("b"), Some(b));
+    assert_eq!(g.element_id("b"), None, "a bond's name is not an element's");
+    assert!(matches!(
+        g.bond("self", j.port(), j.port()),
+        Err(GraphError::BadPort { .. })
+    ));
+    assert_eq!(g.element_id("k"), Some(k));
 }

@@ -6,6 +6,7 @@
 //! elements (TF, GY, MTF, MGY) have port 1 (power in) and port 2 (power out).
 //! TF: `e1 = m e2`, `f2 = m f1`. GY: `e1 = r f2`, `e2 = r f1`.
 
+use std::collections::HashMap;
 use std::fmt;
 use std::sync::Arc;
 
@@ -336,6 +337,9 @@ pub enum GraphError {
     /// Two things with one name.
     #[error("duplicate name `{0}`")]
     DuplicateName(String),
+    /// An empty name.
+    #[error("a name must not be empty")]
+    EmptyName,
     /// A port that does not exist or is already used.
     #[error("bond `{bond}`: {message}")]
     BadPort {
@@ -364,6 +368,11 @@ pub enum GraphError {
 
 /// A bond graph under construction (and, once complete, the input of
 /// [`super::causality::assign`]).
+///
+/// Names are looked up in hash maps and each element keeps the bonds at it,
+/// so building a graph of `n` elements and bonds costs `O(n)` expected
+/// time, and a lookup by name or the bonds at an element `O(1)` and
+/// `O(degree)`.
 #[derive(Clone, Debug, Default)]
 pub struct BondGraph {
     pub(crate) elements: Vec<Element>,
@@ -371,6 +380,19 @@ pub struct BondGraph {
     pub(crate) displacements: Vec<Displacement>,
     pub(crate) inputs: Vec<String>,
     pub(crate) groups: Vec<ModulusGroup>,
+    /// Every name given, to the thing that has it.
+    names: HashMap<String, Named>,
+    /// Per element, the bonds at it: (port index, bond, whether it points in).
+    incident: Vec<Vec<(u8, BondId, bool)>>,
+}
+
+/// What a name in a graph names.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Named {
+    Element(u32),
+    Bond(u32),
+    Displacement(u32),
+    Input(u32),
 }
 
 impl BondGraph {
@@ -380,11 +402,9 @@ impl BondGraph {
     }
 
     fn check_name(&self, name: &str) -> Result<(), GraphError> {
-        let taken = self.elements.iter().any(|e| e.name == name)
-            || self.bonds.iter().any(|b| b.name == name)
-            || self.displacements.iter().any(|d| d.name == name)
-            || self.inputs.iter().any(|i| i == name);
-        if taken || name.is_empty() {
+        if name.is_empty() {
+            Err(GraphError::EmptyName)
+        } else if self.names.contains_key(name) {
             Err(GraphError::DuplicateName(name.to_owned()))
         } else {
             Ok(())
@@ -431,18 +451,23 @@ impl BondGraph {
             }
             _ => {}
         }
+        let id = self.elements.len() as u32;
+        self.names.insert(name.to_owned(), Named::Element(id));
         self.elements.push(Element {
             name: name.to_owned(),
             kind,
         });
-        Ok(ElementId(self.elements.len() as u32 - 1))
+        self.incident.push(Vec::new());
+        Ok(ElementId(id))
     }
 
     /// Declares an external input signal.
     pub fn add_input(&mut self, name: &str) -> Result<InputId, GraphError> {
         self.check_name(name)?;
+        let id = self.inputs.len() as u32;
+        self.names.insert(name.to_owned(), Named::Input(id));
         self.inputs.push(name.to_owned());
-        Ok(InputId(self.inputs.len() as u32 - 1))
+        Ok(InputId(id))
     }
 
     /// Connects two ports; power is positive from `from` to `to`. For a
@@ -459,12 +484,9 @@ impl BondGraph {
                 .elements
                 .get(end.element.index())
                 .ok_or_else(|| bad("no such element".into()))?;
-            let used: Vec<u8> = self
-                .bonds
+            let used: Vec<u8> = self.incident[end.element.index()]
                 .iter()
-                .flat_map(|b| [b.from, b.to])
-                .filter(|p| p.element == end.element)
-                .map(|p| p.index)
+                .map(|&(port, _, _)| port)
                 .collect();
             match el.kind.ports() {
                 PortCount::One => {
@@ -492,16 +514,32 @@ impl BondGraph {
                     }
                 }
                 PortCount::Many => {
-                    end.index = used.len() as u8;
+                    end.index = u8::try_from(used.len()).map_err(|_| {
+                        bad(format!(
+                            "junction `{}` already has {} bonds, the most one takes",
+                            el.name,
+                            u8::MAX as usize + 1
+                        ))
+                    })?;
                 }
             }
         }
+        if ends[0].element == ends[1].element {
+            return Err(GraphError::BadPort {
+                bond: name.to_owned(),
+                message: "a bond joins two elements, not an element to itself".into(),
+            });
+        }
+        let id = BondId(self.bonds.len() as u32);
+        self.names.insert(name.to_owned(), Named::Bond(id.0));
+        self.incident[ends[0].element.index()].push((ends[0].index, id, false));
+        self.incident[ends[1].element.index()].push((ends[1].index, id, true));
         self.bonds.push(Bond {
             name: name.to_owned(),
             from: ends[0],
             to: ends[1],
         });
-        Ok(BondId(self.bonds.len() as u32 - 1))
+        Ok(id)
     }
 
     /// Declares a displacement state: the time integral of a bond's flow
@@ -515,11 +553,13 @@ impl BondGraph {
         if bond.index() >= self.bonds.len() {
             return Err(GraphError::DuplicateName(format!("{name}: no such bond")));
         }
+        let id = self.displacements.len() as u32;
+        self.names.insert(name.to_owned(), Named::Displacement(id));
         self.displacements.push(Displacement {
             name: name.to_owned(),
             bond,
         });
-        Ok(DisplacementId(self.displacements.len() as u32 - 1))
+        Ok(DisplacementId(id))
     }
 
     /// Adds a modulus group with `outputs` outputs; MTFs and MGYs use its
@@ -598,51 +638,37 @@ impl BondGraph {
     }
     /// An element by name.
     pub fn element_id(&self, name: &str) -> Option<ElementId> {
-        self.elements
-            .iter()
-            .position(|e| e.name == name)
-            .map(|i| ElementId(i as u32))
+        match self.names.get(name) {
+            Some(Named::Element(i)) => Some(ElementId(*i)),
+            _ => None,
+        }
     }
     /// A bond by name.
     pub fn bond_id(&self, name: &str) -> Option<BondId> {
-        self.bonds
-            .iter()
-            .position(|b| b.name == name)
-            .map(|i| BondId(i as u32))
+        match self.names.get(name) {
+            Some(Named::Bond(i)) => Some(BondId(*i)),
+            _ => None,
+        }
     }
     /// A displacement by name.
     pub fn displacement_id(&self, name: &str) -> Option<DisplacementId> {
-        self.displacements
-            .iter()
-            .position(|d| d.name == name)
-            .map(|i| DisplacementId(i as u32))
+        match self.names.get(name) {
+            Some(Named::Displacement(i)) => Some(DisplacementId(*i)),
+            _ => None,
+        }
     }
     /// An input by name.
     pub fn input_id(&self, name: &str) -> Option<InputId> {
-        self.inputs
-            .iter()
-            .position(|d| d == name)
-            .map(|i| InputId(i as u32))
+        match self.names.get(name) {
+            Some(Named::Input(i)) => Some(InputId(*i)),
+            _ => None,
+        }
     }
 
-    /// The bonds at an element, with `true` where the bond points into it.
+    /// The bonds at an element in port order, with `true` where the bond
+    /// points into it.
     pub(crate) fn bonds_at(&self, e: ElementId) -> Vec<(BondId, bool)> {
-        let mut v: Vec<(u8, BondId, bool)> = self
-            .bonds
-            .iter()
-            .enumerate()
-            .flat_map(|(i, b)| {
-                let id = BondId(i as u32);
-                let mut out = Vec::new();
-                if b.to.element == e {
-                    out.push((b.to.index, id, true));
-                }
-                if b.from.element == e {
-                    out.push((b.from.index, id, false));
-                }
-                out
-            })
-            .collect();
+        let mut v = self.incident[e.index()].clone();
         v.sort_by_key(|x| x.0);
         v.into_iter().map(|(_, b, inward)| (b, inward)).collect()
     }
