@@ -4,6 +4,13 @@ example-robot-data ships, one row each (robot, joints, cases, verdict, time,
 the cause of a refusal), written as a Markdown table.
 
     scripts/census.py [--armbond BIN] [--robots DIR] [--timeout S] [--out docs/robots.md]
+    scripts/census.py --shard I/N --rows rows_I.json     # one shard of the robots (I from 0)
+    scripts/census.py --merge rows_*.json [--out ...]    # the table from every shard's rows
+
+Sharded, the robots are dealt round robin (robot k of the sorted list to
+shard k mod N), so N machines (a Slurm array: --shard
+$SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT) each run a part; --merge
+checks that every robot is there exactly once and writes the table.
 
 Each robot runs at the default settings, in a scratch directory that is
 removed afterwards; a run past the timeout is recorded as such. The table
@@ -50,12 +57,29 @@ def main() -> int:
     ap.add_argument("--robots", type=Path, default=None)
     ap.add_argument("--timeout", type=float, default=300.0)
     ap.add_argument("--out", type=Path, default=Path("docs/robots.md"))
+    ap.add_argument("--shard", default=None, help="I/N: run only robots k with k mod N == I")
+    ap.add_argument("--rows", type=Path, default=None, help="write this shard's rows as JSON")
+    ap.add_argument("--merge", type=Path, nargs="+", default=None, help="shards' rows to join into the table")
     a = ap.parse_args()
+    if a.merge:
+        return merge(a.merge, a.out)
     root = a.robots or robots_dir()
     files = sorted(root.rglob("*.urdf"))
     if not files:
         print(f"census: no URDF under {root}: run scripts/setup.sh", file=sys.stderr)
         return 2
+    everyone = [str(f.relative_to(root)) for f in files]
+    shard = None
+    if a.shard is not None:
+        m = re.fullmatch(r"\s*(\d+)\s*/\s*(\d+)\s*", a.shard)
+        if not m or not int(m.group(1)) < int(m.group(2)):
+            print(f"census: --shard {a.shard!r}: expected I/N with 0 <= I < N", file=sys.stderr)
+            return 2
+        shard = (int(m.group(1)), int(m.group(2)))
+        if a.rows is None:
+            print("census: --shard needs --rows FILE (the shards' rows are joined by --merge)", file=sys.stderr)
+            return 2
+        files = [f for k, f in enumerate(files) if k % shard[1] == shard[0]]
     rows = []
     start = time.monotonic()
     for f in files:
@@ -91,16 +115,60 @@ def main() -> int:
             rows.append((str(rel), joints, cases, passed, verdict, dt, why))
             print(f"{rel}: {verdict} {passed}/{cases} in {dt:.1f} s {why}", file=sys.stderr, flush=True)
     total = time.monotonic() - start
+    if shard is not None:
+        write_atomic(a.rows, json.dumps({"shard": list(shard), "robots": everyone, "rows": rows, "seconds": total}))
+        print(f"wrote {a.rows}: shard {shard[0]}/{shard[1]}, {len(rows)} robots, {total:.0f} s", file=sys.stderr)
+        return 0
+    return table(rows, total, a.out)
+
+
+def write_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def merge(paths: list, out: Path) -> int:
+    """The table from every shard's rows: each shard once, every robot once."""
+    shards = [json.loads(p.read_text()) for p in paths]
+    n = shards[0]["shard"][1]
+    everyone = shards[0]["robots"]
+    seen = {}
+    for p, s in zip(paths, shards):
+        i, count = s["shard"]
+        if count != n or s["robots"] != everyone:
+            print(f"census: {p} is a shard of another census ({count} shards, {len(s['robots'])} robots)", file=sys.stderr)
+            return 2
+        if i in seen:
+            print(f"census: shard {i}/{n} is given twice: {seen[i]} and {p}", file=sys.stderr)
+            return 2
+        seen[i] = p
+    missing = [i for i in range(n) if i not in seen]
+    if missing:
+        print(f"census: shards {missing} of {n} are missing", file=sys.stderr)
+        return 2
+    by_robot = {r[0]: r for s in shards for r in s["rows"]}
+    if sorted(by_robot) != sorted(everyone) or sum(len(s["rows"]) for s in shards) != len(everyone):
+        print("census: the shards' robots are not every robot exactly once", file=sys.stderr)
+        return 2
+    rows = [tuple(by_robot[r]) for r in everyone]
+    return table(rows, sum(s["seconds"] for s in shards), out)
+
+
+def table(rows: list, total: float, out: Path) -> int:
     n_pass = sum(1 for r in rows if r[4] == "pass")
     lines = [
         "# Census of published robots",
         "",
         f"`armbond verify --urdf FILE --no-rrd --no-plots` at the default settings on every URDF of",
         f"example-robot-data (installed by `scripts/setup.sh`), written by `scripts/census.py`:",
-        f"**{n_pass} of {len(rows)} verify with every case passing**; the census took {total:.0f} s on",
-        "this machine (2 cores). `joints` counts the moving joints (one motion each); `cases` the",
-        "matched cases, closed and open loop. A refusal names its cause; a robot refused for its step",
-        "verifies at the step the message names (`--dt`).",
+        f"**{n_pass} of {len(rows)} verify with every case passing**; the census took {total:.0f} s of",
+        "run time on this machine (2 cores; summed over the shards when sharded). `joints` counts the",
+        "moving joints (one motion each); `cases` the matched cases, closed and open loop. A refusal",
+        "names its cause. Where the default 1 ms step is unstable (the open model's or the closed",
+        "loop's), verify takes the step its check names down to 1e-5 s; a robot that needs a finer",
+        "step is refused with the step to use (`--dt`).",
         "",
         "| robot | joints | cases | passed | verdict | time (s) | cause |",
         "|---|---:|---:|---:|---|---:|---|",
@@ -108,11 +176,8 @@ def main() -> int:
     for rel, j, c, p, v, dt, why in rows:
         why = why.replace("|", "\\|")
         lines.append(f"| `{rel}` | {j} | {c} | {p} | {v} | {dt:.1f} | {why} |")
-    a.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = a.out.with_name(a.out.name + ".tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    tmp.replace(a.out)
-    print(f"wrote {a.out}: {n_pass} of {len(rows)} pass, {total:.0f} s", file=sys.stderr)
+    write_atomic(out, "\n".join(lines) + "\n")
+    print(f"wrote {out}: {n_pass} of {len(rows)} pass, {total:.0f} s", file=sys.stderr)
     return 0
 
 

@@ -215,6 +215,10 @@ pub struct Staging {
     created: Vec<PathBuf>,
     /// Whether [`Staging::publish`] finished.
     published: bool,
+    /// Final paths claimed by an output, with what claimed them.
+    claims: Vec<(PathBuf, String)>,
+    /// Paths no output may take (the run's inputs), with their role.
+    protected: Vec<(PathBuf, String)>,
 }
 
 impl Staging {
@@ -227,7 +231,69 @@ impl Staging {
             files: Vec::new(),
             created: Vec::new(),
             published: false,
+            claims: Vec::new(),
+            protected: Vec::new(),
         }
+    }
+
+    /// Protects the run's input files from its outputs: a later
+    /// [`Staging::claim`] of one is refused. Each is kept both as the file
+    /// it resolves to and as the name it was given by (its directory
+    /// resolved), so neither the file nor a symlink the user reads it
+    /// through is replaced. An input that cannot be resolved (it was read,
+    /// so it existed) is kept as given.
+    pub fn protect<'a>(&mut self, inputs: impl IntoIterator<Item = (&'a str, &'a Path)>) {
+        for (role, path) in inputs {
+            let as_named = path
+                .parent()
+                .filter(|p| !p.as_os_str().is_empty())
+                .map_or_else(|| std::fs::canonicalize("."), std::fs::canonicalize)
+                .ok()
+                .zip(path.file_name())
+                .map(|(d, n)| d.join(n));
+            for p in [
+                std::fs::canonicalize(path).ok(),
+                as_named,
+                Some(path.to_owned()),
+            ]
+            .into_iter()
+            .flatten()
+            {
+                self.protected.push((p, role.to_owned()));
+            }
+        }
+    }
+
+    /// As [`Staging::path`], for the output `what` (a flag such as
+    /// `--json`, or a case's recording): refused when another output of
+    /// this set claimed the same file (one would silently replace the
+    /// other) or the file is one of the run's inputs (it would be destroyed).
+    /// Paths are compared with their directories resolved: `out.json`,
+    /// `./out.json` and a path through a symlinked directory are one file.
+    pub fn claim(&mut self, path: &Path, what: &str) -> Result<PathBuf, WriteError> {
+        let staged = self.path(path)?;
+        let fin = self
+            .files
+            .iter()
+            .find(|(s, _, _)| *s == staged)
+            .map(|(_, f, _)| f.clone())
+            .unwrap_or_else(|| path.to_owned());
+        let refuse = |message: String| WriteError {
+            path: path.to_owned(),
+            source: std::io::Error::other(message),
+        };
+        if let Some((_, role)) = self.protected.iter().find(|(p, _)| *p == fin) {
+            return Err(refuse(format!(
+                "it is this run's {role} input; writing {what} there would destroy it"
+            )));
+        }
+        if let Some((_, other)) = self.claims.iter().find(|(p, _)| *p == fin) {
+            return Err(refuse(format!(
+                "it is given for both {other} and {what}; one would replace the other"
+            )));
+        }
+        self.claims.push((fin, what.to_owned()));
+        Ok(staged)
     }
 
     /// Where to write the file that is to end up at `path`: the same name
@@ -425,4 +491,26 @@ impl Drop for DirLock {
     fn drop(&mut self) {
         let _ = std::fs::remove_file(&self.0);
     }
+}
+
+/// One CSV record as a line without its terminator, each field quoted by
+/// the `csv` crate's rules (RFC 4180: a field holding a comma, a quote or
+/// a line break is quoted, its quotes doubled). Column names come from
+/// input files (joint and element names): a name is data, and a comma or a
+/// newline in it must not make extra columns or rows.
+pub fn csv_record<I, S>(fields: I) -> String
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<[u8]>,
+{
+    let mut w = csv::WriterBuilder::new()
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(Vec::new());
+    // Writing into a Vec cannot fail, and a record of any bytes is valid.
+    let _ = w.write_record(fields);
+    let mut bytes = w.into_inner().unwrap_or_default();
+    if bytes.last() == Some(&b'\n') {
+        bytes.pop();
+    }
+    String::from_utf8_lossy(&bytes).into_owned()
 }

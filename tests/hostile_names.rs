@@ -204,3 +204,51 @@ fn a_motion_shorter_than_one_step_is_refused_not_passed_with_nothing_compared() 
         "{stderr}"
     );
 }
+
+/// Joint names with a comma, a quote and a line break: the CSV that
+/// `inverse` writes keeps one column per field (the names quoted by CSV's
+/// rules), and `fit` reads it back as truth with every row. Headers were
+/// joined by commas: such a name made extra columns, or split the header
+/// over two lines.
+#[test]
+fn names_with_commas_quotes_and_newlines_stay_one_csv_column() {
+    let dir = temp_dir("hostile-csv");
+    let (a, b) = ("elbow, left", "wrist &quot;roll&quot;&#10;second line");
+    std::fs::write(dir.join("hostile.urdf"), urdf_with_joint_names(a, b)).unwrap();
+    let out = armbond(
+        &[
+            "inverse",
+            "--urdf",
+            "hostile.urdf",
+            "--every",
+            "50",
+            "--out",
+            "t.csv",
+        ],
+        &dir,
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(dir.join("t.csv")).unwrap();
+    let mut reader = csv::ReaderBuilder::new().from_reader(text.as_bytes());
+    let header: Vec<String> = reader
+        .headers()
+        .unwrap()
+        .iter()
+        .map(str::to_owned)
+        .collect();
+    let names = [
+        "elbow, left".to_owned(),
+        "wrist \"roll\"\nsecond line".to_owned(),
+    ];
+    assert_eq!(header.len(), 1 + 5 * names.len(), "{header:?}");
+    assert!(header.contains(&format!("q.{}", names[1])), "{header:?}");
+    let rows: Vec<csv::StringRecord> = reader.records().map(Result::unwrap).collect();
+    assert!(rows.len() > 5 && rows.iter().all(|r| r.len() == header.len()));
+    let truth = armbond::harness::fit::csv_truth(&text, Path::new("t.csv"), &names).unwrap();
+    assert_eq!(truth.len(), rows.len());
+    assert_eq!(truth[3].q[1], rows[3][1 + 5].parse::<f64>().unwrap());
+}

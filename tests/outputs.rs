@@ -168,3 +168,133 @@ fn a_refused_graph_command_leaves_no_directory() {
     assert_eq!(code, 2, "{}", c.stderr());
     assert!(!dir.join("new").exists(), "{:?}", listing(&dir));
 }
+
+/// No output may replace an input or another output of the same run: each
+/// row of the hardening issue, refused before any work with the flag and
+/// the reason, the input left as it was and nothing written.
+#[test]
+fn an_output_that_is_an_input_or_another_output_is_refused() {
+    let dir = temp_dir("outputs-vs-inputs");
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let urdf = std::fs::read_to_string(root.join("tests/robots/tree.urdf")).unwrap();
+    let model = std::fs::read_to_string(root.join("tests/models/dc_motor_gearbox.toml")).unwrap();
+    let tolerances = std::fs::read_to_string(root.join("tolerances.toml")).unwrap();
+    std::fs::write(dir.join("arm.xml"), &urdf).unwrap();
+    std::fs::write(dir.join("tree.urdf"), &urdf).unwrap();
+    std::fs::write(dir.join("m.toml"), &model).unwrap();
+    std::fs::write(dir.join("tol.toml"), &tolerances).unwrap();
+    let cases: [(&[&str], &str); 9] = [
+        (
+            &["mjcf", "--urdf", "arm.xml", "--out-dir", "."],
+            "this run's urdf input",
+        ),
+        (
+            &["graph", "m.toml", "--simulate", "0.1", "--csv", "m.toml"],
+            "this run's model input",
+        ),
+        (
+            &["graph", "m.toml", "--dot", "./m.toml"],
+            "this run's model input",
+        ),
+        (
+            &[
+                "verify",
+                "--urdf",
+                "tree.urdf",
+                "--json",
+                "tree.urdf",
+                "--out",
+                "r1",
+            ],
+            "this run's urdf input",
+        ),
+        (
+            &[
+                "verify",
+                "--urdf",
+                "tree.urdf",
+                "--tolerances",
+                "tol.toml",
+                "--json",
+                "tol.toml",
+                "--out",
+                "r2",
+            ],
+            "this run's tolerances input",
+        ),
+        (
+            &[
+                "verify",
+                "--urdf",
+                "tree.urdf",
+                "--out",
+                "r3",
+                "--json",
+                "r3/run.json",
+            ],
+            "both the run's manifest run.json and --json",
+        ),
+        (
+            &[
+                "verify",
+                "--urdf",
+                "tree.urdf",
+                "--out",
+                "r4",
+                "--rrd-dir",
+                "rec",
+                "--json",
+                "rec/tree-wrist_roll-closed-matched.rrd",
+            ],
+            "both --json and the recording of case tree-wrist_roll-closed-matched",
+        ),
+        (
+            &[
+                "graph",
+                "m.toml",
+                "--simulate",
+                "0.1",
+                "--csv",
+                "x",
+                "--rrd",
+                "x",
+            ],
+            "both --csv and --rrd",
+        ),
+        (
+            &[
+                "graph",
+                "m.toml",
+                "--simulate",
+                "0.1",
+                "--csv",
+                "y",
+                "--dot",
+                "y",
+            ],
+            "both --csv and --dot",
+        ),
+    ];
+    for (args, why) in cases {
+        let before = std::fs::read_dir(&dir).unwrap().count();
+        let out = common::armbond(args, &dir);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(why), "{args:?}: {stderr}");
+        assert_eq!(std::fs::read_to_string(dir.join("arm.xml")).unwrap(), urdf);
+        assert_eq!(
+            std::fs::read_to_string(dir.join("tree.urdf")).unwrap(),
+            urdf
+        );
+        assert_eq!(std::fs::read_to_string(dir.join("m.toml")).unwrap(), model);
+        assert_eq!(
+            std::fs::read_to_string(dir.join("tol.toml")).unwrap(),
+            tolerances
+        );
+        let after: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(after.len(), before, "{args:?} left {after:?}");
+    }
+}

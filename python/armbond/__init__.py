@@ -338,6 +338,7 @@ def verify(
     plots: bool = True,
     log_hz: float = 50.0,
     signals: bool = True,
+    shard: Optional[str] = None,
     progress: Progress = None,
 ) -> Report:
     """``armbond verify``: every case of the robot through MuJoCo and the
@@ -353,6 +354,9 @@ def verify(
     bytes per signal and step of each case, both engines; about 5 n + 1
     signals for n joints, more with drives); False keeps only the verdicts
     and the report, and each case's ``mujoco`` and ``bondgraph`` are empty.
+    ``shard``: ``"i/n"`` runs only shard i (from 0) of n of the case matrix,
+    as ``verify --shard``; ``armbond merge`` joins the shards' run
+    directories.
     ``progress``: True for a line per case on standard error, or a callable
     ``progress(what, done, total)``.
     """
@@ -379,6 +383,7 @@ def verify(
         plots=bool(plots),
         log_hz=float(log_hz),
         signals=bool(signals),
+        shard=shard,
         progress=cb,
     )
     report = json.loads(d["report"])

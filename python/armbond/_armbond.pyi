@@ -72,6 +72,7 @@ def verify(
     plots: bool = True,
     log_hz: float = 50.0,
     signals: bool = True,
+    shard: Optional[str] = None,
     progress: Optional[Callable[[str, int, Optional[int]], None]] = None,
 ) -> dict[str, Any]: ...
 def paper_report(params: Optional[str] = None, sensitivity: float = 0.2) -> str: ...

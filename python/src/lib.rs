@@ -631,7 +631,7 @@ impl BondGraph {
 /// `armbond verify`: the same options, validated by the command's own
 /// code, and the same report; returns a dict the Python layer wraps.
 #[pyfunction]
-#[pyo3(signature = (*, urdf=None, model=None, drives=None, motions=None, dt=None, integrator="rk4", gravity=None, tolerances=None, params=None, bondgraph_params=None, six_dof=None, mode="all", motion="all", drive="all", reference=false, out=None, force=false, rrd=true, plots=true, log_hz=50.0, signals=true, progress=None))]
+#[pyo3(signature = (*, urdf=None, model=None, drives=None, motions=None, dt=None, integrator="rk4", gravity=None, tolerances=None, params=None, bondgraph_params=None, six_dof=None, mode="all", motion="all", drive="all", reference=false, out=None, force=false, rrd=true, plots=true, log_hz=50.0, signals=true, shard=None, progress=None))]
 #[allow(clippy::too_many_arguments)]
 fn verify<'py>(
     py: Python<'py>,
@@ -656,6 +656,7 @@ fn verify<'py>(
     plots: bool,
     log_hz: f64,
     signals: bool,
+    shard: Option<&str>,
     progress: Option<Py<PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     if urdf.is_none() {
@@ -683,6 +684,10 @@ fn verify<'py>(
     {
         return Err(InputError::new_err(format!("gravity: {e}")));
     }
+    let shard = shard
+        .map(armbond::harness::shard::Shard::parse)
+        .transpose()
+        .map_err(|e| InputError::new_err(format!("shard: {e}")))?;
     let args = verify_cmd::Args {
         urdf,
         drives,
@@ -705,6 +710,7 @@ fn verify<'py>(
         log_hz,
         plots_dir: None,
         no_plots: !plots,
+        shard,
         run: RunOut {
             out: out.clone(),
             force,

@@ -341,3 +341,16 @@ def test_docs_python_example_runs(tmp_path, monkeypatch):
     env = {"__name__": "__docs__"}
     for b in blocks:
         exec(compile(b, "docs/python.md", "exec"), env)  # noqa: S102
+
+
+def test_shards_partition_the_cases_and_merge_as_on_the_command_line(tmp_path):
+    whole = armbond.verify(urdf=TWO_LINK, model=TWO_LINK_MODEL)
+    parts = [armbond.verify(urdf=TWO_LINK, model=TWO_LINK_MODEL, shard=f"{i}/4", out=tmp_path / f"s{i}") for i in range(4)]
+    names = [n for p in parts for n in p.cases]
+    assert sorted(names) == sorted(whole.cases) and len(names) == len(whole.cases)
+    merged = tmp_path / "merged.json"
+    run = cli("merge", *(str(tmp_path / f"s{i}") for i in range(4)), "--json", str(merged), "--out", str(tmp_path / "m"))
+    assert run.returncode == 0, run.stderr
+    assert merged.read_text() == whole.to_json()
+    with pytest.raises(armbond.InputError, match="shard"):
+        armbond.verify(urdf=TWO_LINK, shard="4/4")

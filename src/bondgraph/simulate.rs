@@ -265,12 +265,12 @@ impl Series {
     /// The series as CSV: a header of `name (unit)`, then one line per
     /// sample, every number with 17 significant digits (round-trips f64).
     pub fn to_csv(&self) -> String {
-        let mut s = self
-            .columns
-            .iter()
-            .map(|c| format!("{} ({})", c.name, c.unit))
-            .collect::<Vec<_>>()
-            .join(",");
+        // Element and bond names are the file's: quoted where CSV needs it.
+        let mut s = crate::output::csv_record(
+            self.columns
+                .iter()
+                .map(|c| format!("{} ({})", c.name, c.unit)),
+        );
         s.push('\n');
         for row in &self.rows {
             let line: Vec<String> = row.iter().map(|v| format!("{v:.16e}")).collect();

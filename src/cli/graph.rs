@@ -314,6 +314,19 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
         }
     };
     info(&graph_run::describe(model, &label, &initial));
+    // No output may replace an input or another output.
+    let inputs = ctx.input_files();
+    out.protect(inputs.iter().map(|(r, p)| (r.as_str(), p.as_path())));
+    let outputs = [
+        (o.csv.as_deref().filter(|_| !csv_stdout), "--csv"),
+        (o.rrd.as_deref(), "--rrd"),
+        (o.export.as_deref(), "--export"),
+    ];
+    for (path, flag) in outputs {
+        if let Some(p) = path {
+            out.claim(p, flag)?;
+        }
+    }
     if let (Some(p), Some(generated)) = (&export_path, generated) {
         let text = crate::robot::export::export(generated, &export_header(o, ctx))?;
         crate::output::write_atomic(p, text.as_bytes())?;
@@ -329,6 +342,7 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
             Subject::Arm(mode, _) => format!("arm_{mode}.dot"),
         }),
     };
+    out.claim(&dot_path, "--dot")?;
     out.write(&dot_path, dot::to_dot(model).as_bytes())?;
     if let Some(req) = &o.request {
         let req = Request {

@@ -108,6 +108,8 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
         }
     }
     let mut out = Staging::new(&ctx.cleanup);
+    let inputs = ctx.input_files();
+    out.protect(inputs.iter().map(|(r, p)| (r.as_str(), p.as_path())));
     for (robot, options) in jobs {
         let stem = robot
             .source
@@ -123,10 +125,9 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
                 robot.source.display()
             )
         })?;
-        out.write(
-            &o.out_dir.join(crate::names::file_name(&stem, "xml")),
-            xml.as_bytes(),
-        )?;
+        let path = o.out_dir.join(crate::names::file_name(&stem, "xml"));
+        out.claim(&path, &format!("the MJCF of {}", robot.source.display()))?;
+        out.write(&path, xml.as_bytes())?;
     }
     publish(out, ctx)?;
     Ok(Outcome::Pass)

@@ -14,6 +14,7 @@ pub mod fit;
 pub mod graph;
 pub mod identify;
 pub mod inverse;
+pub mod merge;
 pub mod mjcf;
 pub mod paper;
 pub mod simulate;
@@ -96,6 +97,10 @@ pub enum Command {
     /// any URDF given; the arm's whole 12 s case; serial chains of n links
     /// (RK4) with each engine's fitted cost exponent.
     Bench(bench::Args),
+    /// Join the run directories of a sharded verify (`verify --shard i/n`)
+    /// into one report, checking that every shard is there once and that
+    /// all came from the same inputs, versions and settings.
+    Merge(merge::Args),
     /// Show a bond-graph model file: elements, bonds, causality, states; write
     /// Graphviz DOT; optionally simulate it and print its energy ledger.
     Graph(graph::Args),
@@ -167,6 +172,7 @@ pub fn exec(command: &Command, ctx: &RunContext) -> anyhow::Result<Outcome> {
         Command::Sweep(a) => sweep::exec(a.options(ctx)?, ctx),
         Command::Bench(a) => bench::exec(a.options()?, ctx),
         Command::Graph(a) => graph::exec(&a.options()?, ctx),
+        Command::Merge(a) => merge::exec(a, ctx),
     }
 }
 

@@ -16,6 +16,7 @@ use super::common::{
 };
 use crate::harness::record::{self, RateError};
 use crate::harness::scenario::{STANDARD_GRAVITY, Scenario, UrdfSettings};
+use crate::harness::shard::Shard;
 use crate::harness::verify::{self, CaseResult, Comparison, DriveKind};
 use crate::output::Staging;
 use crate::run::RunContext;
@@ -105,6 +106,11 @@ pub struct Args {
     /// Do not write plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// Run only shard i of n of the case matrix (i from 0: case k is shard
+    /// k mod n's); `armbond merge` joins the shards' run directories into
+    /// one report. Slurm: `--shard $SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT`.
+    #[arg(long, value_parser = parse_shard)]
+    pub shard: Option<Shard>,
     #[command(flatten)]
     #[allow(missing_docs)]
     pub run: RunOut,
@@ -131,6 +137,8 @@ pub struct Options {
     pub log_hz: f64,
     /// Plots: none, or the directory (default: the run directory's).
     pub plots_dir: Option<Option<PathBuf>>,
+    /// Only this shard of the case matrix.
+    pub shard: Option<Shard>,
     /// The run directory: `None` writes nothing but the files named
     /// explicitly (a library caller's choice; the command line always has
     /// one).
@@ -185,13 +193,19 @@ impl Args {
             rrd_dir: (!self.no_rrd).then(|| self.rrd_dir.clone()),
             log_hz: self.log_hz,
             plots_dir: (!self.no_plots).then(|| self.plots_dir.clone()),
+            shard: self.shard,
             run: Some(self.run.clone()),
         })
     }
 }
 
+fn parse_shard(s: &str) -> Result<Shard, String> {
+    Shard::parse(s).map_err(|e| e.to_string())
+}
+
 /// The cases of `scenarios` that `o` selects, each with its scenario's
 /// index; an unknown motion is an error naming the motions there are.
+/// With a shard, the whole selection is the matrix it partitions.
 pub fn cases(o: &Options, scenarios: &[Scenario]) -> anyhow::Result<Vec<(usize, verify::Case)>> {
     let mut cases = Vec::new();
     for (k, sc) in scenarios.iter().enumerate() {
@@ -317,22 +331,55 @@ pub fn run(o: &Options, ctx: &RunContext, keep_traces: bool) -> anyhow::Result<V
             record::check_rate(sc, o.log_hz, &ctx.budget).map_err(|e| rate_error(e, o.log_hz))?;
         }
     }
-    let cases = cases(o, &scenarios)?;
+    let mut cases = cases(o, &scenarios)?;
+    let all_cases: Vec<String> = cases.iter().map(|(_, c)| c.to_string()).collect();
+    if let Some(shard) = o.shard {
+        cases = cases
+            .into_iter()
+            .enumerate()
+            .filter(|(k, _)| shard.takes(*k))
+            .map(|(_, c)| c)
+            .collect();
+        ctx.note(&format!(
+            "shard {shard}: {} of the matrix's {} cases",
+            cases.len(),
+            all_cases.len()
+        ));
+    }
     // Each case's files staged up front, so the cases write them in
     // parallel as they finish (and drop their samples), and publish
     // together. A case's name holds joint and motion names from the input
     // files: data, never a path (crate::names).
     let mut out = Staging::new(&ctx.cleanup);
+    // No output may replace an input or another output (the inputs are all
+    // read by now): the report, the manifest and every case's files are
+    // claimed before any case runs.
+    let inputs = ctx.input_files();
+    out.protect(inputs.iter().map(|(r, p)| (r.as_str(), p.as_path())));
+    if let Some(r) = &run {
+        out.claim(&r.join("run.json"), "the run's manifest run.json")?;
+    }
+    if let Some(j) = json {
+        out.claim(j, "--json")?;
+    }
     let mut names = crate::names::FileNames::new();
     let staged: Vec<(Option<PathBuf>, Option<PathBuf>)> = cases
         .iter()
         .map(|(_, case)| -> anyhow::Result<_> {
             let case = case.to_string();
-            let mut at = |dir: Option<&Path>, ext: &str| {
-                dir.map(|d| out.path(&d.join(names.file_name(&case, ext))))
-                    .transpose()
+            let mut at = |dir: Option<&Path>, ext: &str, what: &str| {
+                dir.map(|d| {
+                    out.claim(
+                        &d.join(names.file_name(&case, ext)),
+                        &format!("the {what} of case {case}"),
+                    )
+                })
+                .transpose()
             };
-            Ok((at(rrd_dir, "rrd")?, at(plots_dir, "png")?))
+            Ok((
+                at(rrd_dir, "rrd", "recording")?,
+                at(plots_dir, "png", "plot")?,
+            ))
         })
         .collect::<anyhow::Result<_>>()?;
     let work = ctx.begin("verify: cases", Some(cases.len() as u64));
@@ -411,7 +458,10 @@ pub fn run(o: &Options, ctx: &RunContext, keep_traces: bool) -> anyhow::Result<V
         }
     }
     let provenance = ctx.provenance();
-    let report = verify::report_json(&scenarios, &tol, &results, &provenance);
+    let mut report = verify::report_json(&scenarios, &tol, &results, &provenance);
+    if let Some(shard) = o.shard {
+        report["shard"] = crate::harness::shard::report_entry(shard, &all_cases);
+    }
     let report = serde_json::to_string_pretty(&report)?;
     if let Some(j) = json {
         out.write(j, report.as_bytes())?;

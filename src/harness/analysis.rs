@@ -161,14 +161,15 @@ pub struct InverseRow {
 /// The CSV header of inverse-dynamics rows: `t`, then for each joint
 /// `q.<joint>`, `qd.<joint>`, `qdd.<joint>`, `tau_bondgraph.<joint>`,
 /// `tau_mujoco.<joint>`.
+/// Names are quoted where CSV needs it ([`crate::output::csv_record`]).
 pub fn inverse_csv_header(joints: &[String]) -> String {
-    let mut s = String::from("t");
+    let mut fields = vec!["t".to_owned()];
     for j in joints {
         for kind in ["q", "qd", "qdd", "tau_bondgraph", "tau_mujoco"] {
-            s.push_str(&format!(",{kind}.{j}"));
+            fields.push(format!("{kind}.{j}"));
         }
     }
-    s
+    crate::output::csv_record(&fields)
 }
 
 /// Along MuJoCo's closed-loop run of `motion`, the link torques that give the

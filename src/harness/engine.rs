@@ -349,18 +349,14 @@ pub fn run_drive_into(
 
 /// The CSV header of a run for joints with these names: `t`, then for each
 /// kind of signal one column per joint (`q.<joint>`, ...), then `e`.
+/// Names are quoted where CSV needs it ([`crate::output::csv_record`]).
 pub fn csv_header(joints: &[String]) -> String {
-    let mut s = String::from("t");
+    let mut fields = vec!["t".to_owned()];
     for kind in ["q", "qd", "qdd", "i", "u", "tau", "p"] {
-        for j in joints {
-            s.push(',');
-            s.push_str(kind);
-            s.push('.');
-            s.push_str(j);
-        }
+        fields.extend(joints.iter().map(|j| format!("{kind}.{j}")));
     }
-    s.push_str(",e");
-    s
+    fields.push("e".into());
+    crate::output::csv_record(&fields)
 }
 
 /// Appends a number with full round-trip precision, in exponent form when

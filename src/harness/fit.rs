@@ -118,13 +118,22 @@ pub fn csv_truth(text: &str, path: &Path, joints: &[String]) -> Result<Vec<Sampl
         path: path.to_owned(),
         message,
     };
-    let mut lines = text.lines().filter(|l| !l.trim().is_empty());
-    let header: Vec<&str> = lines
+    // Read by CSV's rules (quoted fields: names with commas or line
+    // breaks, as armbond writes them), blank lines skipped.
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .trim(csv::Trim::All)
+        .from_reader(text.as_bytes());
+    let mut records = reader.records().filter(|r| {
+        r.as_ref()
+            .map_or(true, |r| !(r.len() == 1 && r[0].is_empty()))
+    });
+    let header_record = records
         .next()
         .ok_or_else(|| err("is empty".into()))?
-        .split(',')
-        .map(str::trim)
-        .collect();
+        .map_err(|e| err(format!("is not CSV: {e}")))?;
+    let header: Vec<&str> = header_record.iter().collect();
     let column = |name: &str| header.iter().position(|h| *h == name);
     let mut cols = Vec::with_capacity(joints.len());
     for j in joints {
@@ -138,8 +147,14 @@ pub fn csv_truth(text: &str, path: &Path, joints: &[String]) -> Result<Vec<Sampl
         cols.push([q, qd, qdd, tau]);
     }
     let mut out = Vec::new();
-    for (r, line) in lines.enumerate() {
-        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+    for record in records {
+        let record = record.map_err(|e| err(format!("is not CSV: {e}")))?;
+        // The row as the file's line number.
+        let r = record
+            .position()
+            .map_or(0, |p| p.line() as usize)
+            .saturating_sub(2);
+        let cells: Vec<&str> = record.iter().collect();
         if cells.len() != header.len() {
             return Err(err(format!(
                 "row {} has {} values for {} columns",

@@ -19,6 +19,7 @@ pub mod plot;
 #[cfg(feature = "record")]
 pub mod record;
 pub mod scenario;
+pub mod shard;
 pub mod trajectory;
 pub mod user_model;
 pub mod verify;

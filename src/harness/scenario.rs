@@ -617,15 +617,16 @@ impl Scenario {
         };
         // The default step is a rule of thumb on the drives' modes; where
         // the step check finds it unstable (a stiff damper, a fast loop),
-        // the step it names is taken, with a note. A step the user gave is
-        // never changed: it is refused with the step to use.
+        // the step it names is taken, with a note, down to
+        // MIN_CHOSEN_TIMESTEP. A step the user gave is never changed: it is
+        // refused with the step to use.
         for _ in 0..MAX_STEP_CHOICES {
             match Scenario::new(setup.clone(), ctx) {
                 Err(ScenarioError::UnstableStep {
                     suggested: Some(h),
                     conditions,
                     ..
-                }) if dt.is_none() && h < setup.options.timestep => {
+                }) if dt.is_none() && h < setup.options.timestep && h >= MIN_CHOSEN_TIMESTEP => {
                     ctx.note(&format!(
                         "{}: the default step of {:e} s is unstable for this robot ({conditions}); using {h:e} s, the step the check names (pass --dt to choose one)",
                         setup.name, setup.options.timestep
@@ -773,6 +774,12 @@ pub fn default_timestep(robot: &Robot, q0: &[f64]) -> f64 {
         MAX_DEFAULT_TIMESTEP
     }
 }
+
+/// The finest step chosen without `--dt`, s: a hundredth of the default
+/// 1 ms, so a run costs at most 100 times its default. A robot that needs a
+/// finer step is refused with the step to use (a run at 1e-6 s takes
+/// hours for the default sweeps): the cost is the user's choice.
+pub const MIN_CHOSEN_TIMESTEP: f64 = 1e-5;
 
 /// How many times a scenario without a given step takes the step its
 /// check names before the check's verdict stands: the open model's

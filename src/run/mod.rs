@@ -157,6 +157,21 @@ impl RunContext {
             .map(|(_, s)| Arc::clone(s))
     }
 
+    /// The inputs read from files so far (built-in copies left out), each
+    /// with its role: what no output of the run may replace
+    /// ([`crate::output::Staging::protect`]).
+    pub fn input_files(&self) -> Vec<(String, std::path::PathBuf)> {
+        self.inputs
+            .lock()
+            .map(|i| {
+                i.iter()
+                    .filter(|(_, s)| !s.is_builtin())
+                    .map(|(role, s)| (role.clone(), s.path().to_owned()))
+                    .collect()
+            })
+            .unwrap_or_default()
+    }
+
     /// The versions and every input recorded so far, in the order read.
     pub fn provenance(&self) -> Provenance {
         let mut p = Provenance::new();
