@@ -242,7 +242,9 @@ impl Staging {
     /// resolved), so neither the file nor a symlink the user reads it
     /// through is replaced. An input that cannot be resolved (it was read,
     /// so it existed) is kept as given.
-    pub fn protect<'a>(&mut self, inputs: impl IntoIterator<Item = (&'a str, &'a Path)>) {
+    /// `inputs` are (role, path) pairs, as [`crate::run::RunContext::input_files`]
+    /// gives them.
+    pub fn protect(&mut self, inputs: &[(String, PathBuf)]) {
         for (role, path) in inputs {
             let as_named = path
                 .parent()

@@ -315,8 +315,7 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
     };
     info(&graph_run::describe(model, &label, &initial));
     // No output may replace an input or another output.
-    let inputs = ctx.input_files();
-    out.protect(inputs.iter().map(|(r, p)| (r.as_str(), p.as_path())));
+    out.protect(&ctx.input_files());
     let outputs = [
         (o.csv.as_deref().filter(|_| !csv_stdout), "--csv"),
         (o.rrd.as_deref(), "--rrd"),

@@ -116,8 +116,7 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
     check_output_path(&path)?;
     // The output may not replace an input: refused before the work.
     let mut out = Staging::new(&ctx.cleanup);
-    let inputs = ctx.input_files();
-    out.protect(inputs.iter().map(|(r, p)| (r.as_str(), p.as_path())));
+    out.protect(&ctx.input_files());
     out.claim(&path, "--out")?;
     let rows = analysis::inverse_dynamics(&scenario, motion, o.every, ctx)?;
     let joints = scenario.trusted().joint_names();

@@ -10,7 +10,7 @@ use std::path::PathBuf;
 use anyhow::Context as _;
 
 use super::Outcome;
-use super::common::{Checks, RunOut, check_output_path, is_stdout, publish_run};
+use super::common::{Checks, RunOut, check_output_path, publish_run, report_file};
 use crate::harness::shard::{self, MAX_REPORT_BYTES};
 use crate::output::Staging;
 use crate::run::RunContext;
@@ -58,12 +58,8 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
         .map_or(0, |c| c.iter().filter(|c| c["pass"] != true).count());
     let text = serde_json::to_string_pretty(&merged)?;
     let run = o.run.create("merge", ctx)?;
-    let json_stdout = is_stdout(o.json.as_deref());
-    let json = match &o.json {
-        Some(_) if json_stdout => None,
-        Some(j) => Some(j.clone()),
-        None => Some(run.join("report.json")),
-    };
+    let json = report_file(o.json.as_deref(), || run.join("report.json"));
+    let json_stdout = json.is_none();
     let mut out = Staging::new(&ctx.cleanup);
     if let Some(j) = &json {
         check_output_path(j).context("--json")?;

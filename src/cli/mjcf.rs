@@ -108,8 +108,7 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
         }
     }
     let mut out = Staging::new(&ctx.cleanup);
-    let inputs = ctx.input_files();
-    out.protect(inputs.iter().map(|(r, p)| (r.as_str(), p.as_path())));
+    out.protect(&ctx.input_files());
     for (robot, options) in jobs {
         let stem = robot
             .source

@@ -354,8 +354,7 @@ pub fn run(o: &Options, ctx: &RunContext, keep_traces: bool) -> anyhow::Result<V
     // No output may replace an input or another output (the inputs are all
     // read by now): the report, the manifest and every case's files are
     // claimed before any case runs.
-    let inputs = ctx.input_files();
-    out.protect(inputs.iter().map(|(r, p)| (r.as_str(), p.as_path())));
+    out.protect(&ctx.input_files());
     if let Some(r) = &run {
         out.claim(&r.join("run.json"), "the run's manifest run.json")?;
     }
