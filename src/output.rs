@@ -3,6 +3,18 @@
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
+/// A number for a message, as a reader would write it: plain where that
+/// is short (`2.3`, `0.0054`, `150`), in exponent form outside 1e-4 to 1e6
+/// (`1e308`, `1e-30`); every digit of the value kept either way.
+pub fn number(x: f64) -> String {
+    let a = x.abs();
+    if a == 0.0 || !a.is_finite() || (1e-4..1e6).contains(&a) {
+        format!("{x}")
+    } else {
+        format!("{x:e}")
+    }
+}
+
 /// An output file that could not be written.
 #[derive(Debug, thiserror::Error)]
 #[error("cannot write {path}: {source}")]

@@ -170,6 +170,115 @@ fn drive_file_with_a_wrong_unit_names_the_field() {
 }
 
 #[test]
+fn drive_constants_whose_products_overflow_name_the_joint_and_fields() {
+    // Each constant alone is finite and positive; what the simulation makes
+    // of them is not. These used to surface as "the time step must be
+    // positive and finite, got 0 s" or a singular system at t = 0.
+    let drives = armbond::arm::drives_toml(&ArmParams::builtin());
+    for (field, value, derived, named) in [
+        (
+            "resistance",
+            "1e308",
+            "electrical rate",
+            "resistance 1e308 ohm",
+        ),
+        (
+            "torque_constant",
+            "1e308",
+            "torque per ampere",
+            "torque_constant 1e308",
+        ),
+        (
+            "back_emf_constant",
+            "1e308",
+            "back EMF per joint speed",
+            "back_emf_constant 1e308",
+        ),
+        (
+            "gear_ratio",
+            "1e308",
+            "reflected rotor inertia",
+            "gear_ratio 1e308",
+        ),
+        (
+            "rotor_inertia",
+            "1e308",
+            "reflected rotor inertia",
+            "rotor_inertia 1e308",
+        ),
+        (
+            "supply_voltage",
+            "1e308",
+            "stall torque",
+            "supply_voltage 1e308",
+        ),
+        (
+            "inductance",
+            "1e-310",
+            "electrical rate",
+            "inductance 1e-310",
+        ),
+    ] {
+        let text = set_value(&drives, field, "[joint.joint5]", value);
+        let err = DriveFile::from_toml_str(&text, Path::new("drives.toml")).unwrap_err();
+        let msg = err.to_string();
+        assert!(
+            msg.starts_with("drives.toml: joint.joint5: the ")
+                && msg.contains(derived)
+                && msg.contains(named)
+                && msg.contains("not a finite positive number"),
+            "{field} = {value}: {msg}"
+        );
+    }
+    // A tiny rotor is no rotor: finite products, accepted.
+    let text = set_value(&drives, "rotor_inertia", "[joint.joint5]", "1e-200");
+    DriveFile::from_toml_str(&text, Path::new("drives.toml")).unwrap();
+}
+
+#[test]
+fn an_inductance_of_1e_30_is_refused_by_its_time_constant_not_a_step_count_overflow() {
+    // R / L = 2.3e30 1/s: the default step would be 1e-31 s. It used to be
+    // taken, and the run refused as "18446744073709551615 steps" (a
+    // saturated cast). Now the drive is named with its constants.
+    let dir = temp_dir("tiny-inductance");
+    let p = ArmParams::builtin();
+    let mode = armbond::arm::params::LoadMode::Unload;
+    std::fs::write(dir.join("arm.urdf"), armbond::arm::urdf::generate(&p, mode)).unwrap();
+    let drives = set_value(
+        &armbond::arm::drives_toml(&p),
+        "inductance",
+        "[joint.joint5]",
+        "1e-30",
+    );
+    std::fs::write(dir.join("drives.toml"), drives).unwrap();
+    let out = armbond(
+        &[
+            "verify",
+            "--urdf",
+            "arm.urdf",
+            "--drives",
+            "drives.toml",
+            "--no-rrd",
+            "--no-plots",
+            "--out",
+            "run",
+        ],
+        &dir,
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("joint `joint5`")
+            && stderr.contains("resistance / inductance is 2.300e30 1/s")
+            && stderr.contains("inductance 1e-30 H")
+            && stderr.contains("below the finest step chosen without --dt (1e-5 s)")
+            && !stderr.contains("18446744073709551615"),
+        "{stderr}"
+    );
+    assert!(!dir.join("run").exists());
+}
+
+#[test]
 fn malformed_mjcf_gives_mujocos_message_and_the_name() {
     let err = Model::from_xml_str("<mujoco><worldbody><body>", "broken.xml")
         .err()
@@ -1088,4 +1197,77 @@ fn an_empty_robot_and_an_mjcf_file_say_what_they_are() {
         err.contains("bad.urdf") && err.contains("MJCF file, not a URDF"),
         "{err}"
     );
+}
+
+#[test]
+fn a_wrong_image_or_recording_extension_and_repeated_chain_lengths_are_refused_before_any_work() {
+    // `bench --png x.txt` failed after 41 s of timing, naming the staging
+    // path; `bench --chains 2,2,2` fitted exponents from one length
+    // ("MuJoCo -2.00, bond graph 0.00") and exited 0.
+    let dir = temp_dir("output-formats");
+    // A mass pushed through a damper.
+    let model = [("F", "Se", 1.0), ("m", "I", 2.0), ("b", "R", 0.5)]
+        .iter()
+        .map(|(n, k, v)| format!("[[element]]\nname = \"{n}\"\nkind = \"{k}\"\nvalue = {v}\n"))
+        .collect::<String>()
+        + "[[element]]\nname = \"v\"\nkind = \"1\"\n"
+        + &["F", "m", "b"]
+            .iter()
+            .map(|e| format!("[[bond]]\nname = \"b{e}\"\nfrom = \"v\"\nto = \"{e}\"\n"))
+            .collect::<String>();
+    std::fs::write(dir.join("m.toml"), model).unwrap();
+    for (args, said) in [
+        (
+            &["bench", "--quick", "--png", "x.txt"][..],
+            "--png x.txt: the file name must end in .png",
+        ),
+        (
+            &["bench", "--quick", "--chains", "2,2,2"][..],
+            "--chains: each length once",
+        ),
+        (
+            &["bench", "--quick", "--chains", "4"][..],
+            "at least two lengths",
+        ),
+        (
+            &["paper", "--figure", "f.jpg", "--out", "run"][..],
+            "--figure f.jpg: the file name must end in .png",
+        ),
+        (
+            &["graph", "m.toml", "--simulate", "0.1", "--rrd", "x.csv"][..],
+            "--rrd x.csv: the file name must end in .rrd",
+        ),
+    ] {
+        let out = armbond(args, &dir);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(said), "{args:?}: {stderr}");
+        let left: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .filter(|n| n != "m.toml")
+            .collect();
+        assert!(left.is_empty(), "{args:?} left {left:?}");
+    }
+    // Upper case is the same format.
+    let out = armbond(
+        &[
+            "graph",
+            "m.toml",
+            "--simulate",
+            "0.01",
+            "--rrd",
+            "X.RRD",
+            "--dot",
+            "m.dot",
+        ],
+        &dir,
+    );
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(dir.join("X.RRD").is_file());
 }

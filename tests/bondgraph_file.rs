@@ -230,3 +230,56 @@ fn empty_duplicate_and_self_bonds_are_refused_by_name() {
     ));
     assert_eq!(g.element_id("k"), Some(k));
 }
+
+#[test]
+fn a_non_finite_modulus_gain_or_phase_is_refused_with_its_position() {
+    // It was accepted and failed later as "the model itself diverges".
+    let model = r#"
+[[element]]
+name = "w"
+kind = "1"
+[[element]]
+name = "J"
+kind = "I"
+value = 0.5
+[[element]]
+name = "arm"
+kind = "MTF"
+modulus = { fn = "cos", of = "theta", gain = GAIN, phase = PHASE }
+[[element]]
+name = "m"
+kind = "I"
+value = 1.0
+[[bond]]
+name = "b1"
+from = "w"
+to = "J"
+[[bond]]
+name = "b2"
+from = "w"
+to = "arm"
+[[bond]]
+name = "b3"
+from = "arm"
+to = "m"
+[[displacement]]
+name = "theta"
+bond = "b1"
+"#;
+    let ok = model.replace("GAIN", "0.7").replace("PHASE", "0.0");
+    file::parse(&ok, Path::new("m.toml")).unwrap();
+    for (gain, phase) in [
+        ("nan", "0.0"),
+        ("inf", "0.0"),
+        ("0.7", "-inf"),
+        ("0.7", "nan"),
+    ] {
+        let e = error_of(&model.replace("GAIN", gain).replace("PHASE", phase));
+        assert!(
+            e.starts_with("m.toml:12:11:")
+                && e.contains("`arm`")
+                && e.contains("must be finite numbers"),
+            "gain {gain}, phase {phase}: {e}"
+        );
+    }
+}

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use anyhow::bail;
 
 use super::Outcome;
-use super::common::{check_output_path, publish};
+use super::common::{check_extension, check_output_path, publish};
 use crate::arm::params::ArmParams;
 use crate::arm::six_dof::SixDofParams;
 use crate::harness::bench;
@@ -47,7 +47,13 @@ impl Args {
         if let Some(&n) = self.chains.iter().find(|&&n| !(1..=64).contains(&n)) {
             bail!("--chains: chain lengths must be from 1 to 64, got {n}");
         }
-        if self.chains.len() == 1 {
+        let mut distinct = self.chains.clone();
+        distinct.sort_unstable();
+        distinct.dedup();
+        if distinct.len() != self.chains.len() {
+            bail!("--chains: each length once (a repeated length times the same chain again)");
+        }
+        if distinct.len() < 2 {
             bail!("--chains: give at least two lengths to fit an exponent");
         }
         let dt = self.chain_dt;
@@ -56,6 +62,7 @@ impl Args {
         }
         check_output_path(&self.json)?;
         check_output_path(&self.png)?;
+        check_extension(&self.png, "--png", "png")?;
         Ok(self)
     }
 }

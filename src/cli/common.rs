@@ -311,6 +311,21 @@ pub fn is_stdout(given: Option<&Path>) -> bool {
     given == Some(Path::new("-"))
 }
 
+/// Refuses an output path for a writer that picks its format from a
+/// fixed extension (`png` for plots, `rrd` for rerun recordings) when the
+/// path ends otherwise, naming the flag: a `--png x.txt` fails before any
+/// work instead of after it, in the plotting library's words.
+pub fn check_extension(path: &Path, flag: &str, ext: &str) -> anyhow::Result<()> {
+    let given = path.extension().map(|e| e.to_string_lossy().to_lowercase());
+    if given.as_deref() != Some(ext) {
+        bail!(
+            "{flag} {}: the file name must end in .{ext}, the only format this output is written in",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
 /// Fails early when an output file cannot be written where asked: the path
 /// is a directory, or an ancestor that exists is not a directory.
 pub fn check_output_path(path: &Path) -> anyhow::Result<()> {

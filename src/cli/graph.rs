@@ -11,7 +11,7 @@ use anyhow::bail;
 use clap::ValueEnum;
 
 use super::Outcome;
-use super::common::{is_stdout, params};
+use super::common::{check_extension, is_stdout, params};
 use crate::arm::params::LoadMode;
 use crate::bondgraph::run::{self as graph_run, GraphRunError, Request, Stepping};
 use crate::bondgraph::{dot, file as model_file, simulate::System};
@@ -142,6 +142,9 @@ impl Args {
         }
         if self.simulate.is_none() && (self.csv.is_some() || self.rrd.is_some()) {
             bail!("--csv and --rrd write the run of --simulate: give --simulate SECONDS too");
+        }
+        if let Some(r) = &self.rrd {
+            check_extension(r, "--rrd", "rrd")?;
         }
         let mut seen = std::collections::HashSet::new();
         if let Some((n, _)) = self.inputs.iter().find(|(n, _)| !seen.insert(n.as_str())) {

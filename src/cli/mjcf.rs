@@ -82,7 +82,10 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
             let q0 = default_sweeps(&robot)[0].1.start();
             let options = SimOptions {
                 model_name: stem,
-                timestep: o.dt.unwrap_or_else(|| default_timestep(&robot, &q0)),
+                timestep: match o.dt {
+                    Some(dt) => dt,
+                    None => default_timestep(&robot, &q0)?,
+                },
                 integrator: Integrator::Rk4,
                 gravity: STANDARD_GRAVITY,
             };

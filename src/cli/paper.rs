@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use anyhow::bail;
 
 use super::Outcome;
-use super::common::{RunOut, check_output_path, params, publish_run, report_file};
+use super::common::{RunOut, check_extension, check_output_path, params, publish_run, report_file};
 use crate::arm::report::Report;
 use crate::output::Staging;
 use crate::run::RunContext;
@@ -64,6 +64,7 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
     for path in markdown.iter().chain(&json).chain([&figure]) {
         check_output_path(path)?;
     }
+    check_extension(&figure, "--figure", "png")?;
     let (md_stdout, json_stdout) = (markdown.is_none(), json.is_none());
     let work = ctx.begin("paper", None);
     let report = Report::compute(&p, o.sensitivity, &figure, ctx)?;

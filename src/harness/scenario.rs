@@ -53,6 +53,9 @@ pub enum ScenarioError {
     /// The user's model does not attach to the robot.
     #[error(transparent)]
     Attach(#[from] AttachError),
+    /// No default step resolves a drive's fastest mode.
+    #[error(transparent)]
+    FastDrive(#[from] FastDrive),
     /// The time step is above the scheme's stability limit.
     #[error(
         "{explanation} (robot `{name}` at rest at the start of its first motion, {conditions})"
@@ -603,7 +606,10 @@ impl Scenario {
         let controller = Controller::default_for(&robot, &q0, gravity);
         let options = SimOptions {
             model_name: name.clone(),
-            timestep: dt.unwrap_or_else(|| default_timestep(&robot, &q0)),
+            timestep: match dt {
+                Some(dt) => dt,
+                None => default_timestep(&robot, &q0)?,
+            },
             integrator,
             gravity,
         };
@@ -754,25 +760,81 @@ impl Setup {
 /// The default step for a robot at `q0`: [`MAX_DEFAULT_TIMESTEP`], or a
 /// quarter of `1 / w` for the fastest drive mode `w` (the electromechanical
 /// frequency on the joint's inertia there, and the winding's `R / L`), well
-/// inside explicit Euler's and RK4's stability limits of 2 and 2.8.
-pub fn default_timestep(robot: &Robot, q0: &[f64]) -> f64 {
+/// inside explicit Euler's and RK4's stability limits of 2 and 2.8. A
+/// drive whose mode asks for a step below [`MIN_CHOSEN_TIMESTEP`] (an
+/// inductance of 1e-30 H is finite and positive) is refused as a
+/// [`FastDrive`] naming the joint and constants, before any step count is
+/// formed from it.
+pub fn default_timestep(robot: &Robot, q0: &[f64]) -> Result<f64, FastDrive> {
+    let f_ = crate::output::number;
     let m = robot.mass_matrix(q0);
-    let fastest = robot
-        .joints
-        .iter()
-        .enumerate()
-        .filter_map(|(k, j)| {
-            j.drive.as_ref().map(|d| {
-                d.electromechanical_frequency(m[(k, k)])
-                    .max(d.electrical_rate())
-            })
-        })
-        .fold(0.0f64, f64::max);
-    if fastest > 0.0 {
-        MAX_DEFAULT_TIMESTEP.min(0.25 / fastest)
-    } else {
-        MAX_DEFAULT_TIMESTEP
+    let mut fastest: Option<FastDrive> = None;
+    for (k, j) in robot.joints.iter().enumerate() {
+        let Some(d) = &j.drive else { continue };
+        let (l, r, kt, ke, n) = (
+            d.motor.inductance,
+            d.motor.resistance,
+            d.motor.torque_constant,
+            d.motor.back_emf_constant,
+            d.gear_ratio,
+        );
+        for (mode, rate, fields) in [
+            (
+                "electromechanical frequency gear_ratio sqrt(torque_constant back_emf_constant / (inductance J))",
+                d.electromechanical_frequency(m[(k, k)]),
+                format!(
+                    "gear_ratio {}, torque_constant {} N m/A, back_emf_constant {} V s/rad, inductance {} H, J {} kg m^2 with the rotor",
+                    f_(n),
+                    f_(kt),
+                    f_(ke),
+                    f_(l),
+                    f_(m[(k, k)])
+                ),
+            ),
+            (
+                "electrical rate resistance / inductance",
+                d.electrical_rate(),
+                format!("resistance {} ohm, inductance {} H", f_(r), f_(l)),
+            ),
+        ] {
+            if fastest.as_ref().is_none_or(|f| !(rate <= f.rate)) {
+                fastest = Some(FastDrive {
+                    joint: j.name.clone(),
+                    mode,
+                    rate,
+                    fields,
+                });
+            }
+        }
     }
+    let Some(f) = fastest.filter(|f| !(f.rate <= 0.0)) else {
+        return Ok(MAX_DEFAULT_TIMESTEP);
+    };
+    let h = 0.25 / f.rate;
+    if f.rate.is_finite() && h >= MIN_CHOSEN_TIMESTEP {
+        Ok(MAX_DEFAULT_TIMESTEP.min(h))
+    } else {
+        Err(f)
+    }
+}
+
+/// A drive whose fastest mode needs a step finer than
+/// [`MIN_CHOSEN_TIMESTEP`] (or is not a finite rate): the joint, the mode
+/// and the drive-file constants it is made of.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error(
+    "joint `{joint}`: its drive's {mode} is {rate:.3e} 1/s ({fields}), so the default step (a quarter of its time constant) would be {:.3e} s, below the finest step chosen without --dt ({MIN_CHOSEN_TIMESTEP:e} s); check the drive file's values and units, or pass --dt to take the cost",
+    0.25 / rate
+)]
+pub struct FastDrive {
+    /// The joint.
+    pub joint: String,
+    /// Which mode: the formula.
+    pub mode: &'static str,
+    /// Its rate, 1/s.
+    pub rate: f64,
+    /// The constants it is made of, with their values.
+    pub fields: String,
 }
 
 /// The finest step chosen without `--dt`, s: a hundredth of the default

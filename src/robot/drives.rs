@@ -62,6 +62,71 @@ impl Drive {
     pub fn electrical_rate(&self) -> f64 {
         self.motor.resistance / self.motor.inductance
     }
+
+    /// The first quantity the simulation derives from the constants that
+    /// overflows or underflows (each constant can be finite and positive
+    /// while a product or ratio of them is not): what it is, its value and
+    /// the constants it is made of; `None` when all are finite and
+    /// positive. Checked where the file is read, so the error names the
+    /// joint and the fields rather than a singular system later.
+    pub fn overflow(&self) -> Option<(&'static str, f64, String)> {
+        let n_ = crate::output::number;
+        let m = &self.motor;
+        let (l, r, kt, ke) = (
+            m.inductance,
+            m.resistance,
+            m.torque_constant,
+            m.back_emf_constant,
+        );
+        let (j, n, v) = (self.rotor_inertia, self.gear_ratio, self.voltage_limit);
+        let derived = [
+            (
+                "electrical rate resistance / inductance (1/s)",
+                r / l,
+                format!("resistance {} ohm, inductance {} H", n_(r), n_(l)),
+            ),
+            (
+                "reflected rotor inertia rotor_inertia x gear_ratio^2 (kg m^2)",
+                j * n * n,
+                format!("rotor_inertia {} kg m^2, gear_ratio {}", n_(j), n_(n)),
+            ),
+            (
+                "joint torque per ampere torque_constant x gear_ratio (N m/A)",
+                kt * n,
+                format!("torque_constant {} N m/A, gear_ratio {}", n_(kt), n_(n)),
+            ),
+            (
+                "back EMF per joint speed back_emf_constant x gear_ratio (V s/rad)",
+                ke * n,
+                format!("back_emf_constant {} V s/rad, gear_ratio {}", n_(ke), n_(n)),
+            ),
+            (
+                "stall torque gear_ratio x torque_constant x supply_voltage / resistance (N m)",
+                n * kt * v / r,
+                format!(
+                    "gear_ratio {}, torque_constant {} N m/A, supply_voltage {} V, resistance {} ohm",
+                    n_(n),
+                    n_(kt),
+                    n_(v),
+                    n_(r)
+                ),
+            ),
+            (
+                "electromechanical coupling torque_constant x back_emf_constant x gear_ratio^2 / inductance",
+                kt * ke * n * n / l,
+                format!(
+                    "torque_constant {} N m/A, back_emf_constant {} V s/rad, gear_ratio {}, inductance {} H",
+                    n_(kt),
+                    n_(ke),
+                    n_(n),
+                    n_(l)
+                ),
+            ),
+        ];
+        derived
+            .into_iter()
+            .find(|(_, x, _)| !(x.is_finite() && *x > 0.0))
+    }
 }
 
 #[derive(Debug, Deserialize)]
@@ -138,6 +203,16 @@ impl DriveFile {
                 gear_ratio: get("gear_ratio", &d.gear_ratio, "1")?,
                 voltage_limit: get("supply_voltage", &d.supply_voltage, "V")?,
             };
+            if let Some((what, x, fields)) = drive.overflow() {
+                return Err(RobotError::Element {
+                    path: path.to_owned(),
+                    element: format!("joint.{name}"),
+                    message: format!(
+                        "the {what} comes to {}, not a finite positive number ({fields}): a value is far outside any drive's (check its unit)",
+                        crate::output::number(x)
+                    ),
+                });
+            }
             joints.insert(name, drive);
         }
         Ok(DriveFile {
