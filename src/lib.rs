@@ -10,5 +10,6 @@ pub mod input;
 pub mod mujoco;
 pub mod names;
 pub mod output;
+pub mod process;
 pub mod robot;
 pub mod run;

@@ -3,6 +3,8 @@
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
+use crate::process::Owner;
+
 /// A number for a message, as a reader would write it: plain where that
 /// is short (`2.3`, `0.0054`, `150`), in exponent form outside 1e-4 to 1e6
 /// (`1e308`, `1e-30`); every digit of the value kept either way.
@@ -108,8 +110,15 @@ pub struct Cleanup(std::sync::Arc<CleanupLists>);
 struct CleanupLists {
     /// Removed whole.
     held: std::sync::Mutex<Vec<PathBuf>>,
-    /// Removed if empty, each with whether its parent was made for it too.
-    empty_dirs: std::sync::Mutex<Vec<(PathBuf, bool)>>,
+    /// Directories the run made, in the order made: removed if empty,
+    /// the last made first.
+    empty_dirs: std::sync::Mutex<Vec<PathBuf>>,
+    /// What was removed on the run's behalf (another run's leftovers), for
+    /// the run to say.
+    notes: std::sync::Mutex<Vec<String>>,
+    /// Publications renaming files into place now: an interrupt waits for
+    /// them, so a destination holds a whole set or none of it.
+    publishing: std::sync::atomic::AtomicUsize,
 }
 
 /// Removes its path from the [`Cleanup`] registry when dropped (the file or
@@ -117,19 +126,20 @@ struct CleanupLists {
 #[derive(Debug)]
 pub struct Held {
     cleanup: Cleanup,
-    path: PathBuf,
+    paths: Vec<PathBuf>,
     whole: bool,
 }
 
 impl Drop for Held {
     fn drop(&mut self) {
         let lists = &self.cleanup.0;
-        if self.whole {
-            if let Ok(mut p) = lists.held.lock() {
-                p.retain(|x| x != &self.path);
-            }
-        } else if let Ok(mut d) = lists.empty_dirs.lock() {
-            d.retain(|(x, _)| x != &self.path);
+        let list = if self.whole {
+            &lists.held
+        } else {
+            &lists.empty_dirs
+        };
+        if let Ok(mut p) = list.lock() {
+            p.retain(|x| !self.paths.contains(x));
         }
     }
 }
@@ -148,29 +158,39 @@ impl Cleanup {
         }
         Held {
             cleanup: self.clone(),
-            path: path.to_owned(),
+            paths: vec![path.to_owned()],
             whole: true,
         }
     }
 
-    /// Registers a directory made for a run (and its parent, when
-    /// `parent_too`: made for it), to remove on an interrupt if nothing was
-    /// published into it, for the life of the guard.
-    pub fn hold_empty_dir(&self, dir: &Path, parent_too: bool) -> Held {
+    /// Registers directories made for a run, outermost first, to remove on
+    /// an interrupt (innermost first) where nothing was published into
+    /// them, for the life of the guard. Only directories the run made are
+    /// ever registered: a user's directory, empty or not, is never removed.
+    pub fn hold_made_dirs(&self, dirs: &[PathBuf]) -> Held {
         if let Ok(mut d) = self.0.empty_dirs.lock() {
-            d.push((dir.to_owned(), parent_too));
+            d.extend(dirs.iter().cloned());
         }
         Held {
             cleanup: self.clone(),
-            path: dir.to_owned(),
+            paths: dirs.to_vec(),
             whole: false,
         }
     }
 
     /// Removes everything still held, then the directories made for
     /// unfinished runs if they are empty (for an interrupt handler: the
-    /// finished outputs stay, the unfinished ones go).
+    /// finished outputs stay, the unfinished ones go). A publication
+    /// renaming files into place is waited for first (renames take
+    /// milliseconds; at most [`PUBLISH_WAIT`]), so a destination never
+    /// holds part of a set.
     pub fn remove_all(&self) {
+        let start = std::time::Instant::now();
+        while self.0.publishing.load(std::sync::atomic::Ordering::SeqCst) > 0
+            && start.elapsed() < PUBLISH_WAIT
+        {
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
         if let Ok(p) = self.0.held.lock() {
             for f in p.iter() {
                 if f.is_dir() {
@@ -181,27 +201,81 @@ impl Cleanup {
             }
         }
         if let Ok(d) = self.0.empty_dirs.lock() {
-            for (dir, parent_too) in d.iter().rev() {
-                remove_if_empty(dir, *parent_too);
+            for dir in d.iter().rev() {
+                let _ = std::fs::remove_dir(dir);
+            }
+        }
+    }
+
+    /// Records that something was removed on the run's behalf.
+    pub fn note(&self, text: String) {
+        if let Ok(mut n) = self.0.notes.lock() {
+            n.push(text);
+        }
+    }
+
+    /// What was removed on the run's behalf since the last call.
+    pub fn take_notes(&self) -> Vec<String> {
+        self.0
+            .notes
+            .lock()
+            .map(|mut n| std::mem::take(&mut *n))
+            .unwrap_or_default()
+    }
+
+    /// Removes what dead runs left in `dir`: staging directories and lock
+    /// temporaries whose owner ([`Owner`] in the name) no longer runs, each
+    /// with a note. What a live run holds, and anything not named as
+    /// armbond names its own, is left. `O(entries of dir)`.
+    pub fn sweep_stale(&self, dir: &Path) {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for e in entries.flatten() {
+            let name = e.file_name();
+            let Some(name) = name.to_str() else { continue };
+            let (owner, what) = if let Some(rest) = name.strip_prefix(STAGING_PREFIX) {
+                (
+                    rest.rsplit_once('-').and_then(|(o, _)| Owner::parse(o)),
+                    "staging directory",
+                )
+            } else if let Some(rest) = name.strip_prefix(LOCK_TEMP_PREFIX) {
+                (
+                    rest.rsplit_once('-').and_then(|(o, _)| Owner::parse(o)),
+                    "lock being taken",
+                )
+            } else {
+                continue;
+            };
+            let Some(owner) = owner.filter(|o| !o.is_alive()) else {
+                continue;
+            };
+            let path = e.path();
+            let removed = if path.is_dir() && !path.is_symlink() {
+                std::fs::remove_dir_all(&path)
+            } else {
+                std::fs::remove_file(&path)
+            };
+            if removed.is_ok() {
+                self.note(format!(
+                    "removed {}: the {what} of process {}, which no longer runs (a run killed before it finished)",
+                    path.display(),
+                    owner.pid
+                ));
             }
         }
     }
 }
 
-/// Removes `dir` if it holds nothing but empty subdirectories, and then its
-/// parent if `parent_too` and it is empty (`remove_dir` refuses any
-/// directory with something in it, so nothing written is lost).
-pub fn remove_if_empty(dir: &Path, parent_too: bool) {
-    if let Ok(entries) = std::fs::read_dir(dir) {
-        for e in entries.flatten() {
-            let _ = std::fs::remove_dir(e.path());
-        }
-    }
-    let _ = std::fs::remove_dir(dir);
-    if parent_too && let Some(parent) = dir.parent() {
-        let _ = std::fs::remove_dir(parent);
-    }
-}
+/// How long an interrupt waits for a publication in progress, at most.
+pub const PUBLISH_WAIT: std::time::Duration = std::time::Duration::from_secs(10);
+
+/// How a staging directory's name begins: `.armbond-staging.<owner>-<n>`.
+pub const STAGING_PREFIX: &str = ".armbond-staging.";
+
+/// How a lock's temporary begins: `.armbond.lock.<owner>-<n>`, written whole and
+/// then linked as [`LOCK_FILE`], so a lock file is never seen empty.
+pub const LOCK_TEMP_PREFIX: &str = ".armbond.lock.";
 
 /// The set of files one command writes, published together at its end.
 ///
@@ -223,8 +297,9 @@ pub struct Staging {
     files: Vec<(PathBuf, PathBuf, PathBuf)>,
     /// Destination directories this set created, outermost first: removed
     /// again (where still empty) when the set is dropped unpublished, so a
-    /// refused command leaves no empty directory behind.
-    created: Vec<PathBuf>,
+    /// refused command leaves no empty directory behind; each registered
+    /// for an interrupt to remove the same way.
+    created: Vec<(PathBuf, Held)>,
     /// Whether [`Staging::publish`] finished.
     published: bool,
     /// Final paths claimed by an output, with what claimed them.
@@ -335,7 +410,10 @@ impl Staging {
             .map(Path::to_path_buf)
             .collect();
         std::fs::create_dir_all(dir).map_err(fail)?;
-        self.created.extend(missing.into_iter().rev());
+        for d in missing.into_iter().rev() {
+            let held = self.cleanup.hold_made_dirs(std::slice::from_ref(&d));
+            self.created.push((d, held));
+        }
         // One directory however it is spelt (`viz`, `./viz`, a symlink): one
         // staging directory and one lock for it, one entry per file.
         let dir = std::fs::canonicalize(dir).map_err(fail)?;
@@ -346,6 +424,7 @@ impl Staging {
         let staging = match self.dirs.iter().find(|(d, _, _)| *d == dir) {
             Some((_, s, _)) => s.clone(),
             None => {
+                self.cleanup.sweep_stale(&dir);
                 let s = create_staging_dir(&dir).map_err(fail)?;
                 let held = self.cleanup.hold(&s);
                 self.dirs.push((dir, s.clone(), held));
@@ -391,12 +470,16 @@ impl Staging {
             .iter()
             .map(|d| DirLock::acquire(d, LOCK_WAIT, &self.cleanup))
             .collect::<Result<Vec<_>, _>>()?;
-        for (staged, fin, given) in &self.files {
+        let publishing = &self.cleanup.0.publishing;
+        publishing.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        let renamed = self.files.iter().try_for_each(|(staged, fin, given)| {
             std::fs::rename(staged, fin).map_err(|source| WriteError {
                 path: given.clone(),
                 source,
-            })?;
-        }
+            })
+        });
+        publishing.fetch_sub(1, std::sync::atomic::Ordering::SeqCst);
+        renamed?;
         self.published = true;
         Ok(())
     }
@@ -411,19 +494,21 @@ impl Drop for Staging {
         if !self.published {
             // Innermost first; `remove_dir` leaves a directory that holds
             // anything (another run's files, the user's).
-            for d in self.created.drain(..).rev() {
+            for (d, _) in self.created.drain(..).rev() {
                 let _ = std::fs::remove_dir(d);
             }
         }
     }
 }
 
-/// Makes a new staging directory in `dir`: `.armbond-staging.<pid>-<n>`,
-/// the first `n` not taken (`create_dir` makes the choice atomic, so two
+/// Makes a new staging directory in `dir`: `.armbond-staging.<owner>-<n>`
+/// ([`Owner::token`]: process id and start time, so the next run can tell
+/// a dead owner's from a live one's), the first `n` not taken (`create_dir` makes the choice atomic, so two
 /// runs, or two sets in one process, never share one).
 fn create_staging_dir(dir: &Path) -> std::io::Result<PathBuf> {
+    let owner = Owner::this().token();
     for n in 0.. {
-        let s = dir.join(format!(".armbond-staging.{}-{n}", std::process::id()));
+        let s = dir.join(format!("{STAGING_PREFIX}{owner}-{n}"));
         match std::fs::create_dir(&s) {
             Ok(()) => return Ok(s),
             Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
@@ -440,10 +525,14 @@ pub const LOCK_WAIT: std::time::Duration = std::time::Duration::from_secs(60);
 /// Name of a directory's lock file.
 pub const LOCK_FILE: &str = ".armbond.lock";
 
-/// A directory's lock: the file `.armbond.lock` in it, created exclusively
-/// and holding the owner's process id, removed on drop (and by the run's
-/// [`Cleanup`] on an interrupt). A lock whose owner no longer runs (a
-/// killed run) is taken over.
+/// A directory's lock: the file `.armbond.lock` in it, holding the owner
+/// ([`Owner::token`]: process id and start time), removed on drop (and by
+/// the run's [`Cleanup`] on an interrupt). The owner is written into a
+/// temporary first and the temporary linked as the lock, so a lock file is
+/// never seen empty. A lock whose owner no longer runs (a killed run, or a
+/// process id since reused: the start time differs) is taken over; one
+/// that is not a regular file, or holds no owner, is not armbond's and is
+/// refused at once with its path.
 #[derive(Debug)]
 pub struct DirLock(PathBuf, #[allow(dead_code)] Held);
 
@@ -456,48 +545,74 @@ impl DirLock {
         cleanup: &Cleanup,
     ) -> Result<DirLock, WriteError> {
         let path = dir.join(LOCK_FILE);
+        let fail = |source: std::io::Error| WriteError {
+            path: path.clone(),
+            source,
+        };
+        let refuse = |m: String| fail(std::io::Error::other(m));
+        let me = Owner::this();
+        static ATTEMPT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+        let n = ATTEMPT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let tmp = dir.join(format!("{LOCK_TEMP_PREFIX}{}-{n}", me.token()));
+        let tmp_held = cleanup.hold(&tmp);
+        std::fs::write(&tmp, format!("{}\n", me.token())).map_err(|e| WriteError {
+            path: tmp.clone(),
+            source: e,
+        })?;
         let start = std::time::Instant::now();
-        loop {
-            match std::fs::OpenOptions::new()
-                .write(true)
-                .create_new(true)
-                .open(&path)
-            {
-                Ok(mut f) => {
-                    let held = cleanup.hold(&path);
-                    let lock = DirLock(path, held);
-                    f.write_all(format!("{}\n", std::process::id()).as_bytes())
-                        .map_err(|source| WriteError {
-                            path: lock.0.clone(),
-                            source,
-                        })?;
-                    return Ok(lock);
-                }
+        let result = loop {
+            match std::fs::hard_link(&tmp, &path) {
+                Ok(()) => break Ok(DirLock(path.clone(), cleanup.hold(&path))),
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                    let owner = std::fs::read_to_string(&path)
-                        .ok()
-                        .and_then(|s| s.trim().parse::<u32>().ok());
-                    // Empty: the owner is between creating and writing it.
-                    if owner.is_some_and(|pid| !Path::new(&format!("/proc/{pid}")).exists()) {
-                        let _ = std::fs::remove_file(&path);
+                    let meta = match std::fs::symlink_metadata(&path) {
+                        Ok(m) => m,
+                        // Released between the link and the look: try again.
+                        Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+                        Err(e) => break Err(fail(e)),
+                    };
+                    if !meta.is_file() {
+                        break Err(refuse(format!(
+                            "it is not a lock file armbond made (a {}); remove it to publish into {}",
+                            if meta.is_dir() {
+                                "directory"
+                            } else {
+                                "symlink or special file"
+                            },
+                            dir.display()
+                        )));
+                    }
+                    let text = std::fs::read_to_string(&path).unwrap_or_default();
+                    let Some(owner) = Owner::parse(&text) else {
+                        break Err(refuse(format!(
+                            "it holds no owner ({:?}), and armbond writes its owner before its lock appears: it is not armbond's; remove it to publish into {}",
+                            text.chars().take(40).collect::<String>(),
+                            dir.display()
+                        )));
+                    };
+                    if !owner.is_alive() {
+                        // Remove that lock, not one a third run has just
+                        // taken in its place.
+                        if std::fs::read_to_string(&path).ok().as_deref() == Some(text.as_str()) {
+                            let _ = std::fs::remove_file(&path);
+                        }
                         continue;
                     }
                     if start.elapsed() >= wait {
-                        return Err(WriteError {
-                            path: path.clone(),
-                            source: std::io::Error::other(format!(
-                                "another armbond run (process {}) has been publishing into {} for over {} s; if no such run is alive, remove the lock file",
-                                owner.map_or("unknown".into(), |p| p.to_string()),
-                                dir.display(),
-                                wait.as_secs()
-                            )),
-                        });
+                        break Err(refuse(format!(
+                            "process {}, which took this lock, is still running and has been publishing into {} for over {} s",
+                            owner.pid,
+                            dir.display(),
+                            wait.as_secs()
+                        )));
                     }
                     std::thread::sleep(std::time::Duration::from_millis(20));
                 }
-                Err(source) => return Err(WriteError { path, source }),
+                Err(e) => break Err(fail(e)),
             }
-        }
+        };
+        let _ = std::fs::remove_file(&tmp);
+        drop(tmp_held);
+        result
     }
 }
 
@@ -527,4 +642,27 @@ where
         bytes.pop();
     }
     String::from_utf8_lossy(&bytes).into_owned()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::atomic::Ordering;
+
+    #[test]
+    fn an_interrupt_waits_for_the_renames_in_progress() {
+        // A signal during publication ran the cleanup at once, so the
+        // destination kept some of the new files beside the old set's
+        // others while the run said its unfinished outputs were removed.
+        let cleanup = Cleanup::new();
+        cleanup.0.publishing.fetch_add(1, Ordering::SeqCst);
+        let handler = {
+            let c = cleanup.clone();
+            std::thread::spawn(move || c.remove_all())
+        };
+        std::thread::sleep(std::time::Duration::from_millis(200));
+        assert!(!handler.is_finished(), "the cleanup did not wait");
+        cleanup.0.publishing.fetch_sub(1, Ordering::SeqCst);
+        handler.join().unwrap();
+    }
 }

@@ -1,9 +1,11 @@
 //! Output sets: staged, published together under a directory lock, and
 //! nothing left behind by a failure.
 
+use std::path::Path;
 use std::time::Duration;
 
 use armbond::output::{Cleanup, DirLock, LOCK_FILE, Staging};
+use armbond::process::Owner;
 
 mod common;
 use common::temp_dir;
@@ -101,8 +103,58 @@ fn a_lock_left_by_a_dead_process_is_taken_over() {
     std::fs::write(dir.join(LOCK_FILE), "4194305\n").unwrap();
     let lock = DirLock::acquire(&dir, Duration::ZERO, &Cleanup::new()).unwrap();
     let owner = std::fs::read_to_string(dir.join(LOCK_FILE)).unwrap();
-    assert_eq!(owner.trim(), std::process::id().to_string());
+    assert_eq!(owner.trim(), Owner::this().token());
     drop(lock);
+    // A live process whose id is the lock's but which started at another
+    // time is not the owner (the id was reused): taken over at once, not
+    // waited on for a minute and called "another armbond run".
+    let me = Owner::this();
+    let reused = Owner {
+        start: me.start - 1,
+        ..me
+    };
+    std::fs::write(dir.join(LOCK_FILE), reused.token()).unwrap();
+    let start = std::time::Instant::now();
+    let lock = DirLock::acquire(&dir, Duration::from_secs(60), &Cleanup::new()).unwrap();
+    assert!(start.elapsed() < Duration::from_secs(5));
+    drop(lock);
+    assert_eq!(listing(&dir), Vec::<String>::new());
+}
+
+#[test]
+fn a_lock_that_is_a_directory_or_holds_no_owner_is_refused_at_once_with_its_path() {
+    let dir = temp_dir("odd-locks");
+    let lock = dir.join(LOCK_FILE);
+    for (make, said) in [
+        (
+            &(|p: &Path| std::fs::create_dir(p).unwrap()) as &dyn Fn(&Path),
+            "a directory",
+        ),
+        (&|p: &Path| std::fs::write(p, "").unwrap(), "holds no owner"),
+        (
+            &|p: &Path| std::fs::write(p, "not a pid\n").unwrap(),
+            "holds no owner",
+        ),
+    ] {
+        make(&lock);
+        let start = std::time::Instant::now();
+        let e = DirLock::acquire(&dir, Duration::from_secs(60), &Cleanup::new())
+            .unwrap_err()
+            .to_string();
+        assert!(start.elapsed() < Duration::from_secs(5), "waited: {e}");
+        assert!(
+            e.contains(&lock.display().to_string()) && e.contains(said) && e.contains("remove it"),
+            "{e}"
+        );
+        // Left as it was, and no temporary beside it.
+        assert!(lock.exists());
+        assert_eq!(listing(&dir), [LOCK_FILE]);
+        if lock.is_dir() {
+            std::fs::remove_dir(&lock).unwrap();
+        } else {
+            std::fs::remove_file(&lock).unwrap();
+        }
+    }
 }
 
 #[test]
@@ -255,9 +307,9 @@ fn an_output_that_is_an_input_or_another_output_is_refused() {
                 "--simulate",
                 "0.1",
                 "--csv",
-                "x",
+                "x.rrd",
                 "--rrd",
-                "x",
+                "x.rrd",
             ],
             "both --csv and --rrd",
         ),

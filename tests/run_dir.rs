@@ -148,3 +148,213 @@ fn utc_times_follow_the_gregorian_calendar() {
     assert_eq!(utc_from_unix(1_797_240_605), "2026-12-14T09:30:05Z");
     assert_eq!(utc_from_unix(4_107_542_400), "2100-03-01T00:00:00Z");
 }
+
+/// Every path under `dir`, relative, sorted (directories too).
+fn tree(dir: &Path) -> Vec<String> {
+    fn walk(root: &Path, d: &Path, out: &mut Vec<String>) {
+        for e in std::fs::read_dir(d).unwrap() {
+            let p = e.unwrap().path();
+            out.push(p.strip_prefix(root).unwrap().display().to_string());
+            if p.is_dir() && !p.is_symlink() {
+                walk(root, &p, out);
+            }
+        }
+    }
+    let mut out = Vec::new();
+    walk(dir, dir, &mut out);
+    out.sort();
+    out
+}
+
+#[test]
+fn a_failed_run_removes_only_the_directories_it_made() {
+    // --log-hz 1e9 fails after the run directory is made.
+    let failing: Vec<&str> = QUICK.iter().copied().chain(["--log-hz", "1e9"]).collect();
+    // `--out a/b/c`, none of which existed: all three go (`a` stayed).
+    let dir = temp_dir("run-fail-nested");
+    let args: Vec<&str> = failing.iter().copied().chain(["--out", "a/b/c"]).collect();
+    assert_eq!(armbond(&args, &dir).status.code(), Some(2));
+    assert_eq!(tree(&dir), Vec::<String>::new());
+    // Under a directory of the user's: only what the run made goes.
+    std::fs::create_dir_all(dir.join("mine/empty")).unwrap();
+    let args: Vec<&str> = failing
+        .iter()
+        .copied()
+        .chain(["--out", "mine/x/y"])
+        .collect();
+    assert_eq!(armbond(&args, &dir).status.code(), Some(2));
+    assert_eq!(tree(&dir), ["mine", "mine/empty"]);
+    // `--out mine --force`, the user's directory with the user's empty
+    // subdirectory: both stay (the subdirectory was removed, and `mine`
+    // itself once it was empty).
+    let args: Vec<&str> = failing
+        .iter()
+        .copied()
+        .chain(["--out", "mine", "--force"])
+        .collect();
+    assert_eq!(armbond(&args, &dir).status.code(), Some(2));
+    assert_eq!(tree(&dir), ["mine", "mine/empty"]);
+    // A user-made empty --out directory stays too.
+    std::fs::create_dir(dir.join("bare")).unwrap();
+    let args: Vec<&str> = failing.iter().copied().chain(["--out", "bare"]).collect();
+    assert_eq!(armbond(&args, &dir).status.code(), Some(2));
+    assert_eq!(tree(&dir), ["bare", "mine", "mine/empty"]);
+}
+
+#[test]
+fn results_latest_is_changed_only_when_it_is_armbonds_link() {
+    let quiet: Vec<&str> = QUICK
+        .iter()
+        .copied()
+        .filter(|a| *a != "--quiet")
+        .chain(["--no-rrd", "--no-plots"])
+        .collect();
+    for (what, make) in [
+        (
+            "file",
+            &(|p: &Path| std::fs::write(p, "my notes").unwrap()) as &dyn Fn(&Path),
+        ),
+        ("directory", &|p: &Path| std::fs::create_dir(p).unwrap()),
+        ("symlink to elsewhere", &|p: &Path| {
+            std::os::unix::fs::symlink("/tmp", p).unwrap()
+        }),
+    ] {
+        let dir = temp_dir("latest-users");
+        std::fs::create_dir(dir.join("results")).unwrap();
+        let latest = dir.join("results/latest");
+        make(&latest);
+        let before = tree(&dir);
+        let out = armbond(&quiet, &dir);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{stderr}");
+        assert!(
+            stderr.contains("results/latest is not a link armbond made")
+                && stderr.contains(&format!("(a {what})")),
+            "{what}: {stderr}"
+        );
+        // Untouched: the same file, directory or target.
+        match what {
+            "file" => assert_eq!(std::fs::read_to_string(&latest).unwrap(), "my notes"),
+            "directory" => assert!(latest.is_dir() && !latest.is_symlink()),
+            _ => assert_eq!(std::fs::read_link(&latest).unwrap(), Path::new("/tmp")),
+        }
+        assert!(tree(&dir).len() > before.len());
+    }
+    // Armbond's own link is moved on, silently.
+    let dir = temp_dir("latest-ours");
+    assert!(armbond(&quiet, &dir).status.success());
+    let first = std::fs::read_link(dir.join("results/latest")).unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1100));
+    let out = armbond(&quiet, &dir);
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("latest"));
+    let second = std::fs::read_link(dir.join("results/latest")).unwrap();
+    assert_ne!(first, second);
+}
+
+#[test]
+fn a_killed_run_leaves_nothing_the_next_run_trips_on() {
+    // SIGKILL mid-run: no handler runs, so the staging directories, the
+    // run directory (without run.json) and its owner marker stay. The next
+    // run removes them, says so, and an --out directory the killed run made
+    // is usable again without --force.
+    let dir = temp_dir("run-killed");
+    let args: Vec<&str> = [
+        "verify",
+        "--mode",
+        "idle",
+        "--no-plots",
+        "--rrd-dir",
+        "viz",
+        "--out",
+        "mine",
+    ]
+    .to_vec();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_armbond"))
+        .args(&args)
+        .current_dir(&dir)
+        .stderr(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Until a recording is staged (the first case has finished).
+    let staged = || {
+        std::fs::read_dir(dir.join("viz")).ok().is_some_and(|d| {
+            d.flatten().any(|e| {
+                e.file_name()
+                    .to_string_lossy()
+                    .starts_with(".armbond-staging.")
+                    && std::fs::read_dir(e.path()).is_ok_and(|mut s| s.next().is_some())
+            })
+        })
+    };
+    let start = std::time::Instant::now();
+    while !staged() && start.elapsed() < std::time::Duration::from_secs(120) {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let left = tree(&dir);
+    assert!(
+        left.iter().any(|p| p.starts_with("viz/.armbond-staging.")),
+        "{left:?}"
+    );
+    assert!(left.contains(&"mine/.armbond-run".to_owned()), "{left:?}");
+    assert!(!left.contains(&"mine/run.json".to_owned()));
+    // Without --force: the dead run's directory is not "already holds files".
+    let again: Vec<&str> = [
+        "verify",
+        "--mode",
+        "idle",
+        "--motion",
+        "v",
+        "--drive",
+        "closed",
+        "--no-plots",
+        "--rrd-dir",
+        "viz",
+        "--out",
+        "mine",
+    ]
+    .to_vec();
+    let out = armbond(&again, &dir);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("removed mine: the unfinished run directory of process")
+            && stderr.contains("the staging directory of process")
+            && stderr.contains("which no longer runs"),
+        "{stderr}"
+    );
+    let now = tree(&dir);
+    assert!(!now.iter().any(|p| p.contains(".armbond")), "{now:?}");
+    assert!(now.contains(&"mine/run.json".to_owned()));
+}
+
+#[test]
+fn a_run_directory_in_use_by_a_live_run_is_refused() {
+    // This test process stands in for the live run: its marker names us.
+    let dir = temp_dir("run-live");
+    std::fs::create_dir(dir.join("busy")).unwrap();
+    let me = armbond::process::Owner::this();
+    std::fs::write(
+        dir.join("busy/.armbond-run"),
+        format!("{} made\n", me.token()),
+    )
+    .unwrap();
+    let args: Vec<&str> = QUICK
+        .iter()
+        .copied()
+        .chain(["--no-rrd", "--no-plots", "--out", "busy", "--force"])
+        .collect();
+    let out = armbond(&args, &dir);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "run directory busy is in use by armbond process {}",
+            me.pid
+        )),
+        "{stderr}"
+    );
+    assert_eq!(tree(&dir), ["busy", "busy/.armbond-run"]);
+}

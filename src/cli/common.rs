@@ -421,7 +421,9 @@ pub fn publish_run(
     )?;
     out.publish()?;
     let dir = run.dir().to_owned();
-    run.keep();
+    if let Some(note) = run.keep() {
+        ctx.note(&note);
+    }
     Ok(dir)
 }
 

@@ -158,6 +158,15 @@ pub fn context(
 
 /// Runs a command.
 pub fn exec(command: &Command, ctx: &RunContext) -> anyhow::Result<Outcome> {
+    let outcome = exec_command(command, ctx);
+    // What was removed on the run's behalf: another run's leftovers.
+    for note in ctx.cleanup.take_notes() {
+        ctx.note(&note);
+    }
+    outcome
+}
+
+fn exec_command(command: &Command, ctx: &RunContext) -> anyhow::Result<Outcome> {
     match command {
         Command::Urdf(a) => urdf::exec(a.options()?, ctx),
         Command::Mjcf(a) => mjcf::exec(a.options()?, ctx),

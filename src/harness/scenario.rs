@@ -797,7 +797,7 @@ pub fn default_timestep(robot: &Robot, q0: &[f64]) -> Result<f64, FastDrive> {
                 format!("resistance {} ohm, inductance {} H", f_(r), f_(l)),
             ),
         ] {
-            if fastest.as_ref().is_none_or(|f| !(rate <= f.rate)) {
+            if fastest.as_ref().is_none_or(|f| rate > f.rate || rate.is_nan()) {
                 fastest = Some(FastDrive {
                     joint: j.name.clone(),
                     mode,
@@ -807,7 +807,7 @@ pub fn default_timestep(robot: &Robot, q0: &[f64]) -> Result<f64, FastDrive> {
             }
         }
     }
-    let Some(f) = fastest.filter(|f| !(f.rate <= 0.0)) else {
+    let Some(f) = fastest.filter(|f| f.rate > 0.0 || f.rate.is_nan()) else {
         return Ok(MAX_DEFAULT_TIMESTEP);
     };
     let h = 0.25 / f.rate;

@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use super::provenance::Provenance;
+use crate::process::Owner;
 
 /// Why a run directory cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -19,6 +20,11 @@ pub enum RunDirError {
     /// The directory already holds files.
     #[error("run directory {0} already holds files: give another, or allow writing into it")]
     NotEmpty(PathBuf),
+    /// A running armbond process is using the directory.
+    #[error(
+        "run directory {0} is in use by armbond process {1}, which is still running: give another"
+    )]
+    Live(PathBuf, u32),
     /// The directory is a file, or cannot be made or read.
     #[error("run directory {path}: {source}")]
     Io {
@@ -30,26 +36,77 @@ pub enum RunDirError {
 }
 
 /// A run's directory. Dropped without [`RunDir::keep`] (the run failed),
-/// it is removed if it is still empty.
+/// the directories the run made for it are removed where still empty; a
+/// directory the user gave that already existed is never removed.
+///
+/// While the run lasts, the directory holds a marker, [`OWNER_FILE`],
+/// naming the owner ([`Owner::token`]) and whether the run made the
+/// directory. A run killed before it finished leaves the marker, and the
+/// next run that creates a run directory beside it (or is given it with
+/// `--out`) removes what the dead owner left, with a note: the whole
+/// directory when the dead run made it and wrote no `run.json`, else only
+/// the marker and the dead run's staging.
 #[derive(Debug)]
 pub struct RunDir {
     dir: PathBuf,
     started: String,
     kept: bool,
-    /// `results/` did not exist before this run made it.
-    made_parent: bool,
-    /// Removes the directory, if still empty, when the run is interrupted.
-    guard: Option<crate::output::Held>,
+    /// The directories this run made, outermost first (`results/`, its
+    /// run directory; an `--out` path's missing ancestors and itself).
+    made: Vec<PathBuf>,
+    /// Removes the made directories, if still empty, and the marker, when
+    /// the run is interrupted.
+    guard: Option<(crate::output::Held, crate::output::Held)>,
 }
+
+/// The marker a run keeps in its directory while it runs: its owner and
+/// whether it made the directory (`<pid>-<start> made` or `... given`).
+pub const OWNER_FILE: &str = ".armbond-run";
 
 impl Drop for RunDir {
     fn drop(&mut self) {
+        let _ = std::fs::remove_file(self.dir.join(OWNER_FILE));
         if !self.kept {
-            // Only empty directories go: the subdirectories made for
-            // outputs never written, then the run's, then `results/`.
-            crate::output::remove_if_empty(&self.dir, self.made_parent);
+            // Innermost first; `remove_dir` leaves a directory holding
+            // anything (outputs of an earlier run, the user's files).
+            for d in self.made.iter().rev() {
+                let _ = std::fs::remove_dir(d);
+            }
         }
     }
+}
+
+/// What a dead run left in `dir`, a run directory holding its marker:
+/// removed (with a note) unless its owner still runs. Returns whether the
+/// directory is gone. A live owner's directory is left and reported as
+/// `Err` with its process id.
+fn sweep_dead_run(dir: &Path, cleanup: &crate::output::Cleanup) -> Result<bool, u32> {
+    let marker = dir.join(OWNER_FILE);
+    let Ok(text) = std::fs::read_to_string(&marker) else {
+        return Ok(false);
+    };
+    let mut words = text.split_whitespace();
+    let Some(owner) = words.next().and_then(Owner::parse) else {
+        return Ok(false);
+    };
+    if owner.is_alive() {
+        return Err(owner.pid);
+    }
+    let made = words.next() == Some("made");
+    if made && !dir.join("run.json").exists() {
+        if std::fs::remove_dir_all(dir).is_ok() {
+            cleanup.note(format!(
+                "removed {}: the unfinished run directory of process {}, which no longer runs (a run killed before it finished)",
+                dir.display(),
+                owner.pid
+            ));
+            return Ok(true);
+        }
+        return Ok(false);
+    }
+    cleanup.sweep_stale(dir);
+    let _ = std::fs::remove_file(&marker);
+    Ok(false)
 }
 
 /// The machine a run ran on.
@@ -145,18 +202,31 @@ impl RunDir {
             let path = path.to_owned();
             move |source| RunDirError::Io { path, source }
         };
-        let mut made_parent = false;
+        // The directories about to be made for `d`, outermost first.
+        let missing = |d: &Path| -> Vec<PathBuf> {
+            let mut v: Vec<PathBuf> = d
+                .ancestors()
+                .take_while(|a| !a.as_os_str().is_empty() && !a.exists())
+                .map(Path::to_path_buf)
+                .collect();
+            v.reverse();
+            v
+        };
+        let mut made;
         let dir = match out {
             Some(d) => {
+                if d.is_dir()
+                    && let Err(pid) = sweep_dead_run(d, cleanup)
+                {
+                    return Err(RunDirError::Live(d.to_owned(), pid));
+                }
+                made = missing(d);
                 if d.exists() {
                     let mut entries = std::fs::read_dir(d).map_err(io(d))?;
                     if entries.next().is_some() && !force {
                         return Err(RunDirError::NotEmpty(d.to_owned()));
                     }
                 } else {
-                    made_parent = d
-                        .parent()
-                        .is_some_and(|p| !p.as_os_str().is_empty() && !p.exists());
                     std::fs::create_dir_all(d).map_err(io(d))?;
                 }
                 d.to_owned()
@@ -165,8 +235,16 @@ impl RunDir {
                 let stamp = started.replace([':', '-'], "").replace('T', "-");
                 let stamp = stamp.trim_end_matches('Z');
                 let base = Path::new("results");
-                made_parent = !base.exists();
+                made = missing(base);
                 std::fs::create_dir_all(base).map_err(io(base))?;
+                // What runs killed before they finished left beside us.
+                if let Ok(entries) = std::fs::read_dir(base) {
+                    for e in entries.flatten() {
+                        if e.file_type().is_ok_and(|t| t.is_dir()) {
+                            let _ = sweep_dead_run(&e.path(), cleanup);
+                        }
+                    }
+                }
                 let mut n = 1;
                 loop {
                     let name = if n == 1 {
@@ -177,28 +255,42 @@ impl RunDir {
                     let d = base.join(name);
                     // create_dir (not _all) fails if another run took it.
                     match std::fs::create_dir(&d) {
-                        Ok(()) => break d,
+                        Ok(()) => {
+                            made.push(d.clone());
+                            break d;
+                        }
                         Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => n += 1,
                         Err(e) => return Err(io(&d)(e)),
                     }
                 }
             }
         };
-        Ok(RunDir {
-            guard: Some(cleanup.hold_empty_dir(&dir, made_parent)),
+        let marker = dir.join(OWNER_FILE);
+        let made_it = if made.last() == Some(&dir) {
+            "made"
+        } else {
+            "given"
+        };
+        let guard = (cleanup.hold_made_dirs(&made), cleanup.hold(&marker));
+        let run = RunDir {
+            guard: Some(guard),
             dir,
             started,
             kept: false,
-            made_parent,
-        })
+            made,
+        };
+        std::fs::write(&marker, format!("{} {made_it}\n", Owner::this().token()))
+            .map_err(io(&marker))?;
+        Ok(run)
     }
 
     /// Keeps the directory (the run wrote its results) and points
-    /// `results/latest` at it.
-    pub fn keep(mut self) {
+    /// `results/latest` at it; a sentence when `results/latest` is not
+    /// armbond's to change (see [`RunDir::mark_latest`]).
+    pub fn keep(mut self) -> Option<String> {
         self.kept = true;
         self.guard = None;
-        self.mark_latest();
+        self.mark_latest()
     }
 
     /// The directory.
@@ -248,17 +340,38 @@ impl RunDir {
 
     /// Points `results/latest` at this directory when it is a default run
     /// directory under `results/` (best effort: a file system without
-    /// symlinks keeps no pointer).
-    fn mark_latest(&self) {
+    /// symlinks keeps no pointer). Only a symlink armbond made is replaced:
+    /// one whose target is a single name, a run directory beside it. A
+    /// regular file, a directory or a symlink to elsewhere at
+    /// `results/latest` is the user's and is left, with a sentence saying so.
+    fn mark_latest(&self) -> Option<String> {
         let results = Path::new("results");
         if self.dir.parent() != Some(results) {
-            return;
+            return None;
         }
-        let Some(name) = self.dir.file_name() else {
-            return;
-        };
+        let name = self.dir.file_name()?;
         let link = results.join("latest");
-        let tmp = results.join(format!(".latest.{}", std::process::id()));
+        if let Ok(meta) = std::fs::symlink_metadata(&link) {
+            let ours = meta.file_type().is_symlink()
+                && std::fs::read_link(&link).is_ok_and(|t| {
+                    let mut c = t.components();
+                    matches!(c.next(), Some(std::path::Component::Normal(_))) && c.next().is_none()
+                });
+            if !ours {
+                return Some(format!(
+                    "{} is not a link armbond made (a {}); left as it is, so it does not point at this run",
+                    link.display(),
+                    if meta.is_dir() {
+                        "directory"
+                    } else if meta.file_type().is_symlink() {
+                        "symlink to elsewhere"
+                    } else {
+                        "file"
+                    }
+                ));
+            }
+        }
+        let tmp = results.join(format!(".latest.{}", Owner::this().token()));
         #[cfg(unix)]
         {
             let _ = std::fs::remove_file(&tmp);
@@ -270,6 +383,7 @@ impl RunDir {
         }
         #[cfg(not(unix))]
         let _ = (name, link, tmp);
+        None
     }
 }
 
