@@ -6,7 +6,7 @@ set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 export CARGO_TARGET_DIR="${ARMBOND_FUZZ_TARGET:-/var/tmp/armbond-fuzz-target}/plain"
 (cd "$here" && cargo build --release --locked --quiet --bins)
-for t in model_file params urdf mjcf; do
+for t in model_file params urdf mjcf drives trajectory; do
     # A hang is a failure too: a whole directory replays in seconds to a
     # minute, so ten minutes means an input hangs.
     timeout 600 "$CARGO_TARGET_DIR/release/$t" "$here/corpus/$t" "$here/crashes/$t"

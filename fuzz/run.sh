@@ -3,7 +3,7 @@
 # each for SECONDS, from its seed corpus; then prints AFL's figures and
 # fails if any crash or hang was saved.
 #
-#   fuzz/run.sh SECONDS [TARGET...]      (default: all four targets)
+#   fuzz/run.sh SECONDS [TARGET...]      (default: all six targets)
 #
 # Findings go to $ARMBOND_FUZZ_OUT (default /var/tmp/armbond-fuzz-out)/TARGET.
 # A saved crash is minimised by hand, fixed, and its input kept under
@@ -13,7 +13,7 @@ here="$(cd "$(dirname "$0")" && pwd)"
 secs="${1:?usage: fuzz/run.sh SECONDS [TARGET...]}"
 shift
 targets=("$@")
-[ ${#targets[@]} -gt 0 ] || targets=(model_file params urdf mjcf)
+[ ${#targets[@]} -gt 0 ] || targets=(model_file params urdf mjcf drives trajectory)
 out="${ARMBOND_FUZZ_OUT:-/var/tmp/armbond-fuzz-out}"
 export CARGO_TARGET_DIR="${ARMBOND_FUZZ_TARGET:-/var/tmp/armbond-fuzz-target}/afl"
 

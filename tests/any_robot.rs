@@ -567,3 +567,34 @@ fn euler_with_damping_is_refused_with_the_reason() {
     .to_string();
     assert!(err.contains("`j1`") && err.contains("RK4"), "{err}");
 }
+
+#[test]
+fn the_mass_matrix_diagonal_alone_is_the_whole_matrixs_diagonal_to_the_bit() {
+    // `mjcf` and the default step read only the diagonal; computing it
+    // alone is O(bodies x joints) instead of O(bodies x joints^2).
+    let mut rng = common::Rng(0x9E3779B97F4A7C15);
+    let arm = armbond::arm::robot(
+        &armbond::arm::params::ArmParams::builtin(),
+        armbond::arm::params::LoadMode::Harvest,
+    )
+    .unwrap();
+    let mut robots = vec![arm];
+    for name in ROBOTS {
+        robots.push(Robot::from_urdf_file(&path(&format!("{name}.urdf")), None).unwrap());
+    }
+    for robot in &robots {
+        for _ in 0..20 {
+            let q = rng.pose(robot);
+            let m = robot.mass_matrix(&q);
+            let d = robot.mass_matrix_diagonal(&q);
+            for (k, dk) in d.iter().enumerate() {
+                assert_eq!(
+                    dk.to_bits(),
+                    m[(k, k)].to_bits(),
+                    "{} joint {k}",
+                    robot.name
+                );
+            }
+        }
+    }
+}

@@ -736,10 +736,13 @@ fn sigterm_while_writing_recordings_leaves_no_partial_file() {
         .args(["-TERM", &child.id().to_string()])
         .status();
     let status = child.wait().unwrap();
+    // An interrupted run removes the `viz` it made, so it may be gone.
     let names: Vec<String> = std::fs::read_dir(&viz)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .collect();
+        .map(|d| {
+            d.map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+                .collect()
+        })
+        .unwrap_or_default();
     let left: Vec<&String> = names
         .iter()
         .filter(|n| n.contains("partial") || n.contains("staging") || n.contains(".lock"))
@@ -750,8 +753,10 @@ fn sigterm_while_writing_recordings_leaves_no_partial_file() {
     if status.code() == Some(130) {
         // The set is published only at the end: an interrupted run adds no
         // recording at all, not some of them, and its run directory (and
-        // the `results/` it made) does not stay behind empty.
+        // the `results/` it made, and the `viz` it made) does not stay
+        // behind empty.
         assert!(names.is_empty(), "{names:?}");
+        assert!(!viz.exists(), "the recording directory it made stayed");
         assert!(
             !dir.join("results").exists(),
             "an empty run directory stayed"
@@ -1270,4 +1275,82 @@ fn a_wrong_image_or_recording_extension_and_repeated_chain_lengths_are_refused_b
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(dir.join("X.RRD").is_file());
+}
+
+/// A serial chain of `n` moving links, each 1 kg.
+fn serial_chain(n: usize) -> String {
+    let mut s = String::from(r#"<robot name="chain"><link name="l0"/>"#);
+    for i in 1..=n {
+        s += &format!(
+            r#"<link name="l{i}"><inertial><origin xyz="0 0 0.05"/><mass value="1"/><inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>
+<joint name="j{i}" type="revolute"><parent link="l{}"/><child link="l{i}"/><origin xyz="0 0 0.1"/><axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="100" velocity="5"/></joint>"#,
+            i - 1
+        );
+    }
+    s + "</robot>"
+}
+
+#[test]
+fn a_chain_deeper_than_mujoco_reads_is_refused_by_name_at_the_limit_and_mjcf_computes_no_dynamics()
+{
+    use armbond::robot::mjcf::MAX_MJCF_BODY_DEPTH;
+    let dir = temp_dir("deep-chain");
+    // At the limit: written, and MuJoCo loads it.
+    std::fs::write(dir.join("at.urdf"), serial_chain(MAX_MJCF_BODY_DEPTH)).unwrap();
+    let out = armbond(&["mjcf", "--urdf", "at.urdf", "--out-dir", "m"], &dir);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let xml = std::fs::read_to_string(dir.join("m/at.xml")).unwrap();
+    Model::from_xml_str(&xml, "at.xml").unwrap();
+    // One beyond: MuJoCo's own reader refuses it, so armbond says why first,
+    // naming the deepest link, in mjcf and verify alike.
+    let over = serial_chain(MAX_MJCF_BODY_DEPTH + 1);
+    let robot = Robot::from_urdf_str(&over, Path::new("over.urdf"), None).unwrap();
+    let xml = armbond::robot::mjcf::write(
+        &robot,
+        &armbond::arm::sim_options(&ArmParams::builtin(), armbond::arm::params::LoadMode::Idle),
+    );
+    assert!(Model::from_xml_str(&xml, "over.xml").is_err());
+    std::fs::write(dir.join("over.urdf"), &over).unwrap();
+    for args in [
+        &["mjcf", "--urdf", "over.urdf", "--out-dir", "n"][..],
+        &[
+            "verify",
+            "--urdf",
+            "over.urdf",
+            "--no-rrd",
+            "--no-plots",
+            "--out",
+            "v",
+        ][..],
+    ] {
+        let out = armbond(args, &dir);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(
+            stderr.contains(&format!(
+                "link `l{}` is 97 bodies deep",
+                MAX_MJCF_BODY_DEPTH + 1
+            )) && stderr.contains("at most 96 deep"),
+            "{args:?}: {stderr}"
+        );
+    }
+    assert!(!dir.join("n").exists() && !dir.join("v").exists());
+    // A 1,000-link chain (the tree-depth limit) is refused before any
+    // dynamics: mjcf computed its whole mass matrix first (11.7 s, O(n^3)).
+    // A guard on the work done, not a speed claim.
+    std::fs::write(dir.join("big.urdf"), serial_chain(1000)).unwrap();
+    let start = std::time::Instant::now();
+    let out = armbond(&["mjcf", "--urdf", "big.urdf", "--out-dir", "b"], &dir);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("link `l1000` is 1000 bodies deep"));
+    assert!(
+        start.elapsed() < std::time::Duration::from_secs(5),
+        "{:?}",
+        start.elapsed()
+    );
 }

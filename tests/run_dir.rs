@@ -358,3 +358,59 @@ fn a_run_directory_in_use_by_a_live_run_is_refused() {
     );
     assert_eq!(tree(&dir), ["busy", "busy/.armbond-run"]);
 }
+
+#[test]
+fn a_fifo_input_is_read_once_and_a_non_utf8_argument_is_kept_lossless() {
+    use std::os::unix::ffi::OsStrExt as _;
+    // `verify --urdf FIFO` blocked for ever (the file was opened again for
+    // its SHA-256); a Latin-1 `--out` panicked after the whole run
+    // (`std::env::args()` unwrapped), exit 101.
+    let dir = temp_dir("fifo-latin1");
+    let urdf = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("models/two_link_arm.urdf"),
+    )
+    .unwrap();
+    let fifo = dir.join("arm.urdf");
+    let made = std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap();
+    assert!(made.success());
+    let writer = {
+        let (fifo, urdf) = (fifo.clone(), urdf.clone());
+        std::thread::spawn(move || std::fs::write(fifo, urdf).unwrap())
+    };
+    let out_name = std::ffi::OsStr::from_bytes(b"caf\xe9");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_armbond"))
+        .args([
+            "verify",
+            "--urdf",
+            "arm.urdf",
+            "--no-rrd",
+            "--no-plots",
+            "--quiet",
+            "--out",
+        ])
+        .arg(out_name)
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    writer.join().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    let run = dir.join(out_name);
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run.join("run.json")).unwrap()).unwrap();
+    // The hash is of the bytes the FIFO gave, read once.
+    let inputs = manifest["provenance"]["inputs"].to_string();
+    assert!(
+        inputs.contains(&armbond::input::sha256_hex(urdf.as_bytes())),
+        "{inputs}"
+    );
+    // The argument as the OS gave it: readable, and its bytes exact.
+    let line = strings(&manifest["command_line"]);
+    assert_eq!(line.last(), Some(&"caf\u{fffd}"));
+    let k = (line.len() - 1).to_string();
+    assert_eq!(manifest["command_line_bytes"][&k], "636166e9");
+    assert_eq!(manifest["command_line_bytes"].as_object().unwrap().len(), 1);
+}

@@ -10,6 +10,8 @@
 //! | [`params`] | `--params FILE` (the arm in all three load modes, both engines) |
 //! | [`urdf`] | `--urdf FILE` (any robot, both engines) |
 //! | [`mjcf`] | `simulate --mjcf FILE` |
+//! | [`drives`] | `--urdf ARM --drives FILE` (the arm's URDF, both engines) |
+//! | [`trajectory`] | `--urdf ARM --trajectory FILE` (every motion, both engines) |
 
 use std::path::Path;
 use std::process::ExitCode;
@@ -22,7 +24,8 @@ use armbond::harness::engine::Engine;
 use armbond::harness::mujoco_engine::MujocoEngine;
 use armbond::harness::scenario::{Scenario, UrdfSettings};
 use armbond::mujoco::Model;
-use armbond::robot::{Integrator, Robot};
+use armbond::harness::trajectory::load_motions;
+use armbond::robot::{DriveFile, Integrator, Robot};
 
 /// Steps each engine takes after a model loads.
 const STEPS: usize = 5;
@@ -118,6 +121,49 @@ pub fn urdf(data: &[u8]) {
         return;
     };
     if let Ok(sc) = Scenario::from_robot("fuzz".into(), robot, None, &UrdfSettings::default(), &Default::default()) {
+        run_scenario(&sc);
+    }
+}
+
+/// A drive file for the arm's unload URDF, as `verify --urdf ARM --drives
+/// FILE` reads it: validate, attach to the joints, the default scenario
+/// (the default step from the drives' modes, the step check), a few steps
+/// of each engine.
+pub fn drives(data: &[u8]) {
+    let Some(text) = text(data) else { return };
+    let Ok(d) = DriveFile::from_toml_str(text, Path::new("fuzz.toml")) else {
+        return;
+    };
+    let urdf = arm::urdf::generate(&ArmParams::builtin(), LoadMode::Unload);
+    let Ok(robot) = Robot::from_urdf_str(&urdf, Path::new("arm.urdf"), Some(&d)) else {
+        return;
+    };
+    if let Ok(sc) = Scenario::from_robot("fuzz".into(), robot, None, &UrdfSettings::default(), &Default::default()) {
+        run_scenario(&sc);
+    }
+}
+
+/// A trajectory file for the arm's unload URDF, as `verify --urdf ARM
+/// --trajectory FILE` reads it: every motion loaded and checked against the
+/// joints and limits, sampled along its length, each motion's step count,
+/// then a few steps of each engine from its start.
+pub fn trajectory(data: &[u8]) {
+    let Some(text) = text(data) else { return };
+    let Ok(robot) = arm::robot(&ArmParams::builtin(), LoadMode::Unload) else {
+        return;
+    };
+    let Ok(motions) = load_motions(text, Path::new("fuzz.toml"), &robot) else {
+        return;
+    };
+    for (_, t) in &motions {
+        for k in 0..=8 {
+            let _ = t.at(t.duration() * f64::from(k) / 8.0);
+        }
+    }
+    if let Ok(sc) = Scenario::from_robot("fuzz".into(), robot, Some(motions), &UrdfSettings::default(), &Default::default()) {
+        for (_, t) in sc.motions() {
+            let _ = sc.steps(t);
+        }
         run_scenario(&sc);
     }
 }

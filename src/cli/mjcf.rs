@@ -76,6 +76,8 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
             for n in &robot.notes {
                 ctx.note(&format!("{}: {n}", s.path().display()));
             }
+            // Before anything is computed: MuJoCo would refuse the file.
+            crate::robot::mjcf::check_depth(&robot)?;
             let stem = f
                 .file_stem()
                 .map_or_else(|| robot.name.clone(), |s| s.to_string_lossy().into_owned());

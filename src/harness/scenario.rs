@@ -53,6 +53,9 @@ pub enum ScenarioError {
     /// The user's model does not attach to the robot.
     #[error(transparent)]
     Attach(#[from] AttachError),
+    /// The robot nests deeper than MuJoCo reads.
+    #[error(transparent)]
+    TooDeep(#[from] crate::robot::mjcf::TooDeep),
     /// No default step resolves a drive's fastest mode.
     #[error(transparent)]
     FastDrive(#[from] FastDrive),
@@ -696,6 +699,7 @@ impl Scenario {
 impl Setup {
     /// The trusted robot's MJCF and MuJoCo's compilation of it.
     fn compile_mujoco(&self) -> Result<(Arc<str>, Model), ScenarioError> {
+        crate::robot::mjcf::check_depth(&self.trusted)?;
         let mjcf: Arc<str> = crate::robot::mjcf::write(&self.trusted, &self.options).into();
         let mujoco = Model::from_xml_str(&mjcf, &format!("{}.xml", self.options.model_name))
             .map_err(|source| ScenarioError::Mujoco {
@@ -767,7 +771,10 @@ impl Setup {
 /// formed from it.
 pub fn default_timestep(robot: &Robot, q0: &[f64]) -> Result<f64, FastDrive> {
     let f_ = crate::output::number;
-    let m = robot.mass_matrix(q0);
+    if robot.joints.iter().all(|j| j.drive.is_none()) {
+        return Ok(MAX_DEFAULT_TIMESTEP);
+    }
+    let m = robot.mass_matrix_diagonal(q0);
     let mut fastest: Option<FastDrive> = None;
     for (k, j) in robot.joints.iter().enumerate() {
         let Some(d) = &j.drive else { continue };
@@ -781,14 +788,14 @@ pub fn default_timestep(robot: &Robot, q0: &[f64]) -> Result<f64, FastDrive> {
         for (mode, rate, fields) in [
             (
                 "electromechanical frequency gear_ratio sqrt(torque_constant back_emf_constant / (inductance J))",
-                d.electromechanical_frequency(m[(k, k)]),
+                d.electromechanical_frequency(m[k]),
                 format!(
                     "gear_ratio {}, torque_constant {} N m/A, back_emf_constant {} V s/rad, inductance {} H, J {} kg m^2 with the rotor",
                     f_(n),
                     f_(kt),
                     f_(ke),
                     f_(l),
-                    f_(m[(k, k)])
+                    f_(m[k])
                 ),
             ),
             (
@@ -797,7 +804,10 @@ pub fn default_timestep(robot: &Robot, q0: &[f64]) -> Result<f64, FastDrive> {
                 format!("resistance {} ohm, inductance {} H", f_(r), f_(l)),
             ),
         ] {
-            if fastest.as_ref().is_none_or(|f| rate > f.rate || rate.is_nan()) {
+            if fastest
+                .as_ref()
+                .is_none_or(|f| rate > f.rate || rate.is_nan())
+            {
                 fastest = Some(FastDrive {
                     joint: j.name.clone(),
                     mode,

@@ -314,9 +314,11 @@ pub fn load_motions(
         return Err(err("has no [[motion]]".into()));
     }
     let mut out: Vec<(String, Trajectory)> = Vec::with_capacity(raw.motion.len());
+    // Names seen: a hash set, so n motions cost O(n), not O(n^2).
+    let mut names = std::collections::HashSet::with_capacity(raw.motion.len());
     for m in raw.motion {
         let at = |what: &str| format!("motion `{}`: {what}", m.name);
-        if out.iter().any(|(n, _)| *n == m.name) {
+        if !names.insert(m.name.clone()) {
             return Err(err(at(
                 "is the name of an earlier [[motion]] too: give each its own",
             )));

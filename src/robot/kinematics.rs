@@ -230,6 +230,33 @@ impl Robot {
         }
         m
     }
+
+    /// The diagonal of [`Robot::mass_matrix`] at `q` (each joint's
+    /// effective inertia with every other joint held), without the rest:
+    /// `O(bodies x joints)`, where the whole matrix is `O(bodies x
+    /// joints^2)` (11 s for a 1,000-link chain, for a caller that reads the
+    /// diagonal only).
+    pub fn mass_matrix_diagonal(&self, q: &[f64]) -> Vec<f64> {
+        let n = self.joints.len();
+        let mut jac = vec![0.0; self.n_jacobian_entries()];
+        self.jacobians(q, &mut jac);
+        // The same sums in the same order as the whole matrix's, so the
+        // two agree to the bit.
+        let mut d = vec![0.0; n];
+        for (bi, b) in self.bodies.iter().enumerate() {
+            for c in 0..6 {
+                let inertia = if c < 3 { b.mass } else { b.principal[c - 3] };
+                for (r, dr) in d.iter_mut().enumerate() {
+                    let jr = jac[self.jacobian_entry(bi, c, r)];
+                    *dr += inertia * jr * jr;
+                }
+            }
+        }
+        for (k, dk) in d.iter_mut().enumerate() {
+            *dk += self.reflected_rotor_inertia(k);
+        }
+        d
+    }
 }
 
 /// Moduli per body in the recursive form: 6 rows (the centre-of-mass

@@ -48,6 +48,61 @@ fn quat_rpy(rpy: [f64; 3]) -> String {
 /// the force in them (the smoothing speed follows).
 pub const FRICTION_NUMERIC: &str = "armbond_coulomb_friction";
 
+/// The deepest chain of bodies an MJCF may nest for MuJoCo 2.2 to load
+/// it. Its XML reader (tinyxml2) refuses an element nested 100 deep
+/// (`XML_ELEMENT_DEPTH_EXCEEDED`), and a body `k` deep sits under
+/// `<mujoco>` and `<worldbody>` with its own `<joint>` and `<inertial>` one
+/// level further: `k + 3 < 100`. Measured: a serial chain of 96 moving
+/// links loads, of 97 is refused (tests/bad_inputs.rs).
+pub const MAX_MJCF_BODY_DEPTH: usize = 96;
+
+/// A robot whose bodies nest deeper than MuJoCo's reader takes.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error(
+    "{path}: link `{body}` is {depth} bodies deep; MuJoCo 2.2 reads MJCF bodies nested at most {MAX_MJCF_BODY_DEPTH} deep (its XML reader refuses elements nested 100 levels), so this robot cannot be simulated in MuJoCo"
+)]
+pub struct TooDeep {
+    /// The robot's file.
+    pub path: std::path::PathBuf,
+    /// The deepest body.
+    pub body: String,
+    /// Its depth, in bodies from the world.
+    pub depth: usize,
+}
+
+/// Refuses a robot whose MJCF MuJoCo would refuse for its nesting, naming
+/// the deepest body. `O(bodies)`: each body's depth from its parent's.
+pub fn check_depth(robot: &Robot) -> Result<(), TooDeep> {
+    // 0: not known yet. Each body's depth is set once, walking up to the
+    // first body whose depth is known.
+    let mut depth = vec![0usize; robot.bodies.len()];
+    let mut deepest = None::<usize>;
+    let mut chain = Vec::new();
+    for k in 0..robot.bodies.len() {
+        let mut at = Some(k);
+        while let Some(i) = at.filter(|&i| depth[i] == 0) {
+            chain.push(i);
+            at = robot.bodies[i].parent;
+        }
+        let mut d = at.map_or(0, |i| depth[i]);
+        while let Some(i) = chain.pop() {
+            d += 1;
+            depth[i] = d;
+        }
+        if deepest.is_none_or(|j| depth[k] > depth[j]) {
+            deepest = Some(k);
+        }
+    }
+    match deepest {
+        Some(k) if depth[k] > MAX_MJCF_BODY_DEPTH => Err(TooDeep {
+            path: robot.source.clone(),
+            body: robot.bodies[k].name.clone(),
+            depth: depth[k],
+        }),
+        _ => Ok(()),
+    }
+}
+
 /// The MJCF text of a robot with the given options. The robot is valid by
 /// construction; the options are checked by their maker.
 pub fn write(robot: &Robot, o: &SimOptions) -> String {

@@ -157,8 +157,14 @@ impl Machine {
 /// What `run.json` holds.
 #[derive(Debug, Clone, Serialize)]
 pub struct Manifest<'a> {
-    /// The command line, program name first.
+    /// The command line, program name first (an argument that is not
+    /// UTF-8 shown with replacement characters; its bytes are in
+    /// `command_line_bytes`).
     pub command_line: Vec<String>,
+    /// Every argument that is not UTF-8, by its index in `command_line`, as
+    /// hexadecimal bytes: the command line lossless.
+    #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub command_line_bytes: std::collections::BTreeMap<usize, String>,
     /// The working directory.
     pub working_directory: String,
     /// When the run started and when it wrote this, UTC, ISO 8601.
@@ -286,7 +292,8 @@ impl RunDir {
 
     /// Keeps the directory (the run wrote its results) and points
     /// `results/latest` at it; a sentence when `results/latest` is not
-    /// armbond's to change (see [`RunDir::mark_latest`]).
+    /// armbond's to change (a file, a directory or a symlink to elsewhere,
+    /// left as it is).
     pub fn keep(mut self) -> Option<String> {
         self.kept = true;
         self.guard = None;
@@ -305,7 +312,8 @@ impl RunDir {
 
     /// The manifest of this run, finished now: `command_line` as the
     /// operating system gave it (an argument that is not UTF-8 is written
-    /// with its invalid bytes replaced, never a panic).
+    /// with its invalid bytes replaced, and its bytes kept in
+    /// `command_line_bytes`; never a panic).
     pub fn manifest<'a>(
         &self,
         command_line: &[std::ffi::OsString],
@@ -319,6 +327,12 @@ impl RunDir {
             command_line: command_line
                 .iter()
                 .map(|a| a.to_string_lossy().into_owned())
+                .collect(),
+            command_line_bytes: command_line
+                .iter()
+                .enumerate()
+                .filter(|(_, a)| a.to_str().is_none())
+                .map(|(k, a)| (k, hex(a.as_encoded_bytes())))
                 .collect(),
             working_directory: std::env::current_dir()
                 .map(|d| d.display().to_string())
@@ -385,6 +399,11 @@ impl RunDir {
         let _ = (name, link, tmp);
         None
     }
+}
+
+/// Bytes as lower-case hexadecimal digits.
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// The source tree's git revision at run time: `git rev-parse HEAD` in the
