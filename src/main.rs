@@ -7,25 +7,11 @@ use std::sync::Arc;
 
 use armbond::cli::{self, Cli, EXIT_ERROR, EXIT_INTERRUPTED, TerminalSink};
 
-/// Rust ignores SIGPIPE, so writing to a closed pipe (`armbond graph ... |
-/// head`) fails and `println!` panics. Restore the default action, as
-/// command-line tools have it: the process ends quietly when its reader
-/// goes away.
-fn restore_sigpipe() {
-    const SIGPIPE: i32 = 13;
-    const SIG_DFL: usize = 0;
-    unsafe extern "C" {
-        fn signal(signum: i32, handler: usize) -> usize;
-    }
-    // SAFETY: setting a signal to its default action before any thread starts.
-    unsafe {
-        signal(SIGPIPE, SIG_DFL);
-    }
-}
-
 fn main() -> ExitCode {
     use clap::{CommandFactory as _, FromArgMatches as _};
-    restore_sigpipe();
+    // SIGPIPE stays ignored (Rust's default): a reader that goes away
+    // (`armbond verify | head -1`) makes a write fail, which the sink
+    // drops, and the run still publishes its files.
     let args: Vec<std::ffi::OsString> = std::env::args_os().collect();
     let matches = Cli::command()
         .long_version(cli::long_version())
@@ -35,7 +21,10 @@ fn main() -> ExitCode {
         Err(e) => e.exit(),
     };
     let fail = |e: anyhow::Error| {
-        eprintln!("error: {}", cli::error_text(&e));
+        cli::write_line(
+            &mut std::io::stderr().lock(),
+            &format!("error: {}", cli::error_text(&e)),
+        );
         ExitCode::from(EXIT_ERROR)
     };
     let ctx = match cli::context(&parsed, Arc::new(TerminalSink::new()), args) {
@@ -48,7 +37,10 @@ fn main() -> ExitCode {
     let cleanup = ctx.cleanup.clone();
     let _ = ctrlc::set_handler(move || {
         cleanup.remove_all();
-        eprintln!("armbond: interrupted; unfinished outputs removed");
+        cli::write_line(
+            &mut std::io::stderr().lock(),
+            "armbond: interrupted; unfinished outputs removed",
+        );
         // `_exit`, not `exit`: the worker threads may be inside MuJoCo or
         // rerun's writer, and `exit` would run the C libraries' exit
         // handlers and static destructors under them (a SIGTERM during the

@@ -295,6 +295,9 @@ pub struct Staging {
     dirs: Vec<(PathBuf, PathBuf, Held)>,
     /// Staged path, final path (canonical directory) and the path as given.
     files: Vec<(PathBuf, PathBuf, PathBuf)>,
+    /// Each final path's index in `files`: a lookup per output, so a set
+    /// of `n` files costs `O(n)` to stage and claim, not `O(n^2)`.
+    by_final: std::collections::HashMap<PathBuf, usize>,
     /// Destination directories this set created, outermost first: removed
     /// again (where still empty) when the set is dropped unpublished, so a
     /// refused command leaves no empty directory behind; each registered
@@ -303,9 +306,9 @@ pub struct Staging {
     /// Whether [`Staging::publish`] finished.
     published: bool,
     /// Final paths claimed by an output, with what claimed them.
-    claims: Vec<(PathBuf, String)>,
+    claims: std::collections::HashMap<PathBuf, String>,
     /// Paths no output may take (the run's inputs), with their role.
-    protected: Vec<(PathBuf, String)>,
+    protected: std::collections::HashMap<PathBuf, String>,
 }
 
 impl Staging {
@@ -318,8 +321,9 @@ impl Staging {
             files: Vec::new(),
             created: Vec::new(),
             published: false,
-            claims: Vec::new(),
-            protected: Vec::new(),
+            claims: std::collections::HashMap::new(),
+            protected: std::collections::HashMap::new(),
+            by_final: std::collections::HashMap::new(),
         }
     }
 
@@ -348,7 +352,7 @@ impl Staging {
             .into_iter()
             .flatten()
             {
-                self.protected.push((p, role.to_owned()));
+                self.protected.entry(p).or_insert_with(|| role.to_owned());
             }
         }
     }
@@ -360,28 +364,23 @@ impl Staging {
     /// Paths are compared with their directories resolved: `out.json`,
     /// `./out.json` and a path through a symlinked directory are one file.
     pub fn claim(&mut self, path: &Path, what: &str) -> Result<PathBuf, WriteError> {
-        let staged = self.path(path)?;
-        let fin = self
-            .files
-            .iter()
-            .find(|(s, _, _)| *s == staged)
-            .map(|(_, f, _)| f.clone())
-            .unwrap_or_else(|| path.to_owned());
+        let k = self.stage(path)?;
+        let (staged, fin) = (self.files[k].0.clone(), self.files[k].1.clone());
         let refuse = |message: String| WriteError {
             path: path.to_owned(),
             source: std::io::Error::other(message),
         };
-        if let Some((_, role)) = self.protected.iter().find(|(p, _)| *p == fin) {
+        if let Some(role) = self.protected.get(&fin) {
             return Err(refuse(format!(
                 "it is this run's {role} input; writing {what} there would destroy it"
             )));
         }
-        if let Some((_, other)) = self.claims.iter().find(|(p, _)| *p == fin) {
+        if let Some(other) = self.claims.get(&fin) {
             return Err(refuse(format!(
                 "it is given for both {other} and {what}; one would replace the other"
             )));
         }
-        self.claims.push((fin, what.to_owned()));
+        self.claims.insert(fin, what.to_owned());
         Ok(staged)
     }
 
@@ -390,6 +389,13 @@ impl Staging {
     /// destination directory). A destination that is a directory is refused
     /// now, not at publication.
     pub fn path(&mut self, path: &Path) -> Result<PathBuf, WriteError> {
+        let k = self.stage(path)?;
+        Ok(self.files[k].0.clone())
+    }
+
+    /// [`Staging::path`]'s work: the index of `path`'s entry in `files`,
+    /// made if new.
+    fn stage(&mut self, path: &Path) -> Result<usize, WriteError> {
         let fail = |source| WriteError {
             path: path.to_owned(),
             source,
@@ -418,8 +424,8 @@ impl Staging {
         // staging directory and one lock for it, one entry per file.
         let dir = std::fs::canonicalize(dir).map_err(fail)?;
         let fin = dir.join(name);
-        if let Some((staged, _, _)) = self.files.iter().find(|(_, f, _)| *f == fin) {
-            return Ok(staged.clone());
+        if let Some(&k) = self.by_final.get(&fin) {
+            return Ok(k);
         }
         let staging = match self.dirs.iter().find(|(d, _, _)| *d == dir) {
             Some((_, s, _)) => s.clone(),
@@ -432,8 +438,9 @@ impl Staging {
             }
         };
         let staged = staging.join(name);
-        self.files.push((staged.clone(), fin, path.to_owned()));
-        Ok(staged)
+        self.by_final.insert(fin.clone(), self.files.len());
+        self.files.push((staged, fin, path.to_owned()));
+        Ok(self.files.len() - 1)
     }
 
     /// Writes `bytes` as the file that is to end up at `path`.
@@ -559,9 +566,26 @@ impl DirLock {
             path: tmp.clone(),
             source: e,
         })?;
+        // Linking the written temporary makes the lock appear whole; a file
+        // system without hard links gets the lock created and then written.
+        let take = || match std::fs::hard_link(&tmp, &path) {
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::Unsupported | std::io::ErrorKind::PermissionDenied
+                ) =>
+            {
+                let mut f = std::fs::OpenOptions::new()
+                    .write(true)
+                    .create_new(true)
+                    .open(&path)?;
+                f.write_all(format!("{}\n", me.token()).as_bytes())
+            }
+            other => other,
+        };
         let start = std::time::Instant::now();
         let result = loop {
-            match std::fs::hard_link(&tmp, &path) {
+            match take() {
                 Ok(()) => break Ok(DirLock(path.clone(), cleanup.hold(&path))),
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
                     let meta = match std::fs::symlink_metadata(&path) {
@@ -581,7 +605,13 @@ impl DirLock {
                             dir.display()
                         )));
                     }
-                    let text = std::fs::read_to_string(&path).unwrap_or_default();
+                    let mut text = std::fs::read_to_string(&path).unwrap_or_default();
+                    if Owner::parse(&text).is_none() {
+                        // Where locks are created then written (no hard
+                        // links), the owner follows within microseconds.
+                        std::thread::sleep(std::time::Duration::from_millis(50));
+                        text = std::fs::read_to_string(&path).unwrap_or_default();
+                    }
                     let Some(owner) = Owner::parse(&text) else {
                         break Err(refuse(format!(
                             "it holds no owner ({:?}), and armbond writes its owner before its lock appears: it is not armbond's; remove it to publish into {}",

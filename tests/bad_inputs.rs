@@ -1354,3 +1354,116 @@ fn a_chain_deeper_than_mujoco_reads_is_refused_by_name_at_the_limit_and_mjcf_com
         start.elapsed()
     );
 }
+
+#[test]
+fn a_recording_that_cannot_be_written_names_the_file_and_the_operating_systems_reason() {
+    // A full disk while recording gave "File-writer thread shut down
+    // prematurely", from rerun's writer thread, with no reason. Recordings
+    // are now encoded in memory and written by armbond. A file-size limit
+    // (`ulimit -f`, with SIGXFSZ ignored so the write fails with EFBIG)
+    // stands in for the full disk without privileges; with a 64 KiB tmpfs
+    // the same run says "No space left on device (os error 28)".
+    let dir = temp_dir("no-space");
+    let out = Command::new("sh")
+        .arg("-c")
+        .arg(r#"trap "" XFSZ; ulimit -f 64; exec "$0" "$@""#)
+        .arg(env!("CARGO_BIN_EXE_armbond"))
+        .args([
+            "verify", "--mode", "idle", "--motion", "v", "--drive", "closed",
+        ])
+        .args(["--rrd-dir", "viz", "--no-plots", "--out", "run"])
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("cannot write recording")
+            && stderr.contains("idle-v-closed-matched.rrd")
+            && stderr.contains("File too large"),
+        "{stderr}"
+    );
+    // Nothing half-written, nothing staged, no run directory.
+    let left: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}
+
+#[test]
+fn a_reader_that_closes_standard_output_early_costs_the_run_none_of_its_files() {
+    // `verify ... | true`: SIGPIPE killed verify at its first print, before
+    // publishing; staged recordings stayed behind and no report was written.
+    let dir = temp_dir("closed-stdout");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_armbond"))
+        .args([
+            "verify", "--mode", "idle", "--motion", "v", "--drive", "closed",
+        ])
+        .args(["--rrd-dir", "viz", "--no-plots", "--out", "run"])
+        .current_dir(&dir)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The reader goes away before the first line.
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    for f in [
+        "run/report.json",
+        "run/run.json",
+        "viz/idle-v-closed-matched.rrd",
+    ] {
+        assert!(dir.join(f).is_file(), "{f} missing: {stderr}");
+    }
+    let staged: Vec<_> = ["run", "viz"]
+        .iter()
+        .flat_map(|d| std::fs::read_dir(dir.join(d)).unwrap())
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with('.'))
+        .collect();
+    assert!(staged.is_empty(), "{staged:?}");
+}
+
+#[test]
+fn a_declared_input_not_given_is_named_not_held_at_zero_in_silence() {
+    // The model-file docs' input example: a mass pushed through a damper.
+    let docs =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/model-file.md"))
+            .unwrap();
+    let at = docs.find("## Example: an input").unwrap();
+    let start = at + docs[at..].find("```toml\n").unwrap() + 8;
+    let model = &docs[start..start + docs[start..].find("```").unwrap()];
+    let dir = temp_dir("input-not-given");
+    std::fs::write(dir.join("m.toml"), model).unwrap();
+    let out = armbond(
+        &["graph", "m.toml", "--simulate", "0.1", "--dot", "m.dot"],
+        &dir,
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert!(
+        stderr.contains(
+            "warning: input `u` is not given: held at 0 for the whole run (pass --input u=VALUE)"
+        ),
+        "{stderr}"
+    );
+    let out = armbond(
+        &[
+            "graph",
+            "m.toml",
+            "--simulate",
+            "0.1",
+            "--input",
+            "u=1",
+            "--dot",
+            "m.dot",
+        ],
+        &dir,
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert!(!stderr.contains("not given"), "{stderr}");
+}

@@ -156,3 +156,58 @@ fn a_dash_is_standard_output_for_text_reports_and_refused_for_other_files() {
     }
     assert!(!dir.join("-").exists(), "a file named -");
 }
+
+#[test]
+fn a_run_logged_to_a_pipe_says_each_case_as_it_finishes() {
+    // With standard error a pipe (CI, nohup, a scheduler's log), no bar
+    // shows; a long run printed nothing for minutes. Each case now gets a
+    // line: its name, its verdict and its time.
+    let dir = common::temp_dir("case-lines");
+    let out = common::armbond(
+        &[
+            "verify",
+            "--mode",
+            "idle",
+            "--no-rrd",
+            "--no-plots",
+            "--out",
+            "run",
+        ],
+        &dir,
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    let lines: Vec<&str> = stderr.lines().filter(|l| l.starts_with("case ")).collect();
+    // Idle mode: joint V, joint VI and both, closed and open loop.
+    assert_eq!(lines.len(), 6, "{stderr}");
+    for l in &lines {
+        let (_, rest) = l.split_once(": ").unwrap();
+        assert!(
+            (rest.starts_with("pass in ") || rest.starts_with("pass~ in ")) && rest.ends_with(" s"),
+            "{l}"
+        );
+    }
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.starts_with("case idle-v-closed-matched: pass in ")),
+        "{stderr}"
+    );
+    // --quiet keeps them out.
+    let out = common::armbond(
+        &[
+            "verify",
+            "--mode",
+            "idle",
+            "--motion",
+            "v",
+            "--no-rrd",
+            "--no-plots",
+            "--quiet",
+            "--out",
+            "q",
+        ],
+        &dir,
+    );
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("case "));
+}

@@ -414,3 +414,27 @@ fn a_fifo_input_is_read_once_and_a_non_utf8_argument_is_kept_lossless() {
     assert_eq!(manifest["command_line_bytes"][&k], "636166e9");
     assert_eq!(manifest["command_line_bytes"].as_object().unwrap().len(), 1);
 }
+
+#[test]
+fn an_out_path_that_is_a_dangling_symlink_or_a_file_is_named_as_such() {
+    // It was "File exists (os error 17)" and "Not a directory".
+    let dir = temp_dir("out-odd");
+    std::os::unix::fs::symlink(dir.join("nowhere/x"), dir.join("dang")).unwrap();
+    std::fs::write(dir.join("file"), "mine").unwrap();
+    for (name, said) in [
+        ("dang", "run directory dang is a symlink to "),
+        ("file", "run directory file is a file, not a directory"),
+    ] {
+        let args: Vec<&str> = QUICK
+            .iter()
+            .copied()
+            .chain(["--no-rrd", "--no-plots", "--out", name])
+            .collect();
+        let out = armbond(&args, &dir);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{stderr}");
+        assert!(stderr.contains(said), "{stderr}");
+    }
+    assert_eq!(std::fs::read_to_string(dir.join("file")).unwrap(), "mine");
+    assert!(!dir.join("nowhere").exists());
+}

@@ -279,17 +279,29 @@ def test_robot_bond_graph_is_the_generated_one():
 
 
 def test_keyboard_interrupt_stops_a_run_and_leaves_nothing(tmp_path):
+    # Python's own Ctrl-C handler, whatever this process inherited: a shell
+    # that starts a job in the background sets SIGINT to ignored, and then
+    # Python installs no handler and the signal below would do nothing.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        _interrupt_a_long_run(tmp_path)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _interrupt_a_long_run(tmp_path):
     out = tmp_path / "run"
     timer = threading.Timer(1.0, lambda: os.kill(os.getpid(), signal.SIGINT))
     timer.start()
     start = time.monotonic()
     with pytest.raises(KeyboardInterrupt):
-        # Minutes of work at a step ten times finer than the default.
+        # Seconds of work at a step ten times finer than the default (6.7 s
+        # here, one run), interrupted after one.
         armbond.verify(urdf=ur5(), dt=1e-4, out=out)
     stopped = time.monotonic() - start
     timer.join()
     assert not out.exists(), list(out.rglob("*"))
-    # Far sooner than the run (the UR5 at 0.1 ms takes minutes here).
+    # The raise shows the run stopped before its end; this bounds the wait.
     assert stopped < 30, stopped
 
 

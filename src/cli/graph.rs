@@ -15,10 +15,12 @@ use super::common::{check_extension, is_stdout, params};
 use crate::arm::params::LoadMode;
 use crate::bondgraph::run::{self as graph_run, GraphRunError, Request, Stepping};
 use crate::bondgraph::{dot, file as model_file, simulate::System};
-use crate::harness::scenario::{Scenario, UrdfSettings};
+use crate::harness::scenario::STANDARD_GRAVITY;
+use crate::harness::trajectory::default_sweeps;
 use crate::output::Staging;
 use crate::robot::Integrator;
 use crate::robot::bondgraph::RobotGraph;
+use crate::robot::{DriveFile, Robot};
 use crate::run::RunContext;
 
 /// The integrator of `--simulate`.
@@ -257,7 +259,6 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
     let rrd_path = o.rrd.as_deref().map(|p| out.path(p)).transpose()?;
     let export_path = o.export.as_deref().map(|p| out.path(p)).transpose()?;
     let robot_graph: RobotGraph;
-    let scenario: Scenario;
     let mf;
     let (model, initial, label, domains, generated): (
         &crate::bondgraph::Model,
@@ -291,28 +292,30 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
             )
         }
         Subject::Urdf(u, drives) => {
+            // The generated graph alone: no MuJoCo model, no controller and
+            // no verify step check (the run below checks its own step).
             let urdf = ctx.read("urdf", u, crate::robot::MAX_URDF_BYTES)?;
             let drives = drives
                 .as_deref()
-                .map(|d| ctx.read("drives", d, crate::robot::drives::MAX_DRIVE_BYTES))
+                .map(|d| -> anyhow::Result<DriveFile> {
+                    let s = ctx.read("drives", d, crate::robot::drives::MAX_DRIVE_BYTES)?;
+                    Ok(DriveFile::from_toml_str(&s.text, s.path())?)
+                })
                 .transpose()?;
-            let sc = Scenario::from_sources(
-                &urdf,
-                drives.as_deref(),
-                None,
-                &UrdfSettings::default(),
-                ctx,
-            )?;
-            let x0 = sc.motions()[0].1.start();
-            scenario = sc;
-            let g = scenario.bond_graph();
-            info(&g.describe());
+            let robot = Robot::from_urdf_str(&urdf.text, urdf.path(), drives.as_ref())?;
+            for n in &robot.notes {
+                ctx.note(&format!("{}: {n}", urdf.path().display()));
+            }
+            let x0 = default_sweeps(&robot)[0].1.start();
+            robot_graph = RobotGraph::build(robot, STANDARD_GRAVITY)?;
+            ctx.compiled(&format!("bond graph {}", u.display()));
+            info(&robot_graph.describe());
             (
-                &g.model,
-                g.rest_state(&x0),
+                &robot_graph.model,
+                robot_graph.rest_state(&x0),
                 format!("robot {}", u.display()),
                 None,
-                Some(g),
+                Some(&robot_graph),
             )
         }
     };
@@ -356,6 +359,15 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
             None => System::new(model),
         };
         graph_run::set_inputs(&mut sys, &o.inputs).map_err(run_error)?;
+        // A declared input neither given nor driven by a waveform is held
+        // at 0: say so, it is rarely what was meant.
+        for (k, name) in model.graph().inputs().iter().enumerate() {
+            if !sys.is_driven(k) && !o.inputs.iter().any(|(n, _)| n == name) {
+                ctx.warn(&format!(
+                    "input `{name}` is not given: held at 0 for the whole run (pass --input {name}=VALUE)"
+                ));
+            }
+        }
         let domain_of = |b: crate::bondgraph::graph::BondId| {
             domains.and_then(|mf| mf.domains.get(b.index()).copied().flatten())
         };

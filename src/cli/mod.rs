@@ -28,7 +28,7 @@ use std::sync::Arc;
 
 use clap::{Parser, Subcommand};
 
-pub use terminal::TerminalSink;
+pub use terminal::{TerminalSink, write_line};
 
 use crate::run::budget::{BadScale, Budget, Exceeded};
 use crate::run::{RunContext, Sink, Verbosity};

@@ -51,6 +51,14 @@ impl TerminalSink {
     }
 }
 
+/// Writes `line` and a newline, dropping it when the reader has gone (a
+/// closed pipe, `armbond verify | head -1`): a closed standard output must
+/// not cost the run its files, so SIGPIPE stays ignored (Rust's default)
+/// and the failed write is not an error. `println!` would panic there.
+pub fn write_line(to: &mut dyn std::io::Write, line: &str) {
+    let _ = writeln!(to, "{line}").and_then(|()| to.flush());
+}
+
 impl Sink for TerminalSink {
     fn message(&self, level: Level, text: &str) {
         let line = match level {
@@ -68,8 +76,8 @@ impl Sink for TerminalSink {
             .filter(|b| !b.is_hidden());
         match (bar, level) {
             (Some(b), _) => b.println(line),
-            (None, Level::Out) => println!("{line}"),
-            (None, _) => eprintln!("{line}"),
+            (None, Level::Out) => write_line(&mut std::io::stdout().lock(), &line),
+            (None, _) => write_line(&mut std::io::stderr().lock(), &line),
         }
     }
 
@@ -101,6 +109,20 @@ impl Sink for TerminalSink {
 
     fn item_done(&self) {
         self.with_bar(|b| b.bar.inc(1));
+    }
+
+    /// On a terminal the bar counts it; where the bar is hidden (standard
+    /// error is a pipe or a log), the line is printed instead, so a long
+    /// run says what it has finished.
+    fn item_finished(&self, line: &str) {
+        let mut shown = false;
+        self.with_bar(|b| {
+            b.bar.inc(1);
+            shown = !b.bar.is_hidden();
+        });
+        if !shown {
+            write_line(&mut std::io::stderr().lock(), line);
+        }
     }
 
     fn end(&self) {

@@ -387,6 +387,7 @@ pub fn run(o: &Options, ctx: &RunContext, keep_traces: bool) -> anyhow::Result<V
         .zip(&staged)
         .map(|((k, case), (rrd, png))| -> anyhow::Result<_> {
             ctx.check_interrupt()?;
+            let started = std::time::Instant::now();
             let (r, traces) = verify::run_case(&scenarios[*k], case, &tol, ctx)
                 .with_context(|| format!("case {case}"))?;
             record::write_case_files(
@@ -398,7 +399,12 @@ pub fn run(o: &Options, ctx: &RunContext, keep_traces: bool) -> anyhow::Result<V
                 o.log_hz,
             )
             .with_context(|| format!("case {case}"))?;
-            ctx.item_done();
+            ctx.item_finished(&format!(
+                "case {}: {} in {:.1} s",
+                r.name,
+                r.verdict(),
+                started.elapsed().as_secs_f64()
+            ));
             Ok((r, keep_traces.then_some(traces)))
         })
         .collect::<anyhow::Result<_>>()?;

@@ -489,9 +489,15 @@ pub fn write_case(
     })
 }
 
-/// Opens a recording named `name` beside `path`, lets `log` write it, and
-/// renames it into place only when `log` succeeded: no half-written
-/// recording under the final name.
+/// Records `name` in memory, lets `log` write it, and writes the file at
+/// `path` only when `log` succeeded ([`crate::output::write_atomic`]: a
+/// temporary beside it, renamed into place), so no half-written recording
+/// is ever under the final name. The bytes are those rerun's file sink
+/// writes (one encoder, the same blueprint messages); writing them here
+/// makes a failed write the operating system's error with the file's name
+/// ("No space left on device"), where rerun's writer thread reported only
+/// that it "shut down prematurely". A recording is held whole until it is
+/// written: its size, megabytes for a case.
 fn recording(
     path: &Path,
     name: &str,
@@ -501,23 +507,16 @@ fn recording(
         path: path.to_owned(),
         message,
     };
-    if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| fail(e.to_string()))?;
-    }
-    let tmp = crate::output::temp_path(path).map_err(|e| fail(e.to_string()))?;
-    let rec = rerun::RecordingStreamBuilder::new("armbond")
+    let (rec, storage) = rerun::RecordingStreamBuilder::new("armbond")
         .recording_name(name)
-        .save(&tmp)
+        .memory()
         .map_err(|e| fail(e.to_string()))?;
-    let result = log(&rec).and_then(|()| Ok(rec.flush_blocking()?));
+    let bytes = log(&rec)
+        .and_then(|()| Ok(rec.flush_blocking()?))
+        .and_then(|()| Ok(storage.drain_as_bytes()?))
+        .map_err(|e| fail(e.to_string()))?;
     drop(rec);
-    match result {
-        Ok(()) => std::fs::rename(&tmp, path).map_err(|e| fail(e.to_string())),
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            Err(fail(e.to_string()))
-        }
-    }
+    crate::output::write_atomic(path, &bytes).map_err(|e| fail(e.source.to_string()))
 }
 
 /// Writes a bond graph's run on its own (`armbond graph --simulate --rrd`)

@@ -154,6 +154,22 @@ pub struct Traces {
 }
 
 impl CaseResult {
+    /// Passed with a breach that stays within the growth of round-off
+    /// (open loop).
+    pub fn within_growth(&self) -> bool {
+        self.pass && self.signals.iter().any(|s| !s.pass)
+    }
+
+    /// The table's verdict: `pass`, `pass~` (within round-off growth) or
+    /// `FAIL`.
+    pub fn verdict(&self) -> &'static str {
+        match (self.pass, self.within_growth()) {
+            (true, false) => "pass",
+            (true, true) => "pass~",
+            _ => "FAIL",
+        }
+    }
+
     /// The tolerance of a signal kind (`tau`, `p`, ...) in this case, as a
     /// plot's band: the first signal of that kind's (every joint of a kind
     /// has the same).
@@ -412,7 +428,7 @@ pub fn table(results: &[CaseResult]) -> String {
                 .map(|x| x.max_abs)
                 .fold(0.0, f64::max)
         };
-        let growth = r.pass && r.signals.iter().any(|s| !s.pass);
+        let growth = r.within_growth();
         any_growth |= growth;
         let breach = match (r.failures().first(), growth) {
             (Some((sig, t)), _) => format!("{sig} at t = {t:.4} s"),
@@ -434,11 +450,7 @@ pub fn table(results: &[CaseResult]) -> String {
             s,
             "{:<w$} {:>6}  {:>10.2e} {:>10.2e} {:>10.2e} {:>10.2e}  {breach}",
             r.name,
-            match (r.pass, growth) {
-                (true, false) => "pass",
-                (true, true) => "pass~",
-                _ => "FAIL",
-            },
+            r.verdict(),
             get("q"),
             get("i"),
             get("tau"),

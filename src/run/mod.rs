@@ -261,6 +261,16 @@ impl RunContext {
         self.sink.item_done();
     }
 
+    /// One unit of the work begun is done, `line` saying which and how it
+    /// went ([`Sink::item_finished`]); quiet drops the line, not the count.
+    pub fn item_finished(&self, line: &str) {
+        if self.verbosity == Verbosity::Quiet {
+            self.sink.item_done();
+        } else {
+            self.sink.item_finished(line);
+        }
+    }
+
     /// An engine run advanced by `simulated` seconds.
     pub fn advance(&self, simulated: f64) {
         self.sink.advance(simulated);

@@ -35,6 +35,12 @@ pub trait Sink: Send + Sync {
     fn begin(&self, _what: &str, _items: Option<u64>) {}
     /// One unit of the work begun is done.
     fn item_done(&self) {}
+    /// One unit of the work begun is done, and `line` says which and how
+    /// it went (a case, its verdict and its time): for a log, where no bar
+    /// shows the count. By default, [`Sink::item_done`].
+    fn item_finished(&self, _line: &str) {
+        self.item_done();
+    }
     /// The work begun is over.
     fn end(&self) {}
     /// An engine run advanced by `simulated` seconds.

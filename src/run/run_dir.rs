@@ -20,6 +20,9 @@ pub enum RunDirError {
     /// The directory already holds files.
     #[error("run directory {0} already holds files: give another, or allow writing into it")]
     NotEmpty(PathBuf),
+    /// The path given for the directory is something else.
+    #[error("run directory {0} is {1}: give a directory, or a new name")]
+    NotADirectory(PathBuf, String),
     /// A running armbond process is using the directory.
     #[error(
         "run directory {0} is in use by armbond process {1}, which is still running: give another"
@@ -221,6 +224,23 @@ impl RunDir {
         let mut made;
         let dir = match out {
             Some(d) => {
+                if let Ok(meta) = std::fs::symlink_metadata(d) {
+                    let what = if meta.file_type().is_symlink() && !d.exists() {
+                        Some(format!(
+                            "a symlink to {}, which does not exist",
+                            std::fs::read_link(d)
+                                .map(|t| t.display().to_string())
+                                .unwrap_or_default()
+                        ))
+                    } else if d.exists() && !d.is_dir() {
+                        Some("a file, not a directory".to_owned())
+                    } else {
+                        None
+                    };
+                    if let Some(what) = what {
+                        return Err(RunDirError::NotADirectory(d.to_owned(), what));
+                    }
+                }
                 if d.is_dir()
                     && let Err(pid) = sweep_dead_run(d, cleanup)
                 {

@@ -589,18 +589,42 @@ impl Lowering {
     }
 
     /// `sum_i f_i`, component by component, terms in the order given.
+    ///
+    /// Every form's unknowns are sorted and distinct (a form is built only
+    /// by [`Form::value`], [`Lowering::unknown`], [`Lowering::scale`] and
+    /// this, which all keep them so), so the parts are merged with one
+    /// cursor each: `O(p u)` for `p` parts and `u` unknowns in their union.
+    /// Looking each unknown up in each part was `O(p u^2)`, and cubic in
+    /// the length of a resistive ladder, whose forms grow with it.
     pub(super) fn combine(&mut self, parts: &[&Form]) -> Form {
         let c0s: Vec<Val> = parts.iter().map(|f| f.c0).collect();
         let c0 = self.sum(&c0s);
-        let mut js: Vec<u32> = parts.iter().flat_map(|f| f.z.iter().map(|e| e.0)).collect();
-        js.sort_unstable();
-        js.dedup();
-        let mut z = Vec::with_capacity(js.len());
-        for j in js {
-            let cs: Vec<Val> = parts
+        debug_assert!(
+            parts
                 .iter()
-                .map(|f| f.z.iter().find(|e| e.0 == j).map(|e| e.1))
-                .collect();
+                .all(|f| f.z.windows(2).all(|w| w[0].0 < w[1].0))
+        );
+        let mut cursor = vec![0usize; parts.len()];
+        let mut z = Vec::new();
+        let mut cs: Vec<Val> = Vec::with_capacity(parts.len());
+        loop {
+            // The smallest unknown any part has left.
+            let next = parts
+                .iter()
+                .zip(&cursor)
+                .filter_map(|(f, &k)| f.z.get(k).map(|e| e.0))
+                .min();
+            let Some(j) = next else { break };
+            cs.clear();
+            for (f, k) in parts.iter().zip(cursor.iter_mut()) {
+                match f.z.get(*k) {
+                    Some(&(i, t)) if i == j => {
+                        cs.push(Some(t));
+                        *k += 1;
+                    }
+                    _ => cs.push(None),
+                }
+            }
             if let Some(t) = self.sum(&cs) {
                 z.push((j, t));
             }
