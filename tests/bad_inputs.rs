@@ -1467,3 +1467,44 @@ fn a_declared_input_not_given_is_named_not_held_at_zero_in_silence() {
     assert_eq!(out.status.code(), Some(0), "{stderr}");
     assert!(!stderr.contains("not given"), "{stderr}");
 }
+
+#[test]
+fn a_budget_scaled_past_the_machine_is_an_error_not_an_allocation_abort() {
+    // `--budget-scale 1e300` lets 1e14 samples past the value budget; the
+    // times alone are 800 TB, and the infallible allocation aborted.
+    let dir = temp_dir("huge-samples");
+    let docs =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/model-file.md"))
+            .unwrap();
+    let at = docs.find("## Example: an input").unwrap();
+    let start = at + docs[at..].find("```toml\n").unwrap() + 8;
+    std::fs::write(
+        dir.join("m.toml"),
+        &docs[start..start + docs[start..].find("```").unwrap()],
+    )
+    .unwrap();
+    let out = armbond(
+        &[
+            "--budget-scale",
+            "1e300",
+            "graph",
+            "m.toml",
+            "--simulate",
+            "0.1",
+            "--samples",
+            "100000000000000",
+            "--input",
+            "u=1",
+            "--dot",
+            "m.dot",
+        ],
+        &dir,
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("100000000000000 samples do not fit in memory (8.00e14 bytes"),
+        "{stderr}"
+    );
+    assert!(!dir.join("m.dot").exists());
+}

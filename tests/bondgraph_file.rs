@@ -283,3 +283,62 @@ bond = "b1"
         );
     }
 }
+
+/// A resistive ladder of `n` sections: a series R at a 1-junction and a
+/// shunt R at a 0-junction per section, driven by an effort source and
+/// ended by one capacitor. Without storage between them the resistors form
+/// algebraic loops, torn about twice per section.
+fn resistive_ladder(n: usize) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::from("[[element]]\nname = \"src\"\nkind = \"Se\"\nvalue = 1.0\n");
+    let mut prev = "src".to_owned();
+    for k in 0..n {
+        let _ = write!(
+            s,
+            "[[element]]\nname = \"j{k}\"\nkind = \"1\"\n[[element]]\nname = \"r{k}\"\nkind = \"R\"\nvalue = 1.0\n\
+             [[element]]\nname = \"n{k}\"\nkind = \"0\"\n[[element]]\nname = \"g{k}\"\nkind = \"R\"\nvalue = 2.0\n\
+             [[bond]]\nname = \"a{k}\"\nfrom = \"{prev}\"\nto = \"j{k}\"\n[[bond]]\nname = \"b{k}\"\nfrom = \"j{k}\"\nto = \"r{k}\"\n\
+             [[bond]]\nname = \"d{k}\"\nfrom = \"j{k}\"\nto = \"n{k}\"\n[[bond]]\nname = \"e{k}\"\nfrom = \"n{k}\"\nto = \"g{k}\"\n"
+        );
+        prev = format!("n{k}");
+    }
+    let _ = write!(
+        s,
+        "[[element]]\nname = \"cend\"\nkind = \"C\"\nvalue = 1.0\n[[bond]]\nname = \"zend\"\nfrom = \"{prev}\"\nto = \"cend\"\n"
+    );
+    s
+}
+
+#[test]
+fn algebraic_loops_past_the_dense_solves_limit_are_refused_at_once() {
+    use armbond::bondgraph::compile::MAX_IMPLICIT_UNKNOWNS;
+    // Under the limit: compiles, and the loop system's size is what the
+    // limit counts.
+    let under = file::parse(&resistive_ladder(400), Path::new("under.toml")).unwrap();
+    let m = under.model.n_unknowns();
+    assert!(m > 400 && m <= MAX_IMPLICIT_UNKNOWNS, "{m}");
+    // Over it: refused naming the limit and a bond, before the forms are
+    // built. A 2,000-section ladder compiled for 7 s into 236 MB and a
+    // 3,997-unknown system; the largest under the 4 MiB file cap would
+    // have needed gigabytes.
+    for n in [600, 2000, 10_000] {
+        let text = resistive_ladder(n);
+        assert!(text.len() < 4 << 20);
+        let start = std::time::Instant::now();
+        let e = error_of(&text);
+        assert!(
+            e.contains(&format!(
+                "more than {MAX_IMPLICIT_UNKNOWNS} implicit unknowns"
+            )) && e.contains("algebraic-loop tears")
+                && e.contains("the last at bond `"),
+            "{n}: {e}"
+        );
+        // A guard on the work done, not a speed claim: the 10,000-section
+        // ladder took minutes before.
+        assert!(
+            start.elapsed() < std::time::Duration::from_secs(20),
+            "{n}: {:?}",
+            start.elapsed()
+        );
+    }
+}

@@ -49,6 +49,18 @@ pub enum CompileError {
     /// Causality could not be assigned.
     #[error(transparent)]
     Causality(#[from] CausalityError),
+    /// More implicit unknowns than one dense solve per evaluation takes.
+    #[error(
+        "the model needs more than {MAX_IMPLICIT_UNKNOWNS} implicit unknowns ({what}; the last at bond `{bond}`): they are solved as one dense system per evaluation, {:.1e} operations at the limit, so a larger one is refused; give the loops storage (a small C or I), or split the model",
+        (MAX_IMPLICIT_UNKNOWNS as f64).powi(3) / 3.0
+    )]
+    TooManyUnknowns {
+        /// Which kind pushed the count over: algebraic-loop tears or
+        /// derivative-causality rates.
+        what: &'static str,
+        /// The bond of the unknown past the limit.
+        bond: String,
+    },
     /// A structure the engine does not solve, naming the element.
     #[error("element `{element}`: {message}")]
     Unsupported {
@@ -952,6 +964,15 @@ fn propagate_rates(
 }
 
 /// The evaluation order and the unknowns.
+/// The most implicit unknowns (derivative-causality rates and torn loop
+/// signals) a model may have. Each evaluation solves them as one dense
+/// system: at 1,024, an LU of 3.6e8 operations (about 0.1 s) and 8 MB. The
+/// deepest robot armbond reads (1,000 links in a chain, one unknown each)
+/// fits. A resistive ladder tears about two signals per section, so it is
+/// refused past about 512 sections, in milliseconds: a 2,000-section one
+/// compiled for 7 s into 236 MB and a 3,997-unknown system.
+pub const MAX_IMPLICIT_UNKNOWNS: usize = 1024;
+
 struct Ordered {
     /// Steps, torn signals' unknowns first.
     order: Vec<Step>,
@@ -973,6 +994,12 @@ fn order_equations(
     z_states: Vec<usize>,
 ) -> Result<Ordered, CompileError> {
     let n_sig = 2 * eq.g.bonds.len();
+    if let Some(&state) = z_states.get(MAX_IMPLICIT_UNKNOWNS) {
+        return Err(CompileError::TooManyUnknowns {
+            what: "rates of storage elements in derivative causality",
+            bond: eq.g.bonds[eq.rate_of[state].0 / 2].name.clone(),
+        });
+    }
     let mut unknowns: Vec<Unknown> = z_states
         .iter()
         .map(|&state| Unknown::StateRate {
@@ -1057,6 +1084,12 @@ fn order_equations(
                 eq.g.elements[producer.index()].name,
                 bond.name
             ));
+            if unknowns.len() >= MAX_IMPLICIT_UNKNOWNS {
+                return Err(CompileError::TooManyUnknowns {
+                    what: "algebraic-loop tears and derivative-causality rates",
+                    bond: bond.name.clone(),
+                });
+            }
             let slot = n_sig + extra_slots;
             extra_slots += 1;
             available[s] = true;

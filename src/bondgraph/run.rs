@@ -36,6 +36,16 @@ pub enum GraphRunError {
         /// The most allowed.
         allowed: f64,
     },
+    /// The sample times do not fit in memory (a budget scaled past it).
+    #[error(
+        "{samples} samples do not fit in memory ({bytes:.2e} bytes for their times alone): ask for fewer samples"
+    )]
+    NoMemory {
+        /// Sample intervals asked for.
+        samples: usize,
+        /// Bytes the times need.
+        bytes: f64,
+    },
     /// The fixed step is not a positive number of seconds.
     #[error("the step must be a positive number of seconds, got {0}")]
     Step(f64),
@@ -240,9 +250,17 @@ pub fn run(
         }
         Stepping::Adaptive { .. } => None,
     };
-    let times: Vec<f64> = (0..=req.samples)
-        .map(|k| req.t_end * k as f64 / req.samples as f64)
-        .collect();
+    // Reserved fallibly: a budget scaled far past the machine (`--budget-
+    // scale 1e300`) lets a request through that no memory holds, and an
+    // infallible allocation would abort the process.
+    let mut times: Vec<f64> = Vec::new();
+    times
+        .try_reserve_exact(req.samples.saturating_add(1))
+        .map_err(|_| GraphRunError::NoMemory {
+            samples: req.samples,
+            bytes: (req.samples as f64 + 1.0) * 8.0,
+        })?;
+    times.extend((0..=req.samples).map(|k| req.t_end * k as f64 / req.samples as f64));
     let s = series(system, integ.as_mut(), 0.0, x0, &times, domain_of, fixed)?;
     let ledger = s.ledger();
     Ok(Output {

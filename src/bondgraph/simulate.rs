@@ -181,6 +181,10 @@ impl System<'_> {
     }
 }
 
+/// Rows reserved up front for a series or a sampling; more are grown as
+/// they come.
+const PREALLOCATED_ROWS: usize = 1 << 16;
+
 /// Integrates `system` from `x0` at `t0`, sampling the augmented state at
 /// each of `times` (increasing, from `t0`), with inputs held constant.
 pub fn sample(
@@ -192,7 +196,9 @@ pub fn sample(
 ) -> Result<Vec<Vec<f64>>, IntegrateError> {
     let mut x = system.initial_state(x0);
     let mut t = t0;
-    let mut out = Vec::with_capacity(times.len());
+    // Grown as samples are taken, from a bounded start: a request's size is
+    // checked against its budget, not against the machine's memory.
+    let mut out = Vec::with_capacity(times.len().min(PREALLOCATED_ROWS));
     for &ts in times {
         if ts < t {
             return Err(IntegrateError::SampleOrder { sample: ts, t });
@@ -395,7 +401,7 @@ pub fn series(
     accounts.stored(model, &system.ws, &x[..n], &mut stored);
     let stored0: f64 = stored.iter().sum();
     let mut t = t0;
-    let mut rows = Vec::with_capacity(times.len());
+    let mut rows = Vec::with_capacity(times.len().min(PREALLOCATED_ROWS));
     let mut x_before = x.clone();
     for &ts in times {
         if ts < t {
