@@ -267,6 +267,24 @@ impl Cleanup {
     }
 }
 
+/// The path a staged file is published at: `dir/.armbond-staging.*/name`
+/// is `dir/name`; any other path is itself. For messages, which should
+/// name the file the user asked for, not where it waited.
+pub fn as_published(path: &Path) -> PathBuf {
+    let staged = path
+        .parent()
+        .and_then(Path::file_name)
+        .is_some_and(|d| d.to_string_lossy().starts_with(STAGING_PREFIX));
+    match (
+        staged,
+        path.parent().and_then(Path::parent),
+        path.file_name(),
+    ) {
+        (true, Some(dir), Some(name)) => dir.join(name),
+        _ => path.to_owned(),
+    }
+}
+
 /// How long an interrupt waits for a publication in progress, at most.
 pub const PUBLISH_WAIT: std::time::Duration = std::time::Duration::from_secs(10);
 

@@ -9,7 +9,7 @@ use armbond::mujoco::{Model, MujocoError};
 use armbond::robot::{DriveFile, Robot, RobotError};
 
 mod common;
-use common::{armbond, in_dir, set_value, temp_dir};
+use common::{armbond, armbond_within, in_dir, set_value, temp_dir};
 
 fn one_link_urdf(inertial: &str, joint: &str) -> String {
     format!(
@@ -1279,12 +1279,17 @@ fn a_wrong_image_or_recording_extension_and_repeated_chain_lengths_are_refused_b
 
 /// A serial chain of `n` moving links, each 1 kg.
 fn serial_chain(n: usize) -> String {
+    links(n, |i| i - 1)
+}
+
+/// `n` moving links of 1 kg, link `i` hung from link `parent(i)` (0: the base).
+fn links(n: usize, parent: impl Fn(usize) -> usize) -> String {
     let mut s = String::from(r#"<robot name="chain"><link name="l0"/>"#);
     for i in 1..=n {
         s += &format!(
             r#"<link name="l{i}"><inertial><origin xyz="0 0 0.05"/><mass value="1"/><inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>
 <joint name="j{i}" type="revolute"><parent link="l{}"/><child link="l{i}"/><origin xyz="0 0 0.1"/><axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="100" velocity="5"/></joint>"#,
-            i - 1
+            parent(i)
         );
     }
     s + "</robot>"
@@ -1379,8 +1384,8 @@ fn a_recording_that_cannot_be_written_names_the_file_and_the_operating_systems_r
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(
         stderr.contains("cannot write recording")
-            && stderr.contains("idle-v-closed-matched.rrd")
-            && stderr.contains("File too large"),
+            && stderr.contains("viz/idle-v-closed-matched.rrd: File too large")
+            && !stderr.contains(".armbond-staging"),
         "{stderr}"
     );
     // Nothing half-written, nothing staged, no run directory.
@@ -1427,17 +1432,21 @@ fn a_reader_that_closes_standard_output_early_costs_the_run_none_of_its_files() 
     assert!(staged.is_empty(), "{staged:?}");
 }
 
-#[test]
-fn a_declared_input_not_given_is_named_not_held_at_zero_in_silence() {
-    // The model-file docs' input example: a mass pushed through a damper.
+/// The model-file docs' input example: a mass pushed through a damper by
+/// an effort source set by the input `u`.
+fn input_example() -> String {
     let docs =
         std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/model-file.md"))
             .unwrap();
     let at = docs.find("## Example: an input").unwrap();
     let start = at + docs[at..].find("```toml\n").unwrap() + 8;
-    let model = &docs[start..start + docs[start..].find("```").unwrap()];
+    docs[start..start + docs[start..].find("```").unwrap()].to_owned()
+}
+
+#[test]
+fn a_declared_input_not_given_is_named_not_held_at_zero_in_silence() {
     let dir = temp_dir("input-not-given");
-    std::fs::write(dir.join("m.toml"), model).unwrap();
+    std::fs::write(dir.join("m.toml"), input_example()).unwrap();
     let out = armbond(
         &["graph", "m.toml", "--simulate", "0.1", "--dot", "m.dot"],
         &dir,
@@ -1473,16 +1482,7 @@ fn a_budget_scaled_past_the_machine_is_an_error_not_an_allocation_abort() {
     // `--budget-scale 1e300` lets 1e14 samples past the value budget; the
     // times alone are 800 TB, and the infallible allocation aborted.
     let dir = temp_dir("huge-samples");
-    let docs =
-        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/model-file.md"))
-            .unwrap();
-    let at = docs.find("## Example: an input").unwrap();
-    let start = at + docs[at..].find("```toml\n").unwrap() + 8;
-    std::fs::write(
-        dir.join("m.toml"),
-        &docs[start..start + docs[start..].find("```").unwrap()],
-    )
-    .unwrap();
+    std::fs::write(dir.join("m.toml"), input_example()).unwrap();
     let out = armbond(
         &[
             "--budget-scale",
@@ -1507,4 +1507,36 @@ fn a_budget_scaled_past_the_machine_is_an_error_not_an_allocation_abort() {
         "{stderr}"
     );
     assert!(!dir.join("m.dot").exists());
+}
+
+#[test]
+fn robots_at_the_depth_limits_are_handled_within_half_a_gigabyte() {
+    // Memory bounds at the limits' values (virtual memory, which counts
+    // the libraries mapped: armbond starts in about 150 MB). `mjcf` on a
+    // 1,000-link chain or star ran past 120 s at 3 to 8.6 GB.
+    let dir = temp_dir("depth-memory");
+    std::fs::write(dir.join("chain.urdf"), serial_chain(1000)).unwrap();
+    std::fs::write(dir.join("star.urdf"), links(1000, |_| 0)).unwrap();
+    let out = armbond_within(
+        500_000,
+        &["mjcf", "--urdf", "chain.urdf", "--out-dir", "c"],
+        &dir,
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("is 1000 bodies deep"), "{stderr}");
+    // A star is one body deep: written, every link a child of the world's.
+    let out = armbond_within(
+        500_000,
+        &["mjcf", "--urdf", "star.urdf", "--out-dir", "s"],
+        &dir,
+    );
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let xml = std::fs::read_to_string(dir.join("s/star.xml")).unwrap();
+    assert_eq!(xml.matches("<joint ").count(), 1000);
 }

@@ -342,3 +342,52 @@ fn algebraic_loops_past_the_dense_solves_limit_are_refused_at_once() {
         );
     }
 }
+
+#[test]
+fn the_largest_resistive_ladder_under_the_file_cap_is_refused_within_half_a_gigabyte() {
+    // 10,000 sections, 3.8 MB: it compiled for 402 s into 4.5 GB. Now the
+    // ordering stops at the unknowns' limit. Virtual memory is bounded
+    // (`ulimit -v`, which counts the libraries mapped, about 150 MB).
+    let dir = std::env::temp_dir().join(format!("armbond-ladder-memory-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("ladder.toml"), resistive_ladder(10_000)).unwrap();
+    let out = common::armbond_within(500_000, &["graph", "ladder.toml"], &dir);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("more than 1024 implicit unknowns"),
+        "{stderr}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `n` separate 1-junctions, each with two inertias: the second of each
+/// pair is forced into derivative causality, so the model has exactly `n`
+/// implicit unknowns.
+fn inertia_pairs(n: usize) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::new();
+    for k in 0..n {
+        let _ = write!(
+            s,
+            "[[element]]\nname = \"j{k}\"\nkind = \"1\"\n[[element]]\nname = \"a{k}\"\nkind = \"I\"\nvalue = 1.0\n\
+             [[element]]\nname = \"b{k}\"\nkind = \"I\"\nvalue = 2.0\n\
+             [[bond]]\nname = \"p{k}\"\nfrom = \"j{k}\"\nto = \"a{k}\"\n[[bond]]\nname = \"q{k}\"\nfrom = \"j{k}\"\nto = \"b{k}\"\n"
+        );
+    }
+    s
+}
+
+#[test]
+fn the_implicit_unknowns_limit_holds_at_its_value() {
+    use armbond::bondgraph::compile::MAX_IMPLICIT_UNKNOWNS;
+    let at = file::parse(&inertia_pairs(MAX_IMPLICIT_UNKNOWNS), Path::new("at.toml")).unwrap();
+    assert_eq!(at.model.n_unknowns(), MAX_IMPLICIT_UNKNOWNS);
+    let e = error_of(&inertia_pairs(MAX_IMPLICIT_UNKNOWNS + 1));
+    assert!(
+        e.contains("rates of storage elements in derivative causality")
+            && e.contains("the last at bond `")
+            && e.contains(&format!("{MAX_IMPLICIT_UNKNOWNS}`)")),
+        "{e}"
+    );
+}

@@ -438,3 +438,37 @@ fn an_out_path_that_is_a_dangling_symlink_or_a_file_is_named_as_such() {
     assert_eq!(std::fs::read_to_string(dir.join("file")).unwrap(), "mine");
     assert!(!dir.join("nowhere").exists());
 }
+
+#[test]
+fn a_dead_runs_directory_keeps_any_file_someone_put_there() {
+    // Leftovers of a dead run (its marker, a staging directory with a
+    // staged file, an output subdirectory) beside a file someone added
+    // after it died. The process id is above Linux's largest (2^22), so no
+    // such process runs.
+    let dir = temp_dir("dead-with-notes");
+    let d = dir.join("mine");
+    std::fs::create_dir_all(d.join("rrd/.armbond-staging.4194305-1-0")).unwrap();
+    std::fs::write(d.join("rrd/.armbond-staging.4194305-1-0/a.rrd"), "staged").unwrap();
+    std::fs::create_dir_all(d.join(".armbond-staging.4194305-1-0")).unwrap();
+    std::fs::write(d.join(".armbond-run"), "4194305-1 made\n").unwrap();
+    std::fs::write(d.join("notes.txt"), "mine").unwrap();
+    let args: Vec<&str> = QUICK
+        .iter()
+        .copied()
+        .chain(["--no-rrd", "--no-plots", "--out", "mine", "--force"])
+        .collect();
+    let out = armbond(&args, &dir);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let now = tree(&dir);
+    assert!(!now.iter().any(|p| p.contains(".armbond")), "{now:?}");
+    assert!(!now.contains(&"mine/rrd".to_owned()), "{now:?}");
+    assert_eq!(
+        std::fs::read_to_string(d.join("notes.txt")).unwrap(),
+        "mine"
+    );
+    assert!(now.contains(&"mine/run.json".to_owned()));
+}

@@ -130,7 +130,7 @@ fn write_png(
     paint: impl FnOnce(&Path) -> Result<(), Box<dyn std::error::Error>>,
 ) -> Result<(), PlotError> {
     let fail = |message: String| PlotError {
-        path: path.to_owned(),
+        path: crate::output::as_published(path),
         message,
     };
     font_ready().map_err(fail)?;
@@ -396,7 +396,7 @@ pub fn scaling_plot(
 ) -> Result<(), PlotError> {
     if rows.is_empty() {
         return Err(PlotError {
-            path: path.to_owned(),
+            path: crate::output::as_published(path),
             message: "no rows to plot".into(),
         });
     }

@@ -324,7 +324,7 @@ pub fn write_case(
     every: usize,
 ) -> Result<(), RecordError> {
     let fail = |message: String| RecordError {
-        path: path.to_owned(),
+        path: crate::output::as_published(path),
         message,
     };
     if summary.tolerances.len() != signals.len() {
@@ -504,7 +504,7 @@ fn recording(
     log: impl FnOnce(&rerun::RecordingStream) -> Result<(), Box<dyn std::error::Error>>,
 ) -> Result<(), RecordError> {
     let fail = |message: String| RecordError {
-        path: path.to_owned(),
+        path: crate::output::as_published(path),
         message,
     };
     let (rec, storage) = rerun::RecordingStreamBuilder::new("armbond")

@@ -80,9 +80,13 @@ impl Drop for RunDir {
 }
 
 /// What a dead run left in `dir`, a run directory holding its marker:
-/// removed (with a note) unless its owner still runs. Returns whether the
-/// directory is gone. A live owner's directory is left and reported as
-/// `Err` with its process id.
+/// removed (with a note) unless its owner still runs. Only what armbond
+/// itself leaves goes: the staging directories and lock temporaries of dead
+/// owners, in `dir` and (when the dead run made `dir` and wrote no
+/// `run.json`) in its subdirectories, then those subdirectories and `dir`
+/// where they are left empty, and the marker. A file anyone put there
+/// stays. Returns whether the directory is gone; a live owner's directory
+/// is left and reported as `Err` with its process id.
 fn sweep_dead_run(dir: &Path, cleanup: &crate::output::Cleanup) -> Result<bool, u32> {
     let marker = dir.join(OWNER_FILE);
     let Ok(text) = std::fs::read_to_string(&marker) else {
@@ -96,19 +100,28 @@ fn sweep_dead_run(dir: &Path, cleanup: &crate::output::Cleanup) -> Result<bool, 
         return Err(owner.pid);
     }
     let made = words.next() == Some("made");
-    if made && !dir.join("run.json").exists() {
-        if std::fs::remove_dir_all(dir).is_ok() {
-            cleanup.note(format!(
-                "removed {}: the unfinished run directory of process {}, which no longer runs (a run killed before it finished)",
-                dir.display(),
-                owner.pid
-            ));
-            return Ok(true);
-        }
-        return Ok(false);
-    }
     cleanup.sweep_stale(dir);
     let _ = std::fs::remove_file(&marker);
+    if !made || dir.join("run.json").exists() {
+        return Ok(false);
+    }
+    // The dead run's own output directories (`rrd/`, `plots/`): one level.
+    if let Ok(entries) = std::fs::read_dir(dir) {
+        for e in entries.flatten() {
+            if e.file_type().is_ok_and(|t| t.is_dir()) {
+                cleanup.sweep_stale(&e.path());
+                let _ = std::fs::remove_dir(e.path());
+            }
+        }
+    }
+    if std::fs::remove_dir(dir).is_ok() {
+        cleanup.note(format!(
+            "removed {}: the unfinished run directory of process {}, which no longer runs (a run killed before it finished)",
+            dir.display(),
+            owner.pid
+        ));
+        return Ok(true);
+    }
     Ok(false)
 }
 

@@ -167,3 +167,16 @@ pub fn published(rel: &str) -> PathBuf {
     );
     p
 }
+
+/// Runs armbond with `args` in `dir` under a virtual-memory limit of `kb`
+/// KiB (`ulimit -v`): a bound on what a command may take, asserted.
+pub fn armbond_within(kb: u64, args: &[&str], dir: &std::path::Path) -> std::process::Output {
+    std::process::Command::new("sh")
+        .arg("-c")
+        .arg(format!("ulimit -v {kb}; exec \"$0\" \"$@\""))
+        .arg(env!("CARGO_BIN_EXE_armbond"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .unwrap()
+}
