@@ -966,11 +966,14 @@ fn propagate_rates(
 /// The evaluation order and the unknowns.
 /// The most implicit unknowns (derivative-causality rates and torn loop
 /// signals) a model may have. Each evaluation solves them as one dense
-/// system: at 1,024, an LU of 3.6e8 operations (about 0.1 s) and 8 MB. The
-/// deepest robot armbond reads (1,000 links in a chain, one unknown each)
-/// fits. A resistive ladder tears about two signals per section, so it is
-/// refused past about 512 sections, in milliseconds: a 2,000-section one
-/// compiled for 7 s into 236 MB and a 3,997-unknown system.
+/// system: at 1,024, an LU of 3.6e8 operations and 8 MB, and the step
+/// check linearises over every state (10 ms of RK4 on 1,024 inertia pairs
+/// took 40 s here): the limit bounds the cost, it does not make it small.
+/// The deepest robot armbond reads (1,000 links in a chain, one unknown
+/// each) fits. A resistive ladder tears about two signals per section, so
+/// it is refused past about 512 sections, during ordering and before any
+/// form is built: 2,000 sections in 0.7 s (they compiled for 7 s into
+/// 236 MB), the largest under the 4 MiB file cap in 4 to 6 s and 183 MB.
 pub const MAX_IMPLICIT_UNKNOWNS: usize = 1024;
 
 struct Ordered {
