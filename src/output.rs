@@ -234,22 +234,21 @@ impl Cleanup {
         for e in entries.flatten() {
             let name = e.file_name();
             let Some(name) = name.to_str() else { continue };
-            let (owner, what) = if let Some(rest) = name.strip_prefix(STAGING_PREFIX) {
-                (
-                    rest.rsplit_once('-').and_then(|(o, _)| Owner::parse(o)),
-                    "staging directory",
-                )
-            } else if let Some(rest) = name.strip_prefix(LOCK_TEMP_PREFIX) {
-                (
-                    rest.rsplit_once('-').and_then(|(o, _)| Owner::parse(o)),
-                    "lock being taken",
-                )
-            } else {
+            // Both are named `<prefix><owner>-<n>`.
+            let Some((owner, what)) = [
+                (STAGING_PREFIX, "staging directory"),
+                (LOCK_TEMP_PREFIX, "lock being taken"),
+            ]
+            .into_iter()
+            .find_map(|(prefix, what)| {
+                let (owner, _) = name.strip_prefix(prefix)?.rsplit_once('-')?;
+                Some((Owner::parse(owner)?, what))
+            }) else {
                 continue;
             };
-            let Some(owner) = owner.filter(|o| !o.is_alive()) else {
+            if owner.is_alive() {
                 continue;
-            };
+            }
             let path = e.path();
             let removed = if path.is_dir() && !path.is_symlink() {
                 std::fs::remove_dir_all(&path)

@@ -299,6 +299,29 @@ pub fn describe(sc: &Scenario, ctx: &RunContext) {
     }
 }
 
+/// The robot of `--urdf` with the drives of `--drives` when given, each
+/// file read once through the run context; the reader's notes said with
+/// the URDF's path.
+pub fn read_robot(
+    ctx: &RunContext,
+    urdf: &Path,
+    drives: Option<&Path>,
+) -> anyhow::Result<crate::robot::Robot> {
+    use crate::robot::{DriveFile, MAX_URDF_BYTES, Robot, drives::MAX_DRIVE_BYTES};
+    let drives = drives
+        .map(|d| -> anyhow::Result<DriveFile> {
+            let s = ctx.read("drives", d, MAX_DRIVE_BYTES)?;
+            Ok(DriveFile::from_toml_str(&s.text, s.path())?)
+        })
+        .transpose()?;
+    let s = ctx.read("urdf", urdf, MAX_URDF_BYTES)?;
+    let robot = Robot::from_urdf_str(&s.text, s.path(), drives.as_ref())?;
+    for n in &robot.notes {
+        ctx.note(&format!("{}: {n}", s.path().display()));
+    }
+    Ok(robot)
+}
+
 /// A text report's file: the path given, else `default`; `None` for `-`,
 /// which sends the report to standard output (and the human text to
 /// standard error, see [`RunContext::human`]).

@@ -11,7 +11,7 @@ use anyhow::bail;
 use clap::ValueEnum;
 
 use super::Outcome;
-use super::common::{check_extension, is_stdout, params};
+use super::common::{check_extension, is_stdout, params, read_robot};
 use crate::arm::params::LoadMode;
 use crate::bondgraph::run::{self as graph_run, GraphRunError, Request, Stepping};
 use crate::bondgraph::{dot, file as model_file, simulate::System};
@@ -20,7 +20,6 @@ use crate::harness::trajectory::default_sweeps;
 use crate::output::Staging;
 use crate::robot::Integrator;
 use crate::robot::bondgraph::RobotGraph;
-use crate::robot::{DriveFile, Robot};
 use crate::run::RunContext;
 
 /// The integrator of `--simulate`.
@@ -294,18 +293,7 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
         Subject::Urdf(u, drives) => {
             // The generated graph alone: no MuJoCo model, no controller and
             // no verify step check (the run below checks its own step).
-            let urdf = ctx.read("urdf", u, crate::robot::MAX_URDF_BYTES)?;
-            let drives = drives
-                .as_deref()
-                .map(|d| -> anyhow::Result<DriveFile> {
-                    let s = ctx.read("drives", d, crate::robot::drives::MAX_DRIVE_BYTES)?;
-                    Ok(DriveFile::from_toml_str(&s.text, s.path())?)
-                })
-                .transpose()?;
-            let robot = Robot::from_urdf_str(&urdf.text, urdf.path(), drives.as_ref())?;
-            for n in &robot.notes {
-                ctx.note(&format!("{}: {n}", urdf.path().display()));
-            }
+            let robot = read_robot(ctx, u, drives.as_deref())?;
             let x0 = default_sweeps(&robot)[0].1.start();
             robot_graph = RobotGraph::build(robot, STANDARD_GRAVITY)?;
             ctx.compiled(&format!("bond graph {}", u.display()));

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use anyhow::{Context as _, bail};
 
 use super::Outcome;
-use super::common::{params, publish};
+use super::common::{params, publish, read_robot};
 use crate::arm::params::LoadMode;
 use crate::arm::{self, urdf};
 use crate::harness::scenario::{STANDARD_GRAVITY, default_timestep};
@@ -63,19 +63,7 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
     let mut jobs = Vec::new();
     match &o.urdf {
         Some(f) => {
-            let drives = o
-                .drives
-                .as_deref()
-                .map(|d| -> anyhow::Result<DriveFile> {
-                    let s = ctx.read("drives", d, MAX_DRIVE_BYTES)?;
-                    Ok(DriveFile::from_toml_str(&s.text, s.path())?)
-                })
-                .transpose()?;
-            let s = ctx.read("urdf", f, MAX_URDF_BYTES)?;
-            let robot = Robot::from_urdf_str(&s.text, s.path(), drives.as_ref())?;
-            for n in &robot.notes {
-                ctx.note(&format!("{}: {n}", s.path().display()));
-            }
+            let robot = read_robot(ctx, f, o.drives.as_deref())?;
             // Before anything is computed: MuJoCo would refuse the file.
             crate::robot::mjcf::check_depth(&robot)?;
             let stem = f
