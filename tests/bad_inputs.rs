@@ -63,13 +63,16 @@ fn floating_and_planar_joints_are_refused_naming_the_joint() {
 }
 
 #[test]
-fn mimic_joints_are_refused_naming_the_joint() {
+fn a_mimic_of_a_joint_that_does_not_exist_is_refused_naming_both() {
     let (element, message) = element_error(&joint_urdf(
         "revolute",
         r#"<limit lower="-1" upper="1" effort="1" velocity="1"/><mimic joint="k" multiplier="2"/>"#,
     ));
     assert_eq!(element, "joint \"j\"");
-    assert!(message.contains("mimic"), "{message}");
+    assert!(
+        message.contains("mimic") && message.contains("\"k\""),
+        "{message}"
+    );
 }
 
 #[test]

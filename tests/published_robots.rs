@@ -109,19 +109,3 @@ fn go1_with_coulomb_friction_verifies() {
     assert!(ur5.notes.is_empty(), "an arm: {:?}", ur5.notes);
     check(rel, 12);
 }
-
-#[test]
-fn panda_is_refused_for_its_mimic_finger_joint() {
-    let err = Scenario::from_urdf(
-        &published("panda_description/urdf/panda.urdf"),
-        None,
-        &UrdfSettings::default(),
-        &Default::default(),
-    )
-    .unwrap_err()
-    .to_string();
-    assert!(
-        err.contains("panda_finger_joint2") && err.contains("mimic"),
-        "{err}"
-    );
-}

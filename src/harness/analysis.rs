@@ -200,6 +200,17 @@ pub fn inverse_dynamics(
         .map(|j| model.joint_id(&j.name))
         .collect::<Result<_, _>>()
         .map_err(EngineError::from)?;
+    // Mimic joints are joints of their own in MuJoCo: each is put where its
+    // constraint holds it (coordinate, speed and acceleration from its
+    // leader's), and the force mj_inverse finds on it acts on the leader
+    // through the multiplier (the virtual work of `qdot_f = m qdot_l`).
+    let followers: Vec<(usize, &crate::robot::Follower)> = scenario
+        .trusted()
+        .followers
+        .iter()
+        .map(|f| model.joint_id(&f.joint.name).map(|id| (id, f)))
+        .collect::<Result<_, _>>()
+        .map_err(EngineError::from)?;
     let mut rows = Vec::with_capacity(run.len());
     for s in &run {
         let tau_bg = graph
@@ -211,8 +222,15 @@ pub fn inverse_dynamics(
             data.qvel_mut()[v] = s.qd[k];
             data.qacc_mut()[v] = s.qdd[k];
         }
+        for &(id, f) in &followers {
+            let (a, v) = (model.joint_qpos_adr(id), model.joint_dof_adr(id));
+            let l = f.leader;
+            data.qpos_mut()[a] = f.coordinate(s.q[l]);
+            data.qvel_mut()[v] = f.multiplier * s.qd[l];
+            data.qacc_mut()[v] = f.multiplier * s.qdd[l];
+        }
         data.inverse().map_err(EngineError::from)?;
-        let tau_mj = joints
+        let mut tau_mj: Vec<f64> = joints
             .iter()
             .zip(&s.qdd)
             .map(|(&j, a)| {
@@ -220,6 +238,9 @@ pub fn inverse_dynamics(
                 data.qfrc_inverse()[v] - model.dof_armature()[v] * a
             })
             .collect();
+        for &(id, f) in &followers {
+            tau_mj[f.leader] += f.multiplier * data.qfrc_inverse()[model.joint_dof_adr(id)];
+        }
         rows.push(InverseRow {
             t: s.t,
             q: s.q.clone(),

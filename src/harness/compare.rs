@@ -369,9 +369,32 @@ pub struct SignalReport {
     /// breach lies within the growth of a round-off-sized perturbation of
     /// the trusted engine's own run (see [`classify_growth`]).
     pub within_roundoff_growth: Option<bool>,
+    /// For a robot with mimic joints: the largest departure of MuJoCo's run
+    /// from the exact constraint (its soft constraints yield), estimated
+    /// from its check runs, in the signal's unit (see [`classify_softness`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub constraint_softness: Option<f64>,
+    /// For a robot with mimic joints: the largest difference between the
+    /// bond graph and MuJoCo extrapolated to the exact constraint.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub softness_residual: Option<f64>,
+    /// For a signal over tolerance on a robot with mimic joints: whether
+    /// it is within tolerance of MuJoCo extrapolated to the exact
+    /// constraint, allowing [`SOFTNESS_FACTOR`] times what the
+    /// extrapolation leaves.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub within_constraint_softness: Option<bool>,
 }
 
 impl SignalReport {
+    /// Whether the signal passes: within its tolerance, or beyond it only
+    /// where round-off growth or MuJoCo's constraint softness explains it.
+    pub fn explained(&self) -> bool {
+        self.pass
+            || self.within_roundoff_growth == Some(true)
+            || self.within_constraint_softness == Some(true)
+    }
+
     /// The allowed difference where the trusted value is `value`.
     pub fn allowed(&self, value: f64) -> f64 {
         allowed(self.tolerance, self.tolerance_rel, value)
@@ -423,6 +446,9 @@ pub fn compare(
                 tolerance_max: allowed(abs, rel, range),
                 pass: first.is_none() && length_ok,
                 within_roundoff_growth: None,
+                constraint_softness: None,
+                softness_residual: None,
+                within_constraint_softness: None,
             }
         })
         .collect()
@@ -498,4 +524,74 @@ pub fn classify_growth(
         r.within_roundoff_growth = Some(explained);
     }
     horizon
+}
+
+/// How many times the estimated error of the extrapolation to exact mimic
+/// constraints a difference may exceed the tolerance by and still count as
+/// agreement (see [`classify_softness`]): the estimate is the leading term
+/// of that error itself, so 1 would do where the series is regular; 2
+/// leaves room for the next term and for an estimate that passes through
+/// zero between samples.
+pub const SOFTNESS_FACTOR: f64 = 2.0;
+
+/// For a robot with mimic joints, whose constraints MuJoCo keeps softly and
+/// the bond graph exactly. `a` is MuJoCo's run, `c2` and `c4` its runs
+/// with the constraints yielding 2 and 4 times as much
+/// ([`crate::robot::mjcf::mimic_impedance`]). MuJoCo's departure from the
+/// exact constraint is `e(k) = E1 k + E2 k^2 + ...` in the yielding factor
+/// `k`, so `2 a - c2` is MuJoCo extrapolated to `k = 0` up to `-2 E2`, and
+/// `((c4 - c2) - 2 (c2 - a)) / 3 = 2 E2` estimates that remainder.
+///
+/// Sets each signal's [`SignalReport::constraint_softness`] (the largest
+/// `|c2 - a|`, MuJoCo's first-order departure) and
+/// [`SignalReport::softness_residual`] (the largest `|b - (2 a - c2)|`),
+/// and, for a signal over tolerance, whether every sample has `|b - (2 a -
+/// c2)|` within the tolerance plus [`SOFTNESS_FACTOR`] times the running
+/// maximum of the remainder's estimate. Measured on the Panda's fingers
+/// (open loop, 1 ms RK4): `b - a` = -2.677e-9 m where `c2 - a` = 2.677e-9
+/// m, and `b - (2 a - c2)` = -5.4e-13 m.
+///
+/// An open-loop replay that also ran [`classify_growth`] passes its
+/// perturbed run and horizon as `growth`: round-off grows there as well, so
+/// [`GROWTH_FACTOR`] times its running departure is allowed on top, and
+/// samples past the horizon are not judged (as there). O(samples x signals).
+pub fn classify_softness(
+    reports: &mut [SignalReport],
+    a: &[Sample],
+    b: &[Sample],
+    checks: [&[Sample]; 2],
+    growth: Option<(&[Sample], Option<f64>)>,
+    signals: &[SignalSpec],
+) {
+    let [c2, c4] = checks;
+    let n = a.len().min(b.len()).min(c2.len()).min(c4.len());
+    let (perturbed, horizon) = growth.unwrap_or((&[], None));
+    for (r, spec) in reports.iter_mut().zip(signals) {
+        let value = spec.getter();
+        let (mut first, mut residual, mut envelope) = (0.0f64, 0.0f64, 0.0f64);
+        let mut grown = 0.0f64;
+        let mut explained = a.len() == b.len() && n == a.len();
+        for i in 0..n {
+            let (va, vb, v2, v4) = (value(&a[i]), value(&b[i]), value(&c2[i]), value(&c4[i]));
+            first = first.max((v2 - va).abs());
+            let extrapolated = 2.0 * va - v2;
+            envelope = envelope.max(((v4 - v2) - 2.0 * (v2 - va)).abs() / 3.0);
+            if let Some(p) = perturbed.get(i) {
+                grown = grown.max((value(p) - va).abs());
+            }
+            let d = (vb - extrapolated).abs();
+            residual = residual.max(d);
+            let judged = !horizon.is_some_and(|h| a[i].t >= h);
+            // A NaN difference is never within.
+            let within = d <= r.allowed(va) + SOFTNESS_FACTOR * envelope + GROWTH_FACTOR * grown;
+            if judged && !within {
+                explained = false;
+            }
+        }
+        r.constraint_softness = Some(first);
+        r.softness_residual = Some(residual);
+        if !r.pass {
+            r.within_constraint_softness = Some(explained);
+        }
+    }
 }

@@ -278,6 +278,9 @@ pub enum DiagnoseError {
     /// The bond graph's inverse dynamics is not defined by the joints.
     #[error("the diagnosis needs the bond graph's inverse dynamics: {0}")]
     Inverse(String),
+    /// The robot has what the diagnosis does not handle.
+    #[error("{0}")]
+    Unsupported(String),
 }
 
 impl From<EngineError> for DiagnoseError {
@@ -300,6 +303,13 @@ pub fn diagnose(
             scenario: scenario.name().to_owned(),
             motion: motion.to_owned(),
         })?;
+    let robot = scenario.trusted();
+    if let Some(f) = robot.followers.first() {
+        return Err(DiagnoseError::Unsupported(format!(
+            "diagnose does not split the terms of a robot with mimic joints yet (joint `{}` mimics `{}`); verify and inverse take it",
+            f.joint.name, robot.joints[f.leader].name
+        )));
+    }
     // Every step, for MuJoCo's energy integrals; the parts every `every`.
     let run = engine::run(
         &mut scenario.mujoco_engine()?,

@@ -13,10 +13,20 @@ struct JointIndex {
     act: Option<usize>,
 }
 
+/// A mimic joint's place in MuJoCo: its coordinate's address and how it
+/// follows (the leader's index among the robot's joints, multiplier, offset).
+struct FollowerIndex {
+    qpos: usize,
+    leader: usize,
+    multiplier: f64,
+    offset: f64,
+}
+
 /// A MuJoCo model of a robot and its state.
 pub struct MujocoEngine<'m> {
     data: Data<'m>,
     index: Vec<JointIndex>,
+    followers: Vec<FollowerIndex>,
 }
 
 impl<'m> MujocoEngine<'m> {
@@ -75,9 +85,32 @@ impl<'m> MujocoEngine<'m> {
                 act,
             });
         }
+        let mut followers = Vec::with_capacity(robot.followers.len());
+        for f in &robot.followers {
+            let id = model.joint_id(&f.joint.name)?;
+            if model.joint_is_slide(id) == f.joint.kind.is_rotational() {
+                return Err(Mismatch::JointKind {
+                    joint: f.joint.name.clone(),
+                    mjcf: if model.joint_is_slide(id) {
+                        "slide"
+                    } else {
+                        "hinge"
+                    },
+                    robot: f.joint.kind,
+                }
+                .into());
+            }
+            followers.push(FollowerIndex {
+                qpos: model.joint_qpos_adr(id),
+                leader: f.leader,
+                multiplier: f.multiplier,
+                offset: f.offset,
+            });
+        }
         Ok(MujocoEngine {
             data: Data::new(model),
             index,
+            followers,
         })
     }
 
@@ -108,6 +141,10 @@ impl Engine for MujocoEngine<'_> {
         let qpos = self.data.qpos_mut();
         for (ix, &qk) in self.index.iter().zip(q) {
             qpos[ix.qpos] = qk;
+        }
+        // Mimic joints start where their constraints hold them.
+        for f in &self.followers {
+            qpos[f.qpos] = f.multiplier * q[f.leader] + f.offset;
         }
         Ok(())
     }

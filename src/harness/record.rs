@@ -143,6 +143,9 @@ impl<'a> CaseSummary<'a> {
             format!("FAIL: first beyond tolerance {}", list.join(", "))
         } else if r.signals.iter().all(|s| s.pass) {
             "pass: every signal within its tolerance".to_owned()
+        } else if r.within_softness() {
+            "pass*: over tolerance only against MuJoCo's soft mimic constraints, within it against MuJoCo extrapolated to exact ones"
+                .to_owned()
         } else {
             "pass~: over tolerance only within the round-off growth of an unstable open-loop motion"
                 .to_owned()

@@ -53,6 +53,18 @@ pub enum ScenarioError {
     /// The user's model does not attach to the robot.
     #[error(transparent)]
     Attach(#[from] AttachError),
+    /// A user's model on a robot with mimic joints: not handled yet.
+    #[error(
+        "a model file cannot be attached to `{robot}` yet: its joint `{joint}` mimics `{leader}`, and a user's model has no port for a mimic joint (verify and inverse take the robot itself)"
+    )]
+    MimicModel {
+        /// The robot.
+        robot: String,
+        /// The mimic joint.
+        joint: String,
+        /// Its leader.
+        leader: String,
+    },
     /// The robot nests deeper than MuJoCo reads.
     #[error(transparent)]
     TooDeep(#[from] crate::robot::mjcf::TooDeep),
@@ -227,6 +239,10 @@ pub struct Scenario {
     setup: Setup,
     mjcf: Arc<str>,
     mujoco: Arc<Model>,
+    /// For a robot with mimic joints: the MuJoCo models whose constraints
+    /// yield [`crate::robot::mjcf::MIMIC_CHECK_FACTORS`] times as much, the
+    /// check runs that measure their softness (empty without).
+    softened: Vec<Arc<Model>>,
     graph: Arc<RobotGraph>,
     /// The model under test, when the user brings one: it takes the
     /// generated graph's place on the bond-graph side.
@@ -251,14 +267,14 @@ impl Scenario {
     /// stability limit.
     pub fn new(setup: Setup, ctx: &RunContext) -> Result<Scenario, ScenarioError> {
         setup.check()?;
-        let (mjcf, mujoco) = setup.compile_mujoco()?;
-        ctx.compiled(&format!("MuJoCo model {}", setup.name));
+        let (mjcf, mujoco, softened) = setup.compile_mujoco_models(ctx, "")?;
         let graph = RobotGraph::build(setup.candidate.clone(), setup.options.gravity)?;
         ctx.compiled(&format!("bond graph {}", setup.name));
         let scenario = Scenario {
             setup,
             mjcf,
             mujoco: Arc::new(mujoco),
+            softened,
             graph: Arc::new(graph),
             user: None,
         };
@@ -271,6 +287,14 @@ impl Scenario {
     /// ([`UserModel::attach`], gravity bound to the scenario's), compiled
     /// once (reported to `ctx`) and its step checked like the robot's.
     pub fn with_model(&self, source: &Source, ctx: &RunContext) -> Result<Scenario, ScenarioError> {
+        let robot = &self.setup.candidate;
+        if let Some(f) = robot.followers.first() {
+            return Err(ScenarioError::MimicModel {
+                robot: robot.name.clone(),
+                joint: f.joint.name.clone(),
+                leader: robot.joints[f.leader].name.clone(),
+            });
+        }
         let q0 = self.setup.start();
         let user = UserModel::attach(
             source,
@@ -307,12 +331,12 @@ impl Scenario {
         let mut setup = self.setup.clone();
         setup.options.timestep = dt;
         setup.check()?;
-        let (mjcf, mujoco) = setup.compile_mujoco()?;
-        ctx.compiled(&format!("MuJoCo model {} at {dt} s", setup.name));
+        let (mjcf, mujoco, softened) = setup.compile_mujoco_models(ctx, &format!(" at {dt} s"))?;
         Ok(Scenario {
             setup,
             mjcf,
             mujoco: Arc::new(mujoco),
+            softened,
             graph: self.graph.clone(),
             user: self.user.clone(),
         })
@@ -371,6 +395,16 @@ impl Scenario {
     /// A MuJoCo engine (new data) on the scenario's model.
     pub fn mujoco_engine(&self) -> Result<MujocoEngine<'_>, EngineError> {
         MujocoEngine::new(&self.mujoco, &self.setup.trusted)
+    }
+
+    /// For a robot with mimic joints, MuJoCo engines on the models whose
+    /// constraints yield [`crate::robot::mjcf::MIMIC_CHECK_FACTORS`] times
+    /// as much; empty without mimic joints.
+    pub fn softened_mujoco_engines(&self) -> Result<Vec<MujocoEngine<'_>>, EngineError> {
+        self.softened
+            .iter()
+            .map(|m| MujocoEngine::new(m, &self.setup.trusted))
+            .collect()
     }
 
     /// A bond-graph engine (new workspace and state) on the scenario's
@@ -698,9 +732,38 @@ impl Scenario {
 
 impl Setup {
     /// The trusted robot's MJCF and MuJoCo's compilation of it.
-    fn compile_mujoco(&self) -> Result<(Arc<str>, Model), ScenarioError> {
+    /// The MJCF and MuJoCo's model of the trusted robot and, with mimic
+    /// joints, the models whose constraints yield more (the check runs),
+    /// each reported to `ctx` as compiled (`label` added to the name).
+    #[allow(clippy::type_complexity)]
+    fn compile_mujoco_models(
+        &self,
+        ctx: &RunContext,
+        label: &str,
+    ) -> Result<(Arc<str>, Model, Vec<Arc<Model>>), ScenarioError> {
+        use crate::robot::mjcf::{MIMIC_CHECK_FACTORS, MIMIC_IMPEDANCE, mimic_impedance};
+        let (mjcf, mujoco) = self.compile_mujoco(MIMIC_IMPEDANCE)?;
+        ctx.compiled(&format!("MuJoCo model {}{label}", self.name));
+        let mut softened = Vec::new();
+        if !self.trusted.followers.is_empty() {
+            for k in MIMIC_CHECK_FACTORS {
+                let (_, m) = self.compile_mujoco(mimic_impedance(k))?;
+                ctx.compiled(&format!(
+                    "MuJoCo model {}{label} (its mimic constraints yielding {k} times as much)",
+                    self.name
+                ));
+                softened.push(Arc::new(m));
+            }
+        }
+        Ok((mjcf, mujoco, softened))
+    }
+
+    /// Its mimic constraints at impedance `impedance`.
+    fn compile_mujoco(&self, impedance: f64) -> Result<(Arc<str>, Model), ScenarioError> {
         crate::robot::mjcf::check_depth(&self.trusted)?;
-        let mjcf: Arc<str> = crate::robot::mjcf::write(&self.trusted, &self.options).into();
+        let mjcf: Arc<str> =
+            crate::robot::mjcf::write_with_impedance(&self.trusted, &self.options, impedance)
+                .into();
         let mujoco = Model::from_xml_str(&mjcf, &format!("{}.xml", self.options.model_name))
             .map_err(|source| ScenarioError::Mujoco {
                 name: self.name.clone(),

@@ -7,8 +7,8 @@ use serde::Serialize;
 
 use super::bondgraph_engine::Scheme;
 use super::compare::{
-    GROWTH_FACTOR, GROWTH_SEED, GROWTH_STEP_SEED, SignalReport, Tolerances, classify_growth,
-    compare, signals,
+    GROWTH_FACTOR, GROWTH_SEED, GROWTH_STEP_SEED, SOFTNESS_FACTOR, SignalReport, Tolerances,
+    classify_growth, classify_softness, compare, signals,
 };
 use super::engine::{self, Drive, EngineError, Sample};
 use super::scenario::Scenario;
@@ -157,15 +157,27 @@ impl CaseResult {
     /// Passed with a breach that stays within the growth of round-off
     /// (open loop).
     pub fn within_growth(&self) -> bool {
-        self.pass && self.signals.iter().any(|s| !s.pass)
+        self.pass
+            && self
+                .signals
+                .iter()
+                .any(|s| !s.pass && s.within_roundoff_growth == Some(true))
     }
 
-    /// The table's verdict: `pass`, `pass~` (within round-off growth) or
+    /// Passed with a breach of MuJoCo's own, unextrapolated run that
+    /// vanishes once MuJoCo is extrapolated to exact mimic constraints.
+    pub fn within_softness(&self) -> bool {
+        self.pass && !self.within_growth() && self.signals.iter().any(|s| !s.pass)
+    }
+
+    /// The table's verdict: `pass`, `pass~` (within round-off growth),
+    /// `pass*` (against MuJoCo extrapolated to exact mimic constraints) or
     /// `FAIL`.
     pub fn verdict(&self) -> &'static str {
-        match (self.pass, self.within_growth()) {
-            (true, false) => "pass",
-            (true, true) => "pass~",
+        match (self.pass, self.within_growth(), self.within_softness()) {
+            (true, true, _) => "pass~",
+            (true, false, true) => "pass*",
+            (true, false, false) => "pass",
             _ => "FAIL",
         }
     }
@@ -195,7 +207,7 @@ impl CaseResult {
         let mut v: Vec<(&str, f64)> = self
             .signals
             .iter()
-            .filter(|s| !s.pass && s.within_roundoff_growth != Some(true))
+            .filter(|s| !s.explained())
             .map(|s| (s.signal.as_str(), s.first_exceeded.unwrap_or(f64::NAN)))
             .collect();
         v.sort_by(|a, b| a.1.total_cmp(&b.1));
@@ -291,6 +303,7 @@ pub fn run_case(
     let specs = signals(scenario.trusted());
     let mut signals = compare(&mujoco[..n], &bondgraph, &specs, table);
     let mut horizon = None;
+    let mut perturbed_run = None;
     if case.drive == DriveKind::Open && (diverged.is_some() || signals.iter().any(|s| !s.pass)) {
         // How far does round-off grow in this replay? MuJoCo's own run from
         // a start perturbed at round-off size, under the same commands each
@@ -318,6 +331,42 @@ pub fn run_case(
         phases.mujoco_s += replay.elapsed().as_secs_f64();
         phases.compare_s -= replay.elapsed().as_secs_f64();
         horizon = classify_growth(&mut signals, &mujoco[..n], &bondgraph, &c[..n], &specs);
+        perturbed_run = Some(c);
+    }
+    // A robot with mimic joints: MuJoCo holds them by soft constraints,
+    // the bond graph exactly. Two more MuJoCo runs, with the constraints
+    // yielding 2 and 4 times as much, extrapolate MuJoCo to the exact
+    // constraint (the same drive: the controller, or the replayed commands).
+    let softened = scenario.softened_mujoco_engines()?;
+    if !softened.is_empty() {
+        let replay = std::time::Instant::now();
+        let mut checks = Vec::with_capacity(softened.len());
+        for mut soft in softened {
+            let again = Drive::Closed {
+                trajectory,
+                controller: scenario.controller(),
+            };
+            let drive = match case.drive {
+                DriveKind::Closed => again,
+                DriveKind::Open => Drive::Open {
+                    start: &start,
+                    commands: &commands,
+                },
+            };
+            checks.push(engine::run_drive(&mut soft, &drive, steps, 1, ctx)?);
+        }
+        phases.mujoco_s += replay.elapsed().as_secs_f64();
+        phases.compare_s -= replay.elapsed().as_secs_f64();
+        classify_softness(
+            &mut signals,
+            &mujoco[..n],
+            &bondgraph,
+            [&checks[0], &checks[1]],
+            perturbed_run
+                .as_deref()
+                .map(|c| (&c[..n.min(c.len())], horizon)),
+            &specs,
+        );
     }
     // A divergence counts as round-off growth only past the horizon.
     let diverged_early =
@@ -338,10 +387,7 @@ pub fn run_case(
         phases,
         name: case.to_string(),
         case: case.clone(),
-        pass: !diverged_early
-            && signals
-                .iter()
-                .all(|s| s.pass || s.within_roundoff_growth == Some(true)),
+        pass: !diverged_early && signals.iter().all(SignalReport::explained),
         signals,
         diverged,
         energy,
@@ -387,12 +433,18 @@ pub fn failure_lines(r: &CaseResult) -> Vec<String> {
             } else {
                 format!("{:e} {}", s.tolerance, s.unit)
             };
-            let why = match s.within_roundoff_growth {
-                Some(_) => format!(
+            let why = match (s.within_roundoff_growth, s.constraint_softness) {
+                (_, Some(soft)) => format!(
+                    "beyond what round-off and MuJoCo's soft mimic constraints can explain: MuJoCo extrapolated to exact constraints (its own departure from them up to {soft:.3e} {}) differs by {:.3e} {}, more than the tolerance plus {SOFTNESS_FACTOR} times what the extrapolation leaves",
+                    s.unit,
+                    s.softness_residual.unwrap_or(f64::NAN),
+                    s.unit
+                ),
+                (Some(_), None) => format!(
                     "beyond what round-off can explain: MuJoCo's own run, started {GROWTH_SEED:e} away and nudged by {GROWTH_STEP_SEED:e} at every step, stays more than {GROWTH_FACTOR} times closer"
                 ),
-                None if r.case.drive == DriveKind::Closed => "beyond what round-off can explain: the closed loop holds round-off near its one-step size, orders below the tolerance".to_owned(),
-                None => "beyond what round-off can explain".to_owned(),
+                (None, None) if r.case.drive == DriveKind::Closed => "beyond what round-off can explain: the closed loop holds round-off near its one-step size, orders below the tolerance".to_owned(),
+                (None, None) => "beyond what round-off can explain".to_owned(),
             };
             format!(
                 "FAIL {}: {sig} first exceeds its tolerance {tol} at t = {t:.4} s (max |diff| {:.3e} {} at t = {:.4} s), {why}",
@@ -404,7 +456,9 @@ pub fn failure_lines(r: &CaseResult) -> Vec<String> {
 
 /// A human table of results: one line per case with its worst signals.
 /// `pass~` marks a case whose signals exceed their tolerance only within
-/// the round-off growth of the motion (see [`classify_growth`]).
+/// the round-off growth of the motion (see [`classify_growth`]), `pass*`
+/// one that passes against MuJoCo extrapolated to exact mimic constraints
+/// (see [`classify_softness`]).
 pub fn table(results: &[CaseResult]) -> String {
     use std::fmt::Write as _;
     let w = results
@@ -419,7 +473,7 @@ pub fn table(results: &[CaseResult]) -> String {
         "{:<w$} {:>6}  {:>10} {:>10} {:>10} {:>10}  first breach",
         "case", "result", "max|dq|", "max|di|", "max|dtau|", "max|de|"
     );
-    let mut any_growth = false;
+    let (mut any_growth, mut any_soft) = (false, false);
     for r in results {
         let get = |kind: &str| {
             r.signals
@@ -430,7 +484,11 @@ pub fn table(results: &[CaseResult]) -> String {
         };
         let growth = r.within_growth();
         any_growth |= growth;
-        let breach = match (r.failures().first(), growth) {
+        any_soft |= r.within_softness();
+        let breach = match (
+            r.failures().first(),
+            r.pass && r.signals.iter().any(|x| !x.pass),
+        ) {
             (Some((sig, t)), _) => format!("{sig} at t = {t:.4} s"),
             (None, true) => {
                 let first = r
@@ -440,8 +498,14 @@ pub fn table(results: &[CaseResult]) -> String {
                     .min_by(|a, b| a.1.total_cmp(&b.1))
                     .expect("a signal over tolerance");
                 format!(
-                    "{} at t = {:.4} s, within round-off growth",
-                    first.0, first.1
+                    "{} at t = {:.4} s, within {}",
+                    first.0,
+                    first.1,
+                    if growth {
+                        "round-off growth"
+                    } else {
+                        "MuJoCo's constraint softness"
+                    }
                 )
             }
             (None, false) => "-".into(),
@@ -462,6 +526,12 @@ pub fn table(results: &[CaseResult]) -> String {
             s,
             "pass~: over tolerance only where MuJoCo itself, started {GROWTH_SEED:e} away and nudged by {GROWTH_STEP_SEED:e} at every step, departs as far (within a factor {GROWTH_FACTOR}), \
              or past the horizon where that perturbation reaches the tolerance: round-off grown by an unstable open-loop motion, not a model mismatch"
+        );
+    }
+    if any_soft {
+        let _ = writeln!(
+            s,
+            "pass*: over tolerance against MuJoCo's own run, whose mimic constraints are soft, but within it against MuJoCo extrapolated to exact constraints (from two more runs whose constraints yield 2 and 4 times as much), allowing {SOFTNESS_FACTOR} times what the extrapolation leaves"
         );
     }
     s

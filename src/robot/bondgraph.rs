@@ -821,6 +821,40 @@ impl Generator {
             speed.push(joint);
             effort_bonds.push(effort_bond);
         }
+        // Mimic joints: a 1-junction whose flow is the leader's through a
+        // TF (the multiplier), no storage and no state of its own (its
+        // coordinate is computed from the leader's in the kinematics), its
+        // damping and friction as R's, booked to the leader's account.
+        let mut follower_speed = Vec::with_capacity(robot.followers.len());
+        for f in &robot.followers {
+            let n = &f.joint.name;
+            let junction = g.add(&format!("{n}.speed"), Kind::One)?;
+            let tf = g.add(
+                &format!("{n}.mimic"),
+                Kind::Tf(Modulus::Constant(f.multiplier)),
+            )?;
+            g.bond(&format!("{n}.b_mimic_in"), speed[f.leader].port(), tf.p1())?;
+            g.bond(&format!("{n}.b_mimic_out"), tf.p2(), junction.port())?;
+            if f.joint.damping > 0.0 {
+                let friction = add(
+                    &mut g,
+                    format!("{n}.friction"),
+                    Kind::R(Law::Linear(f.joint.damping)),
+                    Some(Role::Friction(f.leader)),
+                )?;
+                g.bond(&format!("{n}.b_friction"), junction.port(), friction.port())?;
+            }
+            if let Some(c) = f.joint.friction {
+                let coulomb = add(
+                    &mut g,
+                    format!("{n}.coulomb"),
+                    Kind::R(Law::Nonlinear(Arc::new(CoulombLaw(c)))),
+                    Some(Role::Coulomb(f.leader)),
+                )?;
+                g.bond(&format!("{n}.b_coulomb"), junction.port(), coulomb.port())?;
+            }
+            follower_speed.push(junction);
+        }
 
         let mut comp_junction: Vec<Option<ElementId>> = vec![None; reach.len()];
         let mut comp_bond: Vec<Option<BondId>> = vec![None; reach.len()];
@@ -885,6 +919,7 @@ impl Generator {
                     reach: &reach,
                     comp_i: &comp_i,
                     speed: &speed,
+                    follower_speed: &follower_speed,
                     comp_junction: &mut comp_junction,
                     comp_bond: &mut comp_bond,
                 };
@@ -994,6 +1029,7 @@ struct BodyCtx<'a> {
     reach: &'a [Reach],
     comp_i: &'a [Option<ElementId>],
     speed: &'a [ElementId],
+    follower_speed: &'a [ElementId],
     comp_junction: &'a mut [Option<ElementId>],
     comp_bond: &'a mut [Option<BondId>],
 }
@@ -1049,10 +1085,17 @@ impl BodyCtx<'_> {
                                 }
                             }
                         }
-                        if let Some(j) = body.joint {
+                        let own = match (body.joint, body.follower) {
+                            (Some(j), _) => Some((self.speed[j], &robot.joints[j].name)),
+                            (None, Some(f)) => {
+                                Some((self.follower_speed[f], &robot.followers[f].joint.name))
+                            }
+                            (None, None) => None,
+                        };
+                        if let Some((junction, name)) = own {
                             let entry = robot.recursive_entry(b, c, 6);
                             if nonzero[entry] {
-                                inputs.push((self.speed[j], entry, robot.joints[j].name.clone()));
+                                inputs.push((junction, entry, name.clone()));
                             }
                         }
                         flow_sum(self.g, &base, &inputs, group)?

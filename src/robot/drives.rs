@@ -228,11 +228,18 @@ impl DriveFile {
             let k = robot.joint_index(name).ok_or_else(|| RobotError::Element {
                 path: self.path.clone(),
                 element: format!("joint.{name}"),
-                message: format!(
-                    "{} has no moving joint of this name (its moving joints: {})",
-                    robot.source.display(),
-                    robot.joint_names().join(", ")
-                ),
+                message: match robot.followers.iter().find(|f| f.joint.name == *name) {
+                    Some(f) => format!(
+                        "joint `{name}` of {} mimics `{}`: it has no drive of its own (the leader's moves it)",
+                        robot.source.display(),
+                        robot.joints[f.leader].name
+                    ),
+                    None => format!(
+                        "{} has no moving joint of this name (its moving joints: {})",
+                        robot.source.display(),
+                        robot.joint_names().join(", ")
+                    ),
+                },
             })?;
             robot.joints[k].drive = Some(*drive);
         }

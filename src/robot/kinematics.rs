@@ -12,7 +12,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::{JointKind, Robot};
+use super::{Body, Joint, JointKind, Robot};
 
 /// What the kinematics needs of a number: the engine's traceable
 /// operations (arithmetic, sine, cosine), so the same code runs over `f64`,
@@ -95,9 +95,39 @@ pub struct Poses<S> {
     pub axes: Vec<V3<S>>,
     /// Per joint: world anchor (the joint frame's origin before its motion).
     pub anchors: Vec<V3<S>>,
+    /// Per follower (mimic joint): world axis.
+    pub follower_axes: Vec<V3<S>>,
+    /// Per follower: world anchor.
+    pub follower_anchors: Vec<V3<S>>,
 }
 
 impl Robot {
+    /// The joint that moves body `b` and its coordinate at `q` (one per
+    /// independent joint): its own joint's, or a follower's, from its
+    /// leader's. `None` for a welded body.
+    pub fn moving_joint<S: Scalar>(&self, b: &Body, q: &[S]) -> Option<(&Joint, S)> {
+        match (b.joint, b.follower) {
+            (Some(j), _) => Some((&self.joints[j], q[j])),
+            (None, Some(f)) => {
+                let x = &self.followers[f];
+                Some((&x.joint, x.coordinate(q[x.leader])))
+            }
+            (None, None) => None,
+        }
+    }
+
+    /// Every joint's coordinate at `q`: the independent joints' (`q`
+    /// itself), then each follower's. For code that walks MuJoCo's joints,
+    /// which has both.
+    pub fn all_coordinates(&self, q: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        let followers = self
+            .followers
+            .iter()
+            .map(|f| f.coordinate(q[f.leader]))
+            .collect();
+        (q.to_vec(), followers)
+    }
+
     /// Forward kinematics at joint coordinates `q`.
     pub fn poses<S: Scalar>(&self, q: &[S]) -> Poses<S> {
         let zero = S::from(0.0);
@@ -105,6 +135,8 @@ impl Robot {
             bodies: Vec::with_capacity(self.bodies.len()),
             axes: vec![[zero; 3]; self.joints.len()],
             anchors: vec![[zero; 3]; self.joints.len()],
+            follower_axes: vec![[zero; 3]; self.followers.len()],
+            follower_anchors: vec![[zero; 3]; self.followers.len()],
         };
         for b in &self.bodies {
             let (pr, po) = match b.parent {
@@ -113,18 +145,26 @@ impl Robot {
             };
             let r0 = mm_c(&pr, &b.rotation);
             let mut o = add(&po, &mv(&pr, &cv(&b.origin)));
-            let r = match b.joint {
-                Some(j) => {
-                    let joint = &self.joints[j];
+            let r = match self.moving_joint(b, q) {
+                Some((joint, qj)) => {
                     let axis = mv(&r0, &cv(&joint.axis));
-                    p.axes[j] = axis;
-                    p.anchors[j] = o;
+                    match (b.joint, b.follower) {
+                        (Some(j), _) => {
+                            p.axes[j] = axis;
+                            p.anchors[j] = o;
+                        }
+                        (None, Some(f)) => {
+                            p.follower_axes[f] = axis;
+                            p.follower_anchors[f] = o;
+                        }
+                        (None, None) => {}
+                    }
                     match joint.kind {
                         JointKind::Prismatic => {
-                            o = add(&o, &scale(&axis, q[j]));
+                            o = add(&o, &scale(&axis, qj));
                             r0
                         }
-                        _ => mm(&r0, &axis_angle(&joint.axis, q[j])),
+                        _ => mm(&r0, &axis_angle(&joint.axis, qj)),
                     }
                 }
                 None => r0,
@@ -158,21 +198,52 @@ impl Robot {
             let f = &p.bodies[bi];
             let com = add(&f.origin, &mv(&f.rotation, &cv(&b.com)));
             let rp = mm_c(&f.rotation, &b.principal_axes);
-            // The joints between this body and the world.
+            // The joints between this body and the world. A follower's
+            // column, times its multiplier, adds to its leader's (which may
+            // be on the path too, so with followers every column
+            // accumulates; without, each entry is written once, as before).
             let mut at = Some(bi);
             while let Some(k) = at {
-                if let Some(j) = self.bodies[k].joint {
-                    let axis = &p.axes[j];
-                    let (v, w) = match self.joints[j].kind {
-                        JointKind::Prismatic => (*axis, [zero; 3]),
-                        _ => (cross(axis, &sub(&com, &p.anchors[j])), mtv(&rp, axis)),
+                let body = &self.bodies[k];
+                let column = match (body.joint, body.follower) {
+                    (Some(j), _) => Some((j, &self.joints[j], p.axes[j], p.anchors[j], None)),
+                    (None, Some(f)) => {
+                        let x = &self.followers[f];
+                        Some((
+                            x.leader,
+                            &x.joint,
+                            p.follower_axes[f],
+                            p.follower_anchors[f],
+                            Some(S::from(x.multiplier)),
+                        ))
+                    }
+                    (None, None) => None,
+                };
+                if let Some((j, joint, axis, anchor, times)) = column {
+                    let (v, w) = match joint.kind {
+                        JointKind::Prismatic => (axis, [zero; 3]),
+                        _ => (cross(&axis, &sub(&com, &anchor)), mtv(&rp, &axis)),
                     };
+                    let (v, w) = match times {
+                        Some(m) => (scale(&v, m), scale(&w, m)),
+                        None => (v, w),
+                    };
+                    let mimics = !self.followers.is_empty();
                     for c in 0..3 {
-                        out[self.jacobian_entry(bi, c, j)] = v[c];
-                        out[self.jacobian_entry(bi, 3 + c, j)] = w[c];
+                        let (ev, ew) = (
+                            self.jacobian_entry(bi, c, j),
+                            self.jacobian_entry(bi, 3 + c, j),
+                        );
+                        if mimics {
+                            out[ev] = out[ev] + v[c];
+                            out[ew] = out[ew] + w[c];
+                        } else {
+                            out[ev] = v[c];
+                            out[ew] = w[c];
+                        }
                     }
                 }
-                at = self.bodies[k].parent;
+                at = body.parent;
             }
         }
     }
@@ -313,21 +384,18 @@ impl Robot {
         let mut world: Vec<M3<S>> = Vec::with_capacity(self.bodies.len());
         for (i, b) in self.bodies.iter().enumerate() {
             let (r0, mut r_i) = (cm::<S>(&b.rotation), cv::<S>(&b.origin));
-            let (rot, axis) = match b.joint {
-                Some(j) => {
-                    let joint = &self.joints[j];
-                    match joint.kind {
-                        JointKind::Prismatic => {
-                            let s = mv(&r0, &cv(&joint.axis));
-                            r_i = add(&r_i, &scale(&s, q[j]));
-                            (r0, Some((cv::<S>(&joint.axis), true)))
-                        }
-                        _ => (
-                            mm(&r0, &axis_angle(&joint.axis, q[j])),
-                            Some((cv::<S>(&joint.axis), false)),
-                        ),
+            let (rot, axis) = match self.moving_joint(b, q) {
+                Some((joint, qj)) => match joint.kind {
+                    JointKind::Prismatic => {
+                        let s = mv(&r0, &cv(&joint.axis));
+                        r_i = add(&r_i, &scale(&s, qj));
+                        (r0, Some((cv::<S>(&joint.axis), true)))
                     }
-                }
+                    _ => (
+                        mm(&r0, &axis_angle(&joint.axis, qj)),
+                        Some((cv::<S>(&joint.axis), false)),
+                    ),
+                },
                 None => (r0, None),
             };
             let a_i = cm::<S>(&b.principal_axes);

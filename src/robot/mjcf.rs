@@ -15,6 +15,15 @@
 //! data="0"/>` (the offset of `F` in `user`); MuJoCo's passive-force
 //! callback ([`crate::mujoco::friction`]) applies `-F tanh(qd / v_s)` from
 //! them, so the MJCF file is self-contained.
+//!
+//! A mimic joint ([`super::Follower`]) is a joint of its own in MuJoCo,
+//! without an actuator, held to its leader by an equality constraint
+//! `<joint joint1="follower" joint2="leader" polycoef="offset multiplier 0
+//! 0 0">`. MuJoCo's constraints are soft: written as hard as MuJoCo makes
+//! them ([`MIMIC_IMPEDANCE`], and a time constant of two steps, the
+//! smallest its `refsafe` keeps), they still yield by a part in 1e4 of the
+//! constraint force, which the harness measures and extrapolates away (see
+//! [`mimic_impedance`]).
 
 use std::fmt::Write as _;
 
@@ -47,6 +56,26 @@ fn quat_rpy(rpy: [f64; 3]) -> String {
 /// Coulomb friction in their `user` numbers; its one value is the offset of
 /// the force in them (the smoothing speed follows).
 pub const FRICTION_NUMERIC: &str = "armbond_coulomb_friction";
+
+/// The impedance `d` of the mimic joints' equality constraints (`solimp`'s
+/// `dmin = dmax`): MuJoCo's largest, `mjMAXIMP` = 0.9999. MuJoCo gives a
+/// constraint the fraction `d` of the force that would hold it exactly;
+/// the rest, `(1 - d) / d` ~ 1e-4 relative, lets it yield.
+pub const MIMIC_IMPEDANCE: f64 = 0.9999;
+
+/// The impedance at which the mimic constraints yield `k` times as much as
+/// at [`MIMIC_IMPEDANCE`]: the `d` with `(1 - d) / d = k (1 - d0) / d0`.
+/// The harness runs MuJoCo at `k` = 1, 2 and 4 ([`MIMIC_CHECK_FACTORS`]):
+/// MuJoCo's departure from the exact constraint is a power series in the
+/// yielding part, so the three runs extrapolate it to zero (Richardson)
+/// and bound what the extrapolation leaves.
+pub fn mimic_impedance(k: f64) -> f64 {
+    1.0 / (1.0 + k * (1.0 - MIMIC_IMPEDANCE) / MIMIC_IMPEDANCE)
+}
+
+/// The yielding factors of the two check runs of a robot with mimic joints
+/// (see [`mimic_impedance`]).
+pub const MIMIC_CHECK_FACTORS: [f64; 2] = [2.0, 4.0];
 
 /// The deepest chain of bodies an MJCF may nest for MuJoCo 2.2 to load
 /// it. Its XML reader (tinyxml2) refuses an element nested 100 deep
@@ -106,6 +135,12 @@ pub fn check_depth(robot: &Robot) -> Result<(), TooDeep> {
 /// The MJCF text of a robot with the given options. The robot is valid by
 /// construction; the options are checked by their maker.
 pub fn write(robot: &Robot, o: &SimOptions) -> String {
+    write_with_impedance(robot, o, MIMIC_IMPEDANCE)
+}
+
+/// As [`write`], with the mimic constraints at impedance `impedance` (in
+/// (0, 0.9999]); the same text as [`write`] for a robot without mimic joints.
+pub fn write_with_impedance(robot: &Robot, o: &SimOptions, impedance: f64) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
@@ -129,7 +164,8 @@ pub fn write(robot: &Robot, o: &SimOptions) -> String {
         o.integrator.name(),
         -o.gravity
     );
-    let friction = robot.joints.iter().any(|j| j.friction.is_some());
+    let friction = robot.joints.iter().any(|j| j.friction.is_some())
+        || robot.followers.iter().any(|f| f.joint.friction.is_some());
     if friction {
         let _ = writeln!(s, r#"  <size nuser_jnt="2"/>"#);
         let _ = writeln!(
@@ -168,6 +204,21 @@ pub fn write(robot: &Robot, o: &SimOptions) -> String {
         }
     }
     let _ = writeln!(s, "  </worldbody>");
+    if !robot.followers.is_empty() {
+        let _ = writeln!(s, "  <equality>");
+        for f in &robot.followers {
+            let _ = writeln!(
+                s,
+                r#"    <joint joint1="{}" joint2="{}" polycoef="{} {} 0 0 0" solref="{} 1" solimp="{impedance} {impedance} 0.001 0.5 2"/>"#,
+                esc(&f.joint.name),
+                esc(&robot.joints[f.leader].name),
+                f.offset,
+                f.multiplier,
+                2.0 * o.timestep
+            );
+        }
+        let _ = writeln!(s, "  </equality>");
+    }
     let _ = writeln!(s, "  <actuator>");
     for j in robot.joints.iter().filter(|j| j.drive.is_none()) {
         let _ = writeln!(
@@ -221,8 +272,12 @@ fn body(s: &mut String, robot: &Robot, i: usize, depth: usize) {
             p[2]
         );
     }
-    if let Some(k) = b.joint {
-        let j = &robot.joints[k];
+    let moving = match (b.joint, b.follower) {
+        (Some(k), _) => Some((&robot.joints[k], robot.reflected_rotor_inertia(k))),
+        (None, Some(f)) => Some((&robot.followers[f].joint, 0.0)),
+        (None, None) => None,
+    };
+    if let Some((j, armature)) = moving {
         let ty = match j.kind {
             JointKind::Prismatic => "slide",
             _ => "hinge",
@@ -235,7 +290,7 @@ fn body(s: &mut String, robot: &Robot, i: usize, depth: usize) {
             r#"{pad}  <joint name="{}" type="{ty}" pos="0 0 0" axis="{}" limited="false" armature="{}" damping="{}"{user}/>"#,
             esc(&j.name),
             fmt3(j.axis.as_slice()),
-            robot.reflected_rotor_inertia(k),
+            armature,
             j.damping
         );
     }

@@ -15,8 +15,12 @@
 //!
 //! Ignored for dynamics, without failing: meshes (and `package://` paths),
 //! collisions, transmissions, gazebo tags, materials, joint `effort` beyond
-//! the command clamp. Refused with an error naming the joint or link:
-//! floating and planar joints, `<mimic>`, a moving link with no mass, a
+//! the command clamp. A `<mimic>` joint (a gripper's second finger, a
+//! hand's coupled knuckle) is a [`Follower`]: its coordinate is
+//! `multiplier * leader + offset`, it has no state of its own, and the
+//! leader's limits are narrowed so that the follower stays within its own.
+//! Refused with an error naming the joint or link:
+//! floating and planar joints, a moving link with no mass, a
 //! moving link's inertia that is not positive definite or breaks the
 //! triangle inequality, non-finite numbers, inconsistent limits, zero axes,
 //! loops, several roots. A welded link whose inertia is not a rigid body's,
@@ -180,8 +184,40 @@ pub struct Body {
     pub principal_axes: Matrix3<f64>,
     /// Principal moments, kg m^2.
     pub principal: [f64; 3],
+    /// The mimic joint that moves it relative to its parent (an index into
+    /// [`Robot::followers`]); `joint` is then `None`.
+    pub follower: Option<usize>,
     /// Visual shapes in the body frame, for drawing only.
     pub visuals: Vec<Visual>,
+}
+
+/// A `<mimic>` joint: it moves its body with coordinate
+/// `multiplier * q_leader + offset`, so it is no degree of freedom. In the
+/// bond graph its junction's flow is a transformer of the leader's; in
+/// MuJoCo it is a joint held to the leader by an equality constraint.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Follower {
+    /// The joint as the file describes it (its `drive` is always `None`:
+    /// the leader's drive moves it).
+    pub joint: Joint,
+    /// The independent joint it follows (an index into [`Robot::joints`];
+    /// a chain of mimics is resolved to its first leader).
+    pub leader: usize,
+    /// `q = multiplier * q_leader + offset`; never 0.
+    pub multiplier: f64,
+    /// Offset, rad or m.
+    pub offset: f64,
+}
+
+impl Follower {
+    /// Its coordinate where the leader's is `q_leader`.
+    pub fn coordinate<S: kinematics::Scalar>(&self, q_leader: S) -> S {
+        if self.multiplier == 1.0 && self.offset == 0.0 {
+            q_leader
+        } else {
+            q_leader * S::from(self.multiplier) + S::from(self.offset)
+        }
+    }
 }
 
 /// A visual shape (meshes are skipped).
@@ -217,8 +253,12 @@ pub struct Robot {
     pub source: PathBuf,
     /// Bodies, parents before children.
     pub bodies: Vec<Body>,
-    /// Moving joints, in the order their bodies appear (depth first).
+    /// Moving joints, in the order their bodies appear (depth first): the
+    /// degrees of freedom.
     pub joints: Vec<Joint>,
+    /// Mimic joints, in the order their bodies appear: each moves with an
+    /// independent joint and adds no degree of freedom.
+    pub followers: Vec<Follower>,
     /// What reading changed from the file, one sentence each (a welded
     /// link whose inertia is not a rigid body's merged into its parent);
     /// the commands print them as notes.
@@ -473,12 +513,6 @@ impl Reader<'_> {
                 }
                 _ => {}
             }
-            if j.mimic.is_some() {
-                return Err(self.err(
-                    el,
-                    "<mimic> is not supported: a mimic joint is a constraint neither engine here models; make it a joint of its own or fixed",
-                ));
-            }
             children.entry(j.parent.link.as_str()).or_default().push(j);
         }
         let roots: Vec<&str> = urdf
@@ -514,8 +548,11 @@ impl Reader<'_> {
             source: self.path.to_owned(),
             bodies: vec![],
             joints: vec![],
+            followers: vec![],
             notes: vec![],
         };
+        // Mimic joints met on the way, resolved to their leaders after it.
+        let mut mimics: Vec<&urdf_rs::Mimic> = Vec::new();
         // Depth first from the root, iteratively (no recursion on user input).
         // Each entry: the joint, the body index it hangs from (None: the
         // world), the offset from that body's frame to the joint's parent
@@ -602,22 +639,42 @@ impl Reader<'_> {
                 axes,
             } = checked?;
             let joint = if fixed {
+                if j.mimic.is_some() {
+                    robot.notes.push(format!(
+                        "{el} is fixed: its <mimic> says nothing and is ignored"
+                    ));
+                }
                 None
             } else {
                 Some(self.joint(j, robot.bodies.len())?)
             };
-            let joint_index = joint.as_ref().map(|_| robot.joints.len());
-            if let Some(jt) = joint {
-                if mass == 0.0 && !self.subtree_has_mass(link, &children, &links) {
-                    return Err(self.err(
-                        lel,
-                        format!(
-                            "is moved by joint \"{}\" but has no inertial data (mass 0), nor has anything welded to it: the joint would move nothing",
-                            j.name
-                        ),
-                    ));
+            if joint.is_some() && mass == 0.0 && !self.subtree_has_mass(link, &children, &links) {
+                return Err(self.err(
+                    lel,
+                    format!(
+                        "is moved by joint \"{}\" but has no inertial data (mass 0), nor has anything welded to it: the joint would move nothing",
+                        j.name
+                    ),
+                ));
+            }
+            let (mut joint_index, mut follower) = (None, None);
+            match (joint, &j.mimic) {
+                (None, _) => {}
+                (Some(jt), None) => {
+                    joint_index = Some(robot.joints.len());
+                    robot.joints.push(jt);
                 }
-                robot.joints.push(jt);
+                (Some(jt), Some(m)) => {
+                    follower = Some(robot.followers.len());
+                    mimics.push(m);
+                    // The leader is resolved once every joint is read.
+                    robot.followers.push(Follower {
+                        joint: jt,
+                        leader: usize::MAX,
+                        multiplier: 1.0,
+                        offset: 0.0,
+                    });
+                }
             }
             let visuals = link
                 .visual
@@ -652,6 +709,7 @@ impl Reader<'_> {
                 inertia,
                 principal_axes: axes,
                 principal,
+                follower,
                 visuals,
             });
             let me = robot.bodies.len() - 1;
@@ -665,6 +723,7 @@ impl Reader<'_> {
                 ));
             }
         }
+        self.resolve_mimics(&mut robot, &mimics)?;
         if robot.joints.is_empty() {
             return Err(self.err(
                 "robot".into(),
@@ -685,6 +744,120 @@ impl Reader<'_> {
             ));
         }
         Ok(robot)
+    }
+
+    /// Resolves each follower's `<mimic joint multiplier offset>` to an
+    /// independent leader, composing a chain of mimics (`a` mimics `b`,
+    /// which mimics `c`: `a = m_a (m_b c + o_b) + o_a`), and narrows each
+    /// leader's limits (and speed limit) to what keeps its followers within
+    /// theirs, with a note. A leader that does not exist, is fixed, or
+    /// closes a loop of mimics is an error naming both joints. O(followers x
+    /// chain length), the chain at most the number of followers.
+    fn resolve_mimics(
+        &self,
+        robot: &mut Robot,
+        mimics: &[&urdf_rs::Mimic],
+    ) -> Result<(), RobotError> {
+        let follower_of: HashMap<&str, usize> = robot
+            .followers
+            .iter()
+            .enumerate()
+            .map(|(f, x)| (x.joint.name.as_str(), f))
+            .collect();
+        let mut resolved = Vec::with_capacity(mimics.len());
+        for (f, m) in mimics.iter().enumerate() {
+            let name = &robot.followers[f].joint.name;
+            let el = format!("joint \"{name}\"");
+            let (mut mult, mut off) = (m.multiplier.unwrap_or(1.0), m.offset.unwrap_or(0.0));
+            self.finite(&el, "mimic multiplier and offset", &[mult, off])?;
+            if mult == 0.0 {
+                return Err(self.err(
+                    el,
+                    "<mimic multiplier=\"0\"> holds the joint still: make it a fixed joint",
+                ));
+            }
+            let mut target: &str = &m.joint;
+            let mut steps = 0;
+            let leader = loop {
+                if let Some(k) = robot.joint_index(target) {
+                    break k;
+                }
+                let Some(&g) = follower_of.get(target) else {
+                    return Err(self.err(
+                        el,
+                        format!(
+                            "<mimic joint=\"{target}\">: no revolute, continuous or prismatic joint of that name (a fixed joint moves nothing to follow)"
+                        ),
+                    ));
+                };
+                steps += 1;
+                if steps > mimics.len() {
+                    return Err(self.err(
+                        el,
+                        format!(
+                            "<mimic joint=\"{}\">: the mimic joints form a loop",
+                            m.joint
+                        ),
+                    ));
+                }
+                let next = mimics[g];
+                let (m2, o2) = (next.multiplier.unwrap_or(1.0), next.offset.unwrap_or(0.0));
+                if !(m2.is_finite() && o2.is_finite()) || m2 == 0.0 {
+                    // Reported when that joint itself is resolved.
+                    return Err(self.err(
+                        format!("joint \"{target}\""),
+                        "its <mimic> multiplier must be finite and not 0, and its offset finite",
+                    ));
+                }
+                off += mult * o2;
+                mult *= m2;
+                target = &next.joint;
+            };
+            resolved.push((leader, mult, off));
+        }
+        for (f, (leader, mult, off)) in resolved.into_iter().enumerate() {
+            let x = &mut robot.followers[f];
+            x.leader = leader;
+            x.multiplier = mult;
+            x.offset = off;
+            let (fname, flimits, fvel) = (x.joint.name.clone(), x.joint.limits, x.joint.velocity);
+            let l = &mut robot.joints[leader];
+            if let Some((lo, hi)) = flimits {
+                let (a, b) = ((lo - off) / mult, (hi - off) / mult);
+                let (a, b) = (a.min(b), a.max(b));
+                let narrowed = match l.limits {
+                    None => (a, b),
+                    Some((llo, lhi)) => (llo.max(a), lhi.min(b)),
+                };
+                if narrowed.0 > narrowed.1 {
+                    return Err(self.err(
+                        format!("joint \"{fname}\""),
+                        format!(
+                            "mimics joint \"{}\" (q = {mult} q_leader + {off}), but no position of the leader within its limits {:?} keeps it within its own [{lo}, {hi}]",
+                            l.name,
+                            l.limits
+                        ),
+                    ));
+                }
+                if l.limits != Some(narrowed) {
+                    robot.notes.push(format!(
+                        "joint \"{}\"'s range is narrowed to [{}, {}] {} so that joint \"{fname}\", which mimics it, stays within its limits [{lo}, {hi}]",
+                        l.name,
+                        narrowed.0,
+                        narrowed.1,
+                        l.kind.unit()
+                    ));
+                    l.limits = Some(narrowed);
+                }
+            }
+            if let Some(v) = fvel {
+                let v = v / mult.abs();
+                if l.velocity.is_none_or(|lv| v < lv) {
+                    l.velocity = Some(v);
+                }
+            }
+        }
+        Ok(())
     }
 
     fn subtree_has_mass(
