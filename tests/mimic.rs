@@ -318,3 +318,76 @@ fn a_drive_for_a_mimic_joint_is_refused_naming_its_leader() {
         "{err}"
     );
 }
+
+#[test]
+fn locking_the_gripper_verifies_the_arm_alone_without_softness_runs() {
+    let settings = UrdfSettings {
+        locks: vec![("panda_finger_joint1".into(), Some(0.02))],
+        ..Default::default()
+    };
+    let s = Scenario::from_urdf(
+        &published("panda_description/urdf/panda.urdf"),
+        None,
+        &settings,
+        &Default::default(),
+    )
+    .unwrap();
+    let r = s.trusted();
+    assert_eq!(r.joints.len(), 7);
+    assert!(r.followers.is_empty());
+    assert!(
+        r.notes
+            .iter()
+            .any(|n| n.contains("panda_finger_joint2") && n.contains("0.02")),
+        "{:?}",
+        r.notes
+    );
+    // No mimic constraint is left: one MuJoCo model, plain matched agreement.
+    assert!(s.softened_mujoco_engines().unwrap().is_empty());
+    assert!(!s.mjcf().contains("<equality>"));
+    let tol = Tolerances::builtin();
+    for case in verify::matrix(&s, &[Comparison::Matched]) {
+        if case.drive != DriveKind::Closed {
+            continue;
+        }
+        let (res, _) = verify::run_case(&s, &case, &tol, &Default::default()).unwrap();
+        assert!(
+            res.signals.iter().all(|x| x.pass),
+            "{}",
+            verify::table(std::slice::from_ref(&res))
+        );
+    }
+}
+
+#[test]
+fn a_lock_of_a_mimic_joint_an_unknown_joint_or_outside_the_limits_is_refused_by_name() {
+    let r = Robot::from_urdf_file(&mimic_urdf(), None).unwrap();
+    let msg = |name: &str, at: Option<f64>| r.clone().lock(name, at).unwrap_err().to_string();
+    let m = msg("elbow", None);
+    assert!(m.contains("mimics \"shoulder\""), "{m}");
+    let m = msg("wrist", None);
+    assert!(
+        m.contains("no moving joint") && m.contains("shoulder"),
+        "{m}"
+    );
+    let m = msg("finger_l", Some(0.05));
+    assert!(m.contains("outside its limits"), "{m}");
+    // Locking the shoulder welds its two followers with it and leaves the
+    // gripper: one joint, one follower.
+    let mut locked = r.clone();
+    locked.lock("shoulder", Some(0.5)).unwrap();
+    assert_eq!(locked.joint_names(), ["finger_l"]);
+    assert_eq!(locked.followers.len(), 1);
+    assert_eq!(locked.followers[0].leader, 0);
+    // The locked robot's poses are the original's with the shoulder at 0.5.
+    let (a, b) = (r.body_frames(&[0.5, 0.01]), locked.body_frames(&[0.01]));
+    for ((pa, ra), (pb, rb)) in a.iter().zip(&b) {
+        assert!((pa - pb).norm() < 1e-15 && (ra - rb).norm() < 1e-15);
+    }
+    let m = locked
+        .clone()
+        .lock("finger_l", None)
+        .unwrap_err()
+        .to_string();
+    assert!(m.contains("only moving joint"), "{m}");
+}

@@ -65,6 +65,27 @@ impl FixedArg {
     }
 }
 
+/// A `--lock JOINT[=POSITION]` argument: the joint's name and where to
+/// weld it (rad or m; none: its rest, 0 or the middle of its limits).
+pub fn parse_lock(s: &str) -> Result<(String, Option<f64>), String> {
+    let (name, at) = match s.split_once('=') {
+        Some((n, v)) => {
+            let q: f64 = v.trim().parse().map_err(|_| {
+                format!("--lock {s}: the position after `=` must be a number (rad or m), got {v:?}")
+            })?;
+            if !q.is_finite() {
+                return Err(format!("--lock {s}: the position must be finite"));
+            }
+            (n, Some(q))
+        }
+        None => (s, None),
+    };
+    if name.trim().is_empty() {
+        return Err("--lock needs a joint name: --lock JOINT or --lock JOINT=POSITION".into());
+    }
+    Ok((name.trim().to_owned(), at))
+}
+
 /// Gravity on the command line: a finite number, m/s^2.
 pub fn parse_gravity(s: &str) -> Result<f64, String> {
     let g: f64 = s.trim().parse().map_err(|e| format!("{e}"))?;

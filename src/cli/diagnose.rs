@@ -43,6 +43,13 @@ pub struct Args {
     /// Gravity, m/s^2 (default: standard gravity, 9.80665).
     #[arg(long, value_parser = super::common::parse_gravity)]
     pub gravity: Option<f64>,
+    /// Weld a joint where it stands, as if the file made it fixed
+    /// (`JOINT`: at its rest, 0 or the middle of its limits; `JOINT=Q`: at
+    /// Q rad or m); a mimic joint's followers are welded with it.
+    /// Repeatable: `--lock finger --lock wrist=0.3` verifies the arm
+    /// without its gripper.
+    #[arg(long = "lock", value_name = "JOINT[=Q]", value_parser = super::common::parse_lock)]
+    pub locks: Vec<(String, Option<f64>)>,
     /// Compare every N-th step of MuJoCo's run.
     #[arg(long, default_value_t = 10)]
     pub every: usize,
@@ -90,6 +97,7 @@ impl Args {
                     dt: self.dt,
                     integrator: self.integrator.integrator(),
                     gravity: self.gravity.unwrap_or(STANDARD_GRAVITY),
+                    locks: self.locks.clone(),
                 },
             },
             motion: self.motion.clone(),

@@ -59,6 +59,13 @@ pub struct Args {
     /// Gravity, m/s^2 (default: standard gravity, 9.80665).
     #[arg(long, value_parser = super::common::parse_gravity)]
     pub gravity: Option<f64>,
+    /// Weld a joint where it stands, as if the file made it fixed
+    /// (`JOINT`: at its rest, 0 or the middle of its limits; `JOINT=Q`: at
+    /// Q rad or m); a mimic joint's followers are welded with it.
+    /// Repeatable: `--lock finger --lock wrist=0.3` verifies the arm
+    /// without its gripper.
+    #[arg(long = "lock", value_name = "JOINT[=Q]", value_parser = super::common::parse_lock)]
+    pub locks: Vec<(String, Option<f64>)>,
     /// Where the fitted model file goes (default: in the run directory).
     #[arg(
         long,
@@ -104,6 +111,7 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
             dt: o.dt,
             integrator: o.integrator.integrator(),
             gravity: o.gravity.unwrap_or(STANDARD_GRAVITY),
+            locks: o.locks.clone(),
         },
     };
     let scenarios = target.scenarios(ctx)?;

@@ -26,6 +26,13 @@ pub struct Args {
     /// Gravity for `--urdf`, m/s^2 (default: standard gravity, 9.80665).
     #[arg(long, requires = "urdf", value_parser = super::common::parse_gravity)]
     pub gravity: Option<f64>,
+    /// Weld a joint where it stands, as if the file made it fixed
+    /// (`JOINT`: at its rest, 0 or the middle of its limits; `JOINT=Q`: at
+    /// Q rad or m); a mimic joint's followers are welded with it.
+    /// Repeatable: `--lock finger --lock wrist=0.3` verifies the arm
+    /// without its gripper.
+    #[arg(long = "lock", requires = "urdf", value_name = "JOINT[=Q]", value_parser = super::common::parse_lock)]
+    pub locks: Vec<(String, Option<f64>)>,
     /// Parameter file (default: urdf/picking_arm.toml in the working directory, else the built-in copy).
     #[arg(long)]
     pub params: Option<PathBuf>,
@@ -78,6 +85,7 @@ impl Args {
                 model: None,
                 settings: UrdfSettings {
                     gravity: self.gravity.unwrap_or(STANDARD_GRAVITY),
+                    locks: self.locks.clone(),
                     ..Default::default()
                 },
             },

@@ -60,6 +60,13 @@ pub struct Args {
     /// gravity, 9.80665, ISO 80000-3; Pinocchio's default is 9.81).
     #[arg(long, requires = "urdf", value_parser = super::common::parse_gravity)]
     pub gravity: Option<f64>,
+    /// Weld a joint where it stands, as if the file made it fixed
+    /// (`JOINT`: at its rest, 0 or the middle of its limits; `JOINT=Q`: at
+    /// Q rad or m); a mimic joint's followers are welded with it.
+    /// Repeatable: `--lock finger --lock wrist=0.3` verifies the arm
+    /// without its gripper.
+    #[arg(long = "lock", requires = "urdf", value_name = "JOINT[=Q]", value_parser = super::common::parse_lock)]
+    pub locks: Vec<(String, Option<f64>)>,
     /// Parameter file (default: urdf/picking_arm.toml in the working directory, else the built-in copy); MuJoCo, the motion and the controller use it.
     #[arg(long)]
     pub params: Option<PathBuf>,
@@ -166,6 +173,7 @@ impl Args {
                     dt: self.dt,
                     integrator: self.integrator.integrator(),
                     gravity: self.gravity.unwrap_or(STANDARD_GRAVITY),
+                    locks: self.locks.clone(),
                 },
             },
             (None, Some(f)) => Target::SixDof {

@@ -91,12 +91,14 @@ impl RobotShape<'_> {
         let mut segs = Vec::new();
         let mut loads = Vec::new();
         for (i, b) in self.robot.bodies.iter().enumerate() {
-            if b.joint.is_some() {
+            // A body a joint moves, its own or a mimic one, is a segment.
+            let moved = |b: &crate::robot::Body| b.joint.is_some() || b.follower.is_some();
+            if moved(b) {
                 let child = self
                     .robot
                     .bodies
                     .iter()
-                    .position(|c| c.parent == Some(i) && c.joint.is_some());
+                    .position(|c| c.parent == Some(i) && moved(c));
                 let end = match child {
                     Some(c) => frames[c].0,
                     None => frames[i].0 + frames[i].1 * (2.0 * b.com),

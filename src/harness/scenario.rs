@@ -148,8 +148,8 @@ pub enum ScenarioError {
 }
 
 /// How a robot read from a URDF is simulated: the time step (default:
-/// [`default_timestep`]), the scheme and gravity.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// [`default_timestep`]), the scheme, gravity and the joints locked.
+#[derive(Debug, Clone, PartialEq)]
 pub struct UrdfSettings {
     /// The time step, s (`None`: the robot's default).
     pub dt: Option<f64>,
@@ -157,6 +157,9 @@ pub struct UrdfSettings {
     pub integrator: Integrator,
     /// The magnitude of gravity along world -z, m/s^2.
     pub gravity: f64,
+    /// Joints welded where they stand, each at a position or at its rest
+    /// (see [`Robot::lock`]), in order.
+    pub locks: Vec<(String, Option<f64>)>,
 }
 
 impl Default for UrdfSettings {
@@ -166,6 +169,7 @@ impl Default for UrdfSettings {
             dt: None,
             integrator: Integrator::Rk4,
             gravity: STANDARD_GRAVITY,
+            locks: Vec::new(),
         }
     }
 }
@@ -575,7 +579,10 @@ impl Scenario {
         let drives = drives
             .map(|d| DriveFile::from_toml_str(&d.text, d.path()))
             .transpose()?;
-        let robot = Robot::from_urdf_str(&urdf.text, urdf.path(), drives.as_ref())?;
+        let mut robot = Robot::from_urdf_str(&urdf.text, urdf.path(), drives.as_ref())?;
+        for (joint, at) in &settings.locks {
+            robot.lock(joint, *at)?;
+        }
         for n in &robot.notes {
             ctx.note(&format!("{}: {n}", urdf.path().display()));
         }

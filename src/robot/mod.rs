@@ -313,6 +313,112 @@ impl Robot {
         Ok(robot)
     }
 
+    /// Welds joint `name` at coordinate `at` (rad or m; `None`: 0, or the
+    /// middle of its limits when 0 is outside them), as if the file made it
+    /// fixed there: its body keeps its pose at `at` relative to its parent
+    /// and moves with it; the joint's followers are welded where their
+    /// mimic puts them, and a drive on it is dropped. A user who wants the
+    /// arm without its gripper locks the gripper (`--lock`). Errors name
+    /// the joint: no such moving joint, a mimic joint (lock its leader), a
+    /// position outside the limits, the last moving joint. O(bodies).
+    pub fn lock(&mut self, name: &str, at: Option<f64>) -> Result<(), RobotError> {
+        let err = |message: String| RobotError::Element {
+            path: self.source.clone(),
+            element: format!("joint \"{name}\""),
+            message,
+        };
+        let Some(k) = self.joint_index(name) else {
+            return Err(err(
+                match self.followers.iter().find(|f| f.joint.name == name) {
+                    Some(f) => format!(
+                        "cannot be locked alone: it mimics \"{}\" (lock that joint, and it is locked with it)",
+                        self.joints[f.leader].name
+                    ),
+                    None => format!(
+                        "--lock: the robot has no moving joint of this name (its moving joints: {})",
+                        self.joint_names().join(", ")
+                    ),
+                },
+            ));
+        };
+        if self.joints.len() == 1 {
+            return Err(err(
+                "--lock: it is the robot's only moving joint, and a robot with none has nothing to verify"
+                    .into(),
+            ));
+        }
+        let joint = self.joints[k].clone();
+        let q = match (at, joint.limits) {
+            (Some(q), _) => q,
+            (None, Some((lo, hi))) if !(lo..=hi).contains(&0.0) => 0.5 * (lo + hi),
+            (None, _) => 0.0,
+        };
+        if !q.is_finite() {
+            return Err(err(format!("--lock: the position must be finite, got {q}")));
+        }
+        if let Some((lo, hi)) = joint.limits {
+            let slack = 1e-9 * (hi - lo).abs().max(1.0);
+            if !(q >= lo - slack && q <= hi + slack) {
+                return Err(err(format!(
+                    "--lock: {q} {} is outside its limits [{lo}, {hi}]",
+                    joint.kind.unit()
+                )));
+            }
+        }
+        if joint.drive.is_some() {
+            self.notes
+                .push(format!("joint \"{name}\" is locked: its drive is dropped"));
+        }
+        let weld = |body: &mut Body, j: &Joint, q: f64| match j.kind {
+            JointKind::Prismatic => body.origin += body.rotation * j.axis * q,
+            _ => {
+                body.rotation *=
+                    Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(j.axis), q)
+                        .into_inner()
+            }
+        };
+        weld(&mut self.bodies[joint.body], &joint, q);
+        self.bodies[joint.body].joint = None;
+        // The followers of the locked joint are welded with it.
+        let mut kept = Vec::with_capacity(self.followers.len());
+        let mut new_index = vec![None; self.followers.len()];
+        for (f, x) in std::mem::take(&mut self.followers).into_iter().enumerate() {
+            if x.leader == k {
+                let qf = x.coordinate(q);
+                weld(&mut self.bodies[x.joint.body], &x.joint, qf);
+                self.bodies[x.joint.body].follower = None;
+                self.notes.push(format!(
+                    "joint \"{}\", which mimics \"{name}\", is locked with it at {qf} {}",
+                    x.joint.name,
+                    x.joint.kind.unit()
+                ));
+            } else {
+                new_index[f] = Some(kept.len());
+                kept.push(Follower {
+                    leader: if x.leader > k { x.leader - 1 } else { x.leader },
+                    ..x
+                });
+            }
+        }
+        self.followers = kept;
+        self.joints.remove(k);
+        for b in &mut self.bodies {
+            if let Some(j) = b.joint
+                && j > k
+            {
+                b.joint = Some(j - 1);
+            }
+            if let Some(f) = b.follower {
+                b.follower = new_index[f];
+            }
+        }
+        self.notes.push(format!(
+            "joint \"{name}\" is locked at {q} {}: welded there, as if the file made it fixed",
+            joint.kind.unit()
+        ));
+        Ok(())
+    }
+
     /// Joint names, in order.
     pub fn joint_names(&self) -> Vec<String> {
         self.joints.iter().map(|j| j.name.clone()).collect()
