@@ -199,3 +199,98 @@ fn a_material_texture_without_a_filename_is_ignored_with_a_note() {
     let plain = Robot::from_urdf_file(&write(&dir, "plain.urdf", &fixed_links()), None).unwrap();
     assert_eq!(robot.joints, plain.joints);
 }
+
+/// A two-joint arm whose second link is `lower` (its inertial element
+/// given) with a tool welded to it and `child` added under it.
+fn rod_arm(lower: &str, child: &str) -> String {
+    format!(
+        r#"<?xml version="1.0"?>
+<robot name="rod_arm">
+  <link name="base"/>
+  <link name="upper">
+    <inertial><origin xyz="0 0 0.1"/><mass value="1.0"/>
+      <inertia ixx="0.004" ixy="0" ixz="0" iyy="0.004" iyz="0" izz="0.001"/></inertial>
+  </link>
+  <link name="lower">{lower}</link>
+  <joint name="j1" type="revolute">
+    <parent link="base"/><child link="upper"/><origin xyz="0 0 0.2"/><axis xyz="0 0 1"/>
+    <limit lower="-2" upper="2" effort="50" velocity="3"/>
+  </joint>
+  <joint name="j2" type="revolute">
+    <parent link="upper"/><child link="lower"/><origin xyz="0 0.05 0.2" rpy="0.3 0 0"/><axis xyz="0 1 0"/>
+    <limit lower="-2" upper="2" effort="50" velocity="3"/>
+  </joint>
+{child}</robot>"#
+    )
+}
+
+const ROD: &str = r#"<inertial><origin xyz="0 0 0.12"/><mass value="0.3"/>
+      <inertia ixx="0.0015" ixy="0" ixz="0" iyy="0.0015" iyz="0" izz="0"/></inertial>"#;
+
+const TIP: &str = r#"  <link name="tip">
+    <inertial><origin xyz="0.01 0 0"/><mass value="0.05"/>
+      <inertia ixx="2e-6" ixy="0" ixz="0" iyy="2e-6" iyz="0" izz="2e-6"/></inertial>
+  </link>
+  <joint name="tip_fixed" type="fixed">
+    <parent link="lower"/><child link="tip"/><origin xyz="0 0 0.25"/>
+  </joint>
+"#;
+
+#[test]
+fn a_moving_rod_with_a_welded_tip_is_accepted_and_agrees_with_mujoco() {
+    // The rod's spin about its own axis has no inertia: the bond graph
+    // gives that component no storage, yet its flow still turns the
+    // transport ring w x (m v); MuJoCo checks the rod with its tip.
+    let dir = temp_dir("rod_arm");
+    let path = write(&dir, "rod_arm.urdf", &rod_arm(ROD, TIP));
+    let s = scenario(&path);
+    assert!(
+        s.trusted()
+            .notes
+            .iter()
+            .any(|n| n.contains("\"lower\"") && n.contains("point mass or a rod")),
+        "{:?}",
+        s.trusted().notes
+    );
+    let rows = inverse_dynamics(&s, "all_joints", 10, &Default::default()).unwrap();
+    let rel = armbond::harness::analysis::inverse_max_relative(&rows);
+    assert!(rel < 1e-12, "{rel:e}");
+    let tol = Tolerances::builtin();
+    for case in verify::matrix(&s, &[Comparison::Matched]) {
+        let (r, _) = verify::run_case(&s, &case, &tol, &Default::default()).unwrap();
+        assert!(r.pass, "{}", verify::table(std::slice::from_ref(&r)));
+    }
+    // A point mass (no rotational inertia at all) with the tip welded to it
+    // is a rigid body too.
+    let point = r#"<inertial><origin xyz="0 0 0.12"/><mass value="0.3"/>
+      <inertia ixx="0" ixy="0" ixz="1e-20" iyy="0" iyz="0" izz="0"/></inertial>"#;
+    let path = write(&dir, "point_arm.urdf", &rod_arm(point, TIP));
+    let rows = inverse_dynamics(&scenario(&path), "all_joints", 10, &Default::default()).unwrap();
+    let rel = armbond::harness::analysis::inverse_max_relative(&rows);
+    assert!(rel < 1e-12, "{rel:e}");
+}
+
+#[test]
+fn a_moving_rod_with_nothing_welded_to_it_is_refused_as_mujoco_refuses_it() {
+    let moving_tip = TIP.replace(r#"type="fixed""#, r#"type="revolute""#).replace(
+        r#"<origin xyz="0 0 0.25"/>"#,
+        r#"<origin xyz="0 0 0.25"/><axis xyz="1 0 0"/><limit lower="-1" upper="1" effort="5" velocity="3"/>"#,
+    );
+    let err = Robot::from_urdf_str(&rod_arm(ROD, &moving_tip), Path::new("rod.urdf"), None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("link \"lower\"") && err.contains("MuJoCo refuses"),
+        "{err}"
+    );
+    // A tensor no body has (moments 0, a, b with a < b: not a rod) stays
+    // refused, whatever is welded to it.
+    let bad = ROD.replace(r#"iyy="0.0015""#, r#"iyy="0.004""#);
+    let err = Robot::from_urdf_str(&rod_arm(&bad, TIP), Path::new("rod.urdf"), None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("link \"lower\"") && err.contains("not positive definite"),
+        "{err}"
+    );
+}

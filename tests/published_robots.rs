@@ -109,3 +109,18 @@ fn go1_with_coulomb_friction_verifies() {
     assert!(ur5.notes.is_empty(), "an arm: {:?}", ur5.notes);
     check(rel, 12);
 }
+
+/// The finger of the TriFinger kit (finger_edu): its lower link is a rod
+/// (`izz = 0`) with the fingertip welded to it, accepted as MuJoCo accepts
+/// it, with a note.
+#[test]
+fn finger_edu_whose_lower_link_is_a_rod_verifies() {
+    let rel = "finger_edu_description/robots/finger_edu.urdf";
+    let robot = armbond::robot::Robot::from_urdf_file(&published(rel), None).unwrap();
+    assert!(
+        robot.notes.iter().any(|n| n.contains("finger_lower_link")),
+        "{:?}",
+        robot.notes
+    );
+    check(rel, 3);
+}

@@ -600,8 +600,15 @@ struct Generator {
 impl Generator {
     fn new(robot: &Robot, form: GraphForm) -> Generator {
         let reach = classify(robot, form);
+        // A component with no inertia (a point mass's rotation, a rod's
+        // spin) carries no state.
         let designated = (0..robot.joints.len())
-            .map(|k| reach.iter().position(|r| *r == Reach::Joint(k)))
+            .map(|k| {
+                reach
+                    .iter()
+                    .enumerate()
+                    .position(|(idx, r)| *r == Reach::Joint(k) && comp_value(robot, idx) > 0.0)
+            })
             .collect();
         Generator {
             form,
@@ -858,6 +865,7 @@ impl Generator {
 
         let mut comp_junction: Vec<Option<ElementId>> = vec![None; reach.len()];
         let mut comp_bond: Vec<Option<BondId>> = vec![None; reach.len()];
+        let mut comp_flow: Vec<Option<BondId>> = vec![None; reach.len()];
         match form {
             GraphForm::Jacobian => {
                 // One modulus group: every Jacobian entry, from one forward-kinematics pass.
@@ -889,7 +897,9 @@ impl Generator {
                                     )
                                 })
                                 .collect();
-                            flow_sum(&mut g, &base, &inputs, group)?.expect("Mtf has inputs")
+                            flow_sum(&mut g, &base, &inputs, group)?
+                                .expect("Mtf has inputs")
+                                .0
                         }
                     };
                     comp_junction[idx] = Some(junction);
@@ -920,8 +930,10 @@ impl Generator {
                     comp_i: &comp_i,
                     speed: &speed,
                     follower_speed: &follower_speed,
+                    joint_bonds: &effort_bonds,
                     comp_junction: &mut comp_junction,
                     comp_bond: &mut comp_bond,
+                    comp_flow: &mut comp_flow,
                 };
                 ctx.recursive(&angles, gravity)?;
             }
@@ -939,10 +951,17 @@ impl Generator {
                     rings.push(("transport", 0, -body.mass));
                 }
                 for (ring, offset, coefficient) in rings {
+                    // Euler's ring reads w_k where I_k is (none: h_k = 0);
+                    // the transport ring reads w_k wherever it flows.
+                    let wk = if ring == "euler" {
+                        comp_bond[b * 6 + 3 + k]
+                    } else {
+                        comp_flow[b * 6 + 3 + k]
+                    };
                     let (Some(ja), Some(jb), Some(wk_bond)) = (
                         comp_junction[b * 6 + offset + a],
                         comp_junction[b * 6 + offset + bb],
-                        comp_bond[b * 6 + 3 + k],
+                        wk,
                     ) else {
                         continue;
                     };
@@ -1030,8 +1049,15 @@ struct BodyCtx<'a> {
     comp_i: &'a [Option<ElementId>],
     speed: &'a [ElementId],
     follower_speed: &'a [ElementId],
+    /// Per joint, a bond whose flow is its speed.
+    joint_bonds: &'a [BondId],
     comp_junction: &'a mut [Option<ElementId>],
     comp_bond: &'a mut [Option<BondId>],
+    /// Per component, a bond whose flow is the component's: its inertia's
+    /// where it has one, else the one into its junction (a point mass's
+    /// rotation, a rod's spin: no inertia, but a flow the transport ring
+    /// reads).
+    comp_flow: &'a mut [Option<BondId>],
 }
 
 impl BodyCtx<'_> {
@@ -1067,7 +1093,7 @@ impl BodyCtx<'_> {
                 let base = comp(idx);
                 let junction = match &self.reach[idx] {
                     Reach::None => None,
-                    Reach::Joint(j) => Some(self.speed[*j]),
+                    Reach::Joint(j) => Some((self.speed[*j], self.joint_bonds[*j])),
                     Reach::Mtf(_) => {
                         // (source junction, modulus index, source name)
                         let mut inputs: Vec<(ElementId, usize, String)> = Vec::new();
@@ -1101,13 +1127,14 @@ impl BodyCtx<'_> {
                         flow_sum(self.g, &base, &inputs, group)?
                     }
                 };
-                self.comp_junction[idx] = junction;
-                if let (Some(jn), Some(i_el)) = (junction, self.comp_i[idx]) {
-                    self.comp_bond[idx] = Some(self.g.bond(
-                        &format!("{base}.b_inertia"),
-                        jn.port(),
-                        i_el.port(),
-                    )?);
+                self.comp_junction[idx] = junction.map(|j| j.0);
+                self.comp_flow[idx] = junction.map(|j| j.1);
+                if let (Some((jn, _)), Some(i_el)) = (junction, self.comp_i[idx]) {
+                    let b = self
+                        .g
+                        .bond(&format!("{base}.b_inertia"), jn.port(), i_el.port())?;
+                    self.comp_bond[idx] = Some(b);
+                    self.comp_flow[idx] = Some(b);
                 }
             }
             if body.mass > 0.0 && gravity != 0.0 {
@@ -1118,7 +1145,7 @@ impl BodyCtx<'_> {
                         nonzero[entry].then(|| (jn, entry, comp(b * 6 + k)))
                     })
                     .collect();
-                if let Some(height) =
+                if let Some((height, _)) =
                     flow_sum(self.g, &format!("{}.height", body.name), &inputs, group)?
                 {
                     let name = format!("{}.gravity", body.name);
@@ -1140,24 +1167,25 @@ impl BodyCtx<'_> {
 
 /// A 1-junction whose flow is the sum of `modulus * source flow` over
 /// `inputs` (source junction, index in the modulus group, source name),
-/// through a 0-junction when there are several; `None` when there are none
-/// (the flow is structurally zero).
+/// through a 0-junction when there are several, and the bond into it (whose
+/// flow is the junction's); `None` when there are none (the flow is
+/// structurally zero).
 fn flow_sum(
     g: &mut BondGraph,
     base: &str,
     inputs: &[(ElementId, usize, String)],
     group: crate::bondgraph::graph::GroupId,
-) -> Result<Option<ElementId>, GraphError> {
+) -> Result<Option<(ElementId, BondId)>, GraphError> {
     if inputs.is_empty() {
         return Ok(None);
     }
     let jn = g.add(&format!("{base}.flow"), Kind::One)?;
-    let target = if inputs.len() == 1 {
-        jn
+    let (target, mut into) = if inputs.len() == 1 {
+        (jn, None)
     } else {
         let sum = g.add(&format!("{base}.sum"), Kind::Zero)?;
-        g.bond(&format!("{base}.b_sum"), sum.port(), jn.port())?;
-        sum
+        let b = g.bond(&format!("{base}.b_sum"), sum.port(), jn.port())?;
+        (sum, Some(b))
     };
     for (src, index, from) in inputs {
         let mtf = g.add(
@@ -1168,7 +1196,8 @@ fn flow_sum(
             }),
         )?;
         g.bond(&format!("{base}.b_{from}_in"), src.port(), mtf.p1())?;
-        g.bond(&format!("{base}.b_{from}_out"), mtf.p2(), target.port())?;
+        let out = g.bond(&format!("{base}.b_{from}_out"), mtf.p2(), target.port())?;
+        into.get_or_insert(out);
     }
-    Ok(Some(jn))
+    Ok(into.map(|b| (jn, b)))
 }

@@ -19,11 +19,14 @@
 //! hand's coupled knuckle) is a [`Follower`]: its coordinate is
 //! `multiplier * leader + offset`, it has no state of its own, and the
 //! leader's limits are narrowed so that the follower stays within its own.
-//! Refused with an error naming the joint or link:
-//! floating and planar joints, a moving link with no mass, a
-//! moving link's inertia that is not positive definite or breaks the
-//! triangle inequality, non-finite numbers, inconsistent limits, zero axes,
-//! loops, several roots. A welded link whose inertia is not a rigid body's,
+//! A moving link whose own inertia is a point mass's or a rod's (a
+//! principal moment of zero, or below MuJoCo's `mjMINVAL`) is kept when the
+//! links welded to it make the whole a rigid body, as MuJoCo checks a
+//! moving body, with a note. Refused with an error naming the joint or
+//! link: floating and planar joints, a moving link with no mass, a moving
+//! link's inertia that no rigid body has (with what is welded to it),
+//! non-finite numbers, inconsistent limits, zero axes, loops, several
+//! roots. A welded link whose inertia is not a rigid body's,
 //! or is below what MuJoCo accepts, is merged into the body it is welded to
 //! (with a note in [`Robot::notes`]); the merged body is then checked.
 //!
@@ -659,6 +662,9 @@ impl Reader<'_> {
         };
         // Mimic joints met on the way, resolved to their leaders after it.
         let mut mimics: Vec<&urdf_rs::Mimic> = Vec::new();
+        // Moving bodies whose own inertia is degenerate, with the error
+        // their own inertia gives: checked with what is welded to them.
+        let mut degenerate: Vec<(usize, RobotError)> = Vec::new();
         // Depth first from the root, iteratively (no recursion on user input).
         // Each entry: the joint, the body index it hangs from (None: the
         // world), the offset from that body's frame to the joint's parent
@@ -737,6 +743,20 @@ impl Reader<'_> {
                 }
                 continue;
             }
+            // A moving link whose own inertia is a point mass's or a rod's
+            // (a principal moment of zero, or below what MuJoCo resolves)
+            // is physics when what is welded to it makes the whole a rigid
+            // body: kept, and checked as that whole once every link is read.
+            let checked = match checked {
+                Err(e) if !fixed => match self.point_or_rod(&raw) {
+                    Some(i) => {
+                        degenerate.push((robot.bodies.len(), e));
+                        Ok(i)
+                    }
+                    None => Err(e),
+                },
+                other => other,
+            };
             let Inertial {
                 mass,
                 com,
@@ -830,6 +850,7 @@ impl Reader<'_> {
             }
         }
         self.resolve_mimics(&mut robot, &mimics)?;
+        self.check_composites(&mut robot, degenerate)?;
         if robot.joints.is_empty() {
             return Err(self.err(
                 "robot".into(),
@@ -850,6 +871,114 @@ impl Reader<'_> {
             ));
         }
         Ok(robot)
+    }
+
+    /// A moving link's mass properties when its own inertia is a point
+    /// mass's or a rod's: positive mass, principal moments below
+    /// [`MIN_BODY`] (what MuJoCo resolves) taken as zero, none negative
+    /// beyond that, the triangle inequality holding. `None` for anything
+    /// else (a tensor no body has, whatever is welded to it).
+    fn point_or_rod(&self, raw: &RawInertial) -> Option<Inertial> {
+        if raw.mass <= 0.0 {
+            return None;
+        }
+        let (mut principal, axes) = raw
+            .diagonal_in
+            .unwrap_or_else(|| principal_of(&raw.inertia));
+        for v in &mut principal {
+            if v.abs() < MIN_BODY {
+                *v = 0.0;
+            }
+        }
+        let mut ev = principal;
+        ev.sort_by(f64::total_cmp);
+        if ev[0] < 0.0 || ev[0] + ev[1] < ev[2] * (1.0 - 1e-12) {
+            return None;
+        }
+        let inertia = axes * Matrix3::from_diagonal(&Vector3::from(principal)) * axes.transpose();
+        Some(Inertial {
+            mass: raw.mass,
+            com: raw.com,
+            inertia,
+            principal,
+            axes,
+        })
+    }
+
+    /// Checks each moving body whose own inertia is degenerate together
+    /// with the bodies welded to it (as MuJoCo checks a moving body with its
+    /// welded descendants): their sum about its centre of mass must be a
+    /// rigid body's, or the body's own error is returned, extended by that.
+    /// A note names each body accepted this way. O(bodies).
+    fn check_composites(
+        &self,
+        robot: &mut Robot,
+        degenerate: Vec<(usize, RobotError)>,
+    ) -> Result<(), RobotError> {
+        if degenerate.is_empty() {
+            return Ok(());
+        }
+        // Per body: the moving body it is welded to, and its pose there.
+        let n = robot.bodies.len();
+        let mut root = vec![0usize; n];
+        let mut pose = vec![(Matrix3::identity(), Vector3::zeros()); n];
+        for (i, b) in robot.bodies.iter().enumerate() {
+            match (b.parent, b.joint.is_none() && b.follower.is_none()) {
+                (Some(p), true) => {
+                    root[i] = root[p];
+                    let (rp, pp) = pose[p];
+                    pose[i] = (rp * b.rotation, pp + rp * b.origin);
+                }
+                _ => root[i] = i,
+            }
+        }
+        for (b, own) in degenerate {
+            let members: Vec<usize> = (0..n).filter(|&i| root[i] == b).collect();
+            let parts: Vec<(f64, Vector3<f64>, Matrix3<f64>)> = members
+                .iter()
+                .map(|&i| {
+                    let (r, p) = pose[i];
+                    let body = &robot.bodies[i];
+                    (
+                        body.mass,
+                        p + r * body.com,
+                        r * body.inertia * r.transpose(),
+                    )
+                })
+                .collect();
+            let mass: f64 = parts.iter().map(|x| x.0).sum();
+            let com = parts.iter().map(|x| x.1 * x.0).sum::<Vector3<f64>>() / mass;
+            let shift =
+                |d: Vector3<f64>| Matrix3::identity() * d.norm_squared() - d * d.transpose();
+            let total: Matrix3<f64> = parts.iter().map(|(m, c, i)| i + shift(c - com) * *m).sum();
+            let (principal, _) = principal_of(&total);
+            let name = robot.bodies[b].name.clone();
+            if self.rigid(&format!("link \"{name}\""), principal).is_err()
+                || principal.iter().any(|v| *v < MIN_BODY)
+            {
+                return Err(match own {
+                    RobotError::Element {
+                        path,
+                        element,
+                        message,
+                    } => RobotError::Element {
+                        path,
+                        element,
+                        message: format!(
+                            "{message}, and with what is welded to it ({} link(s)) it is still not a rigid body (principal moments {principal:?}): MuJoCo refuses such a moving body (its mass and inertia with its welded links must exceed mjMINVAL), though the tree's dynamics may be defined",
+                            members.len() - 1
+                        ),
+                    },
+                    other => other,
+                });
+            }
+            robot.notes.push(format!(
+                "link \"{name}\" has the inertia of a point mass or a rod (principal moments {:?} kg m^2); with the {} link(s) welded to it, it is a rigid body (principal moments {principal:?}), as MuJoCo checks a moving body",
+                robot.bodies[b].principal,
+                members.len() - 1
+            ));
+        }
+        Ok(())
     }
 
     /// Resolves each follower's `<mimic joint multiplier offset>` to an
