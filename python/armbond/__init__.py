@@ -340,6 +340,7 @@ def verify(
     signals: bool = True,
     shard: Optional[str] = None,
     progress: Progress = None,
+    lock: Optional[Sequence[str]] = None,
 ) -> Report:
     """``armbond verify``: every case of the robot through MuJoCo and the
     bond graph, every signal compared at every step.
@@ -359,8 +360,12 @@ def verify(
     directories.
     ``progress``: True for a line per case on standard error, or a callable
     ``progress(what, done, total)``.
+    ``lock``: joints to weld where they stand, as ``verify --lock``
+    (``["finger"]`` at its rest, ``["wrist=0.3"]`` at 0.3 rad or m).
     """
     cb = _print_progress if progress is True else (progress or None)
+    if isinstance(lock, str):
+        raise InputError("lock= takes a list of joints, e.g. lock=[\"finger=0.02\"]")
     d = _armbond.verify(
         urdf=_path(urdf),
         model=_path(model),
@@ -385,6 +390,7 @@ def verify(
         signals=bool(signals),
         shard=shard,
         progress=cb,
+        lock=None if lock is None else [str(x) for x in lock],
     )
     report = json.loads(d["report"])
     by_name = {c["name"]: c for c in report["cases"]}

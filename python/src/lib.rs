@@ -631,7 +631,7 @@ impl BondGraph {
 /// `armbond verify`: the same options, validated by the command's own
 /// code, and the same report; returns a dict the Python layer wraps.
 #[pyfunction]
-#[pyo3(signature = (*, urdf=None, model=None, drives=None, motions=None, dt=None, integrator="rk4", gravity=None, tolerances=None, params=None, bondgraph_params=None, six_dof=None, mode="all", motion="all", drive="all", reference=false, out=None, force=false, rrd=true, plots=true, log_hz=50.0, signals=true, shard=None, progress=None))]
+#[pyo3(signature = (*, urdf=None, model=None, drives=None, motions=None, dt=None, integrator="rk4", gravity=None, tolerances=None, params=None, bondgraph_params=None, six_dof=None, mode="all", motion="all", drive="all", reference=false, out=None, force=false, rrd=true, plots=true, log_hz=50.0, signals=true, shard=None, progress=None, lock=None))]
 #[allow(clippy::too_many_arguments)]
 fn verify<'py>(
     py: Python<'py>,
@@ -658,6 +658,7 @@ fn verify<'py>(
     signals: bool,
     shard: Option<&str>,
     progress: Option<Py<PyAny>>,
+    lock: Option<Vec<String>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     if urdf.is_none() {
         for (name, given) in [
@@ -666,6 +667,7 @@ fn verify<'py>(
             ("motions", motions.is_some()),
             ("dt", dt.is_some()),
             ("gravity", gravity.is_some()),
+            ("lock", lock.is_some()),
         ] {
             if given {
                 return Err(InputError::new_err(format!(
@@ -688,8 +690,15 @@ fn verify<'py>(
         .map(armbond::harness::shard::Shard::parse)
         .transpose()
         .map_err(|e| InputError::new_err(format!("shard: {e}")))?;
+    let locks = lock
+        .unwrap_or_default()
+        .iter()
+        .map(|l| armbond::cli::common::parse_lock(l))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| InputError::new_err(format!("lock: {e}")))?;
     let args = verify_cmd::Args {
         urdf,
+        locks,
         drives,
         trajectory: motions,
         dt,

@@ -366,3 +366,28 @@ def test_shards_partition_the_cases_and_merge_as_on_the_command_line(tmp_path):
     assert merged.read_text() == whole.to_json()
     with pytest.raises(armbond.InputError, match="shard"):
         armbond.verify(urdf=TWO_LINK, shard="4/4")
+
+
+def panda() -> Path:
+    if not ROBOTS:
+        pytest.skip("ARMBOND_ROBOTS_DIR is not set (scripts/setup.sh sets it)")
+    p = Path(ROBOTS) / "panda_description" / "urdf" / "panda.urdf"
+    assert p.is_file(), p
+    return p
+
+
+def test_a_mimic_robot_verifies_and_lock_welds_its_gripper():
+    # The Panda's second finger mimics the first: verified against MuJoCo
+    # extrapolated to exact constraints; locking the first finger welds both.
+    rep = armbond.verify(urdf=panda(), motion="panda_finger_joint1", rrd=False, plots=False, signals=False)
+    assert rep.passed, rep.messages
+    soft = [s for c in rep.cases.values() for s in c.result["signals"] if "constraint_softness" in s]
+    assert soft, "the mimic constraint's softness is measured"
+    locked = armbond.verify(
+        urdf=panda(), motion="panda_joint2", lock=["panda_finger_joint1=0.02"], rrd=False, plots=False, signals=False
+    )
+    assert locked.passed, locked.messages
+    assert all("constraint_softness" not in s for c in locked.cases.values() for s in c.result["signals"])
+    assert any("locked" in text for _, text in locked.messages), locked.messages
+    with pytest.raises(armbond.InputError, match="lock"):
+        armbond.verify(urdf=panda(), lock="panda_finger_joint1")
