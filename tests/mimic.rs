@@ -145,11 +145,20 @@ fn a_robot_with_mimic_joints_verifies_against_mujoco_extrapolated_to_exact_const
     let results = verify_all(&s, &[Comparison::Matched, Comparison::Reference]);
     let tol = Tolerances::builtin();
     for r in &results {
+        // The follower's damping and friction are booked to the leader's
+        // account and the ledger closes.
+        if let CaseEnergy::Robot(e) = &r.energy {
+            assert!(e.relative_residual.abs() < 1e-9, "{}: {e}", r.name);
+        }
+        // Where a signal is over tolerance against MuJoCo's own run, every
+        // signal has its softness measured, and in a closed loop MuJoCo
+        // extrapolated to exact constraints is within the plain tolerance
+        // of the bond graph: the extrapolation leaves round-off, not a band.
+        if r.signals.iter().all(|x| x.pass) {
+            assert!(r.signals.iter().all(|x| x.constraint_softness.is_none()));
+            continue;
+        }
         for sig in &r.signals {
-            // Every signal has its softness measured, and in a closed loop
-            // MuJoCo extrapolated to exact constraints is within the plain
-            // tolerance of the bond graph: the extrapolation leaves
-            // round-off, not a band.
             let soft = sig.constraint_softness.expect("measured");
             let residual = sig.softness_residual.expect("measured");
             assert!(soft.is_finite() && residual.is_finite());
@@ -163,11 +172,6 @@ fn a_robot_with_mimic_joints_verifies_against_mujoco_extrapolated_to_exact_const
                     sig.signal
                 );
             }
-        }
-        // The follower's damping and friction are booked to the leader's
-        // account and the ledger closes.
-        if let CaseEnergy::Robot(e) = &r.energy {
-            assert!(e.relative_residual.abs() < 1e-9, "{}: {e}", r.name);
         }
     }
     // The constraints do yield in MuJoCo: without the extrapolation some
@@ -232,7 +236,7 @@ fn panda_with_its_mimic_finger_verifies_and_its_inverse_dynamics_agree() {
         .filter(|r| r.case.drive == DriveKind::Closed && r.case.comparison == Comparison::Matched)
         .flat_map(|r| &r.signals)
         .filter(|x| x.signal.starts_with("q."))
-        .map(|x| x.softness_residual.unwrap())
+        .map(|x| x.softness_residual.unwrap_or(x.max_abs))
         .fold(0.0, f64::max);
     eprintln!("panda: worst closed-loop matched |dq| after extrapolation {worst:.2e} rad");
     assert!(worst < 1e-11, "{worst:e}");
@@ -390,4 +394,28 @@ fn a_lock_of_a_mimic_joint_an_unknown_joint_or_outside_the_limits_is_refused_by_
         .unwrap_err()
         .to_string();
     assert!(m.contains("only moving joint"), "{m}");
+}
+
+#[test]
+fn a_mimic_joint_that_moves_no_mass_is_dropped_with_a_note() {
+    let text = std::fs::read_to_string(mimic_urdf()).unwrap().replace(
+        "</robot>",
+        r#"  <link name="marker"/>
+  <joint name="marker_joint" type="revolute">
+    <parent link="lower"/><child link="marker"/><axis xyz="1 0 0"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/>
+    <mimic joint="finger_l" multiplier="3"/>
+  </joint>
+</robot>"#,
+    );
+    let r = Robot::from_urdf_str(&text, Path::new("m.urdf"), None).unwrap();
+    assert_eq!(r.followers.len(), 3);
+    assert!(!r.bodies.iter().any(|b| b.name == "marker"));
+    assert!(
+        r.notes
+            .iter()
+            .any(|n| n.contains("marker_joint") && n.contains("dropped")),
+        "{:?}",
+        r.notes
+    );
 }

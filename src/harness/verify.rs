@@ -337,7 +337,13 @@ pub fn run_case(
     // the bond graph exactly. Two more MuJoCo runs, with the constraints
     // yielding 2 and 4 times as much, extrapolate MuJoCo to the exact
     // constraint (the same drive: the controller, or the replayed commands).
-    let softened = scenario.softened_mujoco_engines()?;
+    // Only where a signal is over tolerance against MuJoCo's own run: there
+    // is nothing to explain otherwise.
+    let softened = if signals.iter().any(|s| !s.pass) {
+        scenario.softened_mujoco_engines()?
+    } else {
+        Vec::new()
+    };
     if !softened.is_empty() {
         let replay = std::time::Instant::now();
         let mut checks = Vec::with_capacity(softened.len());

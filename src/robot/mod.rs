@@ -775,6 +775,16 @@ impl Reader<'_> {
                 Some(self.joint(j, robot.bodies.len())?)
             };
             if joint.is_some() && mass == 0.0 && !self.subtree_has_mass(link, &children, &links) {
+                // A mimic joint that moves no mass (a hand's finger
+                // frames) has no dynamics and no degree of freedom:
+                // dropped with its links, as a massless frame is.
+                if let Some(m) = &j.mimic {
+                    robot.notes.push(format!(
+                        "{el} (mimics \"{}\") moves no mass: it and the links it carries are dropped",
+                        m.joint
+                    ));
+                    continue;
+                }
                 return Err(self.err(
                     lel,
                     format!(
