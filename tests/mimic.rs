@@ -419,3 +419,42 @@ fn a_mimic_joint_that_moves_no_mass_is_dropped_with_a_note() {
         r.notes
     );
 }
+
+#[test]
+fn a_joint_that_moves_no_mass_is_welded_unless_a_joint_that_mimics_it_moves_one() {
+    // A hand as romeo publishes it: the leader's link has no mass, nor has
+    // the finger that mimics it. The finger is dropped, the leader welded.
+    let hand = |finger_mass: &str| {
+        std::fs::read_to_string(mimic_urdf()).unwrap().replace(
+            "</robot>",
+            &format!(
+                r#"  <link name="hand"/>
+  <link name="finger">{finger_mass}</link>
+  <joint name="hand_joint" type="revolute">
+    <parent link="lower"/><child link="hand"/><axis xyz="1 0 0"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/>
+  </joint>
+  <joint name="finger_joint" type="revolute">
+    <parent link="lower"/><child link="finger"/><origin xyz="0.1 0 0"/><axis xyz="1 0 0"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/>
+    <mimic joint="hand_joint"/>
+  </joint>
+</robot>"#
+            ),
+        )
+    };
+    let r = Robot::from_urdf_str(&hand(""), Path::new("m.urdf"), None).unwrap();
+    assert_eq!(r.joint_names(), ["shoulder", "finger_l"]);
+    assert!(
+        r.notes
+            .iter()
+            .any(|n| n.contains("hand_joint") && n.contains("welded")),
+        "{:?}",
+        r.notes
+    );
+    let massive = r#"<inertial><mass value="0.02"/>
+      <inertia ixx="1e-6" ixy="0" ixz="0" iyy="1e-6" iyz="0" izz="1e-6"/></inertial>"#;
+    let (el, msg) = error_of(&hand(massive));
+    assert_eq!(el, "link \"hand\"");
+    assert!(msg.contains("move nothing"), "{msg}");
+}

@@ -256,12 +256,23 @@ fn classify(robot: &Robot, form: GraphForm) -> Vec<Reach> {
         GraphForm::Jacobian => robot.jacobians(q, out),
         GraphForm::Recursive => robot.principal_jacobians(q, out),
     });
+    // Whether a body or anything below it has mass (bodies come parents
+    // first, so one backward pass sums the subtrees).
+    let mut carries = vec![false; robot.bodies.len()];
+    for (b, body) in robot.bodies.iter().enumerate().rev() {
+        carries[b] |= body.mass > 0.0;
+        if let (true, Some(p)) = (carries[b], body.parent) {
+            carries[p] = true;
+        }
+    }
     let mut reach = Vec::with_capacity(robot.bodies.len() * 6);
     for (b, body) in robot.bodies.iter().enumerate() {
         for c in 0..6 {
             // A massless body needs no element in the Jacobian form; in the
-            // recursive form its velocities still carry its children's.
-            if body.mass == 0.0 && form == GraphForm::Jacobian {
+            // recursive form its velocities still carry its children's,
+            // unless nothing below it has mass either (a hand locked with
+            // its massless finger frames).
+            if (body.mass == 0.0 && form == GraphForm::Jacobian) || !carries[b] {
                 reach.push(Reach::None);
                 continue;
             }

@@ -138,8 +138,8 @@ pub fn write(robot: &Robot, o: &SimOptions) -> String {
     write_with_impedance(robot, o, MIMIC_IMPEDANCE)
 }
 
-/// As [`write`], with the mimic constraints at impedance `impedance` (in
-/// (0, 0.9999]); the same text as [`write`] for a robot without mimic joints.
+/// As [`write()`], with the mimic constraints at impedance `impedance` (in
+/// (0, 0.9999]); the same text as [`write()`] for a robot without mimic joints.
 pub fn write_with_impedance(robot: &Robot, o: &SimOptions, impedance: f64) -> String {
     let mut s = String::new();
     let _ = writeln!(

@@ -665,6 +665,9 @@ impl Reader<'_> {
         // Moving bodies whose own inertia is degenerate, with the error
         // their own inertia gives: checked with what is welded to them.
         let mut degenerate: Vec<(usize, RobotError)> = Vec::new();
+        // Independent joints that move no mass, with the error they give
+        // where something mimics them.
+        let mut massless: Vec<(String, RobotError)> = Vec::new();
         // Depth first from the root, iteratively (no recursion on user input).
         // Each entry: the joint, the body index it hangs from (None: the
         // world), the offset from that body's frame to the joint's parent
@@ -785,11 +788,18 @@ impl Reader<'_> {
                     ));
                     continue;
                 }
-                return Err(self.err(
-                    lel,
-                    format!(
-                        "is moved by joint \"{}\" but has no inertial data (mass 0), nor has anything welded to it: the joint would move nothing",
-                        j.name
+                // An independent joint that moves no mass is kept for now:
+                // the joints that mimic it may (then it is refused), or
+                // none does, and it is welded at its rest once they are
+                // resolved.
+                massless.push((
+                    j.name.clone(),
+                    self.err(
+                        lel,
+                        format!(
+                            "is moved by joint \"{}\" but has no inertial data (mass 0), nor has anything welded to it: the joint would move nothing",
+                            j.name
+                        ),
                     ),
                 ));
             }
@@ -860,6 +870,18 @@ impl Reader<'_> {
             }
         }
         self.resolve_mimics(&mut robot, &mimics)?;
+        // A joint that moves no mass and that nothing mimics (a hand whose
+        // finger frames were dropped) has no dynamics: welded at its rest.
+        for (name, err) in massless {
+            let k = robot.joint_index(&name).expect("kept");
+            if robot.followers.iter().any(|f| f.leader == k) || robot.joints.len() == 1 {
+                return Err(err);
+            }
+            robot.notes.push(format!(
+                "joint \"{name}\" moves no mass (its links and the joints that mimic it carry none): it is welded at its rest"
+            ));
+            robot.lock(&name, None)?;
+        }
         self.check_composites(&mut robot, degenerate)?;
         if robot.joints.is_empty() {
             return Err(self.err(
