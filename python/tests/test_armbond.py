@@ -39,12 +39,17 @@ def cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     return subprocess.run([str(CLI), *args], capture_output=True, text=True, cwd=cwd)
 
 
-def ur5() -> Path:
+def published(rel: str) -> Path:
+    """A URDF of example-robot-data, by its path under the robots directory."""
     if not ROBOTS:
         pytest.skip("ARMBOND_ROBOTS_DIR is not set (scripts/setup.sh sets it)")
-    p = Path(ROBOTS) / "ur_description" / "urdf" / "ur5_robot.urdf"
+    p = Path(ROBOTS) / rel
     assert p.is_file(), p
     return p
+
+
+def ur5() -> Path:
+    return published("ur_description/urdf/ur5_robot.urdf")
 
 
 def configurations(n: int, k: int, seed: int = 7):
@@ -369,11 +374,7 @@ def test_shards_partition_the_cases_and_merge_as_on_the_command_line(tmp_path):
 
 
 def panda() -> Path:
-    if not ROBOTS:
-        pytest.skip("ARMBOND_ROBOTS_DIR is not set (scripts/setup.sh sets it)")
-    p = Path(ROBOTS) / "panda_description" / "urdf" / "panda.urdf"
-    assert p.is_file(), p
-    return p
+    return published("panda_description/urdf/panda.urdf")
 
 
 def test_a_mimic_robot_verifies_and_lock_welds_its_gripper():
