@@ -116,18 +116,6 @@ impl Robot {
         }
     }
 
-    /// Every joint's coordinate at `q`: the independent joints' (`q`
-    /// itself), then each follower's. For code that walks MuJoCo's joints,
-    /// which has both.
-    pub fn all_coordinates(&self, q: &[f64]) -> (Vec<f64>, Vec<f64>) {
-        let followers = self
-            .followers
-            .iter()
-            .map(|f| f.coordinate(q[f.leader]))
-            .collect();
-        (q.to_vec(), followers)
-    }
-
     /// Forward kinematics at joint coordinates `q`.
     pub fn poses<S: Scalar>(&self, q: &[S]) -> Poses<S> {
         let zero = S::from(0.0);
