@@ -3,7 +3,7 @@
 
 use super::engine::{Engine, EngineError, JointState, Mismatch, Sample};
 use crate::mujoco::{Data, Model};
-use crate::robot::{Robot, actuator_name};
+use crate::robot::{Follower, Joint, Robot, actuator_name};
 
 struct JointIndex {
     qpos: usize,
@@ -13,13 +13,30 @@ struct JointIndex {
     act: Option<usize>,
 }
 
-/// A mimic joint's place in MuJoCo: its coordinate's address and how it
-/// follows (the leader's index among the robot's joints, multiplier, offset).
+/// A mimic joint's place in MuJoCo: its coordinate's address, and the
+/// follower it is.
 struct FollowerIndex {
     qpos: usize,
-    leader: usize,
-    multiplier: f64,
-    offset: f64,
+    follower: Follower,
+}
+
+/// The MuJoCo joint of `j`'s name, which must be a hinge where `j` turns
+/// and a slide where it slides; the mismatch names the joint.
+fn joint_of_kind(model: &Model, j: &Joint) -> Result<usize, EngineError> {
+    let id = model.joint_id(&j.name)?;
+    if model.joint_is_slide(id) == j.kind.is_rotational() {
+        return Err(Mismatch::JointKind {
+            joint: j.name.clone(),
+            mjcf: if model.joint_is_slide(id) {
+                "slide"
+            } else {
+                "hinge"
+            },
+            robot: j.kind,
+        }
+        .into());
+    }
+    Ok(id)
 }
 
 /// A MuJoCo model of a robot and its state.
@@ -37,19 +54,7 @@ impl<'m> MujocoEngine<'m> {
     pub fn new(model: &'m Model, robot: &Robot) -> Result<Self, EngineError> {
         let mut index = Vec::with_capacity(robot.joints.len());
         for j in &robot.joints {
-            let id = model.joint_id(&j.name)?;
-            if model.joint_is_slide(id) == j.kind.is_rotational() {
-                return Err(Mismatch::JointKind {
-                    joint: j.name.clone(),
-                    mjcf: if model.joint_is_slide(id) {
-                        "slide"
-                    } else {
-                        "hinge"
-                    },
-                    robot: j.kind,
-                }
-                .into());
-            }
+            let id = joint_of_kind(model, j)?;
             let motor = actuator_name(&j.name);
             let a = model.actuator_id(&motor)?;
             if model.actuator_joint(a) != Some(id) {
@@ -87,24 +92,10 @@ impl<'m> MujocoEngine<'m> {
         }
         let mut followers = Vec::with_capacity(robot.followers.len());
         for f in &robot.followers {
-            let id = model.joint_id(&f.joint.name)?;
-            if model.joint_is_slide(id) == f.joint.kind.is_rotational() {
-                return Err(Mismatch::JointKind {
-                    joint: f.joint.name.clone(),
-                    mjcf: if model.joint_is_slide(id) {
-                        "slide"
-                    } else {
-                        "hinge"
-                    },
-                    robot: f.joint.kind,
-                }
-                .into());
-            }
+            let id = joint_of_kind(model, &f.joint)?;
             followers.push(FollowerIndex {
                 qpos: model.joint_qpos_adr(id),
-                leader: f.leader,
-                multiplier: f.multiplier,
-                offset: f.offset,
+                follower: f.clone(),
             });
         }
         Ok(MujocoEngine {
@@ -144,7 +135,7 @@ impl Engine for MujocoEngine<'_> {
         }
         // Mimic joints start where their constraints hold them.
         for f in &self.followers {
-            qpos[f.qpos] = f.multiplier * q[f.leader] + f.offset;
+            qpos[f.qpos] = f.follower.coordinate(q[f.follower.leader]);
         }
         Ok(())
     }

@@ -92,7 +92,7 @@ impl RobotShape<'_> {
         let mut loads = Vec::new();
         for (i, b) in self.robot.bodies.iter().enumerate() {
             // A body a joint moves, its own or a mimic one, is a segment.
-            let moved = |b: &crate::robot::Body| b.joint.is_some() || b.follower.is_some();
+            let moved = |b: &crate::robot::Body| self.robot.joint_of(b).is_some();
             if moved(b) {
                 let child = self
                     .robot

@@ -166,11 +166,7 @@ pub fn default_sweeps(robot: &Robot) -> Vec<(String, Trajectory)> {
             let (start, stroke) = match j.limits {
                 None => (0.0, max),
                 Some((lo, hi)) => {
-                    let start = if (lo..=hi).contains(&0.0) {
-                        0.0
-                    } else {
-                        0.5 * (lo + hi)
-                    };
+                    let start = j.rest();
                     let (up, down) = (hi - start, start - lo);
                     let room = 0.25 * (hi - lo);
                     if up >= down {
@@ -347,10 +343,7 @@ pub fn load_motions(
         }
         let mut joints = Vec::with_capacity(robot.joints.len());
         for j in &robot.joints {
-            let rest = match j.limits {
-                Some((lo, hi)) if !(lo..=hi).contains(&0.0) => 0.5 * (lo + hi),
-                _ => 0.0,
-            };
+            let rest = j.rest();
             let (start, end) = match m.joints.get(&j.name) {
                 None => (rest, rest),
                 Some(mv) => {

@@ -336,7 +336,8 @@ pub fn run_case(
     // A robot with mimic joints: MuJoCo holds them by soft constraints,
     // the bond graph exactly. Two more MuJoCo runs, with the constraints
     // yielding 2 and 4 times as much, extrapolate MuJoCo to the exact
-    // constraint (the same drive: the controller, or the replayed commands).
+    // constraint (under the bond graph's drive: the controller, or the
+    // replayed commands).
     // Only where a signal is over tolerance against MuJoCo's own run: there
     // is nothing to explain otherwise.
     let softened = if signals.iter().any(|s| !s.pass) {
@@ -348,17 +349,6 @@ pub fn run_case(
         let replay = std::time::Instant::now();
         let mut checks = Vec::with_capacity(softened.len());
         for mut soft in softened {
-            let again = Drive::Closed {
-                trajectory,
-                controller: scenario.controller(),
-            };
-            let drive = match case.drive {
-                DriveKind::Closed => again,
-                DriveKind::Open => Drive::Open {
-                    start: &start,
-                    commands: &commands,
-                },
-            };
             checks.push(engine::run_drive(&mut soft, &drive, steps, 1, ctx)?);
         }
         phases.mujoco_s += replay.elapsed().as_secs_f64();
@@ -488,13 +478,10 @@ pub fn table(results: &[CaseResult]) -> String {
                 .map(|x| x.max_abs)
                 .fold(0.0, f64::max)
         };
-        let growth = r.within_growth();
+        let (growth, soft) = (r.within_growth(), r.within_softness());
         any_growth |= growth;
-        any_soft |= r.within_softness();
-        let breach = match (
-            r.failures().first(),
-            r.pass && r.signals.iter().any(|x| !x.pass),
-        ) {
+        any_soft |= soft;
+        let breach = match (r.failures().first(), growth || soft) {
             (Some((sig, t)), _) => format!("{sig} at t = {t:.4} s"),
             (None, true) => {
                 let first = r

@@ -817,24 +817,7 @@ impl Generator {
                 g.bond(&format!("{n}.b_unit_pair"), joint.port(), p.port())?;
                 g.bond(&format!("{n}.b_unit_pair_cancel"), joint.port(), c.port())?;
             }
-            if j.damping > 0.0 {
-                let friction = add(
-                    &mut g,
-                    format!("{n}.friction"),
-                    Kind::R(Law::Linear(j.damping)),
-                    Some(Role::Friction(k)),
-                )?;
-                g.bond(&format!("{n}.b_friction"), joint.port(), friction.port())?;
-            }
-            if let Some(f) = j.friction {
-                let coulomb = add(
-                    &mut g,
-                    format!("{n}.coulomb"),
-                    Kind::R(Law::Nonlinear(Arc::new(CoulombLaw(f)))),
-                    Some(Role::Coulomb(k)),
-                )?;
-                g.bond(&format!("{n}.b_coulomb"), joint.port(), coulomb.port())?;
-            }
+            joint_losses(&mut g, &mut add, j, joint, k)?;
             angles.push(g.add_displacement(&format!("q_{n}"), effort_bond)?);
             speed.push(joint);
             effort_bonds.push(effort_bond);
@@ -853,24 +836,7 @@ impl Generator {
             )?;
             g.bond(&format!("{n}.b_mimic_in"), speed[f.leader].port(), tf.p1())?;
             g.bond(&format!("{n}.b_mimic_out"), tf.p2(), junction.port())?;
-            if f.joint.damping > 0.0 {
-                let friction = add(
-                    &mut g,
-                    format!("{n}.friction"),
-                    Kind::R(Law::Linear(f.joint.damping)),
-                    Some(Role::Friction(f.leader)),
-                )?;
-                g.bond(&format!("{n}.b_friction"), junction.port(), friction.port())?;
-            }
-            if let Some(c) = f.joint.friction {
-                let coulomb = add(
-                    &mut g,
-                    format!("{n}.coulomb"),
-                    Kind::R(Law::Nonlinear(Arc::new(CoulombLaw(c)))),
-                    Some(Role::Coulomb(f.leader)),
-                )?;
-                g.bond(&format!("{n}.b_coulomb"), junction.port(), coulomb.port())?;
-            }
+            joint_losses(&mut g, &mut add, &f.joint, junction, f.leader)?;
             follower_speed.push(junction);
         }
 
@@ -1174,6 +1140,38 @@ impl BodyCtx<'_> {
         }
         Ok(())
     }
+}
+
+/// A joint's damping and smoothed Coulomb friction as R's on its junction
+/// `junction` (named after the joint), booked to joint `account`'s ledger
+/// (a mimic joint's to its leader's); nothing for a joint without either.
+fn joint_losses(
+    g: &mut BondGraph,
+    add: &mut impl FnMut(&mut BondGraph, String, Kind, Option<Role>) -> Result<ElementId, GraphError>,
+    joint: &super::Joint,
+    junction: ElementId,
+    account: usize,
+) -> Result<(), GraphError> {
+    let n = &joint.name;
+    if joint.damping > 0.0 {
+        let friction = add(
+            g,
+            format!("{n}.friction"),
+            Kind::R(Law::Linear(joint.damping)),
+            Some(Role::Friction(account)),
+        )?;
+        g.bond(&format!("{n}.b_friction"), junction.port(), friction.port())?;
+    }
+    if let Some(f) = joint.friction {
+        let coulomb = add(
+            g,
+            format!("{n}.coulomb"),
+            Kind::R(Law::Nonlinear(Arc::new(CoulombLaw(f)))),
+            Some(Role::Coulomb(account)),
+        )?;
+        g.bond(&format!("{n}.b_coulomb"), junction.port(), coulomb.port())?;
+    }
+    Ok(())
 }
 
 /// A 1-junction whose flow is the sum of `modulus * source flow` over

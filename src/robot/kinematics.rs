@@ -102,6 +102,16 @@ pub struct Poses<S> {
 }
 
 impl Robot {
+    /// The joint that moves body `b`: its own, or the mimic joint that moves
+    /// it; `None` for a welded body.
+    pub fn joint_of(&self, b: &Body) -> Option<&Joint> {
+        match (b.joint, b.follower) {
+            (Some(j), _) => Some(&self.joints[j]),
+            (None, Some(f)) => Some(&self.followers[f].joint),
+            (None, None) => None,
+        }
+    }
+
     /// The joint that moves body `b` and its coordinate at `q` (one per
     /// independent joint): its own joint's, or a follower's, from its
     /// leader's. `None` for a welded body.

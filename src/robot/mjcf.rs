@@ -272,12 +272,9 @@ fn body(s: &mut String, robot: &Robot, i: usize, depth: usize) {
             p[2]
         );
     }
-    let moving = match (b.joint, b.follower) {
-        (Some(k), _) => Some((&robot.joints[k], robot.reflected_rotor_inertia(k))),
-        (None, Some(f)) => Some((&robot.followers[f].joint, 0.0)),
-        (None, None) => None,
-    };
-    if let Some((j, armature)) = moving {
+    if let Some(j) = robot.joint_of(b) {
+        // The rotor is the drive's, and a mimic joint has none.
+        let armature = b.joint.map_or(0.0, |k| robot.reflected_rotor_inertia(k));
         let ty = match j.kind {
             JointKind::Prismatic => "slide",
             _ => "hinge",

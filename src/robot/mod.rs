@@ -133,6 +133,18 @@ pub struct Joint {
     pub drive: Option<Drive>,
 }
 
+impl Joint {
+    /// Where the joint rests: 0, or the middle of its limits when 0 is
+    /// outside them (the start of the default motions, the coordinate of a
+    /// joint a motion does not list, where `--lock` welds it).
+    pub fn rest(&self) -> f64 {
+        match self.limits {
+            Some((lo, hi)) if !(lo..=hi).contains(&0.0) => 0.5 * (lo + hi),
+            _ => 0.0,
+        }
+    }
+}
+
 /// A joint's Coulomb friction, smoothed so both engines can apply the same
 /// law at every stage of a step: `tau = -force * tanh(qd / speed)`, the
 /// Coulomb force at speeds well above `speed`, viscous with slope
@@ -351,22 +363,17 @@ impl Robot {
             ));
         }
         let joint = self.joints[k].clone();
-        let q = match (at, joint.limits) {
-            (Some(q), _) => q,
-            (None, Some((lo, hi))) if !(lo..=hi).contains(&0.0) => 0.5 * (lo + hi),
-            (None, _) => 0.0,
-        };
+        let q = at.unwrap_or_else(|| joint.rest());
         if !q.is_finite() {
             return Err(err(format!("--lock: the position must be finite, got {q}")));
         }
-        if let Some((lo, hi)) = joint.limits {
-            let slack = 1e-9 * (hi - lo).abs().max(1.0);
-            if !(q >= lo - slack && q <= hi + slack) {
-                return Err(err(format!(
-                    "--lock: {q} {} is outside its limits [{lo}, {hi}]",
-                    joint.kind.unit()
-                )));
-            }
+        if let Some((lo, hi)) = joint.limits
+            && !within_limits(lo, hi, q)
+        {
+            return Err(err(format!(
+                "--lock: {q} {} is outside its limits [{lo}, {hi}]",
+                joint.kind.unit()
+            )));
         }
         if joint.drive.is_some() {
             self.notes
@@ -464,18 +471,17 @@ impl Robot {
         what: impl FnOnce() -> String,
     ) -> Result<(), OutOfLimits> {
         for (j, &x) in self.joints.iter().zip(q) {
-            if let Some((lo, hi)) = j.limits {
-                let slack = 1e-9 * (hi - lo).abs().max(1.0);
-                if !(x >= lo - slack && x <= hi + slack) {
-                    return Err(OutOfLimits {
-                        what: what(),
-                        joint: j.name.clone(),
-                        value: x,
-                        unit: j.kind.unit(),
-                        lower: lo,
-                        upper: hi,
-                    });
-                }
+            if let Some((lo, hi)) = j.limits
+                && !within_limits(lo, hi, x)
+            {
+                return Err(OutOfLimits {
+                    what: what(),
+                    joint: j.name.clone(),
+                    value: x,
+                    unit: j.kind.unit(),
+                    lower: lo,
+                    upper: hi,
+                });
             }
         }
         Ok(())
@@ -500,6 +506,24 @@ pub struct OutOfLimits {
     pub lower: f64,
     /// Upper limit.
     pub upper: f64,
+}
+
+/// Whether `x` lies within `[lo, hi]`, with a slack of 1e-9 of the range
+/// (at least 1e-9 in the coordinate's unit) for round-off at a limit.
+fn within_limits(lo: f64, hi: f64, x: f64) -> bool {
+    let slack = 1e-9 * (hi - lo).abs().max(1.0);
+    x >= lo - slack && x <= hi + slack
+}
+
+/// The parallel-axis term of a unit mass at offset `d`: `|d|^2 I - d d^T`.
+fn parallel_axis(d: Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::identity() * d.norm_squared() - d * d.transpose()
+}
+
+/// The triangle inequality of sorted principal moments, `A + B >= C`, with
+/// a relative slack of 1e-12 for round-off.
+fn triangle_holds(ev: [f64; 3]) -> bool {
+    ev[0] + ev[1] >= ev[2] * (1.0 - 1e-12)
 }
 
 fn rpy_matrix(rpy: [f64; 3]) -> Matrix3<f64> {
@@ -924,7 +948,7 @@ impl Reader<'_> {
         }
         let mut ev = principal;
         ev.sort_by(f64::total_cmp);
-        if ev[0] < 0.0 || ev[0] + ev[1] < ev[2] * (1.0 - 1e-12) {
+        if ev[0] < 0.0 || !triangle_holds(ev) {
             return None;
         }
         let inertia = axes * Matrix3::from_diagonal(&Vector3::from(principal)) * axes.transpose();
@@ -954,8 +978,10 @@ impl Reader<'_> {
         let n = robot.bodies.len();
         let mut root = vec![0usize; n];
         let mut pose = vec![(Matrix3::identity(), Vector3::zeros()); n];
+        // Each weld group's bodies, listed once: O(bodies) in all.
+        let mut members: Vec<Vec<usize>> = vec![Vec::new(); n];
         for (i, b) in robot.bodies.iter().enumerate() {
-            match (b.parent, b.joint.is_none() && b.follower.is_none()) {
+            match (b.parent, robot.joint_of(b).is_none()) {
                 (Some(p), true) => {
                     root[i] = root[p];
                     let (rp, pp) = pose[p];
@@ -963,9 +989,10 @@ impl Reader<'_> {
                 }
                 _ => root[i] = i,
             }
+            members[root[i]].push(i);
         }
         for (b, own) in degenerate {
-            let members: Vec<usize> = (0..n).filter(|&i| root[i] == b).collect();
+            let members = &members[b];
             let parts: Vec<(f64, Vector3<f64>, Matrix3<f64>)> = members
                 .iter()
                 .map(|&i| {
@@ -980,9 +1007,10 @@ impl Reader<'_> {
                 .collect();
             let mass: f64 = parts.iter().map(|x| x.0).sum();
             let com = parts.iter().map(|x| x.1 * x.0).sum::<Vector3<f64>>() / mass;
-            let shift =
-                |d: Vector3<f64>| Matrix3::identity() * d.norm_squared() - d * d.transpose();
-            let total: Matrix3<f64> = parts.iter().map(|(m, c, i)| i + shift(c - com) * *m).sum();
+            let total: Matrix3<f64> = parts
+                .iter()
+                .map(|(m, c, i)| i + parallel_axis(c - com) * *m)
+                .sum();
             let (principal, _) = principal_of(&total);
             let name = robot.bodies[b].name.clone();
             if self.rigid(&format!("link \"{name}\""), principal).is_err()
@@ -1224,7 +1252,7 @@ impl Reader<'_> {
                 format!("inertia is not positive definite (principal moments {ev:?})"),
             ));
         }
-        if ev[0] + ev[1] < ev[2] * (1.0 - 1e-12) {
+        if !triangle_holds(ev) {
             return Err(self.err(
                 el.to_owned(),
                 format!(
@@ -1255,8 +1283,7 @@ impl Reader<'_> {
         let i2 = r * raw.inertia * r.transpose();
         let m = m1 + m2;
         let c = if m > 0.0 { (c1 * m1 + c2 * m2) / m } else { c1 };
-        let shift = |d: Vector3<f64>| Matrix3::identity() * d.norm_squared() - d * d.transpose();
-        let inertia = body.inertia + shift(c1 - c) * m1 + i2 + shift(c2 - c) * m2;
+        let inertia = body.inertia + parallel_axis(c1 - c) * m1 + i2 + parallel_axis(c2 - c) * m2;
         let (principal, axes) = principal_of(&inertia);
         let name = format!("link \"{}\" with {el} welded to it", body.name);
         self.rigid(&name, principal)?;
