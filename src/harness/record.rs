@@ -113,6 +113,24 @@ impl RobotShape<'_> {
     }
 }
 
+/// `text` as Markdown that shows it as written: every character Markdown
+/// reads as markup escaped. The case name and the verdict carry names from
+/// the robot's file and verdicts such as `pass*`, which would otherwise
+/// open emphasis.
+fn markdown_literal(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        if matches!(
+            c,
+            '\\' | '*' | '_' | '`' | '[' | ']' | '<' | '>' | '#' | '|' | '~'
+        ) {
+            out.push('\\');
+        }
+        out.push(c);
+    }
+    out
+}
+
 /// What a recording says about its case: verdict, signals' tolerances and
 /// first breaches, and provenance, as the text panel and the error views show.
 pub struct CaseSummary<'a> {
@@ -347,7 +365,9 @@ pub fn write_case(
             "verdict",
             &rerun::TextDocument::from_markdown(format!(
                 "# {}\n\n**{}**\n\n{}",
-                summary.name, summary.verdict, summary.provenance
+                markdown_literal(summary.name),
+                markdown_literal(&summary.verdict),
+                summary.provenance
             )),
         )?;
         for (engine, color) in [("mujoco", [230, 120, 30]), ("bondgraph", [40, 120, 230])] {
@@ -633,4 +653,18 @@ pub fn write_case_files(
         )?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod markdown_tests {
+    use super::markdown_literal;
+
+    #[test]
+    fn a_verdict_and_a_name_are_escaped_so_markdown_shows_them_as_written() {
+        assert_eq!(
+            markdown_literal("pass*: q.panda_finger_joint1 `x` [1] <b> #2 a|b ~c \\"),
+            "pass\\*: q.panda\\_finger\\_joint1 \\`x\\` \\[1\\] \\<b\\> \\#2 a\\|b \\~c \\\\"
+        );
+        assert_eq!(markdown_literal("plain text, 1.5 s"), "plain text, 1.5 s");
+    }
 }
