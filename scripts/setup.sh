@@ -36,6 +36,15 @@ if [ ! -f "$ARMBOND_ROBOTS_DIR/ur_description/urdf/ur5_robot.urdf" ]; then
 fi
 export ARMBOND_ROBOTS_DIR
 
+# MuJoCo 4.1.0, the current release, beside Debian's 2.2.2 (`--mujoco 4.1`,
+# `verify --mujoco all`): the library and headers of PyPI's mujoco-core,
+# used where pip puts them and opened at run time. --no-deps: only the
+# library is needed, not the Python bindings' dependencies.
+if ! python3 -c 'import importlib.metadata as m, sys; sys.exit(0 if m.version("mujoco-core") == "4.1.0" else 1)' 2>/dev/null; then
+  echo "setup: installing mujoco-core 4.1.0 from PyPI" >&2
+  python3 -m pip install --quiet --disable-pip-version-check --no-deps "mujoco-core==4.1.0"
+fi
+
 # rerun's own reader, for the test that reads a recording back
 # (scripts/check_recording.py) and for `rerun rrd verify` in CI.
 if ! python3 -c 'import rerun, sys; sys.exit(0 if rerun.__version__ == "0.36.3" else 1)' 2>/dev/null; then

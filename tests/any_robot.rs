@@ -354,6 +354,7 @@ fn default_sweeps_stay_inside_the_limits_and_a_trajectory_outside_is_refused() {
         Setup {
             name: "limits".into(),
             motions: vec![("out".into(), outside)],
+            mujoco: Default::default(),
             ..s.setup().clone()
         },
         &Default::default(),

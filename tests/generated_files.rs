@@ -6,7 +6,7 @@ use std::path::Path;
 
 use armbond::arm::params::{ArmParams, LoadMode};
 use armbond::arm::{self, urdf};
-use armbond::mujoco::{Model, ffi};
+use armbond::mujoco::{Integrator, Model};
 
 fn repo(path: &str) -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
@@ -74,7 +74,7 @@ fn checked_in_mjcf_matches_the_converter_and_loads_in_mujoco() {
             let a = m
                 .actuator_id(&armbond::robot::actuator_name(joint))
                 .unwrap();
-            assert_eq!(m.actuator_dyntype()[a], ffi::mjtDyn__mjDYN_USER as i32);
+            assert!(m.actuator_user_dynamics(a));
             assert_eq!(m.actuator_act_adr(a), Some(k));
             assert_eq!(m.actuator_gear()[6 * a], j.gear_ratio);
             let dof = m.joint_dof_adr(m.joint_id(joint).unwrap());
@@ -83,6 +83,6 @@ fn checked_in_mjcf_matches_the_converter_and_loads_in_mujoco() {
         }
         assert_eq!(m.gravity(), [0.0, 0.0, -p.gravity]);
         assert_eq!(m.timestep(), p.simulation.timestep);
-        assert_eq!(m.integrator(), ffi::mjtIntegrator__mjINT_RK4 as i32);
+        assert_eq!(m.integrator(), Integrator::Rk4);
     }
 }

@@ -341,6 +341,7 @@ def verify(
     shard: Optional[str] = None,
     progress: Progress = None,
     lock: Optional[Sequence[str]] = None,
+    mujoco: str = "2.2",
 ) -> Report:
     """``armbond verify``: every case of the robot through MuJoCo and the
     bond graph, every signal compared at every step.
@@ -362,6 +363,9 @@ def verify(
     ``progress(what, done, total)``.
     ``lock``: joints to weld where they stand, as ``verify --lock``
     (``["finger"]`` at its rest, ``["wrist=0.3"]`` at 0.3 rad or m).
+    ``mujoco``: the MuJoCo version, as ``verify --mujoco``: ``"2.2"`` (the
+    default), ``"4.1"``, or ``"all"`` (each case in each version, then the
+    versions compared with each other: the report's ``mujoco_versions``).
     """
     cb = _print_progress if progress is True else (progress or None)
     if isinstance(lock, str):
@@ -391,6 +395,7 @@ def verify(
         shard=shard,
         progress=cb,
         lock=None if lock is None else [str(x) for x in lock],
+        mujoco=str(mujoco),
     )
     report = json.loads(d["report"])
     by_name = {c["name"]: c for c in report["cases"]}

@@ -631,7 +631,7 @@ impl BondGraph {
 /// `armbond verify`: the same options, validated by the command's own
 /// code, and the same report; returns a dict the Python layer wraps.
 #[pyfunction]
-#[pyo3(signature = (*, urdf=None, model=None, drives=None, motions=None, dt=None, integrator="rk4", gravity=None, tolerances=None, params=None, bondgraph_params=None, six_dof=None, mode="all", motion="all", drive="all", reference=false, out=None, force=false, rrd=true, plots=true, log_hz=50.0, signals=true, shard=None, progress=None, lock=None))]
+#[pyo3(signature = (*, urdf=None, model=None, drives=None, motions=None, dt=None, integrator="rk4", gravity=None, tolerances=None, params=None, bondgraph_params=None, six_dof=None, mode="all", motion="all", drive="all", reference=false, out=None, force=false, rrd=true, plots=true, log_hz=50.0, signals=true, shard=None, progress=None, lock=None, mujoco="2.2"))]
 #[allow(clippy::too_many_arguments)]
 fn verify<'py>(
     py: Python<'py>,
@@ -659,6 +659,7 @@ fn verify<'py>(
     shard: Option<&str>,
     progress: Option<Py<PyAny>>,
     lock: Option<Vec<String>>,
+    mujoco: &str,
 ) -> PyResult<Bound<'py, PyDict>> {
     if urdf.is_none() {
         for (name, given) in [
@@ -720,6 +721,8 @@ fn verify<'py>(
         plots_dir: None,
         no_plots: !plots,
         shard,
+        mujoco: armbond::cli::common::parse_mujoco(mujoco)
+            .map_err(|e| InputError::new_err(format!("mujoco: {e}")))?,
         run: RunOut {
             out: out.clone(),
             force,

@@ -151,6 +151,7 @@ pub fn scenario(
                 .iter()
                 .map(|&m| (m.name().to_owned(), m.trajectory(trusted)))
                 .collect(),
+            mujoco: Default::default(),
         },
         ctx,
     )

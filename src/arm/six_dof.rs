@@ -397,6 +397,7 @@ pub fn scenario(
                 gravity: Some(compensation),
             },
             motions,
+            mujoco: Default::default(),
         },
         ctx,
     )

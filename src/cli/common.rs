@@ -65,6 +65,77 @@ impl FixedArg {
     }
 }
 
+/// `--mujoco`: the MuJoCo versions a command runs, oldest first.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MujocoArg {
+    /// The versions.
+    pub versions: Vec<crate::mujoco::Version>,
+    /// `all`: every version that loads (one that does not is left out with
+    /// a warning); otherwise the one named, which must load.
+    pub all: bool,
+}
+
+/// Reads `--mujoco 2.2|4.1|all` (also `2.2.2`, `4`, `4.1.0`).
+pub fn parse_mujoco(s: &str) -> Result<MujocoArg, String> {
+    use crate::mujoco::Version;
+    if s == "all" {
+        return Ok(MujocoArg {
+            versions: Version::ALL.to_vec(),
+            all: true,
+        });
+    }
+    Version::parse(s)
+        .map(|v| MujocoArg {
+            versions: vec![v],
+            all: false,
+        })
+        .ok_or_else(|| format!("`{s}` is not a MuJoCo version armbond runs: 2.2, 4.1 or all"))
+}
+
+impl MujocoArg {
+    /// The versions to run: for `all`, those that load (a warning for each
+    /// that does not, an error when none does); otherwise the one named, an
+    /// error when it does not load. Recorded in the run's provenance.
+    pub fn resolve(&self, ctx: &RunContext) -> anyhow::Result<Vec<crate::mujoco::Version>> {
+        let mut out = Vec::new();
+        for &v in &self.versions {
+            match v.available() {
+                Ok(()) => out.push(v),
+                Err(e) if self.all => ctx.warn(&format!("--mujoco all: left out: {e}")),
+                Err(e) => return Err(anyhow::Error::new(e).context(format!("--mujoco {v}"))),
+            }
+        }
+        if out.is_empty() {
+            anyhow::bail!("--mujoco all: no MuJoCo version loads");
+        }
+        for &v in &out {
+            ctx.used_mujoco(v);
+        }
+        Ok(out)
+    }
+}
+
+/// The scenarios in each of `versions`: unchanged for the default version
+/// alone; otherwise each compiled again in each version (version-major
+/// order), renamed `NAME-mujoco-RELEASE` when there are several.
+pub fn in_versions(
+    base: Vec<Scenario>,
+    versions: &[crate::mujoco::Version],
+    ctx: &RunContext,
+) -> anyhow::Result<Vec<Scenario>> {
+    if versions == [crate::mujoco::Version::default()] {
+        return Ok(base);
+    }
+    let rename = versions.len() > 1;
+    let mut out = Vec::with_capacity(base.len() * versions.len());
+    for &v in versions {
+        for sc in &base {
+            out.push(sc.with_mujoco(v, rename, ctx)?);
+        }
+    }
+    Ok(out)
+}
+
 /// A `--lock JOINT[=POSITION]` argument: the joint's name and where to
 /// weld it (rad or m; none: its rest, 0 or the middle of its limits).
 pub fn parse_lock(s: &str) -> Result<(String, Option<f64>), String> {

@@ -221,7 +221,7 @@ pub fn run(args: Vec<OsString>, sink: Arc<dyn Sink>) -> u8 {
     }
 }
 
-/// `--version`: armbond's version and the MuJoCo library it loads (made
+/// `--version`: armbond's version and each MuJoCo library, whether it loads (made
 /// once per process: clap takes a static string).
 pub fn long_version() -> &'static str {
     static TEXT: std::sync::OnceLock<String> = std::sync::OnceLock::new();
@@ -229,15 +229,21 @@ pub fn long_version() -> &'static str {
 }
 
 fn version_text() -> String {
-    let mj = crate::mujoco::version();
-    format!(
-        "{} (MuJoCo library {}.{}.{}, mj_version() = {mj}; bindings for {})",
-        env!("CARGO_PKG_VERSION"),
-        mj / 100,
-        mj / 10 % 10,
-        mj % 10,
-        crate::mujoco::REQUIRED_VERSION
-    )
+    use crate::mujoco::Version;
+    let mut text = env!("CARGO_PKG_VERSION").to_owned();
+    for v in Version::ALL {
+        let default = if v == Version::default() {
+            ", the default"
+        } else {
+            ""
+        };
+        let state = match v.available() {
+            Ok(()) => format!("loads (mj_version() = {})", v.code()),
+            Err(e) => format!("not available: {e}"),
+        };
+        text.push_str(&format!("\nMuJoCo {v}{default}: {state}"));
+    }
+    text
 }
 
 /// The error and its causes on one line, `a: b: c`, leaving out a cause

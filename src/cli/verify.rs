@@ -11,8 +11,8 @@ use rayon::prelude::*;
 
 use super::Outcome;
 use super::common::{
-    Checks, FixedArg, ModeArg, RunOut, Target, check_output_path, is_stdout, publish_run,
-    tolerances,
+    Checks, FixedArg, ModeArg, MujocoArg, RunOut, Target, check_output_path, in_versions,
+    is_stdout, publish_run, tolerances,
 };
 use crate::harness::record::{self, RateError};
 use crate::harness::scenario::{STANDARD_GRAVITY, Scenario, UrdfSettings};
@@ -20,6 +20,10 @@ use crate::harness::shard::Shard;
 use crate::harness::verify::{self, CaseResult, Comparison, DriveKind};
 use crate::output::Staging;
 use crate::run::RunContext;
+
+/// Poses per motion at which `--mujoco all` compares the versions (evenly
+/// spaced from the motion's start to its end).
+pub const VERSION_POSES: usize = 5;
 
 /// Which drives to run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -118,6 +122,13 @@ pub struct Args {
     /// one report. Slurm: `--shard $SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT`.
     #[arg(long, value_parser = parse_shard)]
     pub shard: Option<Shard>,
+    /// The MuJoCo version to compare against: 2.2 (2.2.2, Debian's, the
+    /// default), 4.1 (4.1.0, PyPI's mujoco-core), or all: every case in each
+    /// version that loads (cases named NAME-mujoco-RELEASE-...), then the
+    /// versions compared with each other on the robot's poses (mass matrix,
+    /// bias forces, body frames).
+    #[arg(long, default_value = "2.2", value_name = "2.2|4.1|all", value_parser = super::common::parse_mujoco)]
+    pub mujoco: MujocoArg,
     #[command(flatten)]
     #[allow(missing_docs)]
     pub run: RunOut,
@@ -146,6 +157,8 @@ pub struct Options {
     pub plots_dir: Option<Option<PathBuf>>,
     /// Only this shard of the case matrix.
     pub shard: Option<Shard>,
+    /// The MuJoCo versions.
+    pub mujoco: MujocoArg,
     /// The run directory: `None` writes nothing but the files named
     /// explicitly (a library caller's choice; the command line always has
     /// one).
@@ -202,6 +215,7 @@ impl Args {
             log_hz: self.log_hz,
             plots_dir: (!self.no_plots).then(|| self.plots_dir.clone()),
             shard: self.shard,
+            mujoco: self.mujoco.clone(),
             run: Some(self.run.clone()),
         })
     }
@@ -319,7 +333,10 @@ pub fn run(o: &Options, ctx: &RunContext, keep_traces: bool) -> anyhow::Result<V
             check_output_path(&d.join("case")).context(flag)?;
         }
     }
-    let scenarios = o.target.scenarios(ctx)?;
+    let versions = o.mujoco.resolve(ctx)?;
+    let base = o.target.scenarios(ctx)?;
+    let base_names: Vec<String> = base.iter().map(|s| s.name().to_owned()).collect();
+    let scenarios = in_versions(base, &versions, ctx)?;
     let mut tol = tolerances(ctx, o.tolerances.as_deref())?;
     // A user's model may say how far it may depart.
     for sc in &scenarios {
@@ -447,6 +464,26 @@ pub fn run(o: &Options, ctx: &RunContext, keep_traces: bool) -> anyhow::Result<V
         results.len() - failed.len(),
         results.len()
     ));
+    // The versions against each other: scenario b of version k is
+    // scenarios[k * nb + b] (in_versions' order).
+    let nb = base_names.len();
+    let mut differences = Vec::new();
+    for (k, _) in versions.iter().enumerate().skip(1) {
+        for (b, name) in base_names.iter().enumerate() {
+            let d = crate::harness::versions::compare(
+                name,
+                &scenarios[b],
+                &scenarios[k * nb + b],
+                VERSION_POSES,
+                tol.versions.relative.max,
+            )
+            .with_context(|| format!("comparing the MuJoCo versions on {name}"))?;
+            for line in d.lines() {
+                say(&line);
+            }
+            differences.push(d);
+        }
+    }
     // A user's model that fails: which term of which joint departs, along
     // the motion of the first failing case.
     if let Some(r) = failed.first() {
@@ -472,6 +509,9 @@ pub fn run(o: &Options, ctx: &RunContext, keep_traces: bool) -> anyhow::Result<V
     }
     let provenance = ctx.provenance();
     let mut report = verify::report_json(&scenarios, &tol, &results, &provenance);
+    if !differences.is_empty() {
+        report["mujoco_versions"] = serde_json::to_value(&differences)?;
+    }
     if let Some(shard) = o.shard {
         report["shard"] = crate::harness::shard::report_entry(shard, &all_cases);
     }
@@ -479,7 +519,7 @@ pub fn run(o: &Options, ctx: &RunContext, keep_traces: bool) -> anyhow::Result<V
     if let Some(j) = json {
         out.write(j, report.as_bytes())?;
     }
-    let pass = failed.is_empty();
+    let pass = failed.is_empty() && differences.iter().all(|d| d.pass);
     let run_dir = match run {
         Some(run) => {
             let dir = publish_run(

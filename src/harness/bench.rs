@@ -594,7 +594,7 @@ pub fn time_verify(
             let t0 = Instant::now();
             super::record::write_case(
                 &dir.join(crate::names::file_name(&r.name, "rrd")),
-                &super::record::CaseSummary::of(&r, &specs, s.options()),
+                &super::record::CaseSummary::of(&r, &specs, s.options(), s.setup().mujoco),
                 &super::record::RobotShape { robot: s.trusted() },
                 &specs,
                 &traces.mujoco,

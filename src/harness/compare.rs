@@ -157,6 +157,10 @@ pub struct Tolerances {
     /// `armbond inverse` (default: the built-in file's).
     #[serde(default = "builtin_inverse")]
     pub inverse: InverseCriterion,
+    /// `verify --mujoco all`'s comparison of the versions (default: the
+    /// built-in file's).
+    #[serde(default = "builtin_versions")]
+    pub versions: VersionCriterion,
 }
 
 /// A largest allowed value with its reason.
@@ -184,6 +188,20 @@ pub struct InverseCriterion {
     /// Largest |tau_bondgraph - tau_mujoco| relative to the largest
     /// |tau_mujoco| along the motion.
     pub relative: Bound,
+}
+
+/// When two MuJoCo versions agree on a robot ([`crate::harness::versions`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VersionCriterion {
+    /// Largest difference of the mass matrix, the bias forces, the body
+    /// positions or orientations, relative to the quantity's largest entry
+    /// at the pose.
+    pub relative: Bound,
+}
+
+fn builtin_versions() -> VersionCriterion {
+    Tolerances::builtin().versions
 }
 
 fn builtin_converge() -> ConvergeCriterion {

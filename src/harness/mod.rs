@@ -23,3 +23,4 @@ pub mod shard;
 pub mod trajectory;
 pub mod user_model;
 pub mod verify;
+pub mod versions;

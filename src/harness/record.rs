@@ -147,11 +147,13 @@ pub struct CaseSummary<'a> {
 
 impl<'a> CaseSummary<'a> {
     /// The summary of a verified case, for the signals `specs` (matched to
-    /// its reports by name), with the scenario's options as provenance.
+    /// its reports by name), with the scenario's options and MuJoCo version
+    /// as provenance.
     pub fn of(
         r: &'a super::verify::CaseResult,
         specs: &[SignalSpec],
         options: &crate::robot::SimOptions,
+        mujoco: crate::mujoco::Version,
     ) -> CaseSummary<'a> {
         let failures = r.failures();
         let verdict = if !r.pass {
@@ -184,7 +186,7 @@ impl<'a> CaseSummary<'a> {
         let mut provenance = format!(
             "armbond {}, MuJoCo {}; model `{}`, step {} s, {}, gravity {} m/s^2",
             env!("CARGO_PKG_VERSION"),
-            crate::run::provenance::Provenance::new().mujoco,
+            mujoco,
             options.model_name,
             options.timestep,
             options.integrator,
@@ -634,7 +636,7 @@ pub fn write_case_files(
         let specs = super::compare::signals(scenario.trusted());
         write_case(
             path,
-            &CaseSummary::of(r, &specs, scenario.options()),
+            &CaseSummary::of(r, &specs, scenario.options(), scenario.setup().mujoco),
             &shape,
             &specs,
             &traces.mujoco,

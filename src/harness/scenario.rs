@@ -15,7 +15,7 @@ use super::mujoco_engine::MujocoEngine;
 use super::trajectory::{Trajectory, TrajectoryError, default_sweeps, load_motions};
 use super::user_model::{AttachError, UserModel};
 use crate::input::Source;
-use crate::mujoco::{Model, MujocoError};
+use crate::mujoco::{Model, MujocoError, Version};
 use crate::robot::bondgraph::{RobotGraph, RobotGraphError};
 use crate::robot::{DriveFile, Integrator, Robot, RobotError, SimOptions};
 use crate::run::RunContext;
@@ -189,6 +189,8 @@ pub struct Setup {
     pub controller: Controller,
     /// Named motions.
     pub motions: Vec<(String, Trajectory)>,
+    /// The MuJoCo version the trusted robot runs in.
+    pub mujoco: Version,
 }
 
 /// The energy of a bond-graph run.
@@ -346,6 +348,32 @@ impl Scenario {
         })
     }
 
+    /// The same scenario with its trusted robot in another MuJoCo version,
+    /// named `NAME-mujoco-RELEASE` when `rename`; the bond graph is shared,
+    /// only the MuJoCo models are compiled again.
+    pub fn with_mujoco(
+        &self,
+        version: Version,
+        rename: bool,
+        ctx: &RunContext,
+    ) -> Result<Scenario, ScenarioError> {
+        let mut setup = self.setup.clone();
+        setup.mujoco = version;
+        if rename {
+            setup.name = format!("{}-mujoco-{version}", setup.name);
+        }
+        let (mjcf, mujoco, softened) =
+            setup.compile_mujoco_models(ctx, &format!(" in MuJoCo {version}"))?;
+        Ok(Scenario {
+            setup,
+            mjcf,
+            mujoco: Arc::new(mujoco),
+            softened,
+            graph: self.graph.clone(),
+            user: self.user.clone(),
+        })
+    }
+
     /// What the scenario is made of.
     pub fn setup(&self) -> &Setup {
         &self.setup
@@ -445,11 +473,10 @@ impl Scenario {
     /// whose step the scenario did not choose. MuJoCo's implicit integrator
     /// has no explicit limit and is not checked.
     pub fn check_model_step(&self, model: &Model) -> Result<(), ScenarioError> {
-        use crate::mujoco::ffi;
-        let integrator = match model.integrator() as u32 {
-            x if x == ffi::mjtIntegrator__mjINT_EULER => Integrator::Euler,
-            x if x == ffi::mjtIntegrator__mjINT_RK4 => Integrator::Rk4,
-            _ => return Ok(()),
+        let integrator = match model.integrator() {
+            crate::mujoco::Integrator::Euler => Integrator::Euler,
+            crate::mujoco::Integrator::Rk4 => Integrator::Rk4,
+            crate::mujoco::Integrator::Other(_) => return Ok(()),
         };
         let dt = model.timestep();
         if !(dt.is_finite() && dt > 0.0) {
@@ -664,6 +691,7 @@ impl Scenario {
             options,
             controller,
             motions,
+            mujoco: Default::default(),
         };
         // The default step is a rule of thumb on the drives' modes; where
         // the step check finds it unstable (a stiff damper, a fast loop),
@@ -771,11 +799,13 @@ impl Setup {
         let mjcf: Arc<str> =
             crate::robot::mjcf::write_with_impedance(&self.trusted, &self.options, impedance)
                 .into();
-        let mujoco = Model::from_xml_str(&mjcf, &format!("{}.xml", self.options.model_name))
-            .map_err(|source| ScenarioError::Mujoco {
+        let name = format!("{}.xml", self.options.model_name);
+        let mujoco = Model::from_xml_str_with(&mjcf, &name, self.mujoco).map_err(|source| {
+            ScenarioError::Mujoco {
                 name: self.name.clone(),
                 source,
-            })?;
+            }
+        })?;
         Ok((mjcf, mujoco))
     }
 

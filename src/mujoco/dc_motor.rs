@@ -9,12 +9,11 @@
 //! motor torque = Kt i (actuator_force),  joint torque = N Kt i.
 //! ```
 //!
-//! MuJoCo 2.2 calls the global `mjcb_act_dyn` for `di/dt`. The engine clamps
+//! MuJoCo (2.2 and 4.1 alike) calls the global `mjcb_act_dyn` for `di/dt`;
+//! each version's hook is installed when its library is opened. The engine clamps
 //! only its own copy of `ctrl` to `ctrlrange`, so the callback clamps the
 //! voltage itself. The constants live in the actuator's own parameters, so an
 //! MJCF file is self-contained.
-
-use super::ffi;
 
 /// Index of the inductance L (H) in `dynprm`.
 pub const DYNPRM_INDUCTANCE: usize = 0;
@@ -47,46 +46,15 @@ impl DcMotor {
 /// Reads the motor constants of actuator `id` from a model, or `None` when
 /// the actuator is not a user-dynamics DC motor.
 pub fn motor_of(model: &super::Model, id: usize) -> Option<DcMotor> {
-    if id >= model.nu() || model.actuator_dyntype()[id] != ffi::mjtDyn__mjDYN_USER as i32 {
+    if id >= model.nu() || !model.actuator_user_dynamics(id) {
         return None;
     }
-    let dyn_prm = &model.actuator_dynprm()[id * ffi::mjNDYN as usize..];
-    let gain_prm = &model.actuator_gainprm()[id * ffi::mjNGAIN as usize..];
+    let dyn_prm = &model.actuator_dynprm()[id * super::ffi::mjNDYN as usize..];
+    let gain_prm = &model.actuator_gainprm()[id * super::ffi::mjNGAIN as usize..];
     Some(DcMotor {
         inductance: dyn_prm[DYNPRM_INDUCTANCE],
         resistance: dyn_prm[DYNPRM_RESISTANCE],
         back_emf_constant: dyn_prm[DYNPRM_BACK_EMF],
         torque_constant: gain_prm[0],
     })
-}
-
-/// The `mjcb_act_dyn` callback: `di/dt` of the DC motor of actuator `id`.
-///
-/// # Safety
-/// Called by MuJoCo with a valid model, data and actuator index.
-pub unsafe extern "C" fn act_dyn(m: *const ffi::mjModel, d: *const ffi::mjData, id: i32) -> f64 {
-    // SAFETY: MuJoCo passes valid pointers and an actuator index in range.
-    unsafe {
-        let m = &*m;
-        let d = &*d;
-        let id = id as usize;
-        let prm = m.actuator_dynprm.add(id * ffi::mjNDYN as usize);
-        let inductance = *prm.add(DYNPRM_INDUCTANCE);
-        if inductance <= 0.0 {
-            // Not one of ours (or an invalid model): no dynamics.
-            return 0.0;
-        }
-        let resistance = *prm.add(DYNPRM_RESISTANCE);
-        let back_emf = *prm.add(DYNPRM_BACK_EMF);
-        let mut v = *d.ctrl.add(id);
-        if *m.actuator_ctrllimited.add(id) != 0 {
-            let lo = *m.actuator_ctrlrange.add(2 * id);
-            let hi = *m.actuator_ctrlrange.add(2 * id + 1);
-            v = v.clamp(lo, hi);
-        }
-        let act_adr = id - (m.nu - m.na) as usize;
-        let i = *d.act.add(act_adr);
-        let w = *d.actuator_velocity.add(id);
-        (v - resistance * i - back_emf * w) / inductance
-    }
 }

@@ -58,6 +58,8 @@ pub struct RunContext {
     said: Mutex<HashSet<String>>,
     /// The inputs read, in order, each once, with its role.
     inputs: Mutex<Vec<(String, Arc<Source>)>>,
+    /// The MuJoCo versions models were compiled in.
+    mujoco: Mutex<std::collections::BTreeSet<crate::mujoco::Version>>,
 }
 
 impl Default for RunContext {
@@ -89,6 +91,7 @@ impl RunContext {
             sink,
             said: Mutex::new(HashSet::new()),
             inputs: Mutex::new(Vec::new()),
+            mujoco: Mutex::new(Default::default()),
         }
     }
 
@@ -180,7 +183,20 @@ impl RunContext {
                 p.source(role, s);
             }
         }
+        if let Ok(m) = self.mujoco.lock()
+            && !m.is_empty()
+        {
+            p.mujoco(&m.iter().copied().collect::<Vec<_>>());
+        }
         p
+    }
+
+    /// Records that the run compares against MuJoCo `version`, for the
+    /// provenance (which names the default version when none is recorded).
+    pub fn used_mujoco(&self, version: crate::mujoco::Version) {
+        if let Ok(mut m) = self.mujoco.lock() {
+            m.insert(version);
+        }
     }
 
     /// [`Interrupted`] once [`RunContext::interrupt`] is set.

@@ -28,7 +28,7 @@ pub struct Input {
 pub struct Provenance {
     /// armbond's version.
     pub armbond: &'static str,
-    /// The MuJoCo library loaded, e.g. `2.2.2`.
+    /// The MuJoCo versions compared against, e.g. `2.2.2` or `2.2.2, 4.1.0`.
     pub mujoco: String,
     /// The inputs, in the order the command read them.
     pub inputs: Vec<Input>,
@@ -43,12 +43,21 @@ impl Default for Provenance {
 impl Provenance {
     /// The versions, no inputs yet.
     pub fn new() -> Provenance {
-        let mj = crate::mujoco::version();
         Provenance {
             armbond: env!("CARGO_PKG_VERSION"),
-            mujoco: format!("{}.{}.{}", mj / 100, mj / 10 % 10, mj % 10),
+            mujoco: crate::mujoco::Version::default().to_string(),
             inputs: Vec::new(),
         }
+    }
+
+    /// Names the MuJoCo versions the run compared against, in order
+    /// (`2.2.2`, or `2.2.2, 4.1.0`).
+    pub fn mujoco(&mut self, versions: &[crate::mujoco::Version]) {
+        self.mujoco = versions
+            .iter()
+            .map(|v| v.release())
+            .collect::<Vec<_>>()
+            .join(", ");
     }
 
     /// Adds an input as it was read ([`Source`]): its path (or built-in

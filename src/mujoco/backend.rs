@@ -1,0 +1,554 @@
+// The safe wrapper over one MuJoCo version's bindings, written once and
+// included by each version's module (`v22.rs`, `v41.rs`). The including
+// module provides, before the `include!`:
+//
+// - `ffi`: the version's bindings, and `Api`, its table of functions;
+// - `VERSION`: the [`Version`] this is;
+// - `fn open() -> Result<&'static Api, MujocoError>`: the library, opened and
+//   its hooks installed once per process;
+// - `unsafe fn buffer_vfs(api, vfs, name, bytes) -> Result<(), String>`: a
+//   document put into an initialised VFS under `name`;
+// - `unsafe fn full_m(api, m, d, dst)`: `mj_fullM` in that version's form;
+// - `unsafe fn act_adr(m, actuator) -> Option<usize>`: the actuator's first
+//   activation, `None` when stateless;
+// - `fn outputs(m) -> usize`: the length of the per-force-output arrays
+//   (`actuator_force`, `actuator_velocity`, `actuator_gear`), one per
+//   actuator for joint transmissions;
+// - `unsafe fn output_of(m, actuator) -> usize`: the actuator's first entry
+//   in those arrays.
+//
+// Field names are the same in both versions for everything read here; a
+// field that moved would fail to compile in one of the two modules.
+
+use std::ffi::{CStr, CString, c_char};
+use std::path::Path;
+use std::ptr::NonNull;
+
+use super::{BodyField, Integrator, MujocoError};
+
+/// A compiled model of this version. Immutable once loaded.
+pub(super) struct Model {
+    api: &'static Api,
+    ptr: NonNull<ffi::mjModel>,
+}
+
+// SAFETY: an mjModel is never written after loading; MuJoCo reads it from
+// many threads in its own samples. The function table is immutable.
+unsafe impl Send for Model {}
+// SAFETY: as above, only shared reads.
+unsafe impl Sync for Model {}
+
+impl Drop for Model {
+    fn drop(&mut self) {
+        // SAFETY: the pointer came from mj_loadXML and is dropped once.
+        unsafe { self.api.mj_deleteModel(self.ptr.as_ptr()) }
+    }
+}
+
+impl Model {
+    /// `mj_loadXML` of a file already checked by the caller.
+    pub(super) fn from_c_path(c_path: &CStr, path: &Path) -> Result<Model, MujocoError> {
+        let api = open()?;
+        Self::load(api, c_path, None, path)
+    }
+
+    /// Loads a document held in memory; `name` decides the parser (".urdf"
+    /// suffix for URDF) and names it in errors.
+    pub(super) fn from_xml_str(xml: &str, name: &str) -> Result<Model, MujocoError> {
+        let api = open()?;
+        let load_err = |message: String| MujocoError::Load {
+            version: VERSION,
+            path: name.into(),
+            message,
+        };
+        let c_name = CString::new(name).map_err(|_| load_err("name contains NUL".into()))?;
+        // The 2.2 VFS is about 2 MB: keep it on the heap.
+        // SAFETY: mjVFS is plain data (ints, chars, raw pointers); all-zero is
+        // a valid state for mj_defaultVFS to initialise.
+        let mut vfs: Box<ffi::mjVFS> = unsafe { Box::new_zeroed().assume_init() };
+        // SAFETY: vfs is valid memory of the right type.
+        unsafe { api.mj_defaultVFS(vfs.as_mut()) };
+        // SAFETY: an initialised VFS; buffer_vfs copies the bytes.
+        if let Err(e) = unsafe { buffer_vfs(api, vfs.as_mut(), &c_name, xml.as_bytes()) } {
+            // SAFETY: frees what the VFS holds, once.
+            unsafe { api.mj_deleteVFS(vfs.as_mut()) };
+            return Err(load_err(e));
+        }
+        let result = Self::load(api, &c_name, Some(vfs.as_ref()), Path::new(name));
+        // SAFETY: frees what the VFS holds, once.
+        unsafe { api.mj_deleteVFS(vfs.as_mut()) };
+        result
+    }
+
+    /// `mj_loadXML`; an error carries MuJoCo's own text and names `path`.
+    fn load(
+        api: &'static Api,
+        c_path: &CStr,
+        vfs: Option<&ffi::mjVFS>,
+        path: &Path,
+    ) -> Result<Model, MujocoError> {
+        let mut err = vec![0 as c_char; 1000];
+        let vfs_ptr = vfs.map_or(std::ptr::null(), |v| v as *const ffi::mjVFS);
+        // SAFETY: valid C string, optional VFS, error buffer of the size given.
+        let ptr =
+            unsafe { api.mj_loadXML(c_path.as_ptr(), vfs_ptr, err.as_mut_ptr(), err.len() as i32) };
+        match NonNull::new(ptr) {
+            Some(ptr) => Ok(Model { api, ptr }),
+            None => {
+                // SAFETY: MuJoCo NUL-terminates the error text in the buffer.
+                let msg = unsafe { CStr::from_ptr(err.as_ptr()) }
+                    .to_string_lossy()
+                    .trim()
+                    .to_owned();
+                Err(MujocoError::Load {
+                    version: VERSION,
+                    path: path.to_owned(),
+                    message: if msg.is_empty() {
+                        "unknown error".into()
+                    } else {
+                        msg
+                    },
+                })
+            }
+        }
+    }
+
+    fn raw(&self) -> &ffi::mjModel {
+        // SAFETY: the pointer is valid for the life of self.
+        unsafe { self.ptr.as_ref() }
+    }
+
+    pub(super) fn nq(&self) -> usize {
+        self.raw().nq as usize
+    }
+    pub(super) fn nv(&self) -> usize {
+        self.raw().nv as usize
+    }
+    pub(super) fn nu(&self) -> usize {
+        self.raw().nu as usize
+    }
+    pub(super) fn na(&self) -> usize {
+        self.raw().na as usize
+    }
+    pub(super) fn nbody(&self) -> usize {
+        self.raw().nbody as usize
+    }
+    pub(super) fn njnt(&self) -> usize {
+        self.raw().njnt as usize
+    }
+    pub(super) fn timestep(&self) -> f64 {
+        self.raw().opt.timestep
+    }
+
+    fn id(&self, obj: ffi::mjtObj, kind: &'static str, name: &str) -> Result<usize, MujocoError> {
+        let unknown = || MujocoError::UnknownName {
+            kind,
+            name: name.to_owned(),
+        };
+        let c = CString::new(name).map_err(|_| unknown())?;
+        // SAFETY: valid model and C string.
+        let id = unsafe { self.api.mj_name2id(self.ptr.as_ptr(), obj as i32, c.as_ptr()) };
+        usize::try_from(id).map_err(|_| unknown())
+    }
+
+    pub(super) fn joint_id(&self, name: &str) -> Result<usize, MujocoError> {
+        self.id(ffi::mjOBJ_JOINT, "joint", name)
+    }
+    pub(super) fn actuator_id(&self, name: &str) -> Result<usize, MujocoError> {
+        self.id(ffi::mjOBJ_ACTUATOR, "actuator", name)
+    }
+    pub(super) fn body_id(&self, name: &str) -> Result<usize, MujocoError> {
+        self.id(ffi::mjOBJ_BODY, "body", name)
+    }
+
+    pub(super) fn body_name(&self, id: usize) -> Option<String> {
+        // SAFETY: valid model; mj_id2name returns NULL or a NUL-terminated name.
+        let p = unsafe {
+            self.api
+                .mj_id2name(self.ptr.as_ptr(), ffi::mjOBJ_BODY as i32, id as i32)
+        };
+        // SAFETY: non-NULL, NUL-terminated, owned by the model.
+        (!p.is_null()).then(|| unsafe { CStr::from_ptr(p) }.to_string_lossy().into_owned())
+    }
+
+    pub(super) fn joint_qpos_adr(&self, joint: usize) -> usize {
+        self.slice_i32(self.raw().jnt_qposadr, self.njnt())[joint] as usize
+    }
+    pub(super) fn joint_dof_adr(&self, joint: usize) -> usize {
+        self.slice_i32(self.raw().jnt_dofadr, self.njnt())[joint] as usize
+    }
+    pub(super) fn actuator_act_adr(&self, actuator: usize) -> Option<usize> {
+        if actuator >= self.nu() {
+            return None;
+        }
+        // SAFETY: a valid model and an actuator index in range.
+        unsafe { act_adr(self.raw(), actuator) }
+    }
+
+    pub(super) fn actuator_joint(&self, actuator: usize) -> Option<usize> {
+        let m = self.raw();
+        let ty = self
+            .slice_i32(m.actuator_trntype, self.nu())
+            .get(actuator)?;
+        if *ty != ffi::mjTRN_JOINT as i32 {
+            return None;
+        }
+        usize::try_from(self.slice_i32(m.actuator_trnid, 2 * self.nu())[2 * actuator]).ok()
+    }
+
+    pub(super) fn joint_is_slide(&self, joint: usize) -> bool {
+        self.slice_i32(self.raw().jnt_type, self.njnt())[joint] == ffi::mjJNT_SLIDE as i32
+    }
+
+    pub(super) fn body_array(&self, field: BodyField) -> &[f64] {
+        let m = self.raw();
+        let (ptr, width) = match field {
+            BodyField::Pos => (m.body_pos, 3),
+            BodyField::Quat => (m.body_quat, 4),
+            BodyField::Ipos => (m.body_ipos, 3),
+            BodyField::Iquat => (m.body_iquat, 4),
+            BodyField::Mass => (m.body_mass, 1),
+            BodyField::Inertia => (m.body_inertia, 3),
+        };
+        self.slice_f64(ptr, self.nbody() * width)
+    }
+
+    pub(super) fn jnt_axis(&self) -> &[f64] {
+        self.slice_f64(self.raw().jnt_axis, self.njnt() * 3)
+    }
+    pub(super) fn jnt_pos(&self) -> &[f64] {
+        self.slice_f64(self.raw().jnt_pos, self.njnt() * 3)
+    }
+    pub(super) fn jnt_bodyid(&self) -> &[i32] {
+        self.slice_i32(self.raw().jnt_bodyid, self.njnt())
+    }
+    pub(super) fn body_parentid(&self) -> &[i32] {
+        self.slice_i32(self.raw().body_parentid, self.nbody())
+    }
+    pub(super) fn dof_armature(&self) -> &[f64] {
+        self.slice_f64(self.raw().dof_armature, self.nv())
+    }
+    pub(super) fn actuator_gear(&self) -> &[f64] {
+        self.slice_f64(self.raw().actuator_gear, outputs(self.raw()) * 6)
+    }
+    pub(super) fn actuator_dynprm(&self) -> &[f64] {
+        self.slice_f64(self.raw().actuator_dynprm, self.nu() * ffi::mjNDYN as usize)
+    }
+    pub(super) fn actuator_gainprm(&self) -> &[f64] {
+        self.slice_f64(
+            self.raw().actuator_gainprm,
+            self.nu() * ffi::mjNGAIN as usize,
+        )
+    }
+    pub(super) fn actuator_user_dynamics(&self, actuator: usize) -> bool {
+        self.slice_i32(self.raw().actuator_dyntype, self.nu())
+            .get(actuator)
+            .is_some_and(|&t| t == ffi::mjDYN_USER as i32)
+    }
+    pub(super) fn gravity(&self) -> [f64; 3] {
+        self.raw().opt.gravity
+    }
+    pub(super) fn integrator(&self) -> Integrator {
+        match self.raw().opt.integrator as u32 {
+            ffi::mjINT_EULER => Integrator::Euler,
+            ffi::mjINT_RK4 => Integrator::Rk4,
+            other => Integrator::Other(other as i32),
+        }
+    }
+
+    fn slice_f64(&self, ptr: *const f64, len: usize) -> &[f64] {
+        if len == 0 {
+            return &[];
+        }
+        // SAFETY: MuJoCo allocates each array with the length its header documents.
+        unsafe { std::slice::from_raw_parts(ptr, len) }
+    }
+    fn slice_i32(&self, ptr: *const i32, len: usize) -> &[i32] {
+        if len == 0 {
+            return &[];
+        }
+        // SAFETY: as slice_f64.
+        unsafe { std::slice::from_raw_parts(ptr, len) }
+    }
+}
+
+/// The mutable simulation state of one model of this version.
+pub(super) struct Data<'m> {
+    model: &'m Model,
+    ptr: NonNull<ffi::mjData>,
+}
+
+// SAFETY: an mjData is owned by one Data and only touched through &mut.
+unsafe impl Send for Data<'_> {}
+
+impl Drop for Data<'_> {
+    fn drop(&mut self) {
+        // SAFETY: allocated by mj_makeData, freed once.
+        unsafe { self.model.api.mj_deleteData(self.ptr.as_ptr()) }
+    }
+}
+
+macro_rules! data_slices {
+    ($( $get:ident, $get_mut:ident, $field:ident, $len:expr; )*) => {
+        $(
+            pub(super) fn $get(&self) -> &[f64] {
+                let len = $len(self.model);
+                if len == 0 { return &[]; }
+                // SAFETY: MuJoCo allocates the array with this length.
+                unsafe { std::slice::from_raw_parts(self.raw().$field, len) }
+            }
+            pub(super) fn $get_mut(&mut self) -> &mut [f64] {
+                let len = $len(self.model);
+                if len == 0 { return &mut []; }
+                // SAFETY: as above, and &mut self gives exclusive access.
+                unsafe { std::slice::from_raw_parts_mut(self.raw_mut().$field, len) }
+            }
+        )*
+    };
+}
+
+impl<'m> Data<'m> {
+    pub(super) fn new(model: &'m Model) -> Data<'m> {
+        // SAFETY: valid model.
+        let ptr = unsafe { model.api.mj_makeData(model.ptr.as_ptr()) };
+        Data {
+            model,
+            ptr: NonNull::new(ptr).expect("mj_makeData returned NULL: out of memory"),
+        }
+    }
+
+    fn raw(&self) -> &ffi::mjData {
+        // SAFETY: valid for the life of self.
+        unsafe { self.ptr.as_ref() }
+    }
+    fn raw_mut(&mut self) -> &mut ffi::mjData {
+        // SAFETY: valid, and &mut self is exclusive.
+        unsafe { self.ptr.as_mut() }
+    }
+
+    pub(super) fn time(&self) -> f64 {
+        self.raw().time
+    }
+
+    pub(super) fn reset(&mut self) {
+        // SAFETY: valid model and data.
+        unsafe {
+            self.model
+                .api
+                .mj_resetData(self.model.ptr.as_ptr(), self.ptr.as_ptr())
+        }
+    }
+
+    data_slices! {
+        qpos, qpos_mut, qpos, |m: &Model| m.nq();
+        qvel, qvel_mut, qvel, |m: &Model| m.nv();
+        act, act_mut, act, |m: &Model| m.na();
+        ctrl, ctrl_mut, ctrl, |m: &Model| m.nu();
+        qacc, qacc_mut, qacc, |m: &Model| m.nv();
+        act_dot, act_dot_mut, act_dot, |m: &Model| m.na();
+        actuator_force, actuator_force_mut, actuator_force, |m: &Model| outputs(m.raw());
+        actuator_velocity, actuator_velocity_mut, actuator_velocity, |m: &Model| outputs(m.raw());
+        qfrc_actuator, qfrc_actuator_mut, qfrc_actuator, |m: &Model| m.nv();
+        qfrc_bias, qfrc_bias_mut, qfrc_bias, |m: &Model| m.nv();
+        qfrc_passive, qfrc_passive_mut, qfrc_passive, |m: &Model| m.nv();
+        qfrc_applied, qfrc_applied_mut, qfrc_applied, |m: &Model| m.nv();
+        qfrc_inverse, qfrc_inverse_mut, qfrc_inverse, |m: &Model| m.nv();
+        xpos, xpos_mut, xpos, |m: &Model| 3 * m.nbody();
+        xmat, xmat_mut, xmat, |m: &Model| 9 * m.nbody();
+        xipos, xipos_mut, xipos, |m: &Model| 3 * m.nbody();
+        ximat, ximat_mut, ximat, |m: &Model| 9 * m.nbody();
+        xanchor, xanchor_mut, xanchor, |m: &Model| 3 * m.njnt();
+        xaxis, xaxis_mut, xaxis, |m: &Model| 3 * m.njnt();
+    }
+
+    pub(super) fn energy(&self) -> [f64; 2] {
+        self.raw().energy
+    }
+
+    pub(super) fn step(&mut self) -> Result<(), MujocoError> {
+        let api = self.model.api;
+        // SAFETY: valid model and data.
+        self.run_checked(|m, d| unsafe { api.mj_step(m, d) })
+    }
+
+    pub(super) fn forward(&mut self) -> Result<(), MujocoError> {
+        let api = self.model.api;
+        // SAFETY: valid model and data.
+        self.run_checked(|m, d| unsafe { api.mj_forward(m, d) })
+    }
+
+    pub(super) fn inverse(&mut self) -> Result<(), MujocoError> {
+        let api = self.model.api;
+        // SAFETY: valid model and data.
+        self.run_checked(|m, d| unsafe { api.mj_inverse(m, d) })
+    }
+
+    pub(super) fn full_mass_matrix(&self) -> Vec<f64> {
+        let nv = self.model.nv();
+        let mut dst = vec![0.0; nv * nv];
+        // SAFETY: dst has nv*nv entries; qM was computed by the last forward pass.
+        unsafe {
+            full_m(
+                self.model.api,
+                self.model.ptr.as_ptr(),
+                self.ptr.as_ptr(),
+                dst.as_mut_ptr(),
+            )
+        };
+        dst
+    }
+
+    fn run_checked(
+        &mut self,
+        f: impl FnOnce(*const ffi::mjModel, *mut ffi::mjData),
+    ) -> Result<(), MujocoError> {
+        let before: Vec<i32> = self.raw().warning.iter().map(|w| w.number).collect();
+        super::take_warning();
+        let time = self.time();
+        f(self.model.ptr.as_ptr(), self.ptr.as_ptr());
+        let raised = self
+            .raw()
+            .warning
+            .iter()
+            .zip(&before)
+            .any(|(w, b)| w.number > *b);
+        if raised {
+            let message = super::take_warning().unwrap_or_else(|| "unspecified warning".into());
+            return Err(MujocoError::Simulation { time, message });
+        }
+        Ok(())
+    }
+}
+
+/// The `mjcb_act_dyn` hook: `di/dt` of the DC motor of actuator `id`
+/// ([`super::dc_motor`]), the voltage clamped to `ctrlrange` here because
+/// MuJoCo clamps only its own copy of `ctrl`.
+///
+/// # Safety
+/// Called by MuJoCo with a valid model, data and actuator index.
+unsafe extern "C" fn act_dyn(m: *const ffi::mjModel, d: *const ffi::mjData, id: i32) -> f64 {
+    use super::dc_motor::{DYNPRM_BACK_EMF, DYNPRM_INDUCTANCE, DYNPRM_RESISTANCE};
+    // SAFETY: MuJoCo passes valid pointers and an actuator index in range.
+    unsafe {
+        let m = &*m;
+        let d = &*d;
+        let id = id as usize;
+        let prm = m.actuator_dynprm.add(id * ffi::mjNDYN as usize);
+        let inductance = *prm.add(DYNPRM_INDUCTANCE);
+        let Some(act) = act_adr(m, id) else {
+            return 0.0;
+        };
+        if inductance <= 0.0 {
+            // Not one of ours (or an invalid model): no dynamics.
+            return 0.0;
+        }
+        let resistance = *prm.add(DYNPRM_RESISTANCE);
+        let back_emf = *prm.add(DYNPRM_BACK_EMF);
+        let mut v = *d.ctrl.add(id);
+        // mjtByte in 2.2, bool in 4.1: the cast reads either.
+        #[allow(clippy::unnecessary_cast)]
+        let limited = *m.actuator_ctrllimited.add(id) as u8 != 0;
+        if limited {
+            let lo = *m.actuator_ctrlrange.add(2 * id);
+            let hi = *m.actuator_ctrlrange.add(2 * id + 1);
+            v = v.clamp(lo, hi);
+        }
+        let i = *d.act.add(act);
+        let w = *d.actuator_velocity.add(output_of(m, id));
+        (v - resistance * i - back_emf * w) / inductance
+    }
+}
+
+/// The offset of `F` in each joint's `user` numbers, or `None` when the
+/// model is not marked by [`super::friction::FRICTION_NUMERIC`] (or the mark
+/// does not fit its `user` size).
+///
+/// # Safety
+/// `m` is a valid compiled model.
+unsafe fn friction_offset(m: &ffi::mjModel) -> Option<usize> {
+    use super::friction::FRICTION_NUMERIC;
+    // SAFETY: the caller's model; indices below its counts.
+    unsafe {
+        for i in 0..m.nnumeric.max(0) as usize {
+            let name = CStr::from_ptr(m.names.add(*m.name_numericadr.add(i) as usize));
+            if name.to_bytes() != FRICTION_NUMERIC.as_bytes() || *m.numeric_size.add(i) < 1 {
+                continue;
+            }
+            let off = *m.numeric_data.add(*m.numeric_adr.add(i) as usize);
+            let fits = off >= 0.0 && off.fract() == 0.0 && off + 2.0 <= m.nuser_jnt as f64;
+            return fits.then_some(off as usize);
+        }
+        None
+    }
+}
+
+/// The `mjcb_passive` hook: smoothed Coulomb friction ([`super::friction`]).
+///
+/// # Safety
+/// Called by MuJoCo with a valid model and data.
+unsafe extern "C" fn passive(m: *const ffi::mjModel, d: *mut ffi::mjData) {
+    // SAFETY: MuJoCo passes valid pointers; joint and dof indices come from
+    // the model and are in range.
+    unsafe {
+        let m = &*m;
+        let d = &mut *d;
+        let Some(off) = friction_offset(m) else {
+            return;
+        };
+        let stride = m.nuser_jnt as usize;
+        for j in 0..m.njnt.max(0) as usize {
+            let user = m.jnt_user.add(j * stride + off);
+            let (force, speed) = (*user, *user.add(1));
+            if force > 0.0 && speed > 0.0 {
+                let dof = *m.jnt_dofadr.add(j) as usize;
+                *d.qfrc_passive.add(dof) -= force * (*d.qvel.add(dof) / speed).tanh();
+            }
+        }
+    }
+}
+
+/// Opens the library at `path` local to itself (`RTLD_LOCAL`, and
+/// `RTLD_DEEPBIND` so that its references to its own exported symbols, the
+/// hooks among them, bind inside it even when another MuJoCo is loaded),
+/// checks `mj_version()` and installs the hooks.
+fn open_at(path: &std::ffi::OsStr) -> Result<&'static Api, MujocoError> {
+    use libloading::os::unix::{Library, RTLD_LOCAL, RTLD_NOW};
+    /// glibc's `RTLD_DEEPBIND` (`<dlfcn.h>`); libloading does not name it.
+    const RTLD_DEEPBIND: std::ffi::c_int = 0x0008;
+    let missing = |reason: String| MujocoError::Missing {
+        version: VERSION,
+        reason,
+    };
+    // SAFETY: loading MuJoCo runs no initialisers with preconditions.
+    let lib = unsafe { Library::open(Some(path), RTLD_NOW | RTLD_LOCAL | RTLD_DEEPBIND) }
+        .map_err(|e| missing(e.to_string()))?;
+    // SAFETY: the three globals have these types in every version's header
+    // (`mujoco.h`: `mju_user_warning`, `mjcb_act_dyn`, `mjcb_passive`).
+    unsafe {
+        let warning = lib
+            .get::<*mut Option<unsafe extern "C" fn(*const c_char)>>(b"mju_user_warning\0")
+            .map_err(|e| missing(e.to_string()))?;
+        let act = lib
+            .get::<*mut ffi::mjfAct>(b"mjcb_act_dyn\0")
+            .map_err(|e| missing(e.to_string()))?;
+        let passive_hook = lib
+            .get::<*mut ffi::mjfGeneric>(b"mjcb_passive\0")
+            .map_err(|e| missing(e.to_string()))?;
+        let (warning, act, passive_hook) = (*warning, *act, *passive_hook);
+        let api = Api::from_library(libloading::Library::from(lib))
+            .map_err(|e| missing(e.to_string()))?;
+        let found = api.mj_version();
+        if found != VERSION.code() {
+            return Err(MujocoError::Version {
+                version: VERSION,
+                found,
+            });
+        }
+        // The hooks are written once, before this library loads any model;
+        // the functions stored are thread-safe.
+        *warning = Some(super::record_warning);
+        *act = Some(act_dyn);
+        *passive_hook = Some(passive);
+        Ok(Box::leak(Box::new(api)))
+    }
+}
