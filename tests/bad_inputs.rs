@@ -1110,7 +1110,10 @@ fn quiet_silences_warnings_and_notes_verbose_names_the_files_and_version_names_m
     );
     let version = armbond(&["--version"], &dir);
     let stdout = String::from_utf8_lossy(&version.stdout);
-    assert!(stdout.contains("MuJoCo library 2.2.2"), "{stdout}");
+    assert!(
+        stdout.contains("MuJoCo 2.2.2, the default: loads"),
+        "{stdout}"
+    );
 }
 
 #[test]
