@@ -350,3 +350,80 @@ fn version_names_both_libraries() {
         "{stdout}"
     );
 }
+
+/// The numbers of a CSV, row by row (the header skipped).
+fn csv_numbers(path: &Path) -> Vec<Vec<f64>> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect()
+}
+
+#[test]
+fn the_commands_that_run_one_mujoco_take_either_version_and_agree() {
+    let dir = temp_dir("versions-commands");
+    // simulate: the same CSV from both versions, to round-off.
+    let mut tables = Vec::new();
+    for v in ["2.2", "4.1"] {
+        let out_dir = dir.join(format!("sim-{v}"));
+        let out = armbond(
+            &[
+                "simulate",
+                "--mode",
+                "harvest",
+                "--motion",
+                "v",
+                "--log-every",
+                "100",
+                "--mujoco",
+                v,
+                "--out",
+                out_dir.to_str().unwrap(),
+            ],
+            &dir,
+        );
+        assert!(out.status.success(), "{out:?}");
+        let run: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out_dir.join("run.json")).unwrap())
+                .unwrap();
+        let release = if v == "2.2" { "2.2.2" } else { "4.1.0" };
+        assert_eq!(run["provenance"]["mujoco"], release, "{run}");
+        tables.push(csv_numbers(&out_dir.join("sim_mujoco_harvest_v.csv")));
+    }
+    assert_eq!(tables[0].len(), tables[1].len());
+    assert!(tables[0].len() > 100);
+    for (a, b) in tables[0].iter().flatten().zip(tables[1].iter().flatten()) {
+        assert!((a - b).abs() <= 1e-9 * a.abs().max(1.0), "{a} against {b}");
+    }
+    // inverse: the bond graph against 4.1's mj_inverse passes.
+    let csv = dir.join("inverse.csv");
+    let out = armbond(
+        &["inverse", "--mujoco", "4.1", "--out", csv.to_str().unwrap()],
+        &dir,
+    );
+    assert!(out.status.success(), "{out:?}");
+    assert!(csv_numbers(&csv).len() > 100);
+    // mjcf: written once 4.1 has loaded it.
+    let out = armbond(
+        &[
+            "mjcf",
+            "--mujoco",
+            "4.1",
+            "--urdf-dir",
+            repo("urdf").to_str().unwrap(),
+        ],
+        &dir,
+    );
+    assert!(out.status.success(), "{out:?}");
+    assert!(dir.join("mjcf/picking_arm_harvest.xml").is_file());
+    // `all` is verify's alone.
+    let out = armbond(&["inverse", "--mujoco", "all"], &dir);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("only verify runs every version"),
+        "{stderr}"
+    );
+}

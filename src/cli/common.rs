@@ -115,6 +115,31 @@ impl MujocoArg {
     }
 }
 
+/// Reads `--mujoco 2.2|4.1` for a command that runs one version.
+pub fn parse_mujoco_version(s: &str) -> Result<crate::mujoco::Version, String> {
+    if s == "all" {
+        return Err("only verify runs every version (--mujoco all): name one, 2.2 or 4.1".into());
+    }
+    crate::mujoco::Version::parse(s)
+        .ok_or_else(|| format!("`{s}` is not a MuJoCo version armbond runs: 2.2 or 4.1"))
+}
+
+impl Target {
+    /// [`Target::scenarios`] with the trusted robot in MuJoCo `version`,
+    /// which must load (recorded in the run's provenance).
+    pub fn scenarios_in(
+        &self,
+        ctx: &RunContext,
+        version: crate::mujoco::Version,
+    ) -> anyhow::Result<Vec<Scenario>> {
+        version
+            .available()
+            .with_context(|| format!("--mujoco {version}"))?;
+        ctx.used_mujoco(version);
+        in_versions(self.scenarios(ctx)?, &[version], ctx)
+    }
+}
+
 /// The scenarios in each of `versions`: unchanged for the default version
 /// alone; otherwise each compiled again in each version (version-major
 /// order), renamed `NAME-mujoco-RELEASE` when there are several.

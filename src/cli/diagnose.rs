@@ -56,6 +56,10 @@ pub struct Args {
     /// The diagnosis as JSON (default: diagnosis.json in the run directory; `-`: standard output).
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// The MuJoCo version: 2.2 (2.2.2, Debian's, the default) or 4.1
+    /// (4.1.0, PyPI's mujoco-core).
+    #[arg(long, default_value = "2.2", value_name = "2.2|4.1", value_parser = super::common::parse_mujoco_version)]
+    pub mujoco: crate::mujoco::Version,
     #[command(flatten)]
     #[allow(missing_docs)]
     pub run: RunOut,
@@ -74,6 +78,8 @@ pub struct Options {
     pub json: Option<PathBuf>,
     /// The run directory.
     pub run: RunOut,
+    /// The MuJoCo version.
+    pub mujoco: crate::mujoco::Version,
 }
 
 impl Args {
@@ -104,6 +110,7 @@ impl Args {
             every: self.every,
             json: self.json.clone(),
             run: self.run.clone(),
+            mujoco: self.mujoco,
         })
     }
 }
@@ -112,7 +119,7 @@ impl Args {
 pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
     let run = o.run.create("diagnose", ctx)?;
     let json = report_file(o.json.as_deref(), || run.join("diagnosis.json"));
-    let scenarios = o.target.scenarios(ctx)?;
+    let scenarios = o.target.scenarios_in(ctx, o.mujoco)?;
     let sc = &scenarios[0];
     if sc.motion(&o.motion).is_none() {
         let names: Vec<&str> = sc.motions().iter().map(|m| m.0.as_str()).collect();

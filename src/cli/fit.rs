@@ -72,6 +72,10 @@ pub struct Args {
         help = "Where the fitted model file goes (default: <model stem>.fitted.toml in the run directory)"
     )]
     pub fitted: Option<PathBuf>,
+    /// The MuJoCo version: 2.2 (2.2.2, Debian's, the default) or 4.1
+    /// (4.1.0, PyPI's mujoco-core).
+    #[arg(long, default_value = "2.2", value_name = "2.2|4.1", value_parser = super::common::parse_mujoco_version)]
+    pub mujoco: crate::mujoco::Version,
     #[command(flatten)]
     #[allow(missing_docs)]
     pub run: RunOut,
@@ -114,7 +118,7 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
             locks: o.locks.clone(),
         },
     };
-    let scenarios = target.scenarios(ctx)?;
+    let scenarios = target.scenarios_in(ctx, o.mujoco)?;
     let sc = &scenarios[0];
     // The model's text as the scenario read it.
     let source = ctx.source_of("model").context("the model file was read")?;

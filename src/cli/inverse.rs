@@ -54,6 +54,10 @@ pub struct Args {
     /// Write every N-th step.
     #[arg(long, default_value_t = 10)]
     pub every: usize,
+    /// The MuJoCo version: 2.2 (2.2.2, Debian's, the default) or 4.1
+    /// (4.1.0, PyPI's mujoco-core).
+    #[arg(long, default_value = "2.2", value_name = "2.2|4.1", value_parser = super::common::parse_mujoco_version)]
+    pub mujoco: crate::mujoco::Version,
 }
 
 /// The validated options.
@@ -69,6 +73,8 @@ pub struct Options {
     pub out: Option<PathBuf>,
     /// Every how many steps a row is written.
     pub every: usize,
+    /// The MuJoCo version.
+    pub mujoco: crate::mujoco::Version,
 }
 
 impl Args {
@@ -101,6 +107,7 @@ impl Args {
             motion: self.motion.clone(),
             out: self.out.clone(),
             every: self.every,
+            mujoco: self.mujoco,
         })
     }
 }
@@ -109,7 +116,7 @@ impl Args {
 pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
     let scenario = o
         .target
-        .scenarios(ctx)?
+        .scenarios_in(ctx, o.mujoco)?
         .into_iter()
         .next()
         .context("no scenario")?;

@@ -40,6 +40,10 @@ pub struct Args {
     /// Directory to write the MJCF into (`<urdf stem>.xml`).
     #[arg(long, default_value = "mjcf")]
     pub out_dir: PathBuf,
+    /// The MuJoCo version that must load each file before it is written:
+    /// 2.2 (2.2.2, Debian's, the default) or 4.1 (4.1.0, PyPI's mujoco-core).
+    #[arg(long, default_value = "2.2", value_name = "2.2|4.1", value_parser = super::common::parse_mujoco_version)]
+    pub mujoco: crate::mujoco::Version,
 }
 
 /// The options: the arguments, checked.
@@ -111,7 +115,7 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
             .into_owned();
         let xml = crate::robot::mjcf::write(&robot, &options);
         // Load it in MuJoCo before writing: never write an MJCF MuJoCo rejects.
-        Model::from_xml_str(&xml, &format!("{stem}.xml")).with_context(|| {
+        Model::from_xml_str_with(&xml, &format!("{stem}.xml"), o.mujoco).with_context(|| {
             format!(
                 "MuJoCo rejects the MJCF converted from {}",
                 robot.source.display()

@@ -75,6 +75,10 @@ pub struct Args {
     /// Log every N-th time step (1 logs every step).
     #[arg(long, default_value_t = 10)]
     pub log_every: usize,
+    /// The MuJoCo version: 2.2 (2.2.2, Debian's, the default) or 4.1
+    /// (4.1.0, PyPI's mujoco-core).
+    #[arg(long, default_value = "2.2", value_name = "2.2|4.1", value_parser = super::common::parse_mujoco_version)]
+    pub mujoco: crate::mujoco::Version,
     #[command(flatten)]
     #[allow(missing_docs)]
     pub run: RunOut,
@@ -97,6 +101,8 @@ pub struct Options {
     pub log_every: usize,
     /// The run directory.
     pub run: RunOut,
+    /// The MuJoCo version.
+    pub mujoco: crate::mujoco::Version,
 }
 
 impl Args {
@@ -124,6 +130,7 @@ impl Args {
             out_dir: self.out_dir.clone(),
             log_every: self.log_every,
             run: self.run.clone(),
+            mujoco: self.mujoco,
         })
     }
 }
@@ -131,6 +138,12 @@ impl Args {
 /// Runs every case and publishes the CSVs with the run's `run.json`.
 pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
     let params = params(ctx, o.params.as_deref())?;
+    if o.engine == EngineArg::Mujoco {
+        o.mujoco
+            .available()
+            .with_context(|| format!("--mujoco {}", o.mujoco))?;
+        ctx.used_mujoco(o.mujoco);
+    }
     let run = o.run.create("simulate", ctx)?;
     let out_dir = o.out_dir.clone().unwrap_or_else(|| run.dir().to_owned());
     let engine_name = match o.engine {
@@ -147,7 +160,7 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
         .mjcf
         .as_deref()
         .map(|f| -> anyhow::Result<Model> {
-            let m = Model::from_file(f)?;
+            let m = Model::from_file_with(f, o.mujoco)?;
             ctx.read("mjcf", f, crate::input::MAX_MJCF_BYTES)?;
             Ok(m)
         })
@@ -158,6 +171,14 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
     let work = ctx.begin("simulate: cases", Some(o.cases.len() as u64));
     for &(mode, motion) in &o.cases {
         let scenario = crate::arm::scenario(&params, &params, mode, ctx)?;
+        let scenario = match o.engine {
+            EngineArg::Mujoco if given_model.is_none() => {
+                super::common::in_versions(vec![scenario], &[o.mujoco], ctx)?
+                    .pop()
+                    .context("a scenario")?
+            }
+            _ => scenario,
+        };
         super::common::describe(&scenario, ctx);
         let traj = scenario.motion(motion.name()).expect("the arm's motions");
         let controller = scenario.controller();
