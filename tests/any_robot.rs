@@ -355,6 +355,7 @@ fn default_sweeps_stay_inside_the_limits_and_a_trajectory_outside_is_refused() {
             name: "limits".into(),
             motions: vec![("out".into(), outside)],
             mujoco: Default::default(),
+            motors: Default::default(),
             ..s.setup().clone()
         },
         &Default::default(),

@@ -427,3 +427,98 @@ fn the_commands_that_run_one_mujoco_take_either_version_and_agree() {
         "{stderr}"
     );
 }
+
+/// `converge`'s rows: (dt, |dq|, order of q, |di|, order of i).
+fn converge_rows(stdout: &str) -> Vec<(f64, f64, Option<f64>, f64, Option<f64>)> {
+    stdout
+        .lines()
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split_whitespace().collect();
+            let dt: f64 = f.first()?.parse().ok()?;
+            (f.len() == 5).then(|| {
+                (
+                    dt,
+                    f[1].parse().unwrap(),
+                    f[2].parse().ok(),
+                    f[3].parse().unwrap(),
+                    f[4].parse().ok(),
+                )
+            })
+        })
+        .collect()
+}
+
+#[test]
+fn mujocos_own_dcmotor_is_first_order_under_rk4_where_the_user_dynamics_motor_is_fourth() {
+    let dir = temp_dir("versions-dcmotor");
+    // The user-dynamics motor in 4.1: RK4's order 4.
+    let out = armbond(&["converge", "--mujoco", "4.1"], &dir);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    let rows = converge_rows(&stdout);
+    assert_eq!(rows.len(), 4, "{stdout}");
+    for r in &rows[1..] {
+        let (q, i) = (r.2.unwrap(), r.4.unwrap());
+        assert!((q - 4.0).abs() < 0.5 && (i - 4.0).abs() < 0.5, "{stdout}");
+    }
+    // MuJoCo's dcmotor, same integrator: order 1 at every halving.
+    let out = armbond(&["converge", "--mujoco", "4.1", "--motor", "dcmotor"], &dir);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    assert!(
+        stdout.contains("RK4 with its dcmotor actuators"),
+        "{stdout}"
+    );
+    let rows = converge_rows(&stdout);
+    assert_eq!(rows.len(), 4, "{stdout}");
+    assert_eq!(rows[0].0, 1e-4);
+    for r in &rows[1..] {
+        let (q, i) = (r.2.unwrap(), r.4.unwrap());
+        assert!((q - 1.0).abs() < 0.05 && (i - 1.0).abs() < 0.05, "{stdout}");
+    }
+    // At the arm's step its error is seven orders above the matched one.
+    assert!(rows[0].1 > 1e-7 && rows[0].3 > 1e-6, "{stdout}");
+    // verify says so, signal by signal: the closed loop fails its matched
+    // tolerance by the first-order error.
+    let out = armbond(
+        &[
+            "verify",
+            "--mujoco",
+            "4.1",
+            "--motor",
+            "dcmotor",
+            "--mode",
+            "harvest",
+            "--motion",
+            "v",
+            "--drive",
+            "closed",
+            "--no-rrd",
+            "--no-plots",
+            "--out",
+            "run",
+        ],
+        &dir,
+    );
+    assert_eq!(out.status.code(), Some(1), "{out:?}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("run/report.json")).unwrap())
+            .unwrap();
+    let case = &report["cases"][0];
+    assert_eq!(case["pass"], false, "{case}");
+    let q = case["signals"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["signal"] == "q.joint5")
+        .unwrap();
+    let dq = q["max_abs"].as_f64().unwrap();
+    assert!(dq > 1e-8 && dq < 1e-4, "{q}");
+    // Without 4.1 there is no dcmotor.
+    for cmd in ["converge", "verify"] {
+        let out = armbond(&[cmd, "--motor", "dcmotor"], &dir);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{stderr}");
+        assert!(stderr.contains("give --mujoco 4.1 too"), "{stderr}");
+    }
+}

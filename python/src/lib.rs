@@ -723,6 +723,7 @@ fn verify<'py>(
         shard,
         mujoco: armbond::cli::common::parse_mujoco(mujoco)
             .map_err(|e| InputError::new_err(format!("mujoco: {e}")))?,
+        motor: armbond::cli::converge::MotorArg::User,
         run: RunOut {
             out: out.clone(),
             force,

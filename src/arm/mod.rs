@@ -152,6 +152,7 @@ pub fn scenario(
                 .map(|&m| (m.name().to_owned(), m.trajectory(trusted)))
                 .collect(),
             mujoco: Default::default(),
+            motors: Default::default(),
         },
         ctx,
     )

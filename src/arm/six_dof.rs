@@ -398,6 +398,7 @@ pub fn scenario(
             },
             motions,
             mujoco: Default::default(),
+            motors: Default::default(),
         },
         ctx,
     )

@@ -5,13 +5,14 @@
 
 use std::path::PathBuf;
 
-use anyhow::bail;
+use anyhow::{Context as _, bail};
 
 use super::Outcome;
 use super::common::{FixedArg, params, tolerances};
 use crate::arm::motions::Motion;
 use crate::arm::params::LoadMode;
 use crate::robot::Integrator;
+use crate::robot::mjcf::MotorForm;
 use crate::run::RunContext;
 
 /// The arguments.
@@ -43,6 +44,35 @@ pub struct Args {
     /// Relative tolerance of the reference solution.
     #[arg(long, default_value_t = 1e-12)]
     pub rtol: f64,
+    /// The MuJoCo version: 2.2 (2.2.2, Debian's, the default) or 4.1
+    /// (4.1.0, PyPI's mujoco-core).
+    #[arg(long, default_value = "2.2", value_name = "2.2|4.1", value_parser = super::common::parse_mujoco_version)]
+    pub mujoco: crate::mujoco::Version,
+    /// How MuJoCo's DC motors are built: `user` (armbond's user dynamics,
+    /// the current integrated by MuJoCo's integrator) or `dcmotor`
+    /// (MuJoCo's own actuator, 4.1; its current advanced by its own
+    /// scheme, so the expected order is 1 whatever the integrator).
+    #[arg(long, value_enum, default_value_t = MotorArg::User)]
+    pub motor: MotorArg,
+}
+
+/// `--motor`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum MotorArg {
+    /// armbond's user-dynamics actuator.
+    User,
+    /// MuJoCo's own `dcmotor` (4.1).
+    Dcmotor,
+}
+
+impl MotorArg {
+    /// The MJCF form.
+    pub fn form(self) -> MotorForm {
+        match self {
+            MotorArg::User => MotorForm::UserDynamics,
+            MotorArg::Dcmotor => MotorForm::DcMotor,
+        }
+    }
 }
 
 /// The options: the arguments, checked.
@@ -59,6 +89,9 @@ impl Args {
         if self.levels == 0 {
             bail!("--dt must be positive and --levels at least 1");
         }
+        if self.motor == MotorArg::Dcmotor && self.mujoco < crate::mujoco::Version::V4_1 {
+            bail!("--motor dcmotor is MuJoCo's own DC motor, added in 3.7: give --mujoco 4.1 too");
+        }
         Ok(self)
     }
 }
@@ -70,12 +103,26 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
     if let Some(i) = o.integrator {
         p.simulation.integrator = i.integrator();
     }
-    let expected = match p.simulation.integrator {
-        Integrator::Rk4 => 4.0,
-        Integrator::Euler => 1.0,
+    // MuJoCo's dcmotor advances its current by a first-order scheme of its
+    // own (an exact filter with the back-EMF held over the step), whatever
+    // the integrator: the order it should show is 1.
+    let expected = match (o.motor, p.simulation.integrator) {
+        (MotorArg::Dcmotor, _) => 1.0,
+        (_, Integrator::Rk4) => 4.0,
+        (_, Integrator::Euler) => 1.0,
     };
     let dt = o.dt.unwrap_or(if expected == 4.0 { 1.6e-3 } else { 1e-4 });
+    o.mujoco
+        .available()
+        .with_context(|| format!("--mujoco {}", o.mujoco))?;
+    ctx.used_mujoco(o.mujoco);
+    let motors = o.motor.form();
     let scenario = crate::arm::scenario(&p, &p, o.mode, ctx)?;
+    let scenario = if (o.mujoco, motors) == (Default::default(), Default::default()) {
+        scenario
+    } else {
+        scenario.with_mujoco_motors(o.mujoco, motors, false, ctx)?
+    };
     let work = ctx.begin("converge", None);
     let rows = crate::harness::analysis::convergence(
         &scenario,
@@ -87,8 +134,13 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
     )?;
     drop(work);
     ctx.out(&format!(
-        "MuJoCo {} against the bond graph's DOPRI5 reference (rtol {:e}), {} {}, same piecewise-constant voltages:",
-        p.simulation.integrator, o.rtol, o.mode, o.motion
+        "MuJoCo {} {}{} against the bond graph's DOPRI5 reference (rtol {:e}), {} {}, same piecewise-constant voltages:",
+        o.mujoco,
+        p.simulation.integrator,
+        if o.motor == MotorArg::Dcmotor { " with its dcmotor actuators" } else { "" },
+        o.rtol,
+        o.mode,
+        o.motion
     ));
     ctx.out(&format!(
         "{:>10}  {:>12} {:>8}  {:>12} {:>8}",
@@ -116,8 +168,13 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
     let median = orders.get(orders.len() / 2).copied().unwrap_or(f64::NAN);
     let ok = (median - expected).abs() <= criterion.order.max;
     ctx.out(&format!(
-        "median observed order {median:.2}; {} expects {expected} (within {}): {}",
+        "median observed order {median:.2}; {}{} expects {expected} (within {}): {}",
         p.simulation.integrator,
+        if o.motor == MotorArg::Dcmotor {
+            " with dcmotor"
+        } else {
+            ""
+        },
         criterion.order.max,
         if ok { "agrees" } else { "DISAGREES" }
     ));

@@ -129,6 +129,13 @@ pub struct Args {
     /// bias forces, body frames).
     #[arg(long, default_value = "2.2", value_name = "2.2|4.1|all", value_parser = super::common::parse_mujoco)]
     pub mujoco: MujocoArg,
+    /// How MuJoCo's DC motors are built: `user` (armbond's user dynamics,
+    /// the default) or `dcmotor` (MuJoCo's own actuator, with --mujoco
+    /// 4.1: its current advanced by its own first-order scheme, so matched
+    /// mode is no longer the same discrete equations; `converge --motor
+    /// dcmotor` measures the order).
+    #[arg(long, value_enum, default_value_t = super::converge::MotorArg::User)]
+    pub motor: super::converge::MotorArg,
     #[command(flatten)]
     #[allow(missing_docs)]
     pub run: RunOut,
@@ -159,6 +166,8 @@ pub struct Options {
     pub shard: Option<Shard>,
     /// The MuJoCo versions.
     pub mujoco: MujocoArg,
+    /// How MuJoCo's DC motors are built.
+    pub motors: crate::robot::mjcf::MotorForm,
     /// The run directory: `None` writes nothing but the files named
     /// explicitly (a library caller's choice; the command line always has
     /// one).
@@ -175,6 +184,11 @@ impl Args {
             && !(dt.is_finite() && dt > 0.0)
         {
             bail!("--dt must be a positive number of seconds, got {dt}");
+        }
+        if self.motor == super::converge::MotorArg::Dcmotor
+            && self.mujoco.versions != [crate::mujoco::Version::V4_1]
+        {
+            bail!("--motor dcmotor is MuJoCo's own DC motor, added in 3.7: give --mujoco 4.1 too");
         }
         let target = match (&self.urdf, &self.six_dof) {
             (Some(u), _) => Target::Urdf {
@@ -216,6 +230,7 @@ impl Args {
             plots_dir: (!self.no_plots).then(|| self.plots_dir.clone()),
             shard: self.shard,
             mujoco: self.mujoco.clone(),
+            motors: self.motor.form(),
             run: Some(self.run.clone()),
         })
     }
@@ -336,7 +351,13 @@ pub fn run(o: &Options, ctx: &RunContext, keep_traces: bool) -> anyhow::Result<V
     let versions = o.mujoco.resolve(ctx)?;
     let base = o.target.scenarios(ctx)?;
     let base_names: Vec<String> = base.iter().map(|s| s.name().to_owned()).collect();
-    let scenarios = in_versions(base, &versions, ctx)?;
+    let mut scenarios = in_versions(base, &versions, ctx)?;
+    if o.motors != crate::robot::mjcf::MotorForm::default() {
+        scenarios = scenarios
+            .iter()
+            .map(|sc| sc.with_mujoco_motors(sc.setup().mujoco, o.motors, false, ctx))
+            .collect::<Result<_, _>>()?;
+    }
     let mut tol = tolerances(ctx, o.tolerances.as_deref())?;
     // A user's model may say how far it may depart.
     for sc in &scenarios {

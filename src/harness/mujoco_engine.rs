@@ -64,7 +64,8 @@ impl<'m> MujocoEngine<'m> {
                 }
                 .into());
             }
-            let is_motor = crate::mujoco::dc_motor::motor_of(model, a).is_some();
+            let is_motor = crate::mujoco::dc_motor::motor_of(model, a).is_some()
+                || model.actuator_native_dcmotor(a);
             let act = model.actuator_act_adr(a);
             match (&j.drive, is_motor, act) {
                 (Some(_), true, Some(_)) | (None, false, None) => {}

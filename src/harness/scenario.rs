@@ -191,6 +191,8 @@ pub struct Setup {
     pub motions: Vec<(String, Trajectory)>,
     /// The MuJoCo version the trusted robot runs in.
     pub mujoco: Version,
+    /// How its drives' DC motors are written in the MJCF.
+    pub motors: crate::robot::mjcf::MotorForm,
 }
 
 /// The energy of a bond-graph run.
@@ -357,8 +359,21 @@ impl Scenario {
         rename: bool,
         ctx: &RunContext,
     ) -> Result<Scenario, ScenarioError> {
+        self.with_mujoco_motors(version, self.setup.motors, rename, ctx)
+    }
+
+    /// [`Scenario::with_mujoco`] with the drives' motors written as `motors`
+    /// says (MuJoCo's own `dcmotor` needs 4.1).
+    pub fn with_mujoco_motors(
+        &self,
+        version: Version,
+        motors: crate::robot::mjcf::MotorForm,
+        rename: bool,
+        ctx: &RunContext,
+    ) -> Result<Scenario, ScenarioError> {
         let mut setup = self.setup.clone();
         setup.mujoco = version;
+        setup.motors = motors;
         if rename {
             setup.name = format!("{}-mujoco-{version}", setup.name);
         }
@@ -692,6 +707,7 @@ impl Scenario {
             controller,
             motions,
             mujoco: Default::default(),
+            motors: Default::default(),
         };
         // The default step is a rule of thumb on the drives' modes; where
         // the step check finds it unstable (a stiff damper, a fast loop),
@@ -796,9 +812,13 @@ impl Setup {
     /// Its mimic constraints at impedance `impedance`.
     fn compile_mujoco(&self, impedance: f64) -> Result<(Arc<str>, Model), ScenarioError> {
         crate::robot::mjcf::check_depth(&self.trusted)?;
-        let mjcf: Arc<str> =
-            crate::robot::mjcf::write_with_impedance(&self.trusted, &self.options, impedance)
-                .into();
+        let mjcf: Arc<str> = crate::robot::mjcf::write_with_impedance(
+            &self.trusted,
+            &self.options,
+            impedance,
+            self.motors,
+        )
+        .into();
         let name = format!("{}.xml", self.options.model_name);
         let mujoco = Model::from_xml_str_with(&mjcf, &name, self.mujoco).map_err(|source| {
             ScenarioError::Mujoco {

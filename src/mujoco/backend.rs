@@ -15,7 +15,9 @@
 //   (`actuator_force`, `actuator_velocity`, `actuator_gear`), one per
 //   actuator for joint transmissions;
 // - `unsafe fn output_of(m, actuator) -> usize`: the actuator's first entry
-//   in those arrays.
+//   in those arrays;
+// - `DCMOTOR_DYN: Option<u32>`: the `mjtDyn` of MuJoCo's own `dcmotor`
+//   actuator, `None` before 3.7.
 //
 // Field names are the same in both versions for everything read here; a
 // field that moved would fail to compile in one of the two modules.
@@ -244,6 +246,13 @@ impl Model {
         self.slice_i32(self.raw().actuator_dyntype, self.nu())
             .get(actuator)
             .is_some_and(|&t| t == ffi::mjDYN_USER as i32)
+    }
+    pub(super) fn actuator_native_dcmotor(&self, actuator: usize) -> bool {
+        DCMOTOR_DYN.is_some_and(|dcmotor| {
+            self.slice_i32(self.raw().actuator_dyntype, self.nu())
+                .get(actuator)
+                .is_some_and(|&t| t == dcmotor as i32)
+        })
     }
     pub(super) fn gravity(&self) -> [f64; 3] {
         self.raw().opt.gravity

@@ -331,6 +331,9 @@ impl Model {
         /// Whether an actuator has user dynamics (`dyntype="user"`, the
         /// DC motors of [`dc_motor`]).
         actuator_user_dynamics(actuator: usize) -> bool;
+        /// Whether an actuator is MuJoCo's own `dcmotor` (4.1; never in
+        /// 2.2, which has none).
+        actuator_native_dcmotor(actuator: usize) -> bool;
         /// Gravity vector, m/s^2.
         gravity() -> [f64; 3];
         /// The integrator.

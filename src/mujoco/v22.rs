@@ -69,4 +69,7 @@ unsafe fn output_of(_m: &ffi::mjModel, actuator: usize) -> usize {
     actuator
 }
 
+/// No `dcmotor` actuator before 3.7.
+const DCMOTOR_DYN: Option<u32> = None;
+
 include!("backend.rs");

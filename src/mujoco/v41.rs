@@ -103,4 +103,7 @@ unsafe fn output_of(m: &ffi::mjModel, actuator: usize) -> usize {
     unsafe { *m.actuator_outadr.add(actuator) as usize }
 }
 
+/// MuJoCo's own `dcmotor` actuator.
+const DCMOTOR_DYN: Option<u32> = Some(ffi::mjDYN_DCMOTOR);
+
 include!("backend.rs");

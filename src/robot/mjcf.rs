@@ -135,12 +135,34 @@ pub fn check_depth(robot: &Robot) -> Result<(), TooDeep> {
 /// The MJCF text of a robot with the given options. The robot is valid by
 /// construction; the options are checked by their maker.
 pub fn write(robot: &Robot, o: &SimOptions) -> String {
-    write_with_impedance(robot, o, MIMIC_IMPEDANCE)
+    write_with_impedance(robot, o, MIMIC_IMPEDANCE, MotorForm::default())
+}
+
+/// How a drive's DC motor is written.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum MotorForm {
+    /// `<general dyntype="user">` with armbond's `mjcb_act_dyn`
+    /// ([`crate::mujoco::dc_motor`]): any MuJoCo version, and the current
+    /// advanced by the model's integrator like every other state.
+    #[default]
+    UserDynamics,
+    /// MuJoCo's own `<dcmotor>` actuator (3.7 and later; here 4.1):
+    /// `resistance`, `motorconst="Kt Ke"`, `inductance="L 0"`, `gear`,
+    /// the voltage as its control. MuJoCo advances its current by its own
+    /// scheme (`actearly`, an exact first-order filter with the back-EMF
+    /// held over the step), whatever the integrator.
+    DcMotor,
 }
 
 /// As [`write()`], with the mimic constraints at impedance `impedance` (in
-/// (0, 0.9999]); the same text as [`write()`] for a robot without mimic joints.
-pub fn write_with_impedance(robot: &Robot, o: &SimOptions, impedance: f64) -> String {
+/// (0, 0.9999]) and the drives' motors as `motors` says; the same text as
+/// [`write()`] for a robot without mimic joints and the default form.
+pub fn write_with_impedance(
+    robot: &Robot,
+    o: &SimOptions,
+    impedance: f64,
+    motors: MotorForm,
+) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
@@ -228,7 +250,27 @@ pub fn write_with_impedance(robot: &Robot, o: &SimOptions, impedance: f64) -> St
             esc(&j.name)
         );
     }
-    for j in &robot.joints {
+    for j in robot.joints.iter().filter(|_| motors == MotorForm::DcMotor) {
+        let Some(d) = &j.drive else { continue };
+        let _ = writeln!(
+            s,
+            r#"    <dcmotor name="{}" joint="{}" gear="{}" resistance="{}" motorconst="{} {}" inductance="{} 0" ctrllimited="true" ctrlrange="{} {}"/>"#,
+            esc(&actuator_name(&j.name)),
+            esc(&j.name),
+            d.gear_ratio,
+            d.motor.resistance,
+            d.motor.torque_constant,
+            d.motor.back_emf_constant,
+            d.motor.inductance,
+            -d.voltage_limit,
+            d.voltage_limit
+        );
+    }
+    for j in robot
+        .joints
+        .iter()
+        .filter(|_| motors == MotorForm::UserDynamics)
+    {
         let Some(d) = &j.drive else { continue };
         let _ = writeln!(
             s,
