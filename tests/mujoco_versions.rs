@@ -428,8 +428,11 @@ fn the_commands_that_run_one_mujoco_take_either_version_and_agree() {
     );
 }
 
-/// `converge`'s rows: (dt, |dq|, order of q, |di|, order of i).
-fn converge_rows(stdout: &str) -> Vec<(f64, f64, Option<f64>, f64, Option<f64>)> {
+/// One row of `converge`: (dt, |dq|, order of q, |di|, order of i).
+type Level = (f64, f64, Option<f64>, f64, Option<f64>);
+
+/// `converge`'s rows.
+fn converge_rows(stdout: &str) -> Vec<Level> {
     stdout
         .lines()
         .filter_map(|l| {
