@@ -699,6 +699,7 @@ fn verify<'py>(
         .map_err(|e| InputError::new_err(format!("lock: {e}")))?;
     let args = verify_cmd::Args {
         urdf,
+        mjcf: None,
         locks,
         drives,
         trajectory: motions,

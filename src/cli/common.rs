@@ -332,7 +332,11 @@ impl Target {
                 model,
                 settings,
             } => {
-                let urdf = ctx.read("urdf", urdf, MAX_URDF_BYTES)?;
+                let urdf = if settings.mjcf {
+                    mjcf_robot(ctx, urdf, settings.gravity)?
+                } else {
+                    ctx.read("urdf", urdf, MAX_URDF_BYTES)?
+                };
                 let drives = drives
                     .as_deref()
                     .map(|d| ctx.read("drives", d, MAX_DRIVE_BYTES))
@@ -397,6 +401,60 @@ impl Target {
             }
         })
     }
+}
+
+/// An MJCF robot as the URDF text [`crate::harness::mjcf_input::urdf_of`]
+/// writes, named by the MJCF's path: the file compiled by the newest MuJoCo
+/// that loads it (4.1, else 2.2), its notes said.
+fn mjcf_robot(
+    ctx: &RunContext,
+    path: &Path,
+    gravity: f64,
+) -> anyhow::Result<std::sync::Arc<crate::input::Source>> {
+    use crate::mujoco::{Model, Version};
+    // Recorded for the provenance (and its size checked) before MuJoCo reads it.
+    ctx.read("mjcf", path, crate::harness::mjcf_input::MAX_MJCF_BYTES)?;
+    let mut errors = Vec::new();
+    let mut model = None;
+    for v in Version::ALL.iter().rev() {
+        match v.available().and_then(|()| Model::from_file_with(path, *v)) {
+            Ok(m) => {
+                model = Some(m);
+                break;
+            }
+            Err(e) => errors.push(e.to_string()),
+        }
+    }
+    let Some(model) = model else {
+        bail!(
+            "no MuJoCo version loads {}: {}",
+            path.display(),
+            errors.join("; ")
+        );
+    };
+    let (urdf, notes) = crate::harness::mjcf_input::urdf_of(&model, path)?;
+    ctx.note(&format!(
+        "{}: read through MuJoCo {}'s compiled model",
+        path.display(),
+        model.version()
+    ));
+    for n in notes {
+        ctx.note(&format!("{}: {n}", path.display()));
+    }
+    let g = model.gravity();
+    if g != [0.0, 0.0, -gravity] {
+        ctx.note(&format!(
+            "{}: the file's gravity ({} {} {}) m/s^2 is not used: armbond simulates {gravity} m/s^2 along -z (--gravity sets it)",
+            path.display(),
+            g[0],
+            g[1],
+            g[2]
+        ));
+    }
+    Ok(std::sync::Arc::new(crate::input::Source::from_text(
+        crate::input::Origin::File(path.to_owned()),
+        urdf,
+    )))
 }
 
 /// Says how a scenario is set up (when verbose) and warns where its model

@@ -100,6 +100,7 @@ impl Args {
                 trajectory: self.trajectory.clone(),
                 model: self.model.clone(),
                 settings: UrdfSettings {
+                    mjcf: false,
                     dt: self.dt,
                     integrator: self.integrator.integrator(),
                     gravity: self.gravity.unwrap_or(STANDARD_GRAVITY),

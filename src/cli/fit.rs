@@ -112,6 +112,7 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
         trajectory: o.trajectory.clone(),
         model: Some(o.model.clone()),
         settings: UrdfSettings {
+            mjcf: false,
             dt: o.dt,
             integrator: o.integrator.integrator(),
             gravity: o.gravity.unwrap_or(STANDARD_GRAVITY),

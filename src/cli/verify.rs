@@ -38,38 +38,44 @@ pub enum DriveArg {
 
 /// The arguments.
 #[derive(clap::Args, Debug)]
+#[command(group(clap::ArgGroup::new("robot").args(["urdf", "mjcf"])))]
 pub struct Args {
     /// Verify any fixed-base URDF instead of the built-in arm: its default
     /// sweeps (each joint alone, then `all_joints`) under the default controller.
     #[arg(long, conflicts_with_all = ["params", "bondgraph_params", "six_dof"])]
     pub urdf: Option<PathBuf>,
+    /// Verify a robot given as MJCF, read from MuJoCo's compiled model (the
+    /// newest version that loads it): as `--urdf` does, with what the bond
+    /// graph does not model refused by name or switched off with a note.
+    #[arg(long, conflicts_with_all = ["urdf", "params", "bondgraph_params", "six_dof"])]
+    pub mjcf: Option<PathBuf>,
     /// Drive file for `--urdf` (default: torque sources on every joint).
-    #[arg(long, requires = "urdf")]
+    #[arg(long, requires = "robot")]
     pub drives: Option<PathBuf>,
     /// Motions for `--urdf` from a TOML file (default: the sweeps; format in
     /// the docs of `harness::trajectory::load_motions`).
-    #[arg(long, requires = "urdf")]
+    #[arg(long, requires = "robot")]
     pub trajectory: Option<PathBuf>,
     /// Time step for `--urdf`, s (default: 1 ms, or finer for fast drive modes).
-    #[arg(long, requires = "urdf")]
+    #[arg(long, requires = "robot")]
     pub dt: Option<f64>,
     /// Integrator for `--urdf`.
-    #[arg(long, value_enum, default_value_t = FixedArg::Rk4, requires = "urdf")]
+    #[arg(long, value_enum, default_value_t = FixedArg::Rk4, requires = "robot")]
     pub integrator: FixedArg,
     /// Your bond-graph model of the `--urdf` robot (a model file with a
     /// `[robot]` section), verified in place of the generated graph.
-    #[arg(long, requires = "urdf")]
+    #[arg(long, requires = "robot")]
     pub model: Option<PathBuf>,
     /// Gravity for `--urdf`, m/s^2 along world -z (default: standard
     /// gravity, 9.80665, ISO 80000-3; Pinocchio's default is 9.81).
-    #[arg(long, requires = "urdf", value_parser = super::common::parse_gravity)]
+    #[arg(long, requires = "robot", value_parser = super::common::parse_gravity)]
     pub gravity: Option<f64>,
     /// Weld a joint where it stands, as if the file made it fixed
     /// (`JOINT`: at its rest, 0 or the middle of its limits; `JOINT=Q`: at
     /// Q rad or m); a mimic joint's followers are welded with it.
     /// Repeatable: `--lock finger --lock wrist=0.3` verifies the arm
     /// without its gripper.
-    #[arg(long = "lock", requires = "urdf", value_name = "JOINT[=Q]", value_parser = super::common::parse_lock)]
+    #[arg(long = "lock", requires = "robot", value_name = "JOINT[=Q]", value_parser = super::common::parse_lock)]
     pub locks: Vec<(String, Option<f64>)>,
     /// Parameter file (default: urdf/picking_arm.toml in the working directory, else the built-in copy); MuJoCo, the motion and the controller use it.
     #[arg(long)]
@@ -190,13 +196,14 @@ impl Args {
         {
             bail!("--motor dcmotor is MuJoCo's own DC motor, added in 3.7: give --mujoco 4.1 too");
         }
-        let target = match (&self.urdf, &self.six_dof) {
+        let target = match (self.urdf.as_ref().or(self.mjcf.as_ref()), &self.six_dof) {
             (Some(u), _) => Target::Urdf {
                 urdf: u.clone(),
                 drives: self.drives.clone(),
                 trajectory: self.trajectory.clone(),
                 model: self.model.clone(),
                 settings: UrdfSettings {
+                    mjcf: self.mjcf.is_some(),
                     dt: self.dt,
                     integrator: self.integrator.integrator(),
                     gravity: self.gravity.unwrap_or(STANDARD_GRAVITY),

@@ -14,6 +14,7 @@ pub mod controller;
 pub mod diagnose;
 pub mod engine;
 pub mod fit;
+pub mod mjcf_input;
 pub mod mujoco_engine;
 pub mod plot;
 #[cfg(feature = "record")]

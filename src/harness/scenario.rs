@@ -151,6 +151,9 @@ pub enum ScenarioError {
 /// [`default_timestep`]), the scheme, gravity and the joints locked.
 #[derive(Debug, Clone, PartialEq)]
 pub struct UrdfSettings {
+    /// The robot file is MJCF, read through MuJoCo's compiled model
+    /// ([`crate::harness::mjcf_input`]).
+    pub mjcf: bool,
     /// The time step, s (`None`: the robot's default).
     pub dt: Option<f64>,
     /// The fixed-step scheme.
@@ -166,6 +169,7 @@ impl Default for UrdfSettings {
     /// The robot's default step, RK4, standard gravity.
     fn default() -> Self {
         UrdfSettings {
+            mjcf: false,
             dt: None,
             integrator: Integrator::Rk4,
             gravity: STANDARD_GRAVITY,

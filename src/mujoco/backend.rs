@@ -16,6 +16,8 @@
 //   actuator for joint transmissions;
 // - `unsafe fn output_of(m, actuator) -> usize`: the actuator's first entry
 //   in those arrays;
+// - `unsafe fn gravcomp(m, body) -> f64`: the body's gravity compensation
+//   (0 before 2.3.1, which has none);
 // - `DCMOTOR_DYN: Option<u32>`: the `mjtDyn` of MuJoCo's own `dcmotor`
 //   actuator, `None` before 3.7.
 //
@@ -26,7 +28,7 @@ use std::ffi::{CStr, CString, c_char};
 use std::path::Path;
 use std::ptr::NonNull;
 
-use super::{BodyField, Integrator, MujocoError};
+use super::{BodyField, Integrator, JointType, MujocoError};
 
 /// A compiled model of this version. Immutable once loaded.
 pub(super) struct Model {
@@ -164,10 +166,16 @@ impl Model {
     }
 
     pub(super) fn body_name(&self, id: usize) -> Option<String> {
+        self.name_of(ffi::mjOBJ_BODY, id)
+    }
+    pub(super) fn joint_name(&self, id: usize) -> Option<String> {
+        self.name_of(ffi::mjOBJ_JOINT, id)
+    }
+    fn name_of(&self, obj: ffi::mjtObj, id: usize) -> Option<String> {
         // SAFETY: valid model; mj_id2name returns NULL or a NUL-terminated name.
         let p = unsafe {
             self.api
-                .mj_id2name(self.ptr.as_ptr(), ffi::mjOBJ_BODY as i32, id as i32)
+                .mj_id2name(self.ptr.as_ptr(), obj as i32, id as i32)
         };
         // SAFETY: non-NULL, NUL-terminated, owned by the model.
         (!p.is_null()).then(|| unsafe { CStr::from_ptr(p) }.to_string_lossy().into_owned())
@@ -246,6 +254,49 @@ impl Model {
         self.slice_i32(self.raw().actuator_dyntype, self.nu())
             .get(actuator)
             .is_some_and(|&t| t == ffi::mjDYN_USER as i32)
+    }
+    pub(super) fn joint_type(&self, joint: usize) -> JointType {
+        match self.slice_i32(self.raw().jnt_type, self.njnt())[joint] as u32 {
+            ffi::mjJNT_HINGE => JointType::Hinge,
+            ffi::mjJNT_SLIDE => JointType::Slide,
+            ffi::mjJNT_BALL => JointType::Ball,
+            _ => JointType::Free,
+        }
+    }
+    pub(super) fn joint_limited(&self, joint: usize) -> bool {
+        // SAFETY: njnt entries (mjtByte in 2.2, bool in 4.1: the cast reads either).
+        #[allow(clippy::unnecessary_cast)]
+        unsafe {
+            *self.raw().jnt_limited.add(joint) as u8 != 0
+        }
+    }
+    pub(super) fn jnt_range(&self) -> &[f64] {
+        self.slice_f64(self.raw().jnt_range, 2 * self.njnt())
+    }
+    pub(super) fn jnt_stiffness(&self) -> &[f64] {
+        self.slice_f64(self.raw().jnt_stiffness, self.njnt())
+    }
+    pub(super) fn body_jntnum(&self) -> &[i32] {
+        self.slice_i32(self.raw().body_jntnum, self.nbody())
+    }
+    pub(super) fn body_jntadr(&self) -> &[i32] {
+        self.slice_i32(self.raw().body_jntadr, self.nbody())
+    }
+    pub(super) fn dof_damping(&self) -> &[f64] {
+        self.slice_f64(self.raw().dof_damping, self.nv())
+    }
+    pub(super) fn dof_frictionloss(&self) -> &[f64] {
+        self.slice_f64(self.raw().dof_frictionloss, self.nv())
+    }
+    pub(super) fn ntendon(&self) -> usize {
+        self.raw().ntendon as usize
+    }
+    pub(super) fn neq(&self) -> usize {
+        self.raw().neq as usize
+    }
+    pub(super) fn body_gravcomp(&self, body: usize) -> f64 {
+        // SAFETY: a valid model and a body index below nbody.
+        unsafe { gravcomp(self.raw(), body) }
     }
     pub(super) fn actuator_native_dcmotor(&self, actuator: usize) -> bool {
         DCMOTOR_DYN.is_some_and(|dcmotor| {

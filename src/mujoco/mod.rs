@@ -176,6 +176,19 @@ pub enum Integrator {
     Other(i32),
 }
 
+/// A MuJoCo joint's type.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JointType {
+    /// A free joint (6 degrees of freedom).
+    Free,
+    /// A ball joint (3 rotational).
+    Ball,
+    /// A slide (prismatic) joint.
+    Slide,
+    /// A hinge (revolute) joint.
+    Hinge,
+}
+
 /// The model of one version.
 enum ModelOf {
     V22(v22::Model),
@@ -297,6 +310,30 @@ impl Model {
         body_id(name: &str) -> Result<usize, MujocoError>;
         /// Name of a body by index.
         body_name(id: usize) -> Option<String>;
+        /// Name of a joint by index.
+        joint_name(id: usize) -> Option<String>;
+        /// A joint's type.
+        joint_type(joint: usize) -> JointType;
+        /// Whether a joint's range is enforced.
+        joint_limited(joint: usize) -> bool;
+        /// Joint ranges, 2 per joint.
+        jnt_range() -> &[f64];
+        /// Joint spring stiffness, 1 per joint.
+        jnt_stiffness() -> &[f64];
+        /// Number of joints of each body.
+        body_jntnum() -> &[i32];
+        /// First joint of each body (-1: none).
+        body_jntadr() -> &[i32];
+        /// Viscous damping per degree of freedom.
+        dof_damping() -> &[f64];
+        /// MuJoCo's dry friction (`frictionloss`) per degree of freedom.
+        dof_frictionloss() -> &[f64];
+        /// Number of tendons.
+        ntendon() -> usize;
+        /// Number of equality constraints.
+        neq() -> usize;
+        /// A body's gravity compensation (0 in 2.2, which has none).
+        body_gravcomp(body: usize) -> f64;
         /// Start of a joint's coordinates in `qpos`.
         joint_qpos_adr(joint: usize) -> usize;
         /// Start of a joint's degrees of freedom in `qvel`.

@@ -69,6 +69,11 @@ unsafe fn output_of(_m: &ffi::mjModel, actuator: usize) -> usize {
     actuator
 }
 
+/// No gravity compensation before 2.3.1.
+unsafe fn gravcomp(_m: &ffi::mjModel, _body: usize) -> f64 {
+    0.0
+}
+
 /// No `dcmotor` actuator before 3.7.
 const DCMOTOR_DYN: Option<u32> = None;
 

@@ -103,6 +103,12 @@ unsafe fn output_of(m: &ffi::mjModel, actuator: usize) -> usize {
     unsafe { *m.actuator_outadr.add(actuator) as usize }
 }
 
+/// The body's `gravcomp`.
+unsafe fn gravcomp(m: &ffi::mjModel, body: usize) -> f64 {
+    // SAFETY: the caller's model and a body index in range.
+    unsafe { *m.body_gravcomp.add(body) }
+}
+
 /// MuJoCo's own `dcmotor` actuator.
 const DCMOTOR_DYN: Option<u32> = Some(ffi::mjDYN_DCMOTOR);
 

@@ -31,7 +31,7 @@ use nalgebra::{Matrix3, Rotation3, UnitQuaternion};
 
 use super::{JointKind, Robot, Shape, SimOptions, actuator_name};
 
-fn esc(s: &str) -> String {
+pub(crate) fn esc(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
         .replace('>', "&gt;")
