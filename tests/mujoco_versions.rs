@@ -525,3 +525,35 @@ fn mujocos_own_dcmotor_is_first_order_under_rk4_where_the_user_dynamics_motor_is
         assert!(stderr.contains("give --mujoco 4.1 too"), "{stderr}");
     }
 }
+
+#[test]
+fn bench_times_the_mujoco_it_is_given_and_says_which() {
+    let dir = temp_dir("versions-bench");
+    let json = dir.join("bench.json");
+    let out = armbond(
+        &[
+            "bench",
+            "--quick",
+            "--mujoco",
+            "4.1",
+            "--chains",
+            "2,3",
+            "--json",
+            json.to_str().unwrap(),
+            "--png",
+            dir.join("scaling.png").to_str().unwrap(),
+        ],
+        &dir,
+    );
+    assert!(out.status.success(), "{out:?}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(report["mujoco"], "4.1.0", "{report}");
+    assert!(
+        report["steps"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|s| s["mujoco_us"].as_f64().unwrap() > 0.0)
+    );
+}

@@ -392,3 +392,20 @@ def test_a_mimic_robot_verifies_and_lock_welds_its_gripper():
     assert any("locked" in text for _, text in locked.messages), locked.messages
     with pytest.raises(armbond.InputError, match="lock"):
         armbond.verify(urdf=panda(), lock="panda_finger_joint1")
+
+
+def test_verify_in_both_mujoco_versions_is_the_command_lines(tmp_path):
+    cli_json = tmp_path / "cli.json"
+    run = cli("verify", "--urdf", str(TWO_LINK), "--mujoco", "all", "--json", str(cli_json),
+              "--no-rrd", "--no-plots", "--out", str(tmp_path / "run"))
+    assert run.returncode == 0, run.stderr
+    rep = armbond.verify(urdf=TWO_LINK, mujoco="all", rrd=False, plots=False, signals=False)
+    assert rep.passed
+    assert rep.to_json() == cli_json.read_text()
+    report = json.loads(rep.to_json())
+    assert report["provenance"]["mujoco"] == "2.2.2, 4.1.0"
+    assert {n.split("-mujoco-")[1].split("-")[0] for n in rep.cases} == {"2.2.2", "4.1.0"}
+    (diff,) = report["mujoco_versions"]
+    assert diff["pass"] and diff["mass_matrix"]["relative"] < 1e-12
+    with pytest.raises(armbond.InputError, match="2.2, 4.1 or all"):
+        armbond.verify(urdf=TWO_LINK, mujoco="3.12")

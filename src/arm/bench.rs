@@ -33,6 +33,7 @@ pub fn standard_subjects(
         name,
         robot: s.trusted().clone(),
         options: s.options().clone(),
+        mujoco: s.setup().mujoco,
     };
     let mut subjects = vec![
         subject("arm (joints V, VI)".into(), &arm),

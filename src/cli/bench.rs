@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::bail;
+use anyhow::{Context as _, bail};
 
 use super::Outcome;
 use super::common::{check_extension, check_output_path, publish};
@@ -36,6 +36,10 @@ pub struct Args {
     /// Scaling plot.
     #[arg(long, default_value = "results/bench/scaling.png")]
     pub png: PathBuf,
+    /// The MuJoCo version timed: 2.2 (2.2.2, Debian's, the default) or 4.1
+    /// (4.1.0, PyPI's mujoco-core).
+    #[arg(long, default_value = "2.2", value_name = "2.2|4.1", value_parser = super::common::parse_mujoco_version)]
+    pub mujoco: crate::mujoco::Version,
 }
 
 /// The options: the arguments, checked.
@@ -77,7 +81,16 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
         .map(|u| ctx.read("urdf", u, crate::robot::MAX_URDF_BYTES))
         .collect::<Result<Vec<_>, _>>()?;
     let urdfs: Vec<_> = urdfs.iter().map(|s| s.as_ref().clone()).collect();
-    let (subjects, arm) = crate::arm::bench::standard_subjects(&p, &six, &urdfs, ctx)?;
+    o.mujoco
+        .available()
+        .with_context(|| format!("--mujoco {}", o.mujoco))?;
+    ctx.used_mujoco(o.mujoco);
+    let (mut subjects, arm) = crate::arm::bench::standard_subjects(&p, &six, &urdfs, ctx)?;
+    for s in &mut subjects {
+        s.mujoco = o.mujoco;
+    }
+    let in_version = |scenarios| super::common::in_versions(scenarios, &[o.mujoco], ctx);
+    let arm = in_version(vec![arm])?.pop().context("the arm's scenario")?;
     let budget = if o.quick {
         bench::Budget::QUICK
     } else {
@@ -88,12 +101,13 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
         Some((&arm, "both")),
         &o.chains,
         o.chain_dt,
+        o.mujoco,
         budget,
         ctx,
     )?;
     ctx.info("timing verify and sweep");
     let verify = bench::time_verify(
-        &crate::arm::bench::verify_scenarios(&p, o.quick, ctx)?,
+        &in_version(crate::arm::bench::verify_scenarios(&p, o.quick, ctx)?)?,
         &Tolerances::builtin(),
         ctx,
     )?;

@@ -131,6 +131,8 @@ pub struct BenchReport {
     pub sweep: Option<SweepTiming>,
     /// Logical CPUs of the machine.
     pub cpus: usize,
+    /// The MuJoCo version timed, e.g. `2.2.2`.
+    pub mujoco: String,
 }
 
 /// A robot to time: a name, the robot and its simulation options.
@@ -141,6 +143,8 @@ pub struct Subject {
     pub robot: Robot,
     /// Step, integrator (replaced per measurement), gravity.
     pub options: SimOptions,
+    /// The MuJoCo version timed.
+    pub mujoco: crate::mujoco::Version,
 }
 
 /// How long each engine is timed per measurement.
@@ -256,8 +260,8 @@ pub fn time_subject(
         ..s.options.clone()
     };
     let xml = crate::robot::mjcf::write(&s.robot, &options);
-    let model =
-        Model::from_xml_str(&xml, &format!("{}.xml", s.name)).map_err(|e| fail(e.into()))?;
+    let model = Model::from_xml_str_with(&xml, &format!("{}.xml", s.name), s.mujoco)
+        .map_err(|e| fail(e.into()))?;
     let graph = RobotGraph::build(s.robot.clone(), options.gravity).map_err(|e| fail(e.into()))?;
     let mut mj = MujocoEngine::new(&model, &s.robot).map_err(engine_err)?;
     let mut bg = BondGraphEngine::new(&graph, Scheme::Fixed(integrator), options.timestep)
@@ -383,13 +387,14 @@ pub fn fit_exponent(points: &[(f64, f64)]) -> f64 {
     (m * sxy - sx * sy) / (m * sxx - sx * sx)
 }
 
-/// Times the subjects (both integrators), the case, and the chains,
-/// saying what it times as a note to `ctx`.
+/// Times the subjects (both integrators), the case, and the chains (in
+/// MuJoCo `mujoco`), saying what it times as a note to `ctx`.
 pub fn run(
     subjects: &[Subject],
     case: Option<(&Scenario, &str)>,
     chains: &[usize],
     chain_step: f64,
+    mujoco: crate::mujoco::Version,
     budget: Budget,
     ctx: &RunContext,
 ) -> Result<BenchReport, BenchError> {
@@ -420,6 +425,7 @@ pub fn run(
                 }
             })?;
         let subject = Subject {
+            mujoco,
             name: format!("chain{n}"),
             options: SimOptions {
                 model_name: format!("chain{n}"),
@@ -458,6 +464,7 @@ pub fn run(
         verify: None,
         sweep: None,
         cpus: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        mujoco: mujoco.to_string(),
     })
 }
 

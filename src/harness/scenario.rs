@@ -343,7 +343,18 @@ impl Scenario {
         let mut setup = self.setup.clone();
         setup.options.timestep = dt;
         setup.check()?;
-        let (mjcf, mujoco, softened) = setup.compile_mujoco_models(ctx, &format!(" at {dt} s"))?;
+        self.recompiled(setup, &format!(" at {dt} s"), ctx)
+    }
+
+    /// This scenario with `setup`'s MuJoCo models compiled (`label` says
+    /// what changed) and the same bond graph.
+    fn recompiled(
+        &self,
+        setup: Setup,
+        label: &str,
+        ctx: &RunContext,
+    ) -> Result<Scenario, ScenarioError> {
+        let (mjcf, mujoco, softened) = setup.compile_mujoco_models(ctx, label)?;
         Ok(Scenario {
             setup,
             mjcf,
@@ -381,16 +392,7 @@ impl Scenario {
         if rename {
             setup.name = format!("{}-mujoco-{version}", setup.name);
         }
-        let (mjcf, mujoco, softened) =
-            setup.compile_mujoco_models(ctx, &format!(" in MuJoCo {version}"))?;
-        Ok(Scenario {
-            setup,
-            mjcf,
-            mujoco: Arc::new(mujoco),
-            softened,
-            graph: self.graph.clone(),
-            user: self.user.clone(),
-        })
+        self.recompiled(setup, &format!(" in MuJoCo {version}"), ctx)
     }
 
     /// What the scenario is made of.

@@ -5,7 +5,7 @@
 // - `ffi`: the version's bindings, and `Api`, its table of functions;
 // - `VERSION`: the [`Version`] this is;
 // - `fn open() -> Result<&'static Api, MujocoError>`: the library, opened and
-//   its hooks installed once per process;
+//   its hooks installed once per process (through `open_once`);
 // - `unsafe fn buffer_vfs(api, vfs, name, bytes) -> Result<(), String>`: a
 //   document put into an initialised VFS under `name`;
 // - `unsafe fn full_m(api, m, d, dst)`: `mj_fullM` in that version's form;
@@ -565,6 +565,22 @@ unsafe extern "C" fn passive(m: *const ffi::mjModel, d: *mut ffi::mjData) {
             }
         }
     }
+}
+
+/// The library, opened once per process from where `locate` says (the
+/// error is kept and repeated).
+fn open_once(
+    cell: &'static std::sync::OnceLock<Result<&'static Api, MujocoError>>,
+    locate: impl FnOnce() -> Result<std::ffi::OsString, String>,
+) -> Result<&'static Api, MujocoError> {
+    cell.get_or_init(|| {
+        let path = locate().map_err(|reason| MujocoError::Missing {
+            version: VERSION,
+            reason,
+        })?;
+        open_at(&path)
+    })
+    .clone()
 }
 
 /// Opens the library at `path` local to itself (`RTLD_LOCAL`, and

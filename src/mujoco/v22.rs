@@ -15,12 +15,9 @@ const VERSION: super::Version = super::Version::V2_2;
 /// The library, opened once per process (the error is kept and repeated).
 pub(super) fn open() -> Result<&'static Api, MujocoError> {
     static LIB: OnceLock<Result<&'static Api, MujocoError>> = OnceLock::new();
-    LIB.get_or_init(|| {
-        let path =
-            std::env::var_os("ARMBOND_MUJOCO_2_2").unwrap_or_else(|| "libmujoco.so.2.2.2".into());
-        open_at(&path)
+    open_once(&LIB, || {
+        Ok(std::env::var_os("ARMBOND_MUJOCO_2_2").unwrap_or_else(|| "libmujoco.so.2.2.2".into()))
     })
-    .clone()
 }
 
 /// Puts `bytes` into the VFS as file `name` (2.2: an empty file of the size,

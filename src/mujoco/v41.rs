@@ -52,14 +52,7 @@ pub(super) fn locate() -> Result<std::ffi::OsString, String> {
 /// The library, opened once per process (the error is kept and repeated).
 pub(super) fn open() -> Result<&'static Api, MujocoError> {
     static LIB: OnceLock<Result<&'static Api, MujocoError>> = OnceLock::new();
-    LIB.get_or_init(|| {
-        let path = locate().map_err(|reason| MujocoError::Missing {
-            version: VERSION,
-            reason,
-        })?;
-        open_at(&path)
-    })
-    .clone()
+    open_once(&LIB, locate)
 }
 
 /// Puts `bytes` into the VFS as file `name` (copied by MuJoCo).
