@@ -202,6 +202,32 @@ fn verify_mjcf_passes_on_the_published_arms_with_the_current_mujoco() {
 }
 
 #[test]
+fn inverse_takes_an_mjcf_robot_too() {
+    let dir = temp_dir("mjcf-input-inverse");
+    let ur5e = &published_arms()[0];
+    let csv = dir.join("inverse.csv");
+    let out = armbond(
+        &[
+            "inverse",
+            "--mjcf",
+            ur5e.to_str().unwrap(),
+            "--mujoco",
+            "4.1",
+            "--gravity",
+            "9.81",
+            "--out",
+            csv.to_str().unwrap(),
+        ],
+        &dir,
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    // The file's own gravity given: no note that it is unused.
+    assert!(!stderr.contains("the file's gravity"), "{stderr}");
+    assert!(std::fs::read_to_string(&csv).unwrap().lines().count() > 100);
+}
+
+#[test]
 fn what_the_bond_graph_does_not_model_is_refused_by_name_or_switched_off_with_a_note() {
     let dir = temp_dir("mjcf-input-refusals");
     for (file, says) in [

@@ -16,22 +16,27 @@ use crate::run::RunContext;
 
 /// The arguments.
 #[derive(clap::Args, Debug)]
+#[command(group(clap::ArgGroup::new("robot").args(["urdf", "mjcf"])))]
 pub struct Args {
     /// Any fixed-base URDF instead of the built-in arm.
     #[arg(long, conflicts_with = "params")]
     pub urdf: Option<PathBuf>,
+    /// A robot given as MJCF instead, read from MuJoCo's compiled model (as
+    /// `verify --mjcf`).
+    #[arg(long, conflicts_with_all = ["urdf", "params"])]
+    pub mjcf: Option<PathBuf>,
     /// Drive file for `--urdf`.
-    #[arg(long, requires = "urdf")]
+    #[arg(long, requires = "robot")]
     pub drives: Option<PathBuf>,
     /// Gravity for `--urdf`, m/s^2 (default: standard gravity, 9.80665).
-    #[arg(long, requires = "urdf", value_parser = super::common::parse_gravity)]
+    #[arg(long, requires = "robot", value_parser = super::common::parse_gravity)]
     pub gravity: Option<f64>,
     /// Weld a joint where it stands, as if the file made it fixed
     /// (`JOINT`: at its rest, 0 or the middle of its limits; `JOINT=Q`: at
     /// Q rad or m); a mimic joint's followers are welded with it.
     /// Repeatable: `--lock finger --lock wrist=0.3` verifies the arm
     /// without its gripper.
-    #[arg(long = "lock", requires = "urdf", value_name = "JOINT[=Q]", value_parser = super::common::parse_lock)]
+    #[arg(long = "lock", requires = "robot", value_name = "JOINT[=Q]", value_parser = super::common::parse_lock)]
     pub locks: Vec<(String, Option<f64>)>,
     /// Parameter file (default: urdf/picking_arm.toml in the working directory, else the built-in copy).
     #[arg(long)]
@@ -83,13 +88,14 @@ impl Args {
         if self.every == 0 {
             bail!("--every must be at least 1");
         }
-        let target = match &self.urdf {
+        let target = match self.urdf.as_ref().or(self.mjcf.as_ref()) {
             Some(u) => Target::Urdf {
                 urdf: u.clone(),
                 drives: self.drives.clone(),
                 trajectory: None,
                 model: None,
                 settings: UrdfSettings {
+                    mjcf: self.mjcf.is_some(),
                     gravity: self.gravity.unwrap_or(STANDARD_GRAVITY),
                     locks: self.locks.clone(),
                     ..Default::default()
