@@ -8,7 +8,7 @@
 # MuJoCo: both libraries are opened at run time (`--dynamic-loading`, every
 # function required), and bindgen's layout assertions check struct sizes and
 # offsets at compile time. Each file records the SHA-256 of the headers it
-# was made from; tests/bindings.rs compares it with the installed headers.
+# was made from; tests/mujoco_versions.rs compares it with the installed headers.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 

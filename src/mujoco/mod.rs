@@ -12,7 +12,7 @@
 //! between releases, so the project owns one set of bindings per version:
 //! `ffi.rs` and `ffi41.rs` are generated from each version's headers by
 //! `scripts/gen-bindings.sh` and record the headers' SHA-256 (checked by
-//! `tests/bindings.rs`). Both libraries are opened at run time, each local to
+//! `tests/mujoco_versions.rs`). Both libraries are opened at run time, each local to
 //! itself (`RTLD_LOCAL | RTLD_DEEPBIND`), so they coexist in one process and
 //! building armbond needs neither; `mj_version()` is checked before anything
 //! is loaded. The safe wrapper is written once (`backend.rs`) and compiled
