@@ -182,12 +182,17 @@ fn verify_mjcf_passes_on_the_published_arms_with_the_current_mujoco() {
                 && stderr.contains("geoms and contacts switched off"),
             "{stderr}"
         );
-        if file.ends_with("gen3lite.xml") {
-            assert!(
-                stderr.contains("the file's gravity (0 0 0) m/s^2 is not used"),
-                "{stderr}"
-            );
-        }
+        // The file's own gravity is simulated: 9.81 (MuJoCo's default) for
+        // the UR5e, the Gen3 lite's 0.
+        let g = if file.ends_with("gen3lite.xml") {
+            "0"
+        } else {
+            "9.81"
+        };
+        assert!(
+            stderr.contains(&format!("the file's gravity, {g} m/s^2 along -z")),
+            "{stderr}"
+        );
         let run: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(dir.join("run/run.json")).unwrap())
                 .unwrap();
@@ -276,6 +281,42 @@ fn what_the_bond_graph_does_not_model_is_refused_by_name_or_switched_off_with_a_
     assert!(
         stderr.contains("armature (MuJoCo's reflected rotor inertia) switched off in both engines (the bond graph does not read it from MJCF): yaw")
             && stderr.contains("frictionloss (MuJoCo's dry friction, a constraint) switched off in both engines (the bond graph does not read it from MJCF): pitch"),
+        "{stderr}"
+    );
+    // Gravity armbond cannot simulate: refused, unless --gravity chooses.
+    let sideways = dir.join("sideways.xml");
+    std::fs::write(
+        &sideways,
+        std::fs::read_to_string(&anchors)
+            .unwrap()
+            .replace(r#"gravity="0 0 -9.81""#, r#"gravity="0 -9.81 0""#),
+    )
+    .unwrap();
+    let args = |extra: &[&str]| {
+        let mut v = vec![
+            "verify",
+            "--mjcf",
+            sideways.to_str().unwrap(),
+            "--motion",
+            "all_joints",
+        ];
+        v.extend_from_slice(&["--no-rrd", "--no-plots"]);
+        v.extend_from_slice(extra);
+        v.into_iter().map(str::to_owned).collect::<Vec<_>>()
+    };
+    let run = |a: Vec<String>| armbond(&a.iter().map(String::as_str).collect::<Vec<_>>(), &dir);
+    let out = run(args(&[]));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains(r#"<option gravity="0 -9.81 0">: armbond simulates gravity along -z"#),
+        "{stderr}"
+    );
+    let out = run(args(&["--gravity", "9.81"]));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("the file's gravity (0 -9.81 0) m/s^2 is not used"),
         "{stderr}"
     );
     // A file MuJoCo cannot load: its own message, both versions named.

@@ -332,11 +332,13 @@ impl Target {
                 model,
                 settings,
             } => {
+                let mut settings = settings.clone();
                 let urdf = if settings.mjcf {
-                    mjcf_robot(ctx, urdf, settings.gravity)?
+                    mjcf_robot(ctx, urdf, &mut settings)?
                 } else {
                     ctx.read("urdf", urdf, MAX_URDF_BYTES)?
                 };
+                let settings = &settings;
                 let drives = drives
                     .as_deref()
                     .map(|d| ctx.read("drives", d, MAX_DRIVE_BYTES))
@@ -405,11 +407,13 @@ impl Target {
 
 /// An MJCF robot as the URDF text [`crate::harness::mjcf_input::urdf_of`]
 /// writes, named by the MJCF's path: the file compiled by the newest MuJoCo
-/// that loads it (4.1, else 2.2), its notes said.
+/// that loads it (4.1, else 2.2), its notes said. With
+/// `settings.file_gravity` the file's own gravity is simulated (it must be
+/// along -z); otherwise a note says when the file's differs.
 fn mjcf_robot(
     ctx: &RunContext,
     path: &Path,
-    gravity: f64,
+    settings: &mut UrdfSettings,
 ) -> anyhow::Result<std::sync::Arc<crate::input::Source>> {
     use crate::mujoco::{Model, Version};
     // Recorded for the provenance (and its size checked) before MuJoCo reads it.
@@ -442,7 +446,24 @@ fn mjcf_robot(
         ctx.note(&format!("{}: {n}", path.display()));
     }
     let g = model.gravity();
-    if g != [0.0, 0.0, -gravity] {
+    if settings.file_gravity {
+        if g[0] != 0.0 || g[1] != 0.0 || g[2] > 0.0 || !g[2].is_finite() {
+            bail!(
+                "MJCF {}: <option gravity=\"{} {} {}\">: armbond simulates gravity along -z; give --gravity to choose its magnitude",
+                path.display(),
+                g[0],
+                g[1],
+                g[2]
+            );
+        }
+        settings.gravity = 0.0 - g[2];
+        ctx.note(&format!(
+            "{}: the file's gravity, {} m/s^2 along -z (--gravity overrides it)",
+            path.display(),
+            settings.gravity
+        ));
+    } else if g != [0.0, 0.0, -settings.gravity] {
+        let gravity = settings.gravity;
         ctx.note(&format!(
             "{}: the file's gravity ({} {} {}) m/s^2 is not used: armbond simulates {gravity} m/s^2 along -z (--gravity sets it)",
             path.display(),

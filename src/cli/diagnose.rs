@@ -101,6 +101,7 @@ impl Args {
                 model: self.model.clone(),
                 settings: UrdfSettings {
                     mjcf: false,
+                    file_gravity: false,
                     dt: self.dt,
                     integrator: self.integrator.integrator(),
                     gravity: self.gravity.unwrap_or(STANDARD_GRAVITY),

@@ -113,6 +113,7 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
         model: Some(o.model.clone()),
         settings: UrdfSettings {
             mjcf: false,
+            file_gravity: false,
             dt: o.dt,
             integrator: o.integrator.integrator(),
             gravity: o.gravity.unwrap_or(STANDARD_GRAVITY),

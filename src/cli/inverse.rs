@@ -96,6 +96,7 @@ impl Args {
                 model: None,
                 settings: UrdfSettings {
                     mjcf: self.mjcf.is_some(),
+                    file_gravity: self.mjcf.is_some() && self.gravity.is_none(),
                     gravity: self.gravity.unwrap_or(STANDARD_GRAVITY),
                     locks: self.locks.clone(),
                     ..Default::default()

@@ -204,6 +204,7 @@ impl Args {
                 model: self.model.clone(),
                 settings: UrdfSettings {
                     mjcf: self.mjcf.is_some(),
+                    file_gravity: self.mjcf.is_some() && self.gravity.is_none(),
                     dt: self.dt,
                     integrator: self.integrator.integrator(),
                     gravity: self.gravity.unwrap_or(STANDARD_GRAVITY),

@@ -154,6 +154,9 @@ pub struct UrdfSettings {
     /// The robot file is MJCF, read through MuJoCo's compiled model
     /// ([`crate::harness::mjcf_input`]).
     pub mjcf: bool,
+    /// With `mjcf`: simulate the file's own gravity (along -z) in place of
+    /// `gravity` (the command line's choice when `--gravity` is not given).
+    pub file_gravity: bool,
     /// The time step, s (`None`: the robot's default).
     pub dt: Option<f64>,
     /// The fixed-step scheme.
@@ -170,6 +173,7 @@ impl Default for UrdfSettings {
     fn default() -> Self {
         UrdfSettings {
             mjcf: false,
+            file_gravity: false,
             dt: None,
             integrator: Integrator::Rk4,
             gravity: STANDARD_GRAVITY,
