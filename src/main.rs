@@ -8,14 +8,12 @@ use std::sync::Arc;
 use armbond::cli::{self, Cli, EXIT_ERROR, EXIT_INTERRUPTED, TerminalSink};
 
 fn main() -> ExitCode {
-    use clap::{CommandFactory as _, FromArgMatches as _};
+    use clap::FromArgMatches as _;
     // SIGPIPE stays ignored (Rust's default): a reader that goes away
     // (`armbond verify | head -1`) makes a write fail, which the sink
     // drops, and the run still publishes its files.
     let args: Vec<std::ffi::OsString> = std::env::args_os().collect();
-    let matches = Cli::command()
-        .long_version(cli::long_version())
-        .get_matches_from(&args);
+    let matches = cli::command(&args).get_matches_from(&args);
     let parsed = match Cli::from_arg_matches(&matches) {
         Ok(c) => c,
         Err(e) => e.exit(),

@@ -190,11 +190,8 @@ fn exec_command(command: &Command, ctx: &RunContext) -> anyhow::Result<Outcome> 
 /// to the sink as `error: ...`. What `main` does, without the signal
 /// handling, for tests and embeddings.
 pub fn run(args: Vec<OsString>, sink: Arc<dyn Sink>) -> u8 {
-    use clap::{CommandFactory as _, FromArgMatches as _};
-    let matches = match Cli::command()
-        .long_version(long_version())
-        .try_get_matches_from(&args)
-    {
+    use clap::FromArgMatches as _;
+    let matches = match command(&args).try_get_matches_from(&args) {
         Ok(m) => m,
         Err(e) => {
             sink.message(crate::run::Level::Info, e.render().to_string().trim_end());
@@ -218,6 +215,19 @@ pub fn run(args: Vec<OsString>, sink: Arc<dyn Sink>) -> u8 {
             );
             EXIT_ERROR
         }
+    }
+}
+
+/// The command line's parser for `args`: with `--version` among them, its
+/// long version names each MuJoCo library and whether it loads (which opens
+/// them); without, nothing is opened before a command asks.
+pub fn command(args: &[OsString]) -> clap::Command {
+    use clap::CommandFactory as _;
+    let cmd = Cli::command();
+    if args.iter().skip(1).any(|a| a == "--version") {
+        cmd.long_version(long_version())
+    } else {
+        cmd
     }
 }
 
