@@ -81,10 +81,7 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
         .map(|u| ctx.read("urdf", u, crate::robot::MAX_URDF_BYTES))
         .collect::<Result<Vec<_>, _>>()?;
     let urdfs: Vec<_> = urdfs.iter().map(|s| s.as_ref().clone()).collect();
-    o.mujoco
-        .available()
-        .with_context(|| format!("--mujoco {}", o.mujoco))?;
-    ctx.used_mujoco(o.mujoco);
+    super::common::use_mujoco(ctx, o.mujoco)?;
     let (mut subjects, arm) = crate::arm::bench::standard_subjects(&p, &six, &urdfs, ctx)?;
     for s in &mut subjects {
         s.mujoco = o.mujoco;

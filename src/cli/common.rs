@@ -115,6 +115,16 @@ impl MujocoArg {
     }
 }
 
+/// `--mujoco VERSION` of a command that runs one version: an error naming
+/// the flag when it does not load; recorded in the run's provenance.
+pub fn use_mujoco(ctx: &RunContext, version: crate::mujoco::Version) -> anyhow::Result<()> {
+    version
+        .available()
+        .with_context(|| format!("--mujoco {version}"))?;
+    ctx.used_mujoco(version);
+    Ok(())
+}
+
 /// Reads `--mujoco 2.2|4.1` for a command that runs one version.
 pub fn parse_mujoco_version(s: &str) -> Result<crate::mujoco::Version, String> {
     if s == "all" {
@@ -132,10 +142,7 @@ impl Target {
         ctx: &RunContext,
         version: crate::mujoco::Version,
     ) -> anyhow::Result<Vec<Scenario>> {
-        version
-            .available()
-            .with_context(|| format!("--mujoco {version}"))?;
-        ctx.used_mujoco(version);
+        use_mujoco(ctx, version)?;
         in_versions(self.scenarios(ctx)?, &[version], ctx)
     }
 }
@@ -148,14 +155,25 @@ pub fn in_versions(
     versions: &[crate::mujoco::Version],
     ctx: &RunContext,
 ) -> anyhow::Result<Vec<Scenario>> {
-    if versions == [crate::mujoco::Version::default()] {
+    in_versions_with(base, versions, Default::default(), ctx)
+}
+
+/// [`in_versions`] with the drives' motors written as `motors` says, each
+/// scenario's MuJoCo models compiled once for its version and form.
+pub fn in_versions_with(
+    base: Vec<Scenario>,
+    versions: &[crate::mujoco::Version],
+    motors: crate::robot::mjcf::MotorForm,
+    ctx: &RunContext,
+) -> anyhow::Result<Vec<Scenario>> {
+    if versions == [crate::mujoco::Version::default()] && motors == Default::default() {
         return Ok(base);
     }
     let rename = versions.len() > 1;
     let mut out = Vec::with_capacity(base.len() * versions.len());
     for &v in versions {
         for sc in &base {
-            out.push(sc.with_mujoco(v, rename, ctx)?);
+            out.push(sc.with_mujoco_motors(v, motors, rename, ctx)?);
         }
     }
     Ok(out)

@@ -5,7 +5,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context as _, bail};
+use anyhow::bail;
 
 use super::Outcome;
 use super::common::{FixedArg, params, tolerances};
@@ -112,10 +112,7 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
         (_, Integrator::Euler) => 1.0,
     };
     let dt = o.dt.unwrap_or(if expected == 4.0 { 1.6e-3 } else { 1e-4 });
-    o.mujoco
-        .available()
-        .with_context(|| format!("--mujoco {}", o.mujoco))?;
-    ctx.used_mujoco(o.mujoco);
+    super::common::use_mujoco(ctx, o.mujoco)?;
     let motors = o.motor.form();
     let scenario = crate::arm::scenario(&p, &p, o.mode, ctx)?;
     let scenario = if (o.mujoco, motors) == (Default::default(), Default::default()) {

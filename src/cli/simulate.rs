@@ -139,10 +139,7 @@ impl Args {
 pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
     let params = params(ctx, o.params.as_deref())?;
     if o.engine == EngineArg::Mujoco {
-        o.mujoco
-            .available()
-            .with_context(|| format!("--mujoco {}", o.mujoco))?;
-        ctx.used_mujoco(o.mujoco);
+        super::common::use_mujoco(ctx, o.mujoco)?;
     }
     let run = o.run.create("simulate", ctx)?;
     let out_dir = o.out_dir.clone().unwrap_or_else(|| run.dir().to_owned());

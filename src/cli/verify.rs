@@ -11,7 +11,7 @@ use rayon::prelude::*;
 
 use super::Outcome;
 use super::common::{
-    Checks, FixedArg, ModeArg, MujocoArg, RunOut, Target, check_output_path, in_versions,
+    Checks, FixedArg, ModeArg, MujocoArg, RunOut, Target, check_output_path, in_versions_with,
     is_stdout, publish_run, tolerances,
 };
 use crate::harness::record::{self, RateError};
@@ -359,13 +359,7 @@ pub fn run(o: &Options, ctx: &RunContext, keep_traces: bool) -> anyhow::Result<V
     let versions = o.mujoco.resolve(ctx)?;
     let base = o.target.scenarios(ctx)?;
     let base_names: Vec<String> = base.iter().map(|s| s.name().to_owned()).collect();
-    let mut scenarios = in_versions(base, &versions, ctx)?;
-    if o.motors != crate::robot::mjcf::MotorForm::default() {
-        scenarios = scenarios
-            .iter()
-            .map(|sc| sc.with_mujoco_motors(sc.setup().mujoco, o.motors, false, ctx))
-            .collect::<Result<_, _>>()?;
-    }
+    let scenarios = in_versions_with(base, &versions, o.motors, ctx)?;
     let mut tol = tolerances(ctx, o.tolerances.as_deref())?;
     // A user's model may say how far it may depart.
     for sc in &scenarios {
