@@ -12,7 +12,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-functions='defaultVFS|deleteVFS|version|loadXML|deleteModel|makeData|deleteData|resetData|step|forward|inverse|fullM|name2id|id2name'
+functions='defaultVFS|deleteVFS|version|loadXML|deleteModel|makeData|deleteData|resetData|step|forward|inverse|fullM|name2id|id2name|setConst'
 types='mjModel|mjData|mjtObj|mjtWarning|mjtIntegrator|mjtDyn|mjtGain|mjtBias|mjtTrn|mjtJoint|mjVFS|mjfAct|mjfGeneric'
 consts='mjVERSION_HEADER|mjNDYN|mjNGAIN|mjNBIAS|mjNWARNING'
 

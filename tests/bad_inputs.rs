@@ -130,10 +130,24 @@ fn link_without_inertial_names_the_link() {
 
 #[test]
 fn impossible_inertia_names_the_link() {
-    let bad = r#"<inertial><mass value="1"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="3"/></inertial>"#;
-    let (element, message) = element_error(&one_link_urdf(bad, "joint5"));
-    assert_eq!(element, "link \"arm\"");
-    assert!(message.contains("triangle"), "{message}");
+    // Moments that break the triangle inequality are read with a note
+    // (tests/links_as_published.rs verifies them); an indefinite tensor is
+    // refused.
+    let unphysical = r#"<inertial><mass value="1"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="3"/></inertial>"#;
+    let robot = Robot::from_urdf_str(
+        &one_link_urdf(unphysical, "joint5"),
+        Path::new("one.urdf"),
+        None,
+    )
+    .unwrap();
+    assert!(
+        robot
+            .notes
+            .iter()
+            .any(|n| n.starts_with("link \"arm\"") && n.contains("triangle")),
+        "{:?}",
+        robot.notes
+    );
     let indefinite = r#"<inertial><mass value="1"/><inertia ixx="1" ixy="2" ixz="0" iyy="1" iyz="0" izz="1"/></inertial>"#;
     let (_, message) = element_error(&one_link_urdf(indefinite, "joint5"));
     assert!(message.contains("positive definite"), "{message}");

@@ -294,3 +294,90 @@ fn a_moving_rod_with_nothing_welded_to_it_is_refused_as_mujoco_refuses_it() {
         "{err}"
     );
 }
+
+/// A moving link whose principal moments break the triangle inequality
+/// (0.0015 + 0.0015 < 0.004 kg m^2: no real body, as several published
+/// URDFs have it), its frame turned so that its tensor is not diagonal.
+const NO_BODY: &str = r#"<inertial><origin xyz="0 0 0.12" rpy="0.2 0.1 0"/><mass value="0.3"/>
+      <inertia ixx="0.0015" ixy="0" ixz="0" iyy="0.0015" iyz="0" izz="0.004"/></inertial>"#;
+
+#[test]
+fn an_inertia_no_body_has_is_verified_as_published_in_both_engines() {
+    use armbond::mujoco::{BodyField, Data, Model, Version};
+    let dir = temp_dir("no_body");
+    let path = write(&dir, "no_body.urdf", &rod_arm(NO_BODY, TIP));
+    let s = scenario(&path);
+    let robot = s.trusted();
+    assert!(
+        robot
+            .notes
+            .iter()
+            .any(|n| n.starts_with("link \"lower\" has principal moments")
+                && n.contains("triangle inequality")),
+        "{:?}",
+        robot.notes
+    );
+    let unphysical = robot.unphysical_inertias();
+    assert_eq!(unphysical.len(), 1, "{unphysical:?}");
+    let (b, placeholder) = unphysical[0];
+    let lower = &robot.bodies[b];
+    assert_eq!(lower.name, "lower");
+    let mut ev = lower.principal;
+    ev.sort_by(f64::total_cmp);
+    assert!(ev[0] + ev[1] < 0.8 * ev[2], "{ev:?}");
+
+    // MuJoCo's compiler refuses the moments as published (this is why the
+    // MJCF carries a placeholder), and computes with them once written in.
+    let xml = armbond::robot::mjcf::write(robot, s.options());
+    let fmt = |v: [f64; 3]| format!("diaginertia=\"{} {} {}\"", v[0], v[1], v[2]);
+    assert!(xml.contains(&fmt(placeholder)), "{xml}");
+    let published = xml.replace(&fmt(placeholder), &fmt(lower.principal));
+    let q = [0.4, -0.7];
+    let own = robot.mass_matrix(&q);
+    let mass_matrix = |model: &Model| {
+        let mut d = Data::new(model);
+        d.qpos_mut().copy_from_slice(&q);
+        d.forward().unwrap();
+        d.full_mass_matrix()
+    };
+    let departure = |m: &[f64]| {
+        (0..4)
+            .map(|k| (m[k] - own[(k / 2, k % 2)]).abs() / own[(1, 1)])
+            .fold(0.0f64, f64::max)
+    };
+    for version in Version::ALL {
+        let err = Model::from_xml_str_with(&published, "no_body.xml", version)
+            .err()
+            .unwrap_or_else(|| panic!("MuJoCo {version} loads an inertia with A + B < C"))
+            .to_string();
+        assert!(err.contains("A + B >= C"), "{version}: {err}");
+        let model = armbond::robot::mjcf::load(robot, &xml, "no_body.xml", version).unwrap();
+        let id = model.body_id("lower").unwrap();
+        assert_eq!(
+            &model.body_array(BodyField::Inertia)[3 * id..3 * id + 3],
+            &lower.principal,
+            "MuJoCo {version}"
+        );
+        // Its mass matrix is the robot's (which the bond graph's is, to
+        // round-off: tests/any_robot.rs); the placeholder's is not.
+        let patched = departure(&mass_matrix(&model));
+        let bare = Model::from_xml_str_with(&xml, "no_body.xml", version).unwrap();
+        let unpatched = departure(&mass_matrix(&bare));
+        eprintln!(
+            "MuJoCo {version}: mass matrix off by {patched:.1e} patched, {unpatched:.1e} on the placeholder (of M[1][1])"
+        );
+        assert!(patched < 1e-13, "{patched:e}");
+        assert!(unpatched > 1e-2, "{unpatched:e}");
+    }
+
+    // MuJoCo's inverse dynamics agree with the bond graph's on the
+    // published inertia, and the matched cases pass.
+    let rows = inverse_dynamics(&s, "all_joints", 10, &Default::default()).unwrap();
+    let rel = armbond::harness::analysis::inverse_max_relative(&rows);
+    assert!(rel < 1e-12, "{rel:e}");
+    let tol = Tolerances::builtin();
+    for case in verify::matrix(&s, &[Comparison::Matched]) {
+        let (r, _) = verify::run_case(&s, &case, &tol, &Default::default()).unwrap();
+        assert!(r.pass, "{}", verify::table(std::slice::from_ref(&r)));
+    }
+}

@@ -12,7 +12,6 @@ use crate::arm::params::LoadMode;
 use crate::arm::{self, urdf};
 use crate::harness::scenario::{STANDARD_GRAVITY, default_timestep};
 use crate::harness::trajectory::default_sweeps;
-use crate::mujoco::Model;
 use crate::output::Staging;
 use crate::robot::drives::MAX_DRIVE_BYTES;
 use crate::robot::{DriveFile, Integrator, MAX_URDF_BYTES, Robot, SimOptions};
@@ -115,12 +114,14 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
             .into_owned();
         let xml = crate::robot::mjcf::write(&robot, &options);
         // Load it in MuJoCo before writing: never write an MJCF MuJoCo rejects.
-        Model::from_xml_str_with(&xml, &format!("{stem}.xml"), o.mujoco).with_context(|| {
-            format!(
-                "MuJoCo rejects the MJCF converted from {}",
-                robot.source.display()
-            )
-        })?;
+        crate::robot::mjcf::load(&robot, &xml, &format!("{stem}.xml"), o.mujoco).with_context(
+            || {
+                format!(
+                    "MuJoCo rejects the MJCF converted from {}",
+                    robot.source.display()
+                )
+            },
+        )?;
         let path = o.out_dir.join(crate::names::file_name(&stem, "xml"));
         out.claim(&path, &format!("the MJCF of {}", robot.source.display()))?;
         out.write(&path, xml.as_bytes())?;

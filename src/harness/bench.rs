@@ -21,7 +21,6 @@ use super::bondgraph_engine::{BondGraphEngine, Scheme};
 use super::engine::{self, Drive, Engine, EngineError};
 use super::mujoco_engine::MujocoEngine;
 use super::scenario::Scenario;
-use crate::mujoco::Model;
 use crate::robot::bondgraph::RobotGraph;
 use crate::robot::{Integrator, Robot, SimOptions};
 use crate::run::RunContext;
@@ -260,7 +259,7 @@ pub fn time_subject(
         ..s.options.clone()
     };
     let xml = crate::robot::mjcf::write(&s.robot, &options);
-    let model = Model::from_xml_str_with(&xml, &format!("{}.xml", s.name), s.mujoco)
+    let model = crate::robot::mjcf::load(&s.robot, &xml, &format!("{}.xml", s.name), s.mujoco)
         .map_err(|e| fail(e.into()))?;
     let graph = RobotGraph::build(s.robot.clone(), options.gravity).map_err(|e| fail(e.into()))?;
     let mut mj = MujocoEngine::new(&model, &s.robot).map_err(engine_err)?;

@@ -830,12 +830,12 @@ impl Setup {
         )
         .into();
         let name = format!("{}.xml", self.options.model_name);
-        let mujoco = Model::from_xml_str_with(&mjcf, &name, self.mujoco).map_err(|source| {
-            ScenarioError::Mujoco {
+        let mujoco = crate::robot::mjcf::load(&self.trusted, &mjcf, &name, self.mujoco).map_err(
+            |source| ScenarioError::Mujoco {
                 name: self.name.clone(),
                 source,
-            }
-        })?;
+            },
+        )?;
         Ok((mjcf, mujoco))
     }
 

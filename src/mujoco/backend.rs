@@ -223,6 +223,28 @@ impl Model {
         self.slice_f64(ptr, self.nbody() * width)
     }
 
+    /// Writes bodies' principal moments of inertia (in each body's
+    /// `body_iquat` frame, kg m^2) into the compiled model, then recomputes
+    /// what MuJoCo's compiler derived from them (`mj_setConst`: inverse
+    /// weights, mean inertia, lengths at `qpos0`). The caller checks the
+    /// indices and values.
+    pub(super) fn set_body_inertias(&mut self, moments: &[(usize, [f64; 3])]) {
+        let n = self.nbody();
+        // SAFETY: MuJoCo allocates body_inertia with 3 nbody entries, and
+        // &mut self is exclusive.
+        let inertia = unsafe { std::slice::from_raw_parts_mut(self.ptr.as_mut().body_inertia, 3 * n) };
+        for (b, i) in moments {
+            inertia[3 * b..3 * b + 3].copy_from_slice(i);
+        }
+        // SAFETY: valid model; the scratch data is made for it and freed once.
+        unsafe {
+            let d = self.api.mj_makeData(self.ptr.as_ptr());
+            assert!(!d.is_null(), "mj_makeData returned NULL: out of memory");
+            self.api.mj_setConst(self.ptr.as_ptr(), d);
+            self.api.mj_deleteData(d);
+        }
+    }
+
     pub(super) fn jnt_axis(&self) -> &[f64] {
         self.slice_f64(self.raw().jnt_axis, self.njnt() * 3)
     }

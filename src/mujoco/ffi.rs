@@ -1912,6 +1912,7 @@ pub struct Mujoco22 {
     pub mj_makeData: unsafe extern "C" fn(m: *const mjModel) -> *mut mjData,
     pub mj_resetData: unsafe extern "C" fn(m: *const mjModel, d: *mut mjData),
     pub mj_deleteData: unsafe extern "C" fn(d: *mut mjData),
+    pub mj_setConst: unsafe extern "C" fn(m: *mut mjModel, d: *mut mjData),
     pub mj_name2id: unsafe extern "C" fn(
         m: *const mjModel,
         type_: ::core::ffi::c_int,
@@ -1950,6 +1951,7 @@ impl Mujoco22 {
         let mj_makeData = __library.get(b"mj_makeData\0").map(|sym| *sym)?;
         let mj_resetData = __library.get(b"mj_resetData\0").map(|sym| *sym)?;
         let mj_deleteData = __library.get(b"mj_deleteData\0").map(|sym| *sym)?;
+        let mj_setConst = __library.get(b"mj_setConst\0").map(|sym| *sym)?;
         let mj_name2id = __library.get(b"mj_name2id\0").map(|sym| *sym)?;
         let mj_id2name = __library.get(b"mj_id2name\0").map(|sym| *sym)?;
         let mj_fullM = __library.get(b"mj_fullM\0").map(|sym| *sym)?;
@@ -1967,6 +1969,7 @@ impl Mujoco22 {
             mj_makeData,
             mj_resetData,
             mj_deleteData,
+            mj_setConst,
             mj_name2id,
             mj_id2name,
             mj_fullM,
@@ -2016,6 +2019,9 @@ impl Mujoco22 {
     }
     pub unsafe fn mj_deleteData(&self, d: *mut mjData) {
         (self.mj_deleteData)(d)
+    }
+    pub unsafe fn mj_setConst(&self, m: *mut mjModel, d: *mut mjData) {
+        (self.mj_setConst)(m, d)
     }
     pub unsafe fn mj_name2id(
         &self,

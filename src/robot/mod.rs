@@ -434,6 +434,34 @@ impl Robot {
         self.joints.iter().map(|j| j.name.clone()).collect()
     }
 
+    /// The bodies whose principal moments break the triangle inequality
+    /// `A + B >= C` (beyond a relative 1e-12 of round-off), with the
+    /// moments MuJoCo's compiler is given in their place: the largest
+    /// lowered to the sum of the other two, in the body's principal order.
+    /// No real body has such moments, but the mass matrix stays positive
+    /// definite; MuJoCo refuses them at compile time and computes with them
+    /// once they are written into its model ([`mjcf::load`]). `O(bodies)`.
+    pub fn unphysical_inertias(&self) -> Vec<(usize, [f64; 3])> {
+        self.bodies
+            .iter()
+            .enumerate()
+            .filter(|(_, b)| b.mass > 0.0)
+            .filter_map(|(i, b)| {
+                let mut ev = b.principal;
+                ev.sort_by(f64::total_cmp);
+                if ev[0] <= 0.0 || triangle_holds(ev) {
+                    return None;
+                }
+                let big = (0..3)
+                    .max_by(|&x, &y| b.principal[x].total_cmp(&b.principal[y]))
+                    .expect("three moments");
+                let mut placeholder = b.principal;
+                placeholder[big] = ev[0] + ev[1];
+                Some((i, placeholder))
+            })
+            .collect()
+    }
+
     /// Index of a joint by name.
     pub fn joint_index(&self, name: &str) -> Option<usize> {
         self.joints.iter().position(|j| j.name == name)
@@ -921,6 +949,16 @@ impl Reader<'_> {
             .iter()
             .filter(|b| b.parent.is_none() && b.joint.is_some())
             .count();
+        for (b, _) in robot.unphysical_inertias() {
+            let body = &robot.bodies[b];
+            let mut ev = body.principal;
+            ev.sort_by(f64::total_cmp);
+            robot.notes.push(format!(
+                "link \"{}\" has principal moments {ev:?} kg m^2, which break the triangle inequality A + B >= C by {:.3} % of C: no real body has them (a data error in the file; as published, the mass matrix is still positive definite). Verified as published in both engines: MuJoCo's compiler refuses such a body, so its MJCF carries C lowered to A + B and the published moments are written into the compiled model (mjModel.body_inertia, then mj_setConst)",
+                body.name,
+                100.0 * (ev[2] - ev[0] - ev[1]) / ev[2]
+            ));
+        }
         if limbs > 1 {
             robot.notes.push(format!(
                 "{limbs} limbs hang from the root link \"{root}\": it is fixed to the world (a URDF does not say whether a base floats), so a legged robot's or a humanoid's limbs are verified as Pinocchio's fixed-base model has them"
@@ -1241,8 +1279,12 @@ impl Reader<'_> {
         })
     }
 
-    /// Principal moments a rigid body can have: positive, and each at most
-    /// the sum of the other two.
+    /// Principal moments a rigid body can have: positive. The triangle
+    /// inequality (each at most the sum of the other two), which every real
+    /// body obeys, is not required here: published URDFs break it (data
+    /// errors), the dynamics of both engines are defined without it, and
+    /// [`Robot::unphysical_inertias`] names each such body once the robot
+    /// is read.
     fn rigid(&self, el: &str, principal: [f64; 3]) -> Result<(), RobotError> {
         let mut ev = principal;
         ev.sort_by(f64::total_cmp);
@@ -1250,14 +1292,6 @@ impl Reader<'_> {
             return Err(self.err(
                 el.to_owned(),
                 format!("inertia is not positive definite (principal moments {ev:?})"),
-            ));
-        }
-        if !triangle_holds(ev) {
-            return Err(self.err(
-                el.to_owned(),
-                format!(
-                    "inertia violates the triangle inequality: principal moments {ev:?} (A + B >= C fails)"
-                ),
             ));
         }
         Ok(())
