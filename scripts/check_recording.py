@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Reads armbond recordings back with rerun's own reader (rerun-sdk 0.36.3)
 and checks what a person opening them will see: the blueprint (per signal,
-both engines overlaid in one view and their difference with the tolerance
-band in another; a 3D view of both robots; the verdict as text) and the
+both engines overlaid in one view and the log10 magnitude of their
+difference under the tolerance's in another; a 3D view of both robots, told
+apart, over a floor grid with the world axes; the verdict as text) and the
 named series with units. Exits 1 naming the file and what is missing.
 
 Usage: scripts/check_recording.py FILE.rrd...
@@ -45,6 +46,11 @@ def check(path):
                 cols.get("ViewBlueprint:space_origin", [""])[0],
                 list(query),
             )
+    # No legend covers the data: every time-series view has its legend off
+    # (the titles say which line is which).
+    for entity, (kind, name, _, _) in views.items():
+        if kind == "TimeSeries" and bp.get(entity + "/PlotLegend", {}).get("PlotLegend:visible") != [False]:
+            problems.append(f"the time-series view {name!r} shows its legend over the data")
     data = columns(reader, reader.recordings()[0])
     signals = sorted(
         e[len("/mujoco/"):] for e in data if e.startswith("/mujoco/") and "Scalars:scalars" in data[e]
@@ -56,20 +62,38 @@ def check(path):
                    and f"/mujoco/{sig}" in v[3] and f"/bondgraph/{sig}" in v[3]]
         if not overlay:
             problems.append(f"no view overlays /mujoco/{sig} and /bondgraph/{sig}")
-        band = [v for v in views.values() if v[0] == "TimeSeries" and f"/error/{sig}" in v[3]
-                and f"/tolerance/{sig}/upper" in v[3] and f"/tolerance/{sig}/lower" in v[3]]
+        band = [v for v in views.values() if v[0] == "TimeSeries" and f"/log_error/{sig}" in v[3]
+                and f"/log_tolerance/{sig}" in v[3]]
         if not band:
-            problems.append(f"no view shows /error/{sig} with its tolerance band")
+            problems.append(f"no view shows /log_error/{sig} with its tolerance")
+        elif not all("log10" in v[1] for v in band):
+            problems.append(f"the view of /log_error/{sig} does not say its axis is log10: {band[0][1]}")
         for engine in ("mujoco", "bondgraph"):
             names = data.get(f"/{engine}/{sig}", {}).get("SeriesLines:names")
             if not names or not (names[0].startswith(f"{engine} {sig} (") and names[0].endswith(")")):
                 problems.append(f"/{engine}/{sig} has no series name with its unit: {names}")
-        if "Scalars:scalars" not in data.get(f"/tolerance/{sig}/upper", {}):
-            problems.append(f"no tolerance band logged for {sig}")
+        tol = data.get(f"/log_tolerance/{sig}", {}).get("Scalars:scalars")
+        if tol is None:
+            problems.append(f"no tolerance logged for {sig}")
+        elif not -20.0 <= tol[0] < 3.0:
+            # A log10 of a tolerance: armbond's are 1e-20 to 1e2 in SI units.
+            problems.append(f"/log_tolerance/{sig} is {tol[0]}, not the log10 of a tolerance")
     if not any(v[0] == "3D" and v[2] == "/world" for v in views.values()):
         problems.append("no 3D view of /world")
     if "Boxes3D:half_sizes" not in data.get("/world/swept_box", {}):
         problems.append("no /world/swept_box: the 3D view would open on the first pose only")
+    if "LineStrips3D:strips" not in data.get("/world/floor", {}):
+        problems.append("no /world/floor grid")
+    if "Arrows3D:vectors" not in data.get("/world/axes", {}):
+        problems.append("no /world/axes")
+    # The two robots are told apart where they coincide: the bond graph's
+    # drawn wider and translucent around MuJoCo's.
+    radii = [data.get(f"/world/{e}/links", {}).get("Capsules3D:radii") for e in ("mujoco", "bondgraph")]
+    colors = [data.get(f"/world/{e}/links", {}).get("Capsules3D:colors") for e in ("mujoco", "bondgraph")]
+    if None in radii or None in colors:
+        problems.append("no /world/{mujoco,bondgraph}/links capsules")
+    elif not (radii[1][0] > radii[0][0] and (colors[1][0] & 0xFF) < 255 and (colors[0][0] & 0xFF) == 255):
+        problems.append(f"the bond graph's robot is not a wider translucent ghost of MuJoCo's: radii {radii[0][0]}, {radii[1][0]}, colors {colors[0][0]:#x}, {colors[1][0]:#x}")
     if not any(v[0] == "TextDocument" and v[2] == "/verdict" for v in views.values()):
         problems.append("no text view of /verdict")
     text = data.get("/verdict", {}).get("TextDocument:text")

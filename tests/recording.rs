@@ -1,7 +1,8 @@
 //! A verification recording read back with rerun's own reader (rerun-sdk
 //! 0.36.3, installed by scripts/setup.sh): it opens on a blueprint with,
-//! per signal, both engines overlaid and their difference against the
-//! tolerance band, a 3D view of both robots and the verdict as text.
+//! per signal, both engines overlaid and the log10 magnitude of their
+//! difference under the tolerance's, a 3D view of both robots told apart
+//! over a floor grid, and the verdict as text.
 
 use std::path::Path;
 use std::process::Command;
@@ -31,7 +32,8 @@ fn verify(dir: &Path, mode: &str, motion: &str, extra: &[&str]) -> std::process:
 }
 
 #[test]
-fn a_recording_opens_on_a_blueprint_with_both_engines_overlaid_and_the_tolerance_band() {
+fn a_recording_opens_on_a_blueprint_with_both_engines_overlaid_and_the_difference_under_its_tolerance()
+ {
     let dir = std::env::temp_dir().join(format!("armbond-rrd-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let out = verify(&dir, "idle", "v", &[]);

@@ -1,8 +1,10 @@
 //! Rerun recordings (.rrd) of a verification case: both engines' signals as
-//! time series under `/mujoco/<kind>.<joint>` and `/bondgraph/...`, their
-//! differences under `/error/...` with the tolerance band under
-//! `/tolerance/<signal>/{upper,lower}` and the first breach under
-//! `/breach/<signal>`, both robots overlaid in 3D under `/world/...`, and
+//! time series under `/mujoco/<kind>.<joint>` and `/bondgraph/...`, the
+//! magnitudes of their differences as `log10` under `/log_error/...` with
+//! the tolerance's under `/log_tolerance/<signal>` and the first breach
+//! under `/breach/<signal>`, both robots overlaid in 3D under `/world/...`
+//! (MuJoCo's solid, the bond graph's a ghost, over a floor grid and the
+//! world axes), and
 //! the verdict and provenance as a text document at `/verdict`, all on the
 //! `sim_time` timeline, decimated to a rate the user sets. A blueprint lays
 //! them out: per joint a tab, per signal both engines over their difference.
@@ -210,55 +212,79 @@ impl<'a> CaseSummary<'a> {
     }
 }
 
-/// The entity paths of one signal in a recording.
-fn paths(sig: &SignalSpec) -> [String; 5] {
+/// The entity paths of one signal in a recording: each engine's value,
+/// then `log10 |bond graph - MuJoCo|` and `log10` of the tolerance.
+fn paths(sig: &SignalSpec) -> [String; 4] {
     [
         format!("mujoco/{}", sig.name),
         format!("bondgraph/{}", sig.name),
-        format!("error/{}", sig.name),
-        format!("tolerance/{}/upper", sig.name),
-        format!("tolerance/{}/lower", sig.name),
+        format!("log_error/{}", sig.name),
+        format!("log_tolerance/{}", sig.name),
     ]
 }
 
+/// Where a difference of exactly zero is drawn on the log10 axis (rerun
+/// 0.36 has no log-scale axis, so the magnitudes are logged as `log10`):
+/// 1e-20 in the signal's unit, below every round-off the engines leave on
+/// the signals armbond compares (1e-16 relative of values above 1e-4).
+pub const LOG_ZERO: f64 = -20.0;
+
+/// `log10 |x|`, [`LOG_ZERO`] at most below (and for zero); NaN stays NaN
+/// (a diverged run shows as a gap, not as agreement).
+fn log_magnitude(x: f64) -> f64 {
+    if x.is_nan() {
+        return x;
+    }
+    x.abs().log10().max(LOG_ZERO)
+}
+
 /// The layout the viewer opens on: per joint a tab; in it, per kind of
-/// signal, both engines overlaid above their difference with the tolerance
-/// band; beside them the 3D view of both robots overlaid and the verdict.
-fn blueprint(signals: &[SignalSpec], joints: &[String]) -> rerun::blueprint::Blueprint {
+/// signal, both engines overlaid (MuJoCo thin orange over the bond graph's
+/// wide blue) above the log10 magnitude of their difference (red) under
+/// the tolerance's (grey); beside them the 3D view of both robots and the
+/// verdict. With it, the blueprint paths of its time-series views, whose
+/// legends [`send_blueprint`] switches off: the titles say which line is
+/// which, the series names show on hover, and no legend covers the data.
+fn blueprint(
+    signals: &[SignalSpec],
+    joints: &[String],
+) -> (rerun::blueprint::Blueprint, Vec<rerun::EntityPath>) {
     use rerun::blueprint::{
-        Blueprint, ContainerLike, Horizontal, Spatial3DView, Tabs, TextDocumentView,
-        TimeSeriesView, Vertical,
+        Blueprint, BlueprintPanel, ContainerLike, Horizontal, SelectionPanel, Spatial3DView, Tabs,
+        TextDocumentView, TimePanel, TimeSeriesView, Vertical, components::PanelState,
     };
     let mut tabs: Vec<ContainerLike> = Vec::new();
-    let group = |filter: &dyn Fn(&SignalSpec) -> bool, name: String| -> Option<ContainerLike> {
+    let mut plots = Vec::new();
+    let mut group = |filter: &dyn Fn(&SignalSpec) -> bool, name: String| -> Option<ContainerLike> {
         let mut rows: Vec<ContainerLike> = Vec::new();
         for sig in signals.iter().filter(|s| filter(s)) {
-            let [mj, bg, err, up, lo] = paths(sig);
-            rows.push(
-                Vertical::new([
-                    TimeSeriesView::new(format!(
-                        "{}: MuJoCo and bond graph ({})",
-                        sig.name, sig.unit
-                    ))
-                    .with_origin("/")
-                    .with_contents([format!("/{mj}"), format!("/{bg}")])
-                    .into(),
-                    TimeSeriesView::new(format!(
-                        "{}: bond graph - MuJoCo, and the tolerance ({})",
-                        sig.name, sig.unit
-                    ))
-                    .with_origin("/")
-                    .with_contents([
-                        format!("/{err}"),
-                        format!("/{up}"),
-                        format!("/{lo}"),
-                        format!("/breach/{}", sig.name),
-                    ])
-                    .into(),
-                ])
-                .with_name(sig.name.clone())
+            let [mj, bg, err, tol] = paths(sig);
+            let views: [ContainerLike; 2] = [
+                TimeSeriesView::new(format!(
+                    "{} ({}): MuJoCo thin orange, bond graph wide blue",
+                    sig.name, sig.unit
+                ))
+                .with_origin("/")
+                .with_contents([format!("/{mj}"), format!("/{bg}")])
                 .into(),
-            );
+                TimeSeriesView::new(format!(
+                    "{}: log10 |bond graph - MuJoCo| ({}) red, log10 tolerance grey; exact zero at {LOG_ZERO}",
+                    sig.name, sig.unit
+                ))
+                .with_origin("/")
+                .with_contents([
+                    format!("/{err}"),
+                    format!("/{tol}"),
+                    format!("/breach/{}", sig.name),
+                ])
+                .into(),
+            ];
+            for v in &views {
+                if let ContainerLike::View(v) = v {
+                    plots.push(v.blueprint_path());
+                }
+            }
+            rows.push(Vertical::new(views).with_name(sig.name.clone()).into());
         }
         (!rows.is_empty()).then(|| Tabs::new(rows).with_name(name).into())
     };
@@ -271,18 +297,73 @@ fn blueprint(signals: &[SignalSpec], joints: &[String]) -> rerun::blueprint::Blu
         tabs.push(c);
     }
     let side = Vertical::new([
-        Spatial3DView::new("both robots (MuJoCo orange, bond graph blue)")
-            .with_origin("/world")
-            .into(),
+        Spatial3DView::new(
+            "both robots: MuJoCo solid orange, bond graph blue ghost; grey: the box both sweep; floor grid 0.1 m at z = 0; axes x red, y green, z blue",
+        )
+        .with_origin("/world")
+        .into(),
         TextDocumentView::new("verdict and provenance")
             .with_origin("/verdict")
             .into(),
     ]);
-    Blueprint::new(
+    // The side and time panels start collapsed (a click opens them; the
+    // collapsed time panel keeps the play bar): the plots get the room.
+    let bp = Blueprint::new(
         Horizontal::new([Tabs::new(tabs).with_name("joints").into(), side.into()])
             .with_column_shares([3.0, 2.0]),
     )
     .with_auto_views(false)
+    .with_blueprint_panel(BlueprintPanel::from_state(PanelState::Collapsed))
+    .with_selection_panel(SelectionPanel::from_state(PanelState::Collapsed))
+    .with_time_panel(TimePanel::new().with_state(PanelState::Collapsed));
+    (bp, plots)
+}
+
+/// Sends `bp` to `rec` with the legend of each view in `hidden_legends`
+/// switched off. Rerun 0.36's Rust blueprint API sets no view property of
+/// a time-series view (its Python API does: `PlotLegend`), so the
+/// blueprint is sent to a scratch stream first, and the properties are
+/// logged in a blueprint stream of their own and moved into the
+/// blueprint's store (`LogMsg::set_store_id`), at the path the viewer
+/// reads them from (`<view>/PlotLegend`, as rerun's own property writer
+/// logs them), before the command that activates it.
+fn send_blueprint(
+    rec: &rerun::RecordingStream,
+    bp: rerun::blueprint::Blueprint,
+    hidden_legends: &[rerun::EntityPath],
+) -> Result<(), Box<dyn std::error::Error>> {
+    use rerun::external::re_sdk_types::blueprint::archetypes::PlotLegend;
+    use rerun::log::LogMsg;
+    let (scratch, storage) = rerun::RecordingStreamBuilder::new("armbond").memory()?;
+    bp.send(&scratch, rerun::blueprint::BlueprintActivation::default())?;
+    let mut blueprint = Vec::new();
+    let mut activation = None;
+    for m in storage.take() {
+        match m {
+            LogMsg::BlueprintActivationCommand(c) => activation = Some(c),
+            m if m.store_id().kind() == rerun::StoreKind::Blueprint => blueprint.push(m),
+            _ => {}
+        }
+    }
+    let activation = activation.ok_or("rerun sent a blueprint without its activation")?;
+    let (props, prop_storage) = rerun::RecordingStreamBuilder::new("armbond")
+        .blueprint()
+        .memory()?;
+    props.set_time_sequence("blueprint", 0);
+    for view in hidden_legends {
+        props.log(
+            format!("{view}/PlotLegend"),
+            &PlotLegend::new().with_visible(false),
+        )?;
+    }
+    for mut m in prop_storage.take() {
+        if let LogMsg::ArrowMsg(..) = m {
+            m.set_store_id(activation.blueprint_id.clone());
+            blueprint.push(m);
+        }
+    }
+    rec.send_blueprint(blueprint, activation);
+    Ok(())
 }
 
 /// A recording rate that cannot be used.
@@ -361,7 +442,8 @@ pub fn write_case(
     }
     let joints = shape.robot.joint_names();
     recording(path, summary.name, |rec| {
-        blueprint(signals, &joints).send(rec, rerun::blueprint::BlueprintActivation::default())?;
+        let (bp, plots) = blueprint(signals, &joints);
+        send_blueprint(rec, bp, &plots)?;
         rec.log_static("world", &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())?;
         rec.log_static(
             "verdict",
@@ -387,26 +469,24 @@ pub fn write_case(
             }
         }
         for (sig, &(tol, rel, breach)) in signals.iter().zip(&summary.tolerances) {
-            let [_, _, err, up, lo] = paths(sig);
+            let [_, _, err, up] = paths(sig);
             rec.log_static(
                 err,
                 &rerun::SeriesLines::new()
                     .with_colors([[200, 30, 30]])
-                    .with_names([format!("bond graph - MuJoCo, {} ({})", sig.name, sig.unit)]),
+                    .with_names([format!("log10 |bond graph - MuJoCo| ({})", sig.unit)]),
             )?;
             let band = if rel > 0.0 {
                 format!("{tol:e} {} + {rel:e} x |MuJoCo|", sig.unit)
             } else {
                 format!("{tol:e} {}", sig.unit)
             };
-            for (p, name) in [(&up, "+ tolerance"), (&lo, "- tolerance")] {
-                rec.log_static(
-                    p.as_str(),
-                    &rerun::SeriesLines::new()
-                        .with_colors([[120, 120, 120]])
-                        .with_names([format!("{name} {band}")]),
-                )?;
-            }
+            rec.log_static(
+                up.as_str(),
+                &rerun::SeriesLines::new()
+                    .with_colors([[120, 120, 120]])
+                    .with_names([format!("log10 tolerance {band}")]),
+            )?;
             let at = |run: &'_ [Sample], t: f64| run.iter().find(|s| s.t >= t).cloned();
             if let Some(t) = breach
                 && let (Some(a), Some(b)) = (at(mujoco, t), at(bondgraph, t))
@@ -421,7 +501,7 @@ pub fn write_case(
                 )?;
                 rec.log(
                     format!("breach/{}", sig.name),
-                    &rerun::Scalars::new([sig.value(&b) - sig.value(&a)]),
+                    &rerun::Scalars::new([log_magnitude(sig.value(&b) - sig.value(&a))]),
                 )?;
             }
         }
@@ -434,18 +514,21 @@ pub fn write_case(
         };
         for (sig, &(tol, rel, _)) in signals.iter().zip(&summary.tolerances) {
             let value = sig.getter();
-            let [mj, bg, err, up, lo] = paths(sig);
+            let [mj, bg, err, up] = paths(sig);
             let va: Vec<f64> = logged.iter().map(|&k| value(&mujoco[k])).collect();
             let vb: Vec<f64> = logged.iter().map(|&k| value(&bondgraph[k])).collect();
-            let diff: Vec<f64> = va.iter().zip(&vb).map(|(a, b)| b - a).collect();
-            // The band follows the trusted value where the tolerance has a
+            let diff: Vec<f64> = va
+                .iter()
+                .zip(&vb)
+                .map(|(a, b)| log_magnitude(b - a))
+                .collect();
+            // The tolerance follows the trusted value where it has a
             // relative part.
             let upper: Vec<f64> = va
                 .iter()
-                .map(|&a| super::compare::allowed(tol, rel, a))
+                .map(|&a| log_magnitude(super::compare::allowed(tol, rel, a)))
                 .collect();
-            let lower: Vec<f64> = upper.iter().map(|u| -u).collect();
-            for (path, values) in [(mj, va), (bg, vb), (err, diff), (up, upper), (lo, lower)] {
+            for (path, values) in [(mj, va), (bg, vb), (err, diff), (up, upper)] {
                 rec.send_columns(
                     path,
                     [times()],
@@ -487,26 +570,39 @@ pub fn write_case(
                     ]],
                 )
                 .with_colors([rerun::Color::from_unmultiplied_rgba(120, 120, 120, 90)])
-                .with_radii([0.002])
-                .with_labels(["swept by both robots"]),
+                .with_radii([0.002]),
             )?;
+            ground(rec, lo, hi, margin)?;
         }
         for &k in &logged {
             let (a, b) = (&mujoco[k], &bondgraph[k]);
             rec.set_duration_secs("sim_time", a.t);
-            // Both robots in one place, one over the other: where they part,
-            // the engines disagree.
-            for (engine, s, color) in [
-                ("mujoco", a, rerun::Color::from_rgb(230, 120, 30)),
-                ("bondgraph", b, rerun::Color::from_rgb(40, 120, 230)),
+            // Both robots in one place: MuJoCo's solid and thin, the bond
+            // graph's a wider translucent ghost around it, so where they
+            // coincide both show (an orange core in a blue sleeve), and
+            // where they part, the engines disagree.
+            for (engine, s, color, scale) in [
+                ("mujoco", a, rerun::Color::from_rgb(230, 120, 30), 1.0),
+                (
+                    "bondgraph",
+                    b,
+                    rerun::Color::from_unmultiplied_rgba(40, 120, 230, 90),
+                    GHOST_SCALE,
+                ),
             ] {
-                let (segs, loads) = shape.segments(&s.q);
+                let (mut segs, loads) = shape.segments(&s.q);
+                for seg in &mut segs {
+                    seg.2 *= scale;
+                }
                 rec.log(format!("world/{engine}/links"), &capsules(&segs, color))?;
                 if !loads.is_empty() {
+                    // Spheres as meshes (points are drawn opaque), so the
+                    // ghost's stay translucent.
+                    let radii = vec![0.03 * scale; loads.len()];
                     rec.log(
                         format!("world/{engine}/loads"),
-                        &rerun::Points3D::new(loads)
-                            .with_radii([0.03])
+                        &rerun::Ellipsoids3D::from_centers_and_radii(loads, radii)
+                            .with_fill_mode(rerun::FillMode::Solid)
                             .with_colors([color]),
                     )?;
                 }
@@ -514,6 +610,56 @@ pub fn write_case(
         }
         Ok(())
     })
+}
+
+/// How much wider the bond graph's translucent robot is drawn than
+/// MuJoCo's solid one.
+const GHOST_SCALE: f32 = 1.8;
+
+/// Spacing of the floor grid, m.
+const GRID_SPACING: f32 = 0.1;
+
+/// A floor grid at z = 0 under the box `lo`..`hi` both robots sweep (grown
+/// by `margin`, and to the world origin), and the world axes at the
+/// origin (x red, y green, z blue, 0.2 m): static, so the 3D view shows
+/// where the robot stands and which way is up. At most about 2,000 grid
+/// lines: the spacing grows for a robot tens of metres across.
+fn ground(
+    rec: &rerun::RecordingStream,
+    lo: [f32; 3],
+    hi: [f32; 3],
+    margin: f32,
+) -> rerun::RecordingStreamResult<()> {
+    let (x0, x1) = ((lo[0] - margin).min(0.0), (hi[0] + margin).max(0.0));
+    let (y0, y1) = ((lo[1] - margin).min(0.0), (hi[1] + margin).max(0.0));
+    let mut step = GRID_SPACING;
+    while ((x1 - x0) / step).max((y1 - y0) / step) > 1000.0 {
+        step *= 10.0;
+    }
+    let (i0, i1) = ((x0 / step).floor() as i64, (x1 / step).ceil() as i64);
+    let (j0, j1) = ((y0 / step).floor() as i64, (y1 / step).ceil() as i64);
+    let (xa, xb) = (i0 as f32 * step, i1 as f32 * step);
+    let (ya, yb) = (j0 as f32 * step, j1 as f32 * step);
+    let strips: Vec<[[f32; 3]; 2]> = (i0..=i1)
+        .map(|i| [[i as f32 * step, ya, 0.0], [i as f32 * step, yb, 0.0]])
+        .chain((j0..=j1).map(|j| [[xa, j as f32 * step, 0.0], [xb, j as f32 * step, 0.0]]))
+        .collect();
+    rec.log_static(
+        "world/floor",
+        &rerun::LineStrips3D::new(strips)
+            .with_colors([rerun::Color::from_unmultiplied_rgba(90, 90, 90, 140)])
+            .with_radii([0.001]),
+    )?;
+    rec.log_static(
+        "world/axes",
+        &rerun::Arrows3D::from_vectors([[0.2, 0.0, 0.0], [0.0, 0.2, 0.0], [0.0, 0.0, 0.2]])
+            .with_colors([
+                rerun::Color::from_rgb(220, 40, 40),
+                rerun::Color::from_rgb(40, 180, 40),
+                rerun::Color::from_rgb(40, 80, 220),
+            ])
+            .with_radii([0.004]),
+    )
 }
 
 /// Records `name` in memory, lets `log` write it, and writes the file at
