@@ -630,23 +630,9 @@ fn ground(
     hi: [f32; 3],
     margin: f32,
 ) -> rerun::RecordingStreamResult<()> {
-    let (x0, x1) = ((lo[0] - margin).min(0.0), (hi[0] + margin).max(0.0));
-    let (y0, y1) = ((lo[1] - margin).min(0.0), (hi[1] + margin).max(0.0));
-    let mut step = GRID_SPACING;
-    while ((x1 - x0) / step).max((y1 - y0) / step) > 1000.0 {
-        step *= 10.0;
-    }
-    let (i0, i1) = ((x0 / step).floor() as i64, (x1 / step).ceil() as i64);
-    let (j0, j1) = ((y0 / step).floor() as i64, (y1 / step).ceil() as i64);
-    let (xa, xb) = (i0 as f32 * step, i1 as f32 * step);
-    let (ya, yb) = (j0 as f32 * step, j1 as f32 * step);
-    let strips: Vec<[[f32; 3]; 2]> = (i0..=i1)
-        .map(|i| [[i as f32 * step, ya, 0.0], [i as f32 * step, yb, 0.0]])
-        .chain((j0..=j1).map(|j| [[xa, j as f32 * step, 0.0], [xb, j as f32 * step, 0.0]]))
-        .collect();
     rec.log_static(
         "world/floor",
-        &rerun::LineStrips3D::new(strips)
+        &rerun::LineStrips3D::new(grid_lines(lo, hi, margin).1)
             .with_colors([rerun::Color::from_unmultiplied_rgba(90, 90, 90, 140)])
             .with_radii([0.001]),
     )?;
@@ -660,6 +646,31 @@ fn ground(
             ])
             .with_radii([0.004]),
     )
+}
+
+/// Most grid cells along one side of the floor before the spacing grows
+/// tenfold.
+const MAX_GRID_CELLS: f32 = 1000.0;
+
+/// The floor grid of [`ground`]: its spacing and its lines (each a
+/// two-point strip at z = 0), `O(cells along x + along y)`, at most
+/// `2 (MAX_GRID_CELLS + 2)` lines.
+fn grid_lines(lo: [f32; 3], hi: [f32; 3], margin: f32) -> (f32, Vec<[[f32; 3]; 2]>) {
+    let (x0, x1) = ((lo[0] - margin).min(0.0), (hi[0] + margin).max(0.0));
+    let (y0, y1) = ((lo[1] - margin).min(0.0), (hi[1] + margin).max(0.0));
+    let mut step = GRID_SPACING;
+    while ((x1 - x0) / step).max((y1 - y0) / step) > MAX_GRID_CELLS {
+        step *= 10.0;
+    }
+    let (i0, i1) = ((x0 / step).floor() as i64, (x1 / step).ceil() as i64);
+    let (j0, j1) = ((y0 / step).floor() as i64, (y1 / step).ceil() as i64);
+    let (xa, xb) = (i0 as f32 * step, i1 as f32 * step);
+    let (ya, yb) = (j0 as f32 * step, j1 as f32 * step);
+    let strips: Vec<[[f32; 3]; 2]> = (i0..=i1)
+        .map(|i| [[i as f32 * step, ya, 0.0], [i as f32 * step, yb, 0.0]])
+        .chain((j0..=j1).map(|j| [[xa, j as f32 * step, 0.0], [xb, j as f32 * step, 0.0]]))
+        .collect();
+    (step, strips)
 }
 
 /// Records `name` in memory, lets `log` write it, and writes the file at
@@ -804,8 +815,59 @@ pub fn write_case_files(
 }
 
 #[cfg(test)]
-mod markdown_tests {
-    use super::markdown_literal;
+mod tests {
+    use super::{
+        GRID_SPACING, LOG_ZERO, MAX_GRID_CELLS, grid_lines, log_magnitude, markdown_literal,
+    };
+
+    #[test]
+    fn the_floor_grid_coarsens_past_its_cell_limit_at_the_limit() {
+        // 0.1 m spacing up to 1,000 cells a side (100 m here, the box from
+        // the origin); one cell more and it is 1 m.
+        let (step, lines) = grid_lines([0.0; 3], [100.0, 1.0, 1.0], 0.0);
+        assert_eq!(step, GRID_SPACING);
+        assert!(
+            lines.len() <= 2 * (MAX_GRID_CELLS as usize + 2),
+            "{}",
+            lines.len()
+        );
+        let (step, lines) = grid_lines([0.0; 3], [100.2, 1.0, 1.0], 0.0);
+        assert_eq!(step, 10.0 * GRID_SPACING);
+        assert!(
+            lines.len() <= 2 * (MAX_GRID_CELLS as usize + 2),
+            "{}",
+            lines.len()
+        );
+        // A robot 1e6 m across still gets at most that many lines.
+        let (_, lines) = grid_lines([-5e5, -5e5, 0.0], [5e5, 5e5, 1.0], 0.05);
+        assert!(
+            lines.len() <= 2 * (MAX_GRID_CELLS as usize + 2),
+            "{}",
+            lines.len()
+        );
+        // The grid covers the box and the origin.
+        let (_, lines) = grid_lines([0.3, 0.4, 0.0], [0.6, 0.9, 0.5], 0.05);
+        let xs: Vec<f32> = lines.iter().flat_map(|l| [l[0][0], l[1][0]]).collect();
+        let ys: Vec<f32> = lines.iter().flat_map(|l| [l[0][1], l[1][1]]).collect();
+        let (xmin, xmax) = xs
+            .iter()
+            .fold((f32::MAX, f32::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+        let (ymin, ymax) = ys
+            .iter()
+            .fold((f32::MAX, f32::MIN), |(a, b), &y| (a.min(y), b.max(y)));
+        assert!(
+            xmin <= 0.0 && xmax >= 0.65 && ymin <= 0.0 && ymax >= 0.95,
+            "{xmin} {xmax} {ymin} {ymax}"
+        );
+    }
+
+    #[test]
+    fn log_magnitudes_floor_zero_and_keep_nan() {
+        assert_eq!(log_magnitude(0.0), LOG_ZERO);
+        assert_eq!(log_magnitude(-1e-30), LOG_ZERO);
+        assert_eq!(log_magnitude(-1e-3), -3.0);
+        assert!(log_magnitude(f64::NAN).is_nan());
+    }
 
     #[test]
     fn a_verdict_and_a_name_are_escaped_so_markdown_shows_them_as_written() {
