@@ -31,9 +31,21 @@ fn main() -> ExitCode {
     };
     // On SIGINT or SIGTERM: remove what this run has not finished (every
     // output goes to a staging directory first), keep the finished ones,
-    // exit 130.
+    // exit 130. While a command stops cleanly (`verify`'s cases), the first
+    // signal only asks it to stop: it keeps the cases it finished in a
+    // report marked incomplete and exits 130 itself; a second signal ends
+    // the process as above.
     let cleanup = ctx.cleanup.clone();
+    let (interrupt, stops_cleanly) = (ctx.interrupt.clone(), ctx.stops_cleanly.clone());
     let _ = ctrlc::set_handler(move || {
+        use std::sync::atomic::Ordering;
+        if stops_cleanly.load(Ordering::SeqCst) && !interrupt.swap(true, Ordering::SeqCst) {
+            cli::write_line(
+                &mut std::io::stderr().lock(),
+                "armbond: interrupted; stopping the cases in progress and keeping the finished ones in a report marked incomplete (interrupt again to stop at once and keep nothing)",
+            );
+            return;
+        }
         cleanup.remove_all();
         cli::write_line(
             &mut std::io::stderr().lock(),
@@ -53,6 +65,15 @@ fn main() -> ExitCode {
     });
     match cli::exec(&parsed.command, &ctx) {
         Ok(outcome) => ExitCode::from(outcome.code()),
+        // Stopped cleanly with nothing finished to keep (its staged
+        // outputs are gone with the command's state).
+        Err(e) if e.chain().any(|c| c.is::<armbond::run::Interrupted>()) => {
+            cli::write_line(
+                &mut std::io::stderr().lock(),
+                "armbond: interrupted before anything finished; nothing kept",
+            );
+            ExitCode::from(EXIT_INTERRUPTED)
+        }
         Err(e) => fail(e),
     }
 }

@@ -460,6 +460,29 @@ impl Staging {
         Ok(self.files.len() - 1)
     }
 
+    /// Gives up every staged file that was never written (the outputs of
+    /// an interrupted run's unfinished cases), so [`Staging::publish`]
+    /// publishes the rest instead of refusing the set; the paths as given.
+    /// `O(files)`.
+    pub fn release_unwritten(&mut self) -> Vec<PathBuf> {
+        let (kept, gone): (Vec<_>, Vec<_>) = std::mem::take(&mut self.files)
+            .into_iter()
+            .partition(|(staged, _, _)| staged.is_file());
+        self.files = kept;
+        self.by_final = self
+            .files
+            .iter()
+            .enumerate()
+            .map(|(k, (_, fin, _))| (fin.clone(), k))
+            .collect();
+        gone.into_iter()
+            .map(|(_, fin, given)| {
+                self.claims.remove(&fin);
+                given
+            })
+            .collect()
+    }
+
     /// Writes `bytes` as the file that is to end up at `path`.
     pub fn write(&mut self, path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
         let staged = self.path(path)?;

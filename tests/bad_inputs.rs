@@ -1,7 +1,7 @@
 //! Bad input gives a clear error naming the file and the element or field,
 //! never a panic, and the CLI exits non-zero without writing output.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use armbond::arm::params::{ArmParams, BUILTIN_TOML};
@@ -768,17 +768,105 @@ fn sigterm_while_writing_recordings_leaves_no_partial_file() {
     // Interrupted (130), or it finished first (0); never a crash.
     assert!(matches!(status.code(), Some(130) | Some(0)), "{status:?}");
     if status.code() == Some(130) {
-        // The set is published only at the end: an interrupted run adds no
-        // recording at all, not some of them, and its run directory (and
-        // the `results/` it made, and the `viz` it made) does not stay
-        // behind empty.
-        assert!(names.is_empty(), "{names:?}");
-        assert!(!viz.exists(), "the recording directory it made stayed");
-        assert!(
-            !dir.join("results").exists(),
-            "an empty run directory stayed"
-        );
+        // An interrupted run publishes the cases it finished, whole, with a
+        // report marked incomplete, or (none finished) nothing at all: no
+        // empty run directory, `results/` or `viz` left behind.
+        let reports: Vec<PathBuf> = std::fs::read_dir(dir.join("results"))
+            .into_iter()
+            .flatten()
+            .flatten()
+            .filter(|e| e.file_name() != "latest")
+            .map(|e| e.path().join("report.json"))
+            .filter(|p| p.is_file())
+            .collect();
+        if names.is_empty() {
+            assert!(!viz.exists(), "the recording directory it made stayed");
+            assert!(
+                reports.is_empty() && !dir.join("results").exists(),
+                "{reports:?}"
+            );
+        } else {
+            assert_eq!(reports.len(), 1, "{reports:?}");
+            let r: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(&reports[0]).unwrap()).unwrap();
+            let finished: Vec<String> = r["cases"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|c| format!("{}.rrd", c["name"].as_str().unwrap()))
+                .collect();
+            let mut names = names.clone();
+            names.sort();
+            let mut finished = finished;
+            finished.sort();
+            assert_eq!(names, finished, "the recordings are the finished cases'");
+            assert_eq!(r["incomplete"]["finished"], finished.len());
+        }
     }
+}
+
+/// Interrupted with SIGINT once its first case has finished, `verify`
+/// keeps what it finished: the cases' recordings and plots, and a report
+/// marked incomplete that lists the cases not finished, and says so; exit
+/// 130. (A second signal stops it at once and keeps nothing, as every
+/// other command does at the first: not tested, as two signals cannot be
+/// timed against the run's end here.)
+#[test]
+fn an_interrupted_verify_keeps_the_cases_it_finished_in_a_report_marked_incomplete() {
+    use std::io::{BufRead, BufReader};
+    let dir = temp_dir("interrupted");
+    let urdf = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/robots/tree.urdf");
+    // A step a hundred times finer than the default: seconds per case, so
+    // the signal lands while cases are still to run.
+    let start = |out: &str| {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_armbond"))
+            .args(["verify", "--dt", "1e-5", "--out", out, "--urdf"])
+            .arg(&urdf)
+            .current_dir(&dir)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        // Standard error is a pipe: one line per finished case.
+        let mut err = BufReader::new(child.stderr.take().unwrap());
+        let mut said = String::new();
+        loop {
+            let mut line = String::new();
+            if err.read_line(&mut line).unwrap() == 0 {
+                panic!("verify ended before a case finished: {said}");
+            }
+            said.push_str(&line);
+            if line.starts_with("case ") {
+                break;
+            }
+        }
+        let _ = Command::new("kill")
+            .args(["-INT", &child.id().to_string()])
+            .status();
+        let mut rest = String::new();
+        std::io::Read::read_to_string(&mut err, &mut rest).unwrap();
+        let mut stdout = String::new();
+        std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut stdout).unwrap();
+        let status = child.wait().unwrap();
+        (status, said + &rest, stdout)
+    };
+    let (status, stderr, stdout) = start("kept");
+    assert_eq!(status.code(), Some(130), "{stderr}");
+    assert!(stderr.contains("keeping the finished ones"), "{stderr}");
+    assert!(stdout.contains("INCOMPLETE: interrupted after"), "{stdout}");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("kept/report.json")).unwrap())
+            .unwrap();
+    let finished = r["cases"].as_array().unwrap().len();
+    let not = r["incomplete"]["not_finished"].as_array().unwrap().len();
+    assert!(finished >= 1 && not >= 1, "{finished} finished, {not} not");
+    assert_eq!(r["incomplete"]["cases"], finished + not);
+    assert_eq!(r["pass"], false);
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("kept/run.json")).unwrap()).unwrap();
+    assert_eq!(run["pass"], false);
+    let rrds = std::fs::read_dir(dir.join("kept/rrd")).unwrap().count();
+    assert_eq!(rrds, finished, "one recording per finished case");
 }
 
 /// `armbond graph --simulate T` on the motor model file with these options:

@@ -130,6 +130,16 @@ fn shards_merge_into_the_one_machine_report() {
     std::fs::create_dir_all(dir.join("killed")).unwrap();
     std::fs::copy(dir.join("s2/report.json"), dir.join("killed/report.json")).unwrap();
     refused(&["s0", "s1", "killed"], "no run.json");
+    // A run interrupted after some of its cases publishes them in a report
+    // marked incomplete (tests/bad_inputs.rs interrupts one): refused.
+    std::fs::create_dir_all(dir.join("cut")).unwrap();
+    std::fs::copy(dir.join("s2/run.json"), dir.join("cut/run.json")).unwrap();
+    let mut r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("s2/report.json")).unwrap())
+            .unwrap();
+    r["incomplete"] = serde_json::json!({"reason": "interrupted by a signal", "finished": 1, "cases": 2, "not_finished": ["x"]});
+    std::fs::write(dir.join("cut/report.json"), r.to_string()).unwrap();
+    refused(&["s0", "s1", "cut"], "interrupted after 1 of its 2 cases");
 }
 
 #[test]

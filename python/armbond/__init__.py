@@ -11,7 +11,9 @@ out::
     report.passed, report.cases["all_joints-closed-matched"].mujoco["q.shoulder_pan_joint"]
 
 Runs release the GIL (Python threads run beside them) and stop on Ctrl-C
-with ``KeyboardInterrupt``. Errors are :class:`Error` subclasses whose
+with ``KeyboardInterrupt`` (a ``verify`` with ``out=`` keeps the cases it
+finished there, in a report marked ``incomplete``, as the command line
+does). Errors are :class:`Error` subclasses whose
 messages are the command line's. Nothing prints; warnings and notes are in
 each result's ``messages``, and progress goes to ``progress=`` when given.
 Files are written only where ``out=`` says (a run directory as the command

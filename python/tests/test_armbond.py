@@ -283,7 +283,7 @@ def test_robot_bond_graph_is_the_generated_one():
     assert abs(supplied - dissipated - stored) <= 1e-9 * supplied
 
 
-def test_keyboard_interrupt_stops_a_run_and_leaves_nothing(tmp_path):
+def test_keyboard_interrupt_stops_a_run_and_keeps_only_what_finished(tmp_path):
     # Python's own Ctrl-C handler, whatever this process inherited: a shell
     # that starts a job in the background sets SIGINT to ignored, and then
     # Python installs no handler and the signal below would do nothing.
@@ -305,7 +305,15 @@ def _interrupt_a_long_run(tmp_path):
         armbond.verify(urdf=ur5(), dt=1e-4, out=out)
     stopped = time.monotonic() - start
     timer.join()
-    assert not out.exists(), list(out.rglob("*"))
+    # What finished before the signal is kept, in a report marked
+    # incomplete (the command line's behaviour); with none finished,
+    # nothing is written.
+    if out.exists():
+        report = json.loads((out / "report.json").read_text())
+        done = report["incomplete"]["finished"]
+        assert done >= 1 and report["incomplete"]["not_finished"], report["incomplete"]
+        assert report["pass"] is False
+        assert sorted(p.stem for p in (out / "rrd").iterdir()) == sorted(c["name"] for c in report["cases"])
     # The raise shows the run stopped before its end; this bounds the wait.
     assert stopped < 30, stopped
 

@@ -48,6 +48,14 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
         let s = ctx.read("shard report", &path, MAX_REPORT_BYTES)?;
         let v: serde_json::Value = serde_json::from_str(&s.text)
             .with_context(|| format!("{}: not JSON", path.display()))?;
+        if let Some(i) = v.get("incomplete") {
+            anyhow::bail!(
+                "{}: the run was interrupted after {} of its {} cases (its report is marked incomplete): run the shard again",
+                path.display(),
+                i["finished"],
+                i["cases"]
+            );
+        }
         reports.push((dir.display().to_string(), v));
     }
     let merged = shard::merge(&reports)?;

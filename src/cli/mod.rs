@@ -113,6 +113,9 @@ pub enum Outcome {
     Pass,
     /// A check failed: exit 1.
     Fail,
+    /// Interrupted by a signal, with what finished kept: exit 130
+    /// ([`EXIT_INTERRUPTED`]).
+    Interrupted,
 }
 
 impl Outcome {
@@ -126,6 +129,7 @@ impl Outcome {
         match self {
             Outcome::Pass => 0,
             Outcome::Fail => 1,
+            Outcome::Interrupted => EXIT_INTERRUPTED,
         }
     }
 }

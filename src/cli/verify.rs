@@ -430,11 +430,19 @@ pub fn run(o: &Options, ctx: &RunContext, keep_traces: bool) -> anyhow::Result<V
         })
         .collect::<anyhow::Result<_>>()?;
     let work = ctx.begin("verify: cases", Some(cases.len() as u64));
-    let done: Vec<(CaseResult, Option<verify::Traces>)> = cases
+    // A signal now stops the cases in progress (at their next progress
+    // check) and starts no new one; the finished ones are kept below. An
+    // error in a case starts no new one either.
+    let cleanly = StopsCleanly::new(ctx);
+    let failed_case = std::sync::atomic::AtomicBool::new(false);
+    let outcomes: Vec<anyhow::Result<(CaseResult, Option<verify::Traces>)>> = cases
         .par_iter()
         .zip(&staged)
         .map(|((k, case), (rrd, png))| -> anyhow::Result<_> {
             ctx.check_interrupt()?;
+            if failed_case.load(std::sync::atomic::Ordering::Relaxed) {
+                return Err(NotRun.into());
+            }
             let started = std::time::Instant::now();
             let (r, traces) = verify::run_case(&scenarios[*k], case, &tol, ctx)
                 .with_context(|| format!("case {case}"))?;
@@ -455,8 +463,49 @@ pub fn run(o: &Options, ctx: &RunContext, keep_traces: bool) -> anyhow::Result<V
             ));
             Ok((r, keep_traces.then_some(traces)))
         })
-        .collect::<anyhow::Result<_>>()?;
+        .inspect(|r| {
+            if r.as_ref()
+                .is_err_and(|e| !is_interrupted(e) && e.downcast_ref::<NotRun>().is_none())
+            {
+                failed_case.store(true, std::sync::atomic::Ordering::Relaxed);
+            }
+        })
+        .collect();
+    drop(cleanly);
     drop(work);
+    // Interrupted: the finished cases stay (in case order), the others are
+    // listed; any other error is the run's.
+    let interrupted = ctx.check_interrupt().is_err();
+    let mut done = Vec::with_capacity(outcomes.len());
+    let mut unfinished = Vec::new();
+    let mut first_error = None;
+    for (r, (_, case)) in outcomes.into_iter().zip(&cases) {
+        match r {
+            Ok(x) => done.push(x),
+            Err(e) if is_interrupted(&e) => unfinished.push(case.to_string()),
+            Err(e) => {
+                if first_error.is_none() && e.downcast_ref::<NotRun>().is_none() {
+                    first_error = Some(e);
+                }
+            }
+        }
+    }
+    if let Some(e) = first_error {
+        return Err(e);
+    }
+    if interrupted && done.is_empty() {
+        // Nothing finished: nothing to keep.
+        return Err(crate::run::Interrupted.into());
+    }
+    let incomplete = (!unfinished.is_empty()).then(|| {
+        out.release_unwritten();
+        serde_json::json!({
+            "reason": "interrupted by a signal",
+            "finished": done.len(),
+            "cases": done.len() + unfinished.len(),
+            "not_finished": unfinished,
+        })
+    });
     let (results, traces): (Vec<CaseResult>, Vec<Option<verify::Traces>>) =
         done.into_iter().unzip();
     let traces: Vec<verify::Traces> = traces.into_iter().flatten().collect();
@@ -487,11 +536,22 @@ pub fn run(o: &Options, ctx: &RunContext, keep_traces: bool) -> anyhow::Result<V
         results.len() - failed.len(),
         results.len()
     ));
+    if let Some(i) = &incomplete {
+        say(&format!(
+            "INCOMPLETE: interrupted after {} of {} cases; the report keeps the finished ones, marked incomplete (\"incomplete\" in report.json), and the version comparison and the diagnosis are not run",
+            i["finished"], i["cases"]
+        ));
+    }
     // The versions against each other: scenario b of version k is
     // scenarios[k * nb + b] (in_versions' order).
     let nb = base_names.len();
     let mut differences = Vec::new();
-    for (k, _) in versions.iter().enumerate().skip(1) {
+    for (k, _) in versions
+        .iter()
+        .enumerate()
+        .skip(1)
+        .filter(|_| incomplete.is_none())
+    {
         for (b, name) in base_names.iter().enumerate() {
             let d = crate::harness::versions::compare(
                 name,
@@ -509,7 +569,7 @@ pub fn run(o: &Options, ctx: &RunContext, keep_traces: bool) -> anyhow::Result<V
     }
     // A user's model that fails: which term of which joint departs, along
     // the motion of the first failing case.
-    if let Some(r) = failed.first() {
+    if let Some(r) = failed.first().filter(|_| incomplete.is_none()) {
         let (k, _) = cases
             .iter()
             .find(|(_, c)| c.to_string() == r.name)
@@ -538,11 +598,15 @@ pub fn run(o: &Options, ctx: &RunContext, keep_traces: bool) -> anyhow::Result<V
     if let Some(shard) = o.shard {
         report["shard"] = crate::harness::shard::report_entry(shard, &all_cases);
     }
+    if let Some(i) = &incomplete {
+        report["incomplete"] = i.clone();
+        report["pass"] = serde_json::Value::Bool(false);
+    }
     let report = serde_json::to_string_pretty(&report)?;
     if let Some(j) = json {
         out.write(j, report.as_bytes())?;
     }
-    let pass = failed.is_empty() && differences.iter().all(|d| d.pass);
+    let pass = failed.is_empty() && differences.iter().all(|d| d.pass) && incomplete.is_none();
     let run_dir = match run {
         Some(run) => {
             let dir = publish_run(
@@ -582,6 +646,53 @@ pub fn run(o: &Options, ctx: &RunContext, keep_traces: bool) -> anyhow::Result<V
         traces,
         report,
         run_dir,
-        outcome: Outcome::of(pass),
+        outcome: if incomplete.is_some() {
+            Outcome::Interrupted
+        } else {
+            Outcome::of(pass)
+        },
     })
+}
+
+/// A case not started because another failed with an error (the run
+/// stops with that error).
+#[derive(Debug, thiserror::Error)]
+#[error("not run: another case failed with an error")]
+struct NotRun;
+
+/// Whether `e` is an interruption ([`crate::run::Interrupted`] in its chain).
+/// The engines' and the case's errors carry it transparently, so it is
+/// looked for as each of them too.
+fn is_interrupted(e: &anyhow::Error) -> bool {
+    use crate::harness::{engine::EngineError, verify::VerifyError};
+    e.chain().any(|c| {
+        c.is::<crate::run::Interrupted>()
+            || matches!(
+                c.downcast_ref::<EngineError>(),
+                Some(EngineError::Interrupted(_))
+            )
+            || matches!(
+                c.downcast_ref::<VerifyError>(),
+                Some(VerifyError::Engine(EngineError::Interrupted(_)))
+            )
+    })
+}
+
+/// [`RunContext::stops_cleanly`] set for as long as it lives.
+struct StopsCleanly<'a>(&'a RunContext);
+
+impl<'a> StopsCleanly<'a> {
+    fn new(ctx: &'a RunContext) -> Self {
+        ctx.stops_cleanly
+            .store(true, std::sync::atomic::Ordering::SeqCst);
+        StopsCleanly(ctx)
+    }
+}
+
+impl Drop for StopsCleanly<'_> {
+    fn drop(&mut self) {
+        self.0
+            .stops_cleanly
+            .store(false, std::sync::atomic::Ordering::SeqCst);
+    }
 }

@@ -50,9 +50,14 @@ pub struct RunContext {
     /// Set to stop the run: engines stop at their next progress report
     /// ([`REPORT_EVERY`](progress::REPORT_EVERY) steps) with
     /// [`Interrupted`], and no new case starts. The command line ends the
-    /// process on a signal instead; an embedding (the Python package) sets
-    /// this on `KeyboardInterrupt`.
+    /// process on a signal instead, unless [`RunContext::stops_cleanly`];
+    /// an embedding (the Python package) sets this on `KeyboardInterrupt`.
     pub interrupt: Arc<AtomicBool>,
+    /// Set while the command can stop cleanly on a signal and keep what it
+    /// finished (`verify`'s cases): the binary's signal handler then sets
+    /// [`RunContext::interrupt`] at the first signal instead of ending the
+    /// process, and ends it at the second.
+    pub stops_cleanly: Arc<AtomicBool>,
     sink: Arc<dyn Sink>,
     /// Warnings and notes already given.
     said: Mutex<HashSet<String>>,
@@ -88,6 +93,7 @@ impl RunContext {
             cleanup: Cleanup::new(),
             command_line: Vec::new(),
             interrupt: Arc::new(AtomicBool::new(false)),
+            stops_cleanly: Arc::new(AtomicBool::new(false)),
             sink,
             said: Mutex::new(HashSet::new()),
             inputs: Mutex::new(Vec::new()),
