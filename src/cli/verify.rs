@@ -435,6 +435,7 @@ pub fn run(o: &Options, ctx: &RunContext, keep_traces: bool) -> anyhow::Result<V
     // error in a case starts no new one either.
     let cleanly = StopsCleanly::new(ctx);
     let failed_case = std::sync::atomic::AtomicBool::new(false);
+    let shared = verify::SharedRuns::new(&cases);
     let outcomes: Vec<anyhow::Result<(CaseResult, Option<verify::Traces>)>> = cases
         .par_iter()
         .zip(&staged)
@@ -444,7 +445,7 @@ pub fn run(o: &Options, ctx: &RunContext, keep_traces: bool) -> anyhow::Result<V
                 return Err(NotRun.into());
             }
             let started = std::time::Instant::now();
-            let (r, traces) = verify::run_case(&scenarios[*k], case, &tol, ctx)
+            let (r, traces) = verify::run_case_shared(&scenarios[*k], *k, case, &tol, ctx, &shared)
                 .with_context(|| format!("case {case}"))?;
             record::write_case_files(
                 &scenarios[*k],

@@ -591,38 +591,43 @@ pub fn time_verify(
         })
         .collect();
     // One case as `verify` runs it: the case, its recording, its plot.
-    let one =
-        |k: usize, case: &verify::Case| -> Result<(super::verify::Phases, f64, f64), BuildError> {
-            let s = &scenarios[k];
-            let (r, traces) = verify::run_case(s, case, tolerances, ctx)?;
-            let every = ((1.0 / 50.0) / s.options().timestep).round().max(1.0) as usize;
-            let specs = super::compare::signals(s.trusted());
-            let t0 = Instant::now();
-            super::record::write_case(
-                &dir.join(crate::names::file_name(&r.name, "rrd")),
-                &super::record::CaseSummary::of(&r, &specs, s.options(), s.setup().mujoco),
-                &super::record::RobotShape { robot: s.trusted() },
-                &specs,
-                &traces.mujoco,
-                &traces.bondgraph,
-                every,
-            )?;
-            let record = t0.elapsed().as_secs_f64();
-            let t0 = Instant::now();
-            super::plot::case_plot(
-                &dir.join(crate::names::file_name(&r.name, "png")),
-                &r.name,
-                &s.trusted().joint_names(),
-                &traces.mujoco,
-                &traces.bondgraph,
-                [r.band("tau"), r.band("p")],
-            )?;
-            Ok((r.phases, record, t0.elapsed().as_secs_f64()))
-        };
+    // MuJoCo's closed-loop run of a motion shared by its cases, as verify
+    // shares it.
+    let one = |k: usize,
+               case: &verify::Case,
+               shared: &verify::SharedRuns|
+     -> Result<(super::verify::Phases, f64, f64), BuildError> {
+        let s = &scenarios[k];
+        let (r, traces) = verify::run_case_shared(s, k, case, tolerances, ctx, shared)?;
+        let every = ((1.0 / 50.0) / s.options().timestep).round().max(1.0) as usize;
+        let specs = super::compare::signals(s.trusted());
+        let t0 = Instant::now();
+        super::record::write_case(
+            &dir.join(crate::names::file_name(&r.name, "rrd")),
+            &super::record::CaseSummary::of(&r, &specs, s.options(), s.setup().mujoco),
+            &super::record::RobotShape { robot: s.trusted() },
+            &specs,
+            &traces.mujoco,
+            &traces.bondgraph,
+            every,
+        )?;
+        let record = t0.elapsed().as_secs_f64();
+        let t0 = Instant::now();
+        super::plot::case_plot(
+            &dir.join(crate::names::file_name(&r.name, "png")),
+            &r.name,
+            &s.trusted().joint_names(),
+            &traces.mujoco,
+            &traces.bondgraph,
+            [r.band("tau"), r.band("p")],
+        )?;
+        Ok((r.phases, record, t0.elapsed().as_secs_f64()))
+    };
     let t0 = Instant::now();
     let mut sum = (super::verify::Phases::default(), 0.0, 0.0);
+    let shared = verify::SharedRuns::new(&cases);
     for (k, c) in &cases {
-        let (p, r, pl) = one(*k, c).map_err(fail)?;
+        let (p, r, pl) = one(*k, c, &shared).map_err(fail)?;
         sum.0.mujoco_s += p.mujoco_s;
         sum.0.bondgraph_s += p.bondgraph_s;
         sum.0.compare_s += p.compare_s;
@@ -631,9 +636,10 @@ pub fn time_verify(
     }
     let serial_s = t0.elapsed().as_secs_f64();
     let t0 = Instant::now();
+    let shared = verify::SharedRuns::new(&cases);
     cases
         .par_iter()
-        .map(|(k, c)| one(*k, c).map(|_| ()))
+        .map(|(k, c)| one(*k, c, &shared).map(|_| ()))
         .collect::<Result<Vec<()>, BuildError>>()
         .map_err(fail)?;
     let parallel_s = t0.elapsed().as_secs_f64();

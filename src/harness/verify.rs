@@ -1,7 +1,9 @@
 //! The verification matrix: the same motions through MuJoCo and the bond
 //! graph at the same time step, compared step by step.
 
+use std::collections::HashMap;
 use std::fmt;
+use std::sync::{Arc, Mutex};
 
 use serde::Serialize;
 
@@ -218,14 +220,71 @@ impl CaseResult {
 /// Wall-clock seconds of a case's phases.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct Phases {
-    /// MuJoCo's runs (making its data, the case, an open-loop case's
-    /// perturbed replay); the model is compiled once per scenario, before.
+    /// MuJoCo's runs this case made (making its data, the closed-loop run,
+    /// an open-loop case's perturbed replay); the model is compiled once per
+    /// scenario, before. A motion's closed-loop run is made once, by the
+    /// first of its cases to need it ([`SharedRuns`]), and counts there
+    /// (the other's count includes any wait for it).
     pub mujoco_s: f64,
     /// The bond graph's run (making its workspace, the case, the ledger);
     /// the graph is compiled once per scenario, before.
     pub bondgraph_s: f64,
     /// Comparing the runs, classifying round-off growth, checking limits.
     pub compare_s: f64,
+}
+
+/// MuJoCo's closed-loop runs of a set of cases, one per scenario and
+/// motion, shared by the cases that need it: a motion's closed-loop case
+/// and its open-loop case both compare against MuJoCo's run under the
+/// controller (the open one replays its commands), which is deterministic,
+/// so it is computed once. A run is kept until its last user has it, then
+/// dropped (memory: one run per motion in progress). Thread-safe: a case
+/// that needs a run another case is computing waits for it.
+#[derive(Debug, Default)]
+pub struct SharedRuns {
+    slots: HashMap<(usize, String), Slot>,
+}
+
+#[derive(Debug, Default)]
+struct Slot {
+    /// The run, once computed, and how many users have yet to take it.
+    run: Mutex<(Option<Arc<Vec<Sample>>>, usize)>,
+}
+
+impl SharedRuns {
+    /// The slots for `cases`, each `(scenario index, case)`: one per
+    /// scenario and motion, counting its users. `O(cases)`.
+    pub fn new<'a>(cases: impl IntoIterator<Item = &'a (usize, Case)>) -> SharedRuns {
+        let mut slots: HashMap<(usize, String), Slot> = HashMap::new();
+        for (k, case) in cases {
+            let slot = slots.entry((*k, case.motion.clone())).or_default();
+            slot.run.get_mut().expect("not shared yet").1 += 1;
+        }
+        SharedRuns { slots }
+    }
+
+    /// MuJoCo's closed-loop run of motion `motion` of scenario `k`: the
+    /// shared one, or `compute`'s (then kept for the other users); and
+    /// whether it was computed here. A failed `compute` keeps nothing (the
+    /// next user computes again). Unknown `(k, motion)`: computed, not kept.
+    fn take(
+        &self,
+        k: usize,
+        motion: &str,
+        compute: impl FnOnce() -> Result<Vec<Sample>, VerifyError>,
+    ) -> Result<(Arc<Vec<Sample>>, bool), VerifyError> {
+        let Some(slot) = self.slots.get(&(k, motion.to_owned())) else {
+            return Ok((Arc::new(compute()?), true));
+        };
+        let mut g = slot.run.lock().unwrap_or_else(|p| p.into_inner());
+        let (run, computed) = match &g.0 {
+            Some(r) => (r.clone(), false),
+            None => (Arc::new(compute()?), true),
+        };
+        g.1 = g.1.saturating_sub(1);
+        g.0 = (g.1 > 0).then(|| run.clone());
+        Ok((run, computed))
+    }
 }
 
 /// Runs one case: MuJoCo on the scenario's trusted robot, the bond graph on
@@ -238,6 +297,22 @@ pub fn run_case(
     tolerances: &Tolerances,
     ctx: &RunContext,
 ) -> Result<(CaseResult, Traces), VerifyError> {
+    run_case_shared(scenario, 0, case, tolerances, ctx, &SharedRuns::default())
+}
+
+/// [`run_case`] for case `case` of scenario `k`, taking MuJoCo's
+/// closed-loop run from `shared` when another case of the same motion has
+/// computed it (its time is then that case's: this case's `mujoco_s`
+/// counts only the MuJoCo runs it made itself). The results are the same
+/// bits as [`run_case`]'s.
+pub fn run_case_shared(
+    scenario: &Scenario,
+    k: usize,
+    case: &Case,
+    tolerances: &Tolerances,
+    ctx: &RunContext,
+    shared: &SharedRuns,
+) -> Result<(CaseResult, Traces), VerifyError> {
     let trajectory = scenario
         .motion(&case.motion)
         .ok_or_else(|| VerifyError::NoMotion {
@@ -246,12 +321,14 @@ pub fn run_case(
         })?;
     let steps = scenario.steps(trajectory);
     let clock = std::time::Instant::now();
-    let mut mj = scenario.mujoco_engine()?;
     let closed = Drive::Closed {
         trajectory,
         controller: scenario.controller(),
     };
-    let mujoco = engine::run_drive(&mut mj, &closed, steps, 1, ctx)?;
+    let (mujoco, _) = shared.take(k, &case.motion, || {
+        let mut mj = scenario.mujoco_engine()?;
+        Ok(engine::run_drive(&mut mj, &closed, steps, 1, ctx)?)
+    })?;
     let mut phases = Phases {
         mujoco_s: clock.elapsed().as_secs_f64(),
         ..Phases::default()
@@ -317,6 +394,7 @@ pub fn run_case(
             .collect();
         let nudged = perturb_commands(&commands);
         let replay = std::time::Instant::now();
+        let mut mj = scenario.mujoco_engine()?;
         let c = engine::run_drive(
             &mut mj,
             &Drive::Open {
@@ -367,7 +445,7 @@ pub fn run_case(
     // A divergence counts as round-off growth only past the horizon.
     let diverged_early =
         diverged.is_some() && !horizon.is_some_and(|h| bondgraph.last().is_some_and(|s| s.t >= h));
-    let limit_violation = [("mujoco", &mujoco), ("bondgraph", &bondgraph)]
+    let limit_violation = [("mujoco", &mujoco[..]), ("bondgraph", &bondgraph[..])]
         .iter()
         .find_map(|(engine, run)| {
             run.iter().find_map(|s| {
@@ -390,6 +468,8 @@ pub fn run_case(
         limit_violation,
         horizon,
     };
+    // The last user takes the run itself; the others copy it.
+    let mujoco = Arc::try_unwrap(mujoco).unwrap_or_else(|shared| (*shared).clone());
     Ok((result, Traces { mujoco, bondgraph }))
 }
 
