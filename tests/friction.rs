@@ -107,3 +107,69 @@ fn export_refuses_friction_saying_why() {
         .to_string();
     assert!(err.contains("joint `j1` has Coulomb friction"), "{err}");
 }
+
+#[test]
+fn a_drive_file_sets_the_smoothing_speed_and_both_engines_use_it() {
+    let dir = std::env::temp_dir().join(format!("armbond-friction-speed-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let drives = dir.join("drives.toml");
+    let text = r#"[friction]
+smoothing_speed = { value = 0.03, unit = "rad/s", source = "a stall test (for this test)" }
+linear_smoothing_speed = { value = 0.02, unit = "m/s", source = "an assumption (for this test)" }
+"#;
+    std::fs::write(&drives, text).unwrap();
+    let d = armbond::robot::DriveFile::load(&drives).unwrap();
+    let robot = Robot::from_urdf_file(&urdf(), Some(&d)).unwrap();
+    // j1 is revolute, j2 prismatic: each takes its own.
+    let speeds: Vec<f64> = robot
+        .joints
+        .iter()
+        .map(|j| j.friction.unwrap().speed)
+        .collect();
+    assert_eq!(speeds, [0.03, 0.02]);
+    // MuJoCo reads it from the MJCF and applies the law with it.
+    let options = SimOptions {
+        model_name: "friction".into(),
+        timestep: 1e-3,
+        integrator: Integrator::Rk4,
+        gravity: STANDARD_GRAVITY,
+    };
+    let xml = armbond::robot::mjcf::write(&robot, &options);
+    assert!(
+        xml.contains(r#"user="0.6 0.03""#) && xml.contains(r#"user="2.5 0.02""#),
+        "{xml}"
+    );
+    let m = Model::from_xml_str(&xml, "friction.xml").unwrap();
+    let mut d = Data::new(&m);
+    d.qvel_mut().copy_from_slice(&[0.0, 0.02]);
+    d.forward().unwrap();
+    let f = robot.joints[1].friction.unwrap();
+    assert_eq!(d.qfrc_passive()[1], f.torque(0.02));
+    // Five times the default's slope: another force at 0.02 m/s.
+    assert!((f.torque(0.02) - (-2.5 * (0.02f64 / FRICTION_SMOOTHING_SPEED).tanh())).abs() > 0.5);
+    // And the matched cases still agree.
+    let s = Scenario::from_urdf(
+        &urdf(),
+        Some(&drives),
+        &UrdfSettings::default(),
+        &Default::default(),
+    )
+    .unwrap();
+    let tol = Tolerances::builtin();
+    for case in verify::matrix(&s, &[Comparison::Matched]) {
+        let (r, _) = verify::run_case(&s, &case, &tol, &Default::default()).unwrap();
+        assert!(r.pass, "{}", verify::table(std::slice::from_ref(&r)));
+    }
+    // A wrong unit names the file and the field.
+    let bad = text.replace(r#"unit = "rad/s""#, r#"unit = "m/s""#);
+    let err = armbond::robot::DriveFile::from_toml_str(&bad, Path::new("drives.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("drives.toml")
+            && err.contains("friction.smoothing_speed")
+            && err.contains("rad/s"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -68,6 +68,7 @@ pub fn drives(params: &ArmParams) -> DriveFile {
                 )
             })
             .collect(),
+        friction: Default::default(),
     }
 }
 

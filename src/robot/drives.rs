@@ -15,6 +15,19 @@
 //!
 //! Every value is `{ value, unit, source }`; the unit must be exactly the
 //! one shown, every value finite and positive.
+//!
+//! The smoothing speeds of the Coulomb friction law `-F tanh(qd / v_s)`
+//! (a URDF gives `F` only) may be set for the whole robot, in place of the
+//! default [`super::FRICTION_SMOOTHING_SPEED`]:
+//!
+//! ```toml
+//! [friction]
+//! smoothing_speed = { value = 0.05, unit = "rad/s", source = "fitted to the stall test" }
+//! linear_smoothing_speed = { value = 0.01, unit = "m/s", source = "assumption" }
+//! ```
+//!
+//! `smoothing_speed` applies to revolute and continuous joints,
+//! `linear_smoothing_speed` to prismatic ones; either may be left out.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -134,6 +147,23 @@ impl Drive {
 struct RawFile {
     #[serde(default)]
     joint: BTreeMap<String, RawDrive>,
+    friction: Option<RawFriction>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFriction {
+    smoothing_speed: Option<Quantity<f64>>,
+    linear_smoothing_speed: Option<Quantity<f64>>,
+}
+
+/// The smoothing speeds of Coulomb friction a drive file sets.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FrictionSpeeds {
+    /// On revolute and continuous joints, rad/s.
+    pub angular: Option<f64>,
+    /// On prismatic joints, m/s.
+    pub linear: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -155,6 +185,8 @@ pub struct DriveFile {
     pub path: PathBuf,
     /// Per joint name.
     pub joints: BTreeMap<String, Drive>,
+    /// The `[friction]` table's smoothing speeds.
+    pub friction: FrictionSpeeds,
 }
 
 /// Largest drive file read, bytes.
@@ -173,24 +205,39 @@ impl DriveFile {
             path: path.to_owned(),
             message: e.to_string(),
         })?;
+        // A value checked: its unit as shown, finite and positive, with a
+        // source; errors name the file and `element`.
+        let checked = |element: String, q: &Quantity<f64>, unit: &str| -> Result<f64, RobotError> {
+            let err = |message: String| RobotError::Element {
+                path: path.to_owned(),
+                element: element.clone(),
+                message,
+            };
+            if q.unit != unit {
+                return Err(err(format!("unit must be \"{unit}\", got \"{}\"", q.unit)));
+            }
+            if !(q.value.is_finite() && q.value > 0.0) {
+                return Err(err(format!("must be finite and > 0, got {}", q.value)));
+            }
+            if q.source.trim().is_empty() {
+                return Err(err("say where the value comes from (`source`)".into()));
+            }
+            Ok(q.value)
+        };
+        let mut friction = FrictionSpeeds::default();
+        if let Some(f) = &raw.friction {
+            if let Some(q) = &f.smoothing_speed {
+                friction.angular = Some(checked("friction.smoothing_speed".into(), q, "rad/s")?);
+            }
+            if let Some(q) = &f.linear_smoothing_speed {
+                friction.linear =
+                    Some(checked("friction.linear_smoothing_speed".into(), q, "m/s")?);
+            }
+        }
         let mut joints = BTreeMap::new();
         for (name, d) in raw.joint {
-            let get = |field: &str, q: &Quantity<f64>, unit: &str| -> Result<f64, RobotError> {
-                let err = |message: String| RobotError::Element {
-                    path: path.to_owned(),
-                    element: format!("joint.{name}.{field}"),
-                    message,
-                };
-                if q.unit != unit {
-                    return Err(err(format!("unit must be \"{unit}\", got \"{}\"", q.unit)));
-                }
-                if !(q.value.is_finite() && q.value > 0.0) {
-                    return Err(err(format!("must be finite and > 0, got {}", q.value)));
-                }
-                if q.source.trim().is_empty() {
-                    return Err(err("say where the value comes from (`source`)".into()));
-                }
-                Ok(q.value)
+            let get = |field: &str, q: &Quantity<f64>, unit: &str| {
+                checked(format!("joint.{name}.{field}"), q, unit)
             };
             let drive = Drive {
                 motor: DcMotor {
@@ -218,6 +265,7 @@ impl DriveFile {
         Ok(DriveFile {
             path: path.to_owned(),
             joints,
+            friction,
         })
     }
 
@@ -243,6 +291,24 @@ impl DriveFile {
             })?;
             robot.joints[k].drive = Some(*drive);
         }
+        // The smoothing speeds, on every joint with friction (followers
+        // too: their friction is booked to the leader's).
+        let speeds = self.friction;
+        let set = |j: &mut super::Joint| {
+            let speed = match j.kind {
+                super::JointKind::Prismatic => speeds.linear,
+                _ => speeds.angular,
+            };
+            if let (Some(f), Some(v)) = (j.friction.as_mut(), speed) {
+                f.speed = v;
+            }
+        };
+        robot.joints.iter_mut().for_each(set);
+        robot
+            .followers
+            .iter_mut()
+            .map(|f| &mut f.joint)
+            .for_each(set);
         Ok(())
     }
 
@@ -251,6 +317,24 @@ impl DriveFile {
         let mut s = String::new();
         for line in header.lines() {
             let _ = writeln!(s, "# {line}");
+        }
+        let f = self.friction;
+        if f.angular.is_some() || f.linear.is_some() {
+            let _ = writeln!(s, "\n[friction]");
+            for (field, v, unit) in [
+                ("smoothing_speed", f.angular, "rad/s"),
+                ("linear_smoothing_speed", f.linear, "m/s"),
+            ] {
+                if let Some(v) = v {
+                    let src = source("friction", field)
+                        .replace('\\', "\\\\")
+                        .replace('"', "\\\"");
+                    let _ = writeln!(
+                        s,
+                        "{field} = {{ value = {v:?}, unit = \"{unit}\", source = \"{src}\" }}"
+                    );
+                }
+            }
         }
         for (name, d) in &self.joints {
             let _ = writeln!(s, "\n[joint.{name}]");
