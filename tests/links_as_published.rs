@@ -270,19 +270,85 @@ fn a_moving_rod_with_a_welded_tip_is_accepted_and_agrees_with_mujoco() {
     assert!(rel < 1e-12, "{rel:e}");
 }
 
+/// `scenario`'s MuJoCo models in both versions hold `robot`'s published
+/// mass and moments for every body it names, though the MJCF carries
+/// placeholders MuJoCo's compiler accepts, and MuJoCo's compiler refuses
+/// the MJCF with the published values written in instead: the placeholders
+/// are needed, and gone once compiled.
+fn placeholders_written_back(s: &Scenario, published_refused_with: &[&str]) {
+    use armbond::mujoco::{BodyField, Model, Version};
+    let robot = s.trusted();
+    let placeholders = robot.mujoco_placeholders();
+    assert!(!placeholders.is_empty());
+    let xml = armbond::robot::mjcf::write(robot, s.options());
+    let mut published = xml.clone();
+    for (b, mass, p) in &placeholders {
+        let body = &robot.bodies[*b];
+        let inertial = |m: f64, v: [f64; 3]| {
+            format!("mass=\"{m}\" diaginertia=\"{} {} {}\"", v[0], v[1], v[2])
+        };
+        assert!(published.contains(&inertial(*mass, *p)), "{xml}");
+        published = published.replace(&inertial(*mass, *p), &inertial(body.mass, body.principal));
+    }
+    for version in Version::ALL {
+        let err = Model::from_xml_str_with(&published, "published.xml", version)
+            .err()
+            .unwrap_or_else(|| panic!("MuJoCo {version} loads the published values"))
+            .to_string();
+        assert!(
+            published_refused_with.iter().any(|w| err.contains(w)),
+            "{version}: {err}"
+        );
+        let model = armbond::robot::mjcf::load(robot, &xml, "x.xml", version).unwrap();
+        for (b, _, _) in &placeholders {
+            let body = &robot.bodies[*b];
+            let id = model.body_id(&body.name).unwrap();
+            assert_eq!(model.body_array(BodyField::Mass)[id], body.mass);
+            assert_eq!(
+                &model.body_array(BodyField::Inertia)[3 * id..3 * id + 3],
+                &body.principal
+            );
+        }
+    }
+}
+
+/// The matched cases of `s` pass, and MuJoCo's inverse dynamics agree with
+/// the bond graph's to round-off.
+fn verifies(s: &Scenario) {
+    let rows = inverse_dynamics(s, "all_joints", 10, &Default::default()).unwrap();
+    let rel = armbond::harness::analysis::inverse_max_relative(&rows);
+    assert!(rel < 1e-12, "{rel:e}");
+    let tol = Tolerances::builtin();
+    for case in verify::matrix(s, &[Comparison::Matched]) {
+        let (r, _) = verify::run_case(s, &case, &tol, &Default::default()).unwrap();
+        assert!(r.pass, "{}", verify::table(std::slice::from_ref(&r)));
+    }
+}
+
 #[test]
-fn a_moving_rod_with_nothing_welded_to_it_is_refused_as_mujoco_refuses_it() {
+fn a_moving_rod_with_nothing_welded_to_it_is_verified_with_a_placeholder_in_mujoco() {
+    // The rod's tip moves on a joint of its own: the rod alone is no rigid
+    // body, which MuJoCo's compiler refuses, but its joint moves the rod's
+    // and the tip's inertia, so the dynamics are defined.
     let moving_tip = TIP.replace(r#"type="fixed""#, r#"type="revolute""#).replace(
         r#"<origin xyz="0 0 0.25"/>"#,
         r#"<origin xyz="0 0 0.25"/><axis xyz="1 0 0"/><limit lower="-1" upper="1" effort="5" velocity="3"/>"#,
     );
-    let err = Robot::from_urdf_str(&rod_arm(ROD, &moving_tip), Path::new("rod.urdf"), None)
-        .unwrap_err()
-        .to_string();
+    let dir = temp_dir("rod_moving_tip");
+    let path = write(&dir, "rod.urdf", &rod_arm(ROD, &moving_tip));
+    let s = scenario(&path);
     assert!(
-        err.contains("link \"lower\"") && err.contains("MuJoCo refuses"),
-        "{err}"
+        s.trusted()
+            .notes
+            .iter()
+            .any(|n| n.starts_with("link \"lower\"")
+                && n.contains("physics all the same")
+                && n.contains("MuJoCo's compiler refuses")),
+        "{:?}",
+        s.trusted().notes
     );
+    placeholders_written_back(&s, &["mass and inertia of moving bodies"]);
+    verifies(&s);
     // A tensor no body has (moments 0, a, b with a < b: not a rod) stays
     // refused, whatever is welded to it.
     let bad = ROD.replace(r#"iyy="0.0015""#, r#"iyy="0.004""#);
@@ -293,6 +359,49 @@ fn a_moving_rod_with_nothing_welded_to_it_is_refused_as_mujoco_refuses_it() {
         err.contains("link \"lower\"") && err.contains("not positive definite"),
         "{err}"
     );
+    // A point mass on its joint's axis with nothing beyond it: the joint
+    // moves no inertia, so it has no dynamics: refused.
+    let on_axis = r#"<inertial><origin xyz="0 0 0"/><mass value="0.3"/>
+      <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>"#;
+    let err = Robot::from_urdf_str(&rod_arm(on_axis, ""), Path::new("rod.urdf"), None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("link \"lower\"") && err.contains("moves no inertia about its axis"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_massless_link_between_two_joints_is_verified_with_a_placeholder_in_mujoco() {
+    // A two-axis wrist as URDFs write one (a human's hip, a gimbal): a link
+    // with no inertial between two revolute joints at one point. The tip's
+    // moments are on the triangle's edge, 1e-4 + 3e-4 = 4e-4, a sum that
+    // rounds below 4e-4 in floating point: MuJoCo's compiler refuses that
+    // too, and it gets a placeholder as well.
+    let gimbal = r#"<link name="tip">
+    <inertial><origin xyz="0.02 0 0.1"/><mass value="0.4"/>
+      <inertia ixx="3e-4" ixy="0" ixz="0" iyy="4e-4" iyz="0" izz="1e-4"/></inertial>
+  </link>
+  <joint name="j3" type="revolute">
+    <parent link="lower"/><child link="tip"/><origin xyz="0 0 0" rpy="0 0.4 0"/><axis xyz="1 0 0"/>
+    <limit lower="-2" upper="2" effort="50" velocity="3"/>
+  </joint>
+"#;
+    let dir = temp_dir("gimbal");
+    let path = write(&dir, "gimbal.urdf", &rod_arm("", gimbal));
+    let s = scenario(&path);
+    let lower = s
+        .trusted()
+        .bodies
+        .iter()
+        .find(|b| b.name == "lower")
+        .unwrap();
+    assert_eq!(lower.mass, 0.0);
+    assert_eq!(s.trusted().mujoco_placeholders().len(), 2);
+    // MuJoCo names whichever body it checks first.
+    placeholders_written_back(&s, &["mass and inertia of moving bodies", "A + B >= C"]);
+    verifies(&s);
 }
 
 /// A moving link whose principal moments break the triangle inequality
@@ -317,9 +426,10 @@ fn an_inertia_no_body_has_is_verified_as_published_in_both_engines() {
         "{:?}",
         robot.notes
     );
-    let unphysical = robot.unphysical_inertias();
-    assert_eq!(unphysical.len(), 1, "{unphysical:?}");
-    let (b, placeholder) = unphysical[0];
+    let placeholders = robot.mujoco_placeholders();
+    assert_eq!(placeholders.len(), 1, "{placeholders:?}");
+    let (b, mass, placeholder) = placeholders[0];
+    assert_eq!(mass, 0.3);
     let lower = &robot.bodies[b];
     assert_eq!(lower.name, "lower");
     let mut ev = lower.principal;

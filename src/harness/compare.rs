@@ -500,7 +500,9 @@ pub const GROWTH_STEP_SEED: f64 = 1e-15;
 /// `a` by more than its tolerance: after it, a replay says nothing about the
 /// model), or `|b - a|` is at most [`GROWTH_FACTOR`] times the running
 /// maximum of `|c - a|` for that signal. Returns the horizon, if `c` reaches
-/// one. True means the difference is what round-off grows to in this motion
+/// one; a `c` shorter than `a` (the trusted engine's perturbed run went
+/// unstable and stopped) reaches it where it stopped, at the latest. True
+/// means the difference is what round-off grows to in this motion
 /// (an unstable or chaotic one, typically an open-loop replay without
 /// damping), not evidence of a model mismatch.
 pub fn classify_growth(
@@ -520,13 +522,16 @@ pub fn classify_growth(
                 .zip(&getters)
                 .any(|(r, value)| (value(z) - value(x)).abs() > r.allowed(value(x)))
         })
-        .map(|(x, _)| x.t);
+        .map(|(x, _)| x.t)
+        // A perturbed run that stopped early (MuJoCo went unstable) has
+        // grown without bound where it stopped.
+        .or_else(|| a.get(c.len()).filter(|_| c.len() < a.len()).map(|x| x.t));
     for (r, value) in reports.iter_mut().zip(&getters) {
         if r.pass {
             continue;
         }
         let mut envelope = 0.0f64;
-        let mut explained = a.len() == b.len() && a.len() == c.len();
+        let mut explained = a.len() == b.len() && (a.len() == c.len() || horizon.is_some());
         for ((x, y), z) in a.iter().zip(b).zip(c) {
             if horizon.is_some_and(|h| x.t >= h) {
                 break;

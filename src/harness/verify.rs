@@ -395,7 +395,12 @@ pub fn run_case_shared(
         let nudged = perturb_commands(&commands);
         let replay = std::time::Instant::now();
         let mut mj = scenario.mujoco_engine()?;
-        let c = engine::run_drive(
+        let mut c = Vec::new();
+        // MuJoCo's own open-loop replay may go unstable (a motion unstable
+        // in open loop): that is the growth this run measures, so the run
+        // up to MuJoCo's warning is kept, and the horizon is at most where
+        // it stopped ([`classify_growth`]).
+        match engine::run_drive_into(
             &mut mj,
             &Drive::Open {
                 start: &perturbed,
@@ -404,11 +409,23 @@ pub fn run_case_shared(
             steps,
             1,
             ctx,
-        )?;
+            &mut c,
+        ) {
+            Ok(()) => {}
+            Err(EngineError::Mujoco(crate::mujoco::MujocoError::Simulation { .. }))
+                if !c.is_empty() => {}
+            Err(e) => return Err(e.into()),
+        }
         // MuJoCo's second run counts as MuJoCo's time, not the comparison's.
         phases.mujoco_s += replay.elapsed().as_secs_f64();
         phases.compare_s -= replay.elapsed().as_secs_f64();
-        horizon = classify_growth(&mut signals, &mujoco[..n], &bondgraph, &c[..n], &specs);
+        horizon = classify_growth(
+            &mut signals,
+            &mujoco[..n],
+            &bondgraph,
+            &c[..n.min(c.len())],
+            &specs,
+        );
         perturbed_run = Some(c);
     }
     // A robot with mimic joints: MuJoCo holds them by soft constraints,

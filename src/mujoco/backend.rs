@@ -223,17 +223,25 @@ impl Model {
         self.slice_f64(ptr, self.nbody() * width)
     }
 
-    /// Writes bodies' principal moments of inertia (in each body's
-    /// `body_iquat` frame, kg m^2) into the compiled model, then recomputes
-    /// what MuJoCo's compiler derived from them (`mj_setConst`: inverse
-    /// weights, mean inertia, lengths at `qpos0`). The caller checks the
-    /// indices and values.
-    pub(super) fn set_body_inertias(&mut self, moments: &[(usize, [f64; 3])]) {
+    /// Writes bodies' masses (kg) and principal moments of inertia (in
+    /// each body's `body_iquat` frame, kg m^2) into the compiled model, then
+    /// recomputes what MuJoCo's compiler derived from them (`mj_setConst`:
+    /// inverse weights, mean inertia, lengths at `qpos0`; the subtree
+    /// masses come with every forward pass). The caller checks the indices
+    /// and values.
+    pub(super) fn set_body_mass_properties(&mut self, bodies: &[(usize, f64, [f64; 3])]) {
         let n = self.nbody();
-        // SAFETY: MuJoCo allocates body_inertia with 3 nbody entries, and
-        // &mut self is exclusive.
-        let inertia = unsafe { std::slice::from_raw_parts_mut(self.ptr.as_mut().body_inertia, 3 * n) };
-        for (b, i) in moments {
+        // SAFETY: MuJoCo allocates body_mass with nbody entries and
+        // body_inertia with 3 nbody, and &mut self is exclusive.
+        let (mass, inertia) = unsafe {
+            let m = self.ptr.as_mut();
+            (
+                std::slice::from_raw_parts_mut(m.body_mass, n),
+                std::slice::from_raw_parts_mut(m.body_inertia, 3 * n),
+            )
+        };
+        for (b, m, i) in bodies {
+            mass[*b] = *m;
             inertia[3 * b..3 * b + 3].copy_from_slice(i);
         }
         // SAFETY: valid model; the scratch data is made for it and freed once.

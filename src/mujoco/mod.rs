@@ -279,33 +279,42 @@ impl Model {
         Ok(Model { inner })
     }
 
-    /// Writes bodies' principal moments of inertia, kg m^2, each in its
-    /// body's principal frame (`body_iquat`), into the compiled model, and
-    /// recomputes the constants the compiler derived from them. For a body
-    /// the compiler refuses as written (principal moments that break the
-    /// triangle inequality `A + B >= C`, which no real body has but which
-    /// MuJoCo's dynamics compute with as they stand): the caller compiles a
-    /// placeholder and writes the moments here. Each moment must be
-    /// positive and finite, each body a body of the model other than the
-    /// world. `O(bodies)` plus one `mj_setConst`.
-    pub fn set_body_inertias(&mut self, moments: &[(usize, [f64; 3])]) -> Result<(), MujocoError> {
+    /// Writes bodies' masses, kg, and principal moments of inertia, kg m^2
+    /// (each in its body's principal frame, `body_iquat`), into the compiled
+    /// model, and recomputes the constants the compiler derived from them.
+    /// For a body the compiler refuses as written (moments that break the
+    /// triangle inequality `A + B >= C`, which no real body has; a moving
+    /// body with a mass or a moment below `mjMINVAL`, such as a massless
+    /// link between two joints), whose dynamics MuJoCo computes all the
+    /// same: the caller compiles a placeholder and writes the values here.
+    /// Each value must be finite and not negative, each body a body of the
+    /// model other than the world. `O(bodies)` plus one `mj_setConst`.
+    pub fn set_body_mass_properties(
+        &mut self,
+        bodies: &[(usize, f64, [f64; 3])],
+    ) -> Result<(), MujocoError> {
         let n = self.nbody();
-        for (b, i) in moments {
+        for (b, m, i) in bodies {
             if *b == 0 || *b >= n {
                 return Err(MujocoError::UnknownName {
                     kind: "body",
                     name: format!("#{b} (the model has bodies 1 to {})", n - 1),
                 });
             }
-            if !i.iter().all(|x| x.is_finite() && *x > 0.0) {
+            if !std::iter::once(m)
+                .chain(i)
+                .all(|x| x.is_finite() && *x >= 0.0)
+            {
                 return Err(MujocoError::Load {
                     version: self.version(),
                     path: format!("body #{b}").into(),
-                    message: format!("principal moments {i:?} are not all positive and finite"),
+                    message: format!(
+                        "mass {m} kg and principal moments {i:?} kg m^2 are not all finite and >= 0"
+                    ),
                 });
             }
         }
-        each!(&mut self.inner, m => m.set_body_inertias(moments));
+        each!(&mut self.inner, m => m.set_body_mass_properties(bodies));
         Ok(())
     }
 

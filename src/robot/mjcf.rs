@@ -57,23 +57,23 @@ fn comment(s: &str) -> String {
 
 /// Compiles `xml`, the MJCF [`write_with_impedance`] made of `robot`, in
 /// MuJoCo `version` (`name` names it in errors), then writes the published
-/// principal moments of each body [`Robot::unphysical_inertias`] names
-/// into the compiled model, where the MJCF carries a placeholder MuJoCo's
-/// compiler accepts. Every MuJoCo model of a [`Robot`] is made here, so
+/// mass and principal moments of each body [`Robot::mujoco_placeholders`]
+/// names into the compiled model, where the MJCF carries a placeholder
+/// MuJoCo's compiler accepts. Every MuJoCo model of a [`Robot`] is made here, so
 /// both engines compute with the same inertias. `O(bodies)` beyond the
 /// compile.
 pub fn load(robot: &Robot, xml: &str, name: &str, version: Version) -> Result<Model, MujocoError> {
     let mut model = Model::from_xml_str_with(xml, name, version)?;
-    let unphysical = robot.unphysical_inertias();
-    if !unphysical.is_empty() {
-        let moments = unphysical
+    let placeholders = robot.mujoco_placeholders();
+    if !placeholders.is_empty() {
+        let published = placeholders
             .iter()
-            .map(|(b, _)| {
+            .map(|(b, _, _)| {
                 let body = &robot.bodies[*b];
-                Ok((model.body_id(&body.name)?, body.principal))
+                Ok((model.body_id(&body.name)?, body.mass, body.principal))
             })
             .collect::<Result<Vec<_>, MujocoError>>()?;
-        model.set_body_inertias(&moments)?;
+        model.set_body_mass_properties(&published)?;
     }
     Ok(model)
 }
@@ -212,14 +212,16 @@ pub fn write_with_impedance(
             |n| n.to_string_lossy().into_owned()
         ))
     );
-    let unphysical = robot.unphysical_inertias();
-    for (b, placeholder) in &unphysical {
+    let placeholders = robot.mujoco_placeholders();
+    for (b, mass, placeholder) in &placeholders {
         let body = &robot.bodies[*b];
         let _ = writeln!(
             s,
-            "<!-- Body {}: principal moments {} kg m^2 break the triangle inequality, which MuJoCo's compiler checks; written here as {}, and the published moments are written into the compiled model by armbond (mjcf::load). Loaded without armbond, this body has the moments written here. -->",
+            "<!-- Body {}: mass {} kg and principal moments {} kg m^2, which MuJoCo's compiler refuses (below mjMINVAL, or breaking the triangle inequality); written here as {} kg and {}, and the published values are written into the compiled model by armbond (mjcf::load). Loaded without armbond, this body has the values written here. -->",
             comment(&body.name),
+            body.mass,
             fmt3(&body.principal),
+            mass,
             fmt3(placeholder)
         );
     }
@@ -268,7 +270,7 @@ pub fn write_with_impedance(
                 let _ = writeln!(s, "{}</body>", "  ".repeat(depth));
             }
             Step::Open(i, depth) => {
-                body(&mut s, robot, i, depth, &unphysical);
+                body(&mut s, robot, i, depth, &placeholders);
                 stack.push(Step::Close(depth));
                 for &c in children[i].iter().rev() {
                     stack.push(Step::Open(c, depth + 1));
@@ -342,7 +344,13 @@ pub fn write_with_impedance(
     s
 }
 
-fn body(s: &mut String, robot: &Robot, i: usize, depth: usize, unphysical: &[(usize, [f64; 3])]) {
+fn body(
+    s: &mut String,
+    robot: &Robot,
+    i: usize,
+    depth: usize,
+    placeholders: &[(usize, f64, [f64; 3])],
+) {
     let pad = "  ".repeat(depth);
     let b = &robot.bodies[i];
     let _ = writeln!(
@@ -352,17 +360,15 @@ fn body(s: &mut String, robot: &Robot, i: usize, depth: usize, unphysical: &[(us
         fmt3(b.origin.as_slice()),
         quat(&b.rotation)
     );
-    if b.mass > 0.0 {
-        let p = unphysical
-            .iter()
-            .find(|(k, _)| *k == i)
-            .map_or(b.principal, |(_, placeholder)| *placeholder);
+    let placeholder = placeholders.iter().find(|(k, _, _)| *k == i);
+    if b.mass > 0.0 || placeholder.is_some() {
+        let (mass, p) = placeholder.map_or((b.mass, b.principal), |(_, m, p)| (*m, *p));
         let _ = writeln!(
             s,
             r#"{pad}  <inertial pos="{}" quat="{}" mass="{}" diaginertia="{} {} {}"/>"#,
             fmt3(b.com.as_slice()),
             quat(&b.principal_axes),
-            b.mass,
+            mass,
             p[0],
             p[1],
             p[2]

@@ -434,30 +434,106 @@ impl Robot {
         self.joints.iter().map(|j| j.name.clone()).collect()
     }
 
-    /// The bodies whose principal moments break the triangle inequality
-    /// `A + B >= C` (beyond a relative 1e-12 of round-off), with the
-    /// moments MuJoCo's compiler is given in their place: the largest
-    /// lowered to the sum of the other two, in the body's principal order.
-    /// No real body has such moments, but the mass matrix stays positive
-    /// definite; MuJoCo refuses them at compile time and computes with them
-    /// once they are written into its model ([`mjcf::load`]). `O(bodies)`.
-    pub fn unphysical_inertias(&self) -> Vec<(usize, [f64; 3])> {
+    /// For each body that a joint moves, or that hangs from the world: the
+    /// mass, the principal moments about the common centre of mass and the
+    /// count of the bodies welded to it (its descendants through fixed
+    /// joints), all together, as MuJoCo's compiler checks a moving body.
+    /// `None` for a welded body. `O(bodies)`.
+    pub fn weld_composites(&self) -> Vec<Option<(f64, [f64; 3], usize)>> {
+        let n = self.bodies.len();
+        let mut root = vec![0usize; n];
+        let mut pose = vec![(Matrix3::identity(), Vector3::zeros()); n];
+        let mut members: Vec<Vec<usize>> = vec![Vec::new(); n];
+        for (i, b) in self.bodies.iter().enumerate() {
+            match (b.parent, self.joint_of(b).is_none()) {
+                (Some(p), true) => {
+                    root[i] = root[p];
+                    let (rp, pp) = pose[p];
+                    pose[i] = (rp * b.rotation, pp + rp * b.origin);
+                }
+                _ => root[i] = i,
+            }
+            members[root[i]].push(i);
+        }
+        (0..n)
+            .map(|b| {
+                if root[b] != b {
+                    return None;
+                }
+                let parts: Vec<(f64, Vector3<f64>, Matrix3<f64>)> = members[b]
+                    .iter()
+                    .map(|&i| {
+                        let (r, p) = pose[i];
+                        let body = &self.bodies[i];
+                        (
+                            body.mass,
+                            p + r * body.com,
+                            r * body.inertia * r.transpose(),
+                        )
+                    })
+                    .collect();
+                let mass: f64 = parts.iter().map(|x| x.0).sum();
+                if mass <= 0.0 {
+                    return Some((0.0, [0.0; 3], members[b].len() - 1));
+                }
+                let com = parts.iter().map(|x| x.1 * x.0).sum::<Vector3<f64>>() / mass;
+                let total: Matrix3<f64> = parts
+                    .iter()
+                    .map(|(m, c, i)| i + parallel_axis(c - com) * *m)
+                    .sum();
+                Some((mass, principal_of(&total).0, members[b].len() - 1))
+            })
+            .collect()
+    }
+
+    /// The bodies whose mass properties MuJoCo's compiler refuses, each
+    /// with the mass (kg) and principal moments (kg m^2, in the body's
+    /// principal order) its MJCF carries in their place: moments that
+    /// break the triangle inequality `A + B >= C` (no real body has them;
+    /// also moments on its edge whose sum rounds below `C`, as MuJoCo
+    /// checks without slack; the largest lowered to the sum of the other
+    /// two), and a moving body
+    /// that with what is welded to it has a mass or a moment below
+    /// `mjMINVAL` (a massless link between two joints, a point mass or a
+    /// rod on a joint: each value below raised to [`PLACEHOLDER_MOMENT`] or
+    /// [`PLACEHOLDER_MASS`]). The dynamics of both engines are defined with
+    /// the published values (the mass matrix stays positive definite where
+    /// the joints move inertia); MuJoCo computes with them once they are
+    /// written into its compiled model ([`mjcf::load`]). `O(bodies)`.
+    pub fn mujoco_placeholders(&self) -> Vec<(usize, f64, [f64; 3])> {
+        let composites = self.weld_composites();
         self.bodies
             .iter()
             .enumerate()
-            .filter(|(_, b)| b.mass > 0.0)
             .filter_map(|(i, b)| {
                 let mut ev = b.principal;
                 ev.sort_by(f64::total_cmp);
-                if ev[0] <= 0.0 || triangle_holds(ev) {
+                // MuJoCo checks A + B >= C without slack, so a body on
+                // the triangle's edge whose sum rounds down is refused too.
+                let unphysical = b.mass > 0.0 && ev[0] > 0.0 && ev[0] + ev[1] < ev[2];
+                let too_small = self.joint_of(b).is_some()
+                    && composites[i]
+                        .is_some_and(|(m, p, _)| m < MIN_BODY || p.iter().any(|v| *v < MIN_BODY));
+                if !(unphysical || too_small) {
                     return None;
                 }
-                let big = (0..3)
-                    .max_by(|&x, &y| b.principal[x].total_cmp(&b.principal[y]))
-                    .expect("three moments");
+                let mut mass = b.mass;
                 let mut placeholder = b.principal;
-                placeholder[big] = ev[0] + ev[1];
-                Some((i, placeholder))
+                if too_small {
+                    mass = mass.max(PLACEHOLDER_MASS);
+                    for v in &mut placeholder {
+                        *v = v.max(PLACEHOLDER_MOMENT);
+                    }
+                }
+                let mut ev = placeholder;
+                ev.sort_by(f64::total_cmp);
+                if ev[0] + ev[1] < ev[2] {
+                    let big = (0..3)
+                        .max_by(|&x, &y| placeholder[x].total_cmp(&placeholder[y]))
+                        .expect("three moments");
+                    placeholder[big] = ev[0] + ev[1];
+                }
+                Some((i, mass, placeholder))
             })
             .collect()
     }
@@ -595,6 +671,16 @@ struct RawInertial {
 /// compiler refuses a moving body below `mjMINVAL` (1e-15), so a welded
 /// link below it is merged into its parent instead.
 const MIN_BODY: f64 = 1e-15;
+
+/// The principal moment, kg m^2, an MJCF carries in place of a moving
+/// body's below [`MIN_BODY`] ([`Robot::mujoco_placeholders`]): any value
+/// MuJoCo's compiler accepts would do, as the published one is written
+/// into the compiled model before it runs.
+pub const PLACEHOLDER_MOMENT: f64 = 1e-10;
+
+/// The mass, kg, an MJCF carries in place of a massless moving body's (as
+/// [`PLACEHOLDER_MOMENT`]).
+pub const PLACEHOLDER_MASS: f64 = 1e-10;
 
 struct Inertial {
     mass: f64,
@@ -949,7 +1035,12 @@ impl Reader<'_> {
             .iter()
             .filter(|b| b.parent.is_none() && b.joint.is_some())
             .count();
-        for (b, _) in robot.unphysical_inertias() {
+        for b in (0..robot.bodies.len()).filter(|&b| {
+            let body = &robot.bodies[b];
+            let mut ev = body.principal;
+            ev.sort_by(f64::total_cmp);
+            body.mass > 0.0 && ev[0] > 0.0 && !triangle_holds(ev)
+        }) {
             let body = &robot.bodies[b];
             let mut ev = body.principal;
             ev.sort_by(f64::total_cmp);
@@ -1012,68 +1103,50 @@ impl Reader<'_> {
         if degenerate.is_empty() {
             return Ok(());
         }
-        // Per body: the moving body it is welded to, and its pose there.
-        let n = robot.bodies.len();
-        let mut root = vec![0usize; n];
-        let mut pose = vec![(Matrix3::identity(), Vector3::zeros()); n];
-        // Each weld group's bodies, listed once: O(bodies) in all.
-        let mut members: Vec<Vec<usize>> = vec![Vec::new(); n];
-        for (i, b) in robot.bodies.iter().enumerate() {
-            match (b.parent, robot.joint_of(b).is_none()) {
-                (Some(p), true) => {
-                    root[i] = root[p];
-                    let (rp, pp) = pose[p];
-                    pose[i] = (rp * b.rotation, pp + rp * b.origin);
-                }
-                _ => root[i] = i,
-            }
-            members[root[i]].push(i);
-        }
+        let composites = robot.weld_composites();
         for (b, own) in degenerate {
-            let members = &members[b];
-            let parts: Vec<(f64, Vector3<f64>, Matrix3<f64>)> = members
-                .iter()
-                .map(|&i| {
-                    let (r, p) = pose[i];
-                    let body = &robot.bodies[i];
-                    (
-                        body.mass,
-                        p + r * body.com,
-                        r * body.inertia * r.transpose(),
-                    )
-                })
-                .collect();
-            let mass: f64 = parts.iter().map(|x| x.0).sum();
-            let com = parts.iter().map(|x| x.1 * x.0).sum::<Vector3<f64>>() / mass;
-            let total: Matrix3<f64> = parts
-                .iter()
-                .map(|(m, c, i)| i + parallel_axis(c - com) * *m)
-                .sum();
-            let (principal, _) = principal_of(&total);
+            let (_, principal, welded) = composites[b].expect("a moving body");
             let name = robot.bodies[b].name.clone();
             if self.rigid(&format!("link \"{name}\""), principal).is_err()
                 || principal.iter().any(|v| *v < MIN_BODY)
             {
-                return Err(match own {
-                    RobotError::Element {
-                        path,
-                        element,
-                        message,
-                    } => RobotError::Element {
-                        path,
-                        element,
-                        message: format!(
-                            "{message}, and with what is welded to it ({} link(s)) it is still not a rigid body (principal moments {principal:?}): MuJoCo refuses such a moving body (its mass and inertia with its welded links must exceed mjMINVAL), though the tree's dynamics may be defined",
-                            members.len() - 1
-                        ),
-                    },
-                    other => other,
+                // A point mass or a rod that stays one with what is welded
+                // to it: physics, when its joint moves some inertia (the
+                // bodies further out). MuJoCo's compiler refuses it, so the
+                // MJCF carries a placeholder ([`Robot::mujoco_placeholders`]).
+                let k = robot.bodies[b]
+                    .joint
+                    .or_else(|| robot.bodies[b].follower.map(|f| robot.followers[f].leader));
+                let moved = k.map_or(0.0, |k| {
+                    robot.mass_matrix_diagonal(
+                        &robot.joints.iter().map(Joint::rest).collect::<Vec<_>>(),
+                    )[k]
                 });
+                if !(moved > MIN_BODY) {
+                    return Err(match own {
+                        RobotError::Element {
+                            path,
+                            element,
+                            message,
+                        } => RobotError::Element {
+                            path,
+                            element,
+                            message: format!(
+                                "{message}, and with what is welded to it ({welded} link(s)) it is still not a rigid body (principal moments {principal:?}), and its joint moves no inertia about its axis at rest ({moved:e} kg m^2): the joint has no dynamics"
+                            ),
+                        },
+                        other => other,
+                    });
+                }
+                robot.notes.push(format!(
+                    "link \"{name}\" has the inertia of a point mass or a rod (principal moments {:?} kg m^2), and with the {welded} link(s) welded to it still no rigid body's: physics all the same (its joint moves {moved:.3e} kg m^2 at rest). MuJoCo's compiler refuses such a moving body, so its MJCF carries {PLACEHOLDER_MOMENT:e} kg m^2 for each moment below {MIN_BODY:e}, and the published ones are written into the compiled model",
+                    robot.bodies[b].principal,
+                ));
+                continue;
             }
             robot.notes.push(format!(
-                "link \"{name}\" has the inertia of a point mass or a rod (principal moments {:?} kg m^2); with the {} link(s) welded to it, it is a rigid body (principal moments {principal:?}), as MuJoCo checks a moving body",
+                "link \"{name}\" has the inertia of a point mass or a rod (principal moments {:?} kg m^2); with the {welded} link(s) welded to it, it is a rigid body (principal moments {principal:?}), as MuJoCo checks a moving body",
                 robot.bodies[b].principal,
-                members.len() - 1
             ));
         }
         Ok(())
@@ -1283,7 +1356,7 @@ impl Reader<'_> {
     /// inequality (each at most the sum of the other two), which every real
     /// body obeys, is not required here: published URDFs break it (data
     /// errors), the dynamics of both engines are defined without it, and
-    /// [`Robot::unphysical_inertias`] names each such body once the robot
+    /// the reader notes each such body once the robot
     /// is read.
     fn rigid(&self, el: &str, principal: [f64; 3]) -> Result<(), RobotError> {
         let mut ev = principal;
