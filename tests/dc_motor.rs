@@ -57,6 +57,7 @@ fn motor_model(link_inertia: f64, damping: f64) -> Model {
         )]
         .into_iter()
         .collect(),
+        friction: Default::default(),
     };
     let robot = Robot::from_urdf_str(&urdf, Path::new("motor_test.urdf"), Some(&drives)).unwrap();
     let xml = armbond::robot::mjcf::write(&robot, &options);

@@ -673,7 +673,7 @@ struct RawInertial {
 const MIN_BODY: f64 = 1e-15;
 
 /// The principal moment, kg m^2, an MJCF carries in place of a moving
-/// body's below [`MIN_BODY`] ([`Robot::mujoco_placeholders`]): any value
+/// body's below `mjMINVAL` (1e-15; [`Robot::mujoco_placeholders`]): any value
 /// MuJoCo's compiler accepts would do, as the published one is written
 /// into the compiled model before it runs.
 pub const PLACEHOLDER_MOMENT: f64 = 1e-10;
@@ -1122,7 +1122,7 @@ impl Reader<'_> {
                         &robot.joints.iter().map(Joint::rest).collect::<Vec<_>>(),
                     )[k]
                 });
-                if !(moved > MIN_BODY) {
+                if moved.is_nan() || moved <= MIN_BODY {
                     return Err(match own {
                         RobotError::Element {
                             path,
