@@ -967,6 +967,27 @@ impl Generator {
             }
         }
 
+        // A component without storage whose flow nothing else takes (the
+        // rotation of a point mass at the end of a chain, whose rings have
+        // no inertia to turn): its junction has the one bond that sets its
+        // flow. No storage means no effort: a zero effort source closes it,
+        // exactly, doing no work. O(bonds).
+        let mut bonds_at = vec![0usize; g.elements().len()];
+        for bond in g.bonds() {
+            bonds_at[bond.from.element.index()] += 1;
+            bonds_at[bond.to.element.index()] += 1;
+        }
+        for (idx, junction) in comp_junction.iter().enumerate() {
+            if let Some(j) = junction.filter(|j| bonds_at[j.index()] == 1) {
+                let name = format!(
+                    "{}.{}.no_storage",
+                    robot.bodies[idx / 6].name,
+                    COMPONENTS[idx % 6]
+                );
+                let se = g.add(&name, Kind::Se(Source::Constant(0.0)))?;
+                g.bond(&format!("{name}.b"), se.port(), j.port())?;
+            }
+        }
         let model = Model::compile(g)?;
         let state_of = |e: ElementId| model.states().iter().position(|s| s.element == Some(e));
         let mut joints = Vec::with_capacity(nj);
