@@ -252,14 +252,7 @@ fn a_moving_rod_with_a_welded_tip_is_accepted_and_agrees_with_mujoco() {
         "{:?}",
         s.trusted().notes
     );
-    let rows = inverse_dynamics(&s, "all_joints", 10, &Default::default()).unwrap();
-    let rel = armbond::harness::analysis::inverse_max_relative(&rows);
-    assert!(rel < 1e-12, "{rel:e}");
-    let tol = Tolerances::builtin();
-    for case in verify::matrix(&s, &[Comparison::Matched]) {
-        let (r, _) = verify::run_case(&s, &case, &tol, &Default::default()).unwrap();
-        assert!(r.pass, "{}", verify::table(std::slice::from_ref(&r)));
-    }
+    verifies(&s);
     // A point mass (no rotational inertia at all) with the tip welded to it
     // is a rigid body too.
     let point = r#"<inertial><origin xyz="0 0 0.12"/><mass value="0.3"/>
@@ -482,12 +475,5 @@ fn an_inertia_no_body_has_is_verified_as_published_in_both_engines() {
 
     // MuJoCo's inverse dynamics agree with the bond graph's on the
     // published inertia, and the matched cases pass.
-    let rows = inverse_dynamics(&s, "all_joints", 10, &Default::default()).unwrap();
-    let rel = armbond::harness::analysis::inverse_max_relative(&rows);
-    assert!(rel < 1e-12, "{rel:e}");
-    let tol = Tolerances::builtin();
-    for case in verify::matrix(&s, &[Comparison::Matched]) {
-        let (r, _) = verify::run_case(&s, &case, &tol, &Default::default()).unwrap();
-        assert!(r.pass, "{}", verify::table(std::slice::from_ref(&r)));
-    }
+    verifies(&s);
 }
