@@ -1035,15 +1035,13 @@ impl Reader<'_> {
             .iter()
             .filter(|b| b.parent.is_none() && b.joint.is_some())
             .count();
-        for b in (0..robot.bodies.len()).filter(|&b| {
+        for b in 0..robot.bodies.len() {
             let body = &robot.bodies[b];
             let mut ev = body.principal;
             ev.sort_by(f64::total_cmp);
-            body.mass > 0.0 && ev[0] > 0.0 && !triangle_holds(ev)
-        }) {
-            let body = &robot.bodies[b];
-            let mut ev = body.principal;
-            ev.sort_by(f64::total_cmp);
+            if !(body.mass > 0.0 && ev[0] > 0.0 && !triangle_holds(ev)) {
+                continue;
+            }
             robot.notes.push(format!(
                 "link \"{}\" has principal moments {ev:?} kg m^2, which break the triangle inequality A + B >= C by {:.3} % of C: no real body has them (a data error in the file; as published, the mass matrix is still positive definite). Verified as published in both engines: MuJoCo's compiler refuses such a body, so its MJCF carries C lowered to A + B and the published moments are written into the compiled model (mjModel.body_inertia, then mj_setConst)",
                 body.name,
@@ -1094,7 +1092,9 @@ impl Reader<'_> {
     /// with the bodies welded to it (as MuJoCo checks a moving body with its
     /// welded descendants): their sum about its centre of mass must be a
     /// rigid body's, or the body's own error is returned, extended by that.
-    /// A note names each body accepted this way. O(bodies).
+    /// A note names each body accepted this way. O(bodies), and once
+    /// `O(bodies x joints)` for the joints' inertia at rest where a body
+    /// stays a point mass or a rod.
     fn check_composites(
         &self,
         robot: &mut Robot,
@@ -1104,6 +1104,8 @@ impl Reader<'_> {
             return Ok(());
         }
         let composites = robot.weld_composites();
+        // Each joint's inertia at rest, computed once if a body needs it.
+        let mut at_rest: Option<Vec<f64>> = None;
         for (b, own) in degenerate {
             let (_, principal, welded) = composites[b].expect("a moving body");
             let name = robot.bodies[b].name.clone();
@@ -1118,9 +1120,10 @@ impl Reader<'_> {
                     .joint
                     .or_else(|| robot.bodies[b].follower.map(|f| robot.followers[f].leader));
                 let moved = k.map_or(0.0, |k| {
-                    robot.mass_matrix_diagonal(
-                        &robot.joints.iter().map(Joint::rest).collect::<Vec<_>>(),
-                    )[k]
+                    at_rest.get_or_insert_with(|| {
+                        let q: Vec<f64> = robot.joints.iter().map(Joint::rest).collect();
+                        robot.mass_matrix_diagonal(&q)
+                    })[k]
                 });
                 if moved.is_nan() || moved <= MIN_BODY {
                     return Err(match own {
