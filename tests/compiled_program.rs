@@ -3,8 +3,9 @@
 //! instructions into runs of one kind moves no bit; an integrator's stage
 //! computes one triangle of a mass matrix and gives the full evaluation's
 //! rates; the implicit
-//! system of a mechanical graph is factored as a mass matrix; a step and an
-//! evaluation allocate nothing.
+//! system of a mechanical graph is factored as a mass matrix; the sparse form
+//! of that system agrees with the dense one and grows linearly with a chain;
+//! a step and an evaluation allocate nothing.
 
 mod common;
 
@@ -14,8 +15,8 @@ use std::path::Path;
 
 use armbond::arm::params::{ArmParams, Integrator, LoadMode};
 use armbond::bondgraph::graph::Kind;
-use armbond::bondgraph::{Factorization, Model, reference};
-use armbond::harness::bench::chain_urdf;
+use armbond::bondgraph::{Factorization, Model, SystemForm, reference};
+use armbond::harness::bench::{chain_urdf, fit_exponent};
 use armbond::harness::bondgraph_engine::{BondGraphEngine, Scheme};
 use armbond::harness::engine::Engine;
 use armbond::robot::Robot;
@@ -362,7 +363,15 @@ fn bench_reports_both_engines_side_by_side_in_the_documented_json() {
             .collect::<Vec<_>>(),
         [2, 4, 8]
     );
-    assert!(v["exponents"]["bondgraph"].as_f64().unwrap().is_finite());
+    for r in scaling {
+        assert!(r["dense_us"].as_f64().unwrap() > 0.0);
+        assert!(r["sparse_us"].as_f64().unwrap() > 0.0);
+        // Chains this short keep the dense form (fewer counted operations).
+        assert_eq!(r["form"], "dense");
+    }
+    for k in ["mujoco", "bondgraph", "dense", "sparse"] {
+        assert!(v["exponents"][k].as_f64().unwrap().is_finite(), "{k}");
+    }
     let p = ArmParams::builtin();
     let steps = (p.motion.duration / p.simulation.timestep).round() as u64;
     assert_eq!(v["cases"][0]["steps"].as_u64(), Some(steps));
@@ -396,10 +405,107 @@ fn bench_reports_both_engines_side_by_side_in_the_documented_json() {
 
 #[test]
 fn the_fitted_exponent_of_a_power_law_is_its_power() {
-    use armbond::harness::bench::fit_exponent;
     let pts: Vec<(f64, f64)> = [2.0, 4.0, 8.0, 16.0]
         .iter()
         .map(|&n: &f64| (n, 3.0 * n.powf(1.5)))
         .collect();
     assert!((fit_exponent(&pts) - 1.5).abs() < 1e-12);
+}
+
+fn chain(n: usize) -> RobotGraph {
+    let r = Robot::from_urdf_str(&chain_urdf(n), Path::new("chain.urdf"), None).unwrap();
+    RobotGraph::build(r, G).unwrap()
+}
+
+/// The largest difference between two vectors, relative to the larger's
+/// largest entry.
+fn rel_diff(a: &[f64], b: &[f64]) -> f64 {
+    let scale = a.iter().chain(b).fold(0.0f64, |m, v| m.max(v.abs()));
+    let d = a
+        .iter()
+        .zip(b)
+        .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+    if scale == 0.0 { d } else { d / scale }
+}
+
+#[test]
+fn the_sparse_form_agrees_with_the_dense_oracle() {
+    // The same graph lowered both ways: the sparse form cuts wide forms
+    // into unknowns and eliminates them in an order fixed at compile time,
+    // the dense form assembles the mass matrix and factors it. Their state
+    // rates and every bond signal agree to round-off at random points, and
+    // the sparse elimination's static pivots never needed the fallback.
+    let mut rng = Rng(0x5A55_E11A);
+    let mut cases = robots();
+    for n in [4, 32] {
+        cases.push((format!("chain{n}"), chain(n)));
+    }
+    let mut worst = 0.0f64;
+    for (name, g) in cases {
+        if g.model.n_unknowns() == 0 {
+            continue;
+        }
+        let dense = Model::compile_form(g.model.graph().clone(), SystemForm::Dense).unwrap();
+        let sparse = Model::compile_form(g.model.graph().clone(), SystemForm::Sparse).unwrap();
+        assert!(sparse.program_stats().sparse, "{name}");
+        assert!(!dense.program_stats().sparse, "{name}");
+        let (mut wd, mut wsp) = (dense.workspace(), sparse.workspace());
+        for _ in 0..10 {
+            let (x, u) = random_point(&mut rng, &g);
+            let (mut dd, mut ds) = (vec![0.0; x.len()], vec![0.0; x.len()]);
+            dense.evaluate(&mut wd, 0.3, &x, &u, &mut dd).unwrap();
+            sparse.evaluate(&mut wsp, 0.3, &x, &u, &mut ds).unwrap();
+            assert_eq!(wsp.factorization(), Factorization::Sparse, "{name}");
+            let d = rel_diff(&dd, &ds);
+            let (mut sd, mut ss) = (Vec::new(), Vec::new());
+            for b in dense.graph().bond_ids() {
+                sd.extend([wd.effort(b), wd.flow(b)]);
+                ss.extend([wsp.effort(b), wsp.flow(b)]);
+            }
+            let ds_ = rel_diff(&sd, &ss);
+            worst = worst.max(d).max(ds_);
+            assert!(d <= 1e-11, "{name}: rates differ by {d:e} of the largest");
+            assert!(
+                ds_ <= 1e-11,
+                "{name}: signals differ by {ds_:e} of the largest"
+            );
+        }
+    }
+    eprintln!("sparse against dense: {worst:e} of the largest at worst");
+}
+
+#[test]
+fn the_sparse_form_grows_linearly_with_a_chain() {
+    // Counted operations of an integrator's stage and its solution: the
+    // dense form grows as n^2 and more, the sparse one as n (its greedy
+    // order is a heuristic, so single doublings scatter: n = 64 costs 0.9
+    // of n = 96; the fit over 16 to 128 links is the claim).
+    let cost = |g: &RobotGraph, form| {
+        let m = Model::compile_form(g.model.graph().clone(), form).unwrap();
+        let p = m.program_stats();
+        (p.stage_flops + p.solve_flops) as f64
+    };
+    let ns = [16, 32, 64, 128];
+    let chains: Vec<RobotGraph> = ns.iter().map(|&n| chain(n)).collect();
+    let sparse: Vec<(f64, f64)> = ns
+        .iter()
+        .zip(&chains)
+        .map(|(&n, g)| (n as f64, cost(g, SystemForm::Sparse)))
+        .collect();
+    let dense: Vec<(f64, f64)> = ns[..3]
+        .iter()
+        .zip(&chains)
+        .map(|(&n, g)| (n as f64, cost(g, SystemForm::Dense)))
+        .collect();
+    let (ks, kd) = (fit_exponent(&sparse), fit_exponent(&dense));
+    eprintln!("sparse {sparse:?}: n^{ks:.2}; dense {dense:?}: n^{kd:.2}");
+    assert!(ks <= 1.2, "sparse: n^{ks:.2}, not linear");
+    assert!(kd >= 1.8, "dense: n^{kd:.2}");
+    assert!(
+        sparse[2].1 < dense[2].1,
+        "at n = 64 the sparse form costs more than the dense"
+    );
+    // Auto keeps the cheaper: the sparse form for a chain of 64.
+    assert!(chains[2].model.program_stats().sparse);
+    assert!(!chains[0].model.program_stats().sparse);
 }

@@ -32,6 +32,18 @@
 //! rates. A graph with neither has no unknowns and evaluates explicitly. The
 //! compiled [`Model`] is immutable; a [`Workspace`] holds everything an
 //! evaluation writes, allocated once.
+//!
+//! The implicit system has two forms ([`SystemForm`]). Dense: every form
+//! carries a coefficient on each unknown it depends on, which on a chain of
+//! bodies is forming the mass matrix (`n^2`), then factoring it (`n^3 / 3`).
+//! Sparse: a form wider than [`CUT_WIDTH`] is cut into a fresh unknown, and
+//! the resulting sparse system is eliminated in an order found at compile
+//! time (module `program::sparse`): on a chain, counted operations grow as
+//! `n^1.16` over 16 to 128 links (`tests/compiled_program.rs`). The
+//! compiler lowers both above [`SPARSE_MIN_UNKNOWNS`] unknowns and keeps the
+//! cheaper by counted operations of an integrator's stage; the two agree to
+//! round-off (2e-13 of the largest rate or signal in the tests), not to the
+//! bit, since the arithmetic differs.
 
 use std::sync::Arc;
 
@@ -252,6 +264,7 @@ pub struct Model {
     n_unknowns: usize,
     loops: Vec<String>,
     program: Arc<Program>,
+    costs: FormCosts,
 }
 
 /// Everything one evaluation writes; make one per thread with [`Model::workspace`].
@@ -271,9 +284,11 @@ impl Workspace {
         self.program.signal(&self.regs, sig(b, Variable::Flow))
     }
     /// The matrix of the last evaluation's implicit system, row-major
-    /// `n x n` with `n` the number of unknowns: for a mechanical graph, the
-    /// mass matrix of the independent momenta (for diagnostics: its
-    /// condition number bounds the round-off of the solve).
+    /// `n x n` with `n` the number of unknowns: for a mechanical graph in
+    /// the dense form, the mass matrix of the independent momenta (for
+    /// diagnostics: its condition number bounds the round-off of the
+    /// solve); in the sparse form, the larger system with the cuts'
+    /// unknowns, `1 - C`, unscaled.
     pub fn implicit_matrix(&self) -> (usize, Vec<f64>) {
         self.program.implicit_matrix(&self.regs)
     }
@@ -316,11 +331,27 @@ impl Model {
         Model::compile_with(graph, true, false)
     }
 
+    /// As [`Model::compile`], with the implicit system in the form given
+    /// (the dense form is the oracle of the sparse one).
+    pub fn compile_form(graph: BondGraph, form: SystemForm) -> Result<Model, CompileError> {
+        Model::compile_with_form(graph, true, true, form)
+    }
+
     fn compile_with(graph: BondGraph, trace: bool, schedule: bool) -> Result<Model, CompileError> {
+        Model::compile_with_form(graph, trace, schedule, SystemForm::Auto)
+    }
+
+    fn compile_with_form(
+        graph: BondGraph,
+        trace: bool,
+        schedule: bool,
+        form: SystemForm,
+    ) -> Result<Model, CompileError> {
         check_displacements(&graph)?;
         let causality = causality::assign(&graph)?;
         let mut b = Builder::new(graph, causality, trace);
         b.schedule = schedule;
+        b.form = form;
         let state_of = b.number_states();
         b.emit_equations(&state_of)?;
         b.number_groups();
@@ -360,6 +391,12 @@ impl Model {
     pub fn algebraic_loops(&self) -> &[String] {
         &self.loops
     }
+    /// What the dense and sparse forms counted when the compiler chose
+    /// between them (both `None` for a form given explicitly).
+    pub fn form_costs(&self) -> FormCosts {
+        self.costs
+    }
+
     /// What one evaluation runs: registers, sums, products, calls.
     pub fn program_stats(&self) -> ProgramStats {
         self.program.stats()
@@ -469,7 +506,48 @@ struct Builder {
     trace: bool,
     /// Whether the program's instructions are scheduled into runs.
     schedule: bool,
+    /// Which form of the implicit system to lower.
+    form: SystemForm,
 }
+
+/// How the implicit system is lowered and solved.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SystemForm {
+    /// The cheaper of the two by counted operations (an integrator's stage
+    /// and the solution), the dense form unless the model has at least
+    /// [`SPARSE_MIN_UNKNOWNS`] unknowns.
+    #[default]
+    Auto,
+    /// Every signal a form over all the unknowns it depends on, the system
+    /// assembled dense and factored (Cholesky, or LU): `n^2` to assemble,
+    /// `n^3 / 3` to factor. The oracle the sparse form is tested against.
+    Dense,
+    /// Forms wider than [`CUT_WIDTH`] cut into fresh unknowns, the sparse
+    /// system eliminated in a minimum-degree order fixed at compile time:
+    /// linear in the size of a tree (module `program::sparse`).
+    Sparse,
+}
+
+/// What each form of the implicit system counted when [`SystemForm::Auto`]
+/// compared them: additions, multiplications and divisions of an
+/// integrator's stage and its solution (`None`: not lowered).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FormCosts {
+    /// The dense form.
+    pub dense: Option<usize>,
+    /// The sparse form.
+    pub sparse: Option<usize>,
+}
+
+/// A form with more unknowns than this is cut into a fresh unknown in the
+/// sparse form. Six is a body's flow rates; a little more lets a short
+/// branch stay uncut. Chosen by the counted operations of chains and of the
+/// UR5 (`armbond graph` prints them).
+pub const CUT_WIDTH: usize = 6;
+
+/// Below this many unknowns [`SystemForm::Auto`] lowers the dense form only:
+/// a small system is cheaper dense, and a second lowering costs compile time.
+pub const SPARSE_MIN_UNKNOWNS: usize = 6;
 
 impl Builder {
     fn new(g: BondGraph, c: Causality, trace: bool) -> Builder {
@@ -486,6 +564,7 @@ impl Builder {
             first_disp: 0,
             trace,
             schedule: true,
+            form: SystemForm::Auto,
         }
     }
 
@@ -825,6 +904,7 @@ impl Builder {
             states,
             rate_of,
             schedule,
+            form,
             ..
         } = self;
         let eq = Equations {
@@ -835,23 +915,48 @@ impl Builder {
         let rates = propagate_rates(&eq, &mut ops, &mut moduli, &mut groups)?;
         let ordered = order_equations(&eq, &mut ops, &moduli, &groups, rates.z_states.clone())?;
         check_unknowns(&eq, &ops, &moduli, &ordered, &rates)?;
-        let program = lower(
-            &eq,
-            &Emitted {
-                ops: &ops,
-                moduli: &moduli,
-                groups: &groups,
-            },
-            &ordered,
-            &rates,
-            &states
-                .iter()
-                .map(StateInfo::is_position)
-                .collect::<Vec<_>>(),
-            g.inputs.len(),
-            schedule,
-        )?;
+        let positions: Vec<bool> = states.iter().map(StateInfo::is_position).collect();
+        let emitted = Emitted {
+            ops: &ops,
+            moduli: &moduli,
+            groups: &groups,
+        };
+        let lower_as = |cut_width: Option<usize>| {
+            lower(
+                &eq,
+                &emitted,
+                &ordered,
+                &rates,
+                &positions,
+                g.inputs.len(),
+                How {
+                    schedule,
+                    cut_width,
+                },
+            )
+        };
+        let mut costs = FormCosts::default();
+        let program = match form {
+            SystemForm::Dense => lower_as(None)?,
+            SystemForm::Sparse => lower_as(Some(CUT_WIDTH))?,
+            SystemForm::Auto => {
+                let dense = lower_as(None)?;
+                costs.dense = Some(dense.stage_cost());
+                if ordered.unknowns.len() < SPARSE_MIN_UNKNOWNS {
+                    dense
+                } else {
+                    let sparse = lower_as(Some(CUT_WIDTH))?;
+                    costs.sparse = Some(sparse.stage_cost());
+                    if sparse.stage_cost() < dense.stage_cost() {
+                        sparse
+                    } else {
+                        dense
+                    }
+                }
+            }
+        };
         Ok(Model {
+            costs,
             n_unknowns: ordered.unknowns.len(),
             loops: ordered.loops,
             graph: g,
@@ -1187,6 +1292,14 @@ fn check_unknowns(
 /// Stage 6: the ordered equations as a flat program. Every signal becomes
 /// an affine form over the unknowns with only its structural nonzeros;
 /// junction copies and sign flips are aliases.
+/// How to lower: whether to schedule the instructions into runs, and the
+/// cut width of the sparse form (`None`: dense).
+#[derive(Clone, Copy)]
+struct How {
+    schedule: bool,
+    cut_width: Option<usize>,
+}
+
 fn lower(
     eq: &Equations<'_>,
     emitted: &Emitted<'_>,
@@ -1194,8 +1307,12 @@ fn lower(
     rates: &Rates,
     positions: &[bool],
     n_inputs: usize,
-    schedule: bool,
+    how: How,
 ) -> Result<Program, CompileError> {
+    let How {
+        schedule,
+        cut_width,
+    } = how;
     let Emitted {
         ops,
         moduli,
@@ -1204,6 +1321,7 @@ fn lower(
     let n_states = positions.len();
     let mut l = Lowering::new(n_states, n_inputs, ordered.unknowns.len());
     l.schedule = schedule;
+    l.cut_width = cut_width;
     let n_total = ordered.n_total;
     let mut val: Vec<Form> = vec![Form::default(); n_total];
     let mut der: Vec<Form> = vec![Form::default(); n_total];
@@ -1426,10 +1544,11 @@ fn lower(
         .iter()
         .map(|&(s, sign)| (val[s].clone(), sign < 0.0))
         .collect();
-    if symmetric {
+    if symmetric || cut_width.is_some() {
         // The rate of a state whose rate is an unknown is that unknown, as
         // solved: its own row's form would need every coefficient of the
-        // row, both triangles of the system.
+        // row, both triangles of the system (or, cut, the cuts' unknowns
+        // the row names, which the solution has anyway).
         for (z, u) in ordered.unknowns.iter().enumerate() {
             if let Unknown::StateRate { state, .. } = *u {
                 state_rates[state] = (l.unknown(z), false);

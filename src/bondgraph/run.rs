@@ -331,6 +331,18 @@ pub fn describe(model: &Model, label: &str, initial: &[f64]) -> String {
     for l in model.algebraic_loops() {
         let _ = writeln!(s, "{l}");
     }
+    let c = model.form_costs();
+    if let (Some(dense), Some(sparse)) = (c.dense, c.sparse) {
+        let _ = writeln!(
+            s,
+            "implicit system: the {} form kept; counted operations per integrator stage and solution: dense {dense}, sparse {sparse}",
+            if model.program_stats().sparse {
+                "sparse"
+            } else {
+                "dense"
+            }
+        );
+    }
     let _ = writeln!(
         s,
         "state vector ({}), {} implicit unknown(s) per evaluation:",

@@ -22,7 +22,7 @@ pub struct Args {
     #[arg(long)]
     pub urdf: Vec<PathBuf>,
     /// Chain lengths of the scaling study.
-    #[arg(long, value_delimiter = ',', default_value = "2,4,8,16,32")]
+    #[arg(long, value_delimiter = ',', default_value = "2,4,8,16,32,64")]
     pub chains: Vec<usize>,
     /// Time step of the chains, s (MuJoCo's C benchmark in the issue used 1e-4).
     #[arg(long, default_value_t = 1e-4)]
@@ -116,16 +116,31 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
     let mut out = Staging::new(&ctx.cleanup);
     out.write(&o.json, serde_json::to_string_pretty(&report)?.as_bytes())?;
     if !report.scaling.is_empty() {
-        let rows: Vec<(usize, f64, f64)> = report
-            .scaling
-            .iter()
-            .map(|r| (r.n, r.mujoco_us, r.bondgraph_us))
-            .collect();
+        let e = &report.exponents;
+        let series = |f: fn(&crate::harness::bench::ScalingRow) -> f64| -> Vec<(usize, f64)> {
+            report.scaling.iter().map(|r| (r.n, f(r))).collect()
+        };
+        let lines = [
+            (
+                format!("MuJoCo {} mj_step, t ~ n^{:.2}", report.mujoco, e.mujoco),
+                series(|r| r.mujoco_us),
+            ),
+            (
+                format!("bond graph, dense form, t ~ n^{:.2}", e.dense),
+                series(|r| r.dense_us),
+            ),
+            (
+                format!("bond graph, sparse form, t ~ n^{:.2}", e.sparse),
+                series(|r| r.sparse_us),
+            ),
+        ];
         crate::harness::plot::scaling_plot(
             &out.path(&o.png)?,
-            "Serial chains: RK4 step of MuJoCo 2.2 and of the bond graph",
-            &rows,
-            (report.exponents.mujoco, report.exponents.bondgraph),
+            &format!(
+                "Serial chains: RK4 step of MuJoCo {} and of the bond graph's two forms",
+                report.mujoco
+            ),
+            &lines,
         )?;
     }
     publish(out, ctx)?;

@@ -81,10 +81,17 @@ pub struct ScalingRow {
     pub n: usize,
     /// MuJoCo, microseconds per step.
     pub mujoco_us: f64,
-    /// The bond graph, microseconds per step.
+    /// The bond graph, microseconds per step (the form the compiler keeps).
     pub bondgraph_us: f64,
     /// `bondgraph_us / mujoco_us`.
     pub ratio: f64,
+    /// The form the compiler kept: `dense` or `sparse`.
+    pub form: &'static str,
+    /// The bond graph with its implicit system dense, microseconds per
+    /// step (timed against the sparse form, alternating).
+    pub dense_us: f64,
+    /// The same, sparse.
+    pub sparse_us: f64,
 }
 
 /// Fitted exponents `k` of `t ~ n^k`.
@@ -92,8 +99,12 @@ pub struct ScalingRow {
 pub struct Exponents {
     /// MuJoCo.
     pub mujoco: f64,
-    /// The bond graph.
+    /// The bond graph, in the form the compiler keeps.
     pub bondgraph: f64,
+    /// The bond graph, dense form.
+    pub dense: f64,
+    /// The bond graph, sparse form.
+    pub sparse: f64,
 }
 
 /// A whole case, each engine alone.
@@ -386,6 +397,53 @@ pub fn fit_exponent(points: &[(f64, f64)]) -> f64 {
     (m * sxy - sx * sy) / (m * sxx - sx * sx)
 }
 
+/// The bond graph's RK4 bare step with its implicit system dense against
+/// sparse, alternating, from the same pose under the same held torques:
+/// which form the compiler keeps, and each one's microseconds.
+fn time_forms(s: &Subject, budget: Budget) -> Result<(&'static str, f64, f64), BenchError> {
+    use crate::bondgraph::SystemForm;
+    let fail = |source: BuildError| BenchError::Build {
+        model: s.name.clone(),
+        source,
+    };
+    let engine_err = |source: EngineError| BenchError::Engine {
+        model: s.name.clone(),
+        source,
+    };
+    let graph =
+        RobotGraph::build(s.robot.clone(), s.options.gravity).map_err(|e| fail(e.into()))?;
+    let kept = if graph.model.program_stats().sparse {
+        "sparse"
+    } else {
+        "dense"
+    };
+    let compile = |form| graph.with_system_form(form).map_err(|e| fail(e.into()));
+    let (dense, sparse) = (compile(SystemForm::Dense)?, compile(SystemForm::Sparse)?);
+    let scheme = Scheme::Fixed(Integrator::Rk4);
+    let mut a = BondGraphEngine::new(&dense, scheme, s.options.timestep).map_err(engine_err)?;
+    let mut b = BondGraphEngine::new(&sparse, scheme, s.options.timestep).map_err(engine_err)?;
+    let q0 = vec![0.2; s.robot.joints.len()];
+    let u: Vec<f64> = s
+        .robot
+        .joints
+        .iter()
+        .map(|j| j.effort.map_or(0.0, |e| 0.05 * e))
+        .collect();
+    let a_cell = std::cell::RefCell::new(&mut a);
+    let b_cell = std::cell::RefCell::new(&mut b);
+    let (d, sp) = alternating(
+        budget,
+        &mut || a_cell.borrow_mut().step(&u),
+        &mut || b_cell.borrow_mut().step(&u),
+        &mut || {
+            a_cell.borrow_mut().reset(&q0)?;
+            b_cell.borrow_mut().reset(&q0)
+        },
+    )
+    .map_err(engine_err)?;
+    Ok((kept, d, sp))
+}
+
 /// Times the subjects (both integrators), the case, and the chains (in
 /// MuJoCo `mujoco`), saying what it times as a note to `ctx`.
 pub fn run(
@@ -435,11 +493,15 @@ pub fn run(
             robot,
         };
         let (bare, _) = time_subject(&subject, Integrator::Rk4, budget)?;
+        let (form, dense_us, sparse_us) = time_forms(&subject, budget)?;
         scaling.push(ScalingRow {
             n,
             mujoco_us: bare.mujoco_us,
             bondgraph_us: bare.bondgraph_us,
             ratio: bare.ratio,
+            form,
+            dense_us,
+            sparse_us,
         });
     }
     let fit = |f: fn(&ScalingRow) -> f64| {
@@ -453,6 +515,8 @@ pub fn run(
     let exponents = Exponents {
         mujoco: fit(|r| r.mujoco_us),
         bondgraph: fit(|r| r.bondgraph_us),
+        dense: fit(|r| r.dense_us),
+        sparse: fit(|r| r.sparse_us),
     };
     Ok(BenchReport {
         steps,
@@ -503,20 +567,26 @@ pub fn table(r: &BenchReport) -> String {
         let _ = writeln!(s, "serial chains, RK4 bare step, microseconds:");
         let _ = writeln!(
             s,
-            "  {:>4} {:>10} {:>11} {:>7}",
-            "n", "MuJoCo", "bond graph", "ratio"
+            "  {:>4} {:>10} {:>11} {:>7} {:>6} {:>10} {:>10}",
+            "n", "MuJoCo", "bond graph", "ratio", "kept", "dense", "sparse"
         );
         for row in &r.scaling {
             let _ = writeln!(
                 s,
-                "  {:>4} {:>10.3} {:>11.3} {:>7.3}",
-                row.n, row.mujoco_us, row.bondgraph_us, row.ratio
+                "  {:>4} {:>10.3} {:>11.3} {:>7.3} {:>6} {:>10.3} {:>10.3}",
+                row.n,
+                row.mujoco_us,
+                row.bondgraph_us,
+                row.ratio,
+                row.form,
+                row.dense_us,
+                row.sparse_us
             );
         }
         let _ = writeln!(
             s,
-            "  fitted exponent t ~ n^k: MuJoCo {:.2}, bond graph {:.2}",
-            r.exponents.mujoco, r.exponents.bondgraph
+            "  fitted exponent t ~ n^k: MuJoCo {:.2}, bond graph {:.2} (dense form {:.2}, sparse form {:.2})",
+            r.exponents.mujoco, r.exponents.bondgraph, r.exponents.dense, r.exponents.sparse
         );
     }
     s

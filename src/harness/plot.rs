@@ -386,15 +386,15 @@ pub fn case_plot(
     draw(path, case_name, &panels)
 }
 
-/// The scaling study: time per step against the number of links, both
-/// engines, log-log, with each engine's fitted exponent in its legend.
+/// The scaling study: time per step against the number of links, one line
+/// per engine or form (its label carrying its fitted exponent), log-log.
 pub fn scaling_plot(
     path: &Path,
     caption: &str,
-    rows: &[(usize, f64, f64)],
-    exponents: (f64, f64),
+    lines: &[(String, Vec<(usize, f64)>)],
 ) -> Result<(), PlotError> {
-    if rows.is_empty() {
+    let points = || lines.iter().flat_map(|(_, pts)| pts.iter().copied());
+    if points().next().is_none() {
         return Err(PlotError {
             path: crate::output::as_published(path),
             message: "no rows to plot".into(),
@@ -403,10 +403,14 @@ pub fn scaling_plot(
     write_png(path, |tmp| {
         let root = BitMapBackend::new(tmp, (900, 600)).into_drawing_area();
         root.fill(&WHITE)?;
-        let n0 = rows.iter().map(|r| r.0).min().unwrap_or(1) as f64;
-        let n1 = rows.iter().map(|r| r.0).max().unwrap_or(2) as f64;
-        let ts = rows.iter().flat_map(|r| [r.1, r.2]);
-        let (t0, t1) = ts.fold((f64::INFINITY, 0.0f64), |(a, b), t| (a.min(t), b.max(t)));
+        let n0 = points().map(|r| r.0).min().unwrap_or(1) as f64;
+        let n1 = points().map(|r| r.0).max().unwrap_or(2) as f64;
+        let (t0, t1) = points().fold((f64::INFINITY, 0.0f64), |(a, b), (_, t)| {
+            (a.min(t), b.max(t))
+        });
+        let mut ns: Vec<f64> = points().map(|r| r.0 as f64).collect();
+        ns.sort_by(f64::total_cmp);
+        ns.dedup();
         let mut chart = ChartBuilder::on(&root)
             .caption(caption, ("sans-serif", 20))
             .margin(15)
@@ -414,9 +418,7 @@ pub fn scaling_plot(
             .y_label_area_size(70)
             .build_cartesian_2d(
                 // A tick at each chain length measured.
-                (n0 / 1.2..n1 * 1.2)
-                    .log_scale()
-                    .with_key_points(rows.iter().map(|r| r.0 as f64).collect()),
+                (n0 / 1.2..n1 * 1.2).log_scale().with_key_points(ns),
                 (t0 / 1.5..t1 * 1.5).log_scale(),
             )?;
         chart
@@ -426,22 +428,18 @@ pub fn scaling_plot(
             .x_label_formatter(&|v| format!("{v:.0}"))
             .y_label_formatter(&|v| format!("{v}"))
             .draw()?;
-        let engines = [
-            (
-                format!("MuJoCo 2.2 mj_step, t ~ n^{:.2}", exponents.0),
-                RGBColor(230, 120, 30),
-                rows.iter().map(|r| (r.0 as f64, r.1)).collect::<Vec<_>>(),
-            ),
-            (
-                format!("bond graph, t ~ n^{:.2}", exponents.1),
-                RGBColor(40, 120, 230),
-                rows.iter().map(|r| (r.0 as f64, r.2)).collect(),
-            ),
+        let colors = [
+            RGBColor(230, 120, 30),
+            RGBColor(40, 120, 230),
+            RGBColor(30, 160, 80),
+            RGBColor(150, 60, 170),
         ];
-        for (label, c, pts) in engines {
+        for (k, (label, pts)) in lines.iter().enumerate() {
+            let c = colors[k % colors.len()];
+            let pts: Vec<(f64, f64)> = pts.iter().map(|&(n, t)| (n as f64, t)).collect();
             chart
                 .draw_series(LineSeries::new(pts.iter().copied(), c.stroke_width(2)))?
-                .label(label)
+                .label(label.clone())
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
                 });

@@ -315,6 +315,22 @@ impl RobotGraph {
         Self::build_form(robot, gravity, GraphForm::default())
     }
 
+    /// The same graph compiled with its implicit system in `system` form
+    /// (dense or sparse; the states, and so every handle, are the same).
+    pub fn with_system_form(
+        &self,
+        system: crate::bondgraph::SystemForm,
+    ) -> Result<RobotGraph, crate::bondgraph::compile::CompileError> {
+        Ok(RobotGraph {
+            model: Model::compile_form(self.model.graph().clone(), system)?,
+            joints: self.joints.clone(),
+            robot: self.robot.clone(),
+            gravity: self.gravity,
+            form: self.form,
+            roles: self.roles.clone(),
+        })
+    }
+
     /// As [`RobotGraph::build`], in the given form.
     pub fn build_form(
         robot: Robot,
@@ -499,10 +515,20 @@ impl RobotGraph {
             p.stage_flops,
             p.implicit_entries,
             if p.symmetric {
-                ", symmetric by construction (one triangle, Cholesky)"
+                ", symmetric by construction (one triangle, Cholesky)".to_owned()
+            } else if p.sparse {
+                format!(
+                    ", sparse: {} forms cut into unknowns, {} unknowns eliminated in a fixed order",
+                    p.cuts, p.unknowns
+                )
             } else {
-                ""
+                String::new()
             }
+        );
+        let _ = writeln!(
+            s,
+            "  implicit system: {} additions, multiplications and divisions to assemble and solve",
+            p.solve_flops
         );
         for j in &self.joints {
             let st = &self.model.states()[j.momentum_state].name;

@@ -31,6 +31,12 @@
 //!   computes every bond signal. The rates are the same bits.
 //! - **Reads on demand.** An evaluation computes the state rates; a bond's
 //!   effort or flow is `c0 + c . z` from the registers, summed when read.
+//! - **Or a sparse system.** With a cut width (the sparse form, see
+//!   module `sparse`), a form with more unknowns than the width becomes one
+//!   fresh unknown `w` whose own row is `w = sum c_j z_j`: forms stay
+//!   narrow, the system grows by the cuts and stays sparse, and it is solved
+//!   by an elimination compiled once (static pivots, checked; partial
+//!   pivoting LU of the same system as the fallback).
 //! - **Runs of one kind.** The instructions are executed in an order that
 //!   groups independent instructions of one shape (a product, a sum of two
 //!   products, ...) into runs over typed arrays (module `code`): one dispatch per
@@ -41,11 +47,13 @@
 //! registers.
 
 mod code;
+mod sparse;
 
 use std::collections::HashMap;
 use std::sync::Arc;
 
 use code::Code;
+use sparse::{Sparse, SparseWork};
 
 use super::dual::Dual;
 use super::graph::{GroupFn, ModulusFn, ModulusInput, NonlinearLaw, TimeFn};
@@ -190,8 +198,10 @@ enum Key {
 
 /// The implicit system `z = c0 + C z`, assembled as `S y = b` with
 /// `S = (1 - C) K`, `z = K y`, where `K` is the diagonal of the unknowns'
-/// storage parameters (1 for a torn signal). For a mechanical graph `S` is
-/// the mass matrix of the independent momenta: symmetric positive definite.
+/// storage parameters (1 for a torn signal or a cut). For a mechanical
+/// graph in the dense form `S` is the mass matrix of the independent
+/// momenta: symmetric positive definite. The sparse elimination solves
+/// `(1 - C) z = c0` unscaled (its pivots are checked row by row).
 #[derive(Clone, Debug, Default)]
 struct Implicit {
     n: usize,
@@ -265,6 +275,11 @@ pub enum Factorization {
     Cholesky,
     /// Partial-pivoting LU.
     Lu,
+    /// The compiled sparse elimination (module `sparse`).
+    Sparse,
+    /// Partial-pivoting LU of the sparse form's system, after a pivot of
+    /// its static order was too small.
+    SparseFallback,
 }
 
 /// A lowered model: immutable, shared by the model and its workspaces.
@@ -296,8 +311,13 @@ pub(super) struct Program {
     n_states: usize,
     n_inputs: usize,
     t_reg: Reg,
-    z_base: Reg,
+    /// Each unknown's register.
+    z_regs: Vec<Reg>,
+    /// The implicit part's own unknowns (the first of `z_regs`).
+    n_unknowns: usize,
     implicit: Implicit,
+    /// The compiled sparse elimination, when the lowering cut forms.
+    sparse: Option<Sparse>,
     /// Each state's rate.
     rates: Vec<Form>,
     /// Every bond signal, `[e0, f0, e1, f1, ...]`.
@@ -334,6 +354,16 @@ pub struct ProgramStats {
     /// Whether the implicit system is symmetric by construction, so one
     /// triangle is computed and factored by Cholesky.
     pub symmetric: bool,
+    /// Unknowns of the implicit system, cuts included.
+    pub unknowns: usize,
+    /// Of those, forms cut into unknowns of their own (the sparse form).
+    pub cuts: usize,
+    /// Additions, multiplications and divisions of assembling and solving
+    /// the implicit system once (counted, for the dense form, as `n^2` to
+    /// assemble and Cholesky's `n^3 / 3 + 2 n^2`).
+    pub solve_flops: usize,
+    /// Whether the system is solved by the compiled sparse elimination.
+    pub sparse: bool,
 }
 
 /// Builds a program: registers, instructions, and the forms of signals.
@@ -354,7 +384,14 @@ pub(super) struct Lowering {
     n_inputs: usize,
     n_unknowns: usize,
     t_reg: Reg,
-    z_base: Reg,
+    /// Each unknown's register: the implicit part's own unknowns at
+    /// `t_reg + 1 ..`, then the cuts'.
+    z_regs: Vec<Reg>,
+    /// With a width, a form wider than it is cut into a fresh unknown
+    /// (see [`Lowering::combine`] and module `sparse`).
+    pub(super) cut_width: Option<usize>,
+    /// Each cut's row: the linear part it stands for.
+    cut_rows: Vec<Form>,
     /// Whether to schedule the instructions into runs of one kind (else
     /// they run in the order emitted).
     pub(super) schedule: bool,
@@ -381,7 +418,9 @@ impl Lowering {
             n_inputs,
             n_unknowns,
             t_reg,
-            z_base: t_reg + 1,
+            z_regs: (0..n_unknowns as Reg).map(|j| t_reg + 1 + j).collect(),
+            cut_width: None,
+            cut_rows: Vec::new(),
             schedule: true,
         }
     }
@@ -629,7 +668,23 @@ impl Lowering {
                 z.push((j, t));
             }
         }
-        Form { c0, z }
+        match self.cut_width {
+            Some(w) if z.len() > w => Form {
+                c0,
+                z: vec![self.cut(z)],
+            },
+            _ => Form { c0, z },
+        }
+    }
+
+    /// A fresh unknown `w = sum c_j z_j` (its own row of the implicit
+    /// system), as the coefficient 1 on `w`.
+    fn cut(&mut self, z: Vec<(u32, Term)>) -> (u32, Term) {
+        let j = self.z_regs.len() as u32;
+        let reg = self.fresh();
+        self.z_regs.push(reg);
+        self.cut_rows.push(Form { c0: None, z });
+        (j, self.constant(1.0).expect("one is not zero"))
     }
 
     /// `f(t)`.
@@ -731,6 +786,11 @@ impl Lowering {
     ) -> Program {
         debug_assert_eq!(rows.len(), self.n_unknowns);
         debug_assert_eq!(hot.len(), signals.len());
+        let cut_rows = std::mem::take(&mut self.cut_rows);
+        let rows: Vec<(Form, bool, Option<f64>)> = rows
+            .into_iter()
+            .chain(cut_rows.into_iter().map(|f| (f, false, None)))
+            .collect();
         let mut implicit = Implicit {
             n: rows.len(),
             ..Implicit::default()
@@ -753,6 +813,17 @@ impl Lowering {
             .map(|(f, negate)| if negate { self.scale(&f, minus) } else { f })
             .collect();
         self.eliminate_dead_code(&rates, &signals, &implicit);
+        let sparse = (self.cut_width.is_some() && implicit.n > 0).then(|| {
+            let pattern: Vec<(u32, u32)> =
+                implicit.entries.iter().map(|&(r, c, _)| (r, c)).collect();
+            let konst: Vec<Option<f64>> = implicit
+                .entries
+                .iter()
+                .map(|&(_, _, t)| self.value_of(Some(t)))
+                .collect();
+            Sparse::new(implicit.n, &pattern, &konst)
+        });
+        let symmetric = symmetric && sparse.is_none();
         if symmetric {
             implicit.triangle = Some(self.cheaper_triangle(&rates, &signals, &hot, &implicit));
         }
@@ -807,8 +878,10 @@ impl Lowering {
             n_states: self.n_states,
             n_inputs: self.n_inputs,
             t_reg: self.t_reg,
-            z_base: self.z_base,
+            z_regs: self.z_regs,
+            n_unknowns: self.n_unknowns,
             implicit,
+            sparse,
             rates,
             signals,
             max_displacements,
@@ -886,7 +959,7 @@ impl Lowering {
         let ok = |r: Reg| assert!(r < n, "register {r} of {n}");
         for f in rates.iter().chain(signals) {
             f.registers(ok);
-            f.z.iter().for_each(|&(j, _)| ok(self.z_base + j));
+            f.z.iter().for_each(|&(j, _)| ok(self.z_regs[j as usize]));
         }
         implicit.registers(ok);
         self.pool.iter().for_each(|t| ok(t.reg));
@@ -1079,6 +1152,8 @@ pub(super) struct Registers {
     s: Vec<f64>,
     b: Vec<f64>,
     y: Vec<f64>,
+    /// The sparse elimination's values, when the program has one.
+    sparse: SparseWork,
     pub(super) factorization: Factorization,
     /// What the last run computed, so which bond signals are current.
     current: Part,
@@ -1106,12 +1181,36 @@ impl Program {
             duals: vec![Dual::default(); self.max_displacements],
             outs: vec![Dual::default(); self.max_outputs],
             args: vec![0.0; self.max_signals],
-            s: vec![0.0; n * n],
+            // The sparse form's dense fallback allocates on first use.
+            s: if self.sparse.is_some() {
+                Vec::new()
+            } else {
+                vec![0.0; n * n]
+            },
             b: vec![0.0; n],
             y: vec![0.0; n],
+            sparse: self.sparse.as_ref().map(Sparse::work).unwrap_or_default(),
             factorization: Factorization::None,
             current: Part::All,
         }
+    }
+
+    /// Counted operations of assembling and solving the implicit system.
+    fn solve_flops(&self) -> usize {
+        let n = self.implicit.n;
+        let assembled = self.implicit.solved_entries().len();
+        match &self.sparse {
+            Some(sp) => assembled + sp.slots() + sp.flops(),
+            None if n == 0 => 0,
+            None => assembled + n * n + n * n * n / 3 + 2 * n * n,
+        }
+    }
+
+    /// What an integrator's stage costs, counted: its instructions and the
+    /// implicit system's solution. The measure by which the compiler keeps
+    /// the dense or the sparse form.
+    pub(super) fn stage_cost(&self) -> usize {
+        self.hot_code.flops() + self.solve_flops()
     }
 
     /// Counts of what the program does per evaluation.
@@ -1127,6 +1226,10 @@ impl Program {
             runs: self.code.n_runs(),
             stage_flops: self.hot_code.flops(),
             symmetric: self.implicit.triangle.is_some(),
+            unknowns: self.implicit.n,
+            cuts: self.implicit.n - self.n_unknowns,
+            solve_flops: self.solve_flops(),
+            sparse: self.sparse.is_some(),
         };
         for i in &self.instrs {
             match i {
@@ -1297,7 +1400,7 @@ impl Program {
         let Some((&(j, c), rest)) = f.z.split_first() else {
             return c0;
         };
-        let z = |j: u32| get(r, self.z_base + j);
+        let z = |j: u32| get(r, self.z_regs[j as usize]);
         let mut acc = term(c) * z(j);
         for &(j, c) in rest {
             acc += term(c) * z(j);
@@ -1351,6 +1454,24 @@ impl Program {
             ws.factorization = Factorization::None;
             return Ok(());
         }
+        if let Some(sp) = &self.sparse {
+            let r = &ws.r;
+            let imp = &self.implicit;
+            for (b, &(c0, negate)) in ws.y.iter_mut().zip(&imp.rhs) {
+                let v = c0.map_or(0.0, |t| t.read(r));
+                *b = if negate { -v } else { v };
+            }
+            if sp.solve(&mut ws.sparse, |k| imp.entries[k].2.read(r), &mut ws.y) {
+                ws.factorization = Factorization::Sparse;
+                for (j, &z) in ws.y.iter().enumerate() {
+                    set(&mut ws.r, self.z_regs[j], z);
+                }
+                return Ok(());
+            }
+            // A pivot too small for the static order at this point: the
+            // same system, dense, as below.
+            ws.s.resize(n * n, 0.0);
+        }
         self.assemble(ws);
         let check = self.implicit.triangle.is_none();
         if cholesky(&mut ws.s, n, &ws.b, &mut ws.y, check) {
@@ -1361,12 +1482,15 @@ impl Program {
             lu(&mut ws.s, n, &mut ws.b, &mut ws.y)?;
             ws.factorization = Factorization::Lu;
         }
+        if self.sparse.is_some() {
+            ws.factorization = Factorization::SparseFallback;
+        }
         for (j, y) in ws.y.iter().enumerate() {
             let z = match self.implicit.scale[j] {
                 Some(k) => ws.r[k as usize] * y,
                 None => *y,
             };
-            ws.r[self.z_base as usize + j] = z;
+            set(&mut ws.r, self.z_regs[j], z);
         }
         Ok(())
     }
