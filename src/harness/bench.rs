@@ -57,6 +57,24 @@ pub enum BenchError {
     },
 }
 
+impl BenchError {
+    /// A build failure of `model`.
+    fn build(model: &str) -> impl Fn(BuildError) -> BenchError + Copy + '_ {
+        move |source| BenchError::Build {
+            model: model.to_owned(),
+            source,
+        }
+    }
+
+    /// An engine failure on `model`.
+    fn engine(model: &str) -> impl Fn(EngineError) -> BenchError + Copy + '_ {
+        move |source| BenchError::Engine {
+            model: model.to_owned(),
+            source,
+        }
+    }
+}
+
 /// One timing of both engines on one model.
 #[derive(Debug, Clone, Serialize)]
 pub struct StepTiming {
@@ -257,14 +275,8 @@ pub fn time_subject(
     integrator: Integrator,
     budget: Budget,
 ) -> Result<(StepTiming, StepTiming), BenchError> {
-    let fail = |source: BuildError| BenchError::Build {
-        model: s.name.clone(),
-        source,
-    };
-    let engine_err = |source: EngineError| BenchError::Engine {
-        model: s.name.clone(),
-        source,
-    };
+    let fail = BenchError::build(&s.name);
+    let engine_err = BenchError::engine(&s.name);
     let options = SimOptions {
         integrator,
         ..s.options.clone()
@@ -344,10 +356,7 @@ pub fn time_case(
     ctx: &RunContext,
 ) -> Result<CaseTiming, BenchError> {
     let name = format!("{}-{motion}-closed", scenario.name());
-    let engine_err = |source: EngineError| BenchError::Engine {
-        model: name.clone(),
-        source,
-    };
+    let engine_err = BenchError::engine(&name);
     let trajectory = scenario
         .motion(motion)
         .ok_or_else(|| BenchError::NoMotion {
@@ -402,14 +411,8 @@ pub fn fit_exponent(points: &[(f64, f64)]) -> f64 {
 /// which form the compiler keeps, and each one's microseconds.
 fn time_forms(s: &Subject, budget: Budget) -> Result<(&'static str, f64, f64), BenchError> {
     use crate::bondgraph::SystemForm;
-    let fail = |source: BuildError| BenchError::Build {
-        model: s.name.clone(),
-        source,
-    };
-    let engine_err = |source: EngineError| BenchError::Engine {
-        model: s.name.clone(),
-        source,
-    };
+    let fail = BenchError::build(&s.name);
+    let engine_err = BenchError::engine(&s.name);
     let graph =
         RobotGraph::build(s.robot.clone(), s.options.gravity).map_err(|e| fail(e.into()))?;
     let kept = if graph.model.program_stats().sparse {
@@ -646,10 +649,7 @@ pub fn time_verify(
 ) -> Result<VerifyTiming, BenchError> {
     use super::verify::{self, Comparison};
     use rayon::prelude::*;
-    let fail = |source: BuildError| BenchError::Build {
-        model: "verify matrix".into(),
-        source,
-    };
+    let fail = BenchError::build("verify matrix");
     let dir = std::env::temp_dir().join(format!("armbond-bench-verify-{}", std::process::id()));
     let cases: Vec<(usize, verify::Case)> = scenarios
         .iter()
