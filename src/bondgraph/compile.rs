@@ -523,8 +523,9 @@ pub enum SystemForm {
     /// `n^3 / 3` to factor. The oracle the sparse form is tested against.
     Dense,
     /// Forms wider than [`CUT_WIDTH`] cut into fresh unknowns, the sparse
-    /// system eliminated in a minimum-degree order fixed at compile time:
-    /// linear in the size of a tree (module `program::sparse`).
+    /// system eliminated in a minimum-degree order fixed at compile time
+    /// (module `program::sparse`): on chains of 16 to 128 links its counted
+    /// operations grow as `n^1.16`.
     Sparse,
 }
 
@@ -540,9 +541,10 @@ pub struct FormCosts {
 }
 
 /// A form with more unknowns than this is cut into a fresh unknown in the
-/// sparse form. Six is a body's flow rates; a little more lets a short
-/// branch stay uncut. Chosen by the counted operations of chains and of the
-/// UR5 (`armbond graph` prints them).
+/// sparse form. Six, a body's six flow rates, chosen by counted operations
+/// (stage and solution) on chains: at 32 links widths 4, 6 and 12 gave 58k,
+/// 46k and 53k; at 64 links widths 2, 4, 6 and 12 gave 150k, 122k, 133k
+/// and 143k (measured before the order tried three tie-breaks).
 pub const CUT_WIDTH: usize = 6;
 
 /// Below this many unknowns [`SystemForm::Auto`] lowers the dense form only:
