@@ -288,23 +288,7 @@ pub fn time_subject(
     let mut mj = MujocoEngine::new(&model, &s.robot).map_err(engine_err)?;
     let mut bg = BondGraphEngine::new(&graph, Scheme::Fixed(integrator), options.timestep)
         .map_err(engine_err)?;
-    let q0: Vec<f64> = s
-        .robot
-        .joints
-        .iter()
-        .map(|j| j.limits.map_or(0.2, |(lo, hi)| (0.2f64).clamp(lo, hi)))
-        .collect();
-    // Half the effort limit (or 1 N m, or for a drive 1 V): a moving arm.
-    let u: Vec<f64> = s
-        .robot
-        .joints
-        .iter()
-        .map(|j| match (&j.drive, j.effort) {
-            (Some(_), _) => 1.0,
-            (None, Some(e)) => 0.05 * e,
-            (None, None) => 0.0,
-        })
-        .collect();
+    let (q0, u) = held_pose(&s.robot);
     let name = match integrator {
         Integrator::Rk4 => "rk4",
         Integrator::Euler => "euler",
@@ -406,6 +390,27 @@ pub fn fit_exponent(points: &[(f64, f64)]) -> f64 {
     (m * sxy - sx * sy) / (m * sxx - sx * sx)
 }
 
+/// The pose and held commands every bare-step timing starts from: each joint
+/// at 0.2 (clamped to its limits), a twentieth of its effort limit held (or
+/// 1 V for a drive, 0 with no limit): a moving arm.
+fn held_pose(robot: &Robot) -> (Vec<f64>, Vec<f64>) {
+    let q0: Vec<f64> = robot
+        .joints
+        .iter()
+        .map(|j| j.limits.map_or(0.2, |(lo, hi)| (0.2f64).clamp(lo, hi)))
+        .collect();
+    let u: Vec<f64> = robot
+        .joints
+        .iter()
+        .map(|j| match (&j.drive, j.effort) {
+            (Some(_), _) => 1.0,
+            (None, Some(e)) => 0.05 * e,
+            (None, None) => 0.0,
+        })
+        .collect();
+    (q0, u)
+}
+
 /// The bond graph's RK4 bare step with its implicit system dense against
 /// sparse, alternating, from the same pose under the same held torques:
 /// which form the compiler keeps, and each one's microseconds.
@@ -425,13 +430,7 @@ fn time_forms(s: &Subject, budget: Budget) -> Result<(&'static str, f64, f64), B
     let scheme = Scheme::Fixed(Integrator::Rk4);
     let mut a = BondGraphEngine::new(&dense, scheme, s.options.timestep).map_err(engine_err)?;
     let mut b = BondGraphEngine::new(&sparse, scheme, s.options.timestep).map_err(engine_err)?;
-    let q0 = vec![0.2; s.robot.joints.len()];
-    let u: Vec<f64> = s
-        .robot
-        .joints
-        .iter()
-        .map(|j| j.effort.map_or(0.0, |e| 0.05 * e))
-        .collect();
+    let (q0, u) = held_pose(&s.robot);
     let a_cell = std::cell::RefCell::new(&mut a);
     let b_cell = std::cell::RefCell::new(&mut b);
     let (d, sp) = alternating(
