@@ -63,14 +63,39 @@ fn floating_and_planar_joints_are_refused_naming_the_joint() {
 }
 
 #[test]
-fn a_mimic_of_a_joint_that_does_not_exist_is_refused_naming_both() {
-    let (element, message) = element_error(&joint_urdf(
+fn a_mimic_of_a_joint_the_file_does_not_have_is_ignored_with_a_note_naming_both() {
+    // As in a published hand whose mirrored copy kept the other side's
+    // names: the joint follows nothing, so it is read as independent (as
+    // MuJoCo's URDF import and Pinocchio's default read every <mimic>).
+    let robot = read(&joint_urdf(
         "revolute",
         r#"<limit lower="-1" upper="1" effort="1" velocity="1"/><mimic joint="k" multiplier="2"/>"#,
-    ));
+    ))
+    .unwrap();
+    assert_eq!(robot.joints.len(), 1);
+    assert!(robot.followers.is_empty());
+    assert!(
+        robot
+            .notes
+            .iter()
+            .any(|n| n.contains("joint \"j\"") && n.contains("\"k\"") && n.contains("independent")),
+        "{:?}",
+        robot.notes
+    );
+}
+
+#[test]
+fn a_mimic_of_a_fixed_joint_is_refused_naming_both() {
+    let urdf = format!(
+        r#"<robot name="r"><link name="base"/><link name="plate"/><link name="arm">{GOOD_INERTIAL}</link>
+<joint name="weld" type="fixed"><parent link="base"/><child link="plate"/></joint>
+<joint name="j" type="revolute"><parent link="plate"/><child link="arm"/><axis xyz="0 0 1"/>
+<limit lower="-1" upper="1" effort="1" velocity="1"/><mimic joint="weld"/></joint></robot>"#
+    );
+    let (element, message) = element_error(&urdf);
     assert_eq!(element, "joint \"j\"");
     assert!(
-        message.contains("mimic") && message.contains("\"k\""),
+        message.contains("\"weld\"") && message.contains("fixed"),
         "{message}"
     );
 }

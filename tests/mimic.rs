@@ -276,9 +276,15 @@ fn a_mimic_loop_a_missing_leader_and_a_zero_multiplier_are_refused_naming_the_jo
     ));
     assert_eq!(el, "joint \"elbow\"");
     assert!(msg.contains("loop"), "{msg}");
-    let (el, msg) = error_of(&with_mimics(r#"<mimic joint="wrist"/>"#, ""));
-    assert_eq!(el, "joint \"elbow\"");
-    assert!(msg.contains("wrist"), "{msg}");
+    // A leader the file does not have is ignored (tests/bad_inputs.rs);
+    // one that moves no mass and is dropped is refused naming it.
+    let robot = Robot::from_urdf_str(
+        &with_mimics(r#"<mimic joint="wrist"/>"#, ""),
+        Path::new("m.urdf"),
+        None,
+    )
+    .unwrap();
+    assert!(robot.joint_index("elbow").is_some(), "elbow is independent");
     let (el, msg) = error_of(&with_mimics(
         r#"<mimic joint="shoulder" multiplier="0"/>"#,
         "",
@@ -417,6 +423,24 @@ fn a_mimic_joint_that_moves_no_mass_is_dropped_with_a_note() {
             .any(|n| n.contains("marker_joint") && n.contains("dropped")),
         "{:?}",
         r.notes
+    );
+    // A joint that mimics the dropped one has nothing to follow.
+    let text = text.replace(
+        "</robot>",
+        r#"  <link name="bead"><inertial><mass value="0.01"/>
+    <inertia ixx="1e-5" ixy="0" ixz="0" iyy="1e-5" iyz="0" izz="1e-5"/></inertial></link>
+  <joint name="bead_joint" type="revolute">
+    <parent link="lower"/><child link="bead"/><axis xyz="1 0 0"/>
+    <limit lower="-1" upper="1" effort="1" velocity="1"/>
+    <mimic joint="marker_joint"/>
+  </joint>
+</robot>"#,
+    );
+    let (el, msg) = error_of(&text);
+    assert_eq!(el, "joint \"bead_joint\"");
+    assert!(
+        msg.contains("marker_joint") && msg.contains("dropped"),
+        "{msg}"
     );
 }
 

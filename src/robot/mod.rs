@@ -919,7 +919,11 @@ impl Reader<'_> {
                 // A mimic joint that moves no mass (a hand's finger
                 // frames) has no dynamics and no degree of freedom:
                 // dropped with its links, as a massless frame is.
-                if let Some(m) = &j.mimic {
+                if let Some(m) = j
+                    .mimic
+                    .as_ref()
+                    .filter(|m| names.contains(m.joint.as_str()))
+                {
                     robot.notes.push(format!(
                         "{el} (mimics \"{}\") moves no mass: it and the links it carries are dropped",
                         m.joint
@@ -941,8 +945,21 @@ impl Reader<'_> {
                     ),
                 ));
             }
+            // A <mimic> naming no joint of the file (a prefix left off in
+            // a mirrored hand) follows nothing: the joint is independent,
+            // as MuJoCo's URDF import and Pinocchio's default read it.
+            let mimic = match &j.mimic {
+                Some(m) if !names.contains(m.joint.as_str()) => {
+                    robot.notes.push(format!(
+                        "{el}: <mimic joint=\"{}\"> names no joint of the file, so it follows nothing: read as an independent joint (MuJoCo's URDF import and Pinocchio's default ignore <mimic> too)",
+                        m.joint
+                    ));
+                    None
+                }
+                other => other.as_ref(),
+            };
             let (mut joint_index, mut follower) = (None, None);
-            match (joint, &j.mimic) {
+            match (joint, mimic) {
                 (None, _) => {}
                 (Some(jt), None) => {
                     joint_index = Some(robot.joints.len());
@@ -1007,7 +1024,13 @@ impl Reader<'_> {
                 ));
             }
         }
-        self.resolve_mimics(&mut robot, &mimics)?;
+        let fixed: HashSet<&str> = urdf
+            .joints
+            .iter()
+            .filter(|j| j.joint_type == urdf_rs::JointType::Fixed)
+            .map(|j| j.name.as_str())
+            .collect();
+        self.resolve_mimics(&mut robot, &mimics, &fixed)?;
         // A joint that moves no mass and that nothing mimics (a hand whose
         // finger frames were dropped) has no dynamics: welded at its rest.
         for (name, err) in massless {
@@ -1159,13 +1182,16 @@ impl Reader<'_> {
     /// independent leader, composing a chain of mimics (`a` mimics `b`,
     /// which mimics `c`: `a = m_a (m_b c + o_b) + o_a`), and narrows each
     /// leader's limits (and speed limit) to what keeps its followers within
-    /// theirs, with a note. A leader that does not exist, is fixed, or
-    /// closes a loop of mimics is an error naming both joints. O(followers x
+    /// theirs, with a note. A leader that is fixed (`fixed` names the
+    /// file's fixed joints), was dropped, or closes a loop of mimics is an
+    /// error naming both joints; one the file does not have was ignored
+    /// while reading, with a note. O(followers x
     /// chain length), the chain at most the number of followers.
     fn resolve_mimics(
         &self,
         robot: &mut Robot,
         mimics: &[&urdf_rs::Mimic],
+        fixed: &HashSet<&str>,
     ) -> Result<(), RobotError> {
         let follower_of: HashMap<&str, usize> = robot
             .followers
@@ -1192,12 +1218,14 @@ impl Reader<'_> {
                     break k;
                 }
                 let Some(&g) = follower_of.get(target) else {
-                    return Err(self.err(
-                        el,
-                        format!(
-                            "<mimic joint=\"{target}\">: no revolute, continuous or prismatic joint of that name (a fixed joint moves nothing to follow)"
-                        ),
-                    ));
+                    // Every name is a joint of the file (a <mimic> naming
+                    // none was made independent while reading).
+                    let why = if fixed.contains(target) {
+                        "that joint is fixed, and a fixed joint moves nothing to follow (make this joint fixed too, or name the joint it moves with)"
+                    } else {
+                        "that joint moves no mass and was dropped (its note says so), so there is nothing to follow"
+                    };
+                    return Err(self.err(el, format!("<mimic joint=\"{target}\">: {why}")));
                 };
                 steps += 1;
                 if steps > mimics.len() {
