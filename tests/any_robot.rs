@@ -372,7 +372,8 @@ fn default_sweeps_stay_inside_the_limits_and_a_trajectory_outside_is_refused() {
 fn a_one_percent_mass_error_fails_open_loop_beyond_round_off_growth() {
     // fixed_links is a double pendulum: its open-loop replay amplifies
     // round-off (the unperturbed cases pass only as `pass~`), yet a model
-    // error of 1 % must still fail, and not be explained away as growth.
+    // error of 1 % must still fail, open loop and closed, and not be
+    // explained away as growth.
     let s = Scenario::from_urdf(
         &path("fixed_links.urdf"),
         None,
@@ -389,14 +390,17 @@ fn a_one_percent_mass_error_fails_open_loop_beyond_round_off_growth() {
         assert!(!r.pass, "{}", verify::table(std::slice::from_ref(&r)));
         let (signal, t) = r.failures()[0];
         assert!(t < 0.5, "{}: {signal} first at {t}", r.name);
-        if case.drive == verify::DriveKind::Open {
-            assert!(
-                r.signals
-                    .iter()
-                    .any(|x| x.within_roundoff_growth == Some(false)),
-                "{}",
-                r.name
-            );
+        // Against MuJoCo's own perturbed run: the replay's, or the closed
+        // loop's (which the controller holds at round-off size).
+        assert!(
+            r.signals
+                .iter()
+                .any(|x| x.within_roundoff_growth == Some(false)),
+            "{}",
+            r.name
+        );
+        if case.drive == verify::DriveKind::Closed {
+            assert_eq!(r.horizon, None, "{}: the loop holds", r.name);
         }
     }
 }

@@ -124,3 +124,52 @@ fn finger_edu_whose_lower_link_is_a_rod_verifies() {
     );
     check(rel, 3);
 }
+
+/// The human model's shoulder sweep in closed loop: the default controller
+/// does not hold it (MuJoCo's own closed loop, started 1e-14 away and each
+/// command nudged by 1e-15, departs from the unperturbed run by a
+/// tolerance near t = 2.5 s), so the bond graph's departure from the same
+/// time is round-off grown by the loop (`pass~`, with the horizon), while a
+/// motion the controller holds passes outright, and its perturbed run is
+/// never needed.
+#[test]
+fn a_closed_loop_the_controller_loses_is_judged_against_mujocos_own_growth() {
+    let s = Scenario::from_urdf(
+        &published("human_description/robots/human.urdf"),
+        None,
+        &UrdfSettings::default(),
+        &Default::default(),
+    )
+    .unwrap();
+    let tol = Tolerances::builtin();
+    let case = |motion: &str| verify::Case {
+        model: s.name().to_owned(),
+        motion: motion.to_owned(),
+        drive: verify::DriveKind::Closed,
+        comparison: Comparison::Matched,
+    };
+    let (r, _) = verify::run_case(&s, &case("left_shoulder_X"), &tol, &Default::default()).unwrap();
+    let table = verify::table(std::slice::from_ref(&r));
+    assert!(r.pass, "{table}");
+    assert!(
+        r.signals.iter().any(|x| !x.pass),
+        "over tolerance, explained: {table}"
+    );
+    assert!(
+        r.signals
+            .iter()
+            .filter(|x| !x.pass)
+            .all(|x| x.within_roundoff_growth == Some(true)),
+        "{table}"
+    );
+    let h = r.horizon.expect("MuJoCo's own closed loop departs");
+    assert!((1.5..3.0).contains(&h), "horizon {h}: {table}");
+    // The elbow's sweep is held: within tolerance, no horizon.
+    let (r, _) = verify::run_case(&s, &case("left_elbow_Z"), &tol, &Default::default()).unwrap();
+    assert!(
+        r.signals.iter().all(|x| x.pass),
+        "{}",
+        verify::table(std::slice::from_ref(&r))
+    );
+    assert_eq!(r.horizon, None);
+}

@@ -199,6 +199,21 @@ pub enum Drive<'a> {
         /// The controller.
         controller: &'a Controller,
     },
+    /// The shared controller as in [`Drive::Closed`], from a start of its
+    /// own, each command nudged by a [`Nudge`] of relative size `nudge`
+    /// after the controller gives it: the trusted engine's round-off
+    /// growth estimate for a closed loop (does the loop itself hold a
+    /// round-off departure, or amplify it?).
+    ClosedPerturbed {
+        /// The reference motion.
+        trajectory: &'a Trajectory,
+        /// The controller.
+        controller: &'a Controller,
+        /// Start coordinates (the trajectory's, perturbed).
+        start: &'a [f64],
+        /// Relative size of each command's nudge.
+        nudge: f64,
+    },
     /// Commands given for every step (e.g. replayed from another engine's
     /// closed-loop run), starting at rest at `start`.
     Open {
@@ -207,6 +222,35 @@ pub enum Drive<'a> {
         /// One command vector per step.
         commands: &'a [Vec<f64>],
     },
+}
+
+/// Round-off-sized nudges of commands: `u (1 + s size)` with a floor of 1
+/// in the command's unit, `s` a pseudo-random sign per command from a fixed
+/// xorshift64 sequence, so runs repeat bit for bit.
+#[derive(Debug, Clone)]
+pub struct Nudge {
+    state: u64,
+}
+
+impl Default for Nudge {
+    fn default() -> Self {
+        Nudge {
+            state: 0x9E37_79B9_7F4A_7C15,
+        }
+    }
+}
+
+impl Nudge {
+    /// Nudges every command of `u` by `size` (relative).
+    pub fn apply(&mut self, size: f64, u: &mut [f64]) {
+        for v in u {
+            self.state ^= self.state << 13;
+            self.state ^= self.state >> 7;
+            self.state ^= self.state << 17;
+            let sign = if self.state & 1 == 0 { 1.0 } else { -1.0 };
+            *v += sign * size * v.abs().max(1.0);
+        }
+    }
 }
 
 /// Runs `engine` through `trajectory` under `controller`, logging every
@@ -291,6 +335,21 @@ pub fn run_drive_into(
             }
             trajectory.start()
         }
+        Drive::ClosedPerturbed {
+            trajectory,
+            controller,
+            start,
+            ..
+        } => {
+            if trajectory.joints.len() != n || controller.joints.len() != n || start.len() != n {
+                return Err(EngineError::Joints {
+                    trajectory: trajectory.joints.len(),
+                    controller: controller.joints.len(),
+                    engine: n,
+                });
+            }
+            start.to_vec()
+        }
         Drive::Open { start, commands } => {
             if commands.len() < steps + 1 {
                 return Err(EngineError::Commands {
@@ -310,6 +369,7 @@ pub fn run_drive_into(
     let mut e = 0.0;
     let mut last_power: Option<f64> = None;
     let mut u = vec![0.0; n];
+    let mut nudge = Nudge::default();
     for k in 0..=steps {
         // Time from the step count, not accumulated, so both engines agree exactly.
         let t = k as f64 * dt;
@@ -320,6 +380,16 @@ pub fn run_drive_into(
             } => {
                 let s = engine.state();
                 controller.command_into(&trajectory.at(t), &s.q, &s.qd, &mut u);
+            }
+            Drive::ClosedPerturbed {
+                trajectory,
+                controller,
+                nudge: size,
+                ..
+            } => {
+                let s = engine.state();
+                controller.command_into(&trajectory.at(t), &s.q, &s.qd, &mut u);
+                nudge.apply(*size, &mut u);
             }
             Drive::Open { commands, .. } => u.copy_from_slice(&commands[k]),
         }

@@ -171,7 +171,7 @@ impl<'a> CaseSummary<'a> {
             "pass*: over tolerance only against MuJoCo's soft mimic constraints, within it against MuJoCo extrapolated to exact ones"
                 .to_owned()
         } else {
-            "pass~: over tolerance only within the round-off growth of an unstable open-loop motion"
+            "pass~: over tolerance only within the round-off growth of an unstable motion (an open-loop replay, or a closed loop the controller loses)"
                 .to_owned()
         };
         let tolerances = specs

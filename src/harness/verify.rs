@@ -131,9 +131,11 @@ pub struct CaseResult {
     /// Samples of either engine outside a joint's limits (limits are
     /// checked, not enforced): the first such, as a message.
     pub limit_violation: Option<String>,
-    /// Open loop with a breach: the predictability horizon, s: when MuJoCo's
-    /// own run from a start perturbed at round-off size departs from it by a
-    /// tolerance (see [`classify_growth`]); breaches after it are not judged.
+    /// A breach: the predictability horizon, s: when MuJoCo's own run (the
+    /// same replay, or the same closed loop) from a start perturbed at
+    /// round-off size departs from it by a tolerance (see
+    /// [`classify_growth`]); breaches after it are not judged. A closed
+    /// loop reaches one only where the controller loses the motion.
     pub horizon: Option<f64>,
     /// Open loop: the bond graph's replay stopped with this error (an
     /// unstable motion diverging); its samples end there. It passes only
@@ -381,36 +383,45 @@ pub fn run_case_shared(
     let mut signals = compare(&mujoco[..n], &bondgraph, &specs, table);
     let mut horizon = None;
     let mut perturbed_run = None;
-    if case.drive == DriveKind::Open && (diverged.is_some() || signals.iter().any(|s| !s.pass)) {
-        // How far does round-off grow in this replay? MuJoCo's own run from
-        // a start perturbed at round-off size, under the same commands each
+    if diverged.is_some() || signals.iter().any(|s| !s.pass) {
+        // How far does round-off grow in this run? MuJoCo's own run from
+        // a start perturbed at round-off size, under the same commands (a
+        // replay) or the same controller (a closed loop), each command
         // perturbed at round-off size too: round-off enters at every step,
         // and a motion that is stable early and unstable late amplifies
         // what enters late, which a start perturbation alone, damped out
-        // by then, does not show.
+        // by then, does not show. A closed loop the controller holds keeps
+        // the perturbed run at round-off size, so a model error still
+        // fails; one it loses (a limb it cannot hold up) amplifies it as
+        // an open replay does.
         let perturbed: Vec<f64> = start
             .iter()
             .map(|q| q + GROWTH_SEED * q.abs().max(1.0))
             .collect();
-        let nudged = perturb_commands(&commands);
+        let nudged = match case.drive {
+            DriveKind::Open => perturb_commands(&commands),
+            DriveKind::Closed => Vec::new(),
+        };
         let replay = std::time::Instant::now();
         let mut mj = scenario.mujoco_engine()?;
         let mut c = Vec::new();
-        // MuJoCo's own open-loop replay may go unstable (a motion unstable
-        // in open loop): that is the growth this run measures, so the run
-        // up to MuJoCo's warning is kept, and the horizon is at most where
-        // it stopped ([`classify_growth`]).
-        match engine::run_drive_into(
-            &mut mj,
-            &Drive::Open {
+        let growth = match case.drive {
+            DriveKind::Open => Drive::Open {
                 start: &perturbed,
                 commands: &nudged,
             },
-            steps,
-            1,
-            ctx,
-            &mut c,
-        ) {
+            DriveKind::Closed => Drive::ClosedPerturbed {
+                trajectory,
+                controller: scenario.controller(),
+                start: &perturbed,
+                nudge: GROWTH_STEP_SEED,
+            },
+        };
+        // MuJoCo's own run may go unstable (a motion unstable in open
+        // loop): that is the growth this run measures, so the run up to
+        // MuJoCo's warning is kept, and the horizon is at most where it
+        // stopped ([`classify_growth`]).
+        match engine::run_drive_into(&mut mj, &growth, steps, 1, ctx, &mut c) {
             Ok(()) => {}
             Err(EngineError::Mujoco(crate::mujoco::MujocoError::Simulation { .. }))
                 if !c.is_empty() => {}
@@ -490,25 +501,16 @@ pub fn run_case_shared(
     Ok((result, Traces { mujoco, bondgraph }))
 }
 
-/// The commands with a round-off-sized nudge on each,
-/// `u (1 + s GROWTH_STEP_SEED)` with a floor of 1 in the command's unit and
-/// a pseudo-random sign `s` per step and joint (a fixed sequence, so runs
-/// repeat bit for bit).
+/// The commands with a round-off-sized nudge on each ([`engine::Nudge`]
+/// of [`GROWTH_STEP_SEED`]).
 fn perturb_commands(commands: &[Vec<f64>]) -> Vec<Vec<f64>> {
-    let mut state: u64 = 0x9E37_79B9_7F4A_7C15;
+    let mut nudge = engine::Nudge::default();
     commands
         .iter()
         .map(|u| {
-            u.iter()
-                .map(|&v| {
-                    // xorshift64
-                    state ^= state << 13;
-                    state ^= state >> 7;
-                    state ^= state << 17;
-                    let sign = if state & 1 == 0 { 1.0 } else { -1.0 };
-                    v + sign * GROWTH_STEP_SEED * v.abs().max(1.0)
-                })
-                .collect()
+            let mut u = u.clone();
+            nudge.apply(GROWTH_STEP_SEED, &mut u);
+            u
         })
         .collect()
 }
@@ -536,7 +538,6 @@ pub fn failure_lines(r: &CaseResult) -> Vec<String> {
                 (Some(_), None) => format!(
                     "beyond what round-off can explain: MuJoCo's own run, started {GROWTH_SEED:e} away and nudged by {GROWTH_STEP_SEED:e} at every step, stays more than {GROWTH_FACTOR} times closer"
                 ),
-                (None, None) if r.case.drive == DriveKind::Closed => "beyond what round-off can explain: the closed loop holds round-off near its one-step size, orders below the tolerance".to_owned(),
                 (None, None) => "beyond what round-off can explain".to_owned(),
             };
             format!(
@@ -615,7 +616,7 @@ pub fn table(results: &[CaseResult]) -> String {
         let _ = writeln!(
             s,
             "pass~: over tolerance only where MuJoCo itself, started {GROWTH_SEED:e} away and nudged by {GROWTH_STEP_SEED:e} at every step, departs as far (within a factor {GROWTH_FACTOR}), \
-             or past the horizon where that perturbation reaches the tolerance: round-off grown by an unstable open-loop motion, not a model mismatch"
+             or past the horizon where that perturbation reaches the tolerance: round-off grown by an unstable motion (an open-loop replay, or a closed loop the controller loses), not a model mismatch"
         );
     }
     if any_soft {
