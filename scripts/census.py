@@ -44,9 +44,9 @@ def cause(stderr: str) -> str:
             text = line[len("error:"):].strip()
             text = re.sub(r"/\S*/robots/", "", text)
             text = re.sub(r"^(URDF )?\S+\.urdf: ", "", text)
-            step = re.search(r"^(RK4|Euler) at a step of (\S+) s is unstable.*?(fastest mode \S+ 1/s).*?(use a step of at most \S+ s)", text)
+            step = re.search(r"^(RK4|Euler) at a step of (\S+) s is unstable.*?(fastest mode \S+ 1/s).*?(use a step of at most \S+ s)(; its source: .*?)?(?: \(robot `|$)", text)
             if step:
-                return f"{step.group(1)} at {step.group(2)} s unstable ({step.group(3)}): {step.group(4)}"
+                return f"{step.group(1)} at {step.group(2)} s unstable ({step.group(3)}): {step.group(4)}{step.group(5) or ''}"
             return text[:240] + ("..." if len(text) > 240 else "")
     return stderr.strip().splitlines()[-1][:240] if stderr.strip() else "(no message)"
 

@@ -138,6 +138,9 @@ fn suggested_steps_are_half_the_limit_rounded_down_to_1_2_5() {
     assert_eq!(suggested_step(2.806e-3), 1e-3);
     assert_eq!(suggested_step(4.5e-3), 2e-3);
     assert_eq!(suggested_step(1.2e-2), 5e-3);
+    // The decimal a user types, not 5.0 x 10^-17 (5.0000000000000005e-17).
+    assert_eq!(suggested_step(1.9e-16), 5e-17);
+    assert_eq!(format!("{:e}", suggested_step(1.9e-16)), "5e-17");
 }
 
 #[test]
@@ -425,4 +428,68 @@ fn the_step_check_closes_the_controllers_loop() {
         "{stderr}"
     );
     assert!(stdout.contains("10 of 10 cases pass"), "{stdout}");
+}
+
+/// A fingertip of 1e-7 kg m^2 about its hinge with the damping of a
+/// whole finger (1 N m s/rad, as published hands have): its own decay,
+/// 1e7 1/s, is the fastest mode, and the refusal names the joint, the
+/// damping and the inertia it moves (the others free), not only a rate.
+#[test]
+fn a_step_refused_for_a_joints_own_damping_names_the_joint_and_its_inertia() {
+    let dir = temp_dir("stiff_tip");
+    let urdf = dir.join("tip.urdf");
+    std::fs::write(
+        &urdf,
+        r#"<robot name="tip"><link name="base"/>
+<link name="palm"><inertial><origin xyz="0.05 0 0" rpy="0 0 0"/><mass value="0.5"/>
+<inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-3" iyz="0" izz="1e-3"/></inertial></link>
+<link name="tip"><inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.01"/>
+<inertia ixx="1e-7" ixy="0" ixz="0" iyy="1e-7" iyz="0" izz="1e-7"/></inertial></link>
+<joint name="wrist" type="continuous"><parent link="base"/><child link="palm"/><axis xyz="0 0 1"/></joint>
+<joint name="finger" type="continuous"><parent link="palm"/><child link="tip"/>
+<origin xyz="0.1 0 0" rpy="0 0 0"/><axis xyz="0 0 1"/><dynamics damping="1"/></joint></robot>"#,
+    )
+    .unwrap();
+    let u = urdf.to_str().unwrap();
+    let out = armbond(
+        &[
+            "verify",
+            "--urdf",
+            u,
+            "--dt",
+            "1e-3",
+            "--no-rrd",
+            "--no-plots",
+        ],
+        &dir,
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let source = stderr
+        .split("its source: ")
+        .nth(1)
+        .unwrap_or_else(|| panic!("no source named: {stderr}"));
+    assert!(
+        source.starts_with("joint `finger`'s damping 1e0 N m s/rad on the "),
+        "{source}"
+    );
+    // With the wrist free the tip turns about its own centre: it moves
+    // 1e-7 kg m^2 less the little the palm takes back, and decays at
+    // 1 / that.
+    let number = |after: &str| -> f64 {
+        source
+            .split(after)
+            .nth(1)
+            .unwrap()
+            .split(' ')
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    let inertia = number("on the ");
+    let rate = number("decays at ");
+    assert!((0.9e-7..=1e-7).contains(&inertia), "{source}");
+    assert!((rate * inertia - 1.0).abs() < 1e-3, "{source}");
+    assert!(source.contains("1/s"), "{source}");
 }

@@ -81,16 +81,21 @@ impl StepStability {
 /// Half of `limit`, rounded down to 1, 2 or 5 times a power of ten.
 pub fn suggested_step(limit: f64) -> f64 {
     let half = 0.5 * limit;
-    let decade = 10f64.powf(half.log10().floor());
+    let exponent = half.log10().floor();
+    let decade = 10f64.powf(exponent);
     let m = half / decade;
     let m = if m >= 5.0 {
-        5.0
+        5
     } else if m >= 2.0 {
-        2.0
+        2
     } else {
-        1.0
+        1
     };
-    m * decade
+    // The decimal itself (`5e-17`, where `5.0 * 10^-17` gives
+    // 5.0000000000000005e-17), as a user would type it for --dt.
+    format!("{m}e{exponent}")
+        .parse()
+        .unwrap_or(f64::from(m) * decade)
 }
 
 /// Inputs as a function of the state: a controller's law, `feedback(x, u)`

@@ -73,13 +73,16 @@ pub enum ScenarioError {
     FastDrive(#[from] FastDrive),
     /// The time step is above the scheme's stability limit.
     #[error(
-        "{explanation} (robot `{name}` at rest at the start of its first motion, {conditions})"
+        "{explanation}{cause} (robot `{name}` at rest at the start of its first motion, {conditions})"
     )]
     UnstableStep {
         /// The scenario.
         name: String,
         /// The limit and a step to use.
         explanation: String,
+        /// Where the fastest mode comes from, when one joint's own
+        /// dissipation explains it (`; ...`), or empty.
+        cause: String,
         /// Under what inputs: zero commands (the open model, as an
         /// open-loop replay runs it) or the controller's loop closed.
         conditions: &'static str,
@@ -544,6 +547,7 @@ impl Scenario {
             self.setup.name.clone(),
             kind,
             dt,
+            Some(&graph.robot),
         )
     }
 
@@ -556,7 +560,7 @@ impl Scenario {
         name: String,
     ) -> Result<(), ScenarioError> {
         let (kind, dt) = (self.setup.options.integrator, self.setup.options.timestep);
-        self.check_step_at(system, ports, x0, name, kind, dt)
+        self.check_step_at(system, ports, x0, name, kind, dt, None)
     }
 
     /// The step check of one bond graph (`system`, its joints at `ports`,
@@ -569,6 +573,7 @@ impl Scenario {
     /// chain: each joint's derivative gain is tuned on its own inertia,
     /// but acts on the far smaller inertia it sees with the joints beyond
     /// it free).
+    #[allow(clippy::too_many_arguments)]
     fn check_step_at(
         &self,
         system: &mut crate::bondgraph::simulate::System<'_>,
@@ -577,6 +582,7 @@ impl Scenario {
         name: String,
         kind: Integrator,
         dt: f64,
+        robot: Option<&Robot>,
     ) -> Result<(), ScenarioError> {
         use super::bondgraph_engine::combine;
         use crate::bondgraph::stability::{check_step_with, suggested_step};
@@ -607,9 +613,24 @@ impl Scenario {
                 .map_err(ScenarioError::StepCheck)?;
             system.set_inputs(&base);
             if !check.is_stable() {
+                let cause = robot.map_or_else(String::new, |r| {
+                    let kd: Vec<f64> = match feedback {
+                        // A torque source's derivative gain damps as the
+                        // joint's own damping does (a drive's is a voltage).
+                        Some(_) => r
+                            .joints
+                            .iter()
+                            .zip(&controller.joints)
+                            .map(|(j, g)| if j.drive.is_none() { g.kd } else { 0.0 })
+                            .collect(),
+                        None => Vec::new(),
+                    };
+                    dissipation_cause(r, &self.setup.start(), &kd, check.fastest_rate)
+                });
                 return Err(ScenarioError::UnstableStep {
                     name,
                     explanation: check.explain(kind.name()),
+                    cause,
                     conditions,
                     suggested: check.limit.map(suggested_step),
                 });
@@ -956,6 +977,65 @@ pub fn default_timestep(robot: &Robot, q0: &[f64]) -> Result<f64, FastDrive> {
     } else {
         Err(f)
     }
+}
+
+/// The share of the fastest mode's rate a joint's own dissipation must
+/// reach to be named as its cause: the diagonal estimate `c_k (M^-1)_kk`
+/// is exact for a decoupled joint and within a small factor of the mode
+/// where joints couple, so a joint at a third of the rate or more is the
+/// mode's source, and below that the cause lies elsewhere (a drive's
+/// winding, a controller's gain on a coupled chain) and is not guessed.
+pub const CAUSE_SHARE: f64 = 1.0 / 3.0;
+
+/// `; ...` naming the joint whose own dissipation (its URDF damping and
+/// Coulomb friction's slope at rest, plus `kd`) on the inertia it moves
+/// with the other joints free is the fastest, when that rate is at least
+/// [`CAUSE_SHARE`] of `fastest` (1/s); empty otherwise.
+/// `O(bodies x joints^2 + joints^3)`, on the error's path only.
+fn dissipation_cause(robot: &Robot, q: &[f64], kd: &[f64], fastest: f64) -> String {
+    let Some(parts) = robot.dissipation_at(q, kd) else {
+        return String::new();
+    };
+    let Some((k, (slope, inertia))) = parts
+        .iter()
+        .copied()
+        .enumerate()
+        .filter(|(_, (c, m))| c.is_finite() && *m > 0.0)
+        .max_by(|a, b| (a.1.0 / a.1.1).total_cmp(&(b.1.0 / b.1.1)))
+    else {
+        return String::new();
+    };
+    let rate = slope / inertia;
+    if !(rate >= CAUSE_SHARE * fastest) {
+        return String::new();
+    }
+    let j = &robot.joints[k];
+    let (force, speed, inertia_unit) = if j.kind.is_rotational() {
+        ("N m s/rad", "rad/s", "kg m^2")
+    } else {
+        ("N s/m", "m/s", "kg")
+    };
+    let mut terms = Vec::new();
+    if j.damping > 0.0 {
+        terms.push(format!("damping {:e} {force}", j.damping));
+    }
+    if let Some(f) = j.friction {
+        terms.push(format!(
+            "Coulomb friction {:e} {} smoothed over {:e} {speed} (slope {:.3e} {force} at rest)",
+            f.force,
+            j.kind.effort_unit(),
+            f.speed,
+            f.force / f.speed
+        ));
+    }
+    if let Some(g) = kd.get(k).filter(|g| **g > 0.0) {
+        terms.push(format!("the controller's derivative gain {g:.3e} {force}"));
+    }
+    format!(
+        "; its source: joint `{}`'s {} on the {inertia:.3e} {inertia_unit} it moves with the other joints free decays at {rate:.3e} 1/s",
+        j.name,
+        terms.join(" and ")
+    )
 }
 
 /// A drive whose fastest mode needs a step finer than

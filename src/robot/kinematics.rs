@@ -300,6 +300,29 @@ impl Robot {
         m
     }
 
+    /// Each joint's own dissipation at `q`: the slope at rest of its
+    /// viscous and Coulomb friction plus `extra[k]` (a controller's
+    /// derivative gain), `c_k = damping + F / v_s + extra` (N m s/rad or
+    /// N s/m), and the inertia it moves with every other joint free,
+    /// `1 / (M^-1)_kk` (kg m^2 or kg). `c_k (M^-1)_kk` is the rate of the
+    /// joint's decay when the others are slow: the fastest bounds an
+    /// explicit scheme's step (RK4's limit is 2.785 over it). `None` when
+    /// the mass matrix is singular. `O(bodies x joints^2 + joints^3)`.
+    pub fn dissipation_at(&self, q: &[f64], extra: &[f64]) -> Option<Vec<(f64, f64)>> {
+        let inv = self.mass_matrix(q).try_inverse()?;
+        Some(
+            self.joints
+                .iter()
+                .enumerate()
+                .map(|(k, j)| {
+                    let friction = j.friction.map_or(0.0, |f| f.force / f.speed);
+                    let slope = j.damping + friction + extra.get(k).copied().unwrap_or(0.0);
+                    (slope, 1.0 / inv[(k, k)])
+                })
+                .collect(),
+        )
+    }
+
     /// The diagonal of [`Robot::mass_matrix`] at `q` (each joint's
     /// effective inertia with every other joint held), without the rest:
     /// `O(bodies x joints)`, where the whole matrix is `O(bodies x
