@@ -116,10 +116,10 @@ def main() -> int:
             print(f"{rel}: {verdict} {passed}/{cases} in {dt:.1f} s {why}", file=sys.stderr, flush=True)
     total = time.monotonic() - start
     if shard is not None:
-        write_atomic(a.rows, json.dumps({"shard": list(shard), "robots": everyone, "rows": rows, "seconds": total}))
+        write_atomic(a.rows, json.dumps({"shard": list(shard), "robots": everyone, "rows": rows, "seconds": total, "timeout": a.timeout}))
         print(f"wrote {a.rows}: shard {shard[0]}/{shard[1]}, {len(rows)} robots, {total:.0f} s", file=sys.stderr)
         return 0
-    return table(rows, total, a.out)
+    return table(rows, total, a.timeout, a.out)
 
 
 def write_atomic(path: Path, text: str) -> None:
@@ -137,6 +137,9 @@ def merge(paths: list, out: Path) -> int:
     seen = {}
     for p, s in zip(paths, shards):
         i, count = s["shard"]
+        if s.get("timeout") != shards[0].get("timeout"):
+            print(f"census: {p} ran with a timeout of {s.get('timeout')} s, {paths[0]} with {shards[0].get('timeout')} s", file=sys.stderr)
+            return 2
         if count != n or s["robots"] != everyone:
             print(f"census: {p} is a shard of another census ({count} shards, {len(s['robots'])} robots)", file=sys.stderr)
             return 2
@@ -153,10 +156,10 @@ def merge(paths: list, out: Path) -> int:
         print("census: the shards' robots are not every robot exactly once", file=sys.stderr)
         return 2
     rows = [tuple(by_robot[r]) for r in everyone]
-    return table(rows, sum(s["seconds"] for s in shards), out)
+    return table(rows, sum(s["seconds"] for s in shards), shards[0].get("timeout"), out)
 
 
-def table(rows: list, total: float, out: Path) -> int:
+def table(rows: list, total: float, timeout, out: Path) -> int:
     n_pass = sum(1 for r in rows if r[4] == "pass")
     lines = [
         "# Census of published robots",
@@ -164,7 +167,7 @@ def table(rows: list, total: float, out: Path) -> int:
         f"`armbond verify --urdf FILE --no-rrd --no-plots` at the default settings on every URDF of",
         f"example-robot-data (installed by `scripts/setup.sh`), written by `scripts/census.py`:",
         f"**{n_pass} of {len(rows)} verify with every case passing**; the census took {total:.0f} s of",
-        "run time on this machine (2 cores; summed over the shards when sharded). `joints` counts the",
+        f"run time on this machine (2 cores; summed over the shards when sharded), each robot given at most {timeout:.0f} s. `joints` counts the",
         "moving joints (one motion each); `cases` the matched cases, closed and open loop. A refusal",
         "names its cause. Where the default 1 ms step is unstable (the open model's or the closed",
         "loop's), verify takes the step its check names down to 1e-5 s; a robot that needs a finer",
