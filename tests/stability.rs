@@ -491,5 +491,48 @@ fn a_step_refused_for_a_joints_own_damping_names_the_joint_and_its_inertia() {
     let rate = number("decays at ");
     assert!((0.9e-7..=1e-7).contains(&inertia), "{source}");
     assert!((rate * inertia - 1.0).abs() < 1e-3, "{source}");
-    assert!(source.contains("1/s"), "{source}");
+    assert!(!source.contains("smoothing_speed"), "{source}");
+    // Coulomb friction instead: its slope at rest, F / v_s, is the
+    // damping, and the smoothing speed (an assumption) is the lever named.
+    let text = std::fs::read_to_string(&urdf)
+        .unwrap()
+        .replace(r#"damping="1""#, r#"friction="0.1""#);
+    std::fs::write(&urdf, text).unwrap();
+    let out = armbond(
+        &[
+            "verify",
+            "--urdf",
+            u,
+            "--dt",
+            "1e-3",
+            "--no-rrd",
+            "--no-plots",
+        ],
+        &dir,
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("its source: joint `finger`'s Coulomb friction 1e-1 N m smoothed over 1e-1 rad/s (slope 1.000e0 N m s/rad at rest)")
+            && stderr.contains("[friction] smoothing_speed sets it"),
+        "{stderr}"
+    );
+    // A tip a hundred times heavier decays at 1e5 1/s: the default step
+    // is taken down to 1e-5 s, and the note says why.
+    let text = std::fs::read_to_string(&urdf)
+        .unwrap()
+        .replace(r#"friction="0.1""#, r#"damping="1""#)
+        .replace(
+            r#"ixx="1e-7" ixy="0" ixz="0" iyy="1e-7" iyz="0" izz="1e-7""#,
+            r#"ixx="1e-5" ixy="0" ixz="0" iyy="1e-5" iyz="0" izz="1e-5""#,
+        );
+    std::fs::write(&urdf, text).unwrap();
+    let out = armbond(&["verify", "--urdf", u, "--no-rrd", "--no-plots"], &dir);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert!(
+        stderr.contains("the default step of 1e-3 s is unstable for this robot (commands zero; its source: joint `finger`'s damping 1e0 N m s/rad on the ")
+            && stderr.contains("using 1e-5 s"),
+        "{stderr}"
+    );
 }

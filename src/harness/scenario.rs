@@ -750,10 +750,11 @@ impl Scenario {
                 Err(ScenarioError::UnstableStep {
                     suggested: Some(h),
                     conditions,
+                    cause,
                     ..
                 }) if dt.is_none() && h < setup.options.timestep && h >= MIN_CHOSEN_TIMESTEP => {
                     ctx.note(&format!(
-                        "{}: the default step of {:e} s is unstable for this robot ({conditions}); using {h:e} s, the step the check names (pass --dt to choose one)",
+                        "{}: the default step of {:e} s is unstable for this robot ({conditions}{cause}); using {h:e} s, the step the check names (pass --dt to choose one)",
                         setup.name, setup.options.timestep
                     ));
                     setup.options.timestep = h;
@@ -1031,8 +1032,21 @@ fn dissipation_cause(robot: &Robot, q: &[f64], kd: &[f64], fastest: f64) -> Stri
     if let Some(g) = kd.get(k).filter(|g| **g > 0.0) {
         terms.push(format!("the controller's derivative gain {g:.3e} {force}"));
     }
+    // Where friction's slope is most of it, the smoothing speed (an
+    // assumption, not the file's) is the lever.
+    let hint = match j.friction {
+        Some(f) if f.force / f.speed >= 0.5 * slope => format!(
+            " (the smoothing speed is an assumption: a drive file's [friction] {}smoothing_speed sets it)",
+            if j.kind.is_rotational() {
+                ""
+            } else {
+                "linear_"
+            }
+        ),
+        _ => String::new(),
+    };
     format!(
-        "; its source: joint `{}`'s {} on the {inertia:.3e} {inertia_unit} it moves with the other joints free decays at {rate:.3e} 1/s",
+        "; its source: joint `{}`'s {} on the {inertia:.3e} {inertia_unit} it moves with the other joints free decays at {rate:.3e} 1/s{hint}",
         j.name,
         terms.join(" and ")
     )
