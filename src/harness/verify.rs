@@ -223,7 +223,7 @@ impl CaseResult {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct Phases {
     /// MuJoCo's runs this case made (making its data, the closed-loop run,
-    /// an open-loop case's perturbed replay); the model is compiled once per
+    /// the perturbed run of a case with a breach); the model is compiled once per
     /// scenario, before. A motion's closed-loop run is made once, by the
     /// first of its cases to need it ([`SharedRuns`]), and counts there
     /// (the other's count includes any wait for it).
@@ -383,33 +383,30 @@ pub fn run_case_shared(
     let mut signals = compare(&mujoco[..n], &bondgraph, &specs, table);
     let mut horizon = None;
     let mut perturbed_run = None;
-    if diverged.is_some() || signals.iter().any(|s| !s.pass) {
-        // How far does round-off grow in this run? MuJoCo's own run from
-        // a start perturbed at round-off size, under the same commands (a
-        // replay) or the same controller (a closed loop), each command
-        // perturbed at round-off size too: round-off enters at every step,
-        // and a motion that is stable early and unstable late amplifies
-        // what enters late, which a start perturbation alone, damped out
-        // by then, does not show. A closed loop the controller holds keeps
-        // the perturbed run at round-off size, so a model error still
-        // fails; one it loses (a limb it cannot hold up) amplifies it as
-        // an open replay does.
-        let perturbed: Vec<f64> = start
-            .iter()
-            .map(|q| q + GROWTH_SEED * q.abs().max(1.0))
-            .collect();
-        let nudged = match case.drive {
-            DriveKind::Open => perturb_commands(&commands),
-            DriveKind::Closed => Vec::new(),
-        };
-        let replay = std::time::Instant::now();
-        let mut mj = scenario.mujoco_engine()?;
-        let mut c = Vec::new();
+    // How far does round-off grow in this run? MuJoCo's own run from a
+    // start perturbed at round-off size, under the same commands (a
+    // replay) or the same controller (a closed loop), each command
+    // perturbed at round-off size too: round-off enters at every step,
+    // and a motion that is stable early and unstable late amplifies what
+    // enters late, which a start perturbation alone, damped out by then,
+    // does not show. A closed loop the controller holds keeps the
+    // perturbed run at round-off size, so a model error still fails; one
+    // it loses (a limb it cannot hold up) amplifies it as an open replay
+    // does.
+    let perturbed: Vec<f64> = start
+        .iter()
+        .map(|q| q + GROWTH_SEED * q.abs().max(1.0))
+        .collect();
+    let growth_run = |phases: &mut Phases| -> Result<Vec<Sample>, VerifyError> {
+        let nudged;
         let growth = match case.drive {
-            DriveKind::Open => Drive::Open {
-                start: &perturbed,
-                commands: &nudged,
-            },
+            DriveKind::Open => {
+                nudged = perturb_commands(&commands);
+                Drive::Open {
+                    start: &perturbed,
+                    commands: &nudged,
+                }
+            }
             DriveKind::Closed => Drive::ClosedPerturbed {
                 trajectory,
                 controller: scenario.controller(),
@@ -417,6 +414,9 @@ pub fn run_case_shared(
                 nudge: GROWTH_STEP_SEED,
             },
         };
+        let replay = std::time::Instant::now();
+        let mut mj = scenario.mujoco_engine()?;
+        let mut c = Vec::new();
         // MuJoCo's own run may go unstable (a motion unstable in open
         // loop): that is the growth this run measures, so the run up to
         // MuJoCo's warning is kept, and the horizon is at most where it
@@ -430,6 +430,12 @@ pub fn run_case_shared(
         // MuJoCo's second run counts as MuJoCo's time, not the comparison's.
         phases.mujoco_s += replay.elapsed().as_secs_f64();
         phases.compare_s -= replay.elapsed().as_secs_f64();
+        Ok(c)
+    };
+    // An open replay's growth first: the mimic check below judges its
+    // breaches past the horizon too.
+    if case.drive == DriveKind::Open && (diverged.is_some() || signals.iter().any(|s| !s.pass)) {
+        let c = growth_run(&mut phases)?;
         horizon = classify_growth(
             &mut signals,
             &mujoco[..n],
@@ -467,6 +473,20 @@ pub fn run_case_shared(
             perturbed_run
                 .as_deref()
                 .map(|c| (&c[..n.min(c.len())], horizon)),
+            &specs,
+        );
+    }
+    // A closed loop's growth last, only for what MuJoCo's soft mimic
+    // constraints leave unexplained (a mimic robot's closed loops breach
+    // against MuJoCo's own run by the softness alone, and the run would
+    // be a fourth MuJoCo run of the motion for nothing).
+    if case.drive == DriveKind::Closed && signals.iter().any(|s| !s.explained()) {
+        let c = growth_run(&mut phases)?;
+        horizon = classify_growth(
+            &mut signals,
+            &mujoco[..n],
+            &bondgraph,
+            &c[..n.min(c.len())],
             &specs,
         );
     }
