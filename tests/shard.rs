@@ -178,4 +178,29 @@ fn merge_checks_every_case_is_where_the_partition_puts_it() {
     let mut other = shard(1, &["b"]);
     other["timestep"] = serde_json::json!(0.002);
     assert!(err(shard(0, &["a", "c"]), other).contains("differ in timestep"));
+    // With --mujoco all, each shard carries the versions' comparison: the
+    // same in every shard, and a failed one fails the merged report as it
+    // fails one machine's.
+    let with_versions = |index: usize, cases: &[&str], pass: bool| {
+        let mut r = shard(index, cases);
+        r["mujoco_versions"] = serde_json::json!([{"versions": "2.2.2 / 4.1.0", "pass": pass}]);
+        r
+    };
+    // Every case passing: the versions decide.
+    let all_pass = |pass: bool| {
+        let mut a = with_versions(0, &["a", "c"], pass);
+        a["cases"][1]["pass"] = serde_json::json!(true);
+        let b = with_versions(1, &["b"], pass);
+        merge(&[("x".into(), a), ("y".into(), b)]).unwrap()["pass"].clone()
+    };
+    assert_eq!(all_pass(true), true);
+    assert_eq!(all_pass(false), false, "a failed versions comparison");
+    assert!(
+        err(
+            with_versions(0, &["a", "c"], true),
+            with_versions(1, &["b"], false)
+        )
+        .contains("differ in mujoco_versions")
+    );
+    assert!(err(with_versions(0, &["a", "c"], true), shard(1, &["b"])).contains("mujoco_versions"));
 }

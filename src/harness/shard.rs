@@ -130,10 +130,12 @@ fn provenance_key(p: &Value) -> Value {
 
 /// Joins the shards' reports (each with a name for messages: its run
 /// directory) into the report of the whole matrix, as one machine writes
-/// it: the cases in the matrix's order, `pass` when every case passed, the
+/// it: the cases in the matrix's order, `pass` when every case passed (and
+/// every comparison of MuJoCo versions, with `--mujoco all`), the
 /// provenance and settings of the first shard. Refuses reports that are
 /// not shards, shards of different partitions, matrices, inputs (by
-/// SHA-256), versions or settings, a shard given twice or missing, and a
+/// SHA-256), versions, settings or comparisons of MuJoCo versions, a
+/// shard given twice or missing, and a
 /// shard holding a case that is not its own.
 pub fn merge(reports: &[(String, Value)]) -> Result<Value, ShardError> {
     let not = |report: &str, what: &str| ShardError::NotAShard {
@@ -199,7 +201,16 @@ pub fn merge(reports: &[(String, Value)]) -> Result<Value, ShardError> {
         if p.all != first.all {
             return Err(differ("the case matrix"));
         }
-        for key in ["timestep", "integrator", "models", "tolerances"] {
+        // `mujoco_versions` (verify --mujoco all) compares the versions on
+        // the robots' poses, the same in every shard: one that differs was
+        // made otherwise.
+        for key in [
+            "timestep",
+            "integrator",
+            "models",
+            "tolerances",
+            "mujoco_versions",
+        ] {
             if p.report[key] != first.report[key] {
                 return Err(differ(key));
             }
@@ -257,7 +268,14 @@ pub fn merge(reports: &[(String, Value)]) -> Result<Value, ShardError> {
         ));
     }
     let cases: Vec<Value> = cases.into_iter().flatten().cloned().collect();
-    let pass = cases.iter().all(|c| c["pass"] == Value::Bool(true));
+    // As one machine's run: every case passed and, with `--mujoco all`,
+    // every comparison of the versions.
+    let versions_pass = match &first.report["mujoco_versions"] {
+        Value::Null => true,
+        Value::Array(v) => v.iter().all(|d| d["pass"] == Value::Bool(true)),
+        _ => return Err(not(first.name, "mujoco_versions is not a list")),
+    };
+    let pass = versions_pass && cases.iter().all(|c| c["pass"] == Value::Bool(true));
     let mut merged = first.report.clone();
     let obj = merged
         .as_object_mut()
