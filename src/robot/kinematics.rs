@@ -307,7 +307,11 @@ impl Robot {
     /// `1 / (M^-1)_kk` (kg m^2 or kg). `c_k (M^-1)_kk` is the rate of the
     /// joint's decay when the others are slow: the fastest bounds an
     /// explicit scheme's step (RK4's limit is 2.785 over it). `None` when
-    /// the mass matrix is singular. `O(bodies x joints^2 + joints^3)`.
+    /// the mass matrix is singular. Independent joints only: a mimic
+    /// follower's own damping and friction, which act on its leader times
+    /// the multiplier squared, are not counted (the estimate is then low,
+    /// and names no cause rather than a wrong one).
+    /// `O(bodies x joints^2 + joints^3)`.
     pub fn dissipation_at(&self, q: &[f64], extra: &[f64]) -> Option<Vec<(f64, f64)>> {
         let inv = self.mass_matrix(q).try_inverse()?;
         Some(
