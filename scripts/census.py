@@ -6,6 +6,7 @@ the cause of a refusal), written as a Markdown table.
     scripts/census.py [--armbond BIN] [--robots DIR] [--timeout S] [--out docs/robots.md]
     scripts/census.py --shard I/N --rows rows_I.json     # one shard of the robots (I from 0)
     scripts/census.py --merge rows_*.json [--out ...]    # the table from every shard's rows
+    scripts/census.py --only A.urdf B.urdf --strict --budget S   # CI: these must all pass within S s
 
 Sharded, the robots are dealt round robin (robot k of the sorted list to
 shard k mod N), so N machines (a Slurm array: --shard
@@ -16,6 +17,11 @@ Each robot runs at the default settings, in a scratch directory that is
 removed afterwards; a run past the timeout is recorded as such. The table
 is written once, at the end, by a rename (an interrupted census leaves the
 previous table). Needs example-robot-data (scripts/setup.sh installs it).
+
+--only runs the named robots (paths under the robots directory) instead of
+all of them; --strict exits 1 unless every robot run verifies with every
+case passing and, with --budget, the census took at most that many seconds
+(the CI's fixed list, .ci/run).
 """
 
 import argparse
@@ -60,11 +66,24 @@ def main() -> int:
     ap.add_argument("--shard", default=None, help="I/N: run only robots k with k mod N == I")
     ap.add_argument("--rows", type=Path, default=None, help="write this shard's rows as JSON")
     ap.add_argument("--merge", type=Path, nargs="+", default=None, help="shards' rows to join into the table")
+    ap.add_argument("--only", nargs="+", default=None, help="run these robots (paths under the robots directory)")
+    ap.add_argument("--strict", action="store_true", help="exit 1 unless every robot passes (and within --budget)")
+    ap.add_argument("--budget", type=float, default=None, help="with --strict: the most the census may take, s")
     a = ap.parse_args()
+    if a.budget is not None and not a.strict:
+        print("census: --budget is a --strict check", file=sys.stderr)
+        return 2
     if a.merge:
         return merge(a.merge, a.out)
     root = a.robots or robots_dir()
     files = sorted(root.rglob("*.urdf"))
+    if a.only is not None:
+        known = {str(f.relative_to(root)): f for f in files}
+        unknown = [o for o in a.only if o not in known]
+        if unknown:
+            print(f"census: --only {unknown[0]!r}: no such URDF under {root}", file=sys.stderr)
+            return 2
+        files = [known[o] for o in a.only]
     if not files:
         print(f"census: no URDF under {root}: run scripts/setup.sh", file=sys.stderr)
         return 2
@@ -119,7 +138,17 @@ def main() -> int:
         write_atomic(a.rows, json.dumps({"shard": list(shard), "robots": everyone, "rows": rows, "seconds": total, "timeout": a.timeout}))
         print(f"wrote {a.rows}: shard {shard[0]}/{shard[1]}, {len(rows)} robots, {total:.0f} s", file=sys.stderr)
         return 0
-    return table(rows, total, a.timeout, a.out)
+    scope = f"{len(rows)} chosen URDFs" if a.only is not None else "every URDF"
+    written = table(rows, total, a.timeout, a.out, scope)
+    if written != 0 or not a.strict:
+        return written
+    failed = [r for r in rows if r[4] != "pass"]
+    for r in failed:
+        print(f"census: {r[0]}: {r[4]} {r[3]}/{r[2]} {r[6]}", file=sys.stderr)
+    if a.budget is not None and total > a.budget:
+        print(f"census: took {total:.0f} s, past the budget of {a.budget:.0f} s", file=sys.stderr)
+        return 1
+    return 1 if failed else 0
 
 
 def write_atomic(path: Path, text: str) -> None:
@@ -159,12 +188,12 @@ def merge(paths: list, out: Path) -> int:
     return table(rows, sum(s["seconds"] for s in shards), shards[0].get("timeout"), out)
 
 
-def table(rows: list, total: float, timeout, out: Path) -> int:
+def table(rows: list, total: float, timeout, out: Path, scope: str = "every URDF") -> int:
     n_pass = sum(1 for r in rows if r[4] == "pass")
     lines = [
         "# Census of published robots",
         "",
-        f"`armbond verify --urdf FILE --no-rrd --no-plots` at the default settings on every URDF of",
+        f"`armbond verify --urdf FILE --no-rrd --no-plots` at the default settings on {scope} of",
         f"example-robot-data (installed by `scripts/setup.sh`), written by `scripts/census.py`:",
         f"**{n_pass} of {len(rows)} verify with every case passing**; the census took {total:.0f} s of",
         f"run time on this machine (2 cores; summed over the shards when sharded), each robot given at most {timeout:.0f} s. `joints` counts the",
