@@ -368,6 +368,35 @@ fn default_sweeps_stay_inside_the_limits_and_a_trajectory_outside_is_refused() {
     );
 }
 
+/// A slow joint (a PR2-like torso lift at 0.013 m/s) sets the length of
+/// its own sweep and of `all_joints`, not of every other joint's sweep.
+#[test]
+fn a_slow_joint_lengthens_its_own_sweep_and_all_joints_only() {
+    use armbond::harness::trajectory::{SWEEP_DURATION, SWEEP_RAMP, default_sweeps};
+    let urdf = r#"<robot name="torso"><link name="base"/>
+<link name="torso"><inertial><mass value="10"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/></inertial></link>
+<link name="arm"><inertial><origin xyz="0.2 0 0" rpy="0 0 0"/><mass value="1"/><inertia ixx="0.001" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>
+<joint name="lift" type="prismatic"><parent link="base"/><child link="torso"/><axis xyz="0 0 1"/>
+<limit lower="0" upper="0.31" effort="10000" velocity="0.013"/></joint>
+<joint name="shoulder" type="revolute"><parent link="torso"/><child link="arm"/><axis xyz="0 0 1"/>
+<limit lower="-2" upper="2" effort="100" velocity="3"/></joint></robot>"#;
+    let robot = Robot::from_urdf_str(urdf, Path::new("torso.urdf"), None).unwrap();
+    let sweeps = default_sweeps(&robot);
+    let length = |name: &str| {
+        let (_, t) = sweeps.iter().find(|(n, _)| n == name).unwrap();
+        t.duration()
+    };
+    // The lift: 0.0775 m (a quarter of its range) at 0.0065 m/s.
+    let lift = SWEEP_RAMP + 0.25 * 0.31 / (0.5 * 0.013);
+    assert!((length("lift") - lift).abs() < 1e-12, "{}", length("lift"));
+    assert_eq!(length("shoulder"), SWEEP_DURATION);
+    assert_eq!(length("all_joints"), length("lift"));
+    // The shoulder's sweep holds the lift where it starts, for as long.
+    let (_, t) = sweeps.iter().find(|(n, _)| n == "shoulder").unwrap();
+    assert_eq!(t.joints[0].stroke, 0.0);
+    assert_eq!(t.joints[0].duration, SWEEP_DURATION);
+}
+
 #[test]
 fn a_one_percent_mass_error_fails_open_loop_beyond_round_off_growth() {
     // fixed_links is a double pendulum: its open-loop replay amplifies

@@ -152,7 +152,8 @@ pub const SWEEP_STROKE: (f64, f64) = (1.0, 0.1);
 /// 0 (or the middle of the limits when 0 is outside them), turns at most
 /// [`SWEEP_STROKE`] and at most a quarter of the limit range towards the
 /// farther limit, and is slowed until its cruise speed is at most half the
-/// URDF's velocity limit.
+/// URDF's velocity limit; a joint's own sweep lasts as long as that takes
+/// ([`SWEEP_DURATION`] at least), `all_joints` as long as the slowest's.
 pub fn default_sweeps(robot: &Robot) -> Vec<(String, Trajectory)> {
     let moves: Vec<RampedMove> = robot
         .joints
@@ -191,22 +192,26 @@ pub fn default_sweeps(robot: &Robot) -> Vec<(String, Trajectory)> {
             }
         })
         .collect();
+    // A joint's own sweep lasts as long as its move needs, the others held
+    // for as long; only `all_joints` waits for the slowest (the PR2's
+    // torso lift, 0.0775 m at half its 0.013 m/s, made every one of its
+    // sweeps 12.7 s long, where most need 3).
     let duration = moves.iter().map(|m| m.duration).fold(0.0, f64::max);
-    let hold = |m: &RampedMove| RampedMove {
-        stroke: 0.0,
-        duration,
-        ..*m
-    };
     let mut out = Vec::with_capacity(robot.joints.len() + 1);
     for (k, j) in robot.joints.iter().enumerate() {
+        let own = moves[k].duration;
         let joints = moves
             .iter()
             .enumerate()
             .map(|(i, m)| {
                 if i == k {
-                    RampedMove { duration, ..*m }
+                    *m
                 } else {
-                    hold(m)
+                    RampedMove {
+                        stroke: 0.0,
+                        duration: own,
+                        ..*m
+                    }
                 }
             })
             .collect();
