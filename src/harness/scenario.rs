@@ -1007,7 +1007,7 @@ fn dissipation_cause(robot: &Robot, q: &[f64], kd: &[f64], fastest: f64) -> Stri
         return String::new();
     };
     let rate = slope / inertia;
-    if rate.is_nan() || rate < CAUSE_SHARE * fastest {
+    if slope <= 0.0 || rate.is_nan() || rate < CAUSE_SHARE * fastest {
         return String::new();
     }
     let j = &robot.joints[k];
