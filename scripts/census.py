@@ -57,6 +57,16 @@ def cause(stderr: str) -> str:
     return stderr.strip().splitlines()[-1][:240] if stderr.strip() else "(no message)"
 
 
+def chosen_step(stderr: str) -> str:
+    """` at a step of H s (...)` when verify took a step finer than the
+    default, with the source its note names; empty otherwise."""
+    m = re.search(r"the default step of \S+ s is unstable for this robot \((.*)\); using (\S+) s, the step the check names", stderr)
+    if not m:
+        return ""
+    source = re.search(r"its source: (.*)$", m.group(1))
+    return f" at a step of {m.group(2)} s" + (f" ({source.group(1)})" if source else "")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--armbond", default=os.environ.get("ARMBOND", "armbond"))
@@ -112,8 +122,11 @@ def main() -> int:
                     capture_output=True, text=True, timeout=a.timeout, cwd=tmp,
                 )
                 code, stderr = p.returncode, p.stderr
-            except subprocess.TimeoutExpired:
-                code, stderr = None, ""
+            except subprocess.TimeoutExpired as e:
+                # What it printed before the kill (bytes, whatever `text`
+                # says): the step it chose, and why.
+                raw = e.stderr or b""
+                code, stderr = None, raw.decode("utf-8", "replace") if isinstance(raw, bytes) else raw
             dt = time.monotonic() - t0
             report = out / "report.json"
             joints = cases = passed = "-"
@@ -124,7 +137,7 @@ def main() -> int:
                 motions = {c["case"]["motion"] for c in cs}
                 joints = len(motions - {"all_joints"})
             if code is None:
-                verdict, why = "timeout", f"past {a.timeout:.0f} s"
+                verdict, why = "timeout", f"past {a.timeout:.0f} s{chosen_step(stderr)}"
             elif code == 0:
                 verdict, why = "pass", ""
             elif code == 1:
