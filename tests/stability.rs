@@ -451,20 +451,25 @@ fn a_step_refused_for_a_joints_own_damping_names_the_joint_and_its_inertia() {
     )
     .unwrap();
     let u = urdf.to_str().unwrap();
-    let out = armbond(
-        &[
-            "verify",
-            "--urdf",
-            u,
-            "--dt",
-            "1e-3",
-            "--no-rrd",
-            "--no-plots",
-        ],
-        &dir,
-    );
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    // verify at 1 ms: refused (exit 2), its standard error.
+    let refused = || {
+        let out = armbond(
+            &[
+                "verify",
+                "--urdf",
+                u,
+                "--dt",
+                "1e-3",
+                "--no-rrd",
+                "--no-plots",
+            ],
+            &dir,
+        );
+        let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert_eq!(out.status.code(), Some(2), "{stderr}");
+        stderr
+    };
+    let stderr = refused();
     let source = stderr
         .split("its source: ")
         .nth(1)
@@ -498,20 +503,7 @@ fn a_step_refused_for_a_joints_own_damping_names_the_joint_and_its_inertia() {
         .unwrap()
         .replace(r#"damping="1""#, r#"friction="0.1""#);
     std::fs::write(&urdf, text).unwrap();
-    let out = armbond(
-        &[
-            "verify",
-            "--urdf",
-            u,
-            "--dt",
-            "1e-3",
-            "--no-rrd",
-            "--no-plots",
-        ],
-        &dir,
-    );
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let stderr = refused();
     assert!(
         stderr.contains("its source: joint `finger`'s Coulomb friction 1e-1 N m smoothed over 1e-1 rad/s (slope 1.000e0 N m s/rad at rest)")
             && stderr.contains("[friction] smoothing_speed sets it"),

@@ -397,7 +397,11 @@ pub fn run_case_shared(
         .iter()
         .map(|q| q + GROWTH_SEED * q.abs().max(1.0))
         .collect();
-    let growth_run = |phases: &mut Phases| -> Result<Vec<Sample>, VerifyError> {
+    // The run, and the breaches of `signals` it explains ([`classify_growth`]):
+    // the horizon, if MuJoCo's own run reaches one, and the run.
+    let grow = |phases: &mut Phases,
+                signals: &mut Vec<SignalReport>|
+     -> Result<(Option<f64>, Vec<Sample>), VerifyError> {
         let nudged;
         let growth = match case.drive {
             DriveKind::Open => {
@@ -430,19 +434,20 @@ pub fn run_case_shared(
         // MuJoCo's second run counts as MuJoCo's time, not the comparison's.
         phases.mujoco_s += replay.elapsed().as_secs_f64();
         phases.compare_s -= replay.elapsed().as_secs_f64();
-        Ok(c)
-    };
-    // An open replay's growth first: the mimic check below judges its
-    // breaches past the horizon too.
-    if case.drive == DriveKind::Open && (diverged.is_some() || signals.iter().any(|s| !s.pass)) {
-        let c = growth_run(&mut phases)?;
-        horizon = classify_growth(
-            &mut signals,
+        let horizon = classify_growth(
+            signals,
             &mujoco[..n],
             &bondgraph,
             &c[..n.min(c.len())],
             &specs,
         );
+        Ok((horizon, c))
+    };
+    // An open replay's growth first: the mimic check below judges its
+    // breaches past the horizon too.
+    if case.drive == DriveKind::Open && (diverged.is_some() || signals.iter().any(|s| !s.pass)) {
+        let (h, c) = grow(&mut phases, &mut signals)?;
+        horizon = h;
         perturbed_run = Some(c);
     }
     // A robot with mimic joints: MuJoCo holds them by soft constraints,
@@ -481,14 +486,7 @@ pub fn run_case_shared(
     // against MuJoCo's own run by the softness alone, and the run would
     // be a fourth MuJoCo run of the motion for nothing).
     if case.drive == DriveKind::Closed && signals.iter().any(|s| !s.explained()) {
-        let c = growth_run(&mut phases)?;
-        horizon = classify_growth(
-            &mut signals,
-            &mujoco[..n],
-            &bondgraph,
-            &c[..n.min(c.len())],
-            &specs,
-        );
+        horizon = grow(&mut phases, &mut signals)?.0;
     }
     // A divergence counts as round-off growth only past the horizon.
     let diverged_early =
