@@ -325,22 +325,16 @@ pub fn run_drive_into(
         Drive::Closed {
             trajectory,
             controller,
-        } => {
-            if trajectory.joints.len() != n || controller.joints.len() != n {
-                return Err(EngineError::Joints {
-                    trajectory: trajectory.joints.len(),
-                    controller: controller.joints.len(),
-                    engine: n,
-                });
-            }
-            trajectory.start()
         }
-        Drive::ClosedPerturbed {
+        | Drive::ClosedPerturbed {
             trajectory,
             controller,
-            start,
             ..
         } => {
+            let start = match drive {
+                Drive::ClosedPerturbed { start, .. } => start.to_vec(),
+                _ => trajectory.start(),
+            };
             if trajectory.joints.len() != n || controller.joints.len() != n || start.len() != n {
                 return Err(EngineError::Joints {
                     trajectory: trajectory.joints.len(),
@@ -348,7 +342,7 @@ pub fn run_drive_into(
                     engine: n,
                 });
             }
-            start.to_vec()
+            start
         }
         Drive::Open { start, commands } => {
             if commands.len() < steps + 1 {
@@ -377,19 +371,17 @@ pub fn run_drive_into(
             Drive::Closed {
                 trajectory,
                 controller,
-            } => {
-                let s = engine.state();
-                controller.command_into(&trajectory.at(t), &s.q, &s.qd, &mut u);
             }
-            Drive::ClosedPerturbed {
+            | Drive::ClosedPerturbed {
                 trajectory,
                 controller,
-                nudge: size,
                 ..
             } => {
                 let s = engine.state();
                 controller.command_into(&trajectory.at(t), &s.q, &s.qd, &mut u);
-                nudge.apply(*size, &mut u);
+                if let Drive::ClosedPerturbed { nudge: size, .. } = drive {
+                    nudge.apply(*size, &mut u);
+                }
             }
             Drive::Open { commands, .. } => u.copy_from_slice(&commands[k]),
         }
