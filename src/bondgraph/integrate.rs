@@ -1,6 +1,8 @@
 //! Integrators behind one trait: fixed-step classic RK4 and semi-implicit
-//! (symplectic) Euler, the two schemes MuJoCo uses, and an adaptive
-//! Dormand-Prince 5(4) for reference solutions. Each advances a system to a
+//! (symplectic) Euler, the two schemes MuJoCo uses, the same Euler made
+//! linearly implicit in the dissipators a system names (for stiff damping
+//! and friction on light joints), and an adaptive Dormand-Prince 5(4) for
+//! reference solutions. Each advances a system to a
 //! requested time exactly, so results can be sampled wherever wanted.
 
 /// An error while integrating.
@@ -55,21 +57,47 @@ pub enum IntegrateError {
     },
 }
 
-/// A fixed-step scheme: the two MuJoCo has, named as MuJoCo names them.
+/// A fixed-step scheme: the two MuJoCo has, named as MuJoCo names them,
+/// and semi-implicit Euler made linearly implicit in a system's stiff
+/// dissipators ([`LinearlyImplicitEuler`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum FixedScheme {
     /// Semi-implicit (symplectic) Euler with MuJoCo's order of updates.
     Euler,
     /// Classic fourth-order Runge-Kutta.
     Rk4,
+    /// Semi-implicit Euler whose momentum update is linearly implicit in the
+    /// dissipators the system names ([`OdeSystem::implicit_rates`]).
+    LinearlyImplicitEuler,
 }
 
 impl FixedScheme {
-    /// The name, as MuJoCo's MJCF spells it (`Euler`, `RK4`).
+    /// The name: as MuJoCo's MJCF spells it (`Euler`, `RK4`), and
+    /// `linearly implicit Euler` for the scheme MuJoCo does not have.
     pub fn name(self) -> &'static str {
         match self {
             FixedScheme::Euler => "Euler",
             FixedScheme::Rk4 => "RK4",
+            FixedScheme::LinearlyImplicitEuler => "linearly implicit Euler",
+        }
+    }
+
+    /// The integrator an MJCF names for this scheme: its own name, and
+    /// `Euler` for the linearly implicit Euler, which armbond steps itself
+    /// over MuJoCo's forward dynamics (MuJoCo's own Euler treats only the
+    /// joints' damping implicitly, and all of it).
+    pub fn mjcf_name(self) -> &'static str {
+        match self {
+            FixedScheme::LinearlyImplicitEuler => "Euler",
+            other => other.name(),
+        }
+    }
+
+    /// The order of accuracy: 4 for RK4, 1 for either Euler.
+    pub fn order(self) -> f64 {
+        match self {
+            FixedScheme::Rk4 => 4.0,
+            FixedScheme::Euler | FixedScheme::LinearlyImplicitEuler => 1.0,
         }
     }
 
@@ -79,6 +107,7 @@ impl FixedScheme {
         Ok(match self {
             FixedScheme::Rk4 => Box::new(Rk4::new(h)?),
             FixedScheme::Euler => Box::new(SemiImplicitEuler::new(h)?),
+            FixedScheme::LinearlyImplicitEuler => Box::new(LinearlyImplicitEuler::new(h)?),
         })
     }
 }
@@ -102,6 +131,22 @@ pub trait OdeSystem {
     /// (the others may be left stale): what semi-implicit Euler's second
     /// stage reads. By default the whole right-hand side.
     fn position_rhs(&mut self, t: f64, x: &[f64], dx: &mut [f64]) -> Result<(), IntegrateError> {
+        self.rhs(t, x, dx)
+    }
+    /// The rates a step of `h` from `x` advances the momentum-like states
+    /// with when the system's stiff dissipators are taken implicitly
+    /// ([`LinearlyImplicitEuler`]): `f(t, x)` plus the response to the
+    /// correction efforts that make each named dissipator act at the end of
+    /// the step to first order. A system that names none (the default)
+    /// gives `f(t, x)` itself.
+    fn implicit_rates(
+        &mut self,
+        t: f64,
+        x: &[f64],
+        h: f64,
+        dx: &mut [f64],
+    ) -> Result<(), IntegrateError> {
+        let _ = h;
         self.rhs(t, x, dx)
     }
 }
@@ -376,6 +421,77 @@ impl Integrator for SemiImplicitEuler {
     ) -> Result<(), IntegrateError> {
         advance_fixed(self.h, t, x, t_end, Some(first), |t0, x, h, f| {
             self.step_from(sys, t0, x, h, f)
+        })
+    }
+}
+
+/// Semi-implicit Euler made linearly implicit in a system's stiff
+/// dissipators: the momentum-like states advance with the rates
+/// [`OdeSystem::implicit_rates`] gives for the step, then the
+/// position-like states with the rates at (old positions, new momenta), as
+/// in [`SemiImplicitEuler`]. For a dissipator of slope `D` on a flow whose
+/// rate responds to an effort on its junction by `G` (the inverse inertia
+/// it moves), the update of its flow is `(1 + h G D)^-1` times the explicit
+/// one: stable for any `D >= 0`, where the explicit update needs
+/// `h G D < 2`. The rest of the system is treated as semi-implicit Euler
+/// treats it. First order; exact for a system that names no dissipator.
+#[derive(Debug, Clone)]
+pub struct LinearlyImplicitEuler {
+    h: f64,
+    dx: Vec<f64>,
+    tmp: Vec<f64>,
+}
+
+impl LinearlyImplicitEuler {
+    /// The scheme with step `h` (s).
+    pub fn new(h: f64) -> Result<LinearlyImplicitEuler, IntegrateError> {
+        check_h(h)?;
+        Ok(LinearlyImplicitEuler {
+            h,
+            dx: Vec::new(),
+            tmp: Vec::new(),
+        })
+    }
+
+    fn step(
+        &mut self,
+        sys: &mut dyn OdeSystem,
+        t: f64,
+        x: &mut [f64],
+        h: f64,
+    ) -> Result<(), IntegrateError> {
+        let n = x.len();
+        self.dx.resize(n, 0.0);
+        self.tmp.resize(n, 0.0);
+        sys.implicit_rates(t, x, h, &mut self.dx)?;
+        for i in 0..n {
+            if !sys.is_position(i) {
+                x[i] += h * self.dx[i];
+            }
+        }
+        sys.position_rhs(t, x, &mut self.tmp)?;
+        for i in 0..n {
+            if sys.is_position(i) {
+                x[i] += h * self.tmp[i];
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Integrator for LinearlyImplicitEuler {
+    fn name(&self) -> &'static str {
+        "linearly implicit Euler"
+    }
+    fn advance(
+        &mut self,
+        sys: &mut dyn OdeSystem,
+        t: &mut f64,
+        x: &mut [f64],
+        t_end: f64,
+    ) -> Result<(), IntegrateError> {
+        advance_fixed(self.h, t, x, t_end, None, |t0, x, h, _| {
+            self.step(sys, t0, x, h)
         })
     }
 }

@@ -3,9 +3,57 @@
 //! (by the same integrator, so they are as accurate as the state itself).
 
 use super::compile::{Model, Workspace};
+use super::graph::{ElementId, InputId, Kind, Law};
 use super::integrate::{IntegrateError, Integrator, OdeSystem};
 use super::ledger::{Accounts, Ledger};
 use super::waveform::Waveform;
+
+/// Dissipation that [`super::integrate::LinearlyImplicitEuler`] takes
+/// implicitly: the resistors on one 1-junction, that junction's flow as a
+/// constant combination of momentum-like states, and an effort input on
+/// the same junction through which the correction acts. The rates must be
+/// affine in that input, as they are in an effort source's value; the
+/// resistors must take the junction's flow in (their effort out).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImplicitDissipator {
+    /// The resistors, each an R element whose effort its flow sets.
+    pub resistors: Vec<ElementId>,
+    /// The junction's flow: `sum of x[k] * c` over `(k, c)`.
+    pub flow: Vec<(usize, f64)>,
+    /// An effort input on the junction.
+    pub input: InputId,
+}
+
+/// Why a set of implicit dissipators does not fit a model.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ImplicitError {
+    /// An element that is not a resistor.
+    #[error("element `{0}` is not a resistor (R), so it cannot be taken implicitly")]
+    NotResistor(String),
+    /// A resistor in the causality that computes its flow from its effort.
+    #[error(
+        "resistor `{0}` takes an effort and gives a flow, so its slope in its flow cannot be taken implicitly"
+    )]
+    Causality(String),
+    /// A flow term that is not a momentum-like state.
+    #[error("state {0} is not a momentum-like state of the model")]
+    FlowState(usize),
+    /// An input out of range.
+    #[error("input {0} is not an input of the model")]
+    Input(usize),
+    /// A dissipator with no flow or no resistor.
+    #[error("an implicit dissipator needs at least one resistor and one flow term")]
+    Empty,
+}
+
+/// A checked [`ImplicitDissipator`]: its resistors with their ledger
+/// accounts, and scratch for the step.
+#[derive(Debug, Clone)]
+struct Implicit {
+    d: ImplicitDissipator,
+    /// Per resistor: its index in the ledger's resistor accounts.
+    accounts: Vec<usize>,
+}
 
 /// A model, its workspace and inputs, as an [`OdeSystem`] over
 /// `[x, energy supplied per source, energy dissipated per resistor]`.
@@ -16,6 +64,9 @@ pub struct System<'m> {
     u: Vec<f64>,
     signals: Vec<(usize, Waveform)>,
     n: usize,
+    implicit: Vec<Implicit>,
+    /// Scratch of the implicit rates: the responses, `k x n`.
+    responses: Vec<f64>,
 }
 
 impl<'m> System<'m> {
@@ -29,7 +80,60 @@ impl<'m> System<'m> {
             n: model.n_states(),
             model,
             accounts,
+            implicit: Vec::new(),
+            responses: Vec::new(),
         }
+    }
+
+    /// Names the dissipators [`OdeSystem::implicit_rates`] takes implicitly
+    /// (none by default), each checked against the model: its resistors
+    /// are R elements that take their flow in, its flow terms momentum-like
+    /// states, its input the model's. Replaces an earlier set.
+    pub fn set_implicit(
+        &mut self,
+        dissipators: Vec<ImplicitDissipator>,
+    ) -> Result<(), ImplicitError> {
+        let g = self.model.graph();
+        let causality = self.model.causality();
+        let mut checked = Vec::with_capacity(dissipators.len());
+        for d in dissipators {
+            if d.resistors.is_empty() || d.flow.is_empty() {
+                return Err(ImplicitError::Empty);
+            }
+            if d.input.index() >= self.u.len() {
+                return Err(ImplicitError::Input(d.input.index()));
+            }
+            if let Some(&(k, _)) = d
+                .flow
+                .iter()
+                .find(|&&(k, _)| k >= self.n || self.model.states()[k].is_position())
+            {
+                return Err(ImplicitError::FlowState(k));
+            }
+            let mut accounts = Vec::with_capacity(d.resistors.len());
+            for &r in &d.resistors {
+                let el = &g.elements()[r.index()];
+                let name = || el.name.clone();
+                if !matches!(el.kind, Kind::R(_)) {
+                    return Err(ImplicitError::NotResistor(name()));
+                }
+                let Some(k) = self.accounts.resistors.iter().position(|e| e.element == r) else {
+                    return Err(ImplicitError::NotResistor(name()));
+                };
+                if !causality.sets_effort(g, r, self.accounts.resistors[k].bond) {
+                    return Err(ImplicitError::Causality(name()));
+                }
+                accounts.push(k);
+            }
+            checked.push(Implicit { d, accounts });
+        }
+        self.implicit = checked;
+        Ok(())
+    }
+
+    /// Whether any dissipator is taken implicitly.
+    pub fn has_implicit(&self) -> bool {
+        !self.implicit.is_empty()
     }
     /// The model.
     pub fn model(&self) -> &'m Model {
@@ -159,6 +263,96 @@ impl OdeSystem for System<'_> {
         self.account_powers(dx);
         Ok(())
     }
+
+    /// `f(t, x)`, then for each implicit dissipator `j` (slope `D_j`, the
+    /// sum of its resistors' law derivatives at their flows; flow rate
+    /// `a_j`; response `r_j` of the rates to a unit effort on its input,
+    /// exact because the rates are affine in it) the flow changes `y`
+    /// over the step solving `(I + h G D) y = h a` with `G_ij` the response
+    /// of flow `i` in `r_j`, and the rates plus `sum r_j tau_j` for the
+    /// correction efforts `tau = -D y`. The correction's power is booked to
+    /// the dissipators' resistors (by their shares of `D_j`), not to the
+    /// input's source. `k + 1` evaluations and a `k x k` solve for `k`
+    /// dissipators; the workspace holds the last response's signals after.
+    fn implicit_rates(
+        &mut self,
+        t: f64,
+        x: &[f64],
+        h: f64,
+        dx: &mut [f64],
+    ) -> Result<(), IntegrateError> {
+        self.rhs(t, x, dx)?;
+        let k = self.implicit.len();
+        if k == 0 {
+            return Ok(());
+        }
+        let n = self.n;
+        let g = self.model.graph();
+        let mut slopes = Vec::with_capacity(self.implicit.iter().map(|d| d.accounts.len()).sum());
+        let mut d_total = vec![0.0; k];
+        let mut flow = vec![0.0; k];
+        let mut rate = vec![0.0; k];
+        for (j, imp) in self.implicit.iter().enumerate() {
+            for (&r, &acc) in imp.d.resistors.iter().zip(&imp.accounts) {
+                let f = self.ws.flow(self.accounts.resistors[acc].bond);
+                let s = match &g.elements()[r.index()].kind {
+                    Kind::R(Law::Linear(c)) => *c,
+                    Kind::R(Law::Nonlinear(l)) => l.derivative(f),
+                    _ => 0.0,
+                };
+                slopes.push(s);
+                d_total[j] += s;
+            }
+            flow[j] = combine(&imp.d.flow, x);
+            rate[j] = combine(&imp.d.flow, dx);
+        }
+        self.responses.resize(k * n, 0.0);
+        let mut u = self.u.clone();
+        for (j, imp) in self.implicit.iter().enumerate() {
+            let i = imp.d.input.index();
+            let base = u[i];
+            u[i] = base + 1.0;
+            let r = &mut self.responses[j * n..(j + 1) * n];
+            self.model
+                .evaluate_rates(&mut self.ws, t, &x[..n], &u, r)
+                .map_err(IntegrateError::from)?;
+            u[i] = base;
+            for (v, d) in r.iter_mut().zip(&dx[..n]) {
+                *v -= d;
+            }
+        }
+        let mut w = nalgebra::DMatrix::<f64>::identity(k, k);
+        for (i, imp) in self.implicit.iter().enumerate() {
+            for j in 0..k {
+                let gij = combine(&imp.d.flow, &self.responses[j * n..(j + 1) * n]);
+                w[(i, j)] += h * gij * d_total[j];
+            }
+        }
+        let rhs = nalgebra::DVector::from_iterator(k, rate.iter().map(|a| h * a));
+        let y = w
+            .lu()
+            .solve(&rhs)
+            .filter(|y| y.iter().all(|v| v.is_finite()))
+            .ok_or(IntegrateError::NonFiniteRates(t))?;
+        let ns = self.accounts.sources.len();
+        let mut at = 0;
+        for (j, imp) in self.implicit.iter().enumerate() {
+            let tau = -d_total[j] * y[j];
+            for (v, r) in dx[..n].iter_mut().zip(&self.responses[j * n..(j + 1) * n]) {
+                *v += r * tau;
+            }
+            for &acc in &imp.accounts {
+                let share = if d_total[j] != 0.0 {
+                    slopes[at] / d_total[j]
+                } else {
+                    0.0
+                };
+                dx[n + ns + acc] -= tau * flow[j] * share;
+                at += 1;
+            }
+        }
+        Ok(())
+    }
 }
 
 impl System<'_> {
@@ -179,6 +373,15 @@ impl System<'_> {
         self.accounts.source_powers(&self.ws, src);
         self.accounts.resistor_powers(&self.ws, res);
     }
+}
+
+/// `sum of x[k] * c` over `terms`, in order (one term: `x[k] * c`, exactly).
+pub fn combine(terms: &[(usize, f64)], x: &[f64]) -> f64 {
+    terms
+        .iter()
+        .map(|&(k, c)| x[k] * c)
+        .reduce(|a, b| a + b)
+        .unwrap_or(0.0)
 }
 
 /// Rows reserved up front for a series or a sampling; more are grown as

@@ -268,6 +268,20 @@ impl Model {
     pub(super) fn dof_armature(&self) -> &[f64] {
         self.slice_f64(self.raw().dof_armature, self.nv())
     }
+    pub(super) fn joint_friction(&self, joint: usize) -> Option<(f64, f64)> {
+        let m = self.raw();
+        if joint >= self.njnt() {
+            return None;
+        }
+        // SAFETY: a valid model; the offset fits its `user` size (checked by
+        // friction_offset) and the joint is in range.
+        unsafe {
+            let off = friction_offset(m)?;
+            let user = m.jnt_user.add(joint * m.nuser_jnt as usize + off);
+            let (force, speed) = (*user, *user.add(1));
+            (force > 0.0 && speed > 0.0).then_some((force, speed))
+        }
+    }
     pub(super) fn actuator_gear(&self) -> &[f64] {
         self.slice_f64(self.raw().actuator_gear, outputs(self.raw()) * 6)
     }
@@ -420,6 +434,10 @@ impl<'m> Data<'m> {
         self.raw().time
     }
 
+    pub(super) fn set_time(&mut self, t: f64) {
+        self.raw_mut().time = t;
+    }
+
     pub(super) fn reset(&mut self) {
         // SAFETY: valid model and data.
         unsafe {
@@ -435,6 +453,7 @@ impl<'m> Data<'m> {
         act, act_mut, act, |m: &Model| m.na();
         ctrl, ctrl_mut, ctrl, |m: &Model| m.nu();
         qacc, qacc_mut, qacc, |m: &Model| m.nv();
+        qacc_warmstart, qacc_warmstart_mut, qacc_warmstart, |m: &Model| m.nv();
         act_dot, act_dot_mut, act_dot, |m: &Model| m.na();
         actuator_force, actuator_force_mut, actuator_force, |m: &Model| outputs(m.raw());
         actuator_velocity, actuator_velocity_mut, actuator_velocity, |m: &Model| outputs(m.raw());

@@ -397,6 +397,9 @@ impl Model {
         body_parentid() -> &[i32];
         /// Armature (reflected rotor inertia) per degree of freedom, kg m^2.
         dof_armature() -> &[f64];
+        /// A joint's smoothed Coulomb friction `(F, v_s)` from an armbond
+        /// model's `user` numbers ([`friction`]), when it has one.
+        joint_friction(joint: usize) -> Option<(f64, f64)>;
         /// Actuator gear (6 per force output: one per actuator on a joint;
         /// the first is the ratio).
         actuator_gear() -> &[f64];
@@ -507,6 +510,9 @@ impl<'m> Data<'m> {
         ctrl, ctrl_mut;
         /// Accelerations, from the last forward pass.
         qacc, qacc_mut;
+        /// The accelerations the constraint solver starts from (a step
+        /// leaves its forward pass's there).
+        qacc_warmstart, qacc_warmstart_mut;
         /// Activation derivatives, from the last forward pass.
         act_dot, act_dot_mut;
         /// Actuator forces (motor-side torques), one per force output (one
@@ -548,6 +554,107 @@ impl<'m> Data<'m> {
     /// One time step with the model's integrator.
     pub fn step(&mut self) -> Result<(), MujocoError> {
         each_data!(&mut self.inner, d => d.step())
+    }
+
+    /// One step of semi-implicit Euler made linearly implicit in the own
+    /// dissipation of `joints` (hinges or slides): their damping and
+    /// smoothed Coulomb friction ([`friction`]), whose slope at the current
+    /// speed is `D_j = damping + F / v_s (1 - tanh^2(qd / v_s))`. After a
+    /// forward pass (accelerations `a`, mass matrix `M`), with `G = M^-1`
+    /// restricted to those joints' columns, the speeds' changes `y` over
+    /// the step solve `(I + h G_SS D) y = h a_S`, the correction torques are
+    /// `tau = -D y`, and then `qvel += h (a + G tau)`, `qpos += h qvel` (the
+    /// new speeds), `act += h act_dot`, `time += h`, and the forward pass's
+    /// accelerations are left as the solver's warm start, as `mj_step`'s
+    /// Euler leaves them. MuJoCo's own Euler treats every dof's damping
+    /// implicitly and friction (a passive force) explicitly; this is the
+    /// scheme the bond graph's [`LinearlyImplicitEuler`] steps, over
+    /// MuJoCo's forward dynamics. Every joint of the model must be a hinge
+    /// or a slide (an error names the first that is not).
+    /// `O(nv^3)` for the factorisation of `M`, plus `O(nv k)` per joint
+    /// taken implicitly.
+    ///
+    /// [`LinearlyImplicitEuler`]: crate::bondgraph::integrate::LinearlyImplicitEuler
+    pub fn step_linearly_implicit(&mut self, joints: &[usize]) -> Result<(), MujocoError> {
+        let m = self.model;
+        let (nv, h, time) = (m.nv(), m.timestep(), self.time());
+        let fail = |message: String| MujocoError::Simulation { time, message };
+        for jt in 0..m.njnt() {
+            if !matches!(m.joint_type(jt), JointType::Hinge | JointType::Slide) {
+                return Err(fail(format!(
+                    "joint {} is not a hinge or a slide: the linearly implicit Euler steps hinge and slide joints only",
+                    m.joint_name(jt).unwrap_or_else(|| format!("#{jt}"))
+                )));
+            }
+        }
+        if let Some(&j) = joints.iter().find(|&&j| j >= m.njnt()) {
+            return Err(fail(format!(
+                "joint #{j} is not in the model (it has {})",
+                m.njnt()
+            )));
+        }
+        self.forward()?;
+        let dofs: Vec<usize> = joints.iter().map(|&j| m.joint_dof_adr(j)).collect();
+        let k = dofs.len();
+        let qvel = self.qvel();
+        let damping = m.dof_damping();
+        let slopes: Vec<f64> = joints
+            .iter()
+            .zip(&dofs)
+            .map(|(&j, &d)| {
+                damping[d]
+                    + m.joint_friction(j).map_or(0.0, |(force, speed)| {
+                        let t = (qvel[d] / speed).tanh();
+                        force / speed * (1.0 - t * t)
+                    })
+            })
+            .collect();
+        let a = self.qacc().to_vec();
+        let mut dv: Vec<f64> = a.iter().map(|v| h * v).collect();
+        if k > 0 {
+            let mass = nalgebra::DMatrix::from_row_slice(nv, nv, &self.full_mass_matrix());
+            let chol = mass
+                .cholesky()
+                .ok_or_else(|| fail("the mass matrix is not positive definite".into()))?;
+            let mut e = nalgebra::DMatrix::<f64>::zeros(nv, k);
+            for (j, &d) in dofs.iter().enumerate() {
+                e[(d, j)] = 1.0;
+            }
+            let g = chol.solve(&e);
+            let mut w = nalgebra::DMatrix::<f64>::identity(k, k);
+            for (i, &di) in dofs.iter().enumerate() {
+                for (j, s) in slopes.iter().enumerate() {
+                    w[(i, j)] += h * g[(di, j)] * s;
+                }
+            }
+            let rhs = nalgebra::DVector::from_iterator(k, dofs.iter().map(|&d| h * a[d]));
+            let y = w
+                .lu()
+                .solve(&rhs)
+                .filter(|y| y.iter().all(|v| v.is_finite()))
+                .ok_or_else(|| fail("the implicit dissipation system is singular".into()))?;
+            for (j, s) in slopes.iter().enumerate() {
+                let tau = -s * y[j];
+                for (i, v) in dv.iter_mut().enumerate() {
+                    *v += h * g[(i, j)] * tau;
+                }
+            }
+        }
+        for (v, d) in self.qvel_mut().iter_mut().zip(&dv) {
+            *v += d;
+        }
+        for jt in 0..m.njnt() {
+            let (p, d) = (m.joint_qpos_adr(jt), m.joint_dof_adr(jt));
+            let v = self.qvel()[d];
+            self.qpos_mut()[p] += h * v;
+        }
+        let act_dot = self.act_dot().to_vec();
+        for (x, r) in self.act_mut().iter_mut().zip(&act_dot) {
+            *x += h * r;
+        }
+        self.qacc_warmstart_mut().copy_from_slice(&a);
+        each_data!(&mut self.inner, d => d.set_time(time + h));
+        Ok(())
     }
 
     /// Forward dynamics at the current state, without integrating.
