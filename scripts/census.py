@@ -57,6 +57,27 @@ def cause(stderr: str) -> str:
     return stderr.strip().splitlines()[-1][:240] if stderr.strip() else "(no message)"
 
 
+def chosen_scheme(stderr: str) -> str:
+    """`linearly implicit Euler on N joints (...)` when verify took joints'
+    own dissipation implicitly in place of RK4, with the source its note
+    names; empty otherwise."""
+    m = re.search(r"RK4 at the default step of \S+ s is unstable for this robot \((.*)\); taking the damping and friction of joint (.*?) implicitly instead", stderr)
+    if not m:
+        return ""
+    source = re.search(r"its source: joint (`[^`]+`)'s (.*?) on the (\S+ kg m\^2|\S+ kg)", m.group(1))
+    count = m.group(2).count("`") // 2
+    why = f"; RK4 unstable from {source.group(1)}'s {source.group(2)} on {source.group(3)}" if source else ""
+    return f"linearly implicit Euler on {count} joint{'s' if count != 1 else ''}' damping and friction{why}"
+
+
+def chosen(stderr: str) -> str:
+    """What verify chose in place of RK4 at the default step, as its notes
+    say: the scheme ([`chosen_scheme`]) and the step ([`chosen_step`]),
+    joined; empty when it kept both."""
+    parts = [chosen_scheme(stderr), chosen_step(stderr).strip()]
+    return "; ".join(p for p in parts if p)
+
+
 def chosen_step(stderr: str) -> str:
     """` at a step of H s (...)` when verify took a step finer than the
     default, with the source its note names; empty otherwise."""
@@ -137,9 +158,10 @@ def main() -> int:
                 motions = {c["case"]["motion"] for c in cs}
                 joints = len(motions - {"all_joints"})
             if code is None:
-                verdict, why = "timeout", f"past {a.timeout:.0f} s{chosen_step(stderr)}"
+                what = chosen(stderr)
+                verdict, why = "timeout", f"past {a.timeout:.0f} s" + (f": {what}" if what else "")
             elif code == 0:
-                verdict, why = "pass", ""
+                verdict, why = "pass", chosen(stderr)
             elif code == 1:
                 verdict, why = "FAIL", "a case failed"
             else:
@@ -211,12 +233,15 @@ def table(rows: list, total: float, timeout, out: Path, scope: str = "every URDF
         f"**{n_pass} of {len(rows)} verify with every case passing**; the census took {total:.0f} s of",
         f"run time on this machine (2 cores; summed over the shards when sharded), each robot given at most {timeout:.0f} s. `joints` counts the",
         "moving joints (one motion each); `cases` the matched cases, closed and open loop. A refusal",
-        "names its cause. Where the default 1 ms step is unstable (the open model's or the closed",
-        "loop's), verify takes the step its check names down to 1e-5 s; a robot that needs a finer",
-        "step is refused with the step to use (`--dt`) and, where one joint's own damping or friction",
-        "makes the fastest mode, that joint and the inertia it moves. Coulomb friction is",
+        "names its cause. Where RK4 at the default 1 ms step is unstable because of joints' own damping",
+        "or friction, verify takes the damping and friction of the stiff joints implicitly, by the",
+        "linearly implicit Euler in both engines (armbond steps MuJoCo's forward dynamics; README, Stiff",
+        "joints), and the last column says so and why. Where a step is still unstable (the open model's",
+        "or the closed loop's), verify takes the step its check names down to 1e-5 s; a robot that needs a",
+        "finer step is refused with the step to use (`--dt`) and, where one joint's own damping or",
+        "friction makes the fastest mode, that joint and the inertia it moves. Coulomb friction is",
         "`-F tanh(qd / v_s)` with `v_s` = 0.1 rad/s by default, an assumption a drive file's `[friction]`",
-        "table changes: its slope at rest, `F / v_s`, is what makes most of these steps small. A",
+        "table changes: its slope at rest, `F / v_s`, is what makes most joints stiff. A",
         "robot with mimic joints is compared with MuJoCo",
         "extrapolated to exact constraints, from two more MuJoCo runs whose constraints yield 2 and 4",
         "times as much (MuJoCo's equality constraints are soft; README, Mimic joints). A case over",

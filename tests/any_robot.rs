@@ -135,6 +135,7 @@ fn each_robot_matches_mujocos_own_urdf_import() {
             timestep: 1e-3,
             integrator: Integrator::Rk4,
             gravity: G,
+            implicit: Vec::new(),
         };
         let ours = Model::from_xml_str(
             &armbond::robot::mjcf::write(&robot, &options),

@@ -43,6 +43,7 @@ fn motor_model(link_inertia: f64, damping: f64) -> Model {
         timestep: H,
         integrator: Integrator::Rk4,
         gravity: 0.0,
+        implicit: Vec::new(),
     };
     let drives = DriveFile {
         path: "drives.toml".into(),

@@ -31,6 +31,7 @@ fn mujoco_applies_the_smoothed_law_exactly() {
             timestep: 1e-3,
             integrator: Integrator::Rk4,
             gravity: STANDARD_GRAVITY,
+            implicit: Vec::new(),
         },
     );
     assert!(xml.contains(r#"user="0.6 0.1""#), "{xml}");
@@ -133,6 +134,7 @@ linear_smoothing_speed = { value = 0.02, unit = "m/s", source = "an assumption (
         timestep: 1e-3,
         integrator: Integrator::Rk4,
         gravity: STANDARD_GRAVITY,
+        implicit: Vec::new(),
     };
     let xml = armbond::robot::mjcf::write(&robot, &options);
     assert!(

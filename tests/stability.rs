@@ -387,6 +387,7 @@ fn the_step_check_closes_the_controllers_loop() {
             timestep: dt,
             integrator: Integrator::Rk4,
             gravity: 9.80665,
+            implicit: Vec::new(),
         };
         let xml = armbond::robot::mjcf::write(&robot, &options);
         let model = armbond::mujoco::Model::from_xml_str(&xml, "chain4").unwrap();
@@ -509,22 +510,44 @@ fn a_step_refused_for_a_joints_own_damping_names_the_joint_and_its_inertia() {
             && stderr.contains("[friction] smoothing_speed sets it"),
         "{stderr}"
     );
-    // A tip a hundred times heavier decays at 1e5 1/s: the default step
-    // is taken down to 1e-5 s, and the note says why.
+    // At the default step (no --dt), the friction and then the damping
+    // are taken implicitly at 1 ms, by the linearly implicit Euler in
+    // both engines, with a note naming the joint; every case passes.
+    let default_step = |what: &str| {
+        let out = armbond(&["verify", "--urdf", u, "--no-rrd", "--no-plots"], &dir);
+        let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert_eq!(out.status.code(), Some(0), "{what}: {stderr}");
+        assert!(
+            stderr.contains("RK4 at the default step of 1e-3 s is unstable for this robot (commands zero; its source: joint `finger`'s ")
+                && stderr.contains("taking the damping and friction of joint `finger` implicitly instead, by the linearly implicit Euler")
+                && !stderr.contains("using 1e-"),
+            "{what}: {stderr}"
+        );
+        let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+        assert!(stdout.contains("6 of 6 cases pass"), "{what}: {stdout}");
+    };
+    default_step("friction");
     let text = std::fs::read_to_string(&urdf)
         .unwrap()
-        .replace(r#"friction="0.1""#, r#"damping="1""#)
-        .replace(
-            r#"ixx="1e-7" ixy="0" ixz="0" iyy="1e-7" iyz="0" izz="1e-7""#,
-            r#"ixx="1e-5" ixy="0" ixz="0" iyy="1e-5" iyz="0" izz="1e-5""#,
-        );
-    std::fs::write(&urdf, text).unwrap();
-    let out = armbond(&["verify", "--urdf", u, "--no-rrd", "--no-plots"], &dir);
+        .replace(r#"friction="0.1""#, r#"damping="1""#);
+    std::fs::write(&urdf, &text).unwrap();
+    default_step("damping");
+    // The scheme chosen with the step: the user's, kept.
+    let out = armbond(
+        &[
+            "verify",
+            "--urdf",
+            u,
+            "--dt",
+            "1e-3",
+            "--integrator",
+            "linearly-implicit-euler",
+            "--no-rrd",
+            "--no-plots",
+        ],
+        &dir,
+    );
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(0), "{stderr}");
-    assert!(
-        stderr.contains("the default step of 1e-3 s is unstable for this robot (commands zero; its source: joint `finger`'s damping 1e0 N m s/rad on the ")
-            && stderr.contains("using 1e-5 s"),
-        "{stderr}"
-    );
+    assert!(!stderr.contains("unstable"), "{stderr}");
 }

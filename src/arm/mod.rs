@@ -101,6 +101,7 @@ pub fn sim_options(params: &ArmParams, mode: LoadMode) -> SimOptions {
         timestep: params.simulation.timestep,
         integrator: params.simulation.integrator,
         gravity: params.gravity,
+        implicit: Vec::new(),
     }
 }
 

@@ -53,6 +53,10 @@ pub enum FixedArg {
     Rk4,
     /// MuJoCo's semi-implicit Euler.
     Euler,
+    /// Semi-implicit Euler, linearly implicit in the damping and friction
+    /// of the joints whose own dissipation is stiff at the step (both
+    /// engines; armbond steps MuJoCo's forward dynamics).
+    LinearlyImplicitEuler,
 }
 
 impl FixedArg {
@@ -61,6 +65,7 @@ impl FixedArg {
         match self {
             FixedArg::Rk4 => Integrator::Rk4,
             FixedArg::Euler => Integrator::Euler,
+            FixedArg::LinearlyImplicitEuler => Integrator::LinearlyImplicitEuler,
         }
     }
 }

@@ -11,7 +11,6 @@ use super::Outcome;
 use super::common::{FixedArg, params, tolerances};
 use crate::arm::motions::Motion;
 use crate::arm::params::LoadMode;
-use crate::robot::Integrator;
 use crate::robot::mjcf::MotorForm;
 use crate::run::RunContext;
 
@@ -108,8 +107,7 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
     // the integrator: the order it should show is 1.
     let expected = match (o.motor, p.simulation.integrator) {
         (MotorArg::Dcmotor, _) => 1.0,
-        (_, Integrator::Rk4) => 4.0,
-        (_, Integrator::Euler) => 1.0,
+        (_, integrator) => integrator.order(),
     };
     let dt = o.dt.unwrap_or(if expected == 4.0 { 1.6e-3 } else { 1e-4 });
     super::common::use_mujoco(ctx, o.mujoco)?;

@@ -81,6 +81,7 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
                 },
                 integrator: Integrator::Rk4,
                 gravity: STANDARD_GRAVITY,
+                implicit: Vec::new(),
             };
             jobs.push((robot, options));
         }

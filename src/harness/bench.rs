@@ -292,6 +292,7 @@ pub fn time_subject(
     let name = match integrator {
         Integrator::Rk4 => "rk4",
         Integrator::Euler => "euler",
+        Integrator::LinearlyImplicitEuler => "linearly-implicit-euler",
     };
     let timing = |(m, b): (f64, f64)| StepTiming {
         model: s.name.clone(),
@@ -491,6 +492,7 @@ pub fn run(
                 timestep: chain_step,
                 integrator: Integrator::Rk4,
                 gravity: super::scenario::STANDARD_GRAVITY,
+                implicit: Vec::new(),
             },
             robot,
         };

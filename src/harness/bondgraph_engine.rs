@@ -9,7 +9,7 @@ use super::engine::{Engine, EngineError, JointState, Sample};
 use crate::bondgraph::graph::{BondId, InputId};
 use crate::bondgraph::integrate::{Dopri5, Integrator, OdeSystem};
 use crate::bondgraph::ledger::Ledger;
-use crate::bondgraph::simulate::System;
+use crate::bondgraph::simulate::{ImplicitDissipator, System};
 use crate::robot::Integrator as IntegratorKind;
 use crate::robot::bondgraph::RobotGraph;
 
@@ -34,13 +34,35 @@ pub struct JointPorts {
     pub effort_bond: BondId,
 }
 
-/// `sum of x[k] * c` over `terms`, in order (one term: `x[k] * c`, exactly).
-pub fn combine(terms: &[(usize, f64)], x: &[f64]) -> f64 {
-    terms
+pub use crate::bondgraph::simulate::combine;
+
+/// The dissipators of a generated graph's joints `joints` (indices into
+/// its joints) for the linearly implicit Euler: each joint's damping and
+/// Coulomb friction R's, its speed's momentum state, and its torque input
+/// (on the same junction). A joint with neither R gives none.
+pub fn robot_dissipators(
+    g: &RobotGraph,
+    joints: &[usize],
+) -> Result<Vec<ImplicitDissipator>, EngineError> {
+    joints
         .iter()
-        .map(|&(k, c)| x[k] * c)
-        .reduce(|a, b| a + b)
-        .unwrap_or(0.0)
+        .map(|&k| {
+            g.joints.get(k).ok_or_else(|| {
+                EngineError::Implicit(format!(
+                    "joint #{k} is to be taken implicitly, but the graph has {} joints",
+                    g.joints.len()
+                ))
+            })
+        })
+        .filter(|j| j.as_ref().map_or(true, |j| !j.resistors.is_empty()))
+        .map(|j| {
+            j.map(|j| ImplicitDissipator {
+                resistors: j.resistors.clone(),
+                flow: vec![(j.momentum_state, j.momentum_factor)],
+                input: j.torque,
+            })
+        })
+        .collect()
 }
 
 /// The ports of a generated graph's joints.
@@ -148,6 +170,16 @@ impl<'a> BondGraphEngine<'a> {
         self.system
             .ledger(0.0, &self.x_start, self.t, &self.x)
             .map_err(EngineError::from)
+    }
+
+    /// The same engine with `dissipators` taken implicitly by the linearly
+    /// implicit Euler ([`System::set_implicit`]); an error names what does
+    /// not fit the model.
+    pub fn implicit(mut self, dissipators: Vec<ImplicitDissipator>) -> Result<Self, EngineError> {
+        self.system
+            .set_implicit(dissipators)
+            .map_err(|e| EngineError::Implicit(e.to_string()))?;
+        Ok(self)
     }
 
     /// Has `explain` name what went out of its domain when a run stops.

@@ -95,6 +95,10 @@ pub enum EngineError {
     /// The run would take more steps than the budget allows.
     #[error("{0}")]
     Budget(#[source] Exceeded),
+    /// The joints the linearly implicit Euler takes implicitly do not fit
+    /// the engine's model.
+    #[error("linearly implicit Euler: {0}")]
+    Implicit(String),
 }
 
 /// Where a MuJoCo model does not carry a robot's joints and actuators.

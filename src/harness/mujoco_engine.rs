@@ -6,6 +6,8 @@ use crate::mujoco::{Data, Model};
 use crate::robot::{Follower, Joint, Robot, actuator_name};
 
 struct JointIndex {
+    /// The MuJoCo joint.
+    id: usize,
     qpos: usize,
     dof: usize,
     ctrl: usize,
@@ -44,6 +46,10 @@ pub struct MujocoEngine<'m> {
     data: Data<'m>,
     index: Vec<JointIndex>,
     followers: Vec<FollowerIndex>,
+    /// With the linearly implicit Euler: the MuJoCo joints whose own
+    /// dissipation each step takes implicitly ([`Data::step_linearly_implicit`]);
+    /// `None`: MuJoCo's own step.
+    implicit: Option<Vec<usize>>,
 }
 
 impl<'m> MujocoEngine<'m> {
@@ -85,6 +91,7 @@ impl<'m> MujocoEngine<'m> {
                 }
             }
             index.push(JointIndex {
+                id,
                 qpos: model.joint_qpos_adr(id),
                 dof: model.joint_dof_adr(id),
                 ctrl: a,
@@ -103,7 +110,28 @@ impl<'m> MujocoEngine<'m> {
             data: Data::new(model),
             index,
             followers,
+            implicit: None,
         })
+    }
+
+    /// The same engine stepping by the linearly implicit Euler in the own
+    /// dissipation of the robot's joints `joints` (indices into the
+    /// robot's joints), in place of the model's integrator: what the bond
+    /// graph steps with [`crate::robot::Integrator::LinearlyImplicitEuler`].
+    pub fn stepping_implicit(mut self, joints: &[usize]) -> Result<Self, EngineError> {
+        let ids = joints
+            .iter()
+            .map(|&k| {
+                self.index.get(k).map(|ix| ix.id).ok_or_else(|| {
+                    EngineError::Implicit(format!(
+                        "joint #{k} is to be taken implicitly, but the robot has {} joints",
+                        self.index.len()
+                    ))
+                })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        self.implicit = Some(ids);
+        Ok(self)
     }
 
     /// The MuJoCo data, for checks beyond the trait.
@@ -176,7 +204,10 @@ impl Engine for MujocoEngine<'_> {
 
     fn step(&mut self, u: &[f64]) -> Result<(), EngineError> {
         self.set_ctrl(u);
-        self.data.step()?;
+        match &self.implicit {
+            Some(joints) => self.data.step_linearly_implicit(joints)?,
+            None => self.data.step()?,
+        }
         Ok(())
     }
 

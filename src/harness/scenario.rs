@@ -8,7 +8,7 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use super::bondgraph_engine::{BondGraphEngine, Scheme};
+use super::bondgraph_engine::{BondGraphEngine, Scheme, robot_dissipators};
 use super::controller::Controller;
 use super::engine::EngineError;
 use super::mujoco_engine::MujocoEngine;
@@ -142,6 +142,21 @@ pub enum ScenarioError {
         duration: f64,
         /// The step, s.
         step: f64,
+    },
+    /// Joints taken implicitly that the robot does not have, or with a
+    /// scheme other than the linearly implicit Euler.
+    #[error("{0}")]
+    Implicit(String),
+    /// A user's model under the linearly implicit Euler with joints taken
+    /// implicitly: its resistors are not known to belong to joints.
+    #[error(
+        "the linearly implicit Euler takes joint {joints}'s damping and friction implicitly, but the model {model} is a user's bond graph, whose resistors armbond does not map to joints: give --integrator rk4 with --dt at a stable step"
+    )]
+    ImplicitUserModel {
+        /// The joints, named.
+        joints: String,
+        /// The model file.
+        model: String,
     },
     /// Damping under Euler, which the two engines integrate differently.
     #[error(
@@ -402,6 +417,11 @@ impl Scenario {
         self.recompiled(setup, &format!(" in MuJoCo {version}"), ctx)
     }
 
+    /// The joints taken implicitly, named and joined (`a`, `b`).
+    pub fn implicit_names(&self) -> String {
+        implicit_names(&self.setup.candidate, &self.setup.options.implicit)
+    }
+
     /// What the scenario is made of.
     pub fn setup(&self) -> &Setup {
         &self.setup
@@ -454,7 +474,18 @@ impl Scenario {
 
     /// A MuJoCo engine (new data) on the scenario's model.
     pub fn mujoco_engine(&self) -> Result<MujocoEngine<'_>, EngineError> {
-        MujocoEngine::new(&self.mujoco, &self.setup.trusted)
+        self.stepping(MujocoEngine::new(&self.mujoco, &self.setup.trusted)?)
+    }
+
+    /// `engine` stepping as the options say: MuJoCo's own step, or the
+    /// linearly implicit Euler over its forward dynamics.
+    fn stepping<'s>(&self, engine: MujocoEngine<'s>) -> Result<MujocoEngine<'s>, EngineError> {
+        match self.setup.options.integrator {
+            Integrator::LinearlyImplicitEuler => {
+                engine.stepping_implicit(&self.setup.options.implicit)
+            }
+            _ => Ok(engine),
+        }
     }
 
     /// For a robot with mimic joints, MuJoCo engines on the models whose
@@ -463,7 +494,7 @@ impl Scenario {
     pub fn softened_mujoco_engines(&self) -> Result<Vec<MujocoEngine<'_>>, EngineError> {
         self.softened
             .iter()
-            .map(|m| MujocoEngine::new(m, &self.setup.trusted))
+            .map(|m| self.stepping(MujocoEngine::new(m, &self.setup.trusted)?))
             .collect()
     }
 
@@ -472,7 +503,14 @@ impl Scenario {
     /// graph), stepping by the scenario's time step with `scheme`.
     pub fn bondgraph_engine(&self, scheme: Scheme) -> Result<BondGraphEngine<'_>, EngineError> {
         let dt = self.setup.options.timestep;
+        let implicit = match scheme {
+            Scheme::Fixed(Integrator::LinearlyImplicitEuler) => &self.setup.options.implicit[..],
+            _ => &[],
+        };
         match &self.user {
+            Some(_) if !implicit.is_empty() => Err(EngineError::Implicit(
+                "a user's model names no joint resistors to take implicitly".into(),
+            )),
             Some(u) => Ok(BondGraphEngine::on(
                 u.file.system(),
                 u.ports.clone(),
@@ -483,7 +521,8 @@ impl Scenario {
             .explaining(Box::new(move |t, x1, x2, inputs| {
                 u.explain_nonfinite(t, dt, x1, x2, inputs)
             }))),
-            None => BondGraphEngine::new(&self.graph, scheme, dt),
+            None => BondGraphEngine::new(&self.graph, scheme, dt)?
+                .implicit(robot_dissipators(&self.graph, implicit)?),
         }
     }
 
@@ -540,8 +579,16 @@ impl Scenario {
         dt: f64,
     ) -> Result<(), ScenarioError> {
         let q0 = self.setup.start();
+        let mut system = crate::bondgraph::simulate::System::new(&graph.model);
+        if kind == Integrator::LinearlyImplicitEuler {
+            let dissipators = robot_dissipators(graph, &self.setup.options.implicit)
+                .map_err(|e| ScenarioError::Implicit(e.to_string()))?;
+            system
+                .set_implicit(dissipators)
+                .map_err(|e| ScenarioError::Implicit(e.to_string()))?;
+        }
         self.check_step_at(
-            &mut crate::bondgraph::simulate::System::new(&graph.model),
+            &mut system,
             &super::bondgraph_engine::robot_ports(graph),
             &graph.rest_state(&q0),
             self.setup.name.clone(),
@@ -560,6 +607,12 @@ impl Scenario {
         name: String,
     ) -> Result<(), ScenarioError> {
         let (kind, dt) = (self.setup.options.integrator, self.setup.options.timestep);
+        if kind == Integrator::LinearlyImplicitEuler && !self.setup.options.implicit.is_empty() {
+            return Err(ScenarioError::ImplicitUserModel {
+                joints: self.implicit_names(),
+                model: name,
+            });
+        }
         self.check_step_at(system, ports, x0, name, kind, dt, None)
     }
 
@@ -625,7 +678,13 @@ impl Scenario {
                             .collect(),
                         None => Vec::new(),
                     };
-                    dissipation_cause(r, &self.setup.start(), &kd, check.fastest_rate)
+                    dissipation_cause(
+                        r,
+                        &self.setup.start(),
+                        &kd,
+                        &self.setup.options.implicit,
+                        check.fastest_rate,
+                    )
                 });
                 return Err(ScenarioError::UnstableStep {
                     name,
@@ -721,14 +780,19 @@ impl Scenario {
         let motions = motions.unwrap_or_else(|| default_sweeps(&robot));
         let q0 = motions[0].1.start();
         let controller = Controller::default_for(&robot, &q0, gravity);
+        let timestep = match dt {
+            Some(dt) => dt,
+            None => default_timestep(&robot, &q0)?,
+        };
         let options = SimOptions {
             model_name: name.clone(),
-            timestep: match dt {
-                Some(dt) => dt,
-                None => default_timestep(&robot, &q0)?,
-            },
+            timestep,
             integrator,
             gravity,
+            implicit: match integrator {
+                Integrator::LinearlyImplicitEuler => stiff_joints(&robot, &q0, timestep),
+                _ => Vec::new(),
+            },
         };
         let mut setup = Setup {
             name,
@@ -741,12 +805,35 @@ impl Scenario {
             motors: Default::default(),
         };
         // The default step is a rule of thumb on the drives' modes; where
-        // the step check finds it unstable (a stiff damper, a fast loop),
-        // the step it names is taken, with a note, down to
-        // MIN_CHOSEN_TIMESTEP. A step the user gave is never changed: it is
-        // refused with the step to use.
-        for _ in 0..MAX_STEP_CHOICES {
+        // the step check finds RK4 unstable there because of joints' own
+        // damping and friction, those joints are taken implicitly by the
+        // linearly implicit Euler at the same step, with a note; where it
+        // is still unstable (or the cause is elsewhere: a fast loop), the
+        // step the check names is taken, with a note, down to
+        // MIN_CHOSEN_TIMESTEP. A step the user gave is never changed, nor
+        // the scheme at it: it is refused with the step to use.
+        let mut switched = false;
+        for _ in 0..MAX_STEP_CHOICES + 1 {
             match Scenario::new(setup.clone(), ctx) {
+                Err(ScenarioError::UnstableStep {
+                    conditions, cause, ..
+                }) if dt.is_none()
+                    && !switched
+                    && setup.options.integrator == Integrator::Rk4
+                    && !cause.is_empty()
+                    && !stiff_joints(&setup.candidate, &q0, setup.options.timestep).is_empty() =>
+                {
+                    switched = true;
+                    let stiff = stiff_joints(&setup.candidate, &q0, setup.options.timestep);
+                    ctx.note(&format!(
+                        "{}: RK4 at the default step of {:e} s is unstable for this robot ({conditions}{cause}); taking the damping and friction of joint {} implicitly instead, by the linearly implicit Euler in both engines (armbond steps MuJoCo's forward dynamics), at the same step (pass --dt to keep RK4 at a step of your choice)",
+                        setup.name,
+                        setup.options.timestep,
+                        implicit_names(&setup.candidate, &stiff)
+                    ));
+                    setup.options.integrator = Integrator::LinearlyImplicitEuler;
+                    setup.options.implicit = stiff;
+                }
                 Err(ScenarioError::UnstableStep {
                     suggested: Some(h),
                     conditions,
@@ -874,6 +961,22 @@ impl Setup {
         if !(options.timestep.is_finite() && options.timestep > 0.0) {
             return Err(ScenarioError::Step(options.timestep));
         }
+        if !options.implicit.is_empty() && options.integrator != Integrator::LinearlyImplicitEuler {
+            return Err(ScenarioError::Implicit(format!(
+                "joints are taken implicitly only by the linearly implicit Euler, and the integrator is {}",
+                options.integrator.name()
+            )));
+        }
+        if let Some(k) = options
+            .implicit
+            .iter()
+            .find(|&&k| k >= self.candidate.joints.len())
+        {
+            return Err(ScenarioError::Implicit(format!(
+                "joint #{k} is to be taken implicitly, but the robot has {} joints",
+                self.candidate.joints.len()
+            )));
+        }
         if !options.gravity.is_finite() {
             return Err(ScenarioError::Gravity(options.gravity));
         }
@@ -980,6 +1083,61 @@ pub fn default_timestep(robot: &Robot, q0: &[f64]) -> Result<f64, FastDrive> {
     }
 }
 
+/// The most `h x sum of rate_k` over the joints whose own dissipation the
+/// linearly implicit Euler leaves explicit, `rate_k = c_k (M^-1)_kk` the
+/// joint's decay rate on the inertia it moves with the others free
+/// (damping and Coulomb friction's slope at rest, [`Robot::dissipation_at`]).
+/// That sum bounds the fastest mode of the explicit dissipation (the
+/// largest eigenvalue of `M^-1 D`, a matrix similar to a positive
+/// semi-definite one, is at most its trace), so the explicit part stays
+/// at a quarter of explicit Euler's limit of 2, the margin
+/// [`default_timestep`] keeps; each joint taken costs the bond graph one
+/// more evaluation per step, so no more are taken than that needs.
+pub const EXPLICIT_DISSIPATION_STEP: f64 = 0.5;
+
+/// The joints (indices, fastest first) the linearly implicit Euler takes
+/// implicitly at step `h` from `q`: the fewest fastest-decaying joints
+/// whose removal leaves `h x sum of the others' rates` at most
+/// [`EXPLICIT_DISSIPATION_STEP`]. Empty when the mass matrix is singular
+/// (the step check then names the problem). `O(bodies x joints^2 +
+/// joints^3)`.
+pub fn stiff_joints(robot: &Robot, q: &[f64], h: f64) -> Vec<usize> {
+    let Some(parts) = robot.dissipation_at(q, &[]) else {
+        return Vec::new();
+    };
+    let mut rates: Vec<(usize, f64)> = parts
+        .iter()
+        .enumerate()
+        .filter(|(_, (slope, inertia))| *slope > 0.0 && *inertia > 0.0)
+        .map(|(k, (slope, inertia))| (k, slope / inertia))
+        .filter(|(_, r)| r.is_finite())
+        .collect();
+    rates.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    let mut left: f64 = rates.iter().map(|(_, r)| r).sum();
+    let mut taken = Vec::new();
+    for (k, r) in rates {
+        if h * left <= EXPLICIT_DISSIPATION_STEP {
+            break;
+        }
+        taken.push(k);
+        left -= r;
+    }
+    taken
+}
+
+/// `a`, `b` and `c`: the robot's joints `joints`, named.
+fn implicit_names(robot: &Robot, joints: &[usize]) -> String {
+    let names: Vec<String> = joints
+        .iter()
+        .filter_map(|&k| robot.joints.get(k).map(|j| format!("`{}`", j.name)))
+        .collect();
+    match names.split_last() {
+        None => "(none)".into(),
+        Some((last, [])) => last.clone(),
+        Some((last, rest)) => format!("{} and {last}", rest.join(", ")),
+    }
+}
+
 /// The share of the fastest mode's rate a joint's own dissipation must
 /// reach to be named as its cause: the diagonal estimate `c_k (M^-1)_kk`
 /// is exact for a decoupled joint and within a small factor of the mode
@@ -991,9 +1149,17 @@ pub const CAUSE_SHARE: f64 = 1.0 / 3.0;
 /// `; ...` naming the joint whose own dissipation (its URDF damping and
 /// Coulomb friction's slope at rest, plus `kd`) on the inertia it moves
 /// with the other joints free is the fastest, when that rate is at least
-/// [`CAUSE_SHARE`] of `fastest` (1/s); empty otherwise.
+/// [`CAUSE_SHARE`] of `fastest` (1/s); empty otherwise. Joints in
+/// `implicit` (their dissipation taken implicitly) are not candidates:
+/// their own decay no longer limits the step.
 /// `O(bodies x joints^2 + joints^3)`, on the error's path only.
-fn dissipation_cause(robot: &Robot, q: &[f64], kd: &[f64], fastest: f64) -> String {
+fn dissipation_cause(
+    robot: &Robot,
+    q: &[f64],
+    kd: &[f64],
+    implicit: &[usize],
+    fastest: f64,
+) -> String {
     let Some(parts) = robot.dissipation_at(q, kd) else {
         return String::new();
     };
@@ -1001,7 +1167,7 @@ fn dissipation_cause(robot: &Robot, q: &[f64], kd: &[f64], fastest: f64) -> Stri
         .iter()
         .copied()
         .enumerate()
-        .filter(|(_, (c, m))| c.is_finite() && *m > 0.0)
+        .filter(|(k, (c, m))| c.is_finite() && *m > 0.0 && !implicit.contains(k))
         .max_by(|a, b| (a.1.0 / a.1.1).total_cmp(&(b.1.0 / b.1.1)))
     else {
         return String::new();

@@ -667,6 +667,17 @@ pub fn report_json(
                 "integrator": sc.options().integrator.name(),
                 "gravity": sc.options().gravity,
             });
+            if !sc.options().implicit.is_empty() {
+                // The joints whose damping and friction both engines take
+                // implicitly (the linearly implicit Euler).
+                m["implicit_joints"] = sc
+                    .options()
+                    .implicit
+                    .iter()
+                    .map(|&k| sc.candidate().joints[k].name.clone())
+                    .collect::<Vec<_>>()
+                    .into();
+            }
             if let Some(u) = sc.user_model() {
                 m["bond_graph"] = serde_json::json!({
                     "model_file": u.file.path.display().to_string(),

@@ -146,6 +146,9 @@ pub struct JointHandles {
     /// The bond whose effort is the torque on the link (the gearbox output
     /// with a drive, the torque source without) and whose flow is the speed.
     pub effort_bond: BondId,
+    /// The joint's own damping and Coulomb friction R's, on its junction
+    /// (none without either; a mimic follower's are on the follower's).
+    pub resistors: Vec<ElementId>,
 }
 
 /// What an element is for: its account in the energy ledger, and what its
@@ -778,6 +781,7 @@ impl Generator {
         let mut speed = Vec::with_capacity(nj);
         let mut effort_bonds = Vec::with_capacity(nj);
         let mut angles = Vec::with_capacity(nj);
+        let mut losses = Vec::with_capacity(nj);
         for (k, j) in robot.joints.iter().enumerate() {
             let n = &j.name;
             let joint = g.add(&format!("{n}.speed"), Kind::One)?;
@@ -843,7 +847,7 @@ impl Generator {
                 g.bond(&format!("{n}.b_unit_pair"), joint.port(), p.port())?;
                 g.bond(&format!("{n}.b_unit_pair_cancel"), joint.port(), c.port())?;
             }
-            joint_losses(&mut g, &mut add, j, joint, k)?;
+            losses.push(joint_losses(&mut g, &mut add, j, joint, k)?);
             angles.push(g.add_displacement(&format!("q_{n}"), effort_bond)?);
             speed.push(joint);
             effort_bonds.push(effort_bond);
@@ -1051,6 +1055,7 @@ impl Generator {
                 momentum_factor,
                 storage: storage[k],
                 effort_bond: effort_bonds[k],
+                resistors: losses[k].clone(),
             });
         }
         Ok(RobotGraph {
@@ -1191,14 +1196,16 @@ impl BodyCtx<'_> {
 
 /// A joint's damping and smoothed Coulomb friction as R's on its junction
 /// `junction` (named after the joint), booked to joint `account`'s ledger
-/// (a mimic joint's to its leader's); nothing for a joint without either.
+/// (a mimic joint's to its leader's), and the R's added; nothing for a
+/// joint without either.
 fn joint_losses(
     g: &mut BondGraph,
     add: &mut impl FnMut(&mut BondGraph, String, Kind, Option<Role>) -> Result<ElementId, GraphError>,
     joint: &super::Joint,
     junction: ElementId,
     account: usize,
-) -> Result<(), GraphError> {
+) -> Result<Vec<ElementId>, GraphError> {
+    let mut added = Vec::new();
     let n = &joint.name;
     if joint.damping > 0.0 {
         let friction = add(
@@ -1208,6 +1215,7 @@ fn joint_losses(
             Some(Role::Friction(account)),
         )?;
         g.bond(&format!("{n}.b_friction"), junction.port(), friction.port())?;
+        added.push(friction);
     }
     if let Some(f) = joint.friction {
         let coulomb = add(
@@ -1217,8 +1225,9 @@ fn joint_losses(
             Some(Role::Coulomb(account)),
         )?;
         g.bond(&format!("{n}.b_coulomb"), junction.port(), coulomb.port())?;
+        added.push(coulomb);
     }
-    Ok(())
+    Ok(added)
 }
 
 /// A 1-junction whose flow is the sum of `modulus * source flow` over

@@ -236,7 +236,7 @@ pub fn write_with_impedance(
     <flag energy="enable"/>
   </option>"#,
         o.timestep,
-        o.integrator.name(),
+        o.integrator.mjcf_name(),
         -o.gravity
     );
     let friction = robot.joints.iter().any(|j| j.friction.is_some())

@@ -1530,6 +1530,11 @@ pub struct SimOptions {
     pub integrator: Integrator,
     /// Gravity magnitude along world -z, m/s^2.
     pub gravity: f64,
+    /// With [`Integrator::LinearlyImplicitEuler`]: the joints (indices into
+    /// the robot's) whose own damping and Coulomb friction both engines
+    /// take implicitly; empty otherwise (and that scheme is then the
+    /// semi-implicit Euler with every joint's dissipation explicit).
+    pub implicit: Vec<usize>,
 }
 
 /// The actuator name of a joint's drive or torque source in the MJCF:
