@@ -482,3 +482,38 @@ fn a_joint_that_moves_no_mass_is_welded_unless_a_joint_that_mimics_it_moves_one(
     assert_eq!(el, "link \"hand\"");
     assert!(msg.contains("move nothing"), "{msg}");
 }
+
+/// A gripper's leader taken implicitly by the linearly implicit Euler
+/// (damping of 50 N s/m on the finger and its mimic twin): in MuJoCo the
+/// correction moves the follower with its leader (the response with the
+/// equality held exactly, the bond graph's transformer), and every matched
+/// case verifies against MuJoCo extrapolated to exact constraints. With the
+/// follower left free in MuJoCo's response the gripper's accelerations
+/// differed by 1.6e3 m/s^2 on talos_full_v2.
+#[test]
+fn a_mimic_grippers_leader_taken_implicitly_verifies() {
+    let dir = common::temp_dir("mimic_implicit");
+    let path = dir.join("mimic.urdf");
+    let text = std::fs::read_to_string(mimic_urdf()).unwrap();
+    let stiff = text.replacen(
+        r#"<joint name="finger_l" type="prismatic">"#,
+        r#"<joint name="finger_l" type="prismatic"><dynamics damping="50"/>"#,
+        1,
+    );
+    assert_ne!(stiff, text);
+    std::fs::write(&path, stiff).unwrap();
+    let s = scenario(&path);
+    let mut setup = s.setup().clone();
+    let k = setup
+        .candidate
+        .joints
+        .iter()
+        .position(|j| j.name == "finger_l")
+        .unwrap();
+    setup.options.integrator = armbond::robot::Integrator::LinearlyImplicitEuler;
+    setup.options.implicit = vec![k];
+    let s = Scenario::new(setup, &Default::default()).unwrap();
+    assert!(!s.softened_mujoco_engines().unwrap().is_empty());
+    verify_all(&s, &[Comparison::Matched]);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -137,16 +137,19 @@ pub trait OdeSystem {
     /// with when the system's stiff dissipators are taken implicitly
     /// ([`LinearlyImplicitEuler`]): `f(t, x)` plus the response to the
     /// correction efforts that make each named dissipator act at the end of
-    /// the step to first order. A system that names none (the default)
-    /// gives `f(t, x)` itself.
+    /// the step to first order. The responses (the inverse inertias the
+    /// dissipators move) are computed at `x` when `refresh` (and on the
+    /// first call), otherwise those of the last refresh are used. A system
+    /// that names none (the default) gives `f(t, x)` itself.
     fn implicit_rates(
         &mut self,
         t: f64,
         x: &[f64],
         h: f64,
+        refresh: bool,
         dx: &mut [f64],
     ) -> Result<(), IntegrateError> {
-        let _ = h;
+        let _ = (h, refresh);
         self.rhs(t, x, dx)
     }
 }
@@ -178,6 +181,10 @@ pub trait Integrator {
         let _ = first;
         self.advance(sys, t, x, t_end)
     }
+
+    /// Forgets what the scheme carries from step to step (the linearly
+    /// implicit Euler's count towards its next refresh), as at a new run.
+    fn restart(&mut self) {}
 }
 
 fn check_h(h: f64) -> Result<(), IntegrateError> {
@@ -435,19 +442,45 @@ impl Integrator for SemiImplicitEuler {
 /// one: stable for any `D >= 0`, where the explicit update needs
 /// `h G D < 2`. The rest of the system is treated as semi-implicit Euler
 /// treats it. First order; exact for a system that names no dissipator.
+///
+/// The inverse inertias `G` depend on the configuration only, and cost one
+/// evaluation per dissipator: they are computed at the first step of a run
+/// and every [`IMPLICIT_REFRESH_STEPS`] steps after, and the steps between
+/// use them (a W-method: still first order; stable while the true `G` stays
+/// within a factor 2 of the one used, where the speed update's
+/// amplification `1 - G / G_used` of a stiff mode stays inside (-1, 1)).
 #[derive(Debug, Clone)]
 pub struct LinearlyImplicitEuler {
     h: f64,
+    every: u64,
+    steps: u64,
     dx: Vec<f64>,
     tmp: Vec<f64>,
 }
 
+/// Steps between two computations of the linearly implicit Euler's inverse
+/// inertias: ten, so a robot with `k` joints taken implicitly pays `k / 10`
+/// evaluations a step for them (tiago's hand has 39) while a finger's
+/// effective inertia changes by far less than the factor 2 the scheme
+/// tolerates over 10 ms at the default step (its angle moves by about
+/// 1e-2 rad in that time in the default sweeps).
+pub const IMPLICIT_REFRESH_STEPS: u64 = 10;
+
 impl LinearlyImplicitEuler {
-    /// The scheme with step `h` (s).
+    /// The scheme with step `h` (s), refreshing its inverse inertias every
+    /// [`IMPLICIT_REFRESH_STEPS`] steps.
     pub fn new(h: f64) -> Result<LinearlyImplicitEuler, IntegrateError> {
+        Self::refreshing(h, IMPLICIT_REFRESH_STEPS)
+    }
+
+    /// The scheme with step `h` (s), refreshing its inverse inertias every
+    /// `every` steps (1: at each step, the linearly implicit Euler proper).
+    pub fn refreshing(h: f64, every: u64) -> Result<LinearlyImplicitEuler, IntegrateError> {
         check_h(h)?;
         Ok(LinearlyImplicitEuler {
             h,
+            every: every.max(1),
+            steps: 0,
             dx: Vec::new(),
             tmp: Vec::new(),
         })
@@ -463,7 +496,9 @@ impl LinearlyImplicitEuler {
         let n = x.len();
         self.dx.resize(n, 0.0);
         self.tmp.resize(n, 0.0);
-        sys.implicit_rates(t, x, h, &mut self.dx)?;
+        let refresh = self.steps.is_multiple_of(self.every);
+        self.steps += 1;
+        sys.implicit_rates(t, x, h, refresh, &mut self.dx)?;
         for i in 0..n {
             if !sys.is_position(i) {
                 x[i] += h * self.dx[i];
@@ -493,6 +528,9 @@ impl Integrator for LinearlyImplicitEuler {
         advance_fixed(self.h, t, x, t_end, None, |t0, x, h, _| {
             self.step(sys, t0, x, h)
         })
+    }
+    fn restart(&mut self) {
+        self.steps = 0;
     }
 }
 

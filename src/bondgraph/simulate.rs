@@ -128,12 +128,37 @@ impl<'m> System<'m> {
             checked.push(Implicit { d, accounts });
         }
         self.implicit = checked;
+        self.responses.clear();
         Ok(())
     }
 
     /// Whether any dissipator is taken implicitly.
     pub fn has_implicit(&self) -> bool {
         !self.implicit.is_empty()
+    }
+
+    /// The responses `r_j` of the model's rates at `(t, x)` to a unit
+    /// effort on each implicit dissipator's input, `dx` the rates at the
+    /// inputs as set: exact differences, because the rates are affine in
+    /// an effort source's value. `k` evaluations.
+    fn refresh_responses(&mut self, t: f64, x: &[f64], dx: &[f64]) -> Result<(), IntegrateError> {
+        let (k, n) = (self.implicit.len(), self.n);
+        self.responses.resize(k * n, 0.0);
+        let mut u = self.u.clone();
+        for (j, imp) in self.implicit.iter().enumerate() {
+            let i = imp.d.input.index();
+            let base = u[i];
+            u[i] = base + 1.0;
+            let r = &mut self.responses[j * n..(j + 1) * n];
+            self.model
+                .evaluate_rates(&mut self.ws, t, &x[..n], &u, r)
+                .map_err(IntegrateError::from)?;
+            u[i] = base;
+            for (v, d) in r.iter_mut().zip(&dx[..n]) {
+                *v -= d;
+            }
+        }
+        Ok(())
     }
     /// The model.
     pub fn model(&self) -> &'m Model {
@@ -272,13 +297,16 @@ impl OdeSystem for System<'_> {
     /// of flow `i` in `r_j`, and the rates plus `sum r_j tau_j` for the
     /// correction efforts `tau = -D y`. The correction's power is booked to
     /// the dissipators' resistors (by their shares of `D_j`), not to the
-    /// input's source. `k + 1` evaluations and a `k x k` solve for `k`
-    /// dissipators; the workspace holds the last response's signals after.
+    /// input's source. The responses are those of the last refresh unless
+    /// `refresh` (or there are none yet): `k` evaluations then, for `k`
+    /// dissipators, one otherwise, and a `k x k` solve; after a refresh the
+    /// workspace holds the last response's signals.
     fn implicit_rates(
         &mut self,
         t: f64,
         x: &[f64],
         h: f64,
+        refresh: bool,
         dx: &mut [f64],
     ) -> Result<(), IntegrateError> {
         self.rhs(t, x, dx)?;
@@ -306,20 +334,8 @@ impl OdeSystem for System<'_> {
             flow[j] = combine(&imp.d.flow, x);
             rate[j] = combine(&imp.d.flow, dx);
         }
-        self.responses.resize(k * n, 0.0);
-        let mut u = self.u.clone();
-        for (j, imp) in self.implicit.iter().enumerate() {
-            let i = imp.d.input.index();
-            let base = u[i];
-            u[i] = base + 1.0;
-            let r = &mut self.responses[j * n..(j + 1) * n];
-            self.model
-                .evaluate_rates(&mut self.ws, t, &x[..n], &u, r)
-                .map_err(IntegrateError::from)?;
-            u[i] = base;
-            for (v, d) in r.iter_mut().zip(&dx[..n]) {
-                *v -= d;
-            }
+        if refresh || self.responses.len() != k * n {
+            self.refresh_responses(t, x, dx)?;
         }
         let mut w = nalgebra::DMatrix::<f64>::identity(k, k);
         for (i, imp) in self.implicit.iter().enumerate() {

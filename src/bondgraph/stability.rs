@@ -245,6 +245,10 @@ fn step_amplification(
     let mut phi = DMatrix::zeros(n, n);
     let mut step = |x: &mut Vec<f64>| -> Result<(), IntegrateError> {
         close(system, x);
+        // Each perturbed step is a run's first: what a scheme carries
+        // between steps (the linearly implicit Euler's inverse inertias)
+        // is computed at its own start.
+        integ.restart();
         let mut t = t0;
         integ.advance(system as &mut dyn OdeSystem, &mut t, x, t0 + h)
     };

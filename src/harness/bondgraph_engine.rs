@@ -223,6 +223,7 @@ impl Engine for BondGraphEngine<'_> {
         self.t = 0.0;
         self.steps = 0;
         self.dx_current = false;
+        self.integrator.restart();
         Ok(())
     }
 

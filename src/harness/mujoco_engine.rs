@@ -2,7 +2,7 @@
 //! DC-motor and torque actuators, behind the [`Engine`] trait.
 
 use super::engine::{Engine, EngineError, JointState, Mismatch, Sample};
-use crate::mujoco::{Data, Model};
+use crate::mujoco::{Data, LinearlyImplicit, Model};
 use crate::robot::{Follower, Joint, Robot, actuator_name};
 
 struct JointIndex {
@@ -46,10 +46,10 @@ pub struct MujocoEngine<'m> {
     data: Data<'m>,
     index: Vec<JointIndex>,
     followers: Vec<FollowerIndex>,
-    /// With the linearly implicit Euler: the MuJoCo joints whose own
-    /// dissipation each step takes implicitly ([`Data::step_linearly_implicit`]);
-    /// `None`: MuJoCo's own step.
-    implicit: Option<Vec<usize>>,
+    /// With the linearly implicit Euler: the scheme on the MuJoCo joints
+    /// whose own dissipation each step takes implicitly; `None`: MuJoCo's
+    /// own step.
+    implicit: Option<LinearlyImplicit>,
 }
 
 impl<'m> MujocoEngine<'m> {
@@ -130,7 +130,10 @@ impl<'m> MujocoEngine<'m> {
                 })
             })
             .collect::<Result<Vec<_>, _>>()?;
-        self.implicit = Some(ids);
+        self.implicit = Some(LinearlyImplicit::new(
+            ids,
+            crate::bondgraph::integrate::IMPLICIT_REFRESH_STEPS,
+        ));
         Ok(self)
     }
 
@@ -158,6 +161,9 @@ impl Engine for MujocoEngine<'_> {
 
     fn reset(&mut self, q: &[f64]) -> Result<(), EngineError> {
         self.data.reset();
+        if let Some(scheme) = &mut self.implicit {
+            scheme.restart();
+        }
         let qpos = self.data.qpos_mut();
         for (ix, &qk) in self.index.iter().zip(q) {
             qpos[ix.qpos] = qk;
@@ -204,8 +210,8 @@ impl Engine for MujocoEngine<'_> {
 
     fn step(&mut self, u: &[f64]) -> Result<(), EngineError> {
         self.set_ctrl(u);
-        match &self.implicit {
-            Some(joints) => self.data.step_linearly_implicit(joints)?,
+        match &mut self.implicit {
+            Some(scheme) => scheme.step(&mut self.data)?,
             None => self.data.step()?,
         }
         Ok(())

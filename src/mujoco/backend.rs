@@ -19,7 +19,8 @@
 // - `unsafe fn gravcomp(m, body) -> f64`: the body's gravity compensation
 //   (0 before 2.3.1, which has none);
 // - `DCMOTOR_DYN: Option<u32>`: the `mjtDyn` of MuJoCo's own `dcmotor`
-//   actuator, `None` before 3.7.
+//   actuator, `None` before 3.7;
+// - `NEQDATA: usize`: `mjNEQDATA`, the numbers per equality constraint.
 //
 // Field names are the same in both versions for everything read here; a
 // field that moved would fail to compile in one of the two modules.
@@ -267,6 +268,29 @@ impl Model {
     }
     pub(super) fn dof_armature(&self) -> &[f64] {
         self.slice_f64(self.raw().dof_armature, self.nv())
+    }
+    pub(super) fn equalities(&self) -> Vec<super::Equality> {
+        let m = self.raw();
+        let n = m.neq.max(0) as usize;
+        let types = self.slice_i32(m.eq_type, n);
+        let obj1 = self.slice_i32(m.eq_obj1id, n);
+        let obj2 = self.slice_i32(m.eq_obj2id, n);
+        let data = self.slice_f64(m.eq_data, n * NEQDATA);
+        (0..n)
+            .map(|i| {
+                // mjEQ_JOINT is 2 in every version's mjtEq.
+                if types[i] == 2 {
+                    let c = &data[i * NEQDATA..i * NEQDATA + 5];
+                    super::Equality::Joint {
+                        joint1: obj1[i] as usize,
+                        joint2: usize::try_from(obj2[i]).ok(),
+                        polycoef: [c[0], c[1], c[2], c[3], c[4]],
+                    }
+                } else {
+                    super::Equality::Other(types[i])
+                }
+            })
+            .collect()
     }
     pub(super) fn joint_friction(&self, joint: usize) -> Option<(f64, f64)> {
         let m = self.raw();

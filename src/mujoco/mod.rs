@@ -176,6 +176,23 @@ pub enum Integrator {
     Other(i32),
 }
 
+/// An equality constraint of a model.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Equality {
+    /// `q1 = c0 + c1 q2 + c2 q2^2 + c3 q2^3 + c4 q2^4` (`q1 = c0` without
+    /// `joint2`): a mimic joint's.
+    Joint {
+        /// The constrained joint.
+        joint1: usize,
+        /// The joint it follows, if any.
+        joint2: Option<usize>,
+        /// `polycoef`.
+        polycoef: [f64; 5],
+    },
+    /// Any other type (`mjtEq`).
+    Other(i32),
+}
+
 /// A MuJoCo joint's type.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum JointType {
@@ -400,6 +417,8 @@ impl Model {
         /// A joint's smoothed Coulomb friction `(F, v_s)` from an armbond
         /// model's `user` numbers ([`friction`]), when it has one.
         joint_friction(joint: usize) -> Option<(f64, f64)>;
+        /// The equality constraints, in order.
+        equalities() -> Vec<Equality>;
         /// Actuator gear (6 per force output: one per actuator on a joint;
         /// the first is the ratio).
         actuator_gear() -> &[f64];
@@ -556,28 +575,82 @@ impl<'m> Data<'m> {
         each_data!(&mut self.inner, d => d.step())
     }
 
-    /// One step of semi-implicit Euler made linearly implicit in the own
-    /// dissipation of `joints` (hinges or slides): their damping and
-    /// smoothed Coulomb friction ([`friction`]), whose slope at the current
-    /// speed is `D_j = damping + F / v_s (1 - tanh^2(qd / v_s))`. After a
-    /// forward pass (accelerations `a`, mass matrix `M`), with `G = M^-1`
-    /// restricted to those joints' columns, the speeds' changes `y` over
-    /// the step solve `(I + h G_SS D) y = h a_S`, the correction torques are
-    /// `tau = -D y`, and then `qvel += h (a + G tau)`, `qpos += h qvel` (the
-    /// new speeds), `act += h act_dot`, `time += h`, and the forward pass's
-    /// accelerations are left as the solver's warm start, as `mj_step`'s
-    /// Euler leaves them. MuJoCo's own Euler treats every dof's damping
-    /// implicitly and friction (a passive force) explicitly; this is the
-    /// scheme the bond graph's [`LinearlyImplicitEuler`] steps, over
-    /// MuJoCo's forward dynamics. Every joint of the model must be a hinge
-    /// or a slide (an error names the first that is not).
-    /// `O(nv^3)` for the factorisation of `M`, plus `O(nv k)` per joint
-    /// taken implicitly.
-    ///
-    /// [`LinearlyImplicitEuler`]: crate::bondgraph::integrate::LinearlyImplicitEuler
+    /// One step of the linearly implicit Euler in the own dissipation of
+    /// `joints`, its inverse inertias computed at this step
+    /// ([`LinearlyImplicit`] with a refresh at every step).
     pub fn step_linearly_implicit(&mut self, joints: &[usize]) -> Result<(), MujocoError> {
-        let m = self.model;
-        let (nv, h, time) = (m.nv(), m.timestep(), self.time());
+        LinearlyImplicit::new(joints.to_vec(), 1).step(self)
+    }
+
+    /// Forward dynamics at the current state, without integrating.
+    pub fn forward(&mut self) -> Result<(), MujocoError> {
+        each_data!(&mut self.inner, d => d.forward())
+    }
+
+    /// Inverse dynamics: `qfrc_inverse` for the current `qpos, qvel, qacc`.
+    pub fn inverse(&mut self) -> Result<(), MujocoError> {
+        each_data!(&mut self.inner, d => d.inverse())
+    }
+
+    /// The dense joint-space inertia matrix `M(q)` (armature included), row-major
+    /// `nv x nv`, from the last forward pass.
+    pub fn full_mass_matrix(&self) -> Vec<f64> {
+        each_data!(&self.inner, d => d.full_mass_matrix())
+    }
+}
+
+/// Semi-implicit Euler made linearly implicit in the own dissipation of
+/// some joints (hinges or slides): their damping and smoothed Coulomb
+/// friction ([`friction`]), whose slope at the current speed is
+/// `D_j = damping + F / v_s (1 - tanh^2(qd / v_s))`. A step: a forward pass
+/// (accelerations `a`), then, with `G` the columns of `M^-1` on those
+/// joints, the speeds' changes `y` over the step solve
+/// `(I + h G_SS D) y = h a_S`, the correction torques are `tau = -D y`, and
+/// `qvel += h (a + G tau)`, `qpos += h qvel` (the new speeds),
+/// `act += h act_dot`, `time += h`; the forward pass's accelerations are left
+/// as the solver's warm start, as `mj_step`'s Euler leaves them. `G`
+/// depends on the configuration only and is computed (a factorisation of
+/// `M`, `O(nv^3)`, and a solve per joint) at the first step and every
+/// `every` steps after; the steps between use it (a W-method).
+///
+/// MuJoCo's own Euler treats every dof's damping implicitly and friction
+/// (a passive force) explicitly; this is the scheme of the bond graph's
+/// [`LinearlyImplicitEuler`], over MuJoCo's forward dynamics. Every joint
+/// of the model must be a hinge or a slide (an error names the first that
+/// is not).
+///
+/// [`LinearlyImplicitEuler`]: crate::bondgraph::integrate::LinearlyImplicitEuler
+#[derive(Debug, Clone)]
+pub struct LinearlyImplicit {
+    joints: Vec<usize>,
+    every: u64,
+    steps: u64,
+    /// `G`, `nv x k`, from the last refresh (empty before the first).
+    columns: Option<nalgebra::DMatrix<f64>>,
+}
+
+impl LinearlyImplicit {
+    /// The scheme on MuJoCo joints `joints`, refreshing `G` every `every`
+    /// steps (at least 1).
+    pub fn new(joints: Vec<usize>, every: u64) -> LinearlyImplicit {
+        LinearlyImplicit {
+            joints,
+            every: every.max(1),
+            steps: 0,
+            columns: None,
+        }
+    }
+
+    /// As at a new run: the next step computes `G` afresh.
+    pub fn restart(&mut self) {
+        self.steps = 0;
+        self.columns = None;
+    }
+
+    /// One step of `data`.
+    pub fn step(&mut self, data: &mut Data<'_>) -> Result<(), MujocoError> {
+        let m = data.model;
+        let (nv, h, time) = (m.nv(), m.timestep(), data.time());
         let fail = |message: String| MujocoError::Simulation { time, message };
         for jt in 0..m.njnt() {
             if !matches!(m.joint_type(jt), JointType::Hinge | JointType::Slide) {
@@ -587,40 +660,63 @@ impl<'m> Data<'m> {
                 )));
             }
         }
-        if let Some(&j) = joints.iter().find(|&&j| j >= m.njnt()) {
+        if let Some(&j) = self.joints.iter().find(|&&j| j >= m.njnt()) {
             return Err(fail(format!(
                 "joint #{j} is not in the model (it has {})",
                 m.njnt()
             )));
         }
-        self.forward()?;
-        let dofs: Vec<usize> = joints.iter().map(|&j| m.joint_dof_adr(j)).collect();
+        data.forward()?;
+        let dofs: Vec<usize> = self.joints.iter().map(|&j| m.joint_dof_adr(j)).collect();
         let k = dofs.len();
-        let qvel = self.qvel();
-        let damping = m.dof_damping();
-        let slopes: Vec<f64> = joints
-            .iter()
-            .zip(&dofs)
-            .map(|(&j, &d)| {
-                damping[d]
-                    + m.joint_friction(j).map_or(0.0, |(force, speed)| {
-                        let t = (qvel[d] / speed).tanh();
-                        force / speed * (1.0 - t * t)
-                    })
-            })
-            .collect();
-        let a = self.qacc().to_vec();
+        let a = data.qacc().to_vec();
         let mut dv: Vec<f64> = a.iter().map(|v| h * v).collect();
         if k > 0 {
-            let mass = nalgebra::DMatrix::from_row_slice(nv, nv, &self.full_mass_matrix());
-            let chol = mass
-                .cholesky()
-                .ok_or_else(|| fail("the mass matrix is not positive definite".into()))?;
-            let mut e = nalgebra::DMatrix::<f64>::zeros(nv, k);
-            for (j, &d) in dofs.iter().enumerate() {
-                e[(d, j)] = 1.0;
+            let qvel = data.qvel();
+            let damping = m.dof_damping();
+            let slopes: Vec<f64> = self
+                .joints
+                .iter()
+                .zip(&dofs)
+                .map(|(&j, &d)| {
+                    damping[d]
+                        + m.joint_friction(j).map_or(0.0, |(force, speed)| {
+                            let t = (qvel[d] / speed).tanh();
+                            force / speed * (1.0 - t * t)
+                        })
+                })
+                .collect();
+            let refresh = self.steps.is_multiple_of(self.every) || self.columns.is_none();
+            if refresh {
+                let mass = nalgebra::DMatrix::from_row_slice(nv, nv, &data.full_mass_matrix());
+                let chol = mass
+                    .cholesky()
+                    .ok_or_else(|| fail("the mass matrix is not positive definite".into()))?;
+                let mut e = nalgebra::DMatrix::<f64>::zeros(nv, k);
+                for (j, &d) in dofs.iter().enumerate() {
+                    e[(d, j)] = 1.0;
+                }
+                let mut g = chol.solve(&e);
+                // Under joint equalities (mimic joints) a torque moves the
+                // joints they tie as well: the response with the
+                // constraints held exactly, `G - A (J A)^-1 J G` with
+                // `A = M^-1 J^T`, the bond graph's, where the follower is a
+                // transformer of its leader. MuJoCo's soft constraints
+                // approach it as they stiffen.
+                let rows = equality_jacobian(m, data.qpos())
+                    .map_err(|t| fail(format!("an equality constraint of type {t} (mjtEq) is in the model: the linearly implicit Euler handles joint equalities only")))?;
+                if let Some(jac) = rows {
+                    let a = chol.solve(&jac.transpose());
+                    let s = &jac * &a;
+                    let coupled = s
+                        .lu()
+                        .solve(&(&jac * &g))
+                        .ok_or_else(|| fail("the equality constraints are dependent".into()))?;
+                    g -= &a * coupled;
+                }
+                self.columns = Some(g);
             }
-            let g = chol.solve(&e);
+            let g = self.columns.as_ref().expect("computed above");
             let mut w = nalgebra::DMatrix::<f64>::identity(k, k);
             for (i, &di) in dofs.iter().enumerate() {
                 for (j, s) in slopes.iter().enumerate() {
@@ -640,36 +736,50 @@ impl<'m> Data<'m> {
                 }
             }
         }
-        for (v, d) in self.qvel_mut().iter_mut().zip(&dv) {
+        self.steps += 1;
+        for (v, d) in data.qvel_mut().iter_mut().zip(&dv) {
             *v += d;
         }
         for jt in 0..m.njnt() {
             let (p, d) = (m.joint_qpos_adr(jt), m.joint_dof_adr(jt));
-            let v = self.qvel()[d];
-            self.qpos_mut()[p] += h * v;
+            let v = data.qvel()[d];
+            data.qpos_mut()[p] += h * v;
         }
-        let act_dot = self.act_dot().to_vec();
-        for (x, r) in self.act_mut().iter_mut().zip(&act_dot) {
+        let act_dot = data.act_dot().to_vec();
+        for (x, r) in data.act_mut().iter_mut().zip(&act_dot) {
             *x += h * r;
         }
-        self.qacc_warmstart_mut().copy_from_slice(&a);
-        each_data!(&mut self.inner, d => d.set_time(time + h));
+        data.qacc_warmstart_mut().copy_from_slice(&a);
+        each_data!(&mut data.inner, d => d.set_time(time + h));
         Ok(())
     }
+}
 
-    /// Forward dynamics at the current state, without integrating.
-    pub fn forward(&mut self) -> Result<(), MujocoError> {
-        each_data!(&mut self.inner, d => d.forward())
+/// The Jacobian of a model's joint equalities at `qpos` (one row each:
+/// `dq1 - p'(q2) dq2`), `None` without equalities, or the type of the first
+/// equality that is not a joint's.
+fn equality_jacobian(m: &Model, qpos: &[f64]) -> Result<Option<nalgebra::DMatrix<f64>>, i32> {
+    let eqs = m.equalities();
+    if eqs.is_empty() {
+        return Ok(None);
     }
-
-    /// Inverse dynamics: `qfrc_inverse` for the current `qpos, qvel, qacc`.
-    pub fn inverse(&mut self) -> Result<(), MujocoError> {
-        each_data!(&mut self.inner, d => d.inverse())
+    let mut jac = nalgebra::DMatrix::<f64>::zeros(eqs.len(), m.nv());
+    for (i, e) in eqs.iter().enumerate() {
+        match e {
+            Equality::Joint {
+                joint1,
+                joint2,
+                polycoef: c,
+            } => {
+                jac[(i, m.joint_dof_adr(*joint1))] += 1.0;
+                if let Some(j2) = joint2 {
+                    let q = qpos[m.joint_qpos_adr(*j2)];
+                    let slope = c[1] + q * (2.0 * c[2] + q * (3.0 * c[3] + q * 4.0 * c[4]));
+                    jac[(i, m.joint_dof_adr(*j2))] -= slope;
+                }
+            }
+            Equality::Other(t) => return Err(*t),
+        }
     }
-
-    /// The dense joint-space inertia matrix `M(q)` (armature included), row-major
-    /// `nv x nv`, from the last forward pass.
-    pub fn full_mass_matrix(&self) -> Vec<f64> {
-        each_data!(&self.inner, d => d.full_mass_matrix())
-    }
+    Ok(Some(jac))
 }

@@ -74,4 +74,7 @@ unsafe fn gravcomp(_m: &ffi::mjModel, _body: usize) -> f64 {
 /// No `dcmotor` actuator before 3.7.
 const DCMOTOR_DYN: Option<u32> = None;
 
+/// `mjNEQDATA` in 2.2.2's `mjmodel.h`: numbers per equality constraint.
+const NEQDATA: usize = 11;
+
 include!("backend.rs");

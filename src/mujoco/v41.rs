@@ -105,4 +105,7 @@ unsafe fn gravcomp(m: &ffi::mjModel, body: usize) -> f64 {
 /// MuJoCo's own `dcmotor` actuator.
 const DCMOTOR_DYN: Option<u32> = Some(ffi::mjDYN_DCMOTOR);
 
+/// `mjNEQDATA` in 4.1.0's `mjmodel.h`: numbers per equality constraint.
+const NEQDATA: usize = 12;
+
 include!("backend.rs");
