@@ -388,19 +388,33 @@ impl SemiImplicitEuler {
             Some(f) => self.dx.copy_from_slice(f),
             None => sys.rhs(t, x, &mut self.dx)?,
         }
-        for i in 0..n {
-            if !sys.is_position(i) {
-                x[i] += h * self.dx[i];
-            }
-        }
-        sys.position_rhs(t, x, &mut self.tmp)?;
-        for i in 0..n {
-            if sys.is_position(i) {
-                x[i] += h * self.tmp[i];
-            }
-        }
-        Ok(())
+        symplectic_update(sys, t, x, h, &self.dx, &mut self.tmp)
     }
+}
+
+/// The semi-implicit update given the momentum-like states' rates `dx`:
+/// those states advance by `h dx`, then the position-like ones by `h`
+/// times their rates at (old positions, new momenta), read into `tmp`.
+fn symplectic_update(
+    sys: &mut dyn OdeSystem,
+    t: f64,
+    x: &mut [f64],
+    h: f64,
+    dx: &[f64],
+    tmp: &mut [f64],
+) -> Result<(), IntegrateError> {
+    for (i, xi) in x.iter_mut().enumerate() {
+        if !sys.is_position(i) {
+            *xi += h * dx[i];
+        }
+    }
+    sys.position_rhs(t, x, tmp)?;
+    for (i, xi) in x.iter_mut().enumerate() {
+        if sys.is_position(i) {
+            *xi += h * tmp[i];
+        }
+    }
+    Ok(())
 }
 
 impl Integrator for SemiImplicitEuler {
@@ -499,18 +513,7 @@ impl LinearlyImplicitEuler {
         let refresh = self.steps.is_multiple_of(self.every);
         self.steps += 1;
         sys.implicit_rates(t, x, h, refresh, &mut self.dx)?;
-        for i in 0..n {
-            if !sys.is_position(i) {
-                x[i] += h * self.dx[i];
-            }
-        }
-        sys.position_rhs(t, x, &mut self.tmp)?;
-        for i in 0..n {
-            if sys.is_position(i) {
-                x[i] += h * self.tmp[i];
-            }
-        }
-        Ok(())
+        symplectic_update(sys, t, x, h, &self.dx, &mut self.tmp)
     }
 }
 

@@ -547,9 +547,30 @@ impl<'m> Data<'m> {
             .any(|(w, b)| w.number > *b);
         if raised {
             let message = super::take_warning().unwrap_or_else(|| "unspecified warning".into());
+            let message = name_dof(self.model, message);
             return Err(MujocoError::Simulation { time, message });
         }
         Ok(())
+    }
+}
+
+/// MuJoCo's warning with the joint of the degree of freedom it names by
+/// index only (`Inertia matrix is too close to singular at DOF 22`): the
+/// joint whose first dof is the last at or below it. `O(joints)`.
+fn name_dof(m: &Model, message: String) -> String {
+    let Some(rest) = message.split("at DOF ").nth(1) else {
+        return message;
+    };
+    let digits: String = rest.chars().take_while(|c| c.is_ascii_digit()).collect();
+    let Ok(dof) = digits.parse::<usize>() else {
+        return message;
+    };
+    let joint = (0..m.njnt())
+        .filter(|&j| m.joint_dof_adr(j) <= dof)
+        .max_by_key(|&j| m.joint_dof_adr(j));
+    match joint.and_then(|j| m.joint_name(j)) {
+        Some(name) => format!("{message} (DOF {dof} is joint `{name}`)"),
+        None => message,
     }
 }
 
