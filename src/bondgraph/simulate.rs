@@ -132,11 +132,6 @@ impl<'m> System<'m> {
         Ok(())
     }
 
-    /// Whether any dissipator is taken implicitly.
-    pub fn has_implicit(&self) -> bool {
-        !self.implicit.is_empty()
-    }
-
     /// The responses `r_j` of the model's rates at `(t, x)` to a unit
     /// effort on each implicit dissipator's input, `dx` the rates at the
     /// inputs as set: exact differences, because the rates are affine in

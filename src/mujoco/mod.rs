@@ -652,19 +652,23 @@ impl LinearlyImplicit {
         let m = data.model;
         let (nv, h, time) = (m.nv(), m.timestep(), data.time());
         let fail = |message: String| MujocoError::Simulation { time, message };
-        for jt in 0..m.njnt() {
-            if !matches!(m.joint_type(jt), JointType::Hinge | JointType::Slide) {
+        // The model does not change: its joints are checked at a run's
+        // first step, not at every step.
+        if self.steps == 0 {
+            for jt in 0..m.njnt() {
+                if !matches!(m.joint_type(jt), JointType::Hinge | JointType::Slide) {
+                    return Err(fail(format!(
+                        "joint {} is not a hinge or a slide: the linearly implicit Euler steps hinge and slide joints only",
+                        m.joint_name(jt).unwrap_or_else(|| format!("#{jt}"))
+                    )));
+                }
+            }
+            if let Some(&j) = self.joints.iter().find(|&&j| j >= m.njnt()) {
                 return Err(fail(format!(
-                    "joint {} is not a hinge or a slide: the linearly implicit Euler steps hinge and slide joints only",
-                    m.joint_name(jt).unwrap_or_else(|| format!("#{jt}"))
+                    "joint #{j} is not in the model (it has {})",
+                    m.njnt()
                 )));
             }
-        }
-        if let Some(&j) = self.joints.iter().find(|&&j| j >= m.njnt()) {
-            return Err(fail(format!(
-                "joint #{j} is not in the model (it has {})",
-                m.njnt()
-            )));
         }
         data.forward()?;
         let dofs: Vec<usize> = self.joints.iter().map(|&j| m.joint_dof_adr(j)).collect();
