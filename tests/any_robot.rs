@@ -634,3 +634,47 @@ fn the_mass_matrix_diagonal_alone_is_the_whole_matrixs_diagonal_to_the_bit() {
         }
     }
 }
+
+#[test]
+fn the_mass_matrix_product_is_the_matrix_times_the_vector() {
+    // The plausibility check multiplies `M(q) qdd` 400 times per motion;
+    // the product alone is O(bodies x joints). A bug that dropped a body,
+    // a component or the rotors, or transposed a Jacobian, departs by far
+    // more than the rounding of a reordered sum. The scale is the bound
+    // every body's share obeys, |(J^T I J v)_k| <= sqrt(M_kk v^T M v)
+    // (Cauchy-Schwarz in the inertia's metric), so cancellation between
+    // bodies cannot make a correct sum look wrong; rounding is then about
+    // (joints + 6 bodies) x 1.1e-16 of it, and the bound is 1e-12.
+    let mut rng = common::Rng(0x2545F4914F6CDD1D);
+    let arm = armbond::arm::robot(
+        &armbond::arm::params::ArmParams::builtin(),
+        armbond::arm::params::LoadMode::Harvest,
+    )
+    .unwrap();
+    let mut robots = vec![arm];
+    for name in ROBOTS {
+        robots.push(Robot::from_urdf_file(&path(&format!("{name}.urdf")), None).unwrap());
+    }
+    for robot in &robots {
+        let n = robot.joints.len();
+        for _ in 0..20 {
+            let q = rng.pose(robot);
+            let v: Vec<f64> = rng.pose(robot).iter().map(|x| x - 0.1).collect();
+            let m = robot.mass_matrix(&q);
+            let got = robot.mass_matrix_times(&q, &v);
+            let want = &m * nalgebra::DVector::from_column_slice(&v);
+            let energy = want.dot(&nalgebra::DVector::from_column_slice(&v));
+            assert!(energy > 0.0, "{}", robot.name);
+            assert_eq!(got.len(), n);
+            for (k, gk) in got.iter().enumerate() {
+                let want = want[k];
+                let scale = (m[(k, k)] * energy).sqrt();
+                assert!(
+                    (gk - want).abs() <= 1e-12 * scale,
+                    "{} joint {k}: {gk} against {want}",
+                    robot.name
+                );
+            }
+        }
+    }
+}

@@ -1083,46 +1083,75 @@ pub fn default_timestep(robot: &Robot, q0: &[f64]) -> Result<f64, FastDrive> {
     }
 }
 
-/// The most `h x sum of rate_k` over the joints whose own dissipation the
-/// linearly implicit Euler leaves explicit, `rate_k = c_k (M^-1)_kk` the
-/// joint's decay rate on the inertia it moves with the others free
-/// (damping and Coulomb friction's slope at rest, [`Robot::dissipation_at`]).
-/// That sum bounds the fastest mode of the explicit dissipation (the
-/// largest eigenvalue of `M^-1 D`, a matrix similar to a positive
-/// semi-definite one, is at most its trace), so the explicit part stays
-/// at a quarter of explicit Euler's limit of 2, the margin
-/// [`default_timestep`] keeps; each joint taken costs the bond graph one
-/// more evaluation per step, so no more are taken than that needs.
+/// The most `h x lambda_max` the joints whose own dissipation the linearly
+/// implicit Euler leaves explicit may reach, `lambda_max` the fastest mode
+/// of their dissipation: the largest eigenvalue of `M^-1 D` with `D` their
+/// damping and Coulomb friction's slope at rest ([`Robot::dissipation_at`])
+/// and the taken joints' slopes zero. A quarter of explicit Euler's limit
+/// of 2, the margin [`default_timestep`] keeps. Each joint taken costs both
+/// engines a column of inverse inertias at every refresh and a row and
+/// column of the `k x k` solve of every step, so no more are taken than
+/// that needs (the trace of `M^-1 D`, the sum of the joints' own rates,
+/// bounds the same eigenvalue but by far too much: 90 against 12.5 on
+/// tiago_dual, where the bound took 84 of its 101 joints and the
+/// eigenvalue takes 70).
 pub const EXPLICIT_DISSIPATION_STEP: f64 = 0.5;
+
+/// Sweeps allowed to the symmetric eigenvalue iteration of
+/// [`stiff_joints`]: it converges in a few per eigenvalue, so this only
+/// bounds a matrix it cannot converge on (then taken as too fast).
+const EIGEN_ITERATIONS: usize = 10_000;
 
 /// The joints (indices, fastest first) the linearly implicit Euler takes
 /// implicitly at step `h` from `q`: the fewest fastest-decaying joints
-/// whose removal leaves `h x sum of the others' rates` at most
-/// [`EXPLICIT_DISSIPATION_STEP`]. Empty when the mass matrix is singular
-/// (the step check then names the problem). `O(bodies x joints^2 +
-/// joints^3)`.
+/// (by `c_k (M^-1)_kk`) whose removal leaves `h x lambda_max` of the rest
+/// at most [`EXPLICIT_DISSIPATION_STEP`]. The eigenvalue is that of the
+/// symmetric `D^1/2 M^-1 D^1/2` over the joints left; it only falls as
+/// joints are taken (a principal submatrix's largest eigenvalue is at
+/// most the matrix's), so the count is found by bisection. Empty when the
+/// mass matrix is singular (the step check then names the problem).
+/// `O(bodies x joints^2 + joints^3 log joints)`.
 pub fn stiff_joints(robot: &Robot, q: &[f64], h: f64) -> Vec<usize> {
-    let Some(parts) = robot.dissipation_at(q, &[]) else {
+    let Some(inv) = robot.mass_matrix(q).try_inverse() else {
         return Vec::new();
     };
-    let mut rates: Vec<(usize, f64)> = parts
-        .iter()
-        .enumerate()
-        .filter(|(_, (slope, inertia))| *slope > 0.0 && *inertia > 0.0)
-        .map(|(k, (slope, inertia))| (k, slope / inertia))
+    let slope = robot.dissipation_slopes(&[]);
+    let mut order: Vec<(usize, f64)> = (0..robot.joints.len())
+        .filter(|&k| slope[k] > 0.0 && inv[(k, k)] > 0.0)
+        .map(|k| (k, slope[k] * inv[(k, k)]))
         .filter(|(_, r)| r.is_finite())
         .collect();
-    rates.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
-    let mut left: f64 = rates.iter().map(|(_, r)| r).sum();
-    let mut taken = Vec::new();
-    for (k, r) in rates {
-        if h * left <= EXPLICIT_DISSIPATION_STEP {
-            break;
+    order.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    let fastest_left = |taken: usize| -> f64 {
+        let rest = &order[taken..];
+        if rest.is_empty() {
+            return 0.0;
         }
-        taken.push(k);
-        left -= r;
+        let a = nalgebra::DMatrix::from_fn(rest.len(), rest.len(), |i, j| {
+            let (p, r) = (rest[i].0, rest[j].0);
+            slope[p].sqrt() * inv[(p, r)] * slope[r].sqrt()
+        });
+        // A non-finite entry (an inertia at the edge of singular) has no
+        // eigenvalue to find, and the iteration is bounded: either way
+        // the joints left count as too fast.
+        if !a.iter().all(|v| v.is_finite()) {
+            return f64::INFINITY;
+        }
+        nalgebra::SymmetricEigen::try_new(a, f64::EPSILON, EIGEN_ITERATIONS)
+            .map_or(f64::INFINITY, |e| e.eigenvalues.max())
+    };
+    let ok = |taken: usize| h * fastest_left(taken) <= EXPLICIT_DISSIPATION_STEP;
+    // The fewest `taken` with `ok(taken)`: `ok(order.len())` holds.
+    let (mut lo, mut hi) = (0, order.len());
+    while lo < hi {
+        let mid = lo + (hi - lo) / 2;
+        if ok(mid) {
+            hi = mid;
+        } else {
+            lo = mid + 1;
+        }
     }
-    taken
+    order[..lo].iter().map(|&(k, _)| k).collect()
 }
 
 /// `a`, `b` and `c`: the robot's joints `joints`, named.
@@ -1255,6 +1284,8 @@ pub const PLAUSIBILITY_SAMPLES: usize = 400;
 
 /// The first joint (by the largest shortfall) whose needed effort exceeds
 /// what its drive or effort limit gives along `traj`, as a sentence.
+/// `O(samples x bodies x joints)` per motion: `M qdd` is a product, never
+/// the matrix.
 fn effort_shortfall(robot: &Robot, gravity: f64, traj: &Trajectory) -> Option<String> {
     let n = robot.joints.len();
     let mut g = vec![0.0; n];
@@ -1264,10 +1295,11 @@ fn effort_shortfall(robot: &Robot, gravity: f64, traj: &Trajectory) -> Option<St
         let t = traj.duration() * i as f64 / PLAUSIBILITY_SAMPLES as f64;
         let r = traj.at(t);
         let q: Vec<f64> = r.iter().map(|x| x.q).collect();
-        let m = robot.mass_matrix(&q);
+        let qdd: Vec<f64> = r.iter().map(|x| x.qdd).collect();
+        let inertial = robot.mass_matrix_times(&q, &qdd);
         robot.gravity_torques(&q, gravity, &mut g);
         for (k, j) in robot.joints.iter().enumerate() {
-            let inertial: f64 = (0..n).map(|c| m[(k, c)] * r[c].qdd).sum();
+            let inertial = inertial[k];
             let coulomb = j.friction.map_or(0.0, |f| -f.torque(r[k].qd));
             let needed = (inertial + j.damping * r[k].qd + coulomb + g[k]).abs();
             let available = match (&j.drive, j.effort) {

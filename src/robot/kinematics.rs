@@ -315,16 +315,54 @@ impl Robot {
     pub fn dissipation_at(&self, q: &[f64], extra: &[f64]) -> Option<Vec<(f64, f64)>> {
         let inv = self.mass_matrix(q).try_inverse()?;
         Some(
-            self.joints
-                .iter()
+            self.dissipation_slopes(extra)
+                .into_iter()
                 .enumerate()
-                .map(|(k, j)| {
-                    let friction = j.friction.map_or(0.0, |f| f.force / f.speed);
-                    let slope = j.damping + friction + extra.get(k).copied().unwrap_or(0.0);
-                    (slope, 1.0 / inv[(k, k)])
-                })
+                .map(|(k, slope)| (slope, 1.0 / inv[(k, k)]))
                 .collect(),
         )
+    }
+
+    /// Each joint's own dissipation's slope at rest, `damping + F / v_s +
+    /// extra[k]` (N m s/rad or N s/m; see [`Robot::dissipation_at`]).
+    pub fn dissipation_slopes(&self, extra: &[f64]) -> Vec<f64> {
+        self.joints
+            .iter()
+            .enumerate()
+            .map(|(k, j)| {
+                let friction = j.friction.map_or(0.0, |f| f.force / f.speed);
+                j.damping + friction + extra.get(k).copied().unwrap_or(0.0)
+            })
+            .collect()
+    }
+
+    /// `M(q) v` (kg m^2 times `v`'s unit per joint) without forming `M`:
+    /// each body's six velocity components under `v` (`J_b v`), then their
+    /// momenta back through the same Jacobian (`J_b^T I_b J_b v`), plus the
+    /// rotors' `Je N^2 v_k`. `O(bodies x joints)`, where the matrix is
+    /// `O(bodies x joints^2)`: for a 101-joint robot that is what a
+    /// plausibility check sampled 400 times per motion can afford. The sums
+    /// are in another order than [`Robot::mass_matrix`]'s, so the two agree
+    /// to rounding, not to the bit.
+    pub fn mass_matrix_times(&self, q: &[f64], v: &[f64]) -> Vec<f64> {
+        let n = self.joints.len();
+        let mut jac = vec![0.0; self.n_jacobian_entries()];
+        self.jacobians(q, &mut jac);
+        let mut out: Vec<f64> = (0..n)
+            .map(|k| self.reflected_rotor_inertia(k) * v[k])
+            .collect();
+        for (bi, b) in self.bodies.iter().enumerate() {
+            for c in 0..6 {
+                let inertia = if c < 3 { b.mass } else { b.principal[c - 3] };
+                let row = &jac[self.jacobian_entry(bi, c, 0)..][..n];
+                let speed: f64 = row.iter().zip(v).map(|(j, x)| j * x).sum();
+                let momentum = inertia * speed;
+                for (o, j) in out.iter_mut().zip(row) {
+                    *o += j * momentum;
+                }
+            }
+        }
+        out
     }
 
     /// The diagonal of [`Robot::mass_matrix`] at `q` (each joint's
