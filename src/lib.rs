@@ -7,6 +7,7 @@ pub mod bondgraph;
 pub mod cli;
 pub mod harness;
 pub mod input;
+pub mod linalg;
 pub mod mujoco;
 pub mod names;
 pub mod output;

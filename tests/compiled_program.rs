@@ -509,3 +509,75 @@ fn the_sparse_form_grows_linearly_with_a_chain() {
     assert!(chains[2].model.program_stats().sparse);
     assert!(!chains[0].model.program_stats().sparse);
 }
+
+#[test]
+fn an_input_response_is_two_evaluations_difference_to_the_bit() {
+    // The linearly implicit Euler needs each implicit input's effect on
+    // every rate; re-running only what the input reaches and substituting
+    // with the evaluation's factors must give the bits two evaluations
+    // give, and leave the workspace as the base evaluation left it (its
+    // rates and every hot signal, read again, unchanged). In both forms,
+    // the reuse taken for every input of these graphs (none reaches a
+    // mass matrix), so the cheap path is what is tested.
+    let mut rng = Rng(0x1A9_7E5);
+    let mut cases = robots();
+    cases.push(("chain32".to_owned(), chain(32)));
+    for (name, g) in cases {
+        for form in [SystemForm::Dense, SystemForm::Sparse] {
+            let m = Model::compile_form(g.model.graph().clone(), form).unwrap();
+            let (mut ws, mut full) = (m.workspace(), m.workspace());
+            for point in 0..4 {
+                let (x, u) = random_point(&mut rng, &g);
+                let n = x.len();
+                let mut dx = vec![0.0; n];
+                // A stage (what the integrator refreshes from), then a full
+                // evaluation, whose every bond signal can be read back.
+                let all = point % 2 == 1;
+                if all {
+                    m.evaluate(&mut ws, 0.3, &x, &u, &mut dx).unwrap();
+                } else {
+                    m.evaluate_rates(&mut ws, 0.3, &x, &u, &mut dx).unwrap();
+                }
+                let hot = |ws: &armbond::bondgraph::Workspace| -> Vec<u64> {
+                    if !all {
+                        return Vec::new();
+                    }
+                    m.graph()
+                        .bond_ids()
+                        .flat_map(|b| [ws.effort(b).to_bits(), ws.flow(b).to_bits()])
+                        .collect()
+                };
+                let before = hot(&ws);
+                for input in 0..u.len() {
+                    let mut got = vec![0.0; n];
+                    let reused = m
+                        .input_response(&mut ws, 0.3, &x, &u, &dx, input, &mut got)
+                        .unwrap();
+                    assert!(reused, "{name} {form:?}: input {input} evaluated");
+                    let mut raised = u.clone();
+                    raised[input] += 1.0;
+                    let mut want = vec![0.0; n];
+                    m.evaluate_rates(&mut full, 0.3, &x, &raised, &mut want)
+                        .unwrap();
+                    for (k, (w, d)) in want.iter_mut().zip(&dx).enumerate() {
+                        *w -= d;
+                        assert_eq!(
+                            got[k].to_bits(),
+                            w.to_bits(),
+                            "{name} {form:?}: input {input}, rate {k}: {} against {w}",
+                            got[k]
+                        );
+                    }
+                    assert!(hot(&ws) == before, "{name} {form:?}: workspace moved");
+                }
+                let mut again = vec![0.0; n];
+                m.evaluate_rates(&mut full, 0.3, &x, &u, &mut again)
+                    .unwrap();
+                assert_eq!(
+                    again.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    dx.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+                );
+            }
+        }
+    }
+}

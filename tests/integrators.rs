@@ -260,3 +260,40 @@ fn mujocos_euler_with_damping_is_the_linearly_implicit_euler_on_every_damped_joi
         c.qvel()
     );
 }
+
+/// The bond-graph engine's step may start from the rates its `evaluate`
+/// just computed (the harness samples every step, then steps): for the
+/// linearly implicit Euler that skips its own first evaluation and reads
+/// the input responses off the sampled one, and the run must be the same,
+/// bit for bit, as one that evaluates afresh at each step, refreshes
+/// included (1,000 steps: 100 refreshes).
+#[test]
+fn the_linearly_implicit_euler_from_evaluated_rates_changes_nothing() {
+    use armbond::harness::bondgraph_engine::{BondGraphEngine, Scheme, robot_dissipators};
+    use armbond::harness::engine::Engine;
+    use armbond::robot::bondgraph::RobotGraph;
+    use armbond::robot::{Integrator as Kind, Robot};
+    let f = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/robots/damping.urdf");
+    let robot = Robot::from_urdf_file(&f, None).unwrap();
+    let n = robot.joints.len();
+    let g = RobotGraph::build(robot, 9.80665).unwrap();
+    let all: Vec<usize> = (0..n).collect();
+    let engine = || {
+        BondGraphEngine::new(&g, Scheme::Fixed(Kind::LinearlyImplicitEuler), 1e-3)
+            .unwrap()
+            .implicit(robot_dissipators(&g, &all).unwrap())
+            .unwrap()
+    };
+    assert!(!robot_dissipators(&g, &all).unwrap().is_empty());
+    let (mut a, mut b) = (engine(), engine());
+    let q0 = vec![0.2; n];
+    a.reset(&q0).unwrap();
+    b.reset(&q0).unwrap();
+    for k in 0..1000 {
+        let u: Vec<f64> = (0..n).map(|j| (k as f64 * 0.01 + j as f64).sin()).collect();
+        a.evaluate(&u).unwrap();
+        a.step(&u).unwrap();
+        b.step(&u).unwrap();
+    }
+    assert_eq!(a.state(), b.state());
+}

@@ -551,3 +551,69 @@ fn a_step_refused_for_a_joints_own_damping_names_the_joint_and_its_inertia() {
     assert_eq!(out.status.code(), Some(0), "{stderr}");
     assert!(!stderr.contains("unstable"), "{stderr}");
 }
+
+/// The linearly implicit Euler computes the inverse inertias `G` of its
+/// implicit joints every `IMPLICIT_REFRESH_STEPS` steps and is stable
+/// while the true `G` stays within a factor 2 of the one used (the
+/// eigenvalues of `G_used^-1 G_true` in (0, 2)). On the published robots
+/// that take the most joints implicitly, at 20 random poses each, moving
+/// every joint by 1e-2 rad (more than twice what a default sweep moves a
+/// joint in one refresh window, 4.4e-3 rad) keeps those eigenvalues below
+/// 1.2, far from 2 (the side where a stiff mode's amplification `1 -
+/// lambda` leaves (-1, 1)). The low side is no threat: an eigenvalue near
+/// 0 (icub_reduced reaches 0.13 near a wrist singularity) only slows that
+/// mode's decay within the window. 2.5e-2 rad (what a window five times
+/// longer would allow) already takes icub_reduced's past 2 at some poses,
+/// which is why the window is not longer.
+#[test]
+fn the_implicit_refresh_window_keeps_the_inverse_inertias_within_the_stable_factor() {
+    use armbond::bondgraph::integrate::IMPLICIT_REFRESH_STEPS;
+    use armbond::harness::scenario::stiff_joints;
+    use armbond::harness::trajectory::{SWEEP_DURATION, SWEEP_RAMP, SWEEP_STROKE};
+    use armbond::robot::Robot;
+    let h = 1e-3;
+    let window = IMPLICIT_REFRESH_STEPS as f64 * h;
+    let sweep_speed = SWEEP_STROKE.0 / (SWEEP_DURATION - SWEEP_RAMP);
+    let moved = 1e-2;
+    assert!(moved >= 2.0 * sweep_speed * window, "{sweep_speed} rad/s");
+    let mut rng = common::Rng(0xB0A7_5EED);
+    for rel in [
+        "tiago_description/robots/tiago_dual.urdf",
+        "tiago_description/robots/tiago.urdf",
+        "talos_data/robots/talos_full_v2.urdf",
+        "icub_description/robots/icub_reduced.urdf",
+    ] {
+        let robot = Robot::from_urdf_file(&common::published(rel), None).unwrap();
+        let rest: Vec<f64> = robot.joints.iter().map(|j| j.rest()).collect();
+        let s = stiff_joints(&robot, &rest, h);
+        assert!(!s.is_empty(), "{rel}");
+        let block = |q: &[f64]| {
+            let g = robot.mass_matrix(q).try_inverse().unwrap();
+            nalgebra::DMatrix::from_fn(s.len(), s.len(), |i, j| g[(s[i], s[j])])
+        };
+        let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+        for _ in 0..20 {
+            let q = rng.pose(&robot);
+            let moved_q: Vec<f64> = q
+                .iter()
+                .map(|x| x + moved * if rng.next() < 0.5 { 1.0 } else { -1.0 })
+                .collect();
+            let used = block(&q);
+            let truth = block(&moved_q);
+            // G_used^-1 G_true is similar to the symmetric
+            // L^-1 G_true L^-T, G_used = L L^T.
+            let l_inv = used.cholesky().unwrap().l().try_inverse().unwrap();
+            let a = &l_inv * truth * l_inv.transpose();
+            let a = (&a + a.transpose()) * 0.5;
+            for e in a.symmetric_eigenvalues().iter() {
+                lo = lo.min(*e);
+                hi = hi.max(*e);
+            }
+        }
+        eprintln!(
+            "{rel}: {} joints implicit, eigenvalues {lo:.3} to {hi:.3}",
+            s.len()
+        );
+        assert!(lo > 0.0 && hi < 1.5, "{rel}: {lo} to {hi}");
+    }
+}

@@ -443,6 +443,51 @@ impl Model {
         self.run(Part::Stage, ws, t, x, u, dx)
     }
 
+    /// The state rates' response to input `input` raised by one,
+    /// `rates(t, x, u + e_input) - rates(t, x, u)`, into `out`, where `ws`
+    /// holds an evaluation at `(t, x, u)` (by [`Model::evaluate`] or
+    /// [`Model::evaluate_rates`]) whose rates were `dx`; `ws` holds that
+    /// evaluation again afterwards. The same bits as the two evaluations
+    /// (the difference is exact for an input the rates are affine in, an
+    /// effort or flow source's value), at the cost of what the input
+    /// changes: the instructions it reaches, run up and back, and a
+    /// substitution with the factors the evaluation left, where a full
+    /// evaluation runs every instruction and factors the implicit system
+    /// again. Where those factors cannot be reused (the input reaches the
+    /// implicit matrix, or a pivoting LU solved it) it makes the two
+    /// evaluations, and then one more to restore `ws`. `Ok(true)` when the
+    /// factors were reused, `Ok(false)` when it evaluated.
+    #[allow(clippy::too_many_arguments)]
+    pub fn input_response(
+        &self,
+        ws: &mut Workspace,
+        t: f64,
+        x: &[f64],
+        u: &[f64],
+        dx: &[f64],
+        input: usize,
+        out: &mut [f64],
+    ) -> Result<bool, SingularSystem> {
+        assert!(input < u.len(), "input {input} of {}", u.len());
+        assert_eq!(out.len(), self.states.len(), "response vector length");
+        assert!(
+            Arc::ptr_eq(&ws.program, &self.program),
+            "a workspace of another model"
+        );
+        if self.program.input_response(&mut ws.regs, t, input, dx, out) {
+            return Ok(true);
+        }
+        let mut raised = u.to_vec();
+        raised[input] += 1.0;
+        self.evaluate_rates(ws, t, x, &raised, out)?;
+        for (o, d) in out.iter_mut().zip(dx) {
+            *o -= d;
+        }
+        let mut again = vec![0.0; dx.len()];
+        self.evaluate_rates(ws, t, x, u, &mut again)?;
+        Ok(false)
+    }
+
     /// As [`Model::evaluate`], for the rates of the position-like states
     /// only ([`StateInfo::is_position`]): the other entries of `dx` are left
     /// as they are, and no bond signal is current afterwards (reading one

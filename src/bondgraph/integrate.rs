@@ -139,18 +139,28 @@ pub trait OdeSystem {
     /// correction efforts that make each named dissipator act at the end of
     /// the step to first order. The responses (the inverse inertias the
     /// dissipators move) are computed at `x` when `refresh` (and on the
-    /// first call), otherwise those of the last refresh are used. A system
-    /// that names none (the default) gives `f(t, x)` itself.
+    /// first call), otherwise those of the last refresh are used. `first`,
+    /// when given, is `f(t, x)` from the system's last evaluation (the
+    /// caller evaluated it and nothing has been evaluated since), which the
+    /// system then need not evaluate again. A system that names none (the
+    /// default) gives `f(t, x)` itself.
     fn implicit_rates(
         &mut self,
         t: f64,
         x: &[f64],
         h: f64,
         refresh: bool,
+        first: Option<&[f64]>,
         dx: &mut [f64],
     ) -> Result<(), IntegrateError> {
         let _ = (h, refresh);
-        self.rhs(t, x, dx)
+        match first {
+            Some(f) => {
+                dx.copy_from_slice(f);
+                Ok(())
+            }
+            None => self.rhs(t, x, dx),
+        }
     }
 }
 
@@ -474,10 +484,16 @@ pub struct LinearlyImplicitEuler {
 
 /// Steps between two computations of the linearly implicit Euler's inverse
 /// inertias: ten, so a robot with `k` joints taken implicitly pays `k / 10`
-/// evaluations a step for them (tiago's hand has 39) while a finger's
-/// effective inertia changes by far less than the factor 2 the scheme
-/// tolerates over 10 ms at the default step (its angle moves by about
-/// 1e-2 rad in that time in the default sweeps).
+/// input responses a step for them (each a substitution with the step's
+/// own factors, not an evaluation; tiago_dual takes 70) while the inverse
+/// inertias change by far less than the factor 2 the scheme tolerates over
+/// 10 ms at the default step (a default sweep moves a joint by at most
+/// 4.4e-3 rad in that time): with every joint moved by 1e-2 rad the
+/// eigenvalues of `G_used^-1 G_true` stay below 1.2 on the published
+/// robots that take the most joints (`tests/stability.rs`). Not longer:
+/// at 2.5e-2 rad (57 ms of the fastest sweep) icub_reduced's 9 implicit
+/// joints reach 2.1 at some of 20 random poses (tiago_dual's 70: 1.13,
+/// talos_full_v2's 11: 1.12).
 pub const IMPLICIT_REFRESH_STEPS: u64 = 10;
 
 impl LinearlyImplicitEuler {
@@ -506,13 +522,14 @@ impl LinearlyImplicitEuler {
         t: f64,
         x: &mut [f64],
         h: f64,
+        first: Option<&[f64]>,
     ) -> Result<(), IntegrateError> {
         let n = x.len();
         self.dx.resize(n, 0.0);
         self.tmp.resize(n, 0.0);
         let refresh = self.steps.is_multiple_of(self.every);
         self.steps += 1;
-        sys.implicit_rates(t, x, h, refresh, &mut self.dx)?;
+        sys.implicit_rates(t, x, h, refresh, first, &mut self.dx)?;
         symplectic_update(sys, t, x, h, &self.dx, &mut self.tmp)
     }
 }
@@ -528,8 +545,23 @@ impl Integrator for LinearlyImplicitEuler {
         x: &mut [f64],
         t_end: f64,
     ) -> Result<(), IntegrateError> {
-        advance_fixed(self.h, t, x, t_end, None, |t0, x, h, _| {
-            self.step(sys, t0, x, h)
+        advance_fixed(self.h, t, x, t_end, None, |t0, x, h, f| {
+            self.step(sys, t0, x, h, f)
+        })
+    }
+    /// As [`Integrator::advance`]; `first` must be `f(*t, x)` from the
+    /// system's last evaluation (the stage [`OdeSystem::implicit_rates`]
+    /// would otherwise run again, and whose workspace it reads).
+    fn advance_from(
+        &mut self,
+        sys: &mut dyn OdeSystem,
+        t: &mut f64,
+        x: &mut [f64],
+        t_end: f64,
+        first: &[f64],
+    ) -> Result<(), IntegrateError> {
+        advance_fixed(self.h, t, x, t_end, Some(first), |t0, x, h, f| {
+            self.step(sys, t0, x, h, f)
         })
     }
     fn restart(&mut self) {

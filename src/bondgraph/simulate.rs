@@ -7,6 +7,7 @@ use super::graph::{ElementId, InputId, Kind, Law};
 use super::integrate::{IntegrateError, Integrator, OdeSystem};
 use super::ledger::{Accounts, Ledger};
 use super::waveform::Waveform;
+use crate::linalg::DampingSolver;
 
 /// Dissipation that [`super::integrate::LinearlyImplicitEuler`] takes
 /// implicitly: the resistors on one 1-junction, that junction's flow as a
@@ -67,6 +68,8 @@ pub struct System<'m> {
     implicit: Vec<Implicit>,
     /// Scratch of the implicit rates: the responses, `k x n`.
     responses: Vec<f64>,
+    /// The implicit rates' `k x k` solve.
+    solver: DampingSolver,
 }
 
 impl<'m> System<'m> {
@@ -82,6 +85,7 @@ impl<'m> System<'m> {
             accounts,
             implicit: Vec::new(),
             responses: Vec::new(),
+            solver: DampingSolver::new(),
         }
     }
 
@@ -134,24 +138,26 @@ impl<'m> System<'m> {
 
     /// The responses `r_j` of the model's rates at `(t, x)` to a unit
     /// effort on each implicit dissipator's input, `dx` the rates at the
-    /// inputs as set: exact differences, because the rates are affine in
-    /// an effort source's value. `k` evaluations.
+    /// inputs as set, the workspace holding that evaluation: exact
+    /// differences, because the rates are affine in an effort source's
+    /// value, each at the cost of what its input reaches
+    /// ([`Model::input_response`]) rather than of an evaluation.
     fn refresh_responses(&mut self, t: f64, x: &[f64], dx: &[f64]) -> Result<(), IntegrateError> {
         let (k, n) = (self.implicit.len(), self.n);
         self.responses.resize(k * n, 0.0);
-        let mut u = self.u.clone();
         for (j, imp) in self.implicit.iter().enumerate() {
-            let i = imp.d.input.index();
-            let base = u[i];
-            u[i] = base + 1.0;
             let r = &mut self.responses[j * n..(j + 1) * n];
             self.model
-                .evaluate_rates(&mut self.ws, t, &x[..n], &u, r)
+                .input_response(
+                    &mut self.ws,
+                    t,
+                    &x[..n],
+                    &self.u,
+                    &dx[..n],
+                    imp.d.input.index(),
+                    r,
+                )
                 .map_err(IntegrateError::from)?;
-            u[i] = base;
-            for (v, d) in r.iter_mut().zip(&dx[..n]) {
-                *v -= d;
-            }
         }
         Ok(())
     }
@@ -293,18 +299,26 @@ impl OdeSystem for System<'_> {
     /// correction efforts `tau = -D y`. The correction's power is booked to
     /// the dissipators' resistors (by their shares of `D_j`), not to the
     /// input's source. The responses are those of the last refresh unless
-    /// `refresh` (or there are none yet): `k` evaluations then, for `k`
-    /// dissipators, one otherwise, and a `k x k` solve; after a refresh the
-    /// workspace holds the last response's signals.
+    /// `refresh` (or there are none yet): one evaluation, then `k` input
+    /// responses for `k` dissipators ([`Model::input_response`]: each the
+    /// cost of what its input reaches and a substitution, not an
+    /// evaluation), and a `k x k` solve; the workspace holds `f(t, x)`'s
+    /// evaluation afterwards.
     fn implicit_rates(
         &mut self,
         t: f64,
         x: &[f64],
         h: f64,
         refresh: bool,
+        first: Option<&[f64]>,
         dx: &mut [f64],
     ) -> Result<(), IntegrateError> {
-        self.rhs(t, x, dx)?;
+        match first {
+            // The last evaluation's rates, ledger included (`rhs_all` and
+            // `rhs` book the same powers), and its workspace is current.
+            Some(f) => dx.copy_from_slice(f),
+            None => self.rhs(t, x, dx)?,
+        }
         let k = self.implicit.len();
         if k == 0 {
             return Ok(());
@@ -332,23 +346,24 @@ impl OdeSystem for System<'_> {
         if refresh || self.responses.len() != k * n {
             self.refresh_responses(t, x, dx)?;
         }
-        let mut w = nalgebra::DMatrix::<f64>::identity(k, k);
+        let mut g = vec![0.0; k * k];
         for (i, imp) in self.implicit.iter().enumerate() {
             for j in 0..k {
-                let gij = combine(&imp.d.flow, &self.responses[j * n..(j + 1) * n]);
-                w[(i, j)] += h * gij * d_total[j];
+                g[i * k + j] = combine(&imp.d.flow, &self.responses[j * n..(j + 1) * n]);
             }
         }
-        let rhs = nalgebra::DVector::from_iterator(k, rate.iter().map(|a| h * a));
-        let y = w
-            .lu()
-            .solve(&rhs)
-            .filter(|y| y.iter().all(|v| v.is_finite()))
-            .ok_or(IntegrateError::NonFiniteRates(t))?;
+        let b: Vec<f64> = rate.iter().map(|a| h * a).collect();
+        let mut taus = vec![0.0; k];
+        if !self
+            .solver
+            .solve(h, |i, j| g[i * k + j], &d_total, &b, &mut taus)
+        {
+            return Err(IntegrateError::NonFiniteRates(t));
+        }
         let ns = self.accounts.sources.len();
         let mut at = 0;
         for (j, imp) in self.implicit.iter().enumerate() {
-            let tau = -d_total[j] * y[j];
+            let tau = taus[j];
             for (v, r) in dx[..n].iter_mut().zip(&self.responses[j * n..(j + 1) * n]) {
                 *v += r * tau;
             }

@@ -32,6 +32,8 @@ use std::cell::RefCell;
 use std::ffi::{CStr, CString, c_char};
 use std::path::{Path, PathBuf};
 
+use crate::linalg::DampingSolver;
+
 /// A MuJoCo version armbond has bindings for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Default)]
 pub enum Version {
@@ -627,6 +629,8 @@ pub struct LinearlyImplicit {
     steps: u64,
     /// `G`, `nv x k`, from the last refresh (empty before the first).
     columns: Option<nalgebra::DMatrix<f64>>,
+    /// The step's `k x k` solve.
+    solver: DampingSolver,
 }
 
 impl LinearlyImplicit {
@@ -638,6 +642,7 @@ impl LinearlyImplicit {
             every: every.max(1),
             steps: 0,
             columns: None,
+            solver: DampingSolver::new(),
         }
     }
 
@@ -721,20 +726,15 @@ impl LinearlyImplicit {
                 self.columns = Some(g);
             }
             let g = self.columns.as_ref().expect("computed above");
-            let mut w = nalgebra::DMatrix::<f64>::identity(k, k);
-            for (i, &di) in dofs.iter().enumerate() {
-                for (j, s) in slopes.iter().enumerate() {
-                    w[(i, j)] += h * g[(di, j)] * s;
-                }
+            let rhs: Vec<f64> = dofs.iter().map(|&d| h * a[d]).collect();
+            let mut taus = vec![0.0; k];
+            if !self
+                .solver
+                .solve(h, |i, j| g[(dofs[i], j)], &slopes, &rhs, &mut taus)
+            {
+                return Err(fail("the implicit dissipation system is singular".into()));
             }
-            let rhs = nalgebra::DVector::from_iterator(k, dofs.iter().map(|&d| h * a[d]));
-            let y = w
-                .lu()
-                .solve(&rhs)
-                .filter(|y| y.iter().all(|v| v.is_finite()))
-                .ok_or_else(|| fail("the implicit dissipation system is singular".into()))?;
-            for (j, s) in slopes.iter().enumerate() {
-                let tau = -s * y[j];
+            for (j, tau) in taus.iter().enumerate() {
                 for (i, v) in dv.iter_mut().enumerate() {
                     *v += h * g[(i, j)] * tau;
                 }

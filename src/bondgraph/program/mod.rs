@@ -320,11 +320,24 @@ pub(super) struct Program {
     sparse: Option<Sparse>,
     /// Each state's rate.
     rates: Vec<Form>,
+    /// Each input's forward cone in the stage's instructions.
+    cones: Vec<Cone>,
     /// Every bond signal, `[e0, f0, e1, f1, ...]`.
     signals: Vec<Form>,
     max_displacements: usize,
     max_signals: usize,
     max_outputs: usize,
+}
+
+/// What a change of one input alone changes in an integrator's stage: the
+/// stage's instructions that read it, directly or not, in their order, and
+/// whether any of them reaches the implicit system's matrix (then a change
+/// of the input needs a new factorization, not only a new right-hand
+/// side).
+#[derive(Clone)]
+struct Cone {
+    code: Code,
+    matrix: bool,
 }
 
 /// Counts of a lowered program, for reports and benchmarks.
@@ -848,6 +861,9 @@ impl Lowering {
             .collect();
         let keep = self.live_instructions(&hot_roots, Some(&implicit), &fused);
         let hot_instrs = self.kept(&keep);
+        let cones: Vec<(Vec<Instr>, bool)> = (0..self.n_inputs)
+            .map(|i| self.cone(&hot_instrs, (self.n_states + i) as Reg, &implicit))
+            .collect();
         let init = self.konst.iter().map(|k| k.unwrap_or(0.0)).collect();
         self.check_registers(&rates, &signals, &implicit);
         let build = if self.schedule {
@@ -858,6 +874,13 @@ impl Lowering {
         let code = build(&self, &self.instrs);
         let hot_code = build(&self, &hot_instrs);
         let pos_code = build(&self, &pos_instrs);
+        let cones = cones
+            .iter()
+            .map(|(instrs, matrix)| Cone {
+                code: build(&self, instrs),
+                matrix: *matrix,
+            })
+            .collect();
         let most = |f: fn(&Call) -> usize| self.calls.iter().map(f).max().unwrap_or(0);
         let max_displacements = most(|c| c.displacements.len());
         let max_signals = most(|c| c.signals.len());
@@ -883,6 +906,7 @@ impl Lowering {
             implicit,
             sparse,
             rates,
+            cones,
             signals,
             max_displacements,
             max_signals,
@@ -1082,6 +1106,30 @@ impl Lowering {
         if upper.0 < lower.0 { upper.1 } else { lower.1 }
     }
 
+    /// The instructions of `instrs` (in an order where each follows what it
+    /// reads) that read register `input`, directly or not, and whether the
+    /// implicit matrix (an entry or a column scale) reads any register
+    /// they write. `O(instructions + registers)`.
+    fn cone(&self, instrs: &[Instr], input: Reg, implicit: &Implicit) -> (Vec<Instr>, bool) {
+        let mut dirty = vec![false; self.konst.len()];
+        dirty[input as usize] = true;
+        let mut cone = Vec::new();
+        for ins in instrs {
+            let mut reads = false;
+            self.inputs(ins, |r| reads |= dirty[r as usize]);
+            if reads {
+                self.outputs(ins, |r| dirty[r as usize] = true);
+                cone.push(*ins);
+            }
+        }
+        let matrix = implicit
+            .entries
+            .iter()
+            .any(|&(_, _, t)| dirty[t.reg as usize])
+            || implicit.scale.iter().flatten().any(|&r| dirty[r as usize]);
+        (cone, matrix)
+    }
+
     /// The instructions `keep` marks, in order.
     fn kept(&self, keep: &[bool]) -> Vec<Instr> {
         self.instrs
@@ -1152,6 +1200,9 @@ pub(super) struct Registers {
     s: Vec<f64>,
     b: Vec<f64>,
     y: Vec<f64>,
+    /// The unknowns of the run an input response started from, to put
+    /// back.
+    z: Vec<f64>,
     /// The sparse elimination's values, when the program has one.
     sparse: SparseWork,
     pub(super) factorization: Factorization,
@@ -1189,6 +1240,7 @@ impl Program {
             },
             b: vec![0.0; n],
             y: vec![0.0; n],
+            z: vec![0.0; self.z_regs.len()],
             sparse: self.sparse.as_ref().map(Sparse::work).unwrap_or_default(),
             factorization: Factorization::None,
             current: Part::All,
@@ -1485,6 +1537,12 @@ impl Program {
         if self.sparse.is_some() {
             ws.factorization = Factorization::SparseFallback;
         }
+        self.set_dense_unknowns(ws);
+        Ok(())
+    }
+
+    /// The unknowns from the dense solution `ws.y` (columns scaled back).
+    fn set_dense_unknowns(&self, ws: &mut Registers) {
         for (j, y) in ws.y.iter().enumerate() {
             let z = match self.implicit.scale[j] {
                 Some(k) => ws.r[k as usize] * y,
@@ -1492,7 +1550,84 @@ impl Program {
             };
             set(&mut ws.r, self.z_regs[j], z);
         }
-        Ok(())
+    }
+
+    /// The rates' response to input `input` raised by one from the run
+    /// last made in `ws` (a stage or a full evaluation at time `t`, its
+    /// rates `base`), into `out`: `rates(u + e_input) - rates(u)`, bit for
+    /// bit what two evaluations give, at the cost of the input's forward
+    /// cone (run twice, up and back) and a substitution with the factors
+    /// that run left. `ws` is left as that run left it. False,
+    /// with nothing changed, where the factors cannot be reused: the input
+    /// reaches the implicit matrix, or the run was solved by LU (its
+    /// pivots are not kept) or not solved at all (a positions-only run).
+    pub(super) fn input_response(
+        &self,
+        ws: &mut Registers,
+        t: f64,
+        input: usize,
+        base: &[f64],
+        out: &mut [f64],
+    ) -> bool {
+        let cone = &self.cones[input];
+        let reusable = match ws.factorization {
+            Factorization::None => self.implicit.n == 0,
+            Factorization::Cholesky => self.sparse.is_none(),
+            Factorization::Sparse => true,
+            Factorization::Lu | Factorization::SparseFallback => false,
+        };
+        if cone.matrix || !reusable || ws.current == Part::Positions {
+            return false;
+        }
+        let reg = self.n_states + input;
+        let u = ws.r[reg];
+        for (z, &r) in ws.z.iter_mut().zip(&self.z_regs) {
+            *z = get(&ws.r, r);
+        }
+        ws.r[reg] = u + 1.0;
+        self.exec(&cone.code, ws, t);
+        self.resolve(ws);
+        for ((o, f), b) in out.iter_mut().zip(&self.rates).zip(base) {
+            *o = self.read_form(&ws.r, f) - b;
+        }
+        // Back: the cone again at the old input gives its registers'
+        // old bits, and the unknowns are put back as they were.
+        ws.r[reg] = u;
+        self.exec(&cone.code, ws, t);
+        for (&z, &r) in ws.z.iter().zip(&self.z_regs) {
+            set(&mut ws.r, r, z);
+        }
+        true
+    }
+
+    /// The unknowns for the right-hand side the registers hold now, with
+    /// the factors of the last solve (which [`Program::input_response`]
+    /// checked can be reused): the operations of [`Program::solve`] on
+    /// the right-hand side, without factoring.
+    fn resolve(&self, ws: &mut Registers) {
+        let imp = &self.implicit;
+        if imp.n == 0 {
+            return;
+        }
+        let r = &ws.r;
+        let rhs = if self.sparse.is_some() {
+            &mut ws.y
+        } else {
+            &mut ws.b
+        };
+        for (b, &(c0, negate)) in rhs.iter_mut().zip(&imp.rhs) {
+            let v = c0.map_or(0.0, |t| t.read(r));
+            *b = if negate { -v } else { v };
+        }
+        if let Some(sp) = &self.sparse {
+            sp.resolve(&ws.sparse, &mut ws.y);
+            for (j, &z) in ws.y.iter().enumerate() {
+                set(&mut ws.r, self.z_regs[j], z);
+            }
+        } else {
+            cholesky_substitute(&ws.s, imp.n, &ws.b, &mut ws.y);
+            self.set_dense_unknowns(ws);
+        }
     }
 }
 
@@ -1542,6 +1677,13 @@ fn cholesky(s: &mut [f64], n: usize, b: &[f64], y: &mut [f64], check: bool) -> b
             s[i * n + j] = v / l;
         }
     }
+    cholesky_substitute(s, n, b, y);
+    true
+}
+
+/// `y = (L L^T)^-1 b` for the factor [`cholesky`] left in the lower
+/// triangle of `s`.
+fn cholesky_substitute(s: &[f64], n: usize, b: &[f64], y: &mut [f64]) {
     for i in 0..n {
         let mut v = b[i];
         for k in 0..i {
@@ -1556,7 +1698,6 @@ fn cholesky(s: &mut [f64], n: usize, b: &[f64], y: &mut [f64], check: bool) -> b
         }
         y[i] = v / s[i * n + i];
     }
-    true
 }
 
 /// Gaussian elimination with partial pivoting, `a y = b` (both overwritten).

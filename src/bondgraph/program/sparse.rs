@@ -317,6 +317,27 @@ impl Sparse {
                 }
             }
         }
+        self.back_substitute(v, b);
+        true
+    }
+
+    /// Solves the system [`Sparse::solve`] last factored in `w` (it
+    /// returned true) for another right-hand side, in place of `b`: the
+    /// same operations on `b` in the same order as that solve's, so a
+    /// right-hand side equal to the one it was given comes out with the
+    /// same bits. `O(entries of the factors)`, no factoring.
+    pub(super) fn resolve(&self, w: &SparseWork, b: &mut [f64]) {
+        let v = &w.v;
+        for s in &self.steps {
+            let bp = b[s.p as usize];
+            for &(i, ik) in &self.rows[s.r.0 as usize..s.r.1 as usize] {
+                b[i as usize] -= v[ik as usize] * bp;
+            }
+        }
+        self.back_substitute(v, b);
+    }
+
+    fn back_substitute(&self, v: &[f64], b: &mut [f64]) {
         for s in self.steps.iter().rev() {
             let mut acc = b[s.p as usize];
             for &(j, pj) in &self.cols[s.c.0 as usize..s.c.1 as usize] {
@@ -324,7 +345,6 @@ impl Sparse {
             }
             b[s.p as usize] = acc / v[s.kk as usize];
         }
-        true
     }
 }
 
