@@ -477,3 +477,46 @@ fn an_inertia_no_body_has_is_verified_as_published_in_both_engines() {
     // published inertia, and the matched cases pass.
     verifies(&s);
 }
+
+/// icub.urdf's neck carries three point masses (zero inertia in the file),
+/// and in an open-loop run MuJoCo's factorization finds the neck's pivot
+/// below its floor: "Inertia matrix is too close to singular at DOF 22".
+/// The warning must name the joint and why, from MuJoCo's own model: here
+/// a hinge whose own body is a point mass on its axis and whose only
+/// descendant, a point mass on the same axis behind a second hinge, takes
+/// up its motion: its pivot with that hinge free is the first body's own
+/// moment, zero. (MuJoCo's compiler refuses such a body as written, so
+/// the model is compiled with placeholder moments and the file's are
+/// written in after, as armbond does for a URDF's point masses.) A body
+/// with real rotational inertia in the subtree is no point-mass case, and
+/// the warning then says no more than the joint.
+#[test]
+fn a_singular_inertia_warning_names_the_joint_and_its_point_masses() {
+    use armbond::mujoco::{Data, Model};
+    let xml = r#"<mujoco><worldbody><body name="a"><joint name="ja" type="hinge" axis="0 0 1"/>
+<inertial pos="0 0 0" mass="0.1" diaginertia="1e-10 1e-10 1e-10"/>
+<body name="b"><joint name="jb" type="hinge" axis="0 0 1"/>
+<inertial pos="0 0 0" mass="1" diaginertia="1e-10 1e-10 1e-10"/></body></body></worldbody></mujoco>"#;
+    let warn = |b_inertia: [f64; 3]| {
+        let mut m = Model::from_xml_str(xml, "point.xml").unwrap();
+        let (a, b) = (m.body_id("a").unwrap(), m.body_id("b").unwrap());
+        m.set_body_mass_properties(&[(a, 0.1, [0.0; 3]), (b, 1.0, b_inertia)])
+            .unwrap();
+        let mut d = Data::new(&m);
+        d.forward().unwrap_err().to_string()
+    };
+    let err = warn([1e-10; 3]);
+    assert!(err.contains("too close to singular"), "{err}");
+    assert!(err.contains("DOF 0 is joint `ja`"), "{err}");
+    assert!(
+        err.contains("is a point mass") && err.contains("`a`") && err.contains("`b`"),
+        "{err}"
+    );
+    // b with a real inertia about x and y (a 1 kg body's radius of
+    // gyration of 10 cm), none about the shared axis: `jb` now moves no
+    // inertia (MuJoCo's factorization starts from the leaf and reports
+    // the first pivot it meets), and b is no point mass.
+    let err = warn([1e-2, 1e-2, 0.0]);
+    assert!(err.contains("DOF 1 is joint `jb`"), "{err}");
+    assert!(!err.contains("point mass"), "{err}");
+}

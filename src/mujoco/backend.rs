@@ -568,10 +568,65 @@ fn name_dof(m: &Model, message: String) -> String {
     let joint = (0..m.njnt())
         .filter(|&j| m.joint_dof_adr(j) <= dof)
         .max_by_key(|&j| m.joint_dof_adr(j));
-    match joint.and_then(|j| m.joint_name(j)) {
-        Some(name) => format!("{message} (DOF {dof} is joint `{name}`)"),
-        None => message,
+    let Some((j, name)) = joint.and_then(|j| Some((j, m.joint_name(j)?))) else {
+        return message;
+    };
+    let points = if message.contains("too close to singular") {
+        point_masses_beyond(m, j)
+    } else {
+        String::new()
+    };
+    format!("{message} (DOF {dof} is joint `{name}`{points})")
+}
+
+/// A body whose radius of gyration, `sqrt(I_max / m)`, is below this is a
+/// point mass for [`point_masses_beyond`], m: a millimetre, where a
+/// modelled link is centimetres across (icub's head, 1.34 kg with 1e-10
+/// kg m^2, reads 9 um).
+pub(super) const POINT_MASS_GYRATION: f64 = 1e-3;
+
+/// `; every body it moves is a point mass ...` when every body with mass
+/// in joint `j`'s subtree has a radius of gyration below
+/// [`POINT_MASS_GYRATION`] (a URDF's zero inertias), naming them: such
+/// masses can line up so that the joints beyond take up its motion and it
+/// moves no inertia, which is what MuJoCo's factorization reports. Empty
+/// otherwise. `O(bodies)`.
+fn point_masses_beyond(m: &Model, j: usize) -> String {
+    let Some(&root) = m.jnt_bodyid().get(j) else {
+        return String::new();
+    };
+    let (parent, mass, inertia) = (
+        m.body_parentid(),
+        m.body_array(BodyField::Mass),
+        m.body_array(BodyField::Inertia),
+    );
+    // MuJoCo numbers a body after its parent, so one pass marks the
+    // subtree.
+    let mut inside = vec![false; m.nbody()];
+    let mut named = Vec::new();
+    for b in 0..m.nbody() {
+        inside[b] = b == root as usize
+            || (b > 0 && usize::try_from(parent[b]).is_ok_and(|p| p < b && inside[p]));
+        if !inside[b] || mass[b] <= 0.0 {
+            continue;
+        }
+        let most = inertia[3 * b..3 * b + 3].iter().fold(0.0f64, |a, v| a.max(*v));
+        if (most / mass[b]).sqrt() >= POINT_MASS_GYRATION {
+            return String::new();
+        }
+        named.push(format!(
+            "`{}` ({:e} kg, {most:e} kg m^2)",
+            m.body_name(b).unwrap_or_else(|| format!("#{b}")),
+            mass[b]
+        ));
     }
+    if named.is_empty() {
+        return String::new();
+    }
+    format!(
+        "; every body it moves is a point mass, with no rotational inertia of its own to speak of: {}, so at some poses it moves almost no inertia (its axis through the masses, or the joints beyond it taking up its motion): the model's inertial data, not the step",
+        named.join(", ")
+    )
 }
 
 /// The `mjcb_act_dyn` hook: `di/dt` of the DC motor of actuator `id`
