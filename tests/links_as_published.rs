@@ -520,3 +520,45 @@ fn a_singular_inertia_warning_names_the_joint_and_its_point_masses() {
     assert!(err.contains("DOF 1 is joint `jb`"), "{err}");
     assert!(!err.contains("point mass"), "{err}");
 }
+
+/// A robot whose mass matrix double precision cannot resolve (icub's neck:
+/// point masses, so `neck_yaw` moves 3.6e-18 kg m^2 with the others free)
+/// is refused before any run, naming the joint and the ratio, where MuJoCo
+/// otherwise stops 0.7 s into a closed-loop run naming an ancestor whose
+/// pivot the round-off took. Here two coaxial hinges with a nearly
+/// inertia-free link between them: either moves about 1e-16 kg m^2 with
+/// the other free (which of the two reads lighter is round-off: 0.041 +
+/// 1e-16 keeps the 1e-16 to 10 %), 2.5e-15 of what the first moves alone.
+/// The same robot with that link's inertia at 1e-3 kg m^2 (a ratio of
+/// 2.4e-2) is accepted.
+#[test]
+fn a_mass_matrix_double_precision_cannot_resolve_is_refused_by_joint() {
+    let dir = temp_dir("ill-conditioned");
+    let urdf = |izz: &str| {
+        format!(
+            r#"<robot name="coaxial"><link name="base"/>
+<link name="a"><inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.1"/>
+<inertia ixx="{izz}" ixy="0" ixz="0" iyy="{izz}" iyz="0" izz="{izz}"/></inertial></link>
+<link name="b"><inertial><origin xyz="0.2 0 0" rpy="0 0 0"/><mass value="1"/>
+<inertia ixx="1e-3" ixy="0" ixz="0" iyy="1e-3" iyz="0" izz="1e-3"/></inertial></link>
+<joint name="ja" type="revolute"><parent link="base"/><child link="a"/><axis xyz="0 0 1"/>
+<limit lower="-1" upper="1" effort="10" velocity="2"/></joint>
+<joint name="jb" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 0 1"/>
+<limit lower="-1" upper="1" effort="10" velocity="2"/></joint></robot>"#
+        )
+    };
+    let bad = write(&dir, "bad.urdf", &urdf("1e-16"));
+    let err = match Scenario::from_urdf(&bad, None, &UrdfSettings::default(), &Default::default()) {
+        Ok(_) => panic!("an ill-conditioned robot accepted"),
+        Err(e) => e.to_string(),
+    };
+    assert!(
+        (err.contains("joint `ja` moves 1.0") || err.contains("joint `jb` moves 1.0"))
+            && err.contains("e-16 kg m^2 with the other joints free")
+            && err.contains("that `ja` moves alone")
+            && err.contains("condition number is at least 4."),
+        "{err}"
+    );
+    let good = write(&dir, "good.urdf", &urdf("1e-3"));
+    scenario(&good);
+}

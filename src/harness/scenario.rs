@@ -71,6 +71,9 @@ pub enum ScenarioError {
     /// No default step resolves a drive's fastest mode.
     #[error(transparent)]
     FastDrive(#[from] FastDrive),
+    /// The mass matrix is too ill-conditioned for double precision.
+    #[error(transparent)]
+    IllConditioned(#[from] IllConditioned),
     /// The time step is above the scheme's stability limit.
     #[error(
         "{explanation}{cause} (robot `{name}` at rest at the start of its first motion, {conditions})"
@@ -779,6 +782,9 @@ impl Scenario {
         }
         let motions = motions.unwrap_or_else(|| default_sweeps(&robot));
         let q0 = motions[0].1.start();
+        if let Some(ill) = ill_conditioned(&robot, &q0) {
+            return Err(ill.into());
+        }
         let controller = Controller::default_for(&robot, &q0, gravity);
         let timestep = match dt {
             Some(dt) => dt,
@@ -1081,6 +1087,75 @@ pub fn default_timestep(robot: &Robot, q0: &[f64]) -> Result<f64, FastDrive> {
     } else {
         Err(f)
     }
+}
+
+/// The least a joint may move with the other joints free, `1 / (M^-1)_kk`,
+/// as a share of the most any joint of its kind (hinges, or sliders)
+/// moves alone, `M_jj`. That ratio bounds the mass matrix's condition
+/// number from below (`cond >= M_jj (M^-1)_kk`), and a factorization in
+/// double precision (MuJoCo's or the bond graph's) resolves the light
+/// joint's dynamics to about `cond x 1.1e-16`: at 1e-12, four significant
+/// digits are left. Of example-robot-data's 65 robots with joints, icub is
+/// the one below (6.7e-18: its neck's links are point masses, and
+/// `neck_yaw` moves 3.6e-18 kg m^2 with the others free); the next are
+/// tiago_no_hand (2.2e-7) and tiago_dual (3.4e-7).
+pub const MIN_FREE_INERTIA_RATIO: f64 = 1e-12;
+
+/// A robot whose mass matrix double precision cannot resolve at its start.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error(
+    "`{robot}`: joint `{joint}` moves {free:.3e} {unit} with the other joints free at the start pose, {ratio:.1e} of the {largest:.3e} {unit} that `{heaviest}` moves alone, so the mass matrix's condition number is at least {cond:.1e}: below {MIN_FREE_INERTIA_RATIO:e} of it no factorization in double precision (MuJoCo's or the bond graph's) keeps the light joint's dynamics. The links it moves carry (almost) no rotational inertia in the file: a data error, to fix there",
+    cond = 1.0 / ratio
+)]
+pub struct IllConditioned {
+    /// The robot.
+    pub robot: String,
+    /// The light joint.
+    pub joint: String,
+    /// What it moves with the others free, kg m^2 or kg.
+    pub free: f64,
+    /// The joint of the same kind that moves the most alone.
+    pub heaviest: String,
+    /// What that joint moves alone, the same unit.
+    pub largest: f64,
+    /// `free / largest`.
+    pub ratio: f64,
+    /// The unit of both.
+    pub unit: &'static str,
+}
+
+/// The joint that makes `robot`'s mass matrix at `q` too ill-conditioned
+/// ([`MIN_FREE_INERTIA_RATIO`]), if one does; `None` also where the
+/// matrix cannot be inverted at all (the step check names that).
+/// `O(bodies x joints^2 + joints^3)`.
+fn ill_conditioned(robot: &Robot, q: &[f64]) -> Option<IllConditioned> {
+    let m = robot.mass_matrix(q);
+    let inv = m.clone().try_inverse()?;
+    let n = robot.joints.len();
+    let (k, free, ratio, heaviest, largest) = (0..n)
+        .filter_map(|k| {
+            let rotational = robot.joints[k].kind.is_rotational();
+            let (heaviest, largest) = (0..n)
+                .filter(|&j| robot.joints[j].kind.is_rotational() == rotational)
+                .map(|j| (j, m[(j, j)]))
+                .max_by(|a, b| a.1.total_cmp(&b.1))?;
+            let free = 1.0 / inv[(k, k)];
+            Some((k, free, free / largest, heaviest, largest))
+        })
+        .min_by(|a, b| a.2.total_cmp(&b.2))?;
+    (ratio < MIN_FREE_INERTIA_RATIO).then(|| IllConditioned {
+        robot: robot.name.clone(),
+        joint: robot.joints[k].name.clone(),
+        free,
+        heaviest: robot.joints[heaviest].name.clone(),
+        largest,
+        ratio,
+        unit: if robot.joints[k].kind.is_rotational() {
+            "kg m^2"
+        } else {
+            "kg"
+        },
+    })
 }
 
 /// The most `h x lambda_max` the joints whose own dissipation the linearly
