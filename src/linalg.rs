@@ -36,7 +36,7 @@ impl DampingSolver {
     /// `B = I + h D^1/2 G D^1/2`: `B w = D^1/2 b` by Cholesky, and
     /// `tau = -D^1/2 w` (since `w = D^1/2 y`), `k^3 / 3` operations. Else,
     /// or where that Cholesky meets a pivot that is not positive, by LU
-    /// with partial pivoting of `I + h G D`, `2 k^3 / 3`.
+    /// with partial pivoting of `I + h G D` ([`lu_solve`]), `2 k^3 / 3`.
     pub fn solve(
         &mut self,
         h: f64,
@@ -151,53 +151,73 @@ impl DampingSolver {
     ) -> bool {
         let k = d.len();
         self.sized(k);
-        let (a, y) = (&mut self.a, &mut self.w);
+        let (a, y, rhs) = (&mut self.a, &mut self.w, &mut self.root);
         for i in 0..k {
             for j in 0..k {
                 let v = h * g(i, j) * d[j];
                 a[i * k + j] = if i == j { 1.0 + v } else { v };
             }
         }
-        y.copy_from_slice(b);
-        for col in 0..k {
-            let mut piv = col;
-            for i in col + 1..k {
-                if a[i * k + col].abs() > a[piv * k + col].abs() {
-                    piv = i;
-                }
-            }
-            let p = a[piv * k + col];
-            if p.is_nan() || p == 0.0 {
-                return false;
-            }
-            if piv != col {
-                for c in 0..k {
-                    a.swap(piv * k + c, col * k + c);
-                }
-                y.swap(piv, col);
-            }
-            for r in col + 1..k {
-                let f = a[r * k + col] / p;
-                if f != 0.0 {
-                    for c in col..k {
-                        a[r * k + c] -= f * a[col * k + c];
-                    }
-                    y[r] -= f * y[col];
-                }
-            }
-        }
-        for r in (0..k).rev() {
-            let mut s = y[r];
-            for c in r + 1..k {
-                s -= a[r * k + c] * y[c];
-            }
-            y[r] = s / a[r * k + r];
+        rhs.copy_from_slice(b);
+        if !lu_solve(a, k, rhs, y) {
+            return false;
         }
         for ((t, dj), v) in tau.iter_mut().zip(d).zip(y.iter()) {
             *t = -dj * v;
         }
         tau.iter().all(|v| v.is_finite())
     }
+}
+
+/// Gaussian elimination with partial pivoting, `a y = b` for `n x n`
+/// row-major `a` (`a` and `b` overwritten); false when singular.
+/// A pivot counts as zero relative to the largest entry of its column, so
+/// the test does not depend on the columns' units (the storage parameters
+/// scale them: kilograms next to kilogram square metres).
+pub fn lu_solve(a: &mut [f64], n: usize, b: &mut [f64], y: &mut [f64]) -> bool {
+    // Each column's largest entry, kept in `y` until back substitution.
+    for col in 0..n {
+        y[col] = (0..n)
+            .map(|r| a[r * n + col].abs())
+            .fold(0.0f64, f64::max)
+            .max(f64::MIN_POSITIVE);
+    }
+    for col in 0..n {
+        let mut piv = col;
+        for i in col + 1..n {
+            if a[i * n + col].abs() > a[piv * n + col].abs() {
+                piv = i;
+            }
+        }
+        let p = a[piv * n + col].abs();
+        if p.is_nan() || p <= 1e-14 * y[col] {
+            return false;
+        }
+        if piv != col {
+            for c in 0..n {
+                a.swap(piv * n + c, col * n + c);
+            }
+            b.swap(piv, col);
+        }
+        let d = a[col * n + col];
+        for r in col + 1..n {
+            let f = a[r * n + col] / d;
+            if f != 0.0 {
+                for c in col..n {
+                    a[r * n + c] -= f * a[col * n + c];
+                }
+                b[r] -= f * b[col];
+            }
+        }
+    }
+    for r in (0..n).rev() {
+        let mut s = b[r];
+        for c in r + 1..n {
+            s -= a[r * n + c] * y[c];
+        }
+        y[r] = s / a[r * n + r];
+    }
+    true
 }
 
 #[cfg(test)]

@@ -609,15 +609,7 @@ fn the_mass_matrix_diagonal_alone_is_the_whole_matrixs_diagonal_to_the_bit() {
     // `mjcf` and the default step read only the diagonal; computing it
     // alone is O(bodies x joints) instead of O(bodies x joints^2).
     let mut rng = common::Rng(0x9E3779B97F4A7C15);
-    let arm = armbond::arm::robot(
-        &armbond::arm::params::ArmParams::builtin(),
-        armbond::arm::params::LoadMode::Harvest,
-    )
-    .unwrap();
-    let mut robots = vec![arm];
-    for name in ROBOTS {
-        robots.push(Robot::from_urdf_file(&path(&format!("{name}.urdf")), None).unwrap());
-    }
+    let robots = arm_and_test_robots();
     for robot in &robots {
         for _ in 0..20 {
             let q = rng.pose(robot);
@@ -646,15 +638,7 @@ fn the_mass_matrix_product_is_the_matrix_times_the_vector() {
     // bodies cannot make a correct sum look wrong; rounding is then about
     // (joints + 6 bodies) x 1.1e-16 of it, and the bound is 1e-12.
     let mut rng = common::Rng(0x2545F4914F6CDD1D);
-    let arm = armbond::arm::robot(
-        &armbond::arm::params::ArmParams::builtin(),
-        armbond::arm::params::LoadMode::Harvest,
-    )
-    .unwrap();
-    let mut robots = vec![arm];
-    for name in ROBOTS {
-        robots.push(Robot::from_urdf_file(&path(&format!("{name}.urdf")), None).unwrap());
-    }
+    let robots = arm_and_test_robots();
     for robot in &robots {
         let n = robot.joints.len();
         for _ in 0..20 {
@@ -677,4 +661,19 @@ fn the_mass_matrix_product_is_the_matrix_times_the_vector() {
             }
         }
     }
+}
+
+/// The built-in arm (harvest load) and the hand-written robots of
+/// [`ROBOTS`].
+fn arm_and_test_robots() -> Vec<Robot> {
+    let arm = armbond::arm::robot(
+        &armbond::arm::params::ArmParams::builtin(),
+        armbond::arm::params::LoadMode::Harvest,
+    )
+    .unwrap();
+    let mut robots = vec![arm];
+    for name in ROBOTS {
+        robots.push(Robot::from_urdf_file(&path(&format!("{name}.urdf")), None).unwrap());
+    }
+    robots
 }

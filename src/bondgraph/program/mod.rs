@@ -57,6 +57,7 @@ use sparse::{Sparse, SparseWork};
 
 use super::dual::Dual;
 use super::graph::{GroupFn, ModulusFn, ModulusInput, NonlinearLaw, TimeFn};
+use crate::linalg::lu_solve;
 
 /// A register index.
 type Reg = u32;
@@ -1531,7 +1532,9 @@ impl Program {
         } else {
             // Cholesky overwrote the matrix: assemble it again.
             self.assemble(ws);
-            lu(&mut ws.s, n, &mut ws.b, &mut ws.y)?;
+            if !lu_solve(&mut ws.s, n, &mut ws.b, &mut ws.y) {
+                return Err(Singular);
+            }
             ws.factorization = Factorization::Lu;
         }
         if self.sparse.is_some() {
@@ -1700,56 +1703,6 @@ fn cholesky_substitute(s: &[f64], n: usize, b: &[f64], y: &mut [f64]) {
     }
 }
 
-/// Gaussian elimination with partial pivoting, `a y = b` (both overwritten).
-/// A pivot counts as zero relative to the largest entry of its column, so
-/// the test does not depend on the columns' units (the storage parameters
-/// scale them: kilograms next to kilogram square metres).
-fn lu(a: &mut [f64], n: usize, b: &mut [f64], y: &mut [f64]) -> Result<(), Singular> {
-    // Each column's largest entry, kept in `y` until back substitution.
-    for col in 0..n {
-        y[col] = (0..n)
-            .map(|r| a[r * n + col].abs())
-            .fold(0.0f64, f64::max)
-            .max(f64::MIN_POSITIVE);
-    }
-    for col in 0..n {
-        let mut piv = col;
-        for i in col + 1..n {
-            if a[i * n + col].abs() > a[piv * n + col].abs() {
-                piv = i;
-            }
-        }
-        let p = a[piv * n + col].abs();
-        if p.is_nan() || p <= 1e-14 * y[col] {
-            return Err(Singular);
-        }
-        if piv != col {
-            for c in 0..n {
-                a.swap(piv * n + c, col * n + c);
-            }
-            b.swap(piv, col);
-        }
-        let d = a[col * n + col];
-        for r in col + 1..n {
-            let f = a[r * n + col] / d;
-            if f != 0.0 {
-                for c in col..n {
-                    a[r * n + c] -= f * a[col * n + c];
-                }
-                b[r] -= f * b[col];
-            }
-        }
-    }
-    for r in (0..n).rev() {
-        let mut s = b[r];
-        for c in r + 1..n {
-            s -= a[r * n + c] * y[c];
-        }
-        y[r] = s / a[r * n + r];
-    }
-    Ok(())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1761,7 +1714,7 @@ mod tests {
         let (mut s, mut y1) = (m, [0.0; 3]);
         assert!(cholesky(&mut s, 3, &b, &mut y1, true));
         let (mut a, mut bb, mut y2) = (m, b, [0.0; 3]);
-        lu(&mut a, 3, &mut bb, &mut y2).expect("regular");
+        assert!(lu_solve(&mut a, 3, &mut bb, &mut y2), "regular");
         for i in 0..3 {
             let resid: f64 = (0..3).map(|k| m[i * 3 + k] * y1[k]).sum::<f64>() - b[i];
             assert!(resid.abs() < 1e-15, "residual {resid}");
@@ -1784,7 +1737,7 @@ mod tests {
         );
         let mut sing = [1.0, 1.0, 1.0, 1.0];
         let mut bb = b;
-        assert!(lu(&mut sing, 2, &mut bb, &mut y).is_err());
+        assert!(!lu_solve(&mut sing, 2, &mut bb, &mut y));
     }
 
     #[test]
