@@ -577,6 +577,31 @@ fn an_input_response_is_two_evaluations_difference_to_the_bit() {
                     again.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
                     dx.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
                 );
+                // From a positions-only run (no factors to reuse) the
+                // response falls back to evaluations, with the same bits,
+                // and leaves a full evaluation (every signal readable).
+                let mut pos = dx.clone();
+                m.evaluate_positions(&mut ws, 0.3, &x, &u, &mut pos)
+                    .unwrap();
+                let mut got = vec![0.0; n];
+                let reused = m
+                    .input_response(&mut ws, 0.3, &x, &u, &dx, 0, &mut got)
+                    .unwrap();
+                assert!(
+                    !reused,
+                    "{name} {form:?}: factors reused after a positions run"
+                );
+                let mut raised = u.clone();
+                raised[0] += 1.0;
+                let mut want = vec![0.0; n];
+                m.evaluate_rates(&mut full, 0.3, &x, &raised, &mut want)
+                    .unwrap();
+                for ((w, d), g) in want.iter_mut().zip(&dx).zip(&got) {
+                    *w -= d;
+                    assert_eq!(g.to_bits(), w.to_bits(), "{name} {form:?}: fallback");
+                }
+                let signals: f64 = m.graph().bond_ids().map(|b| ws.effort(b).abs()).sum();
+                assert!(signals.is_finite(), "{name} {form:?}");
             }
         }
     }

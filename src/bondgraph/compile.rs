@@ -455,8 +455,10 @@ impl Model {
     /// evaluation runs every instruction and factors the implicit system
     /// again. Where those factors cannot be reused (the input reaches the
     /// implicit matrix, or a pivoting LU solved it) it makes the two
-    /// evaluations, and then one more to restore `ws`. `Ok(true)` when the
-    /// factors were reused, `Ok(false)` when it evaluated.
+    /// evaluations, and then a full one at `(t, x, u)` to restore `ws`
+    /// (every bond signal readable after, whichever evaluation it held).
+    /// `Ok(true)` when the factors were reused, `Ok(false)` when it
+    /// evaluated.
     #[allow(clippy::too_many_arguments)]
     pub fn input_response(
         &self,
@@ -484,7 +486,7 @@ impl Model {
             *o -= d;
         }
         let mut again = vec![0.0; dx.len()];
-        self.evaluate_rates(ws, t, x, u, &mut again)?;
+        self.evaluate(ws, t, x, u, &mut again)?;
         Ok(false)
     }
 
