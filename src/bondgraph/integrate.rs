@@ -230,21 +230,44 @@ fn fixed_steps(t: f64, t_end: f64, h: f64) -> (usize, f64) {
     }
 }
 
-/// Covers `*t .. t_end` with equal steps no longer than `h`, calling
-/// `step(t, x, h, first)`; `first`, the rates at the starting state when the
-/// caller has them, is passed to the first step only.
+/// A fixed-step scheme: its step, and one step of it that may start from
+/// the rates at the old state.
+trait FixedStep {
+    /// The step, s.
+    fn h(&self) -> f64;
+    /// One step of `h` from `t`; `first` is `f(t, x)` when the caller has it.
+    fn step_from(
+        &mut self,
+        sys: &mut dyn OdeSystem,
+        t: f64,
+        x: &mut [f64],
+        h: f64,
+        first: Option<&[f64]>,
+    ) -> Result<(), IntegrateError>;
+}
+
+/// Covers `*t .. t_end` with equal steps of `scheme` no longer than its
+/// step; `first`, the rates at the starting state when the caller has
+/// them, is passed to the first step only: [`Integrator::advance`] and
+/// [`Integrator::advance_from`] of every fixed-step scheme.
 fn advance_fixed(
-    h: f64,
+    scheme: &mut impl FixedStep,
+    sys: &mut dyn OdeSystem,
     t: &mut f64,
     x: &mut [f64],
     t_end: f64,
     first: Option<&[f64]>,
-    mut step: impl FnMut(f64, &mut [f64], f64, Option<&[f64]>) -> Result<(), IntegrateError>,
 ) -> Result<(), IntegrateError> {
-    let (n, h) = fixed_steps(*t, t_end, h);
+    let (n, h) = fixed_steps(*t, t_end, scheme.h());
     let t0 = *t;
     for k in 0..n {
-        step(t0 + k as f64 * h, x, h, if k == 0 { first } else { None })?;
+        scheme.step_from(
+            sys,
+            t0 + k as f64 * h,
+            x,
+            h,
+            if k == 0 { first } else { None },
+        )?;
     }
     if n > 0 {
         *t = t_end;
@@ -281,6 +304,12 @@ impl Rk4 {
         h: f64,
     ) -> Result<(), IntegrateError> {
         self.step_from(sys, t, x, h, None)
+    }
+}
+
+impl FixedStep for Rk4 {
+    fn h(&self) -> f64 {
+        self.h
     }
 
     /// One RK4 step, with the first stage `f(t, x)` given when known.
@@ -332,9 +361,7 @@ impl Integrator for Rk4 {
         x: &mut [f64],
         t_end: f64,
     ) -> Result<(), IntegrateError> {
-        advance_fixed(self.h, t, x, t_end, None, |t0, x, h, f| {
-            self.step_from(sys, t0, x, h, f)
-        })
+        advance_fixed(self, sys, t, x, t_end, None)
     }
     fn advance_from(
         &mut self,
@@ -344,9 +371,7 @@ impl Integrator for Rk4 {
         t_end: f64,
         first: &[f64],
     ) -> Result<(), IntegrateError> {
-        advance_fixed(self.h, t, x, t_end, Some(first), |t0, x, h, f| {
-            self.step_from(sys, t0, x, h, f)
-        })
+        advance_fixed(self, sys, t, x, t_end, Some(first))
     }
 }
 
@@ -380,6 +405,12 @@ impl SemiImplicitEuler {
         h: f64,
     ) -> Result<(), IntegrateError> {
         self.step_from(sys, t, x, h, None)
+    }
+}
+
+impl FixedStep for SemiImplicitEuler {
+    fn h(&self) -> f64 {
+        self.h
     }
 
     /// One step, with the rates at the old state given when known.
@@ -438,9 +469,7 @@ impl Integrator for SemiImplicitEuler {
         x: &mut [f64],
         t_end: f64,
     ) -> Result<(), IntegrateError> {
-        advance_fixed(self.h, t, x, t_end, None, |t0, x, h, f| {
-            self.step_from(sys, t0, x, h, f)
-        })
+        advance_fixed(self, sys, t, x, t_end, None)
     }
     fn advance_from(
         &mut self,
@@ -450,9 +479,7 @@ impl Integrator for SemiImplicitEuler {
         t_end: f64,
         first: &[f64],
     ) -> Result<(), IntegrateError> {
-        advance_fixed(self.h, t, x, t_end, Some(first), |t0, x, h, f| {
-            self.step_from(sys, t0, x, h, f)
-        })
+        advance_fixed(self, sys, t, x, t_end, Some(first))
     }
 }
 
@@ -515,8 +542,15 @@ impl LinearlyImplicitEuler {
             tmp: Vec::new(),
         })
     }
+}
 
-    fn step(
+impl FixedStep for LinearlyImplicitEuler {
+    fn h(&self) -> f64 {
+        self.h
+    }
+
+    /// One step, with the rates at the old state given when known.
+    fn step_from(
         &mut self,
         sys: &mut dyn OdeSystem,
         t: f64,
@@ -545,9 +579,7 @@ impl Integrator for LinearlyImplicitEuler {
         x: &mut [f64],
         t_end: f64,
     ) -> Result<(), IntegrateError> {
-        advance_fixed(self.h, t, x, t_end, None, |t0, x, h, f| {
-            self.step(sys, t0, x, h, f)
-        })
+        advance_fixed(self, sys, t, x, t_end, None)
     }
     /// As [`Integrator::advance`]; `first` must be `f(*t, x)` from the
     /// system's last evaluation (the stage [`OdeSystem::implicit_rates`]
@@ -560,9 +592,7 @@ impl Integrator for LinearlyImplicitEuler {
         t_end: f64,
         first: &[f64],
     ) -> Result<(), IntegrateError> {
-        advance_fixed(self.h, t, x, t_end, Some(first), |t0, x, h, f| {
-            self.step(sys, t0, x, h, f)
-        })
+        advance_fixed(self, sys, t, x, t_end, Some(first))
     }
     fn restart(&mut self) {
         self.steps = 0;
