@@ -264,3 +264,64 @@ fn sha256_of_known_text() {
         "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
     );
 }
+
+#[test]
+fn the_schedule_takes_every_case_once_each_motions_first_case_well_before_its_others() {
+    use armbond::harness::verify::{SCHEDULE_LAG, matrix, schedule};
+    let p = ArmParams::builtin();
+    let scenarios: Vec<_> = [LoadMode::Idle, LoadMode::Unload, LoadMode::Harvest]
+        .into_iter()
+        .map(|m| armbond::arm::scenario(&p, &p, m, &Default::default()).unwrap())
+        .collect();
+    let cases: Vec<(usize, Case)> = scenarios
+        .iter()
+        .enumerate()
+        .flat_map(|(k, s)| {
+            matrix(s, &[Comparison::Matched, Comparison::Reference])
+                .into_iter()
+                .map(move |c| (k, c))
+        })
+        .collect();
+    let steps = |i: usize| {
+        let (k, c) = &cases[i];
+        scenarios[*k].steps(scenarios[*k].motion(&c.motion).unwrap())
+    };
+    for threads in [1, 2, 3] {
+        let order = schedule(&scenarios, &cases, threads);
+        let mut seen = order.clone();
+        seen.sort_unstable();
+        assert_eq!(
+            seen,
+            (0..cases.len()).collect::<Vec<_>>(),
+            "every case once"
+        );
+        // Each motion's first case in `cases`, in the order taken.
+        let motion = |i: usize| (cases[i].0, cases[i].1.motion.clone());
+        let firsts: Vec<usize> = order
+            .iter()
+            .copied()
+            .filter(|&i| (0..i).all(|j| motion(j) != motion(i)))
+            .collect();
+        assert_eq!(firsts.len(), 9, "three motions of three load modes");
+        assert!(
+            firsts.windows(2).all(|w| steps(w[0]) >= steps(w[1])),
+            "longest motions first"
+        );
+        let at = |i: usize| order.iter().position(|&j| j == i).unwrap();
+        for (g, &first) in firsts.iter().enumerate() {
+            // Its other cases come after the first case of the motion
+            // SCHEDULE_LAG x threads motions later (or the last motion's).
+            let after = firsts[(g + SCHEDULE_LAG * threads).min(firsts.len() - 1)];
+            for i in (0..cases.len()).filter(|&i| i != first && motion(i) == motion(first)) {
+                assert!(
+                    at(i) > at(after),
+                    "{threads} threads: case {} taken at {} before the first case of motion {} ({})",
+                    cases[i].1,
+                    at(i),
+                    g + SCHEDULE_LAG * threads,
+                    at(after)
+                );
+            }
+        }
+    }
+}

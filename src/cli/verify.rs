@@ -436,42 +436,56 @@ pub fn run(o: &Options, ctx: &RunContext, keep_traces: bool) -> anyhow::Result<V
     let cleanly = StopsCleanly::new(ctx);
     let failed_case = std::sync::atomic::AtomicBool::new(false);
     let shared = verify::SharedRuns::new(&cases);
-    let outcomes: Vec<anyhow::Result<(CaseResult, Option<verify::Traces>)>> = cases
-        .par_iter()
-        .zip(&staged)
-        .map(|((k, case), (rrd, png))| -> anyhow::Result<_> {
-            ctx.check_interrupt()?;
-            if failed_case.load(std::sync::atomic::Ordering::Relaxed) {
-                return Err(NotRun.into());
-            }
-            let started = std::time::Instant::now();
-            let (r, traces) = verify::run_case_shared(&scenarios[*k], *k, case, &tol, ctx, &shared)
-                .with_context(|| format!("case {case}"))?;
-            record::write_case_files(
-                &scenarios[*k],
-                &r,
-                &traces,
-                rrd.as_deref(),
-                png.as_deref(),
-                o.log_hz,
-            )
+    let run_one = |k: usize,
+                   case: &verify::Case,
+                   rrd: &Option<PathBuf>,
+                   png: &Option<PathBuf>|
+     -> anyhow::Result<(CaseResult, Option<verify::Traces>)> {
+        ctx.check_interrupt()?;
+        if failed_case.load(std::sync::atomic::Ordering::Relaxed) {
+            return Err(NotRun.into());
+        }
+        let started = std::time::Instant::now();
+        let (r, traces) = verify::run_case_shared(&scenarios[k], k, case, &tol, ctx, &shared)
             .with_context(|| format!("case {case}"))?;
-            ctx.item_finished(&format!(
-                "case {}: {} in {:.1} s",
-                r.name,
-                r.verdict(),
-                started.elapsed().as_secs_f64()
-            ));
-            Ok((r, keep_traces.then_some(traces)))
-        })
-        .inspect(|r| {
-            if r.as_ref()
-                .is_err_and(|e| !is_interrupted(e) && e.downcast_ref::<NotRun>().is_none())
-            {
-                failed_case.store(true, std::sync::atomic::Ordering::Relaxed);
-            }
-        })
-        .collect();
+        record::write_case_files(
+            &scenarios[k],
+            &r,
+            &traces,
+            rrd.as_deref(),
+            png.as_deref(),
+            o.log_hz,
+        )
+        .with_context(|| format!("case {case}"))?;
+        ctx.item_finished(&format!(
+            "case {}: {} in {:.1} s",
+            r.name,
+            r.verdict(),
+            started.elapsed().as_secs_f64()
+        ));
+        Ok((r, keep_traces.then_some(traces)))
+    };
+    // Each thread takes the next case in the schedule's order as it comes
+    // free (`par_bridge` pulls from one iterator); the outcomes are put
+    // back in case order.
+    let mut outcomes: Vec<(usize, anyhow::Result<_>)> =
+        verify::schedule(&scenarios, &cases, rayon::current_num_threads())
+            .into_iter()
+            .par_bridge()
+            .map(|i| {
+                let ((k, case), (rrd, png)) = (&cases[i], &staged[i]);
+                (i, run_one(*k, case, rrd, png))
+            })
+            .inspect(|(_, r)| {
+                if r.as_ref()
+                    .is_err_and(|e| !is_interrupted(e) && e.downcast_ref::<NotRun>().is_none())
+                {
+                    failed_case.store(true, std::sync::atomic::Ordering::Relaxed);
+                }
+            })
+            .collect();
+    outcomes.sort_by_key(|(i, _)| *i);
+    let outcomes: Vec<_> = outcomes.into_iter().map(|(_, r)| r).collect();
     drop(cleanly);
     drop(work);
     // Interrupted: the finished cases stay (in case order), the others are

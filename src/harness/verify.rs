@@ -289,6 +289,59 @@ impl SharedRuns {
     }
 }
 
+/// How many cases per thread [`schedule`] puts between a motion's first
+/// case and its others: four, so that the first has started about four
+/// case-times before even where cases differ fourfold in length (the arm's
+/// closed-loop cases take about 1.9 s, its open-loop replays 0.5 s).
+pub const SCHEDULE_LAG: usize = 4;
+
+/// The order in which a pool of `threads` threads takes `cases` (each
+/// `(scenario index, case)`), as indices into `cases`. The cases of one
+/// motion share MuJoCo's closed-loop run ([`SharedRuns`]): the first to
+/// start computes it while holding its slot, and another that starts
+/// meanwhile waits, its thread idle. So each motion's first case (in
+/// `cases`' order) is taken [`SCHEDULE_LAG`] x `threads` places before the
+/// motion's other cases, by when it has long made MuJoCo's run (its first
+/// work). Motions go longest first (by steps, a stable sort), so the
+/// shortest cases fill the end. A shared run is kept only until its last
+/// user takes it, so about `(SCHEDULE_LAG + 1) threads` are held at a
+/// time, not one per motion. Measured on the arm's 18 cases on 2 threads
+/// (one thread: 23.7 s): 13.6 and 13.8 s in `cases`' order, 12.7 and 12.6 s
+/// in this one (speed-up 1.74 to 1.88). `O(cases log cases)`.
+pub fn schedule(scenarios: &[Scenario], cases: &[(usize, Case)], threads: usize) -> Vec<usize> {
+    let steps = |&(k, ref case): &(usize, Case)| {
+        scenarios
+            .get(k)
+            .and_then(|s| s.motion(&case.motion).map(|t| s.steps(t)))
+            .unwrap_or(0)
+    };
+    // The cases of each motion, in `cases`' order, motions as first met.
+    let mut group_of: HashMap<(usize, &str), usize> = HashMap::new();
+    let mut groups: Vec<Vec<usize>> = Vec::new();
+    for (i, (k, case)) in cases.iter().enumerate() {
+        let g = *group_of
+            .entry((*k, case.motion.as_str()))
+            .or_insert_with(|| {
+                groups.push(Vec::new());
+                groups.len() - 1
+            });
+        groups[g].push(i);
+    }
+    groups.sort_by_key(|g| std::cmp::Reverse(steps(&cases[g[0]])));
+    let lag = SCHEDULE_LAG * threads.max(1);
+    let mut order = Vec::with_capacity(cases.len());
+    for (g, group) in groups.iter().enumerate() {
+        order.push(group[0]);
+        if g >= lag {
+            order.extend(&groups[g - lag][1..]);
+        }
+    }
+    for group in &groups[groups.len().saturating_sub(lag)..] {
+        order.extend(&group[1..]);
+    }
+    order
+}
+
 /// Runs one case: MuJoCo on the scenario's trusted robot, the bond graph on
 /// its candidate, both under the scenario's controller (closed loop) or the
 /// bond graph under MuJoCo's commands (open loop). Both engines are data
