@@ -532,6 +532,43 @@ fn a_step_refused_for_a_joints_own_damping_names_the_joint_and_its_inertia() {
         .replace(r#"friction="0.1""#, r#"damping="1""#);
     std::fs::write(&urdf, &text).unwrap();
     default_step("damping");
+    // `bench` times the robot as verify steps it: with the linearly
+    // implicit Euler taking the finger implicitly (RK4 and the
+    // semi-implicit Euler, unstable at its step, are not timed).
+    let json = dir.join("bench.json");
+    let out = armbond(
+        &[
+            "bench",
+            "--quick",
+            "--chains",
+            "2,3",
+            "--urdf",
+            u,
+            "--json",
+            json.to_str().unwrap(),
+            "--png",
+            dir.join("scaling.png").to_str().unwrap(),
+        ],
+        &dir,
+    );
+    assert!(out.status.success(), "{out:?}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let name = std::path::Path::new(u)
+        .file_stem()
+        .unwrap()
+        .to_str()
+        .unwrap();
+    let rows: Vec<&serde_json::Value> = report["steps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|s| s["model"] == name)
+        .collect();
+    assert_eq!(rows.len(), 1, "{report}");
+    assert_eq!(rows[0]["integrator"], "linearly-implicit-euler", "{report}");
+    assert!(rows[0]["mujoco_us"].as_f64().unwrap() > 0.0, "{report}");
+    assert!(rows[0]["bondgraph_us"].as_f64().unwrap() > 0.0, "{report}");
     // The scheme chosen with the step: the user's, kept.
     let out = armbond(
         &[

@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 
-use super::bondgraph_engine::{BondGraphEngine, Scheme};
+use super::bondgraph_engine::{BondGraphEngine, Scheme, robot_dissipators};
 use super::engine::{self, Drive, Engine, EngineError};
 use super::mujoco_engine::MujocoEngine;
 use super::scenario::Scenario;
@@ -269,16 +269,20 @@ fn median(v: &mut [f64]) -> f64 {
     v[v.len() / 2]
 }
 
-/// Times the bare step and evaluate+step of both engines on one robot.
+/// Times the bare step and evaluate+step of both engines on one robot,
+/// `implicit` (joint indices) taken implicitly by the linearly implicit
+/// Euler.
 pub fn time_subject(
     s: &Subject,
     integrator: Integrator,
+    implicit: &[usize],
     budget: Budget,
 ) -> Result<(StepTiming, StepTiming), BenchError> {
     let fail = BenchError::build(&s.name);
     let engine_err = BenchError::engine(&s.name);
     let options = SimOptions {
         integrator,
+        implicit: implicit.to_vec(),
         ..s.options.clone()
     };
     let xml = crate::robot::mjcf::write(&s.robot, &options);
@@ -288,6 +292,12 @@ pub fn time_subject(
     let mut mj = MujocoEngine::new(&model, &s.robot).map_err(engine_err)?;
     let mut bg = BondGraphEngine::new(&graph, Scheme::Fixed(integrator), options.timestep)
         .map_err(engine_err)?;
+    if !implicit.is_empty() {
+        mj = mj.stepping_implicit(implicit).map_err(engine_err)?;
+        bg = bg
+            .implicit(robot_dissipators(&graph, implicit).map_err(engine_err)?)
+            .map_err(engine_err)?;
+    }
     let (q0, u) = held_pose(&s.robot);
     let name = match integrator {
         Integrator::Rk4 => "rk4",
@@ -461,9 +471,21 @@ pub fn run(
     let mut steps = Vec::new();
     let mut evaluate_step = Vec::new();
     for s in subjects {
-        for integrator in [Integrator::Rk4, Integrator::Euler] {
+        // The schemes the robot's own scenario can step at its step: RK4
+        // and the semi-implicit Euler, or, where it chose the linearly
+        // implicit Euler (RK4 unstable at the default step), that scheme
+        // with the joints it takes implicitly, as `verify` steps it.
+        let schemes: &[Integrator] = match s.options.integrator {
+            Integrator::LinearlyImplicitEuler => &[Integrator::LinearlyImplicitEuler],
+            _ => &[Integrator::Rk4, Integrator::Euler],
+        };
+        for &integrator in schemes {
+            let implicit = match integrator {
+                Integrator::LinearlyImplicitEuler => &s.options.implicit[..],
+                _ => &[],
+            };
             ctx.info(&format!("timing {} {integrator}", s.name));
-            let (bare, logged) = time_subject(s, integrator, budget)?;
+            let (bare, logged) = time_subject(s, integrator, implicit, budget)?;
             steps.push(bare);
             evaluate_step.push(logged);
         }
@@ -496,7 +518,7 @@ pub fn run(
             },
             robot,
         };
-        let (bare, _) = time_subject(&subject, Integrator::Rk4, budget)?;
+        let (bare, _) = time_subject(&subject, Integrator::Rk4, &[], budget)?;
         let (form, dense_us, sparse_us) = time_forms(&subject, budget)?;
         scaling.push(ScalingRow {
             n,
@@ -547,15 +569,21 @@ pub fn table(r: &BenchReport) -> String {
         ),
     ] {
         let _ = writeln!(s, "{title}, microseconds per call:");
+        // The name columns as wide as their longest entry.
+        let wide = |f: fn(&StepTiming) -> usize, head: &str| {
+            rows.iter().map(f).max().unwrap_or(0).max(head.len())
+        };
+        let m = wide(|t| t.model.chars().count(), "model");
+        let i = wide(|t| t.integrator.len(), "step");
         let _ = writeln!(
             s,
-            "  {:<24} {:>6} {:<6} {:>10} {:>11} {:>7}",
+            "  {:<m$} {:>6} {:<i$} {:>10} {:>11} {:>7}",
             "model", "joints", "step", "MuJoCo", "bond graph", "ratio"
         );
         for t in rows.iter() {
             let _ = writeln!(
                 s,
-                "  {:<24} {:>6} {:<6} {:>10.3} {:>11.3} {:>7.3}",
+                "  {:<m$} {:>6} {:<i$} {:>10.3} {:>11.3} {:>7.3}",
                 t.model, t.joints, t.integrator, t.mujoco_us, t.bondgraph_us, t.ratio
             );
         }
@@ -708,9 +736,12 @@ pub fn time_verify(
     let serial_s = t0.elapsed().as_secs_f64();
     let t0 = Instant::now();
     let shared = verify::SharedRuns::new(&cases);
-    cases
-        .par_iter()
-        .map(|(k, c)| one(*k, c, &shared).map(|_| ()))
+    // As `verify` runs them: each thread takes the next case of the
+    // schedule as it comes free.
+    verify::schedule(scenarios, &cases, rayon::current_num_threads())
+        .into_iter()
+        .par_bridge()
+        .map(|i| one(cases[i].0, &cases[i].1, &shared).map(|_| ()))
         .collect::<Result<Vec<()>, BuildError>>()
         .map_err(fail)?;
     let parallel_s = t0.elapsed().as_secs_f64();
