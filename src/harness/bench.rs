@@ -140,6 +140,18 @@ pub struct CaseTiming {
     pub ratio: f64,
 }
 
+/// A scheme that is not a robot's own (RK4's companion, the semi-implicit
+/// Euler) and failed from the held pose, so it was not timed.
+#[derive(Debug, Clone, Serialize)]
+pub struct Untimed {
+    /// The robot.
+    pub model: String,
+    /// The scheme, as in [`StepTiming::integrator`].
+    pub integrator: &'static str,
+    /// The engine's error.
+    pub reason: String,
+}
+
 /// Everything one `bench` run measured.
 #[derive(Debug, Clone, Serialize)]
 pub struct BenchReport {
@@ -147,6 +159,8 @@ pub struct BenchReport {
     pub steps: Vec<StepTiming>,
     /// Evaluate (log a sample), then step.
     pub evaluate_step: Vec<StepTiming>,
+    /// Schemes tried beside a robot's own and not timed, with why.
+    pub untimed: Vec<Untimed>,
     /// Whole cases.
     pub cases: Vec<CaseTiming>,
     /// Serial chains, RK4 bare step.
@@ -269,6 +283,15 @@ fn median(v: &mut [f64]) -> f64 {
     v[v.len() / 2]
 }
 
+/// A scheme's name in the report.
+fn scheme_name(integrator: Integrator) -> &'static str {
+    match integrator {
+        Integrator::Rk4 => "rk4",
+        Integrator::Euler => "euler",
+        Integrator::LinearlyImplicitEuler => "linearly-implicit-euler",
+    }
+}
+
 /// Times the bare step and evaluate+step of both engines on one robot,
 /// `implicit` (joint indices) taken implicitly by the linearly implicit
 /// Euler.
@@ -299,11 +322,7 @@ pub fn time_subject(
             .map_err(engine_err)?;
     }
     let (q0, u) = held_pose(&s.robot);
-    let name = match integrator {
-        Integrator::Rk4 => "rk4",
-        Integrator::Euler => "euler",
-        Integrator::LinearlyImplicitEuler => "linearly-implicit-euler",
-    };
+    let name = scheme_name(integrator);
     let timing = |(m, b): (f64, f64)| StepTiming {
         model: s.name.clone(),
         joints: s.robot.joints.len(),
@@ -470,14 +489,18 @@ pub fn run(
 ) -> Result<BenchReport, BenchError> {
     let mut steps = Vec::new();
     let mut evaluate_step = Vec::new();
+    let mut untimed = Vec::new();
     for s in subjects {
-        // The schemes the robot's own scenario can step at its step: RK4
-        // and the semi-implicit Euler, or, where it chose the linearly
-        // implicit Euler (RK4 unstable at the default step), that scheme
-        // with the joints it takes implicitly, as `verify` steps it.
-        let schemes: &[Integrator] = match s.options.integrator {
-            Integrator::LinearlyImplicitEuler => &[Integrator::LinearlyImplicitEuler],
-            _ => &[Integrator::Rk4, Integrator::Euler],
+        // The robot's own scheme (its scenario's choice, as `verify` steps
+        // it) is timed, and a failure is the bench's; where that is RK4,
+        // the semi-implicit Euler is timed beside it if it holds from the
+        // held pose at the step (a light finger may not), else noted.
+        // Where the scenario chose the linearly implicit Euler (RK4
+        // unstable at the step), that scheme alone, with its joints.
+        let own = s.options.integrator;
+        let schemes: &[Integrator] = match own {
+            Integrator::Rk4 => &[Integrator::Rk4, Integrator::Euler],
+            _ => std::slice::from_ref(&s.options.integrator),
         };
         for &integrator in schemes {
             let implicit = match integrator {
@@ -485,9 +508,20 @@ pub fn run(
                 _ => &[],
             };
             ctx.info(&format!("timing {} {integrator}", s.name));
-            let (bare, logged) = time_subject(s, integrator, implicit, budget)?;
-            steps.push(bare);
-            evaluate_step.push(logged);
+            match time_subject(s, integrator, implicit, budget) {
+                Ok((bare, logged)) => {
+                    steps.push(bare);
+                    evaluate_step.push(logged);
+                }
+                Err(BenchError::Engine { source, .. }) if integrator != own => {
+                    untimed.push(Untimed {
+                        model: s.name.clone(),
+                        integrator: scheme_name(integrator),
+                        reason: source.to_string(),
+                    });
+                }
+                Err(e) => return Err(e),
+            }
         }
     }
     let mut cases = Vec::new();
@@ -547,6 +581,7 @@ pub fn run(
     Ok(BenchReport {
         steps,
         evaluate_step,
+        untimed,
         cases,
         scaling,
         exponents,
@@ -587,6 +622,9 @@ pub fn table(r: &BenchReport) -> String {
                 t.model, t.joints, t.integrator, t.mujoco_us, t.bondgraph_us, t.ratio
             );
         }
+    }
+    for u in &r.untimed {
+        let _ = writeln!(s, "{} {}: not timed ({})", u.model, u.integrator, u.reason);
     }
     for c in &r.cases {
         let _ = writeln!(
