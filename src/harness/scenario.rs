@@ -868,7 +868,7 @@ impl Scenario {
     /// follow the motion: it is held by gravity, or the gearbox is too slow
     /// for the stroke. Checked on both robots when they differ.
     pub fn implausibilities(&self) -> Vec<String> {
-        let mut out = Vec::new();
+        use rayon::prelude::*;
         let s = &self.setup;
         let robots: &[(&Robot, &str)] = if s.trusted == s.candidate {
             &[(&s.trusted, "")]
@@ -878,17 +878,25 @@ impl Scenario {
                 (&s.candidate, " (the bond graph's robot)"),
             ]
         };
-        for (robot, which) in robots {
-            for (name, traj) in &s.motions {
-                if let Some(w) = effort_shortfall(robot, s.options.gravity, traj) {
-                    out.push(format!(
-                        "scenario `{}`{which}, motion `{name}`: {w}",
-                        s.name
-                    ));
-                }
-            }
-        }
-        out
+        // Each motion's check is independent (O(samples x bodies x
+        // joints)); on a 102-motion robot they were 6.8 s of one thread
+        // before any case could start, so they run on the pool, the
+        // warnings kept in motion order.
+        let checks: Vec<(&Robot, &str, &str, &Trajectory)> = robots
+            .iter()
+            .flat_map(|&(robot, which)| {
+                s.motions
+                    .iter()
+                    .map(move |(name, traj)| (robot, which, name.as_str(), traj))
+            })
+            .collect();
+        checks
+            .par_iter()
+            .filter_map(|&(robot, which, name, traj)| {
+                effort_shortfall(robot, s.options.gravity, traj)
+                    .map(|w| format!("scenario `{}`{which}, motion `{name}`: {w}", s.name))
+            })
+            .collect()
     }
 
     /// A motion by name.
