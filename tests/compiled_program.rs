@@ -355,6 +355,9 @@ fn bench_reports_both_engines_side_by_side_in_the_documented_json() {
         assert!(m > 0.0 && b > 0.0 && (r - b / m).abs() <= 1e-12 * r);
         assert!(["rk4", "euler"].contains(&s["integrator"].as_str().unwrap()));
     }
+    // Both arms hold the semi-implicit Euler from the held pose: nothing
+    // tried and not timed.
+    assert_eq!(v["untimed"], serde_json::json!([]), "{v}");
     let scaling = v["scaling"].as_array().unwrap();
     assert_eq!(
         scaling
