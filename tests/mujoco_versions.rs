@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use armbond::harness::scenario::{Scenario, UrdfSettings};
 use armbond::harness::versions;
 use armbond::mujoco::{Data, Model, Version};
-use common::{armbond, published, temp_dir};
+use common::{armbond, published, quick_bench, temp_dir};
 
 fn repo(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
@@ -529,25 +529,7 @@ fn mujocos_own_dcmotor_is_first_order_under_rk4_where_the_user_dynamics_motor_is
 #[test]
 fn bench_times_the_mujoco_it_is_given_and_says_which() {
     let dir = temp_dir("versions-bench");
-    let json = dir.join("bench.json");
-    let out = armbond(
-        &[
-            "bench",
-            "--quick",
-            "--mujoco",
-            "4.1",
-            "--chains",
-            "2,3",
-            "--json",
-            json.to_str().unwrap(),
-            "--png",
-            dir.join("scaling.png").to_str().unwrap(),
-        ],
-        &dir,
-    );
-    assert!(out.status.success(), "{out:?}");
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let report = quick_bench(&dir, &["--mujoco", "4.1"]);
     assert_eq!(report["mujoco"], "4.1.0", "{report}");
     assert!(
         report["steps"]

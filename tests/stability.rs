@@ -11,7 +11,7 @@ use armbond::bondgraph::simulate::System;
 use armbond::bondgraph::stability::{StepStability, check_step, suggested_step};
 
 mod common;
-use common::{armbond, temp_dir};
+use common::{armbond, quick_bench, temp_dir};
 
 /// RK4's stability interval on the negative real axis: the root of
 /// `1 + z + z^2/2 + z^3/6 + z^4/24 = -1`... that is, `|R(-x)| = 1` at
@@ -535,25 +535,7 @@ fn a_step_refused_for_a_joints_own_damping_names_the_joint_and_its_inertia() {
     // `bench` times the robot as verify steps it: with the linearly
     // implicit Euler taking the finger implicitly (RK4 and the
     // semi-implicit Euler, unstable at its step, are not timed).
-    let json = dir.join("bench.json");
-    let out = armbond(
-        &[
-            "bench",
-            "--quick",
-            "--chains",
-            "2,3",
-            "--urdf",
-            u,
-            "--json",
-            json.to_str().unwrap(),
-            "--png",
-            dir.join("scaling.png").to_str().unwrap(),
-        ],
-        &dir,
-    );
-    assert!(out.status.success(), "{out:?}");
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let report = quick_bench(&dir, &["--urdf", u]);
     let name = std::path::Path::new(u)
         .file_stem()
         .unwrap()
@@ -653,4 +635,44 @@ fn the_implicit_refresh_window_keeps_the_inverse_inertias_within_the_stable_fact
         );
         assert!(lo > 0.0 && hi < 1.5, "{rel}: {lo} to {hi}");
     }
+}
+
+/// The bench's second scheme, tried beside a robot's own, is listed as not
+/// timed when it does not hold. A wheel of 1e-3 kg m^2 about its axle with
+/// damping 2.4 N m s/rad decays at 2400 1/s: at 1 ms that is `h b / I` =
+/// 2.4, inside RK4's real stability interval (2.785) and outside the
+/// explicit Euler's (2), so the scenario keeps RK4 at 1 ms and the bond
+/// graph's semi-implicit Euler (its damping explicit) diverges. MuJoCo's
+/// Euler integrates damping implicitly and would hold: the failure is the
+/// bond graph's, and the row says so.
+#[test]
+fn a_scheme_beside_the_robots_own_that_diverges_is_listed_as_untimed() {
+    let dir = temp_dir("untimed");
+    let urdf = dir.join("wheel.urdf");
+    std::fs::write(
+        &urdf,
+        r#"<robot name="wheel"><link name="base"/>
+<link name="wheel"><inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="1"/>
+<inertia ixx="1e-3" ixy="0" ixz="0" iyy="1e-3" iyz="0" izz="1e-3"/></inertial></link>
+<joint name="axle" type="continuous"><parent link="base"/><child link="wheel"/>
+<axis xyz="0 0 1"/><limit effort="1" velocity="10"/><dynamics damping="2.4"/></joint></robot>"#,
+    )
+    .unwrap();
+    let report = quick_bench(&dir, &["--urdf", urdf.to_str().unwrap()]);
+    let of = |key: &str| -> Vec<&serde_json::Value> {
+        report[key]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|s| s["model"] == "wheel")
+            .collect()
+    };
+    let timed = of("steps");
+    assert_eq!(timed.len(), 1, "{report}");
+    assert_eq!(timed[0]["integrator"], "rk4", "{report}");
+    let untimed = of("untimed");
+    assert_eq!(untimed.len(), 1, "{report}");
+    assert_eq!(untimed[0]["integrator"], "euler", "{report}");
+    let reason = untimed[0]["reason"].as_str().unwrap();
+    assert!(reason.contains("bond graph"), "{reason}");
 }

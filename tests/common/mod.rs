@@ -22,6 +22,24 @@ pub fn armbond(args: &[&str], dir: &Path) -> std::process::Output {
         .expect("the armbond binary runs")
 }
 
+/// `armbond bench --quick --chains 2,3` and `extra` in `dir`, its JSON and
+/// plot written there: the report, once the run is asserted to succeed.
+pub fn quick_bench(dir: &Path, extra: &[&str]) -> serde_json::Value {
+    let json = dir.join("bench.json");
+    let png = dir.join("scaling.png");
+    let mut args = vec!["bench", "--quick", "--chains", "2,3"];
+    args.extend_from_slice(extra);
+    args.extend([
+        "--json",
+        json.to_str().unwrap(),
+        "--png",
+        png.to_str().unwrap(),
+    ]);
+    let out = armbond(&args, dir);
+    assert!(out.status.success(), "{out:?}");
+    serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap()
+}
+
 /// A deterministic xorshift64* generator: repeatable poses, no dependency.
 pub struct Rng(pub u64);
 
