@@ -307,7 +307,8 @@ pub const SCHEDULE_LAG: usize = 4;
 /// user takes it, so about `(SCHEDULE_LAG + 1) threads` are held at a
 /// time, not one per motion. Measured on the arm's 18 cases on 2 threads
 /// (one thread: 23.7 s): 13.6 and 13.8 s in `cases`' order, 12.7 and 12.6 s
-/// in this one (speed-up 1.74 to 1.88). `O(cases log cases)`.
+/// in this one (speed-up 1.74 to 1.88). `O(cases log cases + motions^2)`
+/// (a motion's steps are looked up by name once per motion).
 pub fn schedule(scenarios: &[Scenario], cases: &[(usize, Case)], threads: usize) -> Vec<usize> {
     let steps = |&(k, ref case): &(usize, Case)| {
         scenarios
@@ -327,7 +328,7 @@ pub fn schedule(scenarios: &[Scenario], cases: &[(usize, Case)], threads: usize)
             });
         groups[g].push(i);
     }
-    groups.sort_by_key(|g| std::cmp::Reverse(steps(&cases[g[0]])));
+    groups.sort_by_cached_key(|g| std::cmp::Reverse(steps(&cases[g[0]])));
     let lag = SCHEDULE_LAG * threads.max(1);
     let mut order = Vec::with_capacity(cases.len());
     for (g, group) in groups.iter().enumerate() {
