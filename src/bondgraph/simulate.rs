@@ -300,10 +300,10 @@ impl OdeSystem for System<'_> {
     /// the dissipators' resistors (by their shares of `D_j`), not to the
     /// input's source. The responses are those of the last refresh unless
     /// `refresh` (or there are none yet): one evaluation (none when
-    /// `first` is given), then `k` input responses for `k` dissipators ([`Model::input_response`]: each the
-    /// cost of what its input reaches and a substitution, not an
-    /// evaluation), and a `k x k` solve; the workspace holds `f(t, x)`'s
-    /// evaluation afterwards.
+    /// `first` is given), then `k` input responses for `k` dissipators
+    /// ([`Model::input_response`]: each the cost of what its input reaches
+    /// and a substitution, not an evaluation), and a `k x k` solve; the
+    /// workspace holds `f(t, x)`'s evaluation afterwards.
     fn implicit_rates(
         &mut self,
         t: f64,

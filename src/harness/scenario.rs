@@ -1140,13 +1140,18 @@ fn ill_conditioned(robot: &Robot, q: &[f64]) -> Option<IllConditioned> {
     let m = robot.mass_matrix(q);
     let inv = m.clone().try_inverse()?;
     let n = robot.joints.len();
+    let rotational = |j: usize| robot.joints[j].kind.is_rotational();
+    // The joint of each kind (sliders, hinges) that moves the most alone.
+    let heaviest_of = |kind: bool| {
+        (0..n)
+            .filter(|&j| rotational(j) == kind)
+            .map(|j| (j, m[(j, j)]))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+    };
+    let heaviest_by_kind = [heaviest_of(false), heaviest_of(true)];
     let (k, free, ratio, heaviest, largest) = (0..n)
         .filter_map(|k| {
-            let rotational = robot.joints[k].kind.is_rotational();
-            let (heaviest, largest) = (0..n)
-                .filter(|&j| robot.joints[j].kind.is_rotational() == rotational)
-                .map(|j| (j, m[(j, j)]))
-                .max_by(|a, b| a.1.total_cmp(&b.1))?;
+            let (heaviest, largest) = heaviest_by_kind[usize::from(rotational(k))]?;
             let free = 1.0 / inv[(k, k)];
             Some((k, free, free / largest, heaviest, largest))
         })
@@ -1158,11 +1163,7 @@ fn ill_conditioned(robot: &Robot, q: &[f64]) -> Option<IllConditioned> {
         heaviest: robot.joints[heaviest].name.clone(),
         largest,
         ratio,
-        unit: if robot.joints[k].kind.is_rotational() {
-            "kg m^2"
-        } else {
-            "kg"
-        },
+        unit: if rotational(k) { "kg m^2" } else { "kg" },
     })
 }
 
