@@ -663,6 +663,52 @@ fn the_mass_matrix_product_is_the_matrix_times_the_vector() {
     }
 }
 
+#[test]
+fn gravity_torques_from_subtree_moments_are_the_jacobians_sum() {
+    // The controller's gravity compensation asks for `g(q)` at every step:
+    // it sums subtree masses and first moments (O(bodies)) where the
+    // definition is `sum over bodies of m g Jz` (O(bodies x joints)). A
+    // subtree gathered into the wrong body, a lever arm from the wrong
+    // anchor, a prismatic joint taken as revolute or a follower's share
+    // dropped or not scaled departs by a body's whole term; reordered sums
+    // round differently, by about bodies x 1.1e-16 of the sum of the
+    // terms' magnitudes, which is the scale here.
+    let mut rng = common::Rng(0x6A09E667F3BCC909);
+    let mut robots = arm_and_test_robots();
+    robots.push(Robot::from_urdf_file(&path("mimic.urdf"), None).unwrap());
+    assert!(robots.iter().any(|r| !r.followers.is_empty()));
+    assert!(robots.iter().any(|r| {
+        r.joints
+            .iter()
+            .any(|j| j.kind == armbond::robot::JointKind::Prismatic)
+    }));
+    let gravity = 9.81;
+    for robot in &robots {
+        let n = robot.joints.len();
+        for _ in 0..20 {
+            let q = rng.pose(robot);
+            let mut got = vec![f64::NAN; n];
+            robot.gravity_torques(&q, gravity, &mut got);
+            let mut jac = vec![0.0; robot.n_jacobian_entries()];
+            robot.jacobians(&q, &mut jac);
+            for (k, gk) in got.iter().enumerate() {
+                let terms = robot
+                    .bodies
+                    .iter()
+                    .enumerate()
+                    .map(|(b, body)| body.mass * gravity * jac[robot.jacobian_entry(b, 2, k)]);
+                let want: f64 = terms.clone().sum();
+                let scale: f64 = terms.map(f64::abs).sum();
+                assert!(
+                    (gk - want).abs() <= 1e-12 * scale,
+                    "{} joint {k}: {gk} against {want} (terms of magnitude {scale})",
+                    robot.name
+                );
+            }
+        }
+    }
+}
+
 /// The built-in arm (harvest load) and the hand-written robots of
 /// [`ROBOTS`].
 fn arm_and_test_robots() -> Vec<Robot> {

@@ -48,7 +48,8 @@ pub struct GravityCompensation {
 
 impl GravityCompensation {
     /// The torque (force) on each joint that balances gravity at `q`:
-    /// `sum over bodies of m g dz_c/dq`, from the centre-of-mass Jacobians.
+    /// `sum over bodies of m g dz_c/dq`, from subtree masses and moments
+    /// ([`Robot::gravity_torques`], `O(bodies)`).
     pub fn torques(&self, q: &[f64], out: &mut [f64]) {
         self.robot.gravity_torques(q, self.gravity, out);
     }

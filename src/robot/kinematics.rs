@@ -261,18 +261,58 @@ impl Robot {
     }
 
     /// The torque (force) on each joint that balances gravity `gravity`
-    /// (m/s^2 along world -z) at `q`: `sum over bodies of m g dz_c/dq`,
-    /// from the centre-of-mass Jacobians.
+    /// (m/s^2 along world -z) at `q`: `sum over bodies of m g dz_c/dq`.
+    ///
+    /// Without the Jacobians: a body's centre-of-mass Jacobian column for a
+    /// revolute joint is `a x (c - o)` (world axis `a`, anchor `o`), the
+    /// same for every body the joint moves, so the joint's share is
+    /// `g (a x (S - M o))_z` with `M` and `S` the mass and first moment
+    /// `sum m c` of the subtree below the joint; a prismatic joint's is
+    /// `g M a_z`; a mimic follower's, times its multiplier, goes to its
+    /// leader. One forward-kinematics pass and one pass from the leaves:
+    /// `O(bodies)`, where the Jacobians cost `O(bodies x joints)` (the
+    /// controller asks this at every step of a closed loop). The sums are
+    /// in another order than the Jacobians' `sum over bodies of m g Jz`, so
+    /// the two agree to rounding, not to the bit.
     pub fn gravity_torques(&self, q: &[f64], gravity: f64, out: &mut [f64]) {
-        let mut jac = vec![0.0; self.n_jacobian_entries()];
-        self.jacobians(q, &mut jac);
-        for (k, o) in out.iter_mut().enumerate() {
-            *o = self
-                .bodies
-                .iter()
-                .enumerate()
-                .map(|(b, body)| body.mass * gravity * jac[self.jacobian_entry(b, 2, k)])
-                .sum();
+        let p = self.poses(q);
+        let n = self.bodies.len();
+        let mut mass = Vec::with_capacity(n);
+        let mut moment = Vec::with_capacity(n);
+        for (b, f) in self.bodies.iter().zip(&p.bodies) {
+            let c = add(&f.origin, &mv(&f.rotation, &cv(&b.com)));
+            mass.push(b.mass);
+            moment.push(scale(&c, b.mass));
+        }
+        // Every body comes after its parent (as `poses` needs), so one
+        // backward pass gathers each subtree into its root.
+        for b in (0..n).rev() {
+            if let Some(k) = self.bodies[b].parent {
+                mass[k] += mass[b];
+                moment[k] = add(&moment[k], &moment[b]);
+            }
+        }
+        out.fill(0.0);
+        for (b, body) in self.bodies.iter().enumerate() {
+            let (j, joint, axis, anchor, times) = match (body.joint, body.follower) {
+                (Some(j), _) => (j, &self.joints[j], p.axes[j], p.anchors[j], 1.0),
+                (None, Some(f)) => {
+                    let x = &self.followers[f];
+                    (
+                        x.leader,
+                        &x.joint,
+                        p.follower_axes[f],
+                        p.follower_anchors[f],
+                        x.multiplier,
+                    )
+                }
+                (None, None) => continue,
+            };
+            let share = match joint.kind {
+                JointKind::Prismatic => mass[b] * axis[2],
+                _ => cross(&axis, &sub(&moment[b], &scale(&anchor, mass[b])))[2],
+            };
+            out[j] += gravity * times * share;
         }
     }
 
