@@ -186,7 +186,7 @@ impl Sparse {
             for &i in &below {
                 let ik = slot_of[&(i, p as u32)] as usize;
                 let l = match (val[ik], d) {
-                    (Some(a), Some(d)) => Some(a / d),
+                    (Some(a), Some(d)) => Some(a * (1.0 / d)),
                     _ => None,
                 };
                 val[ik] = l;
@@ -261,8 +261,9 @@ impl Sparse {
         for s in &self.steps {
             let nr = (s.r.1 - s.r.0) as usize;
             let nc = (s.c.1 - s.c.0) as usize;
-            // l = a / d, b -= l b_p, the updates, back substitution.
-            f += nr + 2 * nr + 2 * nr * nc + 2 * nc + 1;
+            // 1 / d, l = a (1 / d), b -= l b_p, the updates, back
+            // substitution.
+            f += 1 + nr + 2 * nr + 2 * nr * nc + 2 * nc + 1;
         }
         f
     }
@@ -304,10 +305,15 @@ impl Sparse {
                 return false;
             }
             let bp = b[s.p as usize];
+            // One division per pivot and a product per row below it: a
+            // division per row was 16 % of this function in a profile of
+            // the G1 humanoid (its latency, on each row's chain). `ordered`
+            // simulates the same operations on the constants.
+            let inv = 1.0 / d;
             let cols = &self.cols[s.c.0 as usize..s.c.1 as usize];
             let mut t = s.t as usize;
             for &(i, ik) in &self.rows[s.r.0 as usize..s.r.1 as usize] {
-                let l = v[ik as usize] / d;
+                let l = v[ik as usize] * inv;
                 v[ik as usize] = l;
                 b[i as usize] -= l * bp;
                 for &(_, pj) in cols {
