@@ -325,6 +325,50 @@ fn a_step_and_an_evaluation_allocate_nothing() {
 }
 
 #[test]
+fn the_run_loop_allocates_nothing_per_step_in_either_engine() {
+    // The harness evaluates and steps both engines at every step of every
+    // case (and a sweep point runs 120,000 steps): the loop refills one
+    // sample, one state and one reference vector in place. Counted over a
+    // closed-loop run of the arm of 100 steps and one of 600 (after a
+    // first run that sizes the buffers), setup allocations are the same
+    // and the difference is what the steps cost.
+    use armbond::harness::engine::{Drive, run_drive_each};
+    let p = ArmParams::builtin();
+    let s = armbond::arm::scenario(&p, &p, LoadMode::Harvest, &Default::default()).unwrap();
+    let (_, trajectory) = &s.motions()[0];
+    let drive = Drive::Closed {
+        trajectory,
+        controller: s.controller(),
+    };
+    let ctx = armbond::run::RunContext::default();
+    let count = |engine: &mut dyn Engine, steps: usize| {
+        let mut last = 0.0;
+        let before = allocations();
+        run_drive_each(engine, &drive, steps, &ctx, &mut |_, sample| {
+            last = sample.e
+        })
+        .unwrap();
+        let n = allocations() - before;
+        assert!(last.is_finite());
+        n
+    };
+    let mut bg = s.bondgraph_engine(Scheme::Fixed(Integrator::Rk4)).unwrap();
+    let mut mj = s.mujoco_engine().unwrap();
+    for (name, engine) in [
+        ("bond graph", &mut bg as &mut dyn Engine),
+        ("MuJoCo", &mut mj as &mut dyn Engine),
+    ] {
+        // A first run sizes the integrator's and the engine's buffers.
+        count(engine, 10);
+        let (short, long) = (count(engine, 100), count(engine, 600));
+        assert_eq!(
+            short, long,
+            "{name}: {short} allocations in a run of 100 steps, {long} in one of 600"
+        );
+    }
+}
+
+#[test]
 fn bench_reports_both_engines_side_by_side_in_the_documented_json() {
     let dir = std::env::temp_dir().join(format!("armbond-bench-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);

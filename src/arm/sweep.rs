@@ -101,17 +101,22 @@ pub fn point(
         p.simulation.timestep,
     )?;
     let traj = Motion::Both.trajectory(&p);
-    let run = engine::run(&mut bg, &traj, &super::controller(&p), 1, ctx)?;
+    // Only the peaks are kept: no sample outlives its step.
+    let (mut peak_torque, mut peak_current) = ([0.0f64; 2], [0.0f64; 2]);
+    engine::run_each(&mut bg, &traj, &super::controller(&p), ctx, &mut |s| {
+        for k in 0..2 {
+            peak_torque[k] = peak_torque[k].max(s.tau[k].abs());
+            peak_current[k] = peak_current[k].max(s.i[k].abs());
+        }
+    })?;
     let e = arm.summarize(&bg.ledger()?);
-    let peak =
-        |f: &dyn Fn(&engine::Sample) -> f64| run.iter().map(|s| f(s).abs()).fold(0.0, f64::max);
     Ok(Point {
         parameter: axis.name.into(),
         value,
         energy: [e.joints[0].electrical_in, e.joints[1].electrical_in],
         copper: [e.joints[0].copper_loss, e.joints[1].copper_loss],
-        peak_torque: [peak(&|s| s.tau[0]), peak(&|s| s.tau[1])],
-        peak_current: [peak(&|s| s.i[0]), peak(&|s| s.i[1])],
+        peak_torque,
+        peak_current,
     })
 }
 

@@ -5,7 +5,7 @@
 //! generated one, or a user's model file attached to the robot
 //! ([`super::user_model`]).
 
-use super::engine::{Engine, EngineError, JointState, Sample};
+use super::engine::{Engine, EngineError, JointState, Sample, refill};
 use crate::bondgraph::graph::{BondId, InputId};
 use crate::bondgraph::integrate::{Dopri5, Integrator, OdeSystem};
 use crate::bondgraph::ledger::Ledger;
@@ -193,6 +193,18 @@ impl<'a> BondGraphEngine<'a> {
         &self.ports
     }
 
+    /// The joints' coordinates, speeds and currents into `q`, `qd`, `i`.
+    fn joint_state(&self, q: &mut Vec<f64>, qd: &mut Vec<f64>, i: &mut Vec<f64>) {
+        let j = &self.ports;
+        refill(q, j.iter().map(|h| self.x[h.angle_state]));
+        refill(qd, j.iter().map(|h| combine(&h.speed, &self.x)));
+        refill(
+            i,
+            j.iter()
+                .map(|h| h.current_state.map_or(0.0, |s| self.x[s] / h.inductance)),
+        );
+    }
+
     fn set_u(&mut self, u: &[f64]) {
         for (p, v) in self.ports.iter().zip(u) {
             self.inputs[p.command.index()] = *v;
@@ -227,35 +239,28 @@ impl Engine for BondGraphEngine<'_> {
         Ok(())
     }
 
-    fn state(&self) -> JointState {
-        let j = &self.ports;
-        JointState {
-            t: self.t,
-            q: j.iter().map(|h| self.x[h.angle_state]).collect(),
-            qd: j.iter().map(|h| combine(&h.speed, &self.x)).collect(),
-            i: j.iter()
-                .map(|h| h.current_state.map_or(0.0, |s| self.x[s] / h.inductance))
-                .collect(),
-        }
+    fn state_into(&self, out: &mut JointState) {
+        out.t = self.t;
+        self.joint_state(&mut out.q, &mut out.qd, &mut out.i);
     }
 
-    fn evaluate(&mut self, u: &[f64]) -> Result<Sample, EngineError> {
+    fn evaluate_into(&mut self, u: &[f64], out: &mut Sample) -> Result<(), EngineError> {
         self.set_u(u);
         self.system.rhs_all(self.t, &self.x, &mut self.dx)?;
         self.dx_current = true;
-        let s = self.state();
+        out.t = self.t;
+        self.joint_state(&mut out.q, &mut out.qd, &mut out.i);
         let ws = self.system.workspace();
-        let tau = self
-            .ports
-            .iter()
-            .map(|h| ws.effort(h.effort_bond))
-            .collect();
-        let qdd = self
-            .ports
-            .iter()
-            .map(|h| combine(&h.speed, &self.dx))
-            .collect();
-        Ok(Sample::new(s, qdd, u, tau))
+        refill(
+            &mut out.tau,
+            self.ports.iter().map(|h| ws.effort(h.effort_bond)),
+        );
+        refill(
+            &mut out.qdd,
+            self.ports.iter().map(|h| combine(&h.speed, &self.dx)),
+        );
+        out.finish(u);
+        Ok(())
     }
 
     fn step(&mut self, u: &[f64]) -> Result<(), EngineError> {

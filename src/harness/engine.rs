@@ -144,7 +144,26 @@ pub enum Mismatch {
     },
 }
 
+/// Replaces `v`'s values with `values`, keeping its allocation: an
+/// engine's evaluation refills the run loop's sample in place each step.
+pub fn refill(v: &mut Vec<f64>, values: impl Iterator<Item = f64>) {
+    v.clear();
+    v.extend(values);
+}
+
 impl Sample {
+    /// The last part of an engine's evaluation in place: with the state,
+    /// `qdd` and `tau` filled in, copies the commands `u`, derives the power
+    /// `tau * qd` and clears the energy (the run loop fills it in).
+    pub fn finish(&mut self, u: &[f64]) {
+        refill(&mut self.u, u.iter().copied());
+        refill(
+            &mut self.p,
+            self.tau.iter().zip(&self.qd).map(|(t, w)| t * w),
+        );
+        self.e = 0.0;
+    }
+
     /// A sample from an engine's state and what it evaluated there; the power
     /// `tau * qd` is derived, the energy is filled in by the run loop.
     pub fn new(s: JointState, qdd: Vec<f64>, u: &[f64], tau: Vec<f64>) -> Sample {
@@ -184,10 +203,25 @@ pub trait Engine {
     fn n_joints(&self) -> usize;
     /// Puts the robot at rest at coordinates `q` with zero current, at time 0.
     fn reset(&mut self, q: &[f64]) -> Result<(), EngineError>;
+    /// The current state, into `out` (its vectors reused).
+    fn state_into(&self, out: &mut JointState);
+    /// Rates and efforts at the current state with commands `u` (does not
+    /// step), into `out`: every field refilled in place (its vectors
+    /// reused, so the run loop's evaluation allocates nothing), the energy
+    /// 0.
+    fn evaluate_into(&mut self, u: &[f64], out: &mut Sample) -> Result<(), EngineError>;
     /// The current state.
-    fn state(&self) -> JointState;
+    fn state(&self) -> JointState {
+        let mut s = JointState::default();
+        self.state_into(&mut s);
+        s
+    }
     /// Rates and efforts at the current state with commands `u` (does not step).
-    fn evaluate(&mut self, u: &[f64]) -> Result<Sample, EngineError>;
+    fn evaluate(&mut self, u: &[f64]) -> Result<Sample, EngineError> {
+        let mut s = Sample::default();
+        self.evaluate_into(u, &mut s)?;
+        Ok(s)
+    }
     /// Advances one time step with commands `u` held.
     fn step(&mut self, u: &[f64]) -> Result<(), EngineError>;
     /// The fixed time step, s.
@@ -266,6 +300,50 @@ pub fn run(
     every: usize,
     ctx: &RunContext,
 ) -> Result<Vec<Sample>, EngineError> {
+    let steps = closed_steps(engine, trajectory, ctx)?;
+    run_drive(
+        engine,
+        &Drive::Closed {
+            trajectory,
+            controller,
+        },
+        steps,
+        every,
+        ctx,
+    )
+}
+
+/// As [`run`], handing every sample to `each` as it is taken instead of
+/// keeping any: a caller that needs only summaries of the run (peaks, a
+/// last value) pays no memory per step and no allocation.
+pub fn run_each(
+    engine: &mut dyn Engine,
+    trajectory: &Trajectory,
+    controller: &Controller,
+    ctx: &RunContext,
+    each: &mut dyn FnMut(&Sample),
+) -> Result<(), EngineError> {
+    let steps = closed_steps(engine, trajectory, ctx)?;
+    run_drive_each(
+        engine,
+        &Drive::Closed {
+            trajectory,
+            controller,
+        },
+        steps,
+        ctx,
+        &mut |_, s| each(s),
+    )
+}
+
+/// The steps of a closed-loop run through `trajectory` at the engine's
+/// step, refused when the step is not positive or the count is over the
+/// budget.
+fn closed_steps(
+    engine: &dyn Engine,
+    trajectory: &Trajectory,
+    ctx: &RunContext,
+) -> Result<usize, EngineError> {
     let dt = engine.timestep();
     let steps = trajectory.duration() / dt;
     if !(dt.is_finite() && dt > 0.0) {
@@ -278,17 +356,7 @@ pub fn run(
             format!("a {} s motion at a {dt} s step", trajectory.duration())
         })
         .map_err(EngineError::Budget)?;
-    let steps = steps.round() as usize;
-    run_drive(
-        engine,
-        &Drive::Closed {
-            trajectory,
-            controller,
-        },
-        steps,
-        every,
-        ctx,
-    )
+    Ok(steps.round() as usize)
 }
 
 /// Runs `engine` for `steps` steps under `drive`, logging every `every`-th
@@ -318,6 +386,26 @@ pub fn run_drive_into(
     if every == 0 {
         return Err(EngineError::LogInterval);
     }
+    // Reserve for the samples kept, at most a million up front.
+    out.reserve((steps / every + 2).min(1 << 20));
+    run_drive_each(engine, drive, steps, ctx, &mut |k, s| {
+        if k % every == 0 || k == steps {
+            out.push(s.clone());
+        }
+    })
+}
+
+/// Runs `engine` for `steps` steps under `drive`, handing each step's
+/// sample (step `k` from 0 to `steps`) to `each`. The loop reuses one
+/// sample, one state and one reference vector, so it allocates nothing
+/// per step of its own (what `each` keeps is its business).
+pub fn run_drive_each(
+    engine: &mut dyn Engine,
+    drive: &Drive<'_>,
+    steps: usize,
+    ctx: &RunContext,
+    each: &mut dyn FnMut(usize, &Sample),
+) -> Result<(), EngineError> {
     let n = engine.n_joints();
     let dt = engine.timestep();
     ctx.budget
@@ -362,12 +450,13 @@ pub fn run_drive_into(
         }
     };
     engine.reset(&start)?;
-    // Reserve for the samples kept, at most a million up front.
-    out.reserve((steps / every + 2).min(1 << 20));
     let mut e = 0.0;
     let mut last_power: Option<f64> = None;
     let mut u = vec![0.0; n];
     let mut nudge = Nudge::default();
+    let mut sample = Sample::default();
+    let mut state = JointState::default();
+    let mut references = Vec::with_capacity(n);
     for k in 0..=steps {
         // Time from the step count, not accumulated, so both engines agree exactly.
         let t = k as f64 * dt;
@@ -381,15 +470,16 @@ pub fn run_drive_into(
                 controller,
                 ..
             } => {
-                let s = engine.state();
-                controller.command_into(&trajectory.at(t), &s.q, &s.qd, &mut u);
+                engine.state_into(&mut state);
+                trajectory.at_into(t, &mut references);
+                controller.command_into(&references, &state.q, &state.qd, &mut u);
                 if let Drive::ClosedPerturbed { nudge: size, .. } = drive {
                     nudge.apply(*size, &mut u);
                 }
             }
             Drive::Open { commands, .. } => u.copy_from_slice(&commands[k]),
         }
-        let mut sample = engine.evaluate(&u)?;
+        engine.evaluate_into(&u, &mut sample)?;
         sample.t = t;
         let power: f64 = sample.p.iter().sum();
         if let Some(prev) = last_power {
@@ -397,9 +487,7 @@ pub fn run_drive_into(
         }
         last_power = Some(power);
         sample.e = e;
-        if k % every == 0 || k == steps {
-            out.push(sample);
-        }
+        each(k, &sample);
         if k < steps {
             engine.step(&u)?;
         }

@@ -1,7 +1,7 @@
 //! The MuJoCo side of the harness: a robot's MJCF in MuJoCo 2.2 with its
 //! DC-motor and torque actuators, behind the [`Engine`] trait.
 
-use super::engine::{Engine, EngineError, JointState, Mismatch, Sample};
+use super::engine::{Engine, EngineError, JointState, Mismatch, Sample, refill};
 use crate::mujoco::{Data, LinearlyImplicit, Model};
 use crate::robot::{Follower, Joint, Robot, actuator_name};
 
@@ -142,6 +142,18 @@ impl<'m> MujocoEngine<'m> {
         &mut self.data
     }
 
+    /// The joints' coordinates, speeds and actuator states into `q`, `qd`,
+    /// `i`.
+    fn joint_state(&self, q: &mut Vec<f64>, qd: &mut Vec<f64>, i: &mut Vec<f64>) {
+        let (qpos, qvel, act) = (self.data.qpos(), self.data.qvel(), self.data.act());
+        refill(q, self.index.iter().map(|ix| qpos[ix.qpos]));
+        refill(qd, self.index.iter().map(|ix| qvel[ix.dof]));
+        refill(
+            i,
+            self.index.iter().map(|ix| ix.act.map_or(0.0, |a| act[a])),
+        );
+    }
+
     fn set_ctrl(&mut self, u: &[f64]) {
         let ctrl = self.data.ctrl_mut();
         for (ix, &v) in self.index.iter().zip(u) {
@@ -175,37 +187,31 @@ impl Engine for MujocoEngine<'_> {
         Ok(())
     }
 
-    fn state(&self) -> JointState {
-        let (qpos, qvel, act) = (self.data.qpos(), self.data.qvel(), self.data.act());
-        JointState {
-            t: self.data.time(),
-            q: self.index.iter().map(|ix| qpos[ix.qpos]).collect(),
-            qd: self.index.iter().map(|ix| qvel[ix.dof]).collect(),
-            i: self
-                .index
-                .iter()
-                .map(|ix| ix.act.map_or(0.0, |a| act[a]))
-                .collect(),
-        }
+    fn state_into(&self, out: &mut JointState) {
+        out.t = self.data.time();
+        self.joint_state(&mut out.q, &mut out.qd, &mut out.i);
     }
 
-    fn evaluate(&mut self, u: &[f64]) -> Result<Sample, EngineError> {
+    fn evaluate_into(&mut self, u: &[f64], out: &mut Sample) -> Result<(), EngineError> {
         self.set_ctrl(u);
         self.data.forward()?;
-        let s = self.state();
+        out.t = self.data.time();
+        self.joint_state(&mut out.q, &mut out.qd, &mut out.i);
         let qacc = self.data.qacc();
         let frc = self.data.qfrc_actuator();
         let armature = self.data.model().dof_armature();
-        let qdd: Vec<f64> = self.index.iter().map(|ix| qacc[ix.dof]).collect();
+        refill(&mut out.qdd, self.index.iter().map(|ix| qacc[ix.dof]));
         // The torque on the link: the actuator's joint torque less what
         // accelerates the rotor (the armature Je N^2; 0 without a drive).
-        let tau = self
-            .index
-            .iter()
-            .zip(&qdd)
-            .map(|(ix, a)| frc[ix.dof] - armature[ix.dof] * a)
-            .collect();
-        Ok(Sample::new(s, qdd, u, tau))
+        refill(
+            &mut out.tau,
+            self.index
+                .iter()
+                .zip(&out.qdd)
+                .map(|(ix, a)| frc[ix.dof] - armature[ix.dof] * a),
+        );
+        out.finish(u);
+        Ok(())
     }
 
     fn step(&mut self, u: &[f64]) -> Result<(), EngineError> {

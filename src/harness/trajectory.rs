@@ -110,6 +110,12 @@ impl Trajectory {
         self.joints.iter().map(|j| j.at(t)).collect()
     }
 
+    /// [`Trajectory::at`] into `out`, its allocation reused.
+    pub fn at_into(&self, t: f64, out: &mut Vec<Reference>) {
+        out.clear();
+        out.extend(self.joints.iter().map(|j| j.at(t)));
+    }
+
     /// Checks the reference against the robot's joint limits. Each move is
     /// monotone, so its two ends bound it.
     pub fn check_limits(&self, robot: &Robot) -> Result<(), MotionError> {

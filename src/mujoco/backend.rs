@@ -535,7 +535,8 @@ impl<'m> Data<'m> {
         &mut self,
         f: impl FnOnce(*const ffi::mjModel, *mut ffi::mjData),
     ) -> Result<(), MujocoError> {
-        let before: Vec<i32> = self.raw().warning.iter().map(|w| w.number).collect();
+        // A copy of the counters, not a vector: this runs at every step.
+        let before = self.raw().warning.map(|w| w.number);
         super::take_warning();
         let time = self.time();
         f(self.model.ptr.as_ptr(), self.ptr.as_ptr());
