@@ -820,17 +820,30 @@ impl Scenario {
         // the scheme at it: it is refused with the step to use.
         let mut switched = false;
         for _ in 0..MAX_STEP_CHOICES + 1 {
-            match Scenario::new(setup.clone(), ctx) {
-                Err(ScenarioError::UnstableStep {
-                    conditions, cause, ..
-                }) if dt.is_none()
-                    && !switched
-                    && setup.options.integrator == Integrator::Rk4
-                    && !cause.is_empty()
-                    && !stiff_joints(&setup.candidate, &q0, setup.options.timestep).is_empty() =>
+            let result = Scenario::new(setup.clone(), ctx);
+            // The joints to take implicitly, when RK4 at the default step
+            // is unstable from their own dissipation (found once: the
+            // search is O(joints^3 log joints)).
+            let stiff = match &result {
+                Err(ScenarioError::UnstableStep { cause, .. })
+                    if dt.is_none()
+                        && !switched
+                        && setup.options.integrator == Integrator::Rk4
+                        && !cause.is_empty() =>
                 {
+                    Some(stiff_joints(&setup.candidate, &q0, setup.options.timestep))
+                        .filter(|s| !s.is_empty())
+                }
+                _ => None,
+            };
+            match (result, stiff) {
+                (
+                    Err(ScenarioError::UnstableStep {
+                        conditions, cause, ..
+                    }),
+                    Some(stiff),
+                ) => {
                     switched = true;
-                    let stiff = stiff_joints(&setup.candidate, &q0, setup.options.timestep);
                     ctx.note(&format!(
                         "{}: RK4 at the default step of {:e} s is unstable for this robot ({conditions}{cause}); taking the damping and friction of joint {} implicitly instead, by the linearly implicit Euler in both engines (armbond steps MuJoCo's forward dynamics), at the same step (pass --dt to keep RK4 at a step of your choice)",
                         setup.name,
@@ -840,19 +853,22 @@ impl Scenario {
                     setup.options.integrator = Integrator::LinearlyImplicitEuler;
                     setup.options.implicit = stiff;
                 }
-                Err(ScenarioError::UnstableStep {
-                    suggested: Some(h),
-                    conditions,
-                    cause,
-                    ..
-                }) if dt.is_none() && h < setup.options.timestep && h >= MIN_CHOSEN_TIMESTEP => {
+                (
+                    Err(ScenarioError::UnstableStep {
+                        suggested: Some(h),
+                        conditions,
+                        cause,
+                        ..
+                    }),
+                    None,
+                ) if dt.is_none() && h < setup.options.timestep && h >= MIN_CHOSEN_TIMESTEP => {
                     ctx.note(&format!(
                         "{}: the default step of {:e} s is unstable for this robot ({conditions}{cause}); using {h:e} s, the step the check names (pass --dt to choose one)",
                         setup.name, setup.options.timestep
                     ));
                     setup.options.timestep = h;
                 }
-                other => return other,
+                (other, _) => return other,
             }
         }
         Scenario::new(setup, ctx)
