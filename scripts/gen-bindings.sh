@@ -12,8 +12,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-functions='defaultVFS|deleteVFS|version|loadXML|deleteModel|makeData|deleteData|resetData|step|forward|inverse|fullM|name2id|id2name|setConst'
-types='mjModel|mjData|mjtObj|mjtWarning|mjtIntegrator|mjtDyn|mjtGain|mjtBias|mjtTrn|mjtJoint|mjVFS|mjfAct|mjfGeneric'
+functions='defaultVFS|deleteVFS|version|loadXML|deleteModel|makeData|deleteData|resetData|step|forward|inverse|fullM|name2id|id2name|setConst|checkPos|checkVel|checkAcc|Euler|RungeKutta'
+types='mjModel|mjData|mjtObj|mjtWarning|mjtIntegrator|mjtEnableBit|mjtDyn|mjtGain|mjtBias|mjtTrn|mjtJoint|mjVFS|mjfAct|mjfGeneric'
 consts='mjVERSION_HEADER|mjNDYN|mjNGAIN|mjNBIAS|mjNWARNING'
 
 # gen OUT STRUCT INCLUDE_DIR VERSION_HEADER DESCRIPTION EXTRA_FUNCTIONS

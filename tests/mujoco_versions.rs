@@ -539,3 +539,81 @@ fn bench_times_the_mujoco_it_is_given_and_says_which() {
             .all(|s| s["mujoco_us"].as_f64().unwrap() > 0.0)
     );
 }
+
+#[test]
+fn a_step_after_the_harness_evaluation_is_mj_step_bit_for_bit_in_both_versions() {
+    // The MuJoCo engine's step after its own evaluation (a forward pass at
+    // the same state and controls) skips `mj_step`'s forward pass: the
+    // checks, then `mj_Euler` or `mj_RungeKutta`. Against an engine that
+    // only ever calls `mj_step`, 400 steps under changing commands must
+    // leave the same bits, under both integrators, in both versions, on
+    // robots whose forward pass solves constraints from a warm start
+    // (joint limits, mimic equalities), with friction, and on the arm's DC
+    // motors (activations).
+    use armbond::harness::engine::{Engine, Sample};
+    use armbond::robot::Integrator;
+    let ctx = armbond::run::RunContext::default();
+    let p = armbond::arm::params::ArmParams::builtin();
+    let arm = armbond::arm::scenario(
+        &p,
+        &p,
+        armbond::arm::params::LoadMode::Harvest,
+        &Default::default(),
+    )
+    .unwrap();
+    let mut scenarios = vec![arm];
+    for name in ["limits", "mimic", "friction"] {
+        for integrator in [Integrator::Rk4, Integrator::Euler] {
+            let settings = UrdfSettings {
+                integrator,
+                ..UrdfSettings::default()
+            };
+            let path = repo(&format!("tests/robots/{name}.urdf"));
+            // Matched mode refuses MuJoCo's Euler on a damped joint (it
+            // takes damping implicitly): those robots run RK4 only.
+            match Scenario::from_urdf(&path, None, &settings, &ctx) {
+                Ok(s) => scenarios.push(s),
+                Err(e) if integrator == Integrator::Euler => {
+                    assert!(e.to_string().contains("damping"), "{name}: {e}")
+                }
+                Err(e) => panic!("{name}: {e}"),
+            }
+        }
+    }
+    let euler = scenarios
+        .iter()
+        .filter(|s| s.options().integrator == Integrator::Euler)
+        .count();
+    assert!(euler >= 1, "no robot under Euler");
+    let mut checked = 0;
+    for s in &scenarios {
+        for v in [
+            s.with_mujoco(Version::V2_2, false, &ctx).unwrap(),
+            s.with_mujoco(Version::V4_1, false, &ctx).unwrap(),
+        ] {
+            let (mut a, mut b) = (v.mujoco_engine().unwrap(), v.mujoco_engine().unwrap());
+            let q0 = v.motions()[0].1.start();
+            a.reset(&q0).unwrap();
+            b.reset(&q0).unwrap();
+            let n = q0.len();
+            let mut sample = Sample::default();
+            for k in 0..400 {
+                let u: Vec<f64> = (0..n)
+                    .map(|j| 0.5 * (k as f64 * 0.05 + j as f64).sin())
+                    .collect();
+                a.evaluate_into(&u, &mut sample).unwrap();
+                a.step(&u).unwrap();
+                b.step(&u).unwrap();
+            }
+            assert_eq!(
+                a.state(),
+                b.state(),
+                "{} ({:?})",
+                v.name(),
+                v.options().integrator
+            );
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, 2 * scenarios.len());
+}

@@ -50,6 +50,11 @@ pub struct MujocoEngine<'m> {
     /// whose own dissipation each step takes implicitly; `None`: MuJoCo's
     /// own step.
     implicit: Option<LinearlyImplicit>,
+    /// Whether `data` holds the forward pass at its state and controls (set
+    /// by `evaluate_into`), so MuJoCo's own step can skip its forward pass
+    /// ([`Data::step_after_forward`]): the harness evaluates and then steps
+    /// at every step, and the forward pass is most of a step's cost.
+    forward_current: bool,
 }
 
 impl<'m> MujocoEngine<'m> {
@@ -111,6 +116,7 @@ impl<'m> MujocoEngine<'m> {
             index,
             followers,
             implicit: None,
+            forward_current: false,
         })
     }
 
@@ -139,6 +145,8 @@ impl<'m> MujocoEngine<'m> {
 
     /// The MuJoCo data, for checks beyond the trait.
     pub fn data(&mut self) -> &mut Data<'m> {
+        // The caller may change the state.
+        self.forward_current = false;
         &mut self.data
     }
 
@@ -157,6 +165,9 @@ impl<'m> MujocoEngine<'m> {
     fn set_ctrl(&mut self, u: &[f64]) {
         let ctrl = self.data.ctrl_mut();
         for (ix, &v) in self.index.iter().zip(u) {
+            if ctrl[ix.ctrl].to_bits() != v.to_bits() {
+                self.forward_current = false;
+            }
             ctrl[ix.ctrl] = v;
         }
     }
@@ -173,6 +184,7 @@ impl Engine for MujocoEngine<'_> {
 
     fn reset(&mut self, q: &[f64]) -> Result<(), EngineError> {
         self.data.reset();
+        self.forward_current = false;
         if let Some(scheme) = &mut self.implicit {
             scheme.restart();
         }
@@ -194,7 +206,9 @@ impl Engine for MujocoEngine<'_> {
 
     fn evaluate_into(&mut self, u: &[f64], out: &mut Sample) -> Result<(), EngineError> {
         self.set_ctrl(u);
+        self.forward_current = false;
         self.data.forward()?;
+        self.forward_current = true;
         out.t = self.data.time();
         self.joint_state(&mut out.q, &mut out.qd, &mut out.i);
         let qacc = self.data.qacc();
@@ -217,8 +231,17 @@ impl Engine for MujocoEngine<'_> {
     fn step(&mut self, u: &[f64]) -> Result<(), EngineError> {
         self.set_ctrl(u);
         match &mut self.implicit {
-            Some(scheme) => scheme.step(&mut self.data)?,
-            None => self.data.step()?,
+            Some(scheme) => {
+                self.forward_current = false;
+                scheme.step(&mut self.data)?
+            }
+            None => {
+                // Taken before stepping: the step changes the state.
+                let current = std::mem::take(&mut self.forward_current);
+                if !(current && self.data.step_after_forward()?) {
+                    self.data.step()?;
+                }
+            }
         }
         Ok(())
     }

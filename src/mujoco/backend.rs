@@ -504,6 +504,40 @@ impl<'m> Data<'m> {
         self.run_checked(|m, d| unsafe { api.mj_step(m, d) })
     }
 
+    /// `mj_step` without its `mj_forward`, for a caller that has just made
+    /// that forward pass at the current state and controls: the checks of
+    /// positions, speeds and accelerations, in `mj_step`'s order, then
+    /// `mj_Euler` or `mj_RungeKutta(4)`. `Ok(false)` (nothing done) when
+    /// the model's options make `mj_step` do more: an integrator other than
+    /// Euler and RK4, or an enable flag other than override and energy
+    /// (which change what the forward pass computes, not what the step
+    /// adds).
+    pub(super) fn step_after_forward(&mut self) -> Result<bool, MujocoError> {
+        let opt = &self.model.raw().opt;
+        let plain = ffi::mjENBL_OVERRIDE | ffi::mjENBL_ENERGY;
+        let rk4 = match opt.integrator as u32 {
+            ffi::mjINT_EULER => false,
+            ffi::mjINT_RK4 => true,
+            _ => return Ok(false),
+        };
+        if opt.enableflags as u32 & !plain != 0 {
+            return Ok(false);
+        }
+        let api = self.model.api;
+        // SAFETY: valid model and data.
+        self.run_checked(|m, d| unsafe {
+            api.mj_checkPos(m, d);
+            api.mj_checkVel(m, d);
+            api.mj_checkAcc(m, d);
+            if rk4 {
+                api.mj_RungeKutta(m, d, 4);
+            } else {
+                api.mj_Euler(m, d);
+            }
+        })?;
+        Ok(true)
+    }
+
     pub(super) fn forward(&mut self) -> Result<(), MujocoError> {
         let api = self.model.api;
         // SAFETY: valid model and data.

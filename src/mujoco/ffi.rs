@@ -19,6 +19,14 @@ pub const mjNGAIN: u32 = 10;
 pub const mjNBIAS: u32 = 10;
 pub type mjtNum = f64;
 pub type mjtByte = ::core::ffi::c_uchar;
+pub const mjENBL_OVERRIDE: mjtEnableBit_ = 1;
+pub const mjENBL_ENERGY: mjtEnableBit_ = 2;
+pub const mjENBL_FWDINV: mjtEnableBit_ = 4;
+pub const mjENBL_SENSORNOISE: mjtEnableBit_ = 8;
+pub const mjENBL_MULTICCD: mjtEnableBit_ = 16;
+pub const mjNENABLE: mjtEnableBit_ = 5;
+pub type mjtEnableBit_ = ::core::ffi::c_uint;
+pub use self::mjtEnableBit_ as mjtEnableBit;
 pub const mjJNT_FREE: mjtJoint_ = 0;
 pub const mjJNT_BALL: mjtJoint_ = 1;
 pub const mjJNT_SLIDE: mjtJoint_ = 2;
@@ -1913,6 +1921,12 @@ pub struct Mujoco22 {
     pub mj_resetData: unsafe extern "C" fn(m: *const mjModel, d: *mut mjData),
     pub mj_deleteData: unsafe extern "C" fn(d: *mut mjData),
     pub mj_setConst: unsafe extern "C" fn(m: *mut mjModel, d: *mut mjData),
+    pub mj_Euler: unsafe extern "C" fn(m: *const mjModel, d: *mut mjData),
+    pub mj_RungeKutta:
+        unsafe extern "C" fn(m: *const mjModel, d: *mut mjData, N: ::core::ffi::c_int),
+    pub mj_checkPos: unsafe extern "C" fn(m: *const mjModel, d: *mut mjData),
+    pub mj_checkVel: unsafe extern "C" fn(m: *const mjModel, d: *mut mjData),
+    pub mj_checkAcc: unsafe extern "C" fn(m: *const mjModel, d: *mut mjData),
     pub mj_name2id: unsafe extern "C" fn(
         m: *const mjModel,
         type_: ::core::ffi::c_int,
@@ -1952,6 +1966,11 @@ impl Mujoco22 {
         let mj_resetData = __library.get(b"mj_resetData\0").map(|sym| *sym)?;
         let mj_deleteData = __library.get(b"mj_deleteData\0").map(|sym| *sym)?;
         let mj_setConst = __library.get(b"mj_setConst\0").map(|sym| *sym)?;
+        let mj_Euler = __library.get(b"mj_Euler\0").map(|sym| *sym)?;
+        let mj_RungeKutta = __library.get(b"mj_RungeKutta\0").map(|sym| *sym)?;
+        let mj_checkPos = __library.get(b"mj_checkPos\0").map(|sym| *sym)?;
+        let mj_checkVel = __library.get(b"mj_checkVel\0").map(|sym| *sym)?;
+        let mj_checkAcc = __library.get(b"mj_checkAcc\0").map(|sym| *sym)?;
         let mj_name2id = __library.get(b"mj_name2id\0").map(|sym| *sym)?;
         let mj_id2name = __library.get(b"mj_id2name\0").map(|sym| *sym)?;
         let mj_fullM = __library.get(b"mj_fullM\0").map(|sym| *sym)?;
@@ -1970,6 +1989,11 @@ impl Mujoco22 {
             mj_resetData,
             mj_deleteData,
             mj_setConst,
+            mj_Euler,
+            mj_RungeKutta,
+            mj_checkPos,
+            mj_checkVel,
+            mj_checkAcc,
             mj_name2id,
             mj_id2name,
             mj_fullM,
@@ -2022,6 +2046,21 @@ impl Mujoco22 {
     }
     pub unsafe fn mj_setConst(&self, m: *mut mjModel, d: *mut mjData) {
         (self.mj_setConst)(m, d)
+    }
+    pub unsafe fn mj_Euler(&self, m: *const mjModel, d: *mut mjData) {
+        (self.mj_Euler)(m, d)
+    }
+    pub unsafe fn mj_RungeKutta(&self, m: *const mjModel, d: *mut mjData, N: ::core::ffi::c_int) {
+        (self.mj_RungeKutta)(m, d, N)
+    }
+    pub unsafe fn mj_checkPos(&self, m: *const mjModel, d: *mut mjData) {
+        (self.mj_checkPos)(m, d)
+    }
+    pub unsafe fn mj_checkVel(&self, m: *const mjModel, d: *mut mjData) {
+        (self.mj_checkVel)(m, d)
+    }
+    pub unsafe fn mj_checkAcc(&self, m: *const mjModel, d: *mut mjData) {
+        (self.mj_checkAcc)(m, d)
     }
     pub unsafe fn mj_name2id(
         &self,

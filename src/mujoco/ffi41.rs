@@ -21,6 +21,16 @@ pub type mjtNum = f64;
 pub type mjtByte = ::core::ffi::c_uchar;
 pub type mjtBool = bool;
 pub type mjtSize = i64;
+pub const mjENBL_OVERRIDE: mjtEnableBit = 1;
+pub const mjENBL_ENERGY: mjtEnableBit = 2;
+pub const mjENBL_FWDINV: mjtEnableBit = 4;
+pub const mjENBL_INVDISCRETE: mjtEnableBit = 8;
+pub const mjENBL_SLEEP: mjtEnableBit = 16;
+pub const mjENBL_DIAGEXACT: mjtEnableBit = 32;
+pub const mjENBL_IPC: mjtEnableBit = 64;
+pub const mjENBL_SPECULATIVE: mjtEnableBit = 128;
+pub const mjNENABLE: mjtEnableBit = 8;
+pub type mjtEnableBit = ::core::ffi::c_uint;
 pub const mjJNT_FREE: mjtJoint = 0;
 pub const mjJNT_BALL: mjtJoint = 1;
 pub const mjJNT_SLIDE: mjtJoint = 2;
@@ -3047,6 +3057,12 @@ pub struct Mujoco41 {
     pub mj_resetData: unsafe extern "C" fn(m: *const mjModel, d: *mut mjData),
     pub mj_deleteData: unsafe extern "C" fn(d: *mut mjData),
     pub mj_setConst: unsafe extern "C" fn(m: *mut mjModel, d: *mut mjData),
+    pub mj_Euler: unsafe extern "C" fn(m: *const mjModel, d: *mut mjData),
+    pub mj_RungeKutta:
+        unsafe extern "C" fn(m: *const mjModel, d: *mut mjData, N: ::core::ffi::c_int),
+    pub mj_checkPos: unsafe extern "C" fn(m: *const mjModel, d: *mut mjData),
+    pub mj_checkVel: unsafe extern "C" fn(m: *const mjModel, d: *mut mjData),
+    pub mj_checkAcc: unsafe extern "C" fn(m: *const mjModel, d: *mut mjData),
     pub mj_name2id: unsafe extern "C" fn(
         m: *const mjModel,
         type_: ::core::ffi::c_int,
@@ -3086,6 +3102,11 @@ impl Mujoco41 {
         let mj_resetData = __library.get(b"mj_resetData\0").map(|sym| *sym)?;
         let mj_deleteData = __library.get(b"mj_deleteData\0").map(|sym| *sym)?;
         let mj_setConst = __library.get(b"mj_setConst\0").map(|sym| *sym)?;
+        let mj_Euler = __library.get(b"mj_Euler\0").map(|sym| *sym)?;
+        let mj_RungeKutta = __library.get(b"mj_RungeKutta\0").map(|sym| *sym)?;
+        let mj_checkPos = __library.get(b"mj_checkPos\0").map(|sym| *sym)?;
+        let mj_checkVel = __library.get(b"mj_checkVel\0").map(|sym| *sym)?;
+        let mj_checkAcc = __library.get(b"mj_checkAcc\0").map(|sym| *sym)?;
         let mj_name2id = __library.get(b"mj_name2id\0").map(|sym| *sym)?;
         let mj_id2name = __library.get(b"mj_id2name\0").map(|sym| *sym)?;
         let mj_fullM = __library.get(b"mj_fullM\0").map(|sym| *sym)?;
@@ -3104,6 +3125,11 @@ impl Mujoco41 {
             mj_resetData,
             mj_deleteData,
             mj_setConst,
+            mj_Euler,
+            mj_RungeKutta,
+            mj_checkPos,
+            mj_checkVel,
+            mj_checkAcc,
             mj_name2id,
             mj_id2name,
             mj_fullM,
@@ -3157,6 +3183,21 @@ impl Mujoco41 {
     }
     pub unsafe fn mj_setConst(&self, m: *mut mjModel, d: *mut mjData) {
         (self.mj_setConst)(m, d)
+    }
+    pub unsafe fn mj_Euler(&self, m: *const mjModel, d: *mut mjData) {
+        (self.mj_Euler)(m, d)
+    }
+    pub unsafe fn mj_RungeKutta(&self, m: *const mjModel, d: *mut mjData, N: ::core::ffi::c_int) {
+        (self.mj_RungeKutta)(m, d, N)
+    }
+    pub unsafe fn mj_checkPos(&self, m: *const mjModel, d: *mut mjData) {
+        (self.mj_checkPos)(m, d)
+    }
+    pub unsafe fn mj_checkVel(&self, m: *const mjModel, d: *mut mjData) {
+        (self.mj_checkVel)(m, d)
+    }
+    pub unsafe fn mj_checkAcc(&self, m: *const mjModel, d: *mut mjData) {
+        (self.mj_checkAcc)(m, d)
     }
     pub unsafe fn mj_name2id(
         &self,

@@ -584,6 +584,17 @@ impl<'m> Data<'m> {
         LinearlyImplicit::new(joints.to_vec(), 1).step(self)
     }
 
+    /// One time step with the model's integrator, for a caller that has
+    /// just called [`Data::forward`] at the current state and controls
+    /// (and changed neither since): `mj_step` less its own forward pass,
+    /// the same operations on the same numbers otherwise, so the same
+    /// bits. `Ok(false)`, with nothing done, where the model's options make
+    /// `mj_step` do more than its checks, a forward pass and the Euler or
+    /// RK4 update: call [`Data::step`] then.
+    pub fn step_after_forward(&mut self) -> Result<bool, MujocoError> {
+        each_data!(&mut self.inner, d => d.step_after_forward())
+    }
+
     /// Forward dynamics at the current state, without integrating.
     pub fn forward(&mut self) -> Result<(), MujocoError> {
         each_data!(&mut self.inner, d => d.forward())
