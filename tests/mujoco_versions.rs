@@ -544,9 +544,11 @@ fn bench_times_the_mujoco_it_is_given_and_says_which() {
 fn a_step_after_the_harness_evaluation_is_mj_step_bit_for_bit_in_both_versions() {
     // The MuJoCo engine's step after its own evaluation (a forward pass at
     // the same state and controls) skips `mj_step`'s forward pass: the
-    // checks, then `mj_Euler` or `mj_RungeKutta`. Against an engine that
-    // only ever calls `mj_step`, 400 steps under changing commands must
-    // leave the same bits, under both integrators, in both versions, on
+    // checks, then `mj_Euler` or `mj_RungeKutta`; under armbond's linearly
+    // implicit Euler, that scheme's own forward pass. Against an engine
+    // that never evaluates (`mj_step`, or the scheme's whole step), 400
+    // steps under changing commands must leave the same bits, under each
+    // integrator, in both versions, on
     // robots whose forward pass solves constraints from a warm start
     // (joint limits, mimic equalities), with friction, and on the arm's DC
     // motors (activations).
@@ -586,13 +588,24 @@ fn a_step_after_the_harness_evaluation_is_mj_step_bit_for_bit_in_both_versions()
         .count();
     assert!(euler >= 1, "no robot under Euler");
     let mut checked = 0;
-    for s in &scenarios {
+    for (s, implicit) in scenarios.iter().flat_map(|s| [(s, false), (s, true)]) {
         for v in [
             s.with_mujoco(Version::V2_2, false, &ctx).unwrap(),
             s.with_mujoco(Version::V4_1, false, &ctx).unwrap(),
         ] {
-            let (mut a, mut b) = (v.mujoco_engine().unwrap(), v.mujoco_engine().unwrap());
             let q0 = v.motions()[0].1.start();
+            // Every joint's own dissipation taken implicitly, or MuJoCo's
+            // own step.
+            let engine = || {
+                let e = v.mujoco_engine().unwrap();
+                if implicit {
+                    e.stepping_implicit(&(0..q0.len()).collect::<Vec<_>>())
+                        .unwrap()
+                } else {
+                    e
+                }
+            };
+            let (mut a, mut b) = (engine(), engine());
             a.reset(&q0).unwrap();
             b.reset(&q0).unwrap();
             let n = q0.len();
@@ -608,12 +621,19 @@ fn a_step_after_the_harness_evaluation_is_mj_step_bit_for_bit_in_both_versions()
             assert_eq!(
                 a.state(),
                 b.state(),
-                "{} ({:?})",
+                "{} ({:?}, implicit {implicit})",
                 v.name(),
                 v.options().integrator
             );
+            // And MuJoCo's own step took the shortcut, not `mj_step` in its
+            // place.
+            if !implicit {
+                let d = a.data();
+                d.forward().unwrap();
+                assert!(d.step_after_forward().unwrap(), "{}", v.name());
+            }
             checked += 1;
         }
     }
-    assert_eq!(checked, 2 * scenarios.len());
+    assert_eq!(checked, 4 * scenarios.len());
 }

@@ -231,12 +231,15 @@ impl Engine for MujocoEngine<'_> {
     fn step(&mut self, u: &[f64]) -> Result<(), EngineError> {
         self.set_ctrl(u);
         match &mut self.implicit {
+            // Taken before stepping: the step changes the state.
             Some(scheme) => {
-                self.forward_current = false;
-                scheme.step(&mut self.data)?
+                if std::mem::take(&mut self.forward_current) {
+                    scheme.step_after_forward(&mut self.data)?
+                } else {
+                    scheme.step(&mut self.data)?
+                }
             }
             None => {
-                // Taken before stepping: the step changes the state.
                 let current = std::mem::take(&mut self.forward_current);
                 if !(current && self.data.step_after_forward()?) {
                     self.data.step()?;

@@ -665,6 +665,18 @@ impl LinearlyImplicit {
 
     /// One step of `data`.
     pub fn step(&mut self, data: &mut Data<'_>) -> Result<(), MujocoError> {
+        self.advance(data, false)
+    }
+
+    /// One step of `data` for a caller that has just called
+    /// [`Data::forward`] at its current state and controls (and changed
+    /// neither since): the step without its own forward pass, the same
+    /// bits as [`LinearlyImplicit::step`].
+    pub fn step_after_forward(&mut self, data: &mut Data<'_>) -> Result<(), MujocoError> {
+        self.advance(data, true)
+    }
+
+    fn advance(&mut self, data: &mut Data<'_>, forward_done: bool) -> Result<(), MujocoError> {
         let m = data.model;
         let (nv, h, time) = (m.nv(), m.timestep(), data.time());
         let fail = |message: String| MujocoError::Simulation { time, message };
@@ -686,7 +698,9 @@ impl LinearlyImplicit {
                 )));
             }
         }
-        data.forward()?;
+        if !forward_done {
+            data.forward()?;
+        }
         let dofs: Vec<usize> = self.joints.iter().map(|&j| m.joint_dof_adr(j)).collect();
         let k = dofs.len();
         let a = data.qacc().to_vec();
