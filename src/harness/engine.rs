@@ -386,9 +386,12 @@ pub fn run_drive_into(
     if every == 0 {
         return Err(EngineError::LogInterval);
     }
-    // Reserve for the samples kept, at most a million up front.
-    out.reserve((steps / every + 2).min(1 << 20));
     run_drive_each(engine, drive, steps, ctx, &mut |k, s| {
+        if k == 0 {
+            // Reserve for the samples kept, at most a million up front, once
+            // the loop has checked the steps against the budget.
+            out.reserve((steps / every + 2).min(1 << 20));
+        }
         if k % every == 0 || k == steps {
             out.push(s.clone());
         }
