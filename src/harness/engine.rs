@@ -167,18 +167,17 @@ impl Sample {
     /// A sample from an engine's state and what it evaluated there; the power
     /// `tau * qd` is derived, the energy is filled in by the run loop.
     pub fn new(s: JointState, qdd: Vec<f64>, u: &[f64], tau: Vec<f64>) -> Sample {
-        let p = tau.iter().zip(&s.qd).map(|(t, w)| t * w).collect();
-        Sample {
+        let mut sample = Sample {
             t: s.t,
             q: s.q,
             qd: s.qd,
             qdd,
             i: s.i,
-            u: u.to_vec(),
             tau,
-            p,
-            e: 0.0,
-        }
+            ..Sample::default()
+        };
+        sample.finish(u);
+        sample
     }
 }
 

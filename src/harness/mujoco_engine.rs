@@ -230,17 +230,12 @@ impl Engine for MujocoEngine<'_> {
 
     fn step(&mut self, u: &[f64]) -> Result<(), EngineError> {
         self.set_ctrl(u);
+        // Taken before stepping: the step changes the state.
+        let current = std::mem::take(&mut self.forward_current);
         match &mut self.implicit {
-            // Taken before stepping: the step changes the state.
-            Some(scheme) => {
-                if std::mem::take(&mut self.forward_current) {
-                    scheme.step_after_forward(&mut self.data)?
-                } else {
-                    scheme.step(&mut self.data)?
-                }
-            }
+            Some(scheme) if current => scheme.step_after_forward(&mut self.data)?,
+            Some(scheme) => scheme.step(&mut self.data)?,
             None => {
-                let current = std::mem::take(&mut self.forward_current);
                 if !(current && self.data.step_after_forward()?) {
                     self.data.step()?;
                 }

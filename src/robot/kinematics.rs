@@ -175,6 +175,33 @@ impl Robot {
         p
     }
 
+    /// The joint column body `b` contributes to at poses `p`: the
+    /// independent joint it adds to (its own, or its follower's leader),
+    /// the joint that moves it, that joint's world axis and anchor, and a
+    /// follower's multiplier (`None` for an own joint); `None` for a welded
+    /// body.
+    #[allow(clippy::type_complexity)]
+    fn column<'r, S: Scalar>(
+        &'r self,
+        b: &Body,
+        p: &Poses<S>,
+    ) -> Option<(usize, &'r Joint, V3<S>, V3<S>, Option<f64>)> {
+        match (b.joint, b.follower) {
+            (Some(j), _) => Some((j, &self.joints[j], p.axes[j], p.anchors[j], None)),
+            (None, Some(f)) => {
+                let x = &self.followers[f];
+                Some((
+                    x.leader,
+                    &x.joint,
+                    p.follower_axes[f],
+                    p.follower_anchors[f],
+                    Some(x.multiplier),
+                ))
+            }
+            (None, None) => None,
+        }
+    }
+
     /// Number of Jacobian entries: `6 x n_joints` per body.
     pub fn n_jacobian_entries(&self) -> usize {
         self.bodies.len() * 6 * self.joints.len()
@@ -203,21 +230,8 @@ impl Robot {
             let mut at = Some(bi);
             while let Some(k) = at {
                 let body = &self.bodies[k];
-                let column = match (body.joint, body.follower) {
-                    (Some(j), _) => Some((j, &self.joints[j], p.axes[j], p.anchors[j], None)),
-                    (None, Some(f)) => {
-                        let x = &self.followers[f];
-                        Some((
-                            x.leader,
-                            &x.joint,
-                            p.follower_axes[f],
-                            p.follower_anchors[f],
-                            Some(S::from(x.multiplier)),
-                        ))
-                    }
-                    (None, None) => None,
-                };
-                if let Some((j, joint, axis, anchor, times)) = column {
+                if let Some((j, joint, axis, anchor, times)) = self.column(body, &p) {
+                    let times = times.map(S::from);
                     let (v, w) = match joint.kind {
                         JointKind::Prismatic => (axis, [zero; 3]),
                         _ => (cross(&axis, &sub(&com, &anchor)), mtv(&rp, &axis)),
@@ -294,25 +308,14 @@ impl Robot {
         }
         out.fill(0.0);
         for (b, body) in self.bodies.iter().enumerate() {
-            let (j, joint, axis, anchor, times) = match (body.joint, body.follower) {
-                (Some(j), _) => (j, &self.joints[j], p.axes[j], p.anchors[j], 1.0),
-                (None, Some(f)) => {
-                    let x = &self.followers[f];
-                    (
-                        x.leader,
-                        &x.joint,
-                        p.follower_axes[f],
-                        p.follower_anchors[f],
-                        x.multiplier,
-                    )
-                }
-                (None, None) => continue,
+            let Some((j, joint, axis, anchor, times)) = self.column(body, &p) else {
+                continue;
             };
             let share = match joint.kind {
                 JointKind::Prismatic => mass[b] * axis[2],
                 _ => cross(&axis, &sub(&moment[b], &scale(&anchor, mass[b])))[2],
             };
-            out[j] += gravity * times * share;
+            out[j] += gravity * times.unwrap_or(1.0) * share;
         }
     }
 
