@@ -446,7 +446,17 @@ fn bench_reports_both_engines_side_by_side_in_the_documented_json() {
         .sum();
     // The phases are parts of the serial wall time.
     assert!(sum <= verify["serial_s"].as_f64().unwrap() * 1.001);
-    assert!(v["sweep"]["serial_per_s"].as_f64().unwrap() > 0.0);
+    let sweep = &v["sweep"];
+    for k in [
+        "serial_per_s",
+        "parallel_per_s",
+        "batched_serial_per_s",
+        "batched_parallel_per_s",
+        "batched_gain",
+    ] {
+        assert!(sweep[k].as_f64().unwrap() > 0.0, "sweep {k}");
+    }
+    assert_eq!(sweep["lanes"].as_u64(), Some(4));
     let _ = std::fs::remove_dir_all(&dir);
 }
 

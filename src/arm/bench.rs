@@ -74,6 +74,18 @@ pub fn time_sweep(
         .collect::<Result<Vec<()>, _>>()
         .map_err(fail)?;
     let parallel = t0.elapsed().as_secs_f64();
+    // Batched as `armbond sweep` runs them: up to LANES configurations of
+    // one structure stepped side by side.
+    let lanes = super::sweep::LANES;
+    let jobs: Vec<(&super::sweep::Axis, f64)> = values.iter().map(|&v| (axis, v)).collect();
+    let batched = || super::sweep::points(params, &jobs, ctx, &|| ()).map_err(|f| fail(f.1));
+    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+    let t0 = Instant::now();
+    one.install(batched)?;
+    let batched_serial = t0.elapsed().as_secs_f64();
+    let t0 = Instant::now();
+    batched()?;
+    let batched_parallel = t0.elapsed().as_secs_f64();
     let n = values.len() as f64;
     Ok(SweepTiming {
         configurations: values.len(),
@@ -81,6 +93,10 @@ pub fn time_sweep(
         parallel_per_s: n / parallel,
         threads: rayon::current_num_threads(),
         speedup: serial / parallel,
+        lanes,
+        batched_serial_per_s: n / batched_serial,
+        batched_parallel_per_s: n / batched_parallel,
+        batched_gain: serial / batched_serial,
     })
 }
 

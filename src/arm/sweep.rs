@@ -7,10 +7,17 @@ use serde::Serialize;
 
 use super::motions::Motion;
 use super::params::{ArmParams, LoadMode};
-use crate::harness::bondgraph_engine::{BondGraphEngine, Scheme};
+use crate::bondgraph::ModelBatch;
+use crate::harness::bondgraph_engine::{BondGraphEngine, BondGraphLanes, Scheme};
 use crate::harness::engine;
+
+/// Points stepped side by side: [`ModelBatch::LANES`].
+pub const LANES: usize = ModelBatch::LANES;
 use crate::harness::plot::PlotError;
+use crate::harness::trajectory::Trajectory;
 use crate::harness::verify::VerifyError;
+use crate::robot::Integrator;
+use crate::robot::bondgraph::RobotGraph;
 use crate::run::RunContext;
 
 /// A swept parameter: name, unit, range and how to set it.
@@ -95,29 +102,184 @@ pub fn point(
     (axis.set)(&mut p, value);
     let arm = super::bondgraph::for_mode(&p, LoadMode::Harvest)?;
     ctx.compiled(&format!("bond graph {} = {value}", axis.name));
+    run_point(&arm, &p, axis, value, ctx)
+}
+
+/// [`point`] on its graph `arm`, built from the parameter set `p`.
+fn run_point(
+    arm: &RobotGraph,
+    p: &ArmParams,
+    axis: &Axis,
+    value: f64,
+    ctx: &RunContext,
+) -> Result<Point, VerifyError> {
     let mut bg = BondGraphEngine::new(
-        &arm,
+        arm,
         Scheme::Fixed(p.simulation.integrator),
         p.simulation.timestep,
     )?;
-    let traj = Motion::Both.trajectory(&p);
+    let traj = Motion::Both.trajectory(p);
     // Only the peaks are kept: no sample outlives its step.
     let (mut peak_torque, mut peak_current) = ([0.0f64; 2], [0.0f64; 2]);
-    engine::run_each(&mut bg, &traj, &super::controller(&p), ctx, &mut |s| {
+    engine::run_each(&mut bg, &traj, &super::controller(p), ctx, &mut |s| {
         for k in 0..2 {
             peak_torque[k] = peak_torque[k].max(s.tau[k].abs());
             peak_current[k] = peak_current[k].max(s.i[k].abs());
         }
     })?;
     let e = arm.summarize(&bg.ledger()?);
-    Ok(Point {
-        parameter: axis.name.into(),
+    Ok(summary(
+        axis.name.into(),
+        value,
+        &e,
+        peak_torque,
+        peak_current,
+    ))
+}
+
+/// A point from its run's energy summary and peaks.
+fn summary(
+    parameter: String,
+    value: f64,
+    e: &crate::robot::bondgraph::RobotEnergy,
+    peak_torque: [f64; 2],
+    peak_current: [f64; 2],
+) -> Point {
+    Point {
+        parameter,
         value,
         energy: [e.joints[0].electrical_in, e.joints[1].electrical_in],
         copper: [e.joints[0].copper_loss, e.joints[1].copper_loss],
         peak_torque,
         peak_current,
-    })
+    }
+}
+
+/// A point of [`points`] that failed: its job's index and the error.
+pub type Failed = Box<(usize, VerifyError)>;
+
+/// The points of a sweep: [`point`] for each of `jobs` (an axis and a
+/// value), in order, with the same bits, the graphs of up to [`LANES`]
+/// points stepped side by side where they are one batch
+/// ([`BondGraphLanes`]: graphs that differ only in their parameters'
+/// values, the scheme RK4, one trajectory). A point whose graph folds
+/// differently (a value of exactly zero or one, say) joins a batch of its
+/// own kind or runs alone; a batch a lane of which fails runs again point
+/// by point, so an error is [`point`]'s, with the index of its job. The
+/// graphs are built, and the batches run, in parallel on rayon's pool;
+/// `done` is called as each point is done. Cost: each point's graph
+/// built and compiled, the grouping O(points x open groups) comparisons of
+/// compiled code, then one stepping per batch.
+pub fn points(
+    base: &ArmParams,
+    jobs: &[(&Axis, f64)],
+    ctx: &RunContext,
+    done: &(dyn Fn() + Sync),
+) -> Result<Vec<Point>, Failed> {
+    use rayon::prelude::*;
+    let built: Vec<(ArmParams, RobotGraph, Trajectory)> = jobs
+        .par_iter()
+        .enumerate()
+        .map(|(k, &(axis, value))| {
+            let mut p = base.clone();
+            (axis.set)(&mut p, value);
+            let arm = super::bondgraph::for_mode(&p, LoadMode::Harvest)
+                .map_err(|e| Box::new((k, e.into())))?;
+            ctx.compiled(&format!("bond graph {} = {value}", axis.name));
+            let traj = Motion::Both.trajectory(&p);
+            Ok((p, arm, traj))
+        })
+        .collect::<Result<_, Failed>>()?;
+    // Greedy groups of one structure, at most LANES each.
+    let mut groups: Vec<Vec<usize>> = Vec::new();
+    for (k, (b, arm, traj)) in built.iter().enumerate() {
+        let fits = |g: &Vec<usize>| {
+            let (a, first, first_traj) = &built[g[0]];
+            g.len() < LANES
+                && a.simulation.integrator == Integrator::Rk4
+                && (a.simulation.timestep, a.simulation.integrator)
+                    == (b.simulation.timestep, b.simulation.integrator)
+                && first_traj == traj
+                && ModelBatch::fits(&first.model, &arm.model)
+        };
+        match groups.iter_mut().find(|g| fits(g)) {
+            Some(g) => g.push(k),
+            None => groups.push(vec![k]),
+        }
+    }
+    let run = |g: &Vec<usize>| -> Result<Vec<(usize, Point)>, Failed> {
+        let batched = if g.len() > 1 {
+            let lanes: Vec<&RobotGraph> = g.iter().map(|&k| &built[k].1).collect();
+            let sets: Vec<&ArmParams> = g.iter().map(|&k| &built[k].0).collect();
+            lane_points(&lanes, &sets, ctx).map_err(|e| Box::new((g[0], e)))?
+        } else {
+            None
+        };
+        let out = match batched {
+            Some(points) => g.iter().copied().zip(points).collect(),
+            None => {
+                let mut out = Vec::with_capacity(g.len());
+                for &k in g {
+                    let (p, arm, _) = &built[k];
+                    let q = run_point(arm, p, jobs[k].0, jobs[k].1, ctx)
+                        .map_err(|e| Box::new((k, e)))?;
+                    out.push((k, q));
+                }
+                out
+            }
+        };
+        g.iter().for_each(|_| done());
+        Ok(out)
+    };
+    let mut out: Vec<Option<Point>> = vec![None; jobs.len()];
+    for r in groups.par_iter().map(run).collect::<Vec<_>>() {
+        for (k, mut q) in r? {
+            q.parameter = jobs[k].0.name.into();
+            q.value = jobs[k].1;
+            out[k] = Some(q);
+        }
+    }
+    Ok(out
+        .into_iter()
+        .map(|q| q.expect("every point run"))
+        .collect())
+}
+
+/// The points of `arms` (parameter sets `sets`) stepped side by side, or
+/// `None` when they are not one batch or a lane failed (the caller runs
+/// them one by one). Parameter and value are left for the caller.
+fn lane_points(
+    arms: &[&RobotGraph],
+    sets: &[&ArmParams],
+    ctx: &RunContext,
+) -> Result<Option<Vec<Point>>, VerifyError> {
+    let p = sets[0];
+    let Some(mut lanes) = BondGraphLanes::new(arms, p.simulation.timestep)? else {
+        return Ok(None);
+    };
+    let traj = Motion::Both.trajectory(p);
+    let controllers: Vec<_> = sets.iter().map(|p| super::controller(p)).collect();
+    let mut peaks = vec![([0.0f64; 2], [0.0f64; 2]); arms.len()];
+    let run = engine::run_lanes_each(&mut lanes, &traj, &controllers, ctx, &mut |l, s| {
+        let (torque, current) = &mut peaks[l];
+        for k in 0..2 {
+            torque[k] = torque[k].max(s.tau[k].abs());
+            current[k] = current[k].max(s.i[k].abs());
+        }
+    });
+    match run {
+        Ok(()) => {}
+        Err(crate::harness::engine::EngineError::Interrupted(e)) => {
+            return Err(crate::harness::engine::EngineError::Interrupted(e).into());
+        }
+        Err(_) => return Ok(None),
+    }
+    let mut out = Vec::with_capacity(arms.len());
+    for (l, (arm, (peak_torque, peak_current))) in arms.iter().zip(peaks).enumerate() {
+        let e = arm.summarize(&lanes.ledger(l)?);
+        out.push(summary(String::new(), 0.0, &e, peak_torque, peak_current));
+    }
+    Ok(Some(out))
 }
 
 /// The CSV header of the sweep.

@@ -52,7 +52,9 @@ use super::graph::{
     BondGraph, BondId, ElementId, GroupFn, Kind, Law, Modulus, ModulusFn, NonlinearLaw, Source,
     TimeFn, Variable,
 };
-use super::program::{Factorization, Form, Lowering, Part, Program, ProgramStats, Registers};
+use super::program::{
+    Batch, Factorization, Form, LANES, Lowering, Part, Program, ProgramStats, Registers,
+};
 use super::trace::{Sym, TracedGroupFn, TracedInput, TracedModulusFn, traced};
 
 /// An error compiling a graph.
@@ -526,6 +528,94 @@ impl Model {
         );
         self.program
             .run(part, &mut ws.regs, t, x, u, dx)
+            .map_err(|_| SingularSystem { t })
+    }
+}
+
+/// Up to [`ModelBatch::LANES`] models of one structure (compiled from
+/// graphs that differ only in parameter values), evaluated side by side:
+/// each instruction runs once for every lane (module `program::batch`),
+/// and each lane's rates and bond signals are the bits of its own
+/// [`Model::evaluate`] or [`Model::evaluate_rates`]. An evaluation is
+/// [`ModelBatch::load`] for each lane, [`ModelBatch::exec`], then
+/// [`ModelBatch::finish`] for each lane.
+pub struct ModelBatch {
+    batch: Batch,
+    n_states: usize,
+    n_inputs: usize,
+    part: Part,
+}
+
+impl ModelBatch {
+    /// The most models a batch holds.
+    pub const LANES: usize = LANES;
+
+    /// A batch of `models`, or `None` when they are not one to
+    /// [`ModelBatch::LANES`] models of one structure: the same
+    /// instructions on the same registers, which models whose parameters
+    /// fold differently (an exact zero or one, two constants equal in one
+    /// set and not in another) do not share.
+    pub fn new(models: &[&Model]) -> Option<ModelBatch> {
+        let first = models.first()?;
+        let programs = models.iter().map(|m| Arc::clone(&m.program)).collect();
+        Some(ModelBatch {
+            batch: Batch::new(programs).ok()?,
+            n_states: first.states.len(),
+            n_inputs: first.graph.inputs.len(),
+            part: Part::All,
+        })
+    }
+
+    /// Whether `a` and `b` can share a batch: the test [`ModelBatch::new`]
+    /// makes of each pair, without building one (a comparison of their
+    /// compiled instructions, linear in their length).
+    pub fn fits(a: &Model, b: &Model) -> bool {
+        Batch::fits(&a.program, &b.program)
+    }
+
+    /// The lanes (models) of the batch.
+    pub fn lanes(&self) -> usize {
+        self.batch.lanes()
+    }
+
+    /// Loads lane `lane`'s time, state and inputs; `ws` is a workspace of
+    /// the lane's model.
+    pub fn load(&mut self, lane: usize, ws: &mut Workspace, t: f64, x: &[f64], u: &[f64]) {
+        // Programming errors, as in `Model::run`.
+        assert_eq!(x.len(), self.n_states, "state vector length");
+        assert_eq!(u.len(), self.n_inputs, "input vector length");
+        assert!(
+            Arc::ptr_eq(&ws.program, self.batch.program(lane)),
+            "a workspace of another model"
+        );
+        self.batch.load(lane, &mut ws.regs, t, x, u);
+    }
+
+    /// Runs every lane's instructions: those of a full evaluation
+    /// ([`Model::evaluate`]) when `full`, else an integrator's stage's
+    /// ([`Model::evaluate_rates`]).
+    pub fn exec(&mut self, full: bool, t: f64) {
+        self.part = if full { Part::All } else { Part::Stage };
+        self.batch.exec(self.part, t);
+    }
+
+    /// Lane `lane`'s evaluation after [`ModelBatch::exec`]: its state rates
+    /// into `dx`, its bond signals readable from `ws` (the workspace
+    /// [`ModelBatch::load`] was given).
+    pub fn finish(
+        &self,
+        lane: usize,
+        t: f64,
+        ws: &mut Workspace,
+        dx: &mut [f64],
+    ) -> Result<(), SingularSystem> {
+        assert_eq!(dx.len(), self.n_states, "derivative vector length");
+        assert!(
+            Arc::ptr_eq(&ws.program, self.batch.program(lane)),
+            "a workspace of another model"
+        );
+        self.batch
+            .finish(lane, self.part, &mut ws.regs, dx)
             .map_err(|_| SingularSystem { t })
     }
 }

@@ -331,20 +331,115 @@ impl FixedStep for Rk4 {
             Some(f) => k1.copy_from_slice(f),
             None => sys.rhs(t, x, k1)?,
         }
-        for i in 0..n {
-            self.tmp[i] = x[i] + 0.5 * h * k1[i];
-        }
+        rk4_point(x, 0.5 * h, k1, &mut self.tmp);
         sys.rhs(t + 0.5 * h, &self.tmp, k2)?;
-        for i in 0..n {
-            self.tmp[i] = x[i] + 0.5 * h * k2[i];
-        }
+        rk4_point(x, 0.5 * h, k2, &mut self.tmp);
         sys.rhs(t + 0.5 * h, &self.tmp, k3)?;
-        for i in 0..n {
-            self.tmp[i] = x[i] + h * k3[i];
-        }
+        rk4_point(x, h, k3, &mut self.tmp);
         sys.rhs(t + h, &self.tmp, k4)?;
-        for i in 0..n {
-            x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        rk4_combine(x, h, [k1, k2, k3, k4]);
+        Ok(())
+    }
+}
+
+/// An RK4 stage's point: `out = x + c k`.
+#[inline(always)]
+fn rk4_point(x: &[f64], c: f64, k: &[f64], out: &mut [f64]) {
+    for ((o, &x), &k) in out.iter_mut().zip(x).zip(k) {
+        *o = x + c * k;
+    }
+}
+
+/// RK4's step from its stages: `x += h / 6 (k1 + 2 k2 + 2 k3 + k4)`.
+#[inline(always)]
+fn rk4_combine(x: &mut [f64], h: f64, [k1, k2, k3, k4]: [&[f64]; 4]) {
+    for i in 0..x.len() {
+        x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    }
+}
+
+/// Systems of one dimension evaluated side by side, at one time: lanes of
+/// [`Rk4Lanes`].
+pub trait LaneSystem {
+    /// Each lane's `f(t, xs[l])` into `dxs[l]`; an error names the first
+    /// lane that failed.
+    fn rhs_lanes(
+        &mut self,
+        t: f64,
+        xs: &[Vec<f64>],
+        dxs: &mut [Vec<f64>],
+    ) -> Result<(), (usize, IntegrateError)>;
+}
+
+/// [`Rk4`] on the lanes of a [`LaneSystem`]: each lane's step the
+/// operations of [`Rk4`]'s, in its order, so each lane's state gets the
+/// bits a run of its own gives.
+#[derive(Debug, Clone)]
+pub struct Rk4Lanes {
+    h: f64,
+    k: [Vec<Vec<f64>>; 4],
+    tmp: Vec<Vec<f64>>,
+}
+
+impl Rk4Lanes {
+    /// RK4 lanes with step `h` (s), as [`Rk4::new`].
+    pub fn new(h: f64) -> Result<Rk4Lanes, IntegrateError> {
+        check_h(h)?;
+        Ok(Rk4Lanes {
+            h,
+            k: Default::default(),
+            tmp: Vec::new(),
+        })
+    }
+
+    /// [`Integrator::advance_from`] of [`Rk4`] in every lane: covers
+    /// `*t .. t_end` from the states `xs`, whose rates are `first`.
+    pub fn advance_from(
+        &mut self,
+        sys: &mut dyn LaneSystem,
+        t: &mut f64,
+        xs: &mut [Vec<f64>],
+        t_end: f64,
+        first: &[Vec<f64>],
+    ) -> Result<(), (usize, IntegrateError)> {
+        let (steps, h) = fixed_steps(*t, t_end, self.h);
+        let shape = |v: &mut Vec<Vec<f64>>| {
+            v.resize(xs.len(), Vec::new());
+            for (v, x) in v.iter_mut().zip(xs.iter()) {
+                v.resize(x.len(), 0.0);
+            }
+        };
+        self.k.iter_mut().for_each(shape);
+        shape(&mut self.tmp);
+        let t0 = *t;
+        for step in 0..steps {
+            let t = t0 + step as f64 * h;
+            let [k1, k2, k3, k4] = &mut self.k;
+            if step == 0 {
+                k1.iter_mut()
+                    .zip(first)
+                    .for_each(|(k, f)| k.copy_from_slice(f));
+            } else {
+                sys.rhs_lanes(t, xs, k1)?;
+            }
+            let tmp = &mut self.tmp;
+            let points = |tmp: &mut [Vec<f64>], xs: &[Vec<f64>], c: f64, k: &[Vec<f64>]| {
+                for ((o, x), k) in tmp.iter_mut().zip(xs).zip(k) {
+                    rk4_point(x, c, k, o);
+                }
+            };
+            points(tmp, xs, 0.5 * h, k1);
+            sys.rhs_lanes(t + 0.5 * h, tmp, k2)?;
+            points(tmp, xs, 0.5 * h, k2);
+            sys.rhs_lanes(t + 0.5 * h, tmp, k3)?;
+            points(tmp, xs, h, k3);
+            sys.rhs_lanes(t + h, tmp, k4)?;
+            for (l, x) in xs.iter_mut().enumerate() {
+                rk4_combine(x, h, [&k1[l], &k2[l], &k3[l], &k4[l]]);
+            }
+        }
+        if steps > 0 {
+            *t = t_end;
         }
         Ok(())
     }

@@ -32,7 +32,9 @@ pub mod trace;
 pub mod waveform;
 pub mod write;
 
-pub use compile::{CUT_WIDTH, FormCosts, Model, SPARSE_MIN_UNKNOWNS, SystemForm, Workspace};
+pub use compile::{
+    CUT_WIDTH, FormCosts, Model, ModelBatch, SPARSE_MIN_UNKNOWNS, SystemForm, Workspace,
+};
 pub use dual::Dual;
 pub use graph::{
     BondGraph, BondId, DisplacementId, ElementId, InputId, Kind, Law, Modulus, Source,

@@ -2,9 +2,9 @@
 //! ledger's supplied and dissipated energies integrated alongside the state
 //! (by the same integrator, so they are as accurate as the state itself).
 
-use super::compile::{Model, Workspace};
+use super::compile::{Model, ModelBatch, Workspace};
 use super::graph::{ElementId, InputId, Kind, Law};
-use super::integrate::{IntegrateError, Integrator, OdeSystem};
+use super::integrate::{IntegrateError, Integrator, LaneSystem, OdeSystem};
 use super::ledger::{Accounts, Ledger};
 use super::waveform::Waveform;
 use crate::linalg::DampingSolver;
@@ -398,6 +398,77 @@ impl System<'_> {
         let (src, res) = dx[n..].split_at_mut(ns);
         self.accounts.source_powers(&self.ws, src);
         self.accounts.resistor_powers(&self.ws, res);
+    }
+}
+
+/// Systems whose models are one [`ModelBatch`], evaluated side by side:
+/// each lane's rates, ledger rates and bond signals are the bits of its
+/// own [`System`]'s. For sweeps: one graph per parameter set, run in
+/// lanes.
+pub struct SystemBatch<'m> {
+    systems: Vec<System<'m>>,
+    batch: ModelBatch,
+}
+
+impl<'m> SystemBatch<'m> {
+    /// `systems` side by side, or `systems` back when their models are not
+    /// one batch ([`ModelBatch::new`]) or one of them takes dissipators
+    /// implicitly (which a batch does not).
+    pub fn new(systems: Vec<System<'m>>) -> Result<SystemBatch<'m>, Vec<System<'m>>> {
+        let models: Vec<&Model> = systems.iter().map(|s| s.model).collect();
+        match ModelBatch::new(&models) {
+            Some(batch) if systems.iter().all(|s| s.implicit.is_empty()) => {
+                Ok(SystemBatch { systems, batch })
+            }
+            _ => Err(systems),
+        }
+    }
+
+    /// The lanes' systems.
+    pub fn systems(&self) -> &[System<'m>] {
+        &self.systems
+    }
+
+    /// Lane `lane`'s system (its inputs, its ledger).
+    pub fn system_mut(&mut self, lane: usize) -> &mut System<'m> {
+        &mut self.systems[lane]
+    }
+
+    /// Each lane's [`OdeSystem::rhs`] at `(t, xs[l])` into `dxs[l]` (the
+    /// augmented state), or its [`System::rhs_all`] when `full`; an error
+    /// names the first lane whose implicit system was singular.
+    pub fn rhs(
+        &mut self,
+        full: bool,
+        t: f64,
+        xs: &[Vec<f64>],
+        dxs: &mut [Vec<f64>],
+    ) -> Result<(), (usize, IntegrateError)> {
+        assert_eq!(xs.len(), self.systems.len(), "one state per lane");
+        assert_eq!(dxs.len(), self.systems.len(), "one rate per lane");
+        for (l, (s, x)) in self.systems.iter_mut().zip(xs).enumerate() {
+            s.apply_signals(t);
+            self.batch.load(l, &mut s.ws, t, &x[..s.n], &s.u);
+        }
+        self.batch.exec(full, t);
+        for (l, (s, dx)) in self.systems.iter_mut().zip(dxs).enumerate() {
+            self.batch
+                .finish(l, t, &mut s.ws, &mut dx[..s.n])
+                .map_err(|e| (l, IntegrateError::from(e)))?;
+            s.account_powers(dx);
+        }
+        Ok(())
+    }
+}
+
+impl LaneSystem for SystemBatch<'_> {
+    fn rhs_lanes(
+        &mut self,
+        t: f64,
+        xs: &[Vec<f64>],
+        dxs: &mut [Vec<f64>],
+    ) -> Result<(), (usize, IntegrateError)> {
+        self.rhs(false, t, xs, dxs)
     }
 }
 

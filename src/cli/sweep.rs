@@ -5,8 +5,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context as _, bail};
-use rayon::prelude::*;
+use anyhow::bail;
 
 use super::Outcome;
 use super::common::{RunOut, check_output_path, params, publish_run, report_file};
@@ -72,15 +71,14 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
         })
         .collect();
     let work = ctx.begin("sweep: points", Some(jobs.len() as u64));
-    let out: Vec<sweep::Point> = jobs
-        .par_iter()
-        .map(|&(k, v)| {
-            let r = sweep::point(&p, &axes[k], v, ctx)
-                .with_context(|| format!("{} = {v}", axes[k].name));
-            ctx.item_done();
-            r
-        })
-        .collect::<anyhow::Result<_>>()?;
+    // Up to `sweep::LANES` points of one structure stepped side by side,
+    // the batches in parallel.
+    let points: Vec<(&sweep::Axis, f64)> = jobs.iter().map(|&(k, v)| (&axes[k], v)).collect();
+    let out = sweep::points(&p, &points, ctx, &|| ctx.item_done()).map_err(|failed| {
+        let (i, e) = *failed;
+        let (k, v) = jobs[i];
+        anyhow::Error::from(e).context(format!("{} = {v}", axes[k].name))
+    })?;
     drop(work);
     // With `--csv -` the CSV alone goes to standard output, the table to
     // standard error.

@@ -47,6 +47,9 @@ pub enum BenchError {
         /// Why.
         source: BuildError,
     },
+    /// A thread pool for a one-thread timing could not be made.
+    #[error("a one-thread pool for the timing: {0}")]
+    Threads(#[from] rayon::ThreadPoolBuildError),
     /// A scenario has no motion of that name.
     #[error("{model}: no motion `{motion}`")]
     NoMotion {
@@ -705,6 +708,14 @@ pub struct SweepTiming {
     pub threads: usize,
     /// `parallel_per_s / serial_per_s`.
     pub speedup: f64,
+    /// Lanes of the batched runs: configurations stepped side by side.
+    pub lanes: usize,
+    /// Per second on one thread, batched (`armbond sweep`'s way).
+    pub batched_serial_per_s: f64,
+    /// Per second on every core, batched.
+    pub batched_parallel_per_s: f64,
+    /// `batched_serial_per_s / serial_per_s`: what batching gains per core.
+    pub batched_gain: f64,
 }
 
 /// Times `verify` on every matched case of `scenarios` (recordings at
@@ -803,7 +814,7 @@ pub fn time_verify(
 /// The verify and sweep timings as text.
 pub fn parallel_table(v: &VerifyTiming, s: &SweepTiming) -> String {
     format!(
-        "verify, {} matched cases: MuJoCo {:.2} s, bond graph {:.2} s, comparison {:.2} s, recordings (50 Hz) {:.2} s, plots {:.2} s; verification adds {:.0} % to the engines' time (plots apart); wall {:.2} s on 1 thread, {:.2} s on {} (speed-up {:.2})\nsweep, {} configurations: {:.2} per s on 1 thread, {:.2} per s on {} (speed-up {:.2})\n",
+        "verify, {} matched cases: MuJoCo {:.2} s, bond graph {:.2} s, comparison {:.2} s, recordings (50 Hz) {:.2} s, plots {:.2} s; verification adds {:.0} % to the engines' time (plots apart); wall {:.2} s on 1 thread, {:.2} s on {} (speed-up {:.2})\nsweep, {} configurations: {:.2} per s on 1 thread, {:.2} per s on {} (speed-up {:.2}); batched in {} lanes: {:.2} per s on 1 thread ({:.2}x the scalar), {:.2} per s on {}\n",
         v.cases,
         v.mujoco_s,
         v.bondgraph_s,
@@ -819,6 +830,11 @@ pub fn parallel_table(v: &VerifyTiming, s: &SweepTiming) -> String {
         s.serial_per_s,
         s.parallel_per_s,
         s.threads,
-        s.speedup
+        s.speedup,
+        s.lanes,
+        s.batched_serial_per_s,
+        s.batched_gain,
+        s.batched_parallel_per_s,
+        s.threads
     )
 }

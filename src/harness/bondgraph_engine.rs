@@ -5,11 +5,11 @@
 //! generated one, or a user's model file attached to the robot
 //! ([`super::user_model`]).
 
-use super::engine::{Engine, EngineError, JointState, Sample, refill};
+use super::engine::{Engine, EngineError, JointState, LaneEngine, Sample, refill};
 use crate::bondgraph::graph::{BondId, InputId};
-use crate::bondgraph::integrate::{Dopri5, Integrator, OdeSystem};
+use crate::bondgraph::integrate::{Dopri5, IntegrateError, Integrator, OdeSystem, Rk4Lanes};
 use crate::bondgraph::ledger::Ledger;
-use crate::bondgraph::simulate::{ImplicitDissipator, System};
+use crate::bondgraph::simulate::{ImplicitDissipator, System, SystemBatch};
 use crate::robot::Integrator as IntegratorKind;
 use crate::robot::bondgraph::RobotGraph;
 
@@ -195,14 +195,7 @@ impl<'a> BondGraphEngine<'a> {
 
     /// The joints' coordinates, speeds and currents into `q`, `qd`, `i`.
     fn joint_state(&self, q: &mut Vec<f64>, qd: &mut Vec<f64>, i: &mut Vec<f64>) {
-        let j = &self.ports;
-        refill(q, j.iter().map(|h| self.x[h.angle_state]));
-        refill(qd, j.iter().map(|h| combine(&h.speed, &self.x)));
-        refill(
-            i,
-            j.iter()
-                .map(|h| h.current_state.map_or(0.0, |s| self.x[s] / h.inductance)),
-        );
+        joint_state(&self.ports, &self.x, q, qd, i)
     }
 
     fn set_u(&mut self, u: &[f64]) {
@@ -248,18 +241,7 @@ impl Engine for BondGraphEngine<'_> {
         self.set_u(u);
         self.system.rhs_all(self.t, &self.x, &mut self.dx)?;
         self.dx_current = true;
-        out.t = self.t;
-        self.joint_state(&mut out.q, &mut out.qd, &mut out.i);
-        let ws = self.system.workspace();
-        refill(
-            &mut out.tau,
-            self.ports.iter().map(|h| ws.effort(h.effort_bond)),
-        );
-        refill(
-            &mut out.qdd,
-            self.ports.iter().map(|h| combine(&h.speed, &self.dx)),
-        );
-        out.finish(u);
+        evaluated(&self.ports, &self.system, self.t, &self.x, &self.dx, u, out);
         Ok(())
     }
 
@@ -280,25 +262,7 @@ impl Engine for BondGraphEngine<'_> {
                 .advance(&mut self.system, &mut t, &mut self.x, t_end)
         };
         self.dx_current = false;
-        // A diverging fixed-step run shows as a singular implicit system (the
-        // moduli turn NaN) or a non-finite state: name it as instability.
-        let bad_state = self.x.iter().position(|v| !v.is_finite());
-        if result.is_err() || bad_state.is_some() {
-            let states = self.system.model().states();
-            let what = match (bad_state, &result) {
-                // The augmented state: the model's states, then the energy
-                // ledger's accounts.
-                (Some(k), _) if k < states.len() => {
-                    format!("state `{}` became {}", states[k].name, self.x[k])
-                }
-                (Some(k), _) => format!(
-                    "energy account {} of the ledger became {}",
-                    k - states.len(),
-                    self.x[k]
-                ),
-                (None, Err(e)) => e.to_string(),
-                (None, Ok(())) => unreachable!("checked above"),
-            };
+        if let Some(what) = failure(&self.system, &self.x, &result) {
             let domain = self
                 .explain
                 .as_ref()
@@ -310,18 +274,7 @@ impl Engine for BondGraphEngine<'_> {
                     hint: "the model's expression is outside its domain there".into(),
                 });
             }
-            let hint = match self.scheme {
-                Scheme::Fixed(_) => format!(
-                    "the run is unstable: the step {} s is probably above the scheme's stability limit for the fastest mode (an electromechanical or stiff one); try a step four times smaller",
-                    self.dt
-                ),
-                Scheme::Adaptive(_) => "the adaptive solver failed".to_owned(),
-            };
-            return Err(EngineError::Diverged {
-                t: self.t,
-                what,
-                hint,
-            });
+            return Err(diverged(self.scheme, self.dt, self.t, what));
         }
         // Time from the step count, as the run loop and MuJoCo keep it.
         self.steps += 1;
@@ -331,5 +284,250 @@ impl Engine for BondGraphEngine<'_> {
 
     fn timestep(&self) -> f64 {
         self.dt
+    }
+}
+
+/// What went wrong in a step that left `x` (the augmented state) with
+/// `result`, if anything: a diverging fixed-step run shows as a singular
+/// implicit system (the moduli turn NaN) or a non-finite state.
+fn failure(system: &System<'_>, x: &[f64], result: &Result<(), IntegrateError>) -> Option<String> {
+    let bad_state = x.iter().position(|v| !v.is_finite());
+    let states = system.model().states();
+    match (bad_state, result) {
+        (None, Ok(())) => None,
+        // The augmented state: the model's states, then the energy
+        // ledger's accounts.
+        (Some(k), _) if k < states.len() => {
+            Some(format!("state `{}` became {}", states[k].name, x[k]))
+        }
+        (Some(k), _) => Some(format!(
+            "energy account {} of the ledger became {}",
+            k - states.len(),
+            x[k]
+        )),
+        (None, Err(e)) => Some(e.to_string()),
+    }
+}
+
+/// The error of a run that diverged at `t` (`what` as [`failure`] names
+/// it), with the hint for its scheme.
+fn diverged(scheme: Scheme, dt: f64, t: f64, what: String) -> EngineError {
+    let hint = match scheme {
+        Scheme::Fixed(_) => format!(
+            "the run is unstable: the step {dt} s is probably above the scheme's stability limit for the fastest mode (an electromechanical or stiff one); try a step four times smaller"
+        ),
+        Scheme::Adaptive(_) => "the adaptive solver failed".to_owned(),
+    };
+    EngineError::Diverged { t, what, hint }
+}
+
+/// The joints' coordinates, speeds and currents at the augmented state `x`
+/// into `q`, `qd`, `i`.
+fn joint_state(
+    ports: &[JointPorts],
+    x: &[f64],
+    q: &mut Vec<f64>,
+    qd: &mut Vec<f64>,
+    i: &mut Vec<f64>,
+) {
+    refill(q, ports.iter().map(|h| x[h.angle_state]));
+    refill(qd, ports.iter().map(|h| combine(&h.speed, x)));
+    refill(
+        i,
+        ports
+            .iter()
+            .map(|h| h.current_state.map_or(0.0, |s| x[s] / h.inductance)),
+    );
+}
+
+/// The sample of a full evaluation of `system` at `(t, x)` under `u`, its
+/// rates `dx`.
+fn evaluated(
+    ports: &[JointPorts],
+    system: &System<'_>,
+    t: f64,
+    x: &[f64],
+    dx: &[f64],
+    u: &[f64],
+    out: &mut Sample,
+) {
+    out.t = t;
+    joint_state(ports, x, &mut out.q, &mut out.qd, &mut out.i);
+    let ws = system.workspace();
+    refill(&mut out.tau, ports.iter().map(|h| ws.effort(h.effort_bond)));
+    refill(&mut out.qdd, ports.iter().map(|h| combine(&h.speed, dx)));
+    out.finish(u);
+}
+
+/// Robot graphs of one structure (one per parameter set of a sweep)
+/// stepped side by side by RK4 ([`SystemBatch`], [`Rk4Lanes`]): each
+/// lane's samples and ledger are the bits of its own [`BondGraphEngine`]
+/// with `Scheme::Fixed(Rk4)`.
+pub struct BondGraphLanes<'a> {
+    ports: Vec<Vec<JointPorts>>,
+    inputs: Vec<Vec<f64>>,
+    systems: SystemBatch<'a>,
+    rk4: Rk4Lanes,
+    x: Vec<Vec<f64>>,
+    x_start: Vec<Vec<f64>>,
+    dx: Vec<Vec<f64>>,
+    t: f64,
+    steps: u64,
+    dt: f64,
+    dx_current: bool,
+}
+
+impl<'a> BondGraphLanes<'a> {
+    /// Lanes for `arms` at step `dt`, or `None` when their graphs are not
+    /// one batch ([`SystemBatch::new`]: the same instructions on the same
+    /// registers), their joints differ, or there are more than
+    /// [`crate::bondgraph::ModelBatch::LANES`].
+    pub fn new(arms: &[&'a RobotGraph], dt: f64) -> Result<Option<Self>, EngineError> {
+        let rk4 = Rk4Lanes::new(dt).map_err(EngineError::from)?;
+        let ports: Vec<Vec<JointPorts>> = arms.iter().map(|a| robot_ports(a)).collect();
+        let joints = |p: &Vec<JointPorts>| {
+            p.iter()
+                .map(|h| (h.angle_state, h.command))
+                .collect::<Vec<_>>()
+        };
+        if ports.iter().any(|p| joints(p) != joints(&ports[0])) {
+            return Ok(None);
+        }
+        let Ok(systems) = SystemBatch::new(arms.iter().map(|a| System::new(&a.model)).collect())
+        else {
+            return Ok(None);
+        };
+        let dims: Vec<usize> = systems.systems().iter().map(|s| s.dim()).collect();
+        Ok(Some(BondGraphLanes {
+            inputs: systems
+                .systems()
+                .iter()
+                .map(|s| s.inputs().to_vec())
+                .collect(),
+            x: dims.iter().map(|&n| vec![0.0; n]).collect(),
+            x_start: dims.iter().map(|&n| vec![0.0; n]).collect(),
+            dx: dims.iter().map(|&n| vec![0.0; n]).collect(),
+            ports,
+            systems,
+            rk4,
+            t: 0.0,
+            steps: 0,
+            dt,
+            dx_current: false,
+        }))
+    }
+
+    /// Lane `lane`'s energy ledger from the last reset to now.
+    pub fn ledger(&mut self, lane: usize) -> Result<Ledger, EngineError> {
+        self.systems
+            .system_mut(lane)
+            .ledger(0.0, &self.x_start[lane], self.t, &self.x[lane])
+            .map_err(EngineError::from)
+    }
+
+    fn set_u(&mut self, us: &[Vec<f64>]) {
+        for (l, u) in us.iter().enumerate() {
+            let inputs = &mut self.inputs[l];
+            for (p, v) in self.ports[l].iter().zip(u) {
+                inputs[p.command.index()] = *v;
+            }
+            let system = self.systems.system_mut(l);
+            if inputs[..] != *system.inputs() {
+                self.dx_current = false;
+            }
+            system.set_inputs(inputs);
+        }
+    }
+}
+
+impl LaneEngine for BondGraphLanes<'_> {
+    fn lanes(&self) -> usize {
+        self.ports.len()
+    }
+
+    fn n_joints(&self) -> usize {
+        self.ports[0].len()
+    }
+
+    fn timestep(&self) -> f64 {
+        self.dt
+    }
+
+    fn reset(&mut self, q: &[f64]) -> Result<(), EngineError> {
+        for (l, ports) in self.ports.iter().enumerate() {
+            let system = &self.systems.systems()[l];
+            let mut x0 = vec![0.0; system.model().n_states()];
+            for (p, v) in ports.iter().zip(q) {
+                x0[p.angle_state] = *v;
+            }
+            self.x[l] = system.initial_state(&x0);
+            self.x_start[l].clone_from(&self.x[l]);
+        }
+        self.t = 0.0;
+        self.steps = 0;
+        self.dx_current = false;
+        Ok(())
+    }
+
+    fn state_into(&self, lane: usize, out: &mut JointState) {
+        out.t = self.t;
+        joint_state(
+            &self.ports[lane],
+            &self.x[lane],
+            &mut out.q,
+            &mut out.qd,
+            &mut out.i,
+        );
+    }
+
+    fn evaluate_into(&mut self, us: &[Vec<f64>], out: &mut [Sample]) -> Result<(), EngineError> {
+        self.set_u(us);
+        self.systems
+            .rhs(true, self.t, &self.x, &mut self.dx)
+            .map_err(|(_, e)| EngineError::from(e))?;
+        self.dx_current = true;
+        for (l, o) in out.iter_mut().enumerate() {
+            let system = &self.systems.systems()[l];
+            evaluated(
+                &self.ports[l],
+                system,
+                self.t,
+                &self.x[l],
+                &self.dx[l],
+                &us[l],
+                o,
+            );
+        }
+        Ok(())
+    }
+
+    fn step(&mut self, us: &[Vec<f64>]) -> Result<(), EngineError> {
+        self.set_u(us);
+        let t_end = self.t + self.dt;
+        let mut t = self.t;
+        if !self.dx_current {
+            // The stage's rates, the bits of the full evaluation's.
+            self.systems
+                .rhs(false, self.t, &self.x, &mut self.dx)
+                .map_err(|(_, e)| EngineError::from(e))?;
+        }
+        let result = self
+            .rk4
+            .advance_from(&mut self.systems, &mut t, &mut self.x, t_end, &self.dx);
+        self.dx_current = false;
+        for (l, x) in self.x.iter().enumerate() {
+            let r = match &result {
+                Err((k, e)) if *k == l => Err(e.clone()),
+                _ => Ok(()),
+            };
+            if let Some(what) = failure(&self.systems.systems()[l], x, &r) {
+                let scheme = Scheme::Fixed(IntegratorKind::Rk4);
+                return Err(diverged(scheme, self.dt, self.t, what));
+            }
+        }
+        result.map_err(|(_, e)| EngineError::from(e))?;
+        self.steps += 1;
+        self.t = self.steps as f64 * self.dt;
+        Ok(())
     }
 }

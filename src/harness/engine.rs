@@ -299,7 +299,7 @@ pub fn run(
     every: usize,
     ctx: &RunContext,
 ) -> Result<Vec<Sample>, EngineError> {
-    let steps = closed_steps(engine, trajectory, ctx)?;
+    let steps = closed_steps(engine.timestep(), trajectory, ctx)?;
     run_drive(
         engine,
         &Drive::Closed {
@@ -322,7 +322,7 @@ pub fn run_each(
     ctx: &RunContext,
     each: &mut dyn FnMut(&Sample),
 ) -> Result<(), EngineError> {
-    let steps = closed_steps(engine, trajectory, ctx)?;
+    let steps = closed_steps(engine.timestep(), trajectory, ctx)?;
     run_drive_each(
         engine,
         &Drive::Closed {
@@ -338,12 +338,7 @@ pub fn run_each(
 /// The steps of a closed-loop run through `trajectory` at the engine's
 /// step, refused when the step is not positive or the count is over the
 /// budget.
-fn closed_steps(
-    engine: &dyn Engine,
-    trajectory: &Trajectory,
-    ctx: &RunContext,
-) -> Result<usize, EngineError> {
-    let dt = engine.timestep();
+fn closed_steps(dt: f64, trajectory: &Trajectory, ctx: &RunContext) -> Result<usize, EngineError> {
     let steps = trajectory.duration() / dt;
     if !(dt.is_finite() && dt > 0.0) {
         return Err(EngineError::Step(dt));
@@ -452,8 +447,7 @@ pub fn run_drive_each(
         }
     };
     engine.reset(&start)?;
-    let mut e = 0.0;
-    let mut last_power: Option<f64> = None;
+    let mut energy = Energy::default();
     let mut u = vec![0.0; n];
     let mut nudge = Nudge::default();
     let mut sample = Sample::default();
@@ -482,13 +476,7 @@ pub fn run_drive_each(
             Drive::Open { commands, .. } => u.copy_from_slice(&commands[k]),
         }
         engine.evaluate_into(&u, &mut sample)?;
-        sample.t = t;
-        let power: f64 = sample.p.iter().sum();
-        if let Some(prev) = last_power {
-            e += 0.5 * (prev + power) * dt;
-        }
-        last_power = Some(power);
-        sample.e = e;
+        energy.take(t, dt, &mut sample);
         each(k, &sample);
         if k < steps {
             engine.step(&u)?;
@@ -500,6 +488,108 @@ pub fn run_drive_each(
     }
     ctx.advance((steps % REPORT_EVERY) as f64 * dt);
     ctx.run_done();
+    Ok(())
+}
+
+/// The run loop's energy: `integral of sum(p) dt` by the trapezoidal rule
+/// over the samples taken so far.
+#[derive(Debug, Clone, Copy, Default)]
+struct Energy {
+    e: f64,
+    last_power: Option<f64>,
+}
+
+impl Energy {
+    /// Stamps `sample`, evaluated at step time `t`, with its time and the
+    /// energy up to it.
+    fn take(&mut self, t: f64, dt: f64, sample: &mut Sample) {
+        sample.t = t;
+        let power: f64 = sample.p.iter().sum();
+        if let Some(prev) = self.last_power {
+            self.e += 0.5 * (prev + power) * dt;
+        }
+        self.last_power = Some(power);
+        sample.e = self.e;
+    }
+}
+
+/// Engines of one robot run side by side, in lanes, at one time and one
+/// step: one evaluation and one step serve every lane (a batched sweep:
+/// one parameter set per lane). Each lane's samples are the bits its own
+/// [`Engine`] gives.
+pub trait LaneEngine {
+    /// The lanes.
+    fn lanes(&self) -> usize;
+    /// Joints per lane.
+    fn n_joints(&self) -> usize;
+    /// The step, s (every lane's).
+    fn timestep(&self) -> f64;
+    /// [`Engine::reset`] in every lane.
+    fn reset(&mut self, q: &[f64]) -> Result<(), EngineError>;
+    /// [`Engine::state_into`] of lane `lane`.
+    fn state_into(&self, lane: usize, out: &mut JointState);
+    /// [`Engine::evaluate_into`] in every lane, lane `l` under `us[l]`.
+    fn evaluate_into(&mut self, us: &[Vec<f64>], out: &mut [Sample]) -> Result<(), EngineError>;
+    /// [`Engine::step`] in every lane, lane `l` under `us[l]`.
+    fn step(&mut self, us: &[Vec<f64>]) -> Result<(), EngineError>;
+}
+
+/// [`run_each`] in every lane of `engine` at once, lane `l` under
+/// `controllers[l]`: `each(l, sample)` gets lane `l`'s samples in order, the
+/// bits [`run_each`] of the lane's own engine hands out. Fails where any
+/// lane fails (the lanes then stand where they stopped).
+pub fn run_lanes_each(
+    engine: &mut dyn LaneEngine,
+    trajectory: &Trajectory,
+    controllers: &[Controller],
+    ctx: &RunContext,
+    each: &mut dyn FnMut(usize, &Sample),
+) -> Result<(), EngineError> {
+    let (lanes, n, dt) = (engine.lanes(), engine.n_joints(), engine.timestep());
+    let steps = closed_steps(dt, trajectory, ctx)?;
+    ctx.budget
+        .check(Kind::Steps, steps as f64, || {
+            format!("a run of {steps} steps")
+        })
+        .map_err(EngineError::Budget)?;
+    let odd = controllers.iter().find(|c| c.joints.len() != n);
+    if trajectory.joints.len() != n || controllers.len() != lanes || odd.is_some() {
+        return Err(EngineError::Joints {
+            trajectory: trajectory.joints.len(),
+            controller: odd.or(controllers.first()).map_or(0, |c| c.joints.len()),
+            engine: n,
+        });
+    }
+    engine.reset(&trajectory.start())?;
+    let mut energy = vec![Energy::default(); lanes];
+    let mut us = vec![vec![0.0; n]; lanes];
+    let mut samples = vec![Sample::default(); lanes];
+    let mut state = JointState::default();
+    let mut references = Vec::with_capacity(n);
+    for k in 0..=steps {
+        let t = k as f64 * dt;
+        trajectory.at_into(t, &mut references);
+        for (l, (u, c)) in us.iter_mut().zip(controllers).enumerate() {
+            engine.state_into(l, &mut state);
+            c.command_into(&references, &state.q, &state.qd, u);
+        }
+        engine.evaluate_into(&us, &mut samples)?;
+        for (l, (sample, energy)) in samples.iter_mut().zip(&mut energy).enumerate() {
+            energy.take(t, dt, sample);
+            each(l, sample);
+        }
+        if k < steps {
+            engine.step(&us)?;
+        }
+        if k < steps && (k + 1) % REPORT_EVERY == 0 {
+            ctx.advance(lanes as f64 * REPORT_EVERY as f64 * dt);
+            ctx.check_interrupt()?;
+        }
+    }
+    ctx.advance(lanes as f64 * (steps % REPORT_EVERY) as f64 * dt);
+    for _ in 0..lanes {
+        ctx.run_done();
+    }
     Ok(())
 }
 

@@ -18,7 +18,7 @@
 use super::{Instr, Lowering, Reg, Term, get, set};
 
 /// A register read with a sign, packed: the top bit is the sign.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(super) struct Signed(u32);
 
 impl Signed {
@@ -54,7 +54,7 @@ fn flip(v: f64, mask: u64) -> f64 {
 }
 
 /// One term of a sum of products: `+-a*b` (the sign on `b`).
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(super) struct Prod {
     a: Reg,
     b: Signed,
@@ -65,6 +65,51 @@ impl Prod {
     fn eval(self, r: &[f64]) -> f64 {
         flip(get(r, self.a) * get(r, self.b.reg()), self.b.mask())
     }
+    /// [`Prod::eval`] in each of `K` lanes.
+    #[inline(always)]
+    fn eval_lanes<const K: usize>(self, r: &[f64]) -> [f64; K] {
+        let (a, b) = (lanes::<K>(r, self.a), lanes::<K>(r, self.b.reg()));
+        let m = self.b.mask();
+        std::array::from_fn(|l| flip(a[l] * b[l], m))
+    }
+}
+
+impl Signed {
+    /// [`Signed::read`] in each of `K` lanes.
+    #[inline(always)]
+    fn read_lanes<const K: usize>(self, r: &[f64]) -> [f64; K] {
+        let v = lanes::<K>(r, self.reg());
+        let m = self.mask();
+        std::array::from_fn(|l| flip(v[l], m))
+    }
+}
+
+/// Register `i` in each of `K` lanes of a lane-interleaved file (lane `l`
+/// of register `i` at `i * K + l`). Every register a code names is below
+/// the file's register count: [`super::Batch`] checks the file's length
+/// against its programs' before it runs a code on it.
+#[inline(always)]
+fn lanes<const K: usize>(r: &[f64], i: Reg) -> [f64; K] {
+    let at = i as usize * K;
+    debug_assert!(at + K <= r.len());
+    // SAFETY: `at + K <= r.len()`, the invariant above; `[f64; K]` has the
+    // alignment of `f64`.
+    unsafe { *(r.as_ptr().add(at) as *const [f64; K]) }
+}
+
+/// Writes register `i` in each of `K` lanes (same invariant as [`lanes`]).
+#[inline(always)]
+fn set_lanes<const K: usize>(r: &mut [f64], i: Reg, v: [f64; K]) {
+    let at = i as usize * K;
+    debug_assert!(at + K <= r.len());
+    // SAFETY: as in `lanes`.
+    unsafe { *(r.as_mut_ptr().add(at) as *mut [f64; K]) = v }
+}
+
+/// `a + b` in each lane.
+#[inline(always)]
+fn add<const K: usize>(a: [f64; K], b: [f64; K]) -> [f64; K] {
+    std::array::from_fn(|l| a[l] + b[l])
 }
 
 /// The shape of a run.
@@ -103,15 +148,18 @@ impl Kind {
 }
 
 /// A run: entries `start..end` of its kind's array.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 struct Run {
     kind: Kind,
     start: u32,
     end: u32,
 }
 
-/// An instruction list as runs over typed arrays.
-#[derive(Clone, Debug, Default)]
+/// An instruction list as runs over typed arrays. Two codes are equal
+/// when they run the same instructions on the same registers in the same
+/// order: what lets one code run several programs' register files side
+/// by side ([`Code::exec_lanes`]).
+#[derive(Clone, Debug, Default, PartialEq)]
 pub(super) struct Code {
     runs: Vec<Run>,
     muls: Vec<(Reg, Reg, Reg)>,
@@ -357,5 +405,104 @@ impl Code {
                 }
             }
         }
+    }
+
+    /// [`Code::exec`] on `K` register files side by side, lane-interleaved
+    /// (lane `l` of register `i` at `i * K + l`): each instruction's
+    /// operations in each lane, in the order [`Code::exec`] makes them, so
+    /// each lane's registers get the bits a run of its own would give.
+    /// `other` executes a call, law, time function or sine-cosine pair in
+    /// every lane.
+    #[inline(always)]
+    pub(super) fn exec_lanes<const K: usize>(
+        &self,
+        r: &mut [f64],
+        mut other: impl FnMut(&mut [f64], &Instr),
+    ) {
+        for run in &self.runs {
+            let (s, e) = (run.start as usize, run.end as usize);
+            match run.kind {
+                Kind::Mul => {
+                    for &(o, a, b) in &self.muls[s..e] {
+                        let (a, b) = (lanes::<K>(r, a), lanes::<K>(r, b));
+                        set_lanes::<K>(r, o, std::array::from_fn(|l| a[l] * b[l]));
+                    }
+                }
+                Kind::Dot2 => {
+                    for &(o, [p, q]) in &self.dot2[s..e] {
+                        let v = add(p.eval_lanes::<K>(r), q.eval_lanes(r));
+                        set_lanes(r, o, v);
+                    }
+                }
+                Kind::Dot3 => {
+                    for &(o, [p, q, w]) in &self.dot3[s..e] {
+                        let v = add(p.eval_lanes::<K>(r), q.eval_lanes(r));
+                        set_lanes(r, o, add(v, w.eval_lanes(r)));
+                    }
+                }
+                Kind::Dot4 => {
+                    for &(o, [p, q, w, x]) in &self.dot4[s..e] {
+                        let v = add(p.eval_lanes::<K>(r), q.eval_lanes(r));
+                        let v = add(add(v, w.eval_lanes(r)), x.eval_lanes(r));
+                        set_lanes(r, o, v);
+                    }
+                }
+                Kind::Add => {
+                    for &(o, a, b) in &self.adds[s..e] {
+                        set_lanes(r, o, add(a.read_lanes::<K>(r), b.read_lanes(r)));
+                    }
+                }
+                Kind::DotN => {
+                    for &(o, start, len) in &self.dotn[s..e] {
+                        let t = &self.prods[start as usize..(start + len) as usize];
+                        let mut acc = t[0].eval_lanes::<K>(r);
+                        for p in &t[1..] {
+                            acc = add(acc, p.eval_lanes(r));
+                        }
+                        set_lanes(r, o, acc);
+                    }
+                }
+                Kind::Lin => {
+                    for &(o, start, len) in &self.lins[s..e] {
+                        let t = &self.terms[start as usize..(start + len) as usize];
+                        let mut acc = t[0].read_lanes::<K>(r);
+                        for x in &t[1..] {
+                            acc = add(acc, x.read_lanes(r));
+                        }
+                        set_lanes(r, o, acc);
+                    }
+                }
+                Kind::Div => {
+                    for &(o, a, b) in &self.divs[s..e] {
+                        let (a, b) = (lanes::<K>(r, a), lanes::<K>(r, b));
+                        set_lanes::<K>(r, o, std::array::from_fn(|l| a[l] / b[l]));
+                    }
+                }
+                Kind::Other => {
+                    for ins in &self.others[s..e] {
+                        other(r, ins);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Calls `f` with every register the code's arithmetic writes (the
+    /// calls, laws, time functions and sine-cosine pairs apart).
+    pub(super) fn arithmetic_outputs(&self, mut f: impl FnMut(Reg)) {
+        self.muls.iter().for_each(|m| f(m.0));
+        self.divs.iter().for_each(|m| f(m.0));
+        self.adds.iter().for_each(|m| f(m.0));
+        self.dot2.iter().for_each(|m| f(m.0));
+        self.dot3.iter().for_each(|m| f(m.0));
+        self.dot4.iter().for_each(|m| f(m.0));
+        self.dotn.iter().for_each(|m| f(m.0));
+        self.lins.iter().for_each(|m| f(m.0));
+    }
+
+    /// The calls, laws, time functions and sine-cosine pairs the code
+    /// runs.
+    pub(super) fn others(&self) -> &[Instr] {
+        &self.others
     }
 }

@@ -46,12 +46,14 @@
 //! program calls each once per evaluation and keeps its values and rates in
 //! registers.
 
+mod batch;
 mod code;
 mod sparse;
 
 use std::collections::HashMap;
 use std::sync::Arc;
 
+pub(super) use batch::{Batch, LANES};
 use code::Code;
 use sparse::{Sparse, SparseWork};
 
@@ -141,7 +143,7 @@ impl Form {
     }
 }
 
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 enum Instr {
     /// `out = a + b`.
     Add { out: Reg, a: Term, b: Term },
@@ -1209,6 +1211,10 @@ pub(super) struct Registers {
     pub(super) factorization: Factorization,
     /// What the last run computed, so which bond signals are current.
     current: Part,
+    /// Whether the file holds every register the last run wrote: not after
+    /// a lane's run in a [`Batch`], which copies only what the solution,
+    /// the rates and the bond signals read.
+    complete: bool,
 }
 
 /// What a run computes.
@@ -1245,6 +1251,7 @@ impl Program {
             sparse: self.sparse.as_ref().map(Sparse::work).unwrap_or_default(),
             factorization: Factorization::None,
             current: Part::All,
+            complete: true,
         }
     }
 
@@ -1309,13 +1316,54 @@ impl Program {
         dx: &mut [f64],
     ) -> Result<(), Singular> {
         self.load(ws, t, x, u);
-        ws.current = part;
-        let code = match part {
+        self.exec(self.code_of(part), ws, t);
+        self.finish(part, ws, dx)
+    }
+
+    /// Calls `f` with every register what follows `part`'s instructions
+    /// may read: the implicit system's (every entry, for the diagnostic
+    /// matrix), the rates' and the bond signals `part` computes, with the
+    /// operands of products fused into sums.
+    fn live_out(&self, part: Part, mut f: impl FnMut(Reg)) {
+        let imp = &self.implicit;
+        imp.registers(&mut f);
+        let mut terms = |t: Term| {
+            f(t.reg);
+            if let Some((a, b)) = self.fused[t.reg as usize] {
+                f(a);
+                f(b);
+            }
+        };
+        imp.entries.iter().for_each(|&(_, _, t)| terms(t));
+        let forms = self
+            .signals
+            .iter()
+            .enumerate()
+            .filter(|&(s, _)| match part {
+                Part::All => true,
+                Part::Stage => self.hot[s],
+                Part::Positions => false,
+            });
+        for f in self.rates.iter().chain(forms.map(|(_, f)| f)) {
+            f.c0.iter().for_each(|&t| terms(t));
+            f.z.iter().for_each(|&(_, t)| terms(t));
+        }
+    }
+
+    /// The scheduled instructions `part` runs.
+    fn code_of(&self, part: Part) -> &Code {
+        match part {
             Part::All => &self.code,
             Part::Stage => &self.hot_code,
             Part::Positions => &self.pos_code,
-        };
-        self.exec(code, ws, t);
+        }
+    }
+
+    /// What a run of `part` does once its instructions have run on
+    /// `ws.r`: solves the implicit system when it needs it and writes the
+    /// state rates.
+    fn finish(&self, part: Part, ws: &mut Registers, dx: &mut [f64]) -> Result<(), Singular> {
+        ws.current = part;
         if part == Part::Positions {
             if self.pos_solve {
                 self.solve(ws)?;
@@ -1333,6 +1381,7 @@ impl Program {
     }
 
     fn load(&self, ws: &mut Registers, t: f64, x: &[f64], u: &[f64]) {
+        ws.complete = true;
         let r = &mut ws.r;
         // The invariant `get` and `set` rely on.
         assert_eq!(r.len(), self.init.len(), "registers of another program");
@@ -1579,7 +1628,7 @@ impl Program {
             Factorization::Sparse => true,
             Factorization::Lu | Factorization::SparseFallback => false,
         };
-        if cone.matrix || !reusable || ws.current == Part::Positions {
+        if cone.matrix || !reusable || ws.current == Part::Positions || !ws.complete {
             return false;
         }
         let reg = self.n_states + input;
