@@ -10,6 +10,7 @@ use std::path::Path;
 
 use armbond::arm::params::{ArmParams, LoadMode};
 use armbond::arm::sweep::{self, Axis, Point};
+use armbond::bondgraph::ledger::Accounts;
 use armbond::bondgraph::{Model, ModelBatch, Workspace, reference};
 use armbond::harness::bench::chain_urdf;
 use armbond::robot::Robot;
@@ -64,8 +65,9 @@ fn families() -> Vec<(String, Vec<RobotGraph>)> {
             (name.to_string(), std::fs::read_to_string(f).unwrap())
         })
         .collect();
-    // A chain long enough for the sparse form.
+    // Chains in the dense and (long enough) the sparse form.
     urdfs.push(("chain16".into(), chain_urdf(16)));
+    urdfs.push(("chain64".into(), chain_urdf(64)));
     for (name, text) in urdfs {
         let graphs = factors
             .iter()
@@ -108,6 +110,38 @@ fn check_lanes(name: &str, models: &[&Model], points: &[(Vec<f64>, Vec<f64>)], t
             batch.load(l, &mut lanes[l], t, x, u);
         }
         batch.exec(full, t);
+        // Solved side by side where the system allows: none, or dense and
+        // symmetric by construction (not the sparse form's).
+        let in_lanes = batch.solve_lanes();
+        let st = models[0].program_stats();
+        let dense = st.unknowns == 0 || (!st.sparse && st.symmetric);
+        assert_eq!(in_lanes, dense, "{name}: solved in lanes");
+        let mut lane_rates = vec![Vec::new(); models.len()];
+        let mut lane_signals = vec![Vec::new(); models.len()];
+        if in_lanes {
+            let m = models[0];
+            for k in 0..m.n_states() {
+                let v = batch.rate_lanes(k);
+                lane_rates.iter_mut().zip(v).for_each(|(r, v)| r.push(v));
+            }
+            let accounts = Accounts::of(m);
+            let all: Vec<_> = m.graph().bond_ids().collect();
+            let bonds: Vec<_> = match full {
+                true => all,
+                false => accounts
+                    .sources
+                    .iter()
+                    .chain(&accounts.resistors)
+                    .map(|e| e.bond)
+                    .collect(),
+            };
+            for b in bonds {
+                let (e, f) = (batch.effort_lanes(b), batch.flow_lanes(b));
+                for (l, v) in lane_signals.iter_mut().enumerate() {
+                    v.push((b, e[l], f[l]));
+                }
+            }
+        }
         for (l, (m, (x, u))) in models.iter().zip(points).enumerate() {
             let mut dx = vec![0.0; x.len()];
             let mut ds = vec![0.0; x.len()];
@@ -118,6 +152,22 @@ fn check_lanes(name: &str, models: &[&Model], points: &[(Vec<f64>, Vec<f64>)], t
                 m.evaluate_rates(&mut solo[l], t, x, u, &mut ds).unwrap();
             }
             assert_eq!(bits(&dx), bits(&ds), "{name} lane {l} (full {full}): rates");
+            if in_lanes {
+                assert_eq!(
+                    bits(&lane_rates[l]),
+                    bits(&ds),
+                    "{name} lane {l}: rates in lanes"
+                );
+                for &(b, e, f) in &lane_signals[l] {
+                    let (es, fs) = (solo[l].effort(b), solo[l].flow(b));
+                    assert_eq!(
+                        (e.to_bits(), f.to_bits()),
+                        (es.to_bits(), fs.to_bits()),
+                        "{name} lane {l} (full {full}): bond {} in lanes",
+                        b.index()
+                    );
+                }
+            }
             if !full {
                 continue;
             }
@@ -152,8 +202,10 @@ fn check_lanes(name: &str, models: &[&Model], points: &[(Vec<f64>, Vec<f64>)], t
 #[test]
 fn each_lane_of_a_batch_gets_the_bits_of_its_own_evaluation() {
     let mut rng = Rng(0xBA7C_4ED5);
+    let mut sparse = false;
     for (name, graphs) in families() {
         let models: Vec<&Model> = graphs.iter().map(|g| &g.model).collect();
+        sparse |= models[0].program_stats().sparse;
         for lanes in [1, 2, ModelBatch::LANES] {
             for _ in 0..5 {
                 let points: Vec<_> = graphs[..lanes].iter().map(|g| point(&mut rng, g)).collect();
@@ -161,6 +213,7 @@ fn each_lane_of_a_batch_gets_the_bits_of_its_own_evaluation() {
             }
         }
     }
+    assert!(sparse, "no robot in the sparse form");
     // Laws, calls and time functions run lane by lane: one reference model
     // in every lane, at different states.
     for r in reference::all() {

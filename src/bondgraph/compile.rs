@@ -599,6 +599,37 @@ impl ModelBatch {
         self.batch.exec(self.part, t);
     }
 
+    /// After [`ModelBatch::exec`]: every lane's implicit system solved
+    /// side by side, so that [`ModelBatch::rate_lanes`],
+    /// [`ModelBatch::effort_lanes`] and [`ModelBatch::flow_lanes`] read
+    /// each lane's rates and bond signals (after a stage, those a stage
+    /// computes), the bits of its own [`Model::evaluate`] or
+    /// [`Model::evaluate_rates`]; the lanes' workspaces are not written.
+    /// False where that cannot be done (a sparse or non-symmetric system,
+    /// a pivot a lane's Cholesky refuses): then [`ModelBatch::finish`]
+    /// each lane.
+    pub fn solve_lanes(&mut self) -> bool {
+        self.batch.solve_lanes()
+    }
+
+    /// State `k`'s rate in every lane, after [`ModelBatch::solve_lanes`]
+    /// (lanes past [`ModelBatch::lanes`] hold nothing of use).
+    pub fn rate_lanes(&self, k: usize) -> [f64; LANES] {
+        self.batch.rate_lanes(k)
+    }
+
+    /// The effort on bond `b` in every lane, after
+    /// [`ModelBatch::solve_lanes`]; after a stage, only a bond of a source
+    /// or resistor (what a stage computes; another panics).
+    pub fn effort_lanes(&self, b: BondId) -> [f64; LANES] {
+        self.batch.signal_lanes(sig(b, Variable::Effort))
+    }
+
+    /// The flow on bond `b` in every lane (as [`ModelBatch::effort_lanes`]).
+    pub fn flow_lanes(&self, b: BondId) -> [f64; LANES] {
+        self.batch.signal_lanes(sig(b, Variable::Flow))
+    }
+
     /// Lane `lane`'s evaluation after [`ModelBatch::exec`]: its state rates
     /// into `dx`, its bond signals readable from `ws` (the workspace
     /// [`ModelBatch::load`] was given).

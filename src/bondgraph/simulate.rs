@@ -408,6 +408,9 @@ impl System<'_> {
 pub struct SystemBatch<'m> {
     systems: Vec<System<'m>>,
     batch: ModelBatch,
+    /// Whether the last evaluation was solved side by side (its signals
+    /// are then read from the batch, not the lanes' workspaces).
+    in_lanes: bool,
 }
 
 impl<'m> SystemBatch<'m> {
@@ -416,9 +419,23 @@ impl<'m> SystemBatch<'m> {
     /// implicitly (which a batch does not).
     pub fn new(systems: Vec<System<'m>>) -> Result<SystemBatch<'m>, Vec<System<'m>>> {
         let models: Vec<&Model> = systems.iter().map(|s| s.model).collect();
+        let accounts = |s: &System<'_>| {
+            let a = &s.accounts;
+            let key = |v: &[super::ledger::Entry]| -> Vec<(usize, u64)> {
+                v.iter()
+                    .map(|e| (e.bond.index(), e.sign.to_bits()))
+                    .collect()
+            };
+            (key(&a.sources), key(&a.resistors))
+        };
+        let same = systems.iter().all(|s| accounts(s) == accounts(&systems[0]));
         match ModelBatch::new(&models) {
-            Some(batch) if systems.iter().all(|s| s.implicit.is_empty()) => {
-                Ok(SystemBatch { systems, batch })
+            Some(batch) if same && systems.iter().all(|s| s.implicit.is_empty()) => {
+                Ok(SystemBatch {
+                    systems,
+                    batch,
+                    in_lanes: false,
+                })
             }
             _ => Err(systems),
         }
@@ -436,7 +453,10 @@ impl<'m> SystemBatch<'m> {
 
     /// Each lane's [`OdeSystem::rhs`] at `(t, xs[l])` into `dxs[l]` (the
     /// augmented state), or its [`System::rhs_all`] when `full`; an error
-    /// names the first lane whose implicit system was singular.
+    /// names the first lane whose implicit system was singular. Read its
+    /// bond signals with [`SystemBatch::effort`]: a lane's
+    /// [`System::workspace`] holds the evaluation only where the batch
+    /// could not solve it side by side ([`ModelBatch::solve_lanes`]).
     pub fn rhs(
         &mut self,
         full: bool,
@@ -451,6 +471,27 @@ impl<'m> SystemBatch<'m> {
             self.batch.load(l, &mut s.ws, t, &x[..s.n], &s.u);
         }
         self.batch.exec(full, t);
+        self.in_lanes = self.batch.solve_lanes();
+        if self.in_lanes {
+            // Solved side by side: the rates and the ledger's powers
+            // (`Accounts::power`'s operations) read in lanes.
+            let (n, a) = (self.systems[0].n, &self.systems[0].accounts);
+            for k in 0..n {
+                let v = self.batch.rate_lanes(k);
+                dxs.iter_mut().zip(v).for_each(|(dx, v)| dx[k] = v);
+            }
+            let entries = a.sources.iter().chain(&a.resistors);
+            for (i, e) in entries.enumerate() {
+                let (ef, fl) = (
+                    self.batch.effort_lanes(e.bond),
+                    self.batch.flow_lanes(e.bond),
+                );
+                for (l, dx) in dxs.iter_mut().enumerate() {
+                    dx[n + i] = e.sign * ef[l] * fl[l];
+                }
+            }
+            return Ok(());
+        }
         for (l, (s, dx)) in self.systems.iter_mut().zip(dxs).enumerate() {
             self.batch
                 .finish(l, t, &mut s.ws, &mut dx[..s.n])
@@ -458,6 +499,18 @@ impl<'m> SystemBatch<'m> {
             s.account_powers(dx);
         }
         Ok(())
+    }
+}
+
+impl SystemBatch<'_> {
+    /// The effort on bond `b` in lane `lane` after [`SystemBatch::rhs`]
+    /// (after a stage, only a source's or resistor's bond).
+    pub fn effort(&self, lane: usize, b: super::graph::BondId) -> f64 {
+        if self.in_lanes {
+            self.batch.effort_lanes(b)[lane]
+        } else {
+            self.systems[lane].ws.effort(b)
+        }
     }
 }
 

@@ -241,7 +241,16 @@ impl Engine for BondGraphEngine<'_> {
         self.set_u(u);
         self.system.rhs_all(self.t, &self.x, &mut self.dx)?;
         self.dx_current = true;
-        evaluated(&self.ports, &self.system, self.t, &self.x, &self.dx, u, out);
+        let ws = self.system.workspace();
+        evaluated(
+            &self.ports,
+            |b| ws.effort(b),
+            self.t,
+            &self.x,
+            &self.dx,
+            u,
+            out,
+        );
         Ok(())
     }
 
@@ -344,7 +353,7 @@ fn joint_state(
 /// rates `dx`.
 fn evaluated(
     ports: &[JointPorts],
-    system: &System<'_>,
+    effort: impl Fn(BondId) -> f64,
     t: f64,
     x: &[f64],
     dx: &[f64],
@@ -353,8 +362,7 @@ fn evaluated(
 ) {
     out.t = t;
     joint_state(ports, x, &mut out.q, &mut out.qd, &mut out.i);
-    let ws = system.workspace();
-    refill(&mut out.tau, ports.iter().map(|h| ws.effort(h.effort_bond)));
+    refill(&mut out.tau, ports.iter().map(|h| effort(h.effort_bond)));
     refill(&mut out.qdd, ports.iter().map(|h| combine(&h.speed, dx)));
     out.finish(u);
 }
@@ -487,10 +495,10 @@ impl LaneEngine for BondGraphLanes<'_> {
             .map_err(|(_, e)| EngineError::from(e))?;
         self.dx_current = true;
         for (l, o) in out.iter_mut().enumerate() {
-            let system = &self.systems.systems()[l];
+            let effort = |b| self.systems.effort(l, b);
             evaluated(
                 &self.ports[l],
-                system,
+                effort,
                 self.t,
                 &self.x[l],
                 &self.dx[l],

@@ -40,6 +40,16 @@ pub(in crate::bondgraph) struct Batch {
     /// Per lane, where its calls, laws, time functions and sine-cosine
     /// pairs run.
     scratch: Vec<Registers>,
+    /// The part of the last [`Batch::exec`].
+    part: Part,
+    /// Whether a stage's implicit system can be solved in lanes: none, or
+    /// dense and symmetric by construction (Cholesky without the check).
+    lane_solve: bool,
+    /// Scratch of the lane solve: the matrix, right-hand side and
+    /// solution, lane-interleaved.
+    s: Vec<[f64; LANES]>,
+    b: Vec<[f64; LANES]>,
+    y: Vec<[f64; LANES]>,
     /// Per part (all, stage, positions), the registers its instructions
     /// write that what follows them reads ([`Program::live_out`]), sorted.
     written: [Vec<Reg>; 3],
@@ -89,7 +99,15 @@ impl Batch {
             w.dedup();
             w
         });
+        let imp = &first.implicit;
+        let lane_solve = imp.n == 0 || (first.sparse.is_none() && imp.triangle.is_some());
+        let nn = if lane_solve { imp.n } else { 0 };
         Ok(Batch {
+            part: Part::All,
+            lane_solve,
+            s: vec![[0.0; LANES]; nn * nn],
+            b: vec![[0.0; LANES]; nn],
+            y: vec![[0.0; LANES]; nn],
             scratch: programs.iter().map(|p| p.registers()).collect(),
             programs,
             file,
@@ -132,6 +150,7 @@ impl Batch {
 
     /// Runs `part`'s instructions in every lane (each loaded).
     pub(in crate::bondgraph) fn exec(&mut self, part: Part, t: f64) {
+        self.part = part;
         let Batch {
             programs,
             file,
@@ -185,6 +204,189 @@ impl Batch {
     }
 }
 
+impl Batch {
+    /// After [`Batch::exec`] of a stage or a full evaluation: every lane's implicit system
+    /// solved in lanes, the operations of [`Program::solve`]'s Cholesky in
+    /// each, the unknowns written into the lanes' registers, so
+    /// [`Batch::rate_lanes`] and [`Batch::signal_lanes`] can read. False,
+    /// with no register written, where the system is sparse or not
+    /// symmetric by construction, or a lane's Cholesky meets a pivot it
+    /// refuses (the scalar solve then tries LU): then [`Batch::finish`]
+    /// each lane.
+    pub(in crate::bondgraph) fn solve_lanes(&mut self) -> bool {
+        let p = &self.programs[0];
+        let imp = &p.implicit;
+        let n = imp.n;
+        if !self.lane_solve || self.part == Part::Positions {
+            return false;
+        }
+        if n == 0 {
+            return true;
+        }
+        let file = &self.file;
+        let read = |t: super::Term| -> [f64; LANES] {
+            let v = lanes(file, t.reg);
+            if t.neg { v.map(|x| -x) } else { v }
+        };
+        let (s, b, y) = (&mut self.s, &mut self.b, &mut self.y);
+        // Implicit::fill over the one triangle, then the mirror.
+        s.iter_mut().for_each(|v| *v = [0.0; LANES]);
+        for i in 0..n {
+            s[i * n + i] = [1.0; LANES];
+        }
+        for &(row, col, c) in imp.solved_entries() {
+            let (e, v) = (&mut s[row as usize * n + col as usize], read(c));
+            *e = std::array::from_fn(|l| e[l] - v[l]);
+        }
+        for (col, k) in imp.scale.iter().enumerate() {
+            if let Some(k) = k {
+                let k = lanes(file, *k);
+                for row in 0..n {
+                    let e = &mut s[row * n + col];
+                    *e = std::array::from_fn(|l| e[l] * k[l]);
+                }
+            }
+        }
+        for (b, &(c0, negate)) in b.iter_mut().zip(&imp.rhs) {
+            let v = c0.map_or([0.0; LANES], read);
+            *b = if negate { v.map(|x| -x) } else { v };
+        }
+        if let Some(triangle) = &imp.triangle {
+            for &(row, col, _) in triangle {
+                let (row, col) = (row as usize, col as usize);
+                s[col * n + row] = s[row * n + col];
+            }
+        }
+        // `cholesky` without the symmetry check, lane by lane in step.
+        let lanes_in_use = self.programs.len();
+        let refused = |v: &[f64; LANES], floor: &[f64; LANES]| {
+            (0..lanes_in_use).any(|l| v[l].is_nan() || v[l] <= floor[l])
+        };
+        if (0..n).any(|i| refused(&s[i * n + i], &[0.0; LANES])) {
+            return false;
+        }
+        for j in 0..n {
+            let mut d = s[j * n + j];
+            for k in 0..j {
+                let a = s[j * n + k];
+                d = std::array::from_fn(|l| d[l] - a[l] * a[l]);
+            }
+            let sjj = s[j * n + j];
+            if refused(&d, &sjj.map(|x| 1e-14 * x)) {
+                return false;
+            }
+            let l = d.map(f64::sqrt);
+            s[j * n + j] = l;
+            for i in j + 1..n {
+                let mut v = s[i * n + j];
+                for k in 0..j {
+                    let (a, c) = (s[i * n + k], s[j * n + k]);
+                    v = std::array::from_fn(|q| v[q] - a[q] * c[q]);
+                }
+                s[i * n + j] = std::array::from_fn(|q| v[q] / l[q]);
+            }
+        }
+        // `cholesky_substitute`.
+        for i in 0..n {
+            let mut v = b[i];
+            for k in 0..i {
+                let (a, c) = (s[i * n + k], y[k]);
+                v = std::array::from_fn(|q| v[q] - a[q] * c[q]);
+            }
+            let d = s[i * n + i];
+            y[i] = std::array::from_fn(|q| v[q] / d[q]);
+        }
+        for i in (0..n).rev() {
+            let mut v = y[i];
+            for k in i + 1..n {
+                let (a, c) = (s[k * n + i], y[k]);
+                v = std::array::from_fn(|q| v[q] - a[q] * c[q]);
+            }
+            let d = s[i * n + i];
+            y[i] = std::array::from_fn(|q| v[q] / d[q]);
+        }
+        // `set_dense_unknowns`.
+        for (j, y) in y.iter().enumerate() {
+            let z = match imp.scale[j] {
+                Some(k) => {
+                    let k = lanes(&self.file, k);
+                    std::array::from_fn(|q| k[q] * y[q])
+                }
+                None => *y,
+            };
+            set_lanes(&mut self.file, p.z_regs[j], z);
+        }
+        true
+    }
+
+    /// State `k`'s rate in every lane, after [`Batch::solve_lanes`].
+    pub(in crate::bondgraph) fn rate_lanes(&self, k: usize) -> [f64; LANES] {
+        let p = &self.programs[0];
+        self.form_lanes(&p.rates[k], |t| self.read(t))
+    }
+
+    /// Bond signal `s` in every lane after [`Batch::solve_lanes`] (after a
+    /// stage, a signal a stage computes): [`Program::signal`]'s operations
+    /// in each.
+    pub(in crate::bondgraph) fn signal_lanes(&self, s: usize) -> [f64; LANES] {
+        let p = &self.programs[0];
+        assert!(
+            self.part == Part::All || p.hot[s],
+            "bond signal {s} read after an evaluation that does not compute it"
+        );
+        self.form_lanes(&p.signals[s], |t| {
+            let v = match p.fused[t.reg as usize] {
+                Some((a, b)) => {
+                    let (a, b) = (lanes(&self.file, a), lanes(&self.file, b));
+                    std::array::from_fn(|l| a[l] * b[l])
+                }
+                None => lanes(&self.file, t.reg),
+            };
+            if t.neg { v.map(|x| -x) } else { v }
+        })
+    }
+
+    fn read(&self, t: super::Term) -> [f64; LANES] {
+        let v = lanes(&self.file, t.reg);
+        if t.neg { v.map(|x| -x) } else { v }
+    }
+
+    /// [`Program::eval_form`] in every lane.
+    fn form_lanes(
+        &self,
+        f: &super::Form,
+        term: impl Fn(super::Term) -> [f64; LANES],
+    ) -> [f64; LANES] {
+        let p = &self.programs[0];
+        let c0 = f.c0.map_or([0.0; LANES], &term);
+        let Some((&(j, c), rest)) = f.z.split_first() else {
+            return c0;
+        };
+        let z = |j: u32| lanes(&self.file, p.z_regs[j as usize]);
+        let mul = |a: [f64; LANES], b: [f64; LANES]| -> [f64; LANES] {
+            std::array::from_fn(|l| a[l] * b[l])
+        };
+        let mut acc = mul(term(c), z(j));
+        for &(j, c) in rest {
+            let v = mul(term(c), z(j));
+            acc = std::array::from_fn(|l| acc[l] + v[l]);
+        }
+        std::array::from_fn(|l| c0[l] + acc[l])
+    }
+}
+
+/// Register `i` in every lane of a batch's file.
+fn lanes(file: &[f64], i: Reg) -> [f64; LANES] {
+    let at = i as usize * LANES;
+    file[at..at + LANES].try_into().expect("a register's lanes")
+}
+
+/// Writes register `i` in every lane.
+fn set_lanes(file: &mut [f64], i: Reg, v: [f64; LANES]) {
+    let at = i as usize * LANES;
+    file[at..at + LANES].copy_from_slice(&v);
+}
+
 /// [`Code::exec_lanes`] in [`LANES`] lanes, compiled for AVX2 where the
 /// processor has it (four lanes to an instruction instead of two; the same
 /// operations, so the same bits: no fused multiply-add is enabled).
@@ -204,13 +406,17 @@ fn exec_lanes_avx2(code: &Code, file: &mut [f64], other: impl FnMut(&mut [f64], 
 }
 
 /// Whether `a` and `b` run the same instructions on the same registers
-/// (constants apart) and read and write the same registers around them.
+/// (constants apart) and read and write the same registers around them:
+/// their implicit systems, rates and bond signals the same forms.
 fn same_code(a: &Program, b: &Program) -> bool {
     a.init.len() == b.init.len()
         && (a.n_states, a.n_inputs, a.t_reg) == (b.n_states, b.n_inputs, b.t_reg)
         && a.code == b.code
         && a.hot_code == b.hot_code
         && a.pos_code == b.pos_code
+        && (&a.implicit, &a.rates, &a.signals) == (&b.implicit, &b.rates, &b.signals)
+        && (&a.z_regs, &a.fused, &a.hot) == (&b.z_regs, &b.fused, &b.hot)
+        && a.sparse.is_some() == b.sparse.is_some()
         && a.calls.len() == b.calls.len()
         && (a.calls.iter().zip(&b.calls)).all(|(x, y)| CallShape::of(x) == CallShape::of(y))
 }

@@ -116,7 +116,7 @@ pub(super) fn neg(v: Val) -> Val {
 
 /// A signal as an affine form over the unknowns: `c0 + sum_j c_j z_j`, with
 /// only the structurally nonzero `c_j`, in increasing `j`.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub(super) struct Form {
     c0: Val,
     z: Vec<(u32, Term)>,
@@ -205,7 +205,7 @@ enum Key {
 /// graph in the dense form `S` is the mass matrix of the independent
 /// momenta: symmetric positive definite. The sparse elimination solves
 /// `(1 - C) z = c0` unscaled (its pivots are checked row by row).
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, PartialEq)]
 struct Implicit {
     n: usize,
     /// Right-hand side of each row: `sign * c0`.
