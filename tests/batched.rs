@@ -41,15 +41,16 @@ fn scale_masses(text: &str, k: f64) -> String {
     out
 }
 
-/// Four graphs of each robot, their masses scaled by factors that fold no
-/// differently (none makes a value exactly 0 or 1).
+/// Eight graphs (`ModelBatch::LANES`) of each robot, their masses scaled
+/// by factors that fold no differently (none makes a value exactly 0 or 1,
+/// or two constants equal).
 fn families() -> Vec<(String, Vec<RobotGraph>)> {
-    let factors = [1.1, 1.37, 0.73, 0.91];
+    let factors = [1.1, 1.37, 0.73, 0.91, 1.21, 0.67, 1.53, 0.83];
     let mut out = Vec::new();
     let p = ArmParams::builtin();
     out.push((
         "arm".to_owned(),
-        [0.55, 0.85, 1.3, 1.9]
+        [0.55, 0.85, 1.3, 1.9, 0.7, 1.15, 1.45, 1.7]
             .iter()
             .map(|&m| {
                 let mut p = p.clone();
@@ -206,6 +207,11 @@ fn each_lane_of_a_batch_gets_the_bits_of_its_own_evaluation() {
     for (name, graphs) in families() {
         let models: Vec<&Model> = graphs.iter().map(|g| &g.model).collect();
         sparse |= models[0].program_stats().sparse;
+        assert_eq!(
+            graphs.len(),
+            ModelBatch::LANES,
+            "{name}: one graph per lane"
+        );
         for lanes in [1, 2, ModelBatch::LANES] {
             for _ in 0..5 {
                 let points: Vec<_> = graphs[..lanes].iter().map(|g| point(&mut rng, g)).collect();
@@ -254,6 +260,40 @@ fn arm_with(set: impl Fn(&mut ArmParams)) -> RobotGraph {
     let mut p = ArmParams::builtin();
     set(&mut p);
     armbond::arm::bondgraph::for_mode(&p, LoadMode::Harvest).unwrap()
+}
+
+#[test]
+fn a_class_splits_into_batches_that_keep_every_thread_busy() {
+    let class = |m: usize| (0..m).collect::<Vec<usize>>();
+    let sizes = |classes: &[Vec<usize>], t| -> Vec<usize> {
+        sweep::batches(classes, t).iter().map(Vec::len).collect()
+    };
+    let l = sweep::LANES;
+    // One thread: full batches, the rest in near-equal ones.
+    assert_eq!(sizes(&[class(l)], 1), vec![l]);
+    let big = (l + 1).div_ceil(2);
+    assert_eq!(sizes(&[class(l + 1)], 1), vec![big, l + 1 - big]);
+    // Two threads: an even number of batches where the class allows.
+    assert_eq!(sizes(&[class(l)], 2), vec![l / 2, l / 2]);
+    // 2 l + 2 points: four batches (two would exceed LANES), sizes within one.
+    let four = sizes(&[class(2 * l + 2)], 2);
+    assert_eq!(four.len(), 4);
+    assert_eq!(four.iter().sum::<usize>(), 2 * l + 2);
+    assert!(
+        four.iter().all(|&s| s == four[0] || s + 1 == four[0]),
+        "{four:?}"
+    );
+    // A singleton and a pair: no more batches than points.
+    assert_eq!(sizes(&[class(1), class(2)], 2), vec![1, 1, 1]);
+    // Every point exactly once, no batch empty or over LANES.
+    let classes = vec![class(13), (13..20).collect(), vec![20]];
+    for t in 1..=3 {
+        let b = sweep::batches(&classes, t);
+        let mut all: Vec<usize> = b.iter().flatten().copied().collect();
+        assert!(b.iter().all(|g| !g.is_empty() && g.len() <= l));
+        all.sort_unstable();
+        assert_eq!(all, (0..21).collect::<Vec<_>>());
+    }
 }
 
 fn figures(q: &Point) -> Vec<u64> {

@@ -456,7 +456,7 @@ fn bench_reports_both_engines_side_by_side_in_the_documented_json() {
     ] {
         assert!(sweep[k].as_f64().unwrap() > 0.0, "sweep {k}");
     }
-    assert_eq!(sweep["lanes"].as_u64(), Some(4));
+    assert_eq!(sweep["lanes"].as_u64(), Some(8));
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -162,13 +162,14 @@ pub type Failed = Box<(usize, VerifyError)>;
 /// value), in order, with the same bits, the graphs of up to [`LANES`]
 /// points stepped side by side where they are one batch
 /// ([`BondGraphLanes`]: graphs that differ only in their parameters'
-/// values, the scheme RK4, one trajectory). A point whose graph folds
+/// values, the scheme RK4, one trajectory), in as many batches as keep
+/// rayon's threads busy ([`batches`]). A point whose graph folds
 /// differently (a value of exactly zero or one, say) joins a batch of its
 /// own kind or runs alone; a batch a lane of which fails runs again point
 /// by point, so an error is [`point`]'s, with the index of its job. The
 /// graphs are built, and the batches run, in parallel on rayon's pool;
 /// `done` is called as each point is done. Cost: each point's graph
-/// built and compiled, the grouping O(points x open groups) comparisons of
+/// built and compiled, the grouping O(points x structures) comparisons of
 /// compiled code, then one stepping per batch.
 pub fn points(
     base: &ArmParams,
@@ -190,23 +191,27 @@ pub fn points(
             Ok((p, arm, traj))
         })
         .collect::<Result<_, Failed>>()?;
-    // Greedy groups of one structure, at most LANES each.
-    let mut groups: Vec<Vec<usize>> = Vec::new();
+    // Classes of one structure, each split into batches of at most
+    // LANES, as many as keep every thread busy.
+    let mut classes: Vec<Vec<usize>> = Vec::new();
     for (k, (b, arm, traj)) in built.iter().enumerate() {
         let fits = |g: &Vec<usize>| {
             let (a, first, first_traj) = &built[g[0]];
-            g.len() < LANES
-                && a.simulation.integrator == Integrator::Rk4
+            a.simulation.integrator == Integrator::Rk4
                 && (a.simulation.timestep, a.simulation.integrator)
                     == (b.simulation.timestep, b.simulation.integrator)
                 && first_traj == traj
                 && ModelBatch::fits(&first.model, &arm.model)
         };
-        match groups.iter_mut().find(|g| fits(g)) {
+        match classes.iter_mut().find(|g| fits(g)) {
             Some(g) => g.push(k),
-            None => groups.push(vec![k]),
+            None => classes.push(vec![k]),
         }
     }
+    // Largest batches first, so a thread that finishes early takes the
+    // next (the points that run alone last).
+    let mut groups = batches(&classes, rayon::current_num_threads());
+    groups.sort_by_key(|g| std::cmp::Reverse(g.len()));
     let run = |g: &Vec<usize>| -> Result<Vec<(usize, Point)>, Failed> {
         let batched = if g.len() > 1 {
             let lanes: Vec<&RobotGraph> = g.iter().map(|&k| &built[k].1).collect();
@@ -231,18 +236,52 @@ pub fn points(
         g.iter().for_each(|_| done());
         Ok(out)
     };
+    // Each thread takes the next batch as it comes free.
+    let results: Vec<_> = groups.iter().par_bridge().map(run).collect();
     let mut out: Vec<Option<Point>> = vec![None; jobs.len()];
-    for r in groups.par_iter().map(run).collect::<Vec<_>>() {
-        for (k, mut q) in r? {
-            q.parameter = jobs[k].0.name.into();
-            q.value = jobs[k].1;
-            out[k] = Some(q);
+    let mut failed: Option<Failed> = None;
+    for r in results {
+        match r {
+            Ok(points) => {
+                for (k, mut q) in points {
+                    q.parameter = jobs[k].0.name.into();
+                    q.value = jobs[k].1;
+                    out[k] = Some(q);
+                }
+            }
+            // The failure of the first job, whichever thread met it first.
+            Err(f) if failed.as_ref().is_none_or(|g| f.0 < g.0) => failed = Some(f),
+            Err(_) => {}
         }
+    }
+    if let Some(f) = failed {
+        return Err(f);
     }
     Ok(out
         .into_iter()
         .map(|q| q.expect("every point run"))
         .collect())
+}
+
+/// `classes` (points of one structure each) split into batches of at
+/// most [`LANES`]: a class of `m` into `nb = threads * ceil(m / (threads
+/// * LANES))` batches (at most `m`) of sizes differing by at most one, so
+/// the batches of a class keep `threads` threads equally busy.
+pub fn batches(classes: &[Vec<usize>], threads: usize) -> Vec<Vec<usize>> {
+    let t = threads.max(1);
+    let mut out = Vec::new();
+    for class in classes {
+        let m = class.len();
+        let nb = (t * m.div_ceil(t * LANES)).min(m);
+        let mut rest = &class[..];
+        for b in 0..nb {
+            let size = m / nb + usize::from(b < m % nb);
+            let (head, tail) = rest.split_at(size);
+            out.push(head.to_vec());
+            rest = tail;
+        }
+    }
+    out
 }
 
 /// The points of `arms` (parameter sets `sets`) stepped side by side, or

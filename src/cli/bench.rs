@@ -108,7 +108,7 @@ pub fn exec(o: &Options, ctx: &RunContext) -> anyhow::Result<Outcome> {
         &Tolerances::builtin(),
         ctx,
     )?;
-    let sweep = crate::arm::bench::time_sweep(&p, if o.quick { 2 } else { 8 }, ctx)?;
+    let sweep = crate::arm::bench::time_sweep(&p, if o.quick { 2 } else { 16 }, ctx)?;
     ctx.out(bench::table(&report).trim_end());
     ctx.out(bench::parallel_table(&verify, &sweep).trim_end());
     report.verify = Some(verify);

@@ -28,8 +28,8 @@ use std::sync::Arc;
 use super::code::Code;
 use super::{Call, Instr, Part, Program, Reg, Registers, Singular};
 
-/// Lanes of a batch: four f64, one 256-bit vector.
-pub(in crate::bondgraph) const LANES: usize = 4;
+/// Lanes of a batch: eight f64, two 256-bit vectors per instruction.
+pub(in crate::bondgraph) const LANES: usize = 8;
 
 /// Up to [`LANES`] programs of one structure, run side by side.
 pub(in crate::bondgraph) struct Batch {
@@ -375,20 +375,22 @@ impl Batch {
     }
 }
 
-/// Register `i` in every lane of a batch's file.
+/// Register `i` in every lane of a batch's file (every register a batch's
+/// programs name is below the file's count: the file is made for them,
+/// [`Batch::new`]).
+#[inline(always)]
 fn lanes(file: &[f64], i: Reg) -> [f64; LANES] {
-    let at = i as usize * LANES;
-    file[at..at + LANES].try_into().expect("a register's lanes")
+    super::code::lanes::<LANES>(file, i)
 }
 
 /// Writes register `i` in every lane.
+#[inline(always)]
 fn set_lanes(file: &mut [f64], i: Reg, v: [f64; LANES]) {
-    let at = i as usize * LANES;
-    file[at..at + LANES].copy_from_slice(&v);
+    super::code::set_lanes::<LANES>(file, i, v)
 }
 
 /// [`Code::exec_lanes`] in [`LANES`] lanes, compiled for AVX2 where the
-/// processor has it (four lanes to an instruction instead of two; the same
+/// processor has it (four f64 to a vector instruction instead of two; the same
 /// operations, so the same bits: no fused multiply-add is enabled).
 fn exec_lanes(code: &Code, file: &mut [f64], other: impl FnMut(&mut [f64], &Instr)) {
     #[cfg(target_arch = "x86_64")]

@@ -85,11 +85,11 @@ impl Signed {
 }
 
 /// Register `i` in each of `K` lanes of a lane-interleaved file (lane `l`
-/// of register `i` at `i * K + l`). Every register a code names is below
-/// the file's register count: [`super::Batch`] checks the file's length
-/// against its programs' before it runs a code on it.
+/// of register `i` at `i * K + l`). Every register a code or form names is
+/// below the file's register count: [`super::Batch`] makes the file for
+/// its programs and checks its length before it runs a code on it.
 #[inline(always)]
-fn lanes<const K: usize>(r: &[f64], i: Reg) -> [f64; K] {
+pub(super) fn lanes<const K: usize>(r: &[f64], i: Reg) -> [f64; K] {
     let at = i as usize * K;
     debug_assert!(at + K <= r.len());
     // SAFETY: `at + K <= r.len()`, the invariant above; `[f64; K]` has the
@@ -99,7 +99,7 @@ fn lanes<const K: usize>(r: &[f64], i: Reg) -> [f64; K] {
 
 /// Writes register `i` in each of `K` lanes (same invariant as [`lanes`]).
 #[inline(always)]
-fn set_lanes<const K: usize>(r: &mut [f64], i: Reg, v: [f64; K]) {
+pub(super) fn set_lanes<const K: usize>(r: &mut [f64], i: Reg, v: [f64; K]) {
     let at = i as usize * K;
     debug_assert!(at + K <= r.len());
     // SAFETY: as in `lanes`.
