@@ -108,7 +108,7 @@ fn check_lanes(name: &str, models: &[&Model], points: &[(Vec<f64>, Vec<f64>)], t
     let mut solo: Vec<Workspace> = models.iter().map(|m| m.workspace()).collect();
     for full in [true, false] {
         for (l, (x, u)) in points.iter().enumerate() {
-            batch.load(l, &mut lanes[l], t, x, u);
+            batch.load(l, t, x, u);
         }
         batch.exec(full, t);
         // Solved side by side where the system allows: none, or dense and

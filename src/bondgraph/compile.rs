@@ -578,17 +578,12 @@ impl ModelBatch {
         self.batch.lanes()
     }
 
-    /// Loads lane `lane`'s time, state and inputs; `ws` is a workspace of
-    /// the lane's model.
-    pub fn load(&mut self, lane: usize, ws: &mut Workspace, t: f64, x: &[f64], u: &[f64]) {
+    /// Loads lane `lane`'s time, state and inputs.
+    pub fn load(&mut self, lane: usize, t: f64, x: &[f64], u: &[f64]) {
         // Programming errors, as in `Model::run`.
         assert_eq!(x.len(), self.n_states, "state vector length");
         assert_eq!(u.len(), self.n_inputs, "input vector length");
-        assert!(
-            Arc::ptr_eq(&ws.program, self.batch.program(lane)),
-            "a workspace of another model"
-        );
-        self.batch.load(lane, &mut ws.regs, t, x, u);
+        self.batch.load(lane, t, x, u);
     }
 
     /// Runs every lane's instructions: those of a full evaluation
@@ -631,8 +626,8 @@ impl ModelBatch {
     }
 
     /// Lane `lane`'s evaluation after [`ModelBatch::exec`]: its state rates
-    /// into `dx`, its bond signals readable from `ws` (the workspace
-    /// [`ModelBatch::load`] was given).
+    /// into `dx`, its bond signals readable from `ws`, a workspace of the
+    /// lane's model.
     pub fn finish(
         &self,
         lane: usize,

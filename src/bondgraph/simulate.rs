@@ -468,7 +468,7 @@ impl<'m> SystemBatch<'m> {
         assert_eq!(dxs.len(), self.systems.len(), "one rate per lane");
         for (l, (s, x)) in self.systems.iter_mut().zip(xs).enumerate() {
             s.apply_signals(t);
-            self.batch.load(l, &mut s.ws, t, &x[..s.n], &s.u);
+            self.batch.load(l, t, &x[..s.n], &s.u);
         }
         self.batch.exec(full, t);
         self.in_lanes = self.batch.solve_lanes();

@@ -130,17 +130,14 @@ impl Batch {
         &self.programs[lane]
     }
 
-    /// Loads `t, x, u` into lane `lane` and into its registers `ws`.
-    pub(in crate::bondgraph) fn load(
-        &mut self,
-        lane: usize,
-        ws: &mut Registers,
-        t: f64,
-        x: &[f64],
-        u: &[f64],
-    ) {
+    /// Loads `t, x, u` into lane `lane`.
+    pub(in crate::bondgraph) fn load(&mut self, lane: usize, t: f64, x: &[f64], u: &[f64]) {
         let p = &self.programs[lane];
-        p.load(ws, t, x, u);
+        assert_eq!(
+            (x.len(), u.len()),
+            (p.n_states, p.n_inputs),
+            "state and input lengths"
+        );
         let f = &mut self.file;
         for (i, &v) in x.iter().chain(u).enumerate() {
             f[i * LANES + lane] = v;
@@ -185,9 +182,9 @@ impl Batch {
         });
     }
 
-    /// Lane `lane`'s run of `part` after [`Batch::exec`]: what the
-    /// instructions wrote into `ws` (loaded by [`Batch::load`]), then the
-    /// rest of the lane's own run ([`Program::run`]'s bits).
+    /// Lane `lane`'s run of `part` after [`Batch::exec`]: the lane's time,
+    /// state and inputs and what the instructions wrote into `ws`, then
+    /// the rest of the lane's own run ([`Program::run`]'s bits).
     pub(in crate::bondgraph) fn finish(
         &self,
         lane: usize,
@@ -195,8 +192,14 @@ impl Batch {
         ws: &mut Registers,
         dx: &mut [f64],
     ) -> Result<(), Singular> {
-        let w = &self.written[part as usize];
-        for &r in w {
+        let p = &self.programs[lane];
+        // The invariant `get` and `set` rely on, as `Program::load` checks.
+        assert_eq!(ws.r.len(), p.init.len(), "registers of another program");
+        let loaded = (0..p.n_states + p.n_inputs).chain([p.t_reg as usize]);
+        for r in loaded {
+            ws.r[r] = self.file[r * LANES + lane];
+        }
+        for &r in &self.written[part as usize] {
             ws.r[r as usize] = self.file[r as usize * LANES + lane];
         }
         ws.complete = false;
