@@ -10,18 +10,23 @@
 //! makes its own program's operations in its own order, so its registers
 //! get the bits its own run gives.
 //!
-//! What follows the instructions (the implicit system's solution, the
-//! rates, the bond signals a caller reads) runs lane by lane, scalar, on
-//! each lane's own [`Registers`], into which a run copies what of the
-//! instructions' results those read (the rest stays in the batch: an
-//! input response from such registers is refused, and made by
-//! evaluations instead). A call, law, time function or sine-cosine pair runs
-//! lane by lane too, with the lane's own functions, on a scratch file that
-//! holds what it reads.
+//! What follows the instructions: where the implicit system is dense and
+//! symmetric by construction (or absent), [`Batch::solve_lanes`] assembles
+//! and factors it side by side with the scalar Cholesky's operations, and
+//! the rates and bond signals are read from the lanes. Otherwise (the
+//! sparse form, a system that may need LU, a pivot a lane refuses) each
+//! lane finishes on its own [`Registers`] ([`Batch::finish`]), into which
+//! the lane's time, state and inputs and what of the instructions'
+//! results the rest reads are copied (only those: an input response from
+//! such registers is refused, and made by evaluations instead). A call,
+//! law, time function or sine-cosine pair runs lane by lane, with the
+//! lane's own functions, on a scratch file that holds what it reads.
 //!
-//! Cost: a run is the scalar run's instructions once, in `LANES` lanes,
-//! plus per lane the copy of the results read after them (at most one per
-//! instruction) and the scalar rest.
+//! Cost: a run is the scalar run's instructions once, in `LANES` lanes, a
+//! dense solve in lanes (`n^3 / 3` per lane for `n` unknowns, as the
+//! scalar one), and per lane the sines and cosines, calls and laws, and
+//! where it finishes alone the copy of the results read after the
+//! instructions (at most one per instruction) and the scalar rest.
 
 use std::sync::Arc;
 
@@ -208,9 +213,9 @@ impl Batch {
 }
 
 impl Batch {
-    /// After [`Batch::exec`] of a stage or a full evaluation: every lane's implicit system
-    /// solved in lanes, the operations of [`Program::solve`]'s Cholesky in
-    /// each, the unknowns written into the lanes' registers, so
+    /// After [`Batch::exec`] of a stage or a full evaluation: every lane's
+    /// implicit system solved in lanes, the operations of
+    /// [`Program::solve`]'s Cholesky in each, the unknowns written into the lanes' registers, so
     /// [`Batch::rate_lanes`] and [`Batch::signal_lanes`] can read. False,
     /// with no register written, where the system is sparse or not
     /// symmetric by construction, or a lane's Cholesky meets a pivot it
