@@ -83,20 +83,6 @@ fn families() -> Vec<(String, Vec<RobotGraph>)> {
     out
 }
 
-/// Lane `l`'s state and inputs: a random pose, every state nudged.
-fn point(rng: &mut Rng, g: &RobotGraph) -> (Vec<f64>, Vec<f64>) {
-    let q = rng.pose(&g.robot);
-    let mut x = g.rest_state(&q);
-    for v in x.iter_mut() {
-        *v += rng.range(0.5);
-    }
-    for (k, j) in g.joints.iter().enumerate() {
-        x[j.angle_state] = q[k];
-    }
-    let u = (0..g.model.n_inputs()).map(|_| rng.range(3.0)).collect();
-    (x, u)
-}
-
 /// Runs `models` as one batch at `points` (one per lane) and one by one,
 /// asserting the same bits: every rate; after a full evaluation every
 /// bond's effort and flow, and an input response from the lane's
@@ -214,7 +200,7 @@ fn each_lane_of_a_batch_gets_the_bits_of_its_own_evaluation() {
         );
         for lanes in [1, 2, ModelBatch::LANES] {
             for _ in 0..5 {
-                let points: Vec<_> = graphs[..lanes].iter().map(|g| point(&mut rng, g)).collect();
+                let points: Vec<_> = graphs[..lanes].iter().map(|g| rng.point(g)).collect();
                 check_lanes(&name, &models[..lanes], &points, 0.37);
             }
         }

@@ -80,21 +80,6 @@ fn robots() -> Vec<(String, RobotGraph)> {
     out
 }
 
-/// A random pose, with every state nudged (angles kept at the pose), and
-/// random inputs.
-fn random_point(rng: &mut Rng, g: &RobotGraph) -> (Vec<f64>, Vec<f64>) {
-    let q = rng.pose(&g.robot);
-    let mut x = g.rest_state(&q);
-    for v in x.iter_mut() {
-        *v += rng.range(0.5);
-    }
-    for (k, j) in g.joints.iter().enumerate() {
-        x[j.angle_state] = q[k];
-    }
-    let u = (0..g.model.n_inputs()).map(|_| rng.range(3.0)).collect();
-    (x, u)
-}
-
 /// Evaluates both models at one point; the largest difference of any state
 /// rate or bond signal, relative to the largest magnitude.
 fn difference(a: &Model, b: &Model, x: &[f64], u: &[f64]) -> f64 {
@@ -131,7 +116,7 @@ fn traced_moduli_give_the_bits_of_their_dual_number_closures() {
         );
         let mut worst = 0.0f64;
         for _ in 0..20 {
-            let (x, u) = random_point(&mut rng, &g);
+            let (x, u) = rng.point(&g);
             worst = worst.max(difference(traced, &opaque, &x, &u));
         }
         eprintln!("{name}: traced vs closures, worst relative difference {worst:e}");
@@ -171,7 +156,7 @@ fn scheduling_the_instructions_into_runs_moves_no_bit() {
         }
         let (mut ws, mut wo) = (scheduled.workspace(), in_order.workspace());
         for _ in 0..20 {
-            let (x, u) = random_point(&mut rng, &g);
+            let (x, u) = rng.point(&g);
             assert_eq!(difference(scheduled, &in_order, &x, &u), 0.0, "{name}");
             let (mut ds, mut d_o) = (vec![0.0; x.len()], vec![0.0; x.len()]);
             scheduled
@@ -215,7 +200,7 @@ fn a_stage_gives_the_rates_of_a_full_evaluation_bit_for_bit() {
         assert!(p.stage_flops <= p.flops, "{name}");
         let (mut wf, mut wh) = (m.workspace(), m.workspace());
         for _ in 0..10 {
-            let (x, u) = random_point(&mut rng, &g);
+            let (x, u) = rng.point(&g);
             let (mut df, mut dh) = (vec![0.0; x.len()], vec![0.0; x.len()]);
             m.evaluate(&mut wf, 0.3, &x, &u, &mut df).unwrap();
             m.evaluate_rates(&mut wh, 0.3, &x, &u, &mut dh).unwrap();
@@ -508,7 +493,7 @@ fn the_sparse_form_agrees_with_the_dense_oracle() {
         assert!(!dense.program_stats().sparse, "{name}");
         let (mut wd, mut wsp) = (dense.workspace(), sparse.workspace());
         for _ in 0..10 {
-            let (x, u) = random_point(&mut rng, &g);
+            let (x, u) = rng.point(&g);
             let (mut dd, mut ds) = (vec![0.0; x.len()], vec![0.0; x.len()]);
             dense.evaluate(&mut wd, 0.3, &x, &u, &mut dd).unwrap();
             sparse.evaluate(&mut wsp, 0.3, &x, &u, &mut ds).unwrap();
@@ -584,7 +569,7 @@ fn an_input_response_is_two_evaluations_difference_to_the_bit() {
             let m = Model::compile_form(g.model.graph().clone(), form).unwrap();
             let (mut ws, mut full) = (m.workspace(), m.workspace());
             for point in 0..4 {
-                let (x, u) = random_point(&mut rng, &g);
+                let (x, u) = rng.point(&g);
                 let n = x.len();
                 let mut dx = vec![0.0; n];
                 // A stage (what the integrator refreshes from), then a full

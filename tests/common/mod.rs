@@ -69,6 +69,21 @@ impl Rng {
             })
             .collect()
     }
+
+    /// A random pose of `g`'s robot as its graph's state, every state
+    /// nudged (the angles kept at the pose), and random inputs.
+    pub fn point(&mut self, g: &armbond::robot::bondgraph::RobotGraph) -> (Vec<f64>, Vec<f64>) {
+        let q = self.pose(&g.robot);
+        let mut x = g.rest_state(&q);
+        for v in x.iter_mut() {
+            *v += self.range(0.5);
+        }
+        for (k, j) in g.joints.iter().enumerate() {
+            x[j.angle_state] = q[k];
+        }
+        let u = (0..g.model.n_inputs()).map(|_| self.range(3.0)).collect();
+        (x, u)
+    }
 }
 
 /// Replaces the value of the first line starting with `key = { value = `

@@ -473,15 +473,8 @@ fn other_io(p: &Program, ins: &Instr, mut input: impl FnMut(Reg), mut output: im
         }
         Instr::Call(c) => {
             let c = &p.calls[c as usize];
-            for &(s, rate) in &c.displacements {
-                input(s);
-                rate.iter().for_each(|t| input(t.reg));
-            }
-            c.signals.iter().flatten().for_each(|t| input(t.reg));
-            for &(v, d) in &c.outputs {
-                output(v);
-                d.into_iter().for_each(&mut output);
-            }
+            c.inputs(input);
+            c.outputs(output);
         }
         Instr::Add { .. }
         | Instr::Lin { .. }

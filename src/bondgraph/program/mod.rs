@@ -193,6 +193,25 @@ struct Call {
     outputs: Vec<(Reg, Option<Reg>)>,
 }
 
+impl Call {
+    /// Calls `f` with every register the call reads.
+    fn inputs(&self, mut f: impl FnMut(Reg)) {
+        for &(s, rate) in &self.displacements {
+            f(s);
+            rate.iter().for_each(|t| f(t.reg));
+        }
+        self.signals.iter().flatten().for_each(|t| f(t.reg));
+    }
+
+    /// Calls `f` with every register the call writes.
+    fn outputs(&self, mut f: impl FnMut(Reg)) {
+        for &(v, d) in &self.outputs {
+            f(v);
+            d.into_iter().for_each(&mut f);
+        }
+    }
+}
+
 #[derive(Clone, Copy, PartialEq, Eq, Hash)]
 enum Key {
     Mul(Reg, Reg),
@@ -942,14 +961,7 @@ impl Lowering {
             Instr::SinCos { a, .. } => f(a),
             Instr::Time { .. } => {}
             Instr::Law { input, .. } => f(input.reg),
-            Instr::Call(c) => {
-                let c = &self.calls[c as usize];
-                for &(s, r) in &c.displacements {
-                    f(s);
-                    r.iter().for_each(|t| f(t.reg));
-                }
-                c.signals.iter().flatten().for_each(|t| f(t.reg));
-            }
+            Instr::Call(c) => self.calls[c as usize].inputs(f),
         }
     }
 
@@ -970,12 +982,7 @@ impl Lowering {
                 f(out);
                 slope.into_iter().for_each(f);
             }
-            Instr::Call(c) => {
-                for &(v, d) in &self.calls[c as usize].outputs {
-                    f(v);
-                    d.into_iter().for_each(&mut f);
-                }
-            }
+            Instr::Call(c) => self.calls[c as usize].outputs(f),
         }
     }
 
