@@ -393,10 +393,21 @@ impl<'a> BondGraphLanes<'a> {
     pub fn new(arms: &[&'a RobotGraph], dt: f64) -> Result<Option<Self>, EngineError> {
         let rk4 = Rk4Lanes::new(dt).map_err(EngineError::from)?;
         let ports: Vec<Vec<JointPorts>> = arms.iter().map(|a| robot_ports(a)).collect();
+        // The same joints on the same states, inputs and bonds (each lane
+        // reads its own ports; their values, inductances and speed
+        // coefficients, may differ).
         let joints = |p: &Vec<JointPorts>| {
-            p.iter()
-                .map(|h| (h.angle_state, h.command))
-                .collect::<Vec<_>>()
+            let key = |h: &JointPorts| {
+                let speed: Vec<usize> = h.speed.iter().map(|&(k, _)| k).collect();
+                (
+                    h.angle_state,
+                    h.command,
+                    h.effort_bond,
+                    h.current_state,
+                    speed,
+                )
+            };
+            p.iter().map(key).collect::<Vec<_>>()
         };
         if ports.iter().any(|p| joints(p) != joints(&ports[0])) {
             return Ok(None);
