@@ -9,16 +9,16 @@ use super::motions::Motion;
 use super::params::{ArmParams, LoadMode};
 use crate::bondgraph::ModelBatch;
 use crate::harness::bondgraph_engine::{BondGraphEngine, BondGraphLanes, Scheme};
-use crate::harness::engine;
-
-/// Points stepped side by side: [`ModelBatch::LANES`].
-pub const LANES: usize = ModelBatch::LANES;
+use crate::harness::engine::{self, EngineError, Sample};
 use crate::harness::plot::PlotError;
 use crate::harness::trajectory::Trajectory;
 use crate::harness::verify::VerifyError;
 use crate::robot::Integrator;
 use crate::robot::bondgraph::RobotGraph;
 use crate::run::RunContext;
+
+/// Points stepped side by side: [`ModelBatch::LANES`].
+pub const LANES: usize = ModelBatch::LANES;
 
 /// A swept parameter: name, unit, range and how to set it.
 pub struct Axis {
@@ -98,17 +98,61 @@ pub fn point(
     value: f64,
     ctx: &RunContext,
 ) -> Result<Point, VerifyError> {
+    let (p, arm, traj) = build(base, axis, value, ctx)?;
+    run_point(&arm, &p, &traj, axis, value, ctx)
+}
+
+/// A point's parameter set, its graph (compiled) and its trajectory.
+fn build(
+    base: &ArmParams,
+    axis: &Axis,
+    value: f64,
+    ctx: &RunContext,
+) -> Result<(ArmParams, RobotGraph, Trajectory), VerifyError> {
     let mut p = base.clone();
     (axis.set)(&mut p, value);
     let arm = super::bondgraph::for_mode(&p, LoadMode::Harvest)?;
     ctx.compiled(&format!("bond graph {} = {value}", axis.name));
-    run_point(&arm, &p, axis, value, ctx)
+    let traj = Motion::Both.trajectory(&p);
+    Ok((p, arm, traj))
 }
 
-/// [`point`] on its graph `arm`, built from the parameter set `p`.
+/// The largest |gearbox output torque| and |current| per joint so far.
+#[derive(Debug, Clone, Copy, Default)]
+struct Peaks {
+    torque: [f64; 2],
+    current: [f64; 2],
+}
+
+impl Peaks {
+    /// Takes `s` into the peaks.
+    fn take(&mut self, s: &Sample) {
+        for k in 0..2 {
+            self.torque[k] = self.torque[k].max(s.tau[k].abs());
+            self.current[k] = self.current[k].max(s.i[k].abs());
+        }
+    }
+
+    /// The point of `axis = value` whose run had these peaks and ended
+    /// with the energy summary `e`.
+    fn point(self, axis: &Axis, value: f64, e: &crate::robot::bondgraph::RobotEnergy) -> Point {
+        Point {
+            parameter: axis.name.into(),
+            value,
+            energy: [e.joints[0].electrical_in, e.joints[1].electrical_in],
+            copper: [e.joints[0].copper_loss, e.joints[1].copper_loss],
+            peak_torque: self.torque,
+            peak_current: self.current,
+        }
+    }
+}
+
+/// [`point`] on its graph `arm` and trajectory `traj`, built from the
+/// parameter set `p`.
 fn run_point(
     arm: &RobotGraph,
     p: &ArmParams,
+    traj: &Trajectory,
     axis: &Axis,
     value: f64,
     ctx: &RunContext,
@@ -118,41 +162,12 @@ fn run_point(
         Scheme::Fixed(p.simulation.integrator),
         p.simulation.timestep,
     )?;
-    let traj = Motion::Both.trajectory(p);
     // Only the peaks are kept: no sample outlives its step.
-    let (mut peak_torque, mut peak_current) = ([0.0f64; 2], [0.0f64; 2]);
-    engine::run_each(&mut bg, &traj, &super::controller(p), ctx, &mut |s| {
-        for k in 0..2 {
-            peak_torque[k] = peak_torque[k].max(s.tau[k].abs());
-            peak_current[k] = peak_current[k].max(s.i[k].abs());
-        }
+    let mut peaks = Peaks::default();
+    engine::run_each(&mut bg, traj, &super::controller(p), ctx, &mut |s| {
+        peaks.take(s)
     })?;
-    let e = arm.summarize(&bg.ledger()?);
-    Ok(summary(
-        axis.name.into(),
-        value,
-        &e,
-        peak_torque,
-        peak_current,
-    ))
-}
-
-/// A point from its run's energy summary and peaks.
-fn summary(
-    parameter: String,
-    value: f64,
-    e: &crate::robot::bondgraph::RobotEnergy,
-    peak_torque: [f64; 2],
-    peak_current: [f64; 2],
-) -> Point {
-    Point {
-        parameter,
-        value,
-        energy: [e.joints[0].electrical_in, e.joints[1].electrical_in],
-        copper: [e.joints[0].copper_loss, e.joints[1].copper_loss],
-        peak_torque,
-        peak_current,
-    }
+    Ok(peaks.point(axis, value, &arm.summarize(&bg.ledger()?)))
 }
 
 /// A point of [`points`] that failed: its job's index and the error.
@@ -181,15 +196,7 @@ pub fn points(
     let built: Vec<(ArmParams, RobotGraph, Trajectory)> = jobs
         .par_iter()
         .enumerate()
-        .map(|(k, &(axis, value))| {
-            let mut p = base.clone();
-            (axis.set)(&mut p, value);
-            let arm = super::bondgraph::for_mode(&p, LoadMode::Harvest)
-                .map_err(|e| Box::new((k, e.into())))?;
-            ctx.compiled(&format!("bond graph {} = {value}", axis.name));
-            let traj = Motion::Both.trajectory(&p);
-            Ok((p, arm, traj))
-        })
+        .map(|(k, &(axis, value))| build(base, axis, value, ctx).map_err(|e| Box::new((k, e))))
         .collect::<Result<_, Failed>>()?;
     // Classes of one structure, each split into batches of at most
     // LANES, as many as keep every thread busy.
@@ -214,9 +221,10 @@ pub fn points(
     groups.sort_by_key(|g| std::cmp::Reverse(g.len()));
     let run = |g: &Vec<usize>| -> Result<Vec<(usize, Point)>, Failed> {
         let batched = if g.len() > 1 {
-            let lanes: Vec<&RobotGraph> = g.iter().map(|&k| &built[k].1).collect();
-            let sets: Vec<&ArmParams> = g.iter().map(|&k| &built[k].0).collect();
-            lane_points(&lanes, &sets, ctx).map_err(|e| Box::new((g[0], e)))?
+            let lanes: Vec<(&ArmParams, &RobotGraph)> =
+                g.iter().map(|&k| (&built[k].0, &built[k].1)).collect();
+            let names: Vec<(&Axis, f64)> = g.iter().map(|&k| jobs[k]).collect();
+            lane_points(&lanes, &built[g[0]].2, &names, ctx).map_err(|e| Box::new((g[0], e)))?
         } else {
             None
         };
@@ -225,8 +233,8 @@ pub fn points(
             None => {
                 let mut out = Vec::with_capacity(g.len());
                 for &k in g {
-                    let (p, arm, _) = &built[k];
-                    let q = run_point(arm, p, jobs[k].0, jobs[k].1, ctx)
+                    let (p, arm, traj) = &built[k];
+                    let q = run_point(arm, p, traj, jobs[k].0, jobs[k].1, ctx)
                         .map_err(|e| Box::new((k, e)))?;
                     out.push((k, q));
                 }
@@ -243,9 +251,7 @@ pub fn points(
     for r in results {
         match r {
             Ok(points) => {
-                for (k, mut q) in points {
-                    q.parameter = jobs[k].0.name.into();
-                    q.value = jobs[k].1;
+                for (k, q) in points {
                     out[k] = Some(q);
                 }
             }
@@ -284,39 +290,34 @@ pub fn batches(classes: &[Vec<usize>], threads: usize) -> Vec<Vec<usize>> {
     out
 }
 
-/// The points of `arms` (parameter sets `sets`) stepped side by side, or
-/// `None` when they are not one batch or a lane failed (the caller runs
-/// them one by one). Parameter and value are left for the caller.
+/// The points `names` (each an axis and its value) of the graphs and
+/// parameter sets `lanes`, stepped side by side along `traj`, or `None`
+/// when they are not one batch or a lane failed (the caller runs them one
+/// by one).
 fn lane_points(
-    arms: &[&RobotGraph],
-    sets: &[&ArmParams],
+    lanes: &[(&ArmParams, &RobotGraph)],
+    traj: &Trajectory,
+    names: &[(&Axis, f64)],
     ctx: &RunContext,
 ) -> Result<Option<Vec<Point>>, VerifyError> {
-    let p = sets[0];
-    let Some(mut lanes) = BondGraphLanes::new(arms, p.simulation.timestep)? else {
+    let arms: Vec<&RobotGraph> = lanes.iter().map(|&(_, a)| a).collect();
+    let dt = lanes[0].0.simulation.timestep;
+    let Some(mut engine) = BondGraphLanes::new(&arms, dt)? else {
         return Ok(None);
     };
-    let traj = Motion::Both.trajectory(p);
-    let controllers: Vec<_> = sets.iter().map(|p| super::controller(p)).collect();
-    let mut peaks = vec![([0.0f64; 2], [0.0f64; 2]); arms.len()];
-    let run = engine::run_lanes_each(&mut lanes, &traj, &controllers, ctx, &mut |l, s| {
-        let (torque, current) = &mut peaks[l];
-        for k in 0..2 {
-            torque[k] = torque[k].max(s.tau[k].abs());
-            current[k] = current[k].max(s.i[k].abs());
-        }
+    let controllers: Vec<_> = lanes.iter().map(|&(p, _)| super::controller(p)).collect();
+    let mut peaks = vec![Peaks::default(); lanes.len()];
+    let run = engine::run_lanes_each(&mut engine, traj, &controllers, ctx, &mut |l, s| {
+        peaks[l].take(s)
     });
     match run {
         Ok(()) => {}
-        Err(crate::harness::engine::EngineError::Interrupted(e)) => {
-            return Err(crate::harness::engine::EngineError::Interrupted(e).into());
-        }
+        Err(e @ EngineError::Interrupted(_)) => return Err(e.into()),
         Err(_) => return Ok(None),
     }
-    let mut out = Vec::with_capacity(arms.len());
-    for (l, (arm, (peak_torque, peak_current))) in arms.iter().zip(peaks).enumerate() {
-        let e = arm.summarize(&lanes.ledger(l)?);
-        out.push(summary(String::new(), 0.0, &e, peak_torque, peak_current));
+    let mut out = Vec::with_capacity(lanes.len());
+    for (l, ((arm, peaks), &(axis, value))) in arms.iter().zip(peaks).zip(names).enumerate() {
+        out.push(peaks.point(axis, value, &arm.summarize(&engine.ledger(l)?)));
     }
     Ok(Some(out))
 }

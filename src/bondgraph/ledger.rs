@@ -20,6 +20,15 @@ pub struct Entry {
     pub state: Option<usize>,
 }
 
+impl Entry {
+    /// The power the element delivers (a source) or absorbs (a resistor)
+    /// at its bond's `effort` and `flow`: `sign * effort * flow`.
+    #[inline]
+    pub fn power(&self, effort: f64, flow: f64) -> f64 {
+        self.sign * effort * flow
+    }
+}
+
 /// Which elements the ledger accounts for, found once per model.
 #[derive(Debug, Clone)]
 pub struct Accounts {
@@ -67,7 +76,7 @@ impl Accounts {
     }
 
     fn power(ws: &Workspace, e: &Entry) -> f64 {
-        e.sign * ws.effort(e.bond) * ws.flow(e.bond)
+        e.power(ws.effort(e.bond), ws.flow(e.bond))
     }
 
     /// Power delivered by each source, W (after an evaluation).

@@ -473,8 +473,8 @@ impl<'m> SystemBatch<'m> {
         self.batch.exec(full, t);
         self.in_lanes = self.batch.solve_lanes();
         if self.in_lanes {
-            // Solved side by side: the rates and the ledger's powers
-            // (`Accounts::power`'s operations) read in lanes.
+            // Solved side by side: the rates and the ledger's powers read
+            // in lanes.
             let (n, a) = (self.systems[0].n, &self.systems[0].accounts);
             for k in 0..n {
                 let v = self.batch.rate_lanes(k);
@@ -487,7 +487,7 @@ impl<'m> SystemBatch<'m> {
                     self.batch.flow_lanes(e.bond),
                 );
                 for (l, dx) in dxs.iter_mut().enumerate() {
-                    dx[n + i] = e.sign * ef[l] * fl[l];
+                    dx[n + i] = e.power(ef[l], fl[l]);
                 }
             }
             return Ok(());
@@ -500,9 +500,7 @@ impl<'m> SystemBatch<'m> {
         }
         Ok(())
     }
-}
 
-impl SystemBatch<'_> {
     /// The effort on bond `b` in lane `lane` after [`SystemBatch::rhs`]
     /// (after a stage, only a source's or resistor's bond).
     pub fn effort(&self, lane: usize, b: super::graph::BondId) -> f64 {
