@@ -15,7 +15,7 @@
 //! before (a sign is applied by flipping the sign bit, which is what
 //! negation does), so the reordering moves no bit.
 
-use super::{Instr, Lowering, Reg, Term, get, set};
+use super::{Instr, Lowering, Reg, Term};
 
 /// A register read with a sign, packed: the top bit is the sign.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -38,11 +38,6 @@ impl Signed {
     fn mask(self) -> u64 {
         u64::from(self.0 >> 31) << 63
     }
-    /// The register's value with the sign applied.
-    #[inline(always)]
-    fn read(self, r: &[f64]) -> f64 {
-        flip(get(r, self.reg()), self.mask())
-    }
 }
 
 const SIGN: u32 = 1 << 31;
@@ -61,11 +56,7 @@ pub(super) struct Prod {
 }
 
 impl Prod {
-    #[inline(always)]
-    fn eval(self, r: &[f64]) -> f64 {
-        flip(get(r, self.a) * get(r, self.b.reg()), self.b.mask())
-    }
-    /// [`Prod::eval`] in each of `K` lanes.
+    /// `+-a*b` in each of `K` lanes (the sign by flipping the sign bit).
     #[inline(always)]
     fn eval_lanes<const K: usize>(self, r: &[f64]) -> [f64; K] {
         let (a, b) = (lanes::<K>(r, self.a), lanes::<K>(r, self.b.reg()));
@@ -75,7 +66,7 @@ impl Prod {
 }
 
 impl Signed {
-    /// [`Signed::read`] in each of `K` lanes.
+    /// The register's value with the sign applied, in each of `K` lanes.
     #[inline(always)]
     fn read_lanes<const K: usize>(self, r: &[f64]) -> [f64; K] {
         let v = lanes::<K>(r, self.reg());
@@ -338,79 +329,16 @@ impl Code {
     /// Runs the code on the registers `r`; `other` executes a call, law,
     /// time function or sine-cosine pair.
     #[inline]
-    pub(super) fn exec(&self, r: &mut [f64], mut other: impl FnMut(&mut [f64], &Instr)) {
-        for run in &self.runs {
-            let (s, e) = (run.start as usize, run.end as usize);
-            match run.kind {
-                Kind::Mul => {
-                    for &(o, a, b) in &self.muls[s..e] {
-                        let v = get(r, a) * get(r, b);
-                        set(r, o, v);
-                    }
-                }
-                Kind::Dot2 => {
-                    for &(o, [p, q]) in &self.dot2[s..e] {
-                        let v = p.eval(r) + q.eval(r);
-                        set(r, o, v);
-                    }
-                }
-                Kind::Dot3 => {
-                    for &(o, [p, q, w]) in &self.dot3[s..e] {
-                        let v = p.eval(r) + q.eval(r) + w.eval(r);
-                        set(r, o, v);
-                    }
-                }
-                Kind::Dot4 => {
-                    for &(o, [p, q, w, x]) in &self.dot4[s..e] {
-                        let v = p.eval(r) + q.eval(r) + w.eval(r) + x.eval(r);
-                        set(r, o, v);
-                    }
-                }
-                Kind::Add => {
-                    for &(o, a, b) in &self.adds[s..e] {
-                        let v = a.read(r) + b.read(r);
-                        set(r, o, v);
-                    }
-                }
-                Kind::DotN => {
-                    for &(o, start, len) in &self.dotn[s..e] {
-                        let t = &self.prods[start as usize..(start + len) as usize];
-                        let mut acc = t[0].eval(r);
-                        for p in &t[1..] {
-                            acc += p.eval(r);
-                        }
-                        set(r, o, acc);
-                    }
-                }
-                Kind::Lin => {
-                    for &(o, start, len) in &self.lins[s..e] {
-                        let t = &self.terms[start as usize..(start + len) as usize];
-                        let mut acc = t[0].read(r);
-                        for x in &t[1..] {
-                            acc += x.read(r);
-                        }
-                        set(r, o, acc);
-                    }
-                }
-                Kind::Div => {
-                    for &(o, a, b) in &self.divs[s..e] {
-                        let v = get(r, a) / get(r, b);
-                        set(r, o, v);
-                    }
-                }
-                Kind::Other => {
-                    for ins in &self.others[s..e] {
-                        other(r, ins);
-                    }
-                }
-            }
-        }
+    pub(super) fn exec(&self, r: &mut [f64], other: impl FnMut(&mut [f64], &Instr)) {
+        // One register file is one lane.
+        self.exec_lanes::<1>(r, other)
     }
 
-    /// [`Code::exec`] on `K` register files side by side, lane-interleaved
-    /// (lane `l` of register `i` at `i * K + l`): each instruction's
-    /// operations in each lane, in the order [`Code::exec`] makes them, so
-    /// each lane's registers get the bits a run of its own would give.
+    /// The code on `K` register files side by side, lane-interleaved (lane
+    /// `l` of register `i` at `i * K + l`; one file is `K = 1`,
+    /// [`Code::exec`]): each instruction's operations in each lane, in the
+    /// same order whatever `K`, so each lane's registers get the bits a
+    /// run of its own gives.
     /// `other` executes a call, law, time function or sine-cosine pair in
     /// every lane.
     #[inline(always)]
