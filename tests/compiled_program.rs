@@ -15,7 +15,7 @@ use std::path::Path;
 
 use armbond::arm::params::{ArmParams, Integrator, LoadMode};
 use armbond::bondgraph::graph::Kind;
-use armbond::bondgraph::{Factorization, Model, SystemForm, reference};
+use armbond::bondgraph::{Factorization, Model, NATIVE_AFTER, SystemForm, reference};
 use armbond::harness::bench::{chain_urdf, fit_exponent};
 use armbond::harness::bondgraph_engine::{BondGraphEngine, Scheme};
 use armbond::harness::engine::Engine;
@@ -280,8 +280,10 @@ fn a_step_and_an_evaluation_allocate_nothing() {
             let q0 = vec![0.1; g.joints.len()];
             bg.reset(&q0).unwrap();
             let u = vec![0.5; g.joints.len()];
-            // The first steps size the integrator's buffers.
-            for _ in 0..3 {
+            // The first steps size the integrator's buffers, and make the
+            // native code (once per code, after its first NATIVE_AFTER
+            // runs: a step runs each of its codes at least once).
+            for _ in 0..3 + NATIVE_AFTER {
                 bg.step(&u).unwrap();
             }
             let before = allocations();
@@ -293,6 +295,11 @@ fn a_step_and_an_evaluation_allocate_nothing() {
             let x = g.rest_state(&q0);
             let inputs = vec![0.0; g.model.n_inputs()];
             let mut dx = vec![0.0; x.len()];
+            for _ in 0..=NATIVE_AFTER {
+                g.model
+                    .evaluate(&mut ws, 0.0, &x, &inputs, &mut dx)
+                    .unwrap();
+            }
             let before = allocations();
             for _ in 0..1000 {
                 g.model
@@ -383,6 +390,13 @@ fn bench_reports_both_engines_side_by_side_in_the_documented_json() {
         );
         assert!(m > 0.0 && b > 0.0 && (r - b / m).abs() <= 1e-12 * r);
         assert!(["rk4", "euler"].contains(&s["integrator"].as_str().unwrap()));
+        // The bare step by the interpreter too (the same bits, timed).
+        assert!(s["interpreted_us"].as_f64().unwrap() > 0.0, "{s}");
+    }
+    // Evaluate + step: both engines only.
+    for s in v["evaluate_step"].as_array().unwrap() {
+        assert!(s["bondgraph_us"].as_f64().unwrap() > 0.0);
+        assert!(s.get("interpreted_us").is_none(), "{s}");
     }
     // Both arms hold the semi-implicit Euler from the held pose: nothing
     // tried and not timed.

@@ -53,7 +53,7 @@ use super::graph::{
     TimeFn, Variable,
 };
 use super::program::{
-    Batch, Factorization, Form, LANES, Lowering, Part, Program, ProgramStats, Registers,
+    Batch, Execution, Factorization, Form, LANES, Lowering, Part, Program, ProgramStats, Registers,
 };
 use super::trace::{Sym, TracedGroupFn, TracedInput, TracedModulusFn, traced};
 
@@ -402,6 +402,20 @@ impl Model {
     /// What one evaluation runs: registers, sums, products, calls.
     pub fn program_stats(&self) -> ProgramStats {
         self.program.stats()
+    }
+
+    /// Sets how the model's instructions run ([`Execution`]: native code
+    /// by default, the same bits as the interpreter). Workspaces made
+    /// before belong to the model as it was: make them after.
+    pub fn set_execution(&mut self, execution: Execution) {
+        Arc::make_mut(&mut self.program).set_execution(execution);
+    }
+
+    /// Bytes of native code the model's runs have made so far (0 before
+    /// [`NATIVE_AFTER`](super::NATIVE_AFTER) runs of a code, or interpreted), and why a code
+    /// has none where its making failed.
+    pub fn native_code(&self) -> (usize, Option<String>) {
+        self.program.native()
     }
 
     /// A workspace for evaluations.

@@ -39,5 +39,5 @@ pub use dual::Dual;
 pub use graph::{
     BondGraph, BondId, DisplacementId, ElementId, InputId, Kind, Law, Modulus, Source,
 };
-pub use program::{Factorization, ProgramStats};
+pub use program::{Execution, Factorization, NATIVE_AFTER, ProgramStats};
 pub use trace::{Sym, TracedGroupFn, TracedInput, TracedModulusFn};

@@ -21,6 +21,7 @@ use super::bondgraph_engine::{BondGraphEngine, Scheme, robot_dissipators};
 use super::engine::{self, Drive, Engine, EngineError};
 use super::mujoco_engine::MujocoEngine;
 use super::scenario::Scenario;
+use crate::bondgraph::Execution;
 use crate::robot::bondgraph::RobotGraph;
 use crate::robot::{Integrator, Robot, SimOptions};
 use crate::run::RunContext;
@@ -93,6 +94,10 @@ pub struct StepTiming {
     pub bondgraph_us: f64,
     /// `bondgraph_us / mujoco_us`.
     pub ratio: f64,
+    /// The bond graph's instructions run by the interpreter instead of
+    /// native code (the same bits), microseconds per call: bare steps only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub interpreted_us: Option<f64>,
 }
 
 /// One row of the scaling study (RK4 bare step).
@@ -231,18 +236,17 @@ pub fn chain_urdf(n: usize) -> String {
     s
 }
 
-/// Median time per call, in microseconds, of `a` and `b` timed in
-/// alternating batches; `reset` runs before each batch, outside the timing.
-fn alternating(
+/// Median time per call, in microseconds, of each of `fs` timed in
+/// alternating batches (one of each in turn); `reset` runs before each
+/// batch, outside the timing.
+fn alternating<const N: usize>(
     budget: Budget,
-    a: &mut dyn FnMut() -> Result<(), EngineError>,
-    b: &mut dyn FnMut() -> Result<(), EngineError>,
+    mut fs: [&mut dyn FnMut() -> Result<(), EngineError>; N],
     reset: &mut dyn FnMut() -> Result<(), EngineError>,
-) -> Result<(f64, f64), EngineError> {
+) -> Result<[f64; N], EngineError> {
     // Calls per batch, from a short trial of each.
-    let calls = |f: &mut dyn FnMut() -> Result<(), EngineError>,
-                 reset: &mut dyn FnMut() -> Result<(), EngineError>|
-     -> Result<u64, EngineError> {
+    let mut calls = [0u64; N];
+    for (f, c) in fs.iter_mut().zip(&mut calls) {
         reset()?;
         let t0 = Instant::now();
         let mut k = 0u64;
@@ -250,32 +254,26 @@ fn alternating(
             f()?;
             k += 1;
         }
-        Ok((4 * k).max(10))
-    };
-    let (na, nb) = (calls(a, reset)?, calls(b, reset)?);
+        *c = (4 * k).max(10);
+    }
     // A batch is at most MAX_BATCH_STEPS steps from the reset pose, so the
     // motion stays bounded (a torque held for a long time spins an arm up
     // until a step goes unstable); more, shorter batches fill the budget.
-    let batches = budget.batches * (na.max(nb).div_ceil(MAX_BATCH_STEPS) as usize).clamp(1, 20);
-    let (na, nb) = (na.min(MAX_BATCH_STEPS), nb.min(MAX_BATCH_STEPS));
-    let mut ta = Vec::with_capacity(batches);
-    let mut tb = Vec::with_capacity(batches);
-    let batch = |f: &mut dyn FnMut() -> Result<(), EngineError>,
-                 n: u64,
-                 reset: &mut dyn FnMut() -> Result<(), EngineError>|
-     -> Result<f64, EngineError> {
-        reset()?;
-        let t0 = Instant::now();
-        for _ in 0..n {
-            f()?;
-        }
-        Ok(t0.elapsed().as_secs_f64() * 1e6 / n as f64)
-    };
+    let most = calls.iter().copied().max().unwrap_or(10);
+    let batches = budget.batches * (most.div_ceil(MAX_BATCH_STEPS) as usize).clamp(1, 20);
+    let mut times = [(); N].map(|_| Vec::with_capacity(batches));
     for _ in 0..batches {
-        ta.push(batch(a, na, reset)?);
-        tb.push(batch(b, nb, reset)?);
+        for ((f, &n), t) in fs.iter_mut().zip(&calls).zip(&mut times) {
+            let n = n.min(MAX_BATCH_STEPS);
+            reset()?;
+            let t0 = Instant::now();
+            for _ in 0..n {
+                f()?;
+            }
+            t.push(t0.elapsed().as_secs_f64() * 1e6 / n as f64);
+        }
     }
-    Ok((median(&mut ta), median(&mut tb)))
+    Ok(times.map(|mut t| median(&mut t)))
 }
 
 /// Steps per timed batch, at most: 1 s of motion at the default step.
@@ -315,14 +313,25 @@ pub fn time_subject(
     let model = crate::robot::mjcf::load(&s.robot, &xml, &format!("{}.xml", s.name), s.mujoco)
         .map_err(|e| fail(e.into()))?;
     let graph = RobotGraph::build(s.robot.clone(), options.gravity).map_err(|e| fail(e.into()))?;
+    // The same graph run by the interpreter, the reference the native
+    // code reproduces bit for bit.
+    let mut by_interpreter = graph.clone();
+    by_interpreter.model.set_execution(Execution::Interpreted);
     let mut mj = MujocoEngine::new(&model, &s.robot).map_err(engine_err)?;
-    let mut bg = BondGraphEngine::new(&graph, Scheme::Fixed(integrator), options.timestep)
-        .map_err(engine_err)?;
+    fn bond_graph<'g>(
+        graph: &'g RobotGraph,
+        options: &SimOptions,
+    ) -> Result<BondGraphEngine<'g>, EngineError> {
+        let e = BondGraphEngine::new(graph, Scheme::Fixed(options.integrator), options.timestep)?;
+        match options.implicit.is_empty() {
+            true => Ok(e),
+            false => e.implicit(robot_dissipators(graph, &options.implicit)?),
+        }
+    }
+    let mut bg = bond_graph(&graph, &options).map_err(engine_err)?;
+    let mut interpreted = bond_graph(&by_interpreter, &options).map_err(engine_err)?;
     if !implicit.is_empty() {
         mj = mj.stepping_implicit(implicit).map_err(engine_err)?;
-        bg = bg
-            .implicit(robot_dissipators(&graph, implicit).map_err(engine_err)?)
-            .map_err(engine_err)?;
     }
     let (q0, u) = held_pose(&s.robot);
     let name = scheme_name(integrator);
@@ -333,36 +342,48 @@ pub fn time_subject(
         mujoco_us: m,
         bondgraph_us: b,
         ratio: b / m,
+        interpreted_us: None,
     };
     let mj_cell = std::cell::RefCell::new(&mut mj);
     let bg_cell = std::cell::RefCell::new(&mut bg);
+    let interp_cell = std::cell::RefCell::new(&mut interpreted);
     let mut reset = || -> Result<(), EngineError> {
         mj_cell.borrow_mut().reset(&q0)?;
-        bg_cell.borrow_mut().reset(&q0)
+        bg_cell.borrow_mut().reset(&q0)?;
+        interp_cell.borrow_mut().reset(&q0)
     };
-    let bare = alternating(
+    let [mj_us, bg_us, interpreted_us] = alternating(
         budget,
-        &mut || mj_cell.borrow_mut().step(&u),
-        &mut || bg_cell.borrow_mut().step(&u),
+        [
+            &mut || mj_cell.borrow_mut().step(&u),
+            &mut || bg_cell.borrow_mut().step(&u),
+            &mut || interp_cell.borrow_mut().step(&u),
+        ],
         &mut reset,
     )
     .map_err(engine_err)?;
-    let logged = alternating(
+    let [mj_logged, bg_logged] = alternating(
         budget,
-        &mut || {
-            let mut e = mj_cell.borrow_mut();
-            e.evaluate(&u)?;
-            e.step(&u)
-        },
-        &mut || {
-            let mut e = bg_cell.borrow_mut();
-            e.evaluate(&u)?;
-            e.step(&u)
-        },
+        [
+            &mut || {
+                let mut e = mj_cell.borrow_mut();
+                e.evaluate(&u)?;
+                e.step(&u)
+            },
+            &mut || {
+                let mut e = bg_cell.borrow_mut();
+                e.evaluate(&u)?;
+                e.step(&u)
+            },
+        ],
         &mut reset,
     )
     .map_err(engine_err)?;
-    Ok((timing(bare), timing(logged)))
+    let bare = StepTiming {
+        interpreted_us: Some(interpreted_us),
+        ..timing((mj_us, bg_us))
+    };
+    Ok((bare, timing((mj_logged, bg_logged))))
 }
 
 /// Times one whole closed-loop case of a scenario, each engine alone
@@ -466,10 +487,11 @@ fn time_forms(s: &Subject, budget: Budget) -> Result<(&'static str, f64, f64), B
     let (q0, u) = held_pose(&s.robot);
     let a_cell = std::cell::RefCell::new(&mut a);
     let b_cell = std::cell::RefCell::new(&mut b);
-    let (d, sp) = alternating(
+    let [d, sp] = alternating(
         budget,
-        &mut || a_cell.borrow_mut().step(&u),
-        &mut || b_cell.borrow_mut().step(&u),
+        [&mut || a_cell.borrow_mut().step(&u), &mut || {
+            b_cell.borrow_mut().step(&u)
+        }],
         &mut || {
             a_cell.borrow_mut().reset(&q0)?;
             b_cell.borrow_mut().reset(&q0)
@@ -600,7 +622,10 @@ pub fn table(r: &BenchReport) -> String {
     use std::fmt::Write as _;
     let mut s = String::new();
     for (title, rows) in [
-        ("bare step", &r.steps),
+        (
+            "bare step (bond graph: native code; interpreter: the same bits)",
+            &r.steps,
+        ),
         (
             "evaluate + step (what the harness pays per logged step)",
             &r.evaluate_step,
@@ -613,15 +638,22 @@ pub fn table(r: &BenchReport) -> String {
         };
         let m = wide(|t| t.model.chars().count(), "model");
         let i = wide(|t| t.integrator.len(), "step");
+        // The interpreter's column where the rows have it (bare steps).
+        let interp = rows.iter().any(|t| t.interpreted_us.is_some());
+        let head = if interp { " interpreter" } else { "" };
         let _ = writeln!(
             s,
-            "  {:<m$} {:>6} {:<i$} {:>10} {:>11} {:>7}",
+            "  {:<m$} {:>6} {:<i$} {:>10} {:>11} {:>7}{head}",
             "model", "joints", "step", "MuJoCo", "bond graph", "ratio"
         );
         for t in rows.iter() {
+            let extra = match t.interpreted_us {
+                Some(v) if interp => format!(" {v:>11.3}"),
+                _ => String::new(),
+            };
             let _ = writeln!(
                 s,
-                "  {:<m$} {:>6} {:<i$} {:>10.3} {:>11.3} {:>7.3}",
+                "  {:<m$} {:>6} {:<i$} {:>10.3} {:>11.3} {:>7.3}{extra}",
                 t.model, t.joints, t.integrator, t.mujoco_us, t.bondgraph_us, t.ratio
             );
         }

@@ -203,6 +203,7 @@ impl crate::bondgraph::graph::NonlinearLaw for CoulombLaw {
 }
 
 /// The compiled bond graph of a robot and where to find things in it.
+#[derive(Clone)]
 pub struct RobotGraph {
     /// The compiled model.
     pub model: Model,

@@ -15,6 +15,10 @@
 //! before (a sign is applied by flipping the sign bit, which is what
 //! negation does), so the reordering moves no bit.
 
+use std::sync::OnceLock;
+use std::sync::atomic::{AtomicU32, Ordering};
+
+use super::native::{self, Native, NoNative};
 use super::{Instr, Lowering, Reg, Term};
 
 /// A register read with a sign, packed: the top bit is the sign.
@@ -56,21 +60,74 @@ pub(super) struct Prod {
 }
 
 impl Prod {
-    /// `+-a*b` in each of `K` lanes (the sign by flipping the sign bit).
+    /// `+-a*b` (the sign by flipping the sign bit).
     #[inline(always)]
-    fn eval_lanes<const K: usize>(self, r: &[f64]) -> [f64; K] {
-        let (a, b) = (lanes::<K>(r, self.a), lanes::<K>(r, self.b.reg()));
-        let m = self.b.mask();
-        std::array::from_fn(|l| flip(a[l] * b[l], m))
+    fn eval<M: Machine>(self, m: &mut M) -> M::V {
+        let (a, b) = (m.get(self.a), m.get(self.b.reg()));
+        let v = m.mul(a, b);
+        m.sign(v, self.b)
     }
 }
 
 impl Signed {
-    /// The register's value with the sign applied, in each of `K` lanes.
+    /// The register's value with the sign applied.
     #[inline(always)]
-    fn read_lanes<const K: usize>(self, r: &[f64]) -> [f64; K] {
-        let v = lanes::<K>(r, self.reg());
-        let m = self.mask();
+    fn read<M: Machine>(self, m: &mut M) -> M::V {
+        let v = m.get(self.reg());
+        m.sign(v, self)
+    }
+
+    /// Whether the read negates.
+    pub(super) fn neg(self) -> bool {
+        self.0 & SIGN != 0
+    }
+}
+
+/// What a code's arithmetic runs on: values of registers, and the four
+/// operations. The interpreter's machine computes ([`Lanes`]: `K` register
+/// files side by side); the native one emits instructions
+/// (`super::native`). Either way [`Code::arith`] is the one definition of
+/// which operations an instruction does and in which order.
+pub(super) trait Machine {
+    /// A register's value.
+    type V: Copy;
+    fn get(&mut self, r: Reg) -> Self::V;
+    fn set(&mut self, r: Reg, v: Self::V);
+    fn mul(&mut self, a: Self::V, b: Self::V) -> Self::V;
+    fn div(&mut self, a: Self::V, b: Self::V) -> Self::V;
+    fn add(&mut self, a: Self::V, b: Self::V) -> Self::V;
+    /// `-v` where `s` negates (the sign bit flipped), `v` otherwise.
+    fn sign(&mut self, v: Self::V, s: Signed) -> Self::V;
+}
+
+/// `K` lane-interleaved register files, computed on.
+pub(super) struct Lanes<'a, const K: usize>(pub(super) &'a mut [f64]);
+
+impl<const K: usize> Machine for Lanes<'_, K> {
+    type V = [f64; K];
+    #[inline(always)]
+    fn get(&mut self, r: Reg) -> [f64; K] {
+        lanes::<K>(self.0, r)
+    }
+    #[inline(always)]
+    fn set(&mut self, r: Reg, v: [f64; K]) {
+        set_lanes::<K>(self.0, r, v)
+    }
+    #[inline(always)]
+    fn mul(&mut self, a: [f64; K], b: [f64; K]) -> [f64; K] {
+        std::array::from_fn(|l| a[l] * b[l])
+    }
+    #[inline(always)]
+    fn div(&mut self, a: [f64; K], b: [f64; K]) -> [f64; K] {
+        std::array::from_fn(|l| a[l] / b[l])
+    }
+    #[inline(always)]
+    fn add(&mut self, a: [f64; K], b: [f64; K]) -> [f64; K] {
+        std::array::from_fn(|l| a[l] + b[l])
+    }
+    #[inline(always)]
+    fn sign(&mut self, v: [f64; K], s: Signed) -> [f64; K] {
+        let m = s.mask();
         std::array::from_fn(|l| flip(v[l], m))
     }
 }
@@ -97,11 +154,10 @@ pub(super) fn set_lanes<const K: usize>(r: &mut [f64], i: Reg, v: [f64; K]) {
     unsafe { *(r.as_mut_ptr().add(at) as *mut [f64; K]) = v }
 }
 
-/// `a + b` in each lane.
-#[inline(always)]
-fn add<const K: usize>(a: [f64; K], b: [f64; K]) -> [f64; K] {
-    std::array::from_fn(|l| a[l] + b[l])
-}
+/// Entries of a run emitted at once into a native function (which closes
+/// after [`native::MAX_FUNCTION`] instructions, so at most this many
+/// entries' more).
+const CHUNK: u32 = 64;
 
 /// The shape of a run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
@@ -166,6 +222,98 @@ pub(super) struct Code {
     lins: Vec<(Reg, u32, u32)>,
     terms: Vec<Signed>,
     others: Vec<Instr>,
+    /// How it runs: interpreted, or its native form once made.
+    tier: Tier,
+}
+
+/// How a program's instructions run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Execution {
+    /// Always by the interpreter (the reference).
+    Interpreted,
+    /// By native code (module `native`) once each code has run `after`
+    /// times interpreted: a code run a few times is not worth its compile
+    /// (tens of microseconds per hundred instructions), one run for a whole
+    /// trajectory is. Where this processor has no native form, interpreted.
+    Native {
+        /// Interpreted runs before the native form is made.
+        after: u32,
+    },
+}
+
+impl Default for Execution {
+    /// Native after [`NATIVE_AFTER`] runs.
+    fn default() -> Execution {
+        Execution::Native {
+            after: NATIVE_AFTER,
+        }
+    }
+}
+
+/// Interpreted runs of a code before its native form is made, by default.
+/// Measured (`armbond bench`): the native form costs about its compile
+/// time in a few hundred runs' savings; a trajectory's stages run each
+/// code tens of thousands of times.
+pub const NATIVE_AFTER: u32 = 256;
+
+/// A code's way of running, and its native form once made (shared by the
+/// code's clones, so by every workspace of a model).
+#[derive(Default)]
+struct Tier {
+    execution: Execution,
+    runs: AtomicU32,
+    native: OnceLock<Result<Native, NoNative>>,
+}
+
+impl Clone for Tier {
+    fn clone(&self) -> Tier {
+        Tier {
+            execution: self.execution,
+            runs: AtomicU32::new(self.runs.load(Ordering::Relaxed)),
+            native: self.native.clone(),
+        }
+    }
+}
+
+impl std::fmt::Debug for Tier {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Tier")
+            .field("execution", &self.execution)
+            .field(
+                "native",
+                &self.native.get().map(|n| n.as_ref().map(Native::bytes)),
+            )
+            .finish()
+    }
+}
+
+/// Codes that compute the same are equal however they run.
+impl PartialEq for Tier {
+    fn eq(&self, _: &Tier) -> bool {
+        true
+    }
+}
+
+impl Tier {
+    /// The native form to run now, if any: made by the run that finds the
+    /// code has run interpreted `after` times.
+    #[inline]
+    fn native(&self, code: &Code) -> Option<&Native> {
+        if let Some(n) = self.native.get() {
+            return n.as_ref().ok();
+        }
+        let Execution::Native { after } = self.execution else {
+            return None;
+        };
+        if self.runs.load(Ordering::Relaxed) < after {
+            self.runs.fetch_add(1, Ordering::Relaxed);
+            return None;
+        }
+        self.native
+            .get_or_init(|| code.compile_native())
+            .as_ref()
+            .ok()
+    }
 }
 
 impl Code {
@@ -330,8 +478,63 @@ impl Code {
     /// time function or sine-cosine pair.
     #[inline]
     pub(super) fn exec(&self, r: &mut [f64], other: impl FnMut(&mut [f64], &Instr)) {
-        // One register file is one lane.
-        self.exec_lanes::<1>(r, other)
+        match self.tier.native(self) {
+            Some(n) => n.exec(&self.others, r, other),
+            // One register file is one lane.
+            None => self.exec_lanes::<1>(r, other),
+        }
+    }
+
+    /// Sets how the code runs; a native form already made is kept for
+    /// [`Execution::Native`] and dropped for [`Execution::Interpreted`].
+    pub(super) fn set_execution(&mut self, execution: Execution) {
+        self.tier.execution = execution;
+        self.tier.runs = AtomicU32::new(0);
+        if execution == Execution::Interpreted {
+            self.tier.native = OnceLock::new();
+        }
+    }
+
+    /// Bytes of native code, once made (0 before, or without one).
+    pub(super) fn native_bytes(&self) -> usize {
+        match self.tier.native.get() {
+            Some(Ok(n)) => n.bytes(),
+            _ => 0,
+        }
+    }
+
+    /// Why the code has no native form, once its making failed (not
+    /// where it was too large to pay).
+    pub(super) fn native_failure(&self) -> Option<&str> {
+        match self.tier.native.get() {
+            Some(Err(NoNative::Failed(e))) => Some(e),
+            _ => None,
+        }
+    }
+
+    /// The code's native form: each arithmetic run emitted by the walk the
+    /// interpreter computes with ([`Code::arith`]), in runs of at most
+    /// [`CHUNK`] entries, the calls left to the caller; none for a code of
+    /// more than [`native::MAX_NATIVE_FLOPS`] operations.
+    fn compile_native(&self) -> Result<Native, NoNative> {
+        if self.flops() > native::MAX_NATIVE_FLOPS {
+            return Err(NoNative::TooLarge);
+        }
+        let mut b = native::Builder::new()?;
+        for &run in &self.runs {
+            if run.kind == Kind::Other {
+                b.other(run.start, run.end)?;
+                continue;
+            }
+            let mut start = run.start;
+            while start < run.end {
+                let end = run.end.min(start + CHUNK);
+                let part = Run { start, end, ..run };
+                b.arith(|m| self.arith(part, m))?;
+                start = end;
+            }
+        }
+        b.finish()
     }
 
     /// The code on `K` register files side by side, lane-interleaved (lane
@@ -347,71 +550,93 @@ impl Code {
         r: &mut [f64],
         mut other: impl FnMut(&mut [f64], &Instr),
     ) {
-        for run in &self.runs {
-            let (s, e) = (run.start as usize, run.end as usize);
-            match run.kind {
-                Kind::Mul => {
-                    for &(o, a, b) in &self.muls[s..e] {
-                        let (a, b) = (lanes::<K>(r, a), lanes::<K>(r, b));
-                        set_lanes::<K>(r, o, std::array::from_fn(|l| a[l] * b[l]));
-                    }
+        for &run in &self.runs {
+            if run.kind == Kind::Other {
+                for ins in &self.others[run.start as usize..run.end as usize] {
+                    other(r, ins);
                 }
-                Kind::Dot2 => {
-                    for &(o, [p, q]) in &self.dot2[s..e] {
-                        let v = add(p.eval_lanes::<K>(r), q.eval_lanes(r));
-                        set_lanes(r, o, v);
-                    }
-                }
-                Kind::Dot3 => {
-                    for &(o, [p, q, w]) in &self.dot3[s..e] {
-                        let v = add(p.eval_lanes::<K>(r), q.eval_lanes(r));
-                        set_lanes(r, o, add(v, w.eval_lanes(r)));
-                    }
-                }
-                Kind::Dot4 => {
-                    for &(o, [p, q, w, x]) in &self.dot4[s..e] {
-                        let v = add(p.eval_lanes::<K>(r), q.eval_lanes(r));
-                        let v = add(add(v, w.eval_lanes(r)), x.eval_lanes(r));
-                        set_lanes(r, o, v);
-                    }
-                }
-                Kind::Add => {
-                    for &(o, a, b) in &self.adds[s..e] {
-                        set_lanes(r, o, add(a.read_lanes::<K>(r), b.read_lanes(r)));
-                    }
-                }
-                Kind::DotN => {
-                    for &(o, start, len) in &self.dotn[s..e] {
-                        let t = &self.prods[start as usize..(start + len) as usize];
-                        let mut acc = t[0].eval_lanes::<K>(r);
-                        for p in &t[1..] {
-                            acc = add(acc, p.eval_lanes(r));
-                        }
-                        set_lanes(r, o, acc);
-                    }
-                }
-                Kind::Lin => {
-                    for &(o, start, len) in &self.lins[s..e] {
-                        let t = &self.terms[start as usize..(start + len) as usize];
-                        let mut acc = t[0].read_lanes::<K>(r);
-                        for x in &t[1..] {
-                            acc = add(acc, x.read_lanes(r));
-                        }
-                        set_lanes(r, o, acc);
-                    }
-                }
-                Kind::Div => {
-                    for &(o, a, b) in &self.divs[s..e] {
-                        let (a, b) = (lanes::<K>(r, a), lanes::<K>(r, b));
-                        set_lanes::<K>(r, o, std::array::from_fn(|l| a[l] / b[l]));
-                    }
-                }
-                Kind::Other => {
-                    for ins in &self.others[s..e] {
-                        other(r, ins);
-                    }
+            } else {
+                self.arith(run, &mut Lanes::<K>(r));
+            }
+        }
+    }
+
+    /// The arithmetic of `run` (any kind but [`Kind::Other`]) on `m`.
+    #[inline(always)]
+    fn arith<M: Machine>(&self, run: Run, m: &mut M) {
+        let (s, e) = (run.start as usize, run.end as usize);
+        match run.kind {
+            Kind::Mul => {
+                for &(o, a, b) in &self.muls[s..e] {
+                    let (a, b) = (m.get(a), m.get(b));
+                    let v = m.mul(a, b);
+                    m.set(o, v);
                 }
             }
+            Kind::Dot2 => {
+                for &(o, [p, q]) in &self.dot2[s..e] {
+                    let (p, q) = (p.eval(m), q.eval(m));
+                    let v = m.add(p, q);
+                    m.set(o, v);
+                }
+            }
+            Kind::Dot3 => {
+                for &(o, [p, q, w]) in &self.dot3[s..e] {
+                    let (p, q) = (p.eval(m), q.eval(m));
+                    let v = m.add(p, q);
+                    let w = w.eval(m);
+                    let v = m.add(v, w);
+                    m.set(o, v);
+                }
+            }
+            Kind::Dot4 => {
+                for &(o, [p, q, w, x]) in &self.dot4[s..e] {
+                    let (p, q) = (p.eval(m), q.eval(m));
+                    let v = m.add(p, q);
+                    let w = w.eval(m);
+                    let v = m.add(v, w);
+                    let x = x.eval(m);
+                    let v = m.add(v, x);
+                    m.set(o, v);
+                }
+            }
+            Kind::Add => {
+                for &(o, a, b) in &self.adds[s..e] {
+                    let (a, b) = (a.read(m), b.read(m));
+                    let v = m.add(a, b);
+                    m.set(o, v);
+                }
+            }
+            Kind::DotN => {
+                for &(o, start, len) in &self.dotn[s..e] {
+                    let t = &self.prods[start as usize..(start + len) as usize];
+                    let mut acc = t[0].eval(m);
+                    for p in &t[1..] {
+                        let p = p.eval(m);
+                        acc = m.add(acc, p);
+                    }
+                    m.set(o, acc);
+                }
+            }
+            Kind::Lin => {
+                for &(o, start, len) in &self.lins[s..e] {
+                    let t = &self.terms[start as usize..(start + len) as usize];
+                    let mut acc = t[0].read(m);
+                    for x in &t[1..] {
+                        let x = x.read(m);
+                        acc = m.add(acc, x);
+                    }
+                    m.set(o, acc);
+                }
+            }
+            Kind::Div => {
+                for &(o, a, b) in &self.divs[s..e] {
+                    let (a, b) = (m.get(a), m.get(b));
+                    let v = m.div(a, b);
+                    m.set(o, v);
+                }
+            }
+            Kind::Other => unreachable!("calls run through the caller's `other`"),
         }
     }
 

@@ -41,6 +41,10 @@
 //!   groups independent instructions of one shape (a product, a sum of two
 //!   products, ...) into runs over typed arrays (module `code`): one dispatch per
 //!   run instead of per instruction, the same operations, the same bits.
+//! - **Native code.** After a few hundred runs ([`Execution`]), a code's
+//!   arithmetic runs as machine code that Cranelift made from the same walk
+//!   over its instructions (module `native`): no interpreter bookkeeping
+//!   per operation, the same operations in the same order, the same bits.
 //!
 //! Modulus functions and groups stay opaque closures over dual numbers; the
 //! program calls each once per evaluation and keeps its values and rates in
@@ -48,6 +52,7 @@
 
 mod batch;
 mod code;
+mod native;
 mod sparse;
 
 use std::collections::HashMap;
@@ -55,6 +60,7 @@ use std::sync::Arc;
 
 pub(super) use batch::{Batch, LANES};
 use code::Code;
+pub use code::{Execution, NATIVE_AFTER};
 use sparse::{Sparse, SparseWork};
 
 use super::dual::Dual;
@@ -1278,6 +1284,35 @@ impl Program {
     /// the dense or the sparse form.
     pub(super) fn stage_cost(&self) -> usize {
         self.hot_code.flops() + self.solve_flops()
+    }
+
+    /// Every scheduled code: the full evaluation's, the stage's, the
+    /// positions' and each input's cone.
+    fn codes(&self) -> impl Iterator<Item = &Code> {
+        [&self.code, &self.hot_code, &self.pos_code]
+            .into_iter()
+            .chain(self.cones.iter().map(|c| &c.code))
+    }
+
+    /// Sets how every code runs.
+    pub(super) fn set_execution(&mut self, execution: Execution) {
+        for code in [&mut self.code, &mut self.hot_code, &mut self.pos_code]
+            .into_iter()
+            .chain(self.cones.iter_mut().map(|c| &mut c.code))
+        {
+            code.set_execution(execution);
+        }
+    }
+
+    /// Bytes of native code made so far, over every code, and the first
+    /// reason a code has none where its making failed.
+    pub(super) fn native(&self) -> (usize, Option<String>) {
+        let bytes = self.codes().map(Code::native_bytes).sum();
+        let failure = self
+            .codes()
+            .find_map(Code::native_failure)
+            .map(str::to_owned);
+        (bytes, failure)
     }
 
     /// Counts of what the program does per evaluation.
