@@ -1,11 +1,12 @@
 //! Native code (`bondgraph::program::native`): a model whose instructions
 //! run as machine code gives the interpreter's bits in every evaluation it
 //! offers (full, stage, positions, input response), on the arm, URDF
-//! robots in the dense and the sparse form, a published humanoid (long
-//! enough to split into many functions) and the reference models (laws,
-//! calls, time functions between the native functions); the native form is
-//! made after the runs its policy says, and a run that switches to it
-//! midway keeps the interpreter's bits.
+//! robots in the dense and the sparse form (long enough to split into many
+//! functions), a published humanoid (whose full and stage codes are too
+//! large and stay interpreted, its smaller codes native) and the reference
+//! models (laws, calls, time functions between the native functions); the
+//! native form is made after the runs its policy says, and a run that
+//! switches to it midway keeps the interpreter's bits.
 
 mod common;
 

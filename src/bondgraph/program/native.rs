@@ -19,7 +19,10 @@
 //!
 //! Cost: compiling is linear in the instructions (one function per at most
 //! [`MAX_FUNCTION`] of them, so the register allocator's work per function
-//! is bounded); memory is the machine code, one mapping per code.
+//! is bounded), about 2 ms for the UR5's stage of 1,283 operations; memory
+//! is the machine code, about 19 bytes per operation, one mapping per code.
+//! A code of more than [`MAX_NATIVE_FLOPS`] operations stays interpreted:
+//! its machine code would run slower.
 
 use std::sync::{Arc, OnceLock};
 
@@ -42,9 +45,10 @@ pub(super) const MAX_FUNCTION: usize = 2048;
 /// Additions and multiplications of a code above which it stays with the
 /// interpreter. The machine code takes about 19 bytes per operation (a
 /// load or two, the operation, a store, each with a 32-bit offset), the
-/// interpreter's arrays 12 to 16 bytes per instruction of several
-/// operations; measured here (RK4 bare step, alternating, 2-core AMD EPYC
-/// with 32 KiB of L1 instruction cache and 1 MiB of L2 per core): native
+/// interpreter's arrays 5 to 12 bytes per operation (a product's three
+/// register numbers, a sum of four products' nine). Measured here (RK4
+/// bare step, alternating, a 2-core AMD EPYC with 32 KiB of L1
+/// instruction cache and 1 MiB of L2 per core): native
 /// code is 0.67 to 0.81 of the interpreter's time from 2 to 16 links and on
 /// the UR5 (up to 8.8 k operations, 153 KB of code), 0.84 to 0.91 for
 /// chains of 24 to 64 links (up to 19 k operations, 341 KB), and 1.10 on
