@@ -278,12 +278,21 @@ fn a_step_and_an_evaluation_allocate_nothing() {
                 continue;
             };
             let q0 = vec![0.1; g.joints.len()];
-            bg.reset(&q0).unwrap();
             let u = vec![0.5; g.joints.len()];
-            // The first steps size the integrator's buffers, and make the
-            // native code (once per code, after its first NATIVE_AFTER
-            // runs: a step runs each of its codes at least once).
-            for _ in 0..3 + NATIVE_AFTER {
+            // The first steps make the native code (once per code, after
+            // its first NATIVE_AFTER runs: a step runs each of its codes at
+            // least once), from the start pose again every 256 steps (a held
+            // torque spins a light robot up), and size the integrator's
+            // buffers.
+            for _ in 0..=NATIVE_AFTER / 256 {
+                bg.reset(&q0).unwrap();
+                for _ in 0..256 {
+                    bg.step(&u).unwrap();
+                }
+            }
+            assert!(g.model.native_code().0 > 0, "{name}: no native code made");
+            bg.reset(&q0).unwrap();
+            for _ in 0..3 {
                 bg.step(&u).unwrap();
             }
             let before = allocations();

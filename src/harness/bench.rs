@@ -313,8 +313,12 @@ pub fn time_subject(
     let model = crate::robot::mjcf::load(&s.robot, &xml, &format!("{}.xml", s.name), s.mujoco)
         .map_err(|e| fail(e.into()))?;
     let graph = RobotGraph::build(s.robot.clone(), options.gravity).map_err(|e| fail(e.into()))?;
-    // The same graph run by the interpreter, the reference the native
-    // code reproduces bit for bit.
+    // Native code from the first run (what a long run settles into; made
+    // by the default only after NATIVE_AFTER runs, which a batch of a
+    // large robot's steps may not reach), and the same graph run by the
+    // interpreter, the reference the native code reproduces bit for bit.
+    let mut graph = graph;
+    graph.model.set_execution(Execution::Native { after: 0 });
     let mut by_interpreter = graph.clone();
     by_interpreter.model.set_execution(Execution::Interpreted);
     let mut mj = MujocoEngine::new(&model, &s.robot).map_err(engine_err)?;
@@ -479,7 +483,12 @@ fn time_forms(s: &Subject, budget: Budget) -> Result<(&'static str, f64, f64), B
     } else {
         "dense"
     };
-    let compile = |form| graph.with_system_form(form).map_err(|e| fail(e.into()));
+    // Native from the first run, as in `time_subject`.
+    let compile = |form| {
+        let mut g = graph.with_system_form(form).map_err(|e| fail(e.into()))?;
+        g.model.set_execution(Execution::Native { after: 0 });
+        Ok::<_, BenchError>(g)
+    };
     let (dense, sparse) = (compile(SystemForm::Dense)?, compile(SystemForm::Sparse)?);
     let scheme = Scheme::Fixed(Integrator::Rk4);
     let mut a = BondGraphEngine::new(&dense, scheme, s.options.timestep).map_err(engine_err)?;

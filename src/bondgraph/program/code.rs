@@ -233,8 +233,9 @@ pub enum Execution {
     Interpreted,
     /// By native code (module `native`) once each code has run `after`
     /// times interpreted: a code run a few times is not worth its compile
-    /// (tens of microseconds per hundred instructions), one run for a whole
-    /// trajectory is. Where this processor has no native form, interpreted.
+    /// (about 1.5 to 2 us per operation), one run for a whole trajectory
+    /// is. Where this processor has no native form, or the code is too
+    /// large to gain, interpreted.
     Native {
         /// Interpreted runs before the native form is made.
         after: u32,
@@ -250,11 +251,16 @@ impl Default for Execution {
     }
 }
 
-/// Interpreted runs of a code before its native form is made, by default.
-/// Measured (`armbond bench`): the native form costs about its compile
-/// time in a few hundred runs' savings; a trajectory's stages run each
-/// code tens of thousands of times.
-pub const NATIVE_AFTER: u32 = 256;
+/// Interpreted runs of a code before its native form is made, by default:
+/// about the runs whose savings pay for the compile, so a code run any
+/// number of times costs at most about twice what it would had the choice
+/// been made knowing that number (the rent-or-buy argument). Measured here
+/// (RK4 stages): compiling takes 1.5 to 2 us per operation (the UR5's
+/// stage of 1,283 operations 1.9 to 2.6 ms, a 16-link chain's 8,801 13 ms)
+/// and saves 0.2 to 0.4 ns per operation and run, so it pays after 4,000 to
+/// 10,000 runs; a trajectory of 12 s at 1 ms runs each stage code 48,000
+/// times.
+pub const NATIVE_AFTER: u32 = 4096;
 
 /// A code's way of running, and its native form once made (shared by the
 /// code's clones, so by every workspace of a model).
