@@ -412,8 +412,9 @@ impl Model {
     }
 
     /// Bytes of native code the model's runs have made so far (0 before
-    /// [`NATIVE_AFTER`](super::NATIVE_AFTER) runs of a code, or interpreted), and why a code
-    /// has none where its making failed.
+    /// [`NATIVE_AFTER`](super::NATIVE_AFTER) runs of a code, interpreted,
+    /// or for codes too large to gain), and why a code has none where its
+    /// making failed.
     pub fn native_code(&self) -> (usize, Option<String>) {
         self.program.native()
     }

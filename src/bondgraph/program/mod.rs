@@ -41,10 +41,11 @@
 //!   groups independent instructions of one shape (a product, a sum of two
 //!   products, ...) into runs over typed arrays (module `code`): one dispatch per
 //!   run instead of per instruction, the same operations, the same bits.
-//! - **Native code.** After a few hundred runs ([`Execution`]), a code's
-//!   arithmetic runs as machine code that Cranelift made from the same walk
-//!   over its instructions (module `native`): no interpreter bookkeeping
-//!   per operation, the same operations in the same order, the same bits.
+//! - **Native code.** After [`NATIVE_AFTER`] runs ([`Execution`]), a
+//!   code's arithmetic runs as machine code that Cranelift made from the
+//!   same walk over its instructions (module `native`): no interpreter
+//!   bookkeeping per operation, the same operations in the same order, the
+//!   same bits. A code too large to gain stays interpreted.
 //!
 //! Modulus functions and groups stay opaque closures over dual numbers; the
 //! program calls each once per evaluation and keeps its values and rates in
