@@ -16,13 +16,9 @@ use armbond::harness::bench::chain_urdf;
 use armbond::robot::Robot;
 use armbond::robot::bondgraph::RobotGraph;
 use armbond::run::RunContext;
-use common::Rng;
+use common::{Rng, bits};
 
 const G: f64 = 9.80665;
-
-fn bits(v: &[f64]) -> Vec<u64> {
-    v.iter().map(|x| x.to_bits()).collect()
-}
 
 /// `text` with every `<mass value="m"` scaled by `k`.
 fn scale_masses(text: &str, k: f64) -> String {

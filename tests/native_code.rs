@@ -17,13 +17,9 @@ use armbond::bondgraph::{Execution, Model, reference};
 use armbond::harness::bench::chain_urdf;
 use armbond::robot::Robot;
 use armbond::robot::bondgraph::RobotGraph;
-use common::Rng;
+use common::{Rng, bits};
 
 const G: f64 = 9.80665;
-
-fn bits(v: &[f64]) -> Vec<u64> {
-    v.iter().map(|x| x.to_bits()).collect()
-}
 
 fn urdf_graph(text: &str, name: &str) -> RobotGraph {
     let r = Robot::from_urdf_str(text, Path::new(name), None).unwrap();

@@ -312,12 +312,12 @@ pub fn time_subject(
     let xml = crate::robot::mjcf::write(&s.robot, &options);
     let model = crate::robot::mjcf::load(&s.robot, &xml, &format!("{}.xml", s.name), s.mujoco)
         .map_err(|e| fail(e.into()))?;
-    let graph = RobotGraph::build(s.robot.clone(), options.gravity).map_err(|e| fail(e.into()))?;
+    let mut graph =
+        RobotGraph::build(s.robot.clone(), options.gravity).map_err(|e| fail(e.into()))?;
     // Native code from the first run (what a long run settles into; made
     // by the default only after NATIVE_AFTER runs, which a batch of a
     // large robot's steps may not reach), and the same graph run by the
     // interpreter, the reference the native code reproduces bit for bit.
-    let mut graph = graph;
     graph.model.set_execution(Execution::Native { after: 0 });
     let mut by_interpreter = graph.clone();
     by_interpreter.model.set_execution(Execution::Interpreted);

@@ -40,6 +40,11 @@ pub fn quick_bench(dir: &Path, extra: &[&str]) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap()
 }
 
+/// The bit patterns of `v`: what "the same bits" compares.
+pub fn bits(v: &[f64]) -> Vec<u64> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
 /// A deterministic xorshift64* generator: repeatable poses, no dependency.
 pub struct Rng(pub u64);
 

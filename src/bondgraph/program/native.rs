@@ -183,13 +183,11 @@ impl Builder {
         e.bad.map_or(Ok(()), Err)
     }
 
-    /// A run of calls: entries `start..end` of the code's others.
+    /// A run of calls: entries `start..end` of the code's others (a code's
+    /// runs of calls are maximal, so two never follow each other).
     pub(super) fn other(&mut self, start: u32, end: u32) -> Result<(), NoNative> {
         self.close()?;
-        match self.pieces.last_mut() {
-            Some(Err((_, e))) if *e == start => *e = end,
-            _ => self.pieces.push(Err((start, end))),
-        }
+        self.pieces.push(Err((start, end)));
         Ok(())
     }
 
